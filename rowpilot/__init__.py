@@ -1,0 +1,3 @@
+"""rowpilot: perception and guidance for small rovers in row crops, as a dataflow graph over Zenoh."""
+
+__version__ = "0.1.0"

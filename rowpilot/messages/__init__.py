@@ -1,0 +1,71 @@
+"""Wire messages: the contract between processes.
+
+Small messages are msgspec Structs, JSON on the wire, each with a JSON Schema (so MCAP files open in
+Foxglove with their schema, and a program in another language can speak the same keys). Every
+message carries `stamp_ns` (when its source observed it, ns since the Unix epoch) and `seq` (per key;
+the publishing runtime fills it in).
+
+Each domain has its own module (camera, gnss, rows, ...); `REGISTRY` maps a type name to its class.
+The type name travels in the Zenoh sample's encoding (`application/json;<TypeName>`), so any
+subscriber (the recorder, `rowpilot echo`) knows the schema of what it receives.
+"""
+from __future__ import annotations
+
+import msgspec
+
+# Type name -> Struct class. Filled by @register in the domain modules, imported below.
+REGISTRY: dict[str, type[msgspec.Struct]] = {}
+
+
+class Message(msgspec.Struct, kw_only=True, frozen=True, omit_defaults=False):
+    """Base of every small message."""
+
+    stamp_ns: int  # when the source observed it, ns since the Unix epoch (from the runtime clock)
+    seq: int = 0  # per-key sequence number; the publisher overwrites it
+
+
+def register(cls):
+    """Class decorator: put a message type in REGISTRY under its class name."""
+    name = cls.__name__
+    if name in REGISTRY and REGISTRY[name] is not cls:
+        raise TypeError(f"two message types named {name}: {REGISTRY[name]!r} and {cls!r}")
+    REGISTRY[name] = cls
+    return cls
+
+
+def json_schema(cls: type[msgspec.Struct]) -> dict:
+    """JSON Schema (draft 2020-12) of a message type, self-contained (no external $ref)."""
+    (schema,), components = msgspec.json.schema_components([cls], ref_template="#/$defs/{name}")
+    out = dict(components.get(cls.__name__, schema))
+    defs = {k: v for k, v in components.items() if k != cls.__name__}
+    if defs:
+        out["$defs"] = defs
+    out["title"] = cls.__name__
+    return out
+
+
+_encoder = msgspec.json.Encoder()
+
+
+def encode(msg: msgspec.Struct) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(data: bytes | memoryview, cls: type[msgspec.Struct]):
+    """Decode JSON bytes as `cls`; raises msgspec.ValidationError / DecodeError on bad input."""
+    return msgspec.json.decode(data, type=cls)
+
+
+def encoding_for(cls: type) -> str:
+    return f"application/json;{cls.__name__}"
+
+
+def type_from_encoding(encoding: str) -> type[msgspec.Struct] | None:
+    """The registered class named in a Zenoh encoding string, or None (plain JSON, bytes, ...)."""
+    _, _, name = str(encoding).partition(";")
+    return REGISTRY.get(name)
+
+
+# Import the domain modules so that REGISTRY is complete whoever imports this package.
+from rowpilot.messages import common as _common  # noqa: E402,F401
+from rowpilot.messages import camera as _camera  # noqa: E402,F401

@@ -1,0 +1,41 @@
+"""Messages of the runtime itself: health heartbeats, log records, the driven clock."""
+from __future__ import annotations
+
+import msgspec
+
+from rowpilot.messages import Message, register
+
+
+@register
+class Health(Message, frozen=True):
+    """Heartbeat of one node, on `node/<name>/health`, about twice a second."""
+
+    node: str
+    state: str  # "starting" | "waiting" | "running" | "hung" | "stopping"
+    pid: int
+    rate_hz: float  # inputs processed per second over the last few seconds
+    received: int
+    processed: int
+    dropped: int
+    errors: int
+    last_input_stamp_ns: int | None = None
+    last_error: str | None = None
+    waiting_for: list[str] = msgspec.field(default_factory=list)  # inputs that never arrived
+    counters: dict[str, int] = msgspec.field(default_factory=dict)  # node-specific counts
+
+
+@register
+class Log(Message, frozen=True):
+    """A log record, on `node/<name>/log` (Foxglove's Log schema has the same meaning)."""
+
+    node: str
+    level: str  # "debug" | "info" | "warning" | "error"
+    text: str
+
+
+@register
+class Clock(Message, frozen=True):
+    """The graph's time when a simulator or a replay drives it, on key `clock`.
+
+    stamp_ns is the driven time. Nodes read it through their runtime clock, never directly.
+    """
