@@ -69,3 +69,11 @@ def type_from_encoding(encoding: str) -> type[msgspec.Struct] | None:
 # Import the domain modules so that REGISTRY is complete whoever imports this package.
 from rowpilot.messages import common as _common  # noqa: E402,F401
 from rowpilot.messages import camera as _camera  # noqa: E402,F401
+from rowpilot.messages import gnss as _gnss  # noqa: E402,F401
+from rowpilot.messages import rows as _rows  # noqa: E402,F401
+from rowpilot.messages import bolls as _bolls  # noqa: E402,F401
+from rowpilot.messages import edge as _edge  # noqa: E402,F401
+from rowpilot.messages import headland as _headland  # noqa: E402,F401
+from rowpilot.messages import state as _state  # noqa: E402,F401
+from rowpilot.messages import steer as _steer  # noqa: E402,F401
+from rowpilot.messages import sim as _sim  # noqa: E402,F401
