@@ -1,6 +1,46 @@
-"""Messages of the state part (see docs/ARCHITECTURE.md). Owned by that part."""
+"""Messages of the fuser: the vehicle state on key `state` (see nodes/fuser/README.md).
+
+Frames. The pose is in a local tangent plane (ENU: x east, y north, z up, metres) whose origin is
+the datum `datum_lat_deg, datum_lon_deg, datum_alt_m`; `yaw_rad` is the angle of the vehicle's x axis
+(forward) from east, counter-clockwise, in (-pi, pi]. The reference point is the vehicle-frame origin
+(ground under the rear axle centre or the articulation joint).
+"""
 from __future__ import annotations
 
-import msgspec  # noqa: F401
+import msgspec
 
-from rowpilot.messages import Message, register  # noqa: F401
+from rowpilot.messages import Message, register
+
+#: Order of the state vector and of `covariance` (row-major 5 x 5).
+STATE_FIELDS = ("x_east_m", "y_north_m", "yaw_rad", "speed_mps", "yaw_rate_radps")
+
+
+@register
+class State(Message, frozen=True):
+    """The fused vehicle state and its error to the guidance line, published by the fuser."""
+
+    datum_lat_deg: float
+    datum_lon_deg: float
+    datum_alt_m: float
+    x_east_m: float
+    y_north_m: float
+    yaw_rad: float  # ENU, from east, counter-clockwise
+    speed_mps: float  # along the vehicle x axis
+    yaw_rate_radps: float  # counter-clockwise positive
+    lat_deg: float  # the same position as x_east_m, y_north_m, in WGS84
+    lon_deg: float
+    covariance: list[float]  # 25 values, row-major, order STATE_FIELDS, SI units (m, rad, m/s, rad/s)
+    # Guidance line: the line being followed, in the same tangent plane (None when there is none yet).
+    guidance: str = "none"  # "ab" (from params) | "first-pass" (learned on the first RTK pass) | "none"
+    line_east_m: float | None = None  # a point on the followed line (row `line_index`)
+    line_north_m: float | None = None
+    line_yaw_rad: float | None = None  # the line's direction, ENU, from east, counter-clockwise
+    line_index: int = 0  # which row: 0 = the AB line, k = shifted k row spacings to the left
+    xte_m: float | None = None  # cross-track error: signed distance of the vehicle from the line, + = left
+    xte_sigma_m: float | None = None  # its 1-sigma from the covariance
+    heading_error_rad: float | None = None  # yaw_rad - line_yaw_rad, wrapped to (-pi, pi]
+    # Sources: which measurements updated the filter in the last `sources_window_s` (fuser param),
+    # e.g. ["gnss:rtk-fixed", "hdt", "cog", "rows", "edge", "cmd"].
+    sources: list[str] = msgspec.field(default_factory=list)
+    gnss_quality: str = "none"  # quality of the latest fix used: none|single|dgps|rtk-float|rtk-fixed|dead-reckoning
+    valid: bool = False  # False until the filter is initialised, or once it has diverged (position sigma too large)

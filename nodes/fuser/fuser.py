@@ -1,0 +1,350 @@
+"""The fuser's step functions: GNSS fixes, vision lines and steering commands into one Estimate.
+
+State is a frozen `FuserState` passed in and handed back (`st, results = on_gnss(st, obs, params)`).
+Inputs are small plain dataclasses (`GnssObs`, `LineObs`, `CommandObs`); node.py and the guidance
+evaluation fill them from the bus messages (`gnss/fix`, `rows`, `edge`, `steer/cmd`).
+
+Readings of issue #8 and departures:
+* Measurements are applied at the filter's current time when they are older than it (a camera
+  frame ~0.1 s old at 0.8 m/s moves the vehicle 8 cm along the row but, with the heading errors
+  seen here (< 2 deg), under 3 mm across it); they are never re-ordered.
+* Heading: HDT when the fix has it; course over ground only above `cog_min_speed_mps`, with
+  sigma = max(floor, sigma_sog / speed). Until either arrives, the yaw is initialised from the
+  displacement between two fixes 0.5 m apart.
+* Vision: a rows (or edge) measurement is the line the camera sees; it is associated with the
+  nearest row of the guidance line (the rows repeat every `row_spacing_m`), and compared through
+  the offset state of its source (model.py), so rows planted off the AB line do not fight GNSS.
+* A GNSS fix the gate refuses `gnss_reset_after` times in a row re-initialises the position (the
+  filter had diverged, or the receiver jumped to a new fix): a long RTK outage must not lock out
+  the return of RTK.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from rowpilot.nodes.fuser import ekf, model
+from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
+from rowpilot.nodes.fuser.params import FuserParams
+
+QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
+
+
+@dataclass(frozen=True)
+class GnssObs:
+    """One GNSS epoch. Angles as NMEA gives them: degrees from true north, clockwise."""
+
+    stamp_ns: int
+    lat_deg: float
+    lon_deg: float
+    quality: str  # one of QUALITIES
+    alt_m: float | None = None
+    sigma_east_m: float | None = None  # GST
+    sigma_north_m: float | None = None
+    speed_mps: float | None = None  # speed over ground (RMC/VTG)
+    course_deg: float | None = None  # course over ground, true
+    heading_deg: float | None = None  # HDT/THS, true
+
+
+@dataclass(frozen=True)
+class LineObs:
+    """A line (row centre or crop edge) seen by the camera, in the vehicle frame at stamp_ns."""
+
+    stamp_ns: int
+    source: str  # "rows" | "edge"
+    lateral_offset_m: float  # y (left +) where the line crosses the vehicle's x axis
+    heading_rad: float  # the line's direction relative to the vehicle's x axis, counter-clockwise +
+    confidence: float  # in [0, 1]
+
+
+@dataclass(frozen=True)
+class CommandObs:
+    stamp_ns: int
+    speed_mps: float
+    curvature_1pm: float  # + = turning left
+
+
+@dataclass(frozen=True)
+class FuserState:
+    datum: Datum | None = None
+    est: ekf.Estimate | None = None
+    line: GuidanceLine | None = None
+    first_pass: tuple = ()  # RTK-fixed positions (x, y) collected towards a first-pass line
+    command: CommandObs | None = None
+    last_fix_xy: tuple | None = None  # for the yaw initialisation from displacement
+    yaw_known: bool = False
+    gnss_rejects: int = 0
+    gnss_quality: str = "none"
+    used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
+    counters: dict = field(default_factory=dict)
+
+
+def _count(st: FuserState, name: str, n: int = 1) -> dict:
+    c = dict(st.counters)
+    c[name] = c.get(name, 0) + n
+    return c
+
+
+def _used(st: FuserState, source: str, stamp_ns: int) -> tuple:
+    d = dict(st.used)
+    d[source] = max(stamp_ns, d.get(source, 0))
+    return tuple(sorted(d.items()))
+
+
+def empty(params: FuserParams) -> FuserState:
+    """A fuser with no estimate; the datum and the AB line from params where they are given."""
+    datum = None
+    if not math.isnan(params.datum_lat_deg):
+        alt = 0.0 if math.isnan(params.datum_alt_m) else params.datum_alt_m
+        datum = Datum(params.datum_lat_deg, params.datum_lon_deg, alt)
+    st = FuserState(datum=datum)
+    if params.guidance == "ab":
+        if any(math.isnan(v) for v in (params.ab_a_lat_deg, params.ab_a_lon_deg, params.ab_b_lat_deg,
+                                       params.ab_b_lon_deg)):
+            raise ValueError("fuser guidance 'ab' needs ab_a_lat_deg, ab_a_lon_deg, ab_b_lat_deg, "
+                             "ab_b_lon_deg; found nan")
+        if datum is None:
+            datum = Datum(params.ab_a_lat_deg, params.ab_a_lon_deg, 0.0)
+        a = datum.to_enu(params.ab_a_lat_deg, params.ab_a_lon_deg)[:2]
+        b = datum.to_enu(params.ab_b_lat_deg, params.ab_b_lon_deg)[:2]
+        st = replace(st, datum=datum, line=GuidanceLine.from_points(a, b, params.row_spacing_m, "ab"))
+    elif params.guidance != "first-pass":
+        raise ValueError(f"fuser guidance: expected 'ab' or 'first-pass', found {params.guidance!r}")
+    return st
+
+
+def with_line(st: FuserState, line: GuidanceLine) -> FuserState:
+    return replace(st, line=line)
+
+
+def sigma_for_fix(obs: GnssObs, params: FuserParams) -> np.ndarray | None:
+    """East/north 1-sigma (2,) of a fix: GST where present, else from the quality table."""
+    if obs.sigma_east_m is not None and obs.sigma_north_m is not None \
+            and math.isfinite(obs.sigma_east_m) and math.isfinite(obs.sigma_north_m):
+        s = np.array([obs.sigma_east_m, obs.sigma_north_m], float)
+    else:
+        table = {"single": params.sigma_single_m, "dgps": params.sigma_dgps_m,
+                 "rtk-float": params.sigma_rtk_float_m, "rtk-fixed": params.sigma_rtk_fixed_m,
+                 "dead-reckoning": params.sigma_dead_reckoning_m}
+        if obs.quality not in table:
+            return None
+        s = np.full(2, table[obs.quality])
+    return np.maximum(s, params.sigma_floor_m)
+
+
+def _u(st: FuserState, stamp_ns: int, params: FuserParams):
+    c = st.command
+    if c is None or (stamp_ns - c.stamp_ns) * 1e-9 > params.command_timeout_s:
+        return None
+    return np.array([c.speed_mps, c.curvature_1pm])
+
+
+def at(st: FuserState, stamp_ns: int, params: FuserParams) -> FuserState:
+    """The state predicted forward to stamp_ns (unchanged if it is older than the estimate)."""
+    if st.est is None or stamp_ns <= st.est.stamp_ns:
+        return st
+    return replace(st, est=ekf.predict(st.est, stamp_ns, _u(st, stamp_ns, params), params))
+
+
+def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserState:
+    """A steering command: predict up to it with the old one, then use it as the model's input."""
+    st = at(st, cmd.stamp_ns, params)
+    return replace(st, command=cmd)
+
+
+def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserState, list]:
+    """Apply one GNSS epoch. Returns (state, [(name, UpdateResult), ...])."""
+    results: list = []
+    if obs.quality not in QUALITIES:
+        raise ValueError(f"GNSS quality: expected one of {QUALITIES}, found {obs.quality!r}")
+    sigma = sigma_for_fix(obs, params)
+    if sigma is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
+        return replace(st, counters=_count(st, "gnss_no_fix")), results
+    datum = st.datum or Datum(obs.lat_deg, obs.lon_deg, obs.alt_m if obs.alt_m is not None else 0.0)
+    st = replace(st, datum=datum, gnss_quality=obs.quality)
+    e, n, _ = datum.to_enu(obs.lat_deg, obs.lon_deg)
+    z = np.array([float(e), float(n)])
+    lever = (params.antenna_x_m, params.antenna_y_m)
+    yaw_obs = _yaw_observation(obs, params)
+    if st.est is None:
+        psi0, spsi = (yaw_obs if yaw_obs is not None else (0.0, math.pi))
+        est = ekf.Estimate.initial(z[0], z[1], psi0, obs.stamp_ns, float(sigma.max()), spsi,
+                                   v=obs.speed_mps or 0.0, sigma_b=params.sigma_vision_offset_m,
+                                   b_edge=params.edge_offset_m)
+        est = replace(est, x=_lever_corrected(est.x, z, lever))
+        st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=yaw_obs is not None,
+                     used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
+        return st, results
+    st = at(st, obs.stamp_ns, params)
+    est, res = ekf.update_gnss(st.est, z, sigma, lever, params.gnss_gate_prob)
+    results.append(("gnss", res))
+    if res.accepted:
+        st = replace(st, est=est, gnss_rejects=0, used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
+    else:
+        rejects = st.gnss_rejects + 1
+        st = replace(st, gnss_rejects=rejects, counters=_count(st, "gnss_gated"))
+        if rejects >= params.gnss_reset_after:
+            x = _lever_corrected(st.est.x.copy(), z, lever)
+            P = st.est.P.copy()
+            P[:2, :] = 0.0
+            P[:, :2] = 0.0
+            P[0, 0], P[1, 1] = sigma**2
+            st = replace(st, est=replace(st.est, x=x, P=P), gnss_rejects=0,
+                         counters=_count(st, "gnss_resets"))
+    # yaw: HDT / COG, or from displacement until one of them has been seen
+    if yaw_obs is not None:
+        name = "hdt" if obs.heading_deg is not None else "cog"
+        if not st.yaw_known:
+            x = st.est.x.copy()
+            x[model.PSI] = yaw_obs[0]
+            P = st.est.P.copy()
+            P[model.PSI, :] = 0.0
+            P[:, model.PSI] = 0.0
+            P[model.PSI, model.PSI] = yaw_obs[1] ** 2
+            st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True, used=_used(st, name, obs.stamp_ns))
+        else:
+            est, res = ekf.update_yaw(st.est, yaw_obs[0], yaw_obs[1], params.gnss_gate_prob)
+            results.append((name, res))
+            if res.accepted:
+                st = replace(st, est=est, used=_used(st, name, obs.stamp_ns))
+    elif not st.yaw_known and st.last_fix_xy is not None:
+        d = z - np.asarray(st.last_fix_xy)
+        if np.hypot(*d) >= max(0.5, 4.0 * float(sigma.max())):
+            x = st.est.x.copy()
+            x[model.PSI] = math.atan2(d[1], d[0])
+            P = st.est.P.copy()
+            P[model.PSI, :] = 0.0
+            P[:, model.PSI] = 0.0
+            P[model.PSI, model.PSI] = (2.0 * float(sigma.max()) / np.hypot(*d)) ** 2 + 0.01
+            st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True)
+    if not st.yaw_known and st.last_fix_xy is None:
+        st = replace(st, last_fix_xy=(z[0], z[1]))
+    if obs.speed_mps is not None and math.isfinite(obs.speed_mps):
+        est, res = ekf.update_speed(st.est, obs.speed_mps, params.sigma_sog_mps, params.gnss_gate_prob)
+        results.append(("sog", res))
+        if res.accepted:
+            st = replace(st, est=est)
+    # first-pass guidance line
+    if st.line is None and params.guidance == "first-pass" and obs.quality == "rtk-fixed":
+        track = st.first_pass + ((float(st.est.x[0]), float(st.est.x[1])),)
+        arr = np.asarray(track)
+        if np.sum(np.hypot(*np.diff(arr, axis=0).T)) >= params.first_pass_length_m:
+            line = fit_first_pass(arr, params.row_spacing_m, params.first_pass_max_rms_m)
+            if line is None:
+                track = track[len(track) // 2:]  # not straight: keep the newer half and drive on
+                st = replace(st, counters=_count(st, "first_pass_not_straight"))
+            else:
+                st = replace(st, line=line)
+                track = ()
+        st = replace(st, first_pass=track)
+    return st, results
+
+
+def _yaw_observation(obs: GnssObs, params: FuserParams):
+    """(ENU yaw rad, sigma rad) from HDT, else from COG when moving fast enough, else None."""
+    if obs.heading_deg is not None and math.isfinite(obs.heading_deg):
+        return float(model.wrap(math.radians(90.0 - obs.heading_deg))), params.sigma_hdt_rad
+    if obs.course_deg is not None and obs.speed_mps is not None and math.isfinite(obs.course_deg) \
+            and obs.speed_mps >= params.cog_min_speed_mps:
+        s = max(params.sigma_cog_floor_rad, params.sigma_sog_mps / obs.speed_mps)
+        return float(model.wrap(math.radians(90.0 - obs.course_deg))), s
+    return None
+
+
+def _lever_corrected(x: np.ndarray, antenna_xy: np.ndarray, lever) -> np.ndarray:
+    """Vehicle origin from an antenna position and the current yaw."""
+    x = x.copy()
+    c, s = math.cos(x[model.PSI]), math.sin(x[model.PSI])
+    x[0] = antenna_xy[0] - (c * lever[0] - s * lever[1])
+    x[1] = antenna_xy[1] - (s * lever[0] + c * lever[1])
+    return x
+
+
+def on_line(st: FuserState, obs: LineObs, params: FuserParams):
+    """Apply one vision line (rows or edge). Returns (state, UpdateResult or None with a reason)."""
+    if obs.source not in ("rows", "edge"):
+        raise ValueError(f"vision source: expected 'rows' or 'edge', found {obs.source!r}")
+    if (obs.source == "rows" and not params.use_rows) or (obs.source == "edge" and not params.use_edge):
+        return st, None
+    if st.est is None or st.line is None:
+        return replace(st, counters=_count(st, f"{obs.source}_no_line")), None
+    if not (obs.confidence >= params.vision_min_confidence) or not math.isfinite(obs.lateral_offset_m) \
+            or not math.isfinite(obs.heading_rad):
+        return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
+    st = at(st, obs.stamp_ns, params)
+    line = st.line
+    bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
+    x = st.est.x
+    if obs.source == "rows" and line.spacing_m > 0.0:
+        # the row whose predicted position is nearest to the one observed
+        phi = model.wrap(line.yaw_rad - x[model.PSI])
+        d0 = line.offset_of(x[:2]) - x[bias_index]
+        k = int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
+    else:
+        k = line.nearest_row(x[:2])
+    scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
+    est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,
+                               params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale,
+                               line.row_origin(k), line.yaw_rad, bias_index, params.vision_gate_prob)
+    if res.accepted:
+        return replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns)), res
+    return replace(st, counters=_count(st, f"{obs.source}_gated")), res
+
+
+@dataclass(frozen=True)
+class Output:
+    """Everything the `state` message carries (node.py turns it into rowpilot.messages.state.State)."""
+
+    stamp_ns: int
+    datum: Datum
+    x: np.ndarray  # (5,) vehicle part of the state
+    P: np.ndarray  # (5, 5)
+    lat_deg: float
+    lon_deg: float
+    guidance: str
+    line_xy: tuple | None
+    line_yaw_rad: float | None
+    line_index: int
+    xte_m: float | None
+    xte_sigma_m: float | None
+    heading_error_rad: float | None
+    sources: list
+    gnss_quality: str
+    valid: bool
+    vision_offsets_m: tuple  # (b_rows, b_edge)
+
+
+def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
+    """The state predicted to stamp_ns, with its error to the nearest guidance row; None before the
+    first fix."""
+    st = at(st, stamp_ns, params)
+    if st.est is None:
+        return None
+    x, P = st.est.x, st.est.P
+    lat, lon, _ = st.datum.to_geodetic(x[0], x[1])
+    xte = sxte = herr = None
+    line_xy = line_yaw = None
+    k = 0
+    if st.line is not None:
+        k = st.line.nearest_row(x[:2])
+        origin = st.line.row_origin(k)
+        line_xy, line_yaw = (float(origin[0]), float(origin[1])), st.line.yaw_rad
+        xte = float(model.cross_track(x, origin, line_yaw))
+        g = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
+        sxte = float(math.sqrt(max(g @ P[:2, :2] @ g, 0.0)))
+        herr = float(model.wrap(x[model.PSI] - line_yaw))
+    window_ns = int(params.sources_window_s * 1e9)
+    sources = [name for name, t in st.used if stamp_ns - t <= window_ns]
+    if st.command is not None and (stamp_ns - st.command.stamp_ns) * 1e-9 <= params.command_timeout_s:
+        sources.append("cmd")
+    sigma_pos = math.sqrt(max(P[0, 0], P[1, 1]))
+    return Output(
+        stamp_ns=int(stamp_ns), datum=st.datum, x=x[:model.NV].copy(), P=P[:model.NV, :model.NV].copy(),
+        lat_deg=float(lat), lon_deg=float(lon), guidance=st.line.kind if st.line else "none",
+        line_xy=line_xy, line_yaw_rad=line_yaw, line_index=k, xte_m=xte, xte_sigma_m=sxte,
+        heading_error_rad=herr, sources=sources, gnss_quality=st.gnss_quality,
+        valid=bool(st.yaw_known and sigma_pos <= params.max_position_sigma_m),
+        vision_offsets_m=(float(x[model.B_ROWS]), float(x[model.B_EDGE])))

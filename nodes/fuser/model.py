@@ -1,0 +1,155 @@
+"""Process and measurement models of the fuser's EKF, each with its analytic Jacobian.
+
+State x (7,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m]: the pose, speed and yaw
+rate of the vehicle-frame origin in the local tangent plane (ENU, psi from east counter-clockwise),
+and, per vision source, the lateral offset (m, + = left) of the line that source sees from the
+guidance line (rows planted off the AB line, a first pass that was not centred, the crop edge's
+distance from the line). The offsets are learned while RTK holds the position and carry the vehicle
+through an RTK outage on vision; they are constant up to a slow random walk. Input u (2,): [v_cmd_mps, kappa_cmd_1pm],
+the commanded speed and path curvature (from the pilot's steering command), or None.
+
+Process (one step of dt seconds; midpoint rule for the pose, exact first-order lags for v and omega):
+    psi_m  = psi + omega dt / 2
+    px'    = px + v dt cos(psi_m)
+    py'    = py + v dt sin(psi_m)
+    psi'   = psi + omega dt
+    v'     = v + (1 - a_v) (v_cmd - v),                a_v = exp(-dt / tau_v)
+    omega' = omega + (1 - a_w) (v kappa_cmd - omega),  a_w = exp(-dt / tau_w)
+    b'     = b
+Without an input v' = v and omega' = omega (constant speed and yaw rate).
+
+Every Jacobian here is checked against central finite differences in tests/nodes/fuser/test_model.py.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+NX = 7
+PX, PY, PSI, V, OMEGA, B_ROWS, B_EDGE = range(NX)
+NV = 5  # the vehicle part: x[:NV]
+
+
+def wrap(a):
+    """Angle(s) to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
+
+
+def f(x, u, dt, tau_v, tau_w):
+    """Process model: x (7,), u (2,) or None, dt s -> x' (7,)."""
+    px, py, psi, v, w = x[:NV]
+    psi_m = psi + 0.5 * w * dt
+    out = np.array([px + v * dt * np.cos(psi_m), py + v * dt * np.sin(psi_m), psi + w * dt, v, w,
+                    x[B_ROWS], x[B_EDGE]])
+    if u is not None:
+        v_cmd, kappa = u
+        gv = 1.0 - np.exp(-dt / tau_v)
+        gw = 1.0 - np.exp(-dt / tau_w)
+        out[V] = v + gv * (v_cmd - v)
+        out[OMEGA] = w + gw * (v * kappa - w)
+    return out
+
+
+def F_jacobian(x, u, dt, tau_v, tau_w):
+    """d f / d x, (7, 7)."""
+    _, _, psi, v, w = x[:NV]
+    psi_m = psi + 0.5 * w * dt
+    c, s = np.cos(psi_m), np.sin(psi_m)
+    J = np.eye(NX)
+    J[PX, PSI] = -v * dt * s
+    J[PX, V] = dt * c
+    J[PX, OMEGA] = -v * dt * s * 0.5 * dt
+    J[PY, PSI] = v * dt * c
+    J[PY, V] = dt * s
+    J[PY, OMEGA] = v * dt * c * 0.5 * dt
+    J[PSI, OMEGA] = dt
+    if u is not None:
+        _, kappa = u
+        gv = 1.0 - np.exp(-dt / tau_v)
+        gw = 1.0 - np.exp(-dt / tau_w)
+        J[V, V] = 1.0 - gv
+        J[OMEGA, V] = gw * kappa
+        J[OMEGA, OMEGA] = 1.0 - gw
+    return J
+
+
+def Q_matrix(dt, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias):
+    """Process noise of one step, (7, 7): random walks on every state, variances per second x dt."""
+    return np.diag([q_pos, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias, q_bias]) * dt
+
+
+# --- measurements -------------------------------------------------------------------------------
+
+
+def h_gnss(x, lever_xy):
+    """Antenna position (2,) in ENU: p + R(psi) a, with a = lever_xy (2,) in the vehicle frame."""
+    c, s = np.cos(x[PSI]), np.sin(x[PSI])
+    ax, ay = lever_xy
+    return np.array([x[PX] + c * ax - s * ay, x[PY] + s * ax + c * ay])
+
+
+def H_gnss(x, lever_xy):
+    """d h_gnss / d x, (2, 7)."""
+    c, s = np.cos(x[PSI]), np.sin(x[PSI])
+    ax, ay = lever_xy
+    J = np.zeros((2, NX))
+    J[0, PX] = 1.0
+    J[1, PY] = 1.0
+    J[0, PSI] = -s * ax - c * ay
+    J[1, PSI] = c * ax - s * ay
+    return J
+
+
+def h_yaw(x):
+    """Heading (HDT, or course over ground when driving forward), (1,)."""
+    return np.array([x[PSI]])
+
+
+def H_yaw(x):
+    J = np.zeros((1, NX))
+    J[0, PSI] = 1.0
+    return J
+
+
+def h_speed(x):
+    """Speed over ground, (1,) (forward driving: |v| = v)."""
+    return np.array([x[V]])
+
+
+def H_speed(x):
+    J = np.zeros((1, NX))
+    J[0, V] = 1.0
+    return J
+
+
+def cross_track(x, line_xy, line_yaw):
+    """Signed distance (m) of the vehicle from the line through line_xy (2,) with direction line_yaw;
+    positive when the vehicle is to the left of the line."""
+    ct, st = np.cos(line_yaw), np.sin(line_yaw)
+    return -(x[PX] - line_xy[0]) * st + (x[PY] - line_xy[1]) * ct
+
+
+def h_line(x, line_xy, line_yaw, bias_index):
+    """A line parallel to the guidance line, offset from it by x[bias_index] to the left, as the
+    camera sees it in the vehicle frame, (2,): [y0_m, phi_rad] = the lateral position (y left) where
+    the line crosses the vehicle's x axis, and its direction relative to the vehicle's x axis.
+        d   = cross_track(x) - b        phi = line_yaw - psi        y0 = -d / cos(phi)
+    """
+    d = cross_track(x, line_xy, line_yaw) - x[bias_index]
+    phi = wrap(line_yaw - x[PSI])
+    return np.array([-d / np.cos(phi), phi])
+
+
+def H_line(x, line_xy, line_yaw, bias_index):
+    """d h_line / d x, (2, 7)."""
+    ct, st = np.cos(line_yaw), np.sin(line_yaw)
+    d = cross_track(x, line_xy, line_yaw) - x[bias_index]
+    phi = line_yaw - x[PSI]
+    cp, sp = np.cos(phi), np.sin(phi)
+    J = np.zeros((2, NX))
+    # y0 = -d / cos(phi);  dd/dpx = -st, dd/dpy = ct, dd/db = -1;  dphi/dpsi = -1
+    J[0, PX] = st / cp
+    J[0, PY] = -ct / cp
+    J[0, bias_index] = 1.0 / cp
+    J[0, PSI] = d * sp / (cp * cp)  # d/dpsi of -d / cos(phi) = -d sin(phi)/cos^2(phi) * dphi/dpsi
+    J[1, PSI] = -1.0
+    return J

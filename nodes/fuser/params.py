@@ -1,0 +1,77 @@
+"""Parameters of the fuser node, one frozen dataclass (README's table is generated from it).
+
+The seeds (000 and 001 introductions, 002 §1) give the architecture, not numbers: RTK-GNSS is the
+primary sensor and vision must keep the rover in the row when RTK degrades. Every value below is
+therefore marked with where it comes from: a receiver data sheet, the issue (#8), or ours (chosen on
+the simulator, `rowpilot eval guidance`, seeds 0-4).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class FuserParams:
+    # --- datum of the local tangent plane (ENU); nan = the first fix
+    datum_lat_deg: float = float("nan")
+    datum_lon_deg: float = float("nan")
+    datum_alt_m: float = float("nan")
+
+    # --- guidance line. "ab": the AB line below; "first-pass": learned from the first RTK-fixed pass
+    # (#8: "from params or taken from the first RTK pass"); the rows are parallel to it, row_spacing_m apart.
+    guidance: str = "first-pass"  # "ab" | "first-pass"
+    ab_a_lat_deg: float = float("nan")
+    ab_a_lon_deg: float = float("nan")
+    ab_b_lat_deg: float = float("nan")
+    ab_b_lon_deg: float = float("nan")
+    first_pass_length_m: float = 10.0  # RTK-fixed distance driven before the line is fitted     ours
+    first_pass_max_rms_m: float = 0.05  # the fitted line is accepted only if the track is this straight, ours
+    row_spacing_m: float = 0.76  # spacing of the guided lines; 76 cm = 30 in, seed 000 §1 (30-40 in)
+    edge_offset_m: float = 0.0  # lateral offset of the guidance line from the crop edge (+ = edge left of it)
+
+    # --- antenna lever arm, vehicle frame (x fwd, y left), m
+    antenna_x_m: float = 0.0
+    antenna_y_m: float = 0.0
+
+    # --- GNSS position 1-sigma per fix quality, m, used when the fix carries no GST sigma.
+    # u-blox ZED-F9P data sheet (UBX-17051259): PVT 1.5 m CEP, SBAS 1.0 m CEP, RTK 0.01 m + 1 ppm CEP;
+    # CEP = 1.1774 sigma for a circular 2-D Gaussian. rtk-float and dead-reckoning: ours.
+    sigma_rtk_fixed_m: float = 0.0085
+    sigma_rtk_float_m: float = 0.40
+    sigma_dgps_m: float = 0.85
+    sigma_single_m: float = 1.27
+    sigma_dead_reckoning_m: float = 10.0
+    sigma_floor_m: float = 0.005  # lower bound on any GNSS sigma (GST may report 0.001), ours
+    gnss_gate_prob: float = 0.9999  # chi-square gate on the 2-D position innovation, ours
+    gnss_reset_after: int = 10  # consecutive gated fixes before the filter re-initialises on GNSS, ours
+
+    # --- heading
+    sigma_hdt_rad: float = 0.0035  # dual-antenna heading, 0.2 deg (F9P moving base, 1 m baseline), data sheet order
+    cog_min_speed_mps: float = 0.4  # course over ground used only above this speed, ours
+    sigma_sog_mps: float = 0.05  # speed over ground 1-sigma (F9P data sheet: 0.05 m/s)
+    sigma_cog_floor_rad: float = 0.01  # COG sigma = max(floor, sigma_sog / speed)
+
+    # --- vision (rows, edge): lateral offset and heading of the line in the vehicle frame
+    sigma_vision_lateral_m: float = 0.02  # at confidence 1; sigma grows as 1/sqrt(confidence), ours
+    sigma_vision_heading_rad: float = 0.02  # ours
+    vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
+    vision_gate_prob: float = 0.99  # chi-square (2 dof) Mahalanobis gate, ours
+    use_rows: bool = True
+    use_edge: bool = True
+
+    # --- process model: constant speed and yaw rate, pulled towards the commanded ones when known
+    tau_speed_s: float = 0.5  # first-order lag from commanded to actual speed, ours
+    tau_yaw_rate_s: float = 0.3  # first-order lag from commanded curvature x speed to yaw rate, ours
+    command_timeout_s: float = 0.5  # older commands are ignored (constant-velocity model), ours
+    q_position_m2ps: float = 1e-5  # position random walk (wheel slip), m^2/s, ours
+    q_yaw_rad2ps: float = 1e-5  # heading random walk, rad^2/s, ours
+    q_accel_m2ps3: float = 0.05  # speed random walk, (m/s)^2/s, ours
+    q_yaw_accel_rad2ps3: float = 0.01  # yaw-rate random walk, (rad/s)^2/s, ours
+    q_vision_offset_m2ps: float = 1e-6  # random walk of the rows/edge line offsets, m^2/s, ours
+    sigma_vision_offset_m: float = 0.10  # prior 1-sigma of those offsets, ours
+    max_step_s: float = 0.05  # prediction sub-step, s
+
+    # --- output
+    publish_hz: float = 20.0  # state messages per second (the fuser predicts between updates)
+    sources_window_s: float = 1.0  # a source is "in use" if it updated the filter this recently
+    max_position_sigma_m: float = 5.0  # above this the state is published with valid = False
