@@ -312,3 +312,21 @@ def _positions(bolls: tuple[Boll, ...], info: CameraInfo, params: BollsParams) -
         hh = np.array([bolls[k].height_m(params.height_window) for k in need])
         out[need] = ray_at_height(uv, hh, info)
     return out
+
+
+def to_message(res: FrameResult, params: BollsParams) -> "BollsMsg":
+    """The frame's result as the `bolls` message (rowpilot.messages.bolls.BollsMsg)."""
+    from rowpilot.messages.bolls import BollsMsg, TrackedBoll
+
+    out = []
+    for b, p in zip(res.bolls, res.positions_vehicle_m):
+        known = bool(np.all(np.isfinite(p)))
+        out.append(TrackedBoll(
+            id=b.id, u_px=b.uv_px[0], v_px=b.uv_px[1],
+            x_m=float(p[0]) if known else None, y_m=float(p[1]) if known else None, z_m=float(p[2]) if known else None,
+            height_above_ground_m=b.height_m(params.height_window), height_count=b.height_count,
+            observations=b.observations, observed=b.observed, last_seen_ns=b.last_seen_ns))
+    return BollsMsg(stamp_ns=res.stamp_ns, bolls=out,
+                    homography=[float(x) for x in res.homography.ravel()] if res.homography is not None else None,
+                    matches=res.matches, detections=res.detections, frame_ok=res.ok, bad_reason=res.bad_reason,
+                    reference_stamp_ns=res.reference_stamp_ns, new_ids=list(res.new_ids))
