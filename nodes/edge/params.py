@@ -1,0 +1,140 @@
+"""Parameters of the crop-edge estimator, with the paper's values as defaults.
+
+Kneip, Fleischmann, Berns: "Crop edge detection based on stereo vision",
+Robotics and Autonomous Systems 123 (2020) 103323.
+
+Every field says where its default comes from: a section of the paper, or "ours" with the reason
+where the paper gives no value. tests/nodes/edge/test_params.py checks the paper's values, and the
+README's parameter table is generated from this class (`python -m rowpilot.nodes.edge.params`).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from rowpilot.errors import ConfigError
+
+CROP_SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class EdgeParams:
+    # §5 elevation grid map: gh x gw cells of ch x cw, origin at o = (ox, oy) in the vehicle frame.
+    gh: int = 50  # grid rows (along x, forward)                       defined §5, value §8
+    gw: int = 75  # grid columns (along y, left)                       §5, §8
+    ch: float = 0.25  # cell height (extent along x), m                §5 (20-25 cm), §8
+    cw: float = 0.10  # cell width (extent along y), m                 §5 (10-15 cm), §8
+    ox: float = 2.0  # grid near edge ahead of the vehicle origin, m; §5 names o but gives no value:
+    #                  ours, just ahead of the simulated header
+    oy: float = -3.75  # grid right edge, m (y left); §5 names o, no value: ours, grid centred on the
+    #                    vehicle so an edge at either header divider (±half the header) is inside
+    x_max: float = 14.5  # depth cut-off in the vehicle frame, m; §5 Fig. 4 cuts at 12.5 m, which with
+    #                      ox = 2 m is ox + gh·ch: the grid's far edge
+    y_max: float = 3.75  # lateral cut-off (y ≤ y_max), m; §5 names it: ours, oy + gw·cw
+    buffer_size: int = 3  # circular buffer of a cell's last representatives          §5
+    min_points: int = 1  # points a cell needs for a median this frame; §5 takes the median of
+    #                      whatever falls in: ours, 1
+    pixel_stride: int = 1  # use every n-th depth pixel in u and v; 1 = the whole image (§3)
+
+    # §5.1 EM with a two-component Gaussian mixture, warm-started from the previous frame.
+    em_iterations: int = 10  # EM iterations per frame at most; the paper gives none: ours
+    em_tol: float = 1e-4  # stop when the mean log-likelihood per cell changes less: ours
+    mu_ground0: float = 0.04  # first-frame ground mean, m: Table 2, mean over fields A-D (0.042)
+    mu_crop0: float = 0.57  # first-frame crop mean, m: Table 2, mean over fields A-D (0.5725)
+    sigma0: float = 0.03  # first-frame sigma of both classes, m: Table 2 (0.014-0.054)
+    sigma_min: float = 0.01  # variance floor (sigma, m) so a component cannot collapse: ours
+    min_separation: float = 0.15  # crop mean - ground mean below this = no crop in view; §4 says the
+    #                               method fails without a height difference: ours, a quarter of
+    #                               Table 2's smallest difference (0.37 m)
+
+    # §5.2 Bayes filter over the grid.
+    b: float = 0.8  # belief in crop a cell needs to be labelled crop, eq. (3)      §5.2
+    evidence_max: float = 4.0  # per-frame log-likelihood ratio clipped to ±this: ours, so one frame
+    #                            cannot outweigh the last few ("a short time frame", abstract)
+    logodds_max: float = 6.0  # accumulated log-odds clipped to ±this: ours (belief 0.9975)
+
+    # §6 crop-edge candidates.
+    crop_side: str = "left"  # which side of the edge the standing crop is on (y > edge = "left"):
+    #                          §6 eq. (4) puts crop before the step; the side is the run's, ours
+    min_line_cells: int = 10  # observed cells a scan line needs to be correlated: ours
+
+    # §7 linear crop-edge model.
+    huber_k: float = 1.345  # Huber threshold in residual scales; §7.1 cites [31], no value: the usual
+    #                         95 %-efficiency choice
+    huber_iterations: int = 20  # IRLS iterations at most: ours
+    scale_min: float = 0.029  # residual scale floor, m: ours, cw/sqrt(12), the candidates' quantisation
+    beta: float = 0.5  # EWMA weight of the new line, eq. (9); the paper gives none: ours
+    gamma_cells: float = 5.0  # gate half-width around the predicted line in cell widths, γ = 5·cw  §7.2
+    min_candidates: int = 5  # valid candidates a frame needs for a new line: ours
+    reacquire_frames: int = 10  # frames without a line before the prediction is dropped: ours, so a
+    #                             new edge (a tramline, §8 second field) can be taken up
+    w0: float = 0.4  # confidence weight of model compliance, eq. (11)            §7.3
+    w1: float = 0.4  # confidence weight of correlation, eq. (11)                  §7.3
+    w2: float = 0.2  # confidence weight of the valid ratio, eq. (11)             §7.3
+
+    # §7.4 start and end of crop.
+    empty_ratio: float = 0.9  # a grid row is empty when this share of its cells is ground     §7.4
+    min_row_coverage: float = 0.5  # share of a row's cells that must hold a height for the row to
+    #                                count as seen at all: ours (holes are neither crop nor ground)
+    confirm_frames: int = 3  # frames a start or an end must be seen before the state changes: ours
+
+    @property
+    def gamma(self) -> float:
+        """γ of eq. (10), m."""
+        return self.gamma_cells * self.cw
+
+    def __post_init__(self):
+        def bad(field: str, problem: str):
+            raise ConfigError("EdgeParams", None, field, problem)
+
+        for name in ("gh", "gw", "buffer_size", "min_points", "pixel_stride", "em_iterations",
+                     "huber_iterations", "min_candidates", "reacquire_frames", "confirm_frames",
+                     "min_line_cells"):
+            if getattr(self, name) < 1:
+                bad(name, f"expected an integer ≥ 1, found {getattr(self, name)!r}")
+        for name in ("ch", "cw", "sigma0", "sigma_min", "gamma_cells", "huber_k", "scale_min",
+                     "evidence_max", "logodds_max"):
+            if not getattr(self, name) > 0:
+                bad(name, f"expected a number > 0, found {getattr(self, name)!r}")
+        for name in ("b", "beta", "empty_ratio", "min_row_coverage"):
+            if not 0 < getattr(self, name) <= 1:
+                bad(name, f"expected a number in (0, 1], found {getattr(self, name)!r}")
+        if self.x_max <= self.ox:
+            bad("x_max", f"expected more than ox = {self.ox}, found {self.x_max}")
+        if self.y_max <= self.oy:
+            bad("y_max", f"expected more than oy = {self.oy}, found {self.y_max}")
+        if self.crop_side not in CROP_SIDES:
+            bad("crop_side", f"expected one of {CROP_SIDES}, found {self.crop_side!r}")
+        if self.mu_crop0 - self.mu_ground0 < self.min_separation:
+            bad("mu_crop0", f"expected at least min_separation = {self.min_separation} m above "
+                            f"mu_ground0 = {self.mu_ground0}, found {self.mu_crop0}")
+
+
+def parameter_table() -> str:
+    """The README's parameter table, from the dataclass and the comments in this file."""
+    import inspect
+    import re
+
+    src = inspect.getsource(EdgeParams).splitlines()
+    notes: dict[str, str] = {}
+    current = None
+    for line in src:
+        m = re.match(r"\s+(\w+): \w+ = [^#]*#\s?(.*)$", line)
+        if m:
+            current = m.group(1)
+            notes[current] = m.group(2).strip()
+            continue
+        m = re.match(r"\s+#\s{2,}(.*)$", line)  # a continuation is indented under its field
+        if m and current:
+            notes[current] += " " + m.group(1).strip()
+        elif line.strip() and not line.strip().startswith("#"):
+            current = None
+    rows = ["| name | default | meaning and source |", "|---|---|---|"]
+    for f in dataclasses.fields(EdgeParams):
+        note = " ".join(notes.get(f.name, "").split())
+        rows.append(f"| `{f.name}` | `{f.default!r}` | {note} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(parameter_table())
