@@ -1,0 +1,293 @@
+"""What a recorded key becomes in the MCAP file: its channel, schema and message bytes.
+
+- Small messages (Zenoh encoding `application/json;<TypeName>`) are stored as the JSON bytes that
+  were on the wire, on a channel named after the key, with the type's JSON Schema. Replay publishes
+  those same bytes.
+- Frames (rowpilot.messages.camera: FRAME_HEADER + pixels) are stored as foxglove.RawImage
+  (protobuf), lossless, so Foxglove shows them and replay rebuilds the identical frame
+  (stamp = publish_time, seq = the MCAP sequence). The RawImage bytes are packed here around the
+  pixel buffer, without copying it; tests check them against foxglove-sdk's own encoder.
+  `image_format="jpeg"` (colour) or `"png"` (colour or 16-bit depth) stores foxglove.CompressedImage
+  instead: far smaller, but JPEG is lossy, so a replay of it is not bit-exact.
+- Where a Foxglove well-known schema fits a small message, a second, derived channel
+  `<key>/foxglove` carries it: CameraInfo as foxglove.CameraCalibration, a GNSS fix as
+  foxglove.LocationFix. Replay skips derived channels (metadata `rowpilot.derived_from`).
+- Anything else is stored as it came, encoding `application/octet-stream`, without a schema.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cv2
+import foxglove.messages as fg
+import msgspec
+import numpy as np
+
+from rowpilot.errors import DecodeError, RecordingError
+from rowpilot.messages import REGISTRY, json_schema, type_from_encoding
+from rowpilot.messages.camera import FRAME_HEADER, FRAME_MAGIC, Frame, pack_frame_header, unpack_frame
+
+FRAME_ENCODING = "application/x-rowpilot-frame"  # the Zenoh encoding replay puts on frames
+DERIVED_SUFFIX = "/foxglove"
+
+
+def _schema(cls) -> tuple[str, str, bytes]:
+    s = cls.get_schema()
+    return s.name, s.encoding, bytes(s.data)
+
+
+RAW_IMAGE_SCHEMA = _schema(fg.RawImage)
+COMPRESSED_IMAGE_SCHEMA = _schema(fg.CompressedImage)
+CAMERA_CALIBRATION_SCHEMA = _schema(fg.CameraCalibration)
+LOCATION_FIX_SCHEMA = _schema(fg.LocationFix)
+
+
+# -- protobuf, just what RawImage needs ------------------------------------------------------------
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _timestamp(stamp_ns: int) -> bytes:
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    inner = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
+    return b"\x0a" + _varint(len(inner)) + inner
+
+
+def _string(tag: int, s: str) -> bytes:
+    b = s.encode()
+    return (bytes([tag]) + _varint(len(b)) + b) if b else b""
+
+
+def raw_image_parts(stamp_ns: int, frame_id: str, width: int, height: int, encoding: str, step: int,
+                    pixels) -> tuple[bytes, object, bytes]:
+    """foxglove.RawImage protobuf as (prefix, pixels, suffix); b"".join of them is the message.
+
+    Field order is foxglove-sdk's (timestamp, width, height, encoding, step, data, frame_id).
+    """
+    n = len(pixels) if not isinstance(pixels, memoryview) else pixels.nbytes
+    prefix = (_timestamp(stamp_ns) + b"\x15" + struct.pack("<I", width) + b"\x1d" + struct.pack("<I", height)
+              + _string(0x22, encoding) + b"\x2d" + struct.pack("<I", step) + (b"\x32" + _varint(n) if n else b""))
+    return prefix, pixels, _string(0x3a, frame_id)
+
+
+def _read_varint(buf: memoryview, p: int) -> tuple[int, int]:
+    shift = n = 0
+    while True:
+        if p >= len(buf):
+            raise ValueError("varint runs past the end")
+        b = buf[p]
+        p += 1
+        n |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return n, p
+        shift += 7
+
+
+def parse_protobuf(buf: memoryview) -> dict[int, object]:
+    """Top-level fields of a protobuf message: number -> int (varint/fixed) or memoryview (bytes)."""
+    out: dict[int, object] = {}
+    p = 0
+    while p < len(buf):
+        key, p = _read_varint(buf, p)
+        num, wt = key >> 3, key & 7
+        if wt == 0:
+            out[num], p = _read_varint(buf, p)
+        elif wt == 1:
+            out[num] = struct.unpack_from("<Q", buf, p)[0]
+            p += 8
+        elif wt == 5:
+            out[num] = struct.unpack_from("<I", buf, p)[0]
+            p += 4
+        elif wt == 2:
+            n, p = _read_varint(buf, p)
+            if p + n > len(buf):
+                raise ValueError(f"field {num} of {n} bytes runs past the end")
+            out[num] = buf[p:p + n]
+            p += n
+        else:
+            raise ValueError(f"unsupported protobuf wire type {wt}")
+    return out
+
+
+def frame_from_raw_image(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> Frame:
+    """A foxglove.RawImage message back to the rowpilot Frame it was recorded from."""
+    try:
+        f = parse_protobuf(memoryview(data))
+        width, height, step = int(f.get(2, 0)), int(f.get(3, 0)), int(f.get(5, 0))
+        encoding = bytes(f.get(4, b"")).decode()
+        pixels = f.get(6, memoryview(b""))
+        head = pack_frame_header(publish_time, seq, encoding, width, height, step)
+        return unpack_frame(head + bytes(pixels), topic)
+    except (ValueError, struct.error, DecodeError) as e:
+        raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.RawImage ({e})") from None
+
+
+def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: str, encoding: str) -> Frame:
+    f = parse_protobuf(memoryview(data))
+    img = cv2.imdecode(np.frombuffer(bytes(f.get(2, b"")), np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise RecordingError(f"{topic} (seq {seq}): compressed image does not decode")
+    return Frame(publish_time, seq, encoding, img)
+
+
+def _fg_time(stamp_ns: int):
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return fg.Timestamp(sec=sec, nsec=nsec)
+
+
+# -- derived Foxglove channels ---------------------------------------------------------------------
+def camera_calibration(msg) -> bytes:
+    K = [msg.fx, 0.0, msg.cx, 0.0, msg.fy, msg.cy, 0.0, 0.0, 1.0]
+    P = [msg.fx, 0.0, msg.cx, 0.0, 0.0, msg.fy, msg.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    return fg.CameraCalibration(timestamp=_fg_time(msg.stamp_ns), frame_id=msg.frame_id, width=msg.width,
+                                height=msg.height, distortion_model=msg.distortion_model, D=list(msg.D),
+                                K=K, R=R, P=P).encode()
+
+
+def _first(msg, *names, default=None):
+    for n in names:
+        v = getattr(msg, n, None)
+        if v is not None:
+            return v
+    return default
+
+
+def location_fix(msg) -> bytes:
+    """A GNSS fix (rowpilot.messages.gnss) as foxglove.LocationFix; field names tried in order."""
+    lat = _first(msg, "lat_deg", "latitude_deg", "latitude", "lat")
+    lon = _first(msg, "lon_deg", "longitude_deg", "longitude", "lon")
+    if lat is None or lon is None:
+        raise ValueError(f"{type(msg).__name__} has no latitude/longitude field")
+    alt = _first(msg, "alt_m", "altitude_m", "height_m", "altitude", default=0.0) or 0.0
+    cov = [0.0] * 9
+    ctype = fg.LocationFixPositionCovarianceType.Unknown
+    full = _first(msg, "position_covariance_m2", "covariance_enu_m2")
+    if full is not None and len(full) == 9:
+        cov, ctype = [float(x) for x in full], fg.LocationFixPositionCovarianceType.Known
+    else:
+        sh = _first(msg, "std_horizontal_m", "h_std_m", "horizontal_std_m", "std_east_m")
+        sv = _first(msg, "std_vertical_m", "v_std_m", "vertical_std_m", "std_up_m")
+        sn = _first(msg, "std_north_m", default=sh)
+        if sh is not None:
+            cov[0], cov[4] = float(sh) ** 2, float(sn) ** 2
+            cov[8] = float(sv) ** 2 if sv is not None else float(sh) ** 2
+            ctype = fg.LocationFixPositionCovarianceType.DiagonalKnown
+    return fg.LocationFix(timestamp=_fg_time(msg.stamp_ns), frame_id=str(_first(msg, "frame_id", default="gnss")),
+                          latitude=float(lat), longitude=float(lon), altitude=float(alt),
+                          position_covariance=cov, position_covariance_type=ctype).encode()
+
+
+# type name -> (schema, converter from the decoded message to Foxglove bytes)
+DERIVED: dict[str, tuple[tuple[str, str, bytes], Callable]] = {
+    "CameraInfo": (CAMERA_CALIBRATION_SCHEMA, camera_calibration),
+    "Fix": (LOCATION_FIX_SCHEMA, location_fix),
+    "GnssFix": (LOCATION_FIX_SCHEMA, location_fix),
+}
+
+
+# -- channel plans ---------------------------------------------------------------------------------
+@dataclass
+class Plan:
+    """How one Zenoh key is written: its main channel, and optionally a derived Foxglove channel."""
+
+    key: str
+    kind: str  # "json" | "frame" | "bytes"
+    topic: str
+    message_encoding: str
+    schema: tuple[str, str, bytes] | None
+    metadata: dict[str, str]
+    codec: str
+    group: str | None
+    type_name: str | None = None
+    image_format: str = "raw"  # frames: "raw" | "jpeg" | "png"
+    derived: tuple[tuple[str, str, bytes], Callable] | None = None
+    msg_cls: type | None = None
+    channel_id: int = 0
+    derived_channel_id: int = 0
+    extras: dict = field(default_factory=dict)
+
+
+def is_frame(payload) -> bool:
+    return len(payload) >= FRAME_HEADER.size and bytes(payload[:4]) == FRAME_MAGIC
+
+
+def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_formats: dict[str, str]) -> Plan:
+    """The channel plan for the first sample seen on `key`.
+
+    codecs: {"frame": ..., "json": ..., "bytes": ...} chunk compression per kind ("auto" measures).
+    image_formats: key (or "*") -> "raw" | "jpeg" | "png".
+    """
+    encoding = str(encoding)
+    meta = {"zenoh.key": key, "zenoh.encoding": encoding}
+    if is_frame(payload):
+        fmt = image_formats.get(key, image_formats.get("*", "raw"))
+        schema = RAW_IMAGE_SCHEMA if fmt == "raw" else COMPRESSED_IMAGE_SCHEMA
+        frame = unpack_frame(payload, key)
+        meta.update({"rowpilot.kind": "frame", "rowpilot.frame_encoding": frame.encoding, "rowpilot.image_format": fmt})
+        # each frame stream gets its own chunks: its codec is measured on its own pixels
+        return Plan(key, "frame", key, "protobuf", schema, meta, codecs.get("frame", "auto"), None,
+                    image_format=fmt)
+    cls = type_from_encoding(encoding)
+    if encoding.startswith("application/json") or encoding.startswith("text/json"):
+        if cls is not None:
+            schema = (cls.__name__, "jsonschema", json.dumps(json_schema(cls), sort_keys=True).encode())
+            meta.update({"rowpilot.kind": "json", "rowpilot.type": cls.__name__})
+            return Plan(key, "json", key, "json", schema, meta, codecs.get("json", "zstd"), "json",
+                        type_name=cls.__name__, derived=DERIVED.get(cls.__name__), msg_cls=cls)
+        meta["rowpilot.kind"] = "json"
+        name = encoding.partition(";")[2] or "json"
+        return Plan(key, "json", key, "json", (name, "jsonschema", b"{}"), meta, codecs.get("json", "zstd"), "json")
+    meta["rowpilot.kind"] = "bytes"
+    return Plan(key, "bytes", key, "application/octet-stream", None, meta, codecs.get("bytes", "zstd"), "json")
+
+
+def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
+    """(publish_time, sequence, message parts) for a frame payload, without copying raw pixels."""
+    frame = unpack_frame(payload, plan.key)
+    if plan.image_format == "raw":
+        mv = memoryview(payload)
+        if frame.step * frame.height + FRAME_HEADER.size <= len(mv):
+            pixels = mv[FRAME_HEADER.size:FRAME_HEADER.size + frame.step * frame.height]
+        else:  # unreachable: unpack_frame checked the size
+            pixels = frame.data.tobytes()
+        prefix, px, suffix = raw_image_parts(frame.stamp_ns, plan.key, frame.width, frame.height, frame.encoding,
+                                             frame.step, pixels)
+        return frame.stamp_ns, frame.seq, [prefix, px, suffix]
+    ext = ".jpg" if plan.image_format == "jpeg" else ".png"
+    params = [cv2.IMWRITE_JPEG_QUALITY, 90] if ext == ".jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    data = frame.data
+    if frame.encoding == "rgb8":
+        data = cv2.cvtColor(data, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(ext, data, params)
+    if not ok:
+        raise DecodeError(plan.key, frame.seq, f"{frame.encoding} frame does not encode as {plan.image_format}")
+    msg = fg.CompressedImage(timestamp=_fg_time(frame.stamp_ns), frame_id=plan.key, data=buf.tobytes(),
+                             format=plan.image_format).encode()
+    return frame.stamp_ns, frame.seq, [msg]
+
+
+def json_stamp_seq(plan: Plan, payload) -> tuple[int, int, object | None]:
+    """(stamp_ns, seq, decoded message or None) of a JSON payload; (0, 0, None) when it does not decode."""
+    if plan.msg_cls is not None:
+        try:
+            m = msgspec.json.decode(payload, type=plan.msg_cls)
+        except (msgspec.DecodeError, msgspec.ValidationError):  # recorded as it was on the wire all the same
+            return 0, 0, None
+        return int(m.stamp_ns), int(m.seq), m
+    return 0, 0, None
+
+
+__all__ = ["Plan", "plan_for", "frame_message_parts", "json_stamp_seq", "frame_from_raw_image", "REGISTRY",
+           "FRAME_ENCODING", "DERIVED_SUFFIX", "is_frame", "raw_image_parts"]

@@ -1,0 +1,281 @@
+"""The recorder: Zenoh keys in, MCAP files out, never blocking a publisher.
+
+A Zenoh callback stamps each sample with its receive time (the MCAP log_time), copies the payload
+and appends it to a queue bounded in bytes; when the queue is full the sample is dropped and counted
+per key (the publisher is never held up). One writer thread turns queued samples into MCAP
+messages (recorder/schemas.py says which channel and schema), closes chunks at most `flush_s` after
+they were opened (so a `kill -9` loses at most that, plus whatever was still queued) and starts a
+new file when the current one exceeds `split_bytes` or `split_s`.
+
+Drops are counted two ways: `dropped` (samples the recorder itself discarded, queue full) and
+`seq_gaps` (sequence numbers missing on arrival: lost before the recorder). Both go into each file's
+`rowpilot.recorder` metadata and the recorder's health.
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from rowpilot.errors import DecodeError
+from rowpilot.recorder.mcapfile import McapWriter
+from rowpilot.recorder.schemas import DERIVED_SUFFIX, Plan, frame_message_parts, json_stamp_seq, plan_for
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """Every tunable of the recorder (graph.yaml `params:` of a recorder node, or the CLI flags)."""
+
+    output: str = "recording.mcap"  # file; with splitting, <stem>_000.mcap, <stem>_001.mcap, ...
+    keys: tuple[str, ...] = ("**",)  # Zenoh key expressions to record
+    queue_bytes: int = 256 << 20  # bound on samples waiting for the writer; beyond it samples drop
+    chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
+    flush_s: float = 0.5  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
+    split_bytes: int = 0  # start a new file past this size (0 = never)
+    split_s: float = 0.0  # start a new file past this duration (0 = never)
+    frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
+    json_codec: str = "zstd"
+    image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
+    min_codec_mb_per_s: float = 250.0  # auto codec: slowest acceptable compression throughput
+    deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
+
+
+@dataclass
+class KeyStats:
+    count: int = 0
+    bytes: int = 0
+    dropped: int = 0
+    seq_gaps: int = 0
+    last_seq: int | None = None
+    errors: int = 0
+
+
+@dataclass
+class _Item:
+    key: str
+    encoding: str
+    payload: bytes
+    log_time: int
+
+
+class Recorder:
+    """Records into files named after `params.output`. `start(session)` subscribes; `stop()` closes.
+
+    `put(key, encoding, payload, log_time_ns)` is the same entry point without Zenoh (deterministic
+    replay records what it collects through it, with driven times).
+    """
+
+    def __init__(self, params: RecorderParams = RecorderParams()):
+        self.params = params
+        self.stats: dict[str, KeyStats] = {}
+        self.files: list[str] = []
+        self.queued_bytes = 0
+        self.queue_high_water = 0
+        self.errors = 0
+        self.last_error: str | None = None
+        self._q: deque[_Item] = deque()
+        self._cv = threading.Condition()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._subs: list = []
+        self._plans: dict[str, Plan] = {}
+        self._writer: McapWriter | None = None
+        self._file_start_wall = 0.0
+        self._lock = threading.Lock()  # guards stats updated from both threads
+
+    # -- input ------------------------------------------------------------------------------------
+    def start(self, session=None) -> "Recorder":
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+            self._thread.start()
+        if session is not None:
+            for k in self.params.keys:
+                self._subs.append(session.declare_subscriber(k, self._on_sample))
+        return self
+
+    def _on_sample(self, sample) -> None:
+        t = time.time_ns()
+        self.put(str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), t)
+
+    def put(self, key: str, encoding: str, payload: bytes, log_time_ns: int, *, block: bool = False) -> bool:
+        """Queue one sample; False (and counted as dropped) when the queue is full and not `block`."""
+        n = len(payload)
+        with self._cv:
+            while block and self.queued_bytes + n > self.params.queue_bytes and self._q and not self._stop:
+                self._cv.wait(0.1)
+            if self.queued_bytes + n > self.params.queue_bytes and self._q:
+                st = self.stats.get(key)
+                if st is None:
+                    st = self.stats[key] = KeyStats()
+                st.dropped += 1
+                return False
+            self._q.append(_Item(key, encoding, payload, log_time_ns))
+            self.queued_bytes += n
+            if self.queued_bytes > self.queue_high_water:
+                self.queue_high_water = self.queued_bytes
+            self._cv.notify()
+        return True
+
+    # -- the writer thread --------------------------------------------------------------------------
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        tick = min(0.25, self.params.flush_s / 2)
+        while True:
+            with self._cv:
+                while not self._q and not self._stop:
+                    self._cv.wait(tick)
+                    if time.monotonic() - last_flush >= tick:
+                        break
+                batch = list(self._q)
+                self._q.clear()
+                self.queued_bytes = 0
+                self._cv.notify_all()
+                stopping = self._stop
+            for item in batch:
+                try:
+                    self._write(item)
+                except DecodeError as e:
+                    self.errors += 1
+                    self.stats.setdefault(item.key, KeyStats()).errors += 1
+                    self.last_error = str(e)
+            now = time.monotonic()
+            if now - last_flush >= tick:
+                last_flush = now
+                if self._writer is not None:
+                    self._writer.flush_older_than(self.params.flush_s)
+                    self._maybe_split()
+            if stopping and not self._q:
+                break
+        self._close_file()
+
+    def _open_file(self) -> McapWriter:
+        p = self.params
+        if p.split_bytes or p.split_s:
+            stem, ext = os.path.splitext(p.output)
+            path = f"{stem}_{len(self.files):03d}{ext or '.mcap'}"
+        else:
+            path = p.output
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        w = McapWriter(path, chunk_bytes=p.chunk_bytes, chunk_span_ns=int(p.flush_s * 1e9),
+                       min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic)
+        self.files.append(path)
+        self._file_start_wall = time.monotonic()
+        self._file_keys: set[str] = set()
+        for plan in self._plans.values():  # a split file repeats every channel seen so far
+            self._register(w, plan)
+        self._writer = w
+        return w
+
+    def _register(self, w: McapWriter, plan: Plan) -> None:
+        sid = w.add_schema(*plan.schema) if plan.schema else 0
+        plan.channel_id = w.add_channel(plan.topic, plan.message_encoding, sid, plan.metadata,
+                                        group=plan.group, codec=plan.codec)
+        if plan.derived is not None:
+            dschema, _ = plan.derived
+            dsid = w.add_schema(*dschema)
+            plan.derived_channel_id = w.add_channel(plan.topic + DERIVED_SUFFIX, "protobuf", dsid,
+                                                    {"rowpilot.derived_from": plan.key}, group=plan.group,
+                                                    codec=plan.codec)
+
+    def _write(self, item: _Item) -> None:
+        w = self._writer or self._open_file()
+        plan = self._plans.get(item.key)
+        if plan is None:
+            p = self.params
+            codecs = {"frame": p.frame_codec, "json": p.json_codec, "bytes": p.json_codec}
+            plan = plan_for(item.key, item.encoding, item.payload, codecs=codecs, image_formats={"*": p.image_format})
+            self._plans[item.key] = plan
+            self._register(w, plan)
+        st = self.stats.get(item.key)
+        if st is None:
+            st = self.stats[item.key] = KeyStats()
+        decoded = None
+        if plan.kind == "frame":
+            stamp, seq, parts = frame_message_parts(plan, item.payload)
+        elif plan.kind == "json":
+            stamp, seq, decoded = json_stamp_seq(plan, item.payload)
+            parts = [item.payload]
+        else:
+            stamp, seq, parts = 0, 0, [item.payload]
+        if plan.kind != "bytes" and seq:
+            if st.last_seq is not None and seq > st.last_seq + 1:
+                st.seq_gaps += seq - st.last_seq - 1
+            st.last_seq = seq
+        w.add_message(plan.channel_id, item.log_time, stamp or item.log_time, seq, *parts)
+        if plan.derived is not None and decoded is not None:
+            try:
+                w.add_message(plan.derived_channel_id, item.log_time, stamp, seq, plan.derived[1](decoded))
+            except (ValueError, TypeError) as e:
+                self.errors += 1
+                self.last_error = f"{item.key}: no {plan.derived[0][0]} ({e})"
+        st.count += 1
+        st.bytes += len(item.payload)
+
+    def _maybe_split(self) -> None:
+        p, w = self.params, self._writer
+        if w is None:
+            return
+        if (p.split_bytes and w.bytes_written >= p.split_bytes) or \
+           (p.split_s and time.monotonic() - self._file_start_wall >= p.split_s):
+            self._close_file()
+
+    def notes(self) -> dict:
+        """What goes into a file's `rowpilot.recorder` metadata."""
+        with self._cv:  # the Zenoh thread may add a key meanwhile
+            items = sorted(self.stats.items())
+        return {
+            "keys": {k: {"count": s.count, "dropped": s.dropped, "seq_gaps": s.seq_gaps, "errors": s.errors}
+                     for k, s in items},
+            "queue_high_water_bytes": self.queue_high_water,
+            "codecs": self._writer.group_stats() if self._writer else {},
+            "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.__dict__.items()},
+        }
+
+    def _close_file(self) -> None:
+        w = self._writer
+        if w is None:
+            return
+        notes = self.notes()
+        if self.params.deterministic:
+            notes.pop("queue_high_water_bytes")
+            notes.pop("codecs")
+        w.add_metadata("rowpilot.recorder", {"json": json.dumps(notes, sort_keys=True)})
+        w.close()
+        self._writer = None
+
+    # -- control ------------------------------------------------------------------------------------
+    def drain(self, timeout_s: float = 10.0) -> bool:
+        """Wait until everything queued so far is written (not flushed). True if it got there."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while self._q and time.monotonic() < deadline:
+                self._cv.wait(0.05)
+            return not self._q
+
+    def stop(self) -> list[str]:
+        """Unsubscribe, write what is queued, close the file. Returns the files written."""
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:  # zenoh raises if the session closed first; the subscriber is gone either way
+                pass
+        self._subs.clear()
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join()
+        else:
+            self._close_file()
+        return list(self.files)
+
+    @property
+    def dropped(self) -> int:
+        return sum(s.dropped for s in self.stats.values())
+
+    @property
+    def received(self) -> int:
+        return sum(s.count + s.dropped for s in self.stats.values())
