@@ -1,0 +1,45 @@
+"""Parameters of the pilot node, one frozen dataclass (README's table is generated from it).
+
+Issue #8 fixes the structure: pure pursuit (as Rains, Faircloth, Thai & Raper 2014 used on the
+articulated rover of seed 000) with a look-ahead that grows with speed and shrinks with cross-track
+error, or Stanley (Hoffmann, Tomlin, Montemerlo & Thrun 2007); a speed command that slows and stops
+when the state is stale or too uncertain. The seeds give no gains; values are marked with their source.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PilotParams:
+    method: str = "pure-pursuit"  # "pure-pursuit" | "stanley"
+    speed_mps: float = 3.0 / 3.6  # 3 km/h, issue #8's evaluation speed
+
+    # --- pure pursuit look-ahead: L = clip(L0 + k_v v - k_e |xte|, L_min, L_max)
+    lookahead_base_m: float = 1.0  # L0, ours (sim seeds 0-4)
+    lookahead_speed_gain_s: float = 1.0  # k_v, ours
+    lookahead_xte_gain: float = 1.0  # k_e (m per m of cross-track error), ours
+    lookahead_min_m: float = 0.8  # ours
+    lookahead_max_m: float = 6.0  # ours
+
+    # --- Stanley: delta = -heading_error + atan(-k e_front / (k_soft + v))
+    stanley_gain: float = 1.0  # k, 1/s, ours (Hoffmann et al. tune it per vehicle)
+    stanley_softening_mps: float = 0.3  # k_soft, ours
+    stanley_heading_gain: float = 1.0  # weight of the heading term, 1 in Hoffmann et al. eq. (1)
+
+    # --- vehicle geometry: steer angle from path curvature
+    vehicle: str = "ackermann"  # "ackermann" (front-wheel steer) | "articulated"
+    wheelbase_m: float = 1.5  # ackermann: rear axle to front axle, ours
+    front_m: float = 1.45  # articulated: joint to front axle; seed 000 §2.1 (front part 145 cm)
+    rear_m: float = 1.95  # articulated: joint to rear axle; seed 000 §2.1 (rear part 195 cm)
+    max_steer_rad: float = 0.6  # ours (35 deg)
+
+    # --- safety
+    stale_s: float = 0.5  # state older than this: stop, ours (steer's watchdog is 200 ms on commands)
+    slow_age_s: float = 0.25  # state older than this: speed falls linearly to 0 at stale_s, ours
+    slow_sigma_m: float = 0.10  # cross-track sigma above which the pilot slows down, ours
+    stop_sigma_m: float = 0.30  # ... and at which it stops (well inside half a 76 cm row), ours
+    min_speed_fraction: float = 0.3  # slowest fraction of speed_mps while still moving, ours
+    headland_stale_s: float = 2.0  # a headland path older than this is dropped, ours
+    path_end_stop_m: float = 0.3  # stop this close to the end of a headland path, ours
+    rate_hz: float = 10.0  # command rate; the AgOpenGPS module expects 10 Hz (#8)
