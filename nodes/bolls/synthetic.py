@@ -14,11 +14,23 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Field:
-    """texture: (Hf, Wf, 3) uint8 RGB; bolls_xy: (N, 2) field pixels; radius_px: (N,) disc radii."""
+    """texture: (Hf, Wf, 3) uint8 RGB; bolls_xy: (N, 2) field pixels; radius_px: (N,) disc radii;
+    base: the texture without the bolls."""
 
     texture: np.ndarray
     bolls_xy: np.ndarray
     radius_px: np.ndarray
+    base: np.ndarray
+
+    def without(self, hidden) -> "Field":
+        """The same field with the bolls whose indices are in `hidden` painted out (occluded)."""
+        tex = self.texture.copy()
+        for i in hidden:
+            x, y = self.bolls_xy[i]
+            r = int(self.radius_px[i]) + 3
+            y0, y1, x0, x1 = int(y) - r, int(y) + r + 1, int(x) - r, int(x) + r + 1
+            tex[y0:y1, x0:x1] = self.base[y0:y1, x0:x1]
+        return Field(tex, self.bolls_xy, self.radius_px, self.base)
 
 
 def make_field(width: int, height: int, n_bolls: int, seed: int, radius_px: tuple[float, float] = (4.0, 9.0)) -> Field:
@@ -32,7 +44,8 @@ def make_field(width: int, height: int, n_bolls: int, seed: int, radius_px: tupl
     r = (60 + 120 * t).astype(np.uint8)
     g = (50 + 150 * t).astype(np.uint8)
     b = (30 + 70 * t).astype(np.uint8)
-    tex = np.dstack((r, g, b))
+    base = np.dstack((r, g, b))
+    tex = base.copy()
     xy: list[tuple[float, float]] = []
     radii: list[float] = []
     while len(xy) < n_bolls:
@@ -43,7 +56,7 @@ def make_field(width: int, height: int, n_bolls: int, seed: int, radius_px: tupl
     for (x, y), rad in zip(xy, radii):
         cv2.circle(tex, (int(round(x * 16)), int(round(y * 16))), int(round(rad * 16)), (250, 250, 250),
                    thickness=-1, lineType=cv2.LINE_AA, shift=4)
-    return Field(tex, np.asarray(xy, np.float64), np.asarray(radii, np.float64))
+    return Field(tex, np.asarray(xy, np.float64), np.asarray(radii, np.float64), base)
 
 
 def translation(dx: float, dy: float) -> np.ndarray:

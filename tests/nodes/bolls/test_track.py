@@ -1,0 +1,178 @@
+"""§2.4 tracking on closed-form scenes: a textured plane with white discs warped by known homographies."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from rowpilot.nodes.bolls import synthetic as S
+from rowpilot.nodes.bolls.geometry import camera_info_from_params, heights_m
+from rowpilot.nodes.bolls.params import BollsParams
+from rowpilot.nodes.bolls.track import TrackState, apply_h, associate, step, to_message
+
+W, H = 640, 360
+DT_NS = 33_333_333
+
+
+@pytest.fixture(scope="module")
+def field():
+    return S.make_field(2400, 700, 70, seed=7)
+
+
+def H_true(k):
+    """Field -> frame k: drift 12 px/frame along the field, a slow turn and a slight zoom."""
+    a = np.radians(0.05 * k)
+    s = 1.0 + 0.001 * k
+    R = np.array([[s * np.cos(a), -s * np.sin(a), 0], [s * np.sin(a), s * np.cos(a), 0], [0, 0, 1]])
+    return S.translation(W / 2, H / 2) @ R @ S.translation(-(300 + 12.0 * k), -350)
+
+
+def run(field, frames, params, depth_mm=None, render=None):
+    info = camera_info_from_params(W, H, params, camera_height_m=1.0)
+    depth = np.full((H, W), 800, np.uint16) if depth_mm is None else depth_mm
+    st = TrackState.empty()
+    out = []
+    for k in frames:
+        img = render(k) if render else S.render(field, H_true(k), W, H)
+        st, res = step(st, img, depth, info, k * DT_NS, params)
+        out.append((k, res))
+    return st, out
+
+
+def ids_of_field_bolls(field, out, tol_px=2.0):
+    """field boll index -> set of track ids observed on it (observed bolls only)."""
+    seen: dict[int, set[int]] = {}
+    for k, res in out:
+        if not res.ok:
+            continue
+        truth = apply_h(H_true(k), field.bolls_xy)
+        for b in res.bolls:
+            if not b.observed or b.missed:
+                continue
+            u, v = b.uv_px
+            if not (12 <= u < W - 12 and 12 <= v < H - 12):  # a disc cut by the border moves its centroid
+                continue
+            d = np.linalg.norm(truth - np.asarray(b.uv_px), axis=1)
+            i = int(np.argmin(d))
+            assert d[i] < tol_px, f"frame {k}: boll {b.id} at {b.uv_px} is {d[i]:.1f} px from any true boll"
+            seen.setdefault(i, set()).add(b.id)
+    return seen
+
+
+def test_known_warp_gives_its_homography_and_keeps_every_id(field):
+    st, out = run(field, range(40), BollsParams())
+    assert all(res.ok for _, res in out)
+    worst = []
+    for k, res in out[1:]:
+        Ht = H_true(k) @ np.linalg.inv(H_true(k - 1))
+        corners = np.array([[0, 0], [W, 0], [0, H], [W, H]], np.float64)
+        worst.append(np.linalg.norm(apply_h(res.homography, corners) - apply_h(Ht, corners), axis=1).max())
+    # ORB on the half-size frame places keypoints to about a (full-size) pixel; the corners are the
+    # homography's extrapolation, bounded by the 5 px RANSAC threshold (measured: max 3.2, median 0.84)
+    assert max(worst) < BollsParams().ransac_threshold_px
+    assert np.median(worst) < 1.0
+    seen = ids_of_field_bolls(field, out)
+    assert len(seen) >= 15
+    assert {i: s for i, s in seen.items() if len(s) > 1} == {}, "a boll changed id"
+
+
+def test_an_occluded_boll_is_remembered_and_keeps_its_id(field):
+    hidden = field.without(range(len(field.bolls_xy)))  # every boll occluded in frames 10-14
+    st, out = run(field, range(25), BollsParams(),
+                  render=lambda k: S.render(hidden if 10 <= k < 15 else field, H_true(k), W, H))
+    at9 = {b.id for b in out[9][1].bolls}
+    for k in range(10, 15):
+        res = out[k][1]
+        assert res.ok and res.detections == 0
+        assert {b.id for b in res.bolls} <= at9 and all(not b.observed for b in res.bolls)
+    # remembered positions followed the homography: the bolls still in view come back under their id
+    seen = ids_of_field_bolls(field, out)
+    assert {i: s for i, s in seen.items() if len(s) > 1} == {}
+    back = {b.id for b in out[16][1].bolls if b.observed}
+    assert len(back & at9) >= 10
+
+
+def test_a_boll_unseen_for_longer_than_max_missed_is_forgotten(field):
+    hidden = field.without(range(len(field.bolls_xy)))
+    st, out = run(field, range(12), BollsParams(max_missed=3),
+                  render=lambda k: S.render(hidden if k >= 5 else field, H_true(k), W, H))
+    assert len(out[7][1].bolls) > 0 and len(out[8][1].bolls) == 0
+
+
+def test_bolls_entering_the_view_get_new_ids_in_order(field):
+    st, out = run(field, range(30), BollsParams())
+    new = [i for _, res in out for i in res.new_ids]
+    assert new == list(range(1, len(new) + 1))
+    assert len(new) == len(ids_of_field_bolls(field, out))
+
+
+def test_bad_frames_are_reported_and_tracks_survive_them(field):
+    def render(k):
+        img = S.render(field, H_true(k), W, H)
+        if k == 10:   # motion blur
+            return cv2.blur(img, (25, 1))
+        if k == 13:   # the rover's jerk: the view jumps 120 px sideways for one frame
+            return S.render(field, S.translation(0, 120) @ H_true(k), W, H)
+        if k == 16:   # nothing to match: another field (cross-checked matches, but < 20 consistent)
+            return S.render(S.make_field(1200, 800, 10, seed=99), np.eye(3), W, H)
+        return img
+
+    st, out = run(field, range(25), BollsParams(), render=render)
+    reasons = {k: res.bad_reason for k, res in out if not res.ok}
+    assert reasons == {10: "blur", 13: "jerk", 16: "few_features"}
+    for k in (10, 13, 16):
+        assert out[k][1].bolls == out[k - 1][1].bolls, f"bad frame {k} changed the bolls"
+        assert out[k][1].new_ids == ()
+    assert dict(st.bad_counts) == {"blur": 1, "few_features": 1, "jerk": 1}
+    seen = ids_of_field_bolls(field, out)
+    assert {i: s for i, s in seen.items() if len(s) > 1} == {}, "a bad frame broke a track"
+    msg = to_message(out[13][1], BollsParams())
+    assert msg.frame_ok is False and msg.bad_reason == "jerk" and msg.homography is None
+
+
+def test_a_featureless_frame_is_few_features():
+    flat = np.full((H, W, 3), 100, np.uint8)
+    flat[:, W // 2:] = 140
+    field = S.make_field(1500, 600, 20, seed=2)
+    params = BollsParams(blur_ratio=0.0)
+    st, out = run(field, range(6), params,
+                  render=lambda k: flat if k == 3 else S.render(field, H_true(k), W, H))
+    assert [res.bad_reason for _, res in out] == [None, None, None, "few_features", None, None]
+
+
+def test_height_is_the_moving_average_of_its_observations(field):
+    params = BollsParams()
+    info = camera_info_from_params(W, H, params, camera_height_m=1.0)
+    st = TrackState.empty()
+    per_frame = []
+    for k in range(8):
+        depth = np.full((H, W), 700 + 15 * k, np.uint16)
+        st, res = step(st, S.render(field, H_true(k), W, H), depth, info, k * DT_NS, params)
+        per_frame.append({b.id: b.uv_px for b in res.bolls if b.observed})
+    boll = next(b for b in res.bolls if b.observations == 8)
+    hs = [heights_m(np.array([pf[boll.id]]), [(700 + 15 * k) / 1000], info, params)[0][0]
+          for k, pf in enumerate(per_frame)]
+    assert boll.height_count == 8
+    assert boll.height_m() == pytest.approx(np.mean(hs), abs=1e-12)
+    p3 = BollsParams(height_window=3)
+    st = TrackState.empty()
+    for k in range(8):
+        st, res = step(st, S.render(field, H_true(k), W, H), np.full((H, W), 700 + 15 * k, np.uint16), info,
+                       k * DT_NS, p3)
+    b3 = next(b for b in res.bolls if b.id == boll.id)
+    assert b3.height_m(3) == pytest.approx(np.mean(hs[-3:]), abs=1e-3)
+
+
+def test_association_needs_the_inverse_check_too():
+    H = np.diag([2.0, 2.0, 1.0])  # a zoom: forward within 25 px but backward 12.5 px...
+    prev = np.array([[100.0, 100.0]])
+    assert associate(prev, np.array([[220.0, 200.0]]), H, 25.0) == [(0, 0)]   # fwd 20, back 10
+    assert associate(prev, np.array([[230.0, 200.0]]), H, 25.0) == []         # fwd 30
+    Hs = np.diag([0.5, 0.5, 1.0])  # a shrink: forward distances small, backward large
+    assert associate(prev, np.array([[62.0, 50.0]]), Hs, 25.0) == [(0, 0)]    # fwd 12, back 24
+    assert associate(prev, np.array([[64.0, 50.0]]), Hs, 25.0) == []          # fwd 14 < 25, back 28 > 25
+
+
+def test_one_detection_feeds_one_boll():
+    prev = np.array([[100.0, 100.0], [104.0, 100.0]])
+    assert sorted(associate(prev, np.array([[103.0, 100.0]]), np.eye(3), 25.0)) == [(1, 0)]
