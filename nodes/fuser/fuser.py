@@ -35,7 +35,7 @@ QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning
 
 @dataclass(frozen=True)
 class GnssObs:
-    """One GNSS epoch. Angles as NMEA gives them: degrees from true north, clockwise."""
+    """One GNSS epoch (rowpilot.messages.gnss.Fix's fields). Angles in the compass convention."""
 
     stamp_ns: int
     lat_deg: float
@@ -45,8 +45,8 @@ class GnssObs:
     sigma_east_m: float | None = None  # GST
     sigma_north_m: float | None = None
     speed_mps: float | None = None  # speed over ground (RMC/VTG)
-    course_deg: float | None = None  # course over ground, true
-    heading_deg: float | None = None  # HDT/THS, true
+    course_rad: float | None = None  # course over ground, clockwise from true north
+    heading_rad: float | None = None  # HDT/THS, clockwise from true north
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,8 @@ def empty(params: FuserParams) -> FuserState:
         a = datum.to_enu(params.ab_a_lat_deg, params.ab_a_lon_deg)[:2]
         b = datum.to_enu(params.ab_b_lat_deg, params.ab_b_lon_deg)[:2]
         st = replace(st, datum=datum, line=GuidanceLine.from_points(a, b, params.row_spacing_m, "ab"))
-    elif params.guidance != "first-pass":
-        raise ValueError(f"fuser guidance: expected 'ab' or 'first-pass', found {params.guidance!r}")
+    elif params.guidance not in ("first-pass", "map"):
+        raise ValueError(f"fuser guidance: expected 'ab', 'first-pass' or 'map', found {params.guidance!r}")
     return st
 
 
@@ -196,7 +196,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                          counters=_count(st, "gnss_resets"))
     # yaw: HDT / COG, or from displacement until one of them has been seen
     if yaw_obs is not None:
-        name = "hdt" if obs.heading_deg is not None else "cog"
+        name = "hdt" if obs.heading_rad is not None else "cog"
         if not st.yaw_known:
             x = st.est.x.copy()
             x[model.PSI] = yaw_obs[0]
@@ -245,12 +245,12 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
 
 def _yaw_observation(obs: GnssObs, params: FuserParams):
     """(ENU yaw rad, sigma rad) from HDT, else from COG when moving fast enough, else None."""
-    if obs.heading_deg is not None and math.isfinite(obs.heading_deg):
-        return float(model.wrap(math.radians(90.0 - obs.heading_deg))), params.sigma_hdt_rad
-    if obs.course_deg is not None and obs.speed_mps is not None and math.isfinite(obs.course_deg) \
+    if obs.heading_rad is not None and math.isfinite(obs.heading_rad):
+        return float(model.wrap(0.5 * math.pi - obs.heading_rad)), params.sigma_hdt_rad
+    if obs.course_rad is not None and obs.speed_mps is not None and math.isfinite(obs.course_rad) \
             and obs.speed_mps >= params.cog_min_speed_mps:
         s = max(params.sigma_cog_floor_rad, params.sigma_sog_mps / obs.speed_mps)
-        return float(model.wrap(math.radians(90.0 - obs.course_deg))), s
+        return float(model.wrap(0.5 * math.pi - obs.course_rad)), s
     return None
 
 
@@ -280,15 +280,17 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     x = st.est.x
     if obs.source == "rows" and line.spacing_m > 0.0:
         # the row whose predicted position is nearest to the one observed
-        phi = model.wrap(line.yaw_rad - x[model.PSI])
+        _, yaw0 = line.tangent(x[:2])
+        phi = model.wrap(yaw0 - x[model.PSI])
         d0 = line.offset_of(x[:2]) - x[bias_index]
         k = int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
     else:
         k = line.nearest_row(x[:2])
+    origin, yaw = line.row_line(k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,
                                params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale,
-                               line.row_origin(k), line.yaw_rad, bias_index, params.vision_gate_prob)
+                               origin, yaw, bias_index, params.vision_gate_prob)
     if res.accepted:
         return replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns)), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
@@ -330,8 +332,8 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     k = 0
     if st.line is not None:
         k = st.line.nearest_row(x[:2])
-        origin = st.line.row_origin(k)
-        line_xy, line_yaw = (float(origin[0]), float(origin[1])), st.line.yaw_rad
+        origin, yaw = st.line.row_line(k, x[:2])
+        line_xy, line_yaw = (float(origin[0]), float(origin[1])), float(yaw)
         xte = float(model.cross_track(x, origin, line_yaw))
         g = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
         sxte = float(math.sqrt(max(g @ P[:2, :2] @ g, 0.0)))

@@ -1,7 +1,11 @@
-"""The guidance line: an AB line (or one learned from the first RTK pass) and its parallels.
+"""The guidance line: an AB line, one learned from the first RTK pass, or a mapped (curved) row,
+and its parallels.
 
 Rows are parallel to the line, `spacing_m` apart; row k is the line shifted k spacings to the left
-(k < 0: to the right). Everything is in the fuser's local tangent plane (ENU metres).
+(k < 0: to the right). Everything is in the fuser's local tangent plane (ENU metres). A mapped line
+(`path_xy`, a polyline) is used through its local tangent at the point nearest the vehicle; rows
+curve gently (the simulator's 15 cm over a 60 m wavelength bend by under 0.002 1/m), so the
+tangent is within millimetres of the curve over the camera's view.
 """
 from __future__ import annotations
 
@@ -20,24 +24,46 @@ class GuidanceLine:
     origin_xy: tuple[float, float]
     yaw_rad: float
     spacing_m: float
-    kind: str
+    kind: str  # "ab" | "first-pass" | "map"
+    path_xy: np.ndarray | None = None  # (N, 2) row 0 as a polyline (kind "map"); None = straight
 
-    def normal_left(self) -> np.ndarray:
-        return np.array([-np.sin(self.yaw_rad), np.cos(self.yaw_rad)])
+    def tangent(self, p_xy) -> tuple[np.ndarray, float]:
+        """Row 0 near p: (a point on it (2,), its direction rad). For a straight line, (origin, yaw)."""
+        if self.path_xy is None:
+            return np.asarray(self.origin_xy, float), self.yaw_rad
+        path = self.path_xy
+        p = np.asarray(p_xy, float)
+        a, ab = path[:-1], np.diff(path, axis=0)
+        L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
+        foot = a + t[:, None] * ab
+        i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
+        return foot[i], float(np.arctan2(ab[i, 1], ab[i, 0]))
 
     def offset_of(self, p_xy) -> float:
         """Signed distance (m, + = left) of a point from row 0."""
-        d = np.asarray(p_xy, float) - np.asarray(self.origin_xy)
-        return float(d @ self.normal_left())
+        o, yaw = self.tangent(p_xy)
+        d = np.asarray(p_xy, float) - o
+        return float(-d[0] * np.sin(yaw) + d[1] * np.cos(yaw))
 
     def nearest_row(self, p_xy) -> int:
         if self.spacing_m <= 0.0:
             return 0
         return int(np.round(self.offset_of(p_xy) / self.spacing_m))
 
-    def row_origin(self, k: int) -> np.ndarray:
-        """A point on row k, (2,)."""
-        return np.asarray(self.origin_xy, float) + k * self.spacing_m * self.normal_left()
+    def row_line(self, k: int, p_xy) -> tuple[np.ndarray, float]:
+        """Row k near p as a straight line: (a point on it (2,), its direction rad)."""
+        o, yaw = self.tangent(p_xy)
+        return o + k * self.spacing_m * np.array([-np.sin(yaw), np.cos(yaw)]), yaw
+
+    @staticmethod
+    def from_path(path_xy, spacing_m) -> "GuidanceLine":
+        path = np.asarray(path_xy, float)
+        if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+            raise ShapeError(f"guidance map: expected (N >= 2, 2) points, found {path.shape}")
+        d = path[-1] - path[0]
+        return GuidanceLine((float(path[0, 0]), float(path[0, 1])), float(np.arctan2(d[1], d[0])),
+                            spacing_m, "map", path)
 
     @staticmethod
     def from_points(a_xy, b_xy, spacing_m, kind="ab") -> "GuidanceLine":

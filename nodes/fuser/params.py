@@ -19,7 +19,8 @@ class FuserParams:
 
     # --- guidance line. "ab": the AB line below; "first-pass": learned from the first RTK-fixed pass
     # (#8: "from params or taken from the first RTK pass"); the rows are parallel to it, row_spacing_m apart.
-    guidance: str = "first-pass"  # "ab" | "first-pass"
+    guidance: str = "first-pass"  # "ab" | "first-pass" | "map" (row 0 as a polyline, map_file)
+    map_file: str = ""  # guidance "map": JSON [[lat_deg, lon_deg], ...] of row 0's centre line
     ab_a_lat_deg: float = float("nan")
     ab_a_lon_deg: float = float("nan")
     ab_b_lat_deg: float = float("nan")
