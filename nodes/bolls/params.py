@@ -50,8 +50,9 @@ class BollsParams:
     tilt_deg: float = 81.9        # camera inclination below the horizontal, mu                §2.4
     fov_v_deg: float = 54.0       # vertical field of view, Phi                                  §2.4
     fov_h_deg: float = 96.0       # horizontal field of view (not used by eq. 5)                 §2.4
-    camera_height_m: float = 1.0  # l, camera above ground; the paper gives none (ground clearance
-                                  # 91 cm, height adjustable to 122 cm, §2.1): ours
+    camera_height_m: float = 1.9  # l, camera above ground, m; the paper gives none (ground clearance
+                                  # 91 cm, rover up to 122 cm, §2.1): ours, the simulator's seed000
+                                  # rig (sim/camera.py); the "extrinsics" method reads T_vehicle_camera
     height_method: str = "extrinsics"  # "extrinsics": z of the back-projected point in the vehicle
                                   # frame (T_vehicle_camera); "eq7": eqs. (5)-(7) from the params above
     eq5_reading: str = "corrected"  # "printed": eq. (5) as printed, (90 - mu - Phi/2); "corrected":
@@ -88,3 +89,32 @@ class BollsParams:
             bad("depth_percentile", f"expected 0..100, found {self.depth_percentile}")
         if self.height_window < 0:
             bad("height_window", f"expected 0 (all) or a positive count, found {self.height_window}")
+
+
+def markdown_table() -> str:
+    """The README's parameter table, from the dataclass and the comments beside its fields."""
+    import dataclasses
+    import inspect
+    import re
+
+    src = inspect.getsource(BollsParams).splitlines()
+    notes: dict[str, str] = {}
+    current = None
+    for line in src:
+        m = re.match(r"\s{4}(\w+): [^=]+= [^#]*(?:#\s?(.*))?$", line)
+        if m and not line.strip().startswith("#"):
+            current = m.group(1)
+            notes[current] = (m.group(2) or "").strip()
+        elif current and re.match(r"\s+#\s", line) and not re.match(r"\s{4}# ---", line):
+            notes[current] += " " + line.strip()[1:].strip()
+        else:
+            current = None if not line.strip() or line.strip().startswith("def ") else current
+    rows = ["| parameter | default | meaning, source |", "|---|---|---|"]
+    for f in dataclasses.fields(BollsParams):
+        note = re.sub(r"\s{2,}", " ", notes.get(f.name, "")).replace("|", "\\|")
+        rows.append(f"| `{f.name}` | `{f.default!r}` | {note} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())
