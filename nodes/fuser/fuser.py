@@ -12,8 +12,9 @@ Readings of issue #8 and departures:
   sigma = max(floor, sigma_sog / speed). Until either arrives, the yaw is initialised from the
   displacement between two fixes 0.5 m apart.
 * Vision: a rows (or edge) measurement is the line the camera sees; it is associated with the
-  nearest row of the guidance line (the rows repeat every `row_spacing_m`), and compared through
-  the offset state of its source (model.py), so rows planted off the AB line do not fight GNSS.
+  row of the guidance line whose predicted image is nearest to it (the rows, and the passes along
+  a crop edge, repeat every `row_spacing_m`), and compared through the offset state of its source
+  (model.py), so rows planted off the AB line do not fight GNSS.
 * A GNSS fix the gate refuses `gnss_reset_after` times in a row re-initialises the position (the
   filter had diverged, or the receiver jumped to a new fix): a long RTK outage must not lock out
   the return of RTK.
@@ -278,14 +279,13 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
     x = st.est.x
-    if obs.source == "rows" and line.spacing_m > 0.0:
-        # the row whose predicted position is nearest to the one observed
+    k = 0
+    if line.spacing_m > 0.0:
+        # the row (rows) or pass (edge) whose predicted line is nearest to the one observed
         _, yaw0 = line.tangent(x[:2])
         phi = model.wrap(yaw0 - x[model.PSI])
         d0 = line.offset_of(x[:2]) - x[bias_index]
         k = int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
-    else:
-        k = line.nearest_row(x[:2])
     origin, yaw = line.row_line(k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,

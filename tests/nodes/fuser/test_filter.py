@@ -1,0 +1,172 @@
+"""The fuser's filter on simulated runs: consistency (NEES), gating, the first-pass line, GST sigmas."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from rowpilot.nodes.fuser import ekf, fuser, model
+from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.nodes.fuser.guidance import GuidanceLine
+from rowpilot.nodes.fuser.params import FuserParams
+
+DATUM = Datum(31.4667, -83.5167, 110.0)
+NS = 1_000_000_000
+
+
+def _truth_run(rng, params, steps, dt=0.05):
+    """Truth from the filter's own process model with its own process noise (the consistency
+    test's premise), driven by a weaving command at 3 km/h."""
+    x = np.array([0.0, 0.0, 0.3, 0.83, 0.0, rng.normal(0, params.sigma_vision_offset_m),
+                  rng.normal(0, params.sigma_vision_offset_m)])
+    Q = model.Q_matrix(dt, params.q_position_m2ps, params.q_yaw_rad2ps, params.q_accel_m2ps3,
+                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps)
+    out = []
+    for k in range(steps):
+        u = np.array([0.83, 0.05 * math.sin(0.2 * k * dt)])
+        x = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s) + rng.multivariate_normal(np.zeros(7), Q)
+        out.append((x.copy(), u))
+    return out
+
+
+def _nees_run(seed, params, steps=400):
+    rng = np.random.default_rng(seed)
+    truth = _truth_run(rng, params, steps)
+    line = GuidanceLine((0.0, 0.0), 0.3, params.row_spacing_m, "ab")
+    P0 = np.diag([0.02, 0.02, 0.01, 0.05, 0.01, params.sigma_vision_offset_m, params.sigma_vision_offset_m]) ** 2
+    x_true0 = truth[0][0]
+    est = ekf.Estimate(x_true0 + rng.multivariate_normal(np.zeros(7), P0), P0, 0)
+    st = replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
+    nees = []
+    sigma_gnss = 0.01
+    for k, (x, u) in enumerate(truth[1:], start=1):
+        t = int(k * 0.05 * NS)
+        st = fuser.on_command(st, fuser.CommandObs(t - int(0.05 * NS), float(u[0]), float(u[1])), params)
+        if k % 2 == 0:  # GNSS at 10 Hz with GST sigma, vision at 10 Hz
+            e, n = x[:2] + rng.normal(0, sigma_gnss, 2)
+            lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
+            st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "rtk-fixed",
+                                                    sigma_east_m=sigma_gnss, sigma_north_m=sigma_gnss,
+                                                    speed_mps=float(x[3] + rng.normal(0, params.sigma_sog_mps))), params)
+            for src, bi in (("rows", model.B_ROWS), ("edge", model.B_EDGE)):
+                k_row = line.nearest_row(x[:2]) if src == "edge" else 0
+                o, yaw = line.row_line(k_row, x[:2])
+                y0, phi = model.h_line(x, o, yaw, bi)
+                st, res = fuser.on_line(st, fuser.LineObs(t, src, y0 + rng.normal(0, params.sigma_vision_lateral_m),
+                                                          phi + rng.normal(0, params.sigma_vision_heading_rad), 1.0), params)
+            st = fuser.at(st, t, params)
+            err = st.est.x - x
+            err[model.PSI] = model.wrap(err[model.PSI])
+            nees.append(float(err @ np.linalg.solve(st.est.P, err)))
+    return np.array(nees)
+
+
+def test_filter_is_consistent_on_simulated_runs_nees():
+    """Average NEES over 20 runs x 200 epochs lies in the two-sided 99% interval of chi2(7 N)/N."""
+    params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0)
+    runs = np.stack([_nees_run(seed, params) for seed in range(20)])
+    burn = 20
+    per_epoch = runs[:, burn:].mean(axis=0)  # average over runs, per epoch
+    n_runs = runs.shape[0]
+    lo, hi = chi2.ppf([0.005, 0.995], 7 * n_runs) / n_runs
+    inside = np.mean((per_epoch > lo) & (per_epoch < hi))
+    assert inside >= 0.9, f"only {inside:.0%} of epochs consistent; mean NEES {per_epoch.mean():.2f}, interval [{lo:.2f}, {hi:.2f}]"
+    assert 0.85 * 7 < per_epoch.mean() < 1.15 * 7
+
+
+def test_nees_detects_an_overconfident_filter():
+    """The NEES test can fail: a GNSS sigma 5x too small makes the filter inconsistent."""
+    params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0)
+    rng = np.random.default_rng(0)
+    truth = _truth_run(rng, params, 200)
+    st = replace(fuser.empty(params), datum=DATUM, yaw_known=True,
+                 est=ekf.Estimate(truth[0][0], np.diag([1e-4] * 7), 0))
+    nees = []
+    for k, (x, u) in enumerate(truth[1:], start=1):
+        if k % 2:
+            continue
+        t = int(k * 0.05 * NS)
+        e, n = x[:2] + rng.normal(0, 0.05, 2)  # true noise 5 cm, the fix claims 1 cm
+        lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
+        st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "rtk-fixed", sigma_east_m=0.01,
+                                                sigma_north_m=0.01), params)
+        err = (st.est.x - x)[:2]
+        nees.append(float(err @ np.linalg.solve(st.est.P[:2, :2], err)))
+    assert np.mean(nees[10:]) > 3 * 2
+
+
+def _fuser_on_line(params, y_true=0.05):
+    """A fuser sitting at y = y_true on an east-west AB line, well converged on RTK."""
+    line = GuidanceLine((0.0, 0.0), 0.0, params.row_spacing_m, "ab")
+    P = np.diag([0.01, 0.01, 0.005, 0.05, 0.01, 0.01, 0.01]) ** 2
+    est = ekf.Estimate(np.array([10.0, y_true, 0.0, 0.83, 0.0, 0.0, 0.0]), P, 0)
+    return replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
+
+
+def test_gating_rejects_an_outlier_vision_measurement():
+    params = FuserParams()
+    st = _fuser_on_line(params, y_true=0.05)
+    # consistent: the line (y = 0) is seen 5 cm to the right
+    st1, res = fuser.on_line(st, fuser.LineObs(0, "rows", -0.05, 0.0, 1.0), params)
+    assert res.accepted and "rows" in dict(st1.used)
+    # an outlier: a weed line 30 cm to the right of where the row must be
+    st2, res = fuser.on_line(st, fuser.LineObs(0, "rows", -0.35, 0.0, 1.0), params)
+    assert not res.accepted and res.reason == "mahalanobis"
+    assert res.mahalanobis2 > res.gate == pytest.approx(chi2.ppf(0.99, 2))
+    np.testing.assert_array_equal(st2.est.x, st.est.x)
+    assert st2.counters["rows_gated"] == 1
+    # a low-confidence measurement is not even tried
+    st3, res = fuser.on_line(st, fuser.LineObs(0, "rows", -0.05, 0.0, 0.1), params)
+    assert res is None and st3.counters["rows_low_confidence"] == 1
+
+
+def test_vision_measurement_of_the_next_row_is_associated_with_that_row():
+    """Rows repeat every spacing: the row one spacing to the left updates as row +1, not as an outlier."""
+    params = FuserParams()
+    st = _fuser_on_line(params, y_true=0.05)
+    st2, res = fuser.on_line(st, fuser.LineObs(0, "rows", params.row_spacing_m - 0.05, 0.0, 1.0), params)
+    assert res.accepted and abs(res.innovation[0]) < 1e-9
+
+
+def test_first_pass_line_is_fitted_from_the_rtk_track():
+    params = FuserParams(guidance="first-pass", first_pass_length_m=10.0)
+    rng = np.random.default_rng(4)
+    yaw = math.radians(30.0)
+    st = fuser.empty(params)
+    speed = 0.83
+    for k in range(200):
+        t = int(k * 0.1 * NS)
+        s = speed * k * 0.1
+        e, n = 3.0 + s * math.cos(yaw), -2.0 + s * math.sin(yaw)
+        e, n = e + rng.normal(0, 0.008), n + rng.normal(0, 0.008)
+        lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
+        st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "rtk-fixed", speed_mps=speed,
+                                                course_rad=math.pi / 2 - yaw), params)
+        if st.line is not None:
+            break
+    assert st.line is not None and st.line.kind == "first-pass"
+    assert 10.0 <= s <= 11.0  # fitted as soon as 10 m were driven
+    assert st.line.yaw_rad == pytest.approx(yaw, abs=0.004)  # 8 mm noise over 10 m
+    out = fuser.output(st, t, params)
+    assert abs(out.xte_m) < 0.02 and abs(out.heading_error_rad) < 0.02
+
+
+def test_gst_sigma_is_used_when_present_and_quality_table_otherwise():
+    params = FuserParams()
+    with_gst = fuser.GnssObs(0, 31.0, -83.0, "single", sigma_east_m=0.3, sigma_north_m=0.4)
+    np.testing.assert_allclose(fuser.sigma_for_fix(with_gst, params), [0.3, 0.4])
+    no_gst = fuser.GnssObs(0, 31.0, -83.0, "rtk-float")
+    np.testing.assert_allclose(fuser.sigma_for_fix(no_gst, params), [0.40, 0.40])
+    assert fuser.sigma_for_fix(fuser.GnssObs(0, 31.0, -83.0, "none"), params) is None
+
+
+def test_fuser_defaults_match_their_sources():
+    p = FuserParams()
+    # u-blox ZED-F9P data sheet: PVT 1.5 m CEP, SBAS 1.0 m CEP, RTK 0.01 m CEP; CEP = 1.1774 sigma
+    assert p.sigma_single_m == pytest.approx(1.5 / 1.1774, abs=0.005)
+    assert p.sigma_dgps_m == pytest.approx(1.0 / 1.1774, abs=0.005)
+    assert p.sigma_rtk_fixed_m == pytest.approx(0.01 / 1.1774, abs=0.0005)
+    assert p.row_spacing_m == pytest.approx(0.0254 * 30)  # seed 000 §1: 30-40 in rows
