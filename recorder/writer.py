@@ -40,6 +40,7 @@ class RecorderParams:
     json_codec: str = "zstd"
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
     min_codec_mb_per_s: float = 250.0  # auto codec: slowest acceptable compression throughput
+    notes_s: float = 5.0  # drop counts are written into the file this often (they survive a crash)
     deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
 
 
@@ -121,7 +122,7 @@ class Recorder:
 
     # -- the writer thread --------------------------------------------------------------------------
     def _run(self) -> None:
-        last_flush = time.monotonic()
+        last_flush = last_notes = time.monotonic()
         tick = min(0.25, self.params.flush_s / 2)
         while True:
             with self._cv:
@@ -146,6 +147,10 @@ class Recorder:
                 last_flush = now
                 if self._writer is not None:
                     self._writer.flush_older_than(self.params.flush_s)
+                    if not self.params.deterministic and now - last_notes >= self.params.notes_s:
+                        # the drop counts so far, so that a recovered file still has them
+                        last_notes = now
+                        self._writer.add_metadata("rowpilot.recorder", {"json": json.dumps(self.notes(), sort_keys=True)})
                     self._maybe_split()
             if stopping and not self._q:
                 break

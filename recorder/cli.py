@@ -1,0 +1,198 @@
+"""`rowpilot record | replay | info | recover`: argv in, exit code out (see rowpilot/cli.py)."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+from rowpilot.errors import RecordingError, RowpilotError
+
+MB = 1 << 20
+
+
+def _session(connect: list[str] | None, listen: list[str] | None = None):
+    from rowpilot.bus import BusConfig, open_session
+
+    kw = {}
+    if connect:
+        kw["hub"] = connect[0]
+        kw["connect"] = tuple(connect[1:])
+    if listen:
+        kw["listen"] = tuple(listen)
+    return open_session(BusConfig(**kw))
+
+
+def _fail(prog: str, e: Exception) -> int:
+    print(f"rowpilot {prog}: {e}", file=sys.stderr)
+    return 1
+
+
+# -- record ----------------------------------------------------------------------------------------
+def record_main(argv: list[str]) -> int:
+    from rowpilot.recorder.writer import Recorder, RecorderParams
+
+    ap = argparse.ArgumentParser(prog="rowpilot record", description="Record Zenoh keys to MCAP.")
+    ap.add_argument("keys", nargs="*", default=["**"], help="key expressions (default: everything)")
+    ap.add_argument("-o", "--output", required=True, help="FILE.mcap (with splitting: FILE_000.mcap, ...)")
+    ap.add_argument("--namespace", default="", help="prefix for relative key patterns and the health key")
+    ap.add_argument("--connect", action="append", help="Zenoh endpoint of the graph (default tcp/127.0.0.1:7447)")
+    ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)")
+    ap.add_argument("--split-size-mb", type=float, default=0.0, help="new file past this size")
+    ap.add_argument("--split-duration", type=float, default=0.0, help="new file past this many seconds")
+    ap.add_argument("--frame-codec", default="auto", choices=["auto", "zstd", "lz4", "none"])
+    ap.add_argument("--json-codec", default="zstd", choices=["zstd", "lz4", "none"])
+    ap.add_argument("--image-format", default="raw", choices=["raw", "jpeg", "png"])
+    ap.add_argument("--queue-mb", type=float, default=256.0, help="bound on buffered samples")
+    ap.add_argument("--flush-s", type=float, default=0.5, help="longest a chunk stays open (crash-loss bound)")
+    ap.add_argument("--health-name", default="record", help="publish health on node/<name>/health")
+    a = ap.parse_args(argv)
+    from rowpilot.bus import full_key
+
+    keys = tuple(full_key(a.namespace, k) if a.namespace and not k.startswith("**") else k for k in a.keys)
+    codec = {"none": ""}
+    params = RecorderParams(
+        output=a.output, keys=keys, queue_bytes=int(a.queue_mb * MB), flush_s=a.flush_s,
+        split_bytes=int(a.split_size_mb * MB), split_s=a.split_duration,
+        frame_codec=codec.get(a.frame_codec, a.frame_codec), json_codec=codec.get(a.json_codec, a.json_codec),
+        image_format=a.image_format)
+    try:
+        session = _session(a.connect)
+    except Exception as e:  # zenoh raises ZError on a bad endpoint
+        return _fail("record", f"cannot open the Zenoh session: {e}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    rec = Recorder(params).start(session)
+    health_key = full_key(a.namespace, f"node/{a.health_name}/health")
+    from rowpilot.recorder.node import health_message
+
+    pub = session.declare_publisher(health_key, encoding=_health_encoding())
+    t0 = time.monotonic()
+    last_count, last_t, seq = 0, t0, 0
+    print(f"recording {', '.join(keys)} to {a.output}", file=sys.stderr)
+    try:
+        while not stop.wait(0.5):
+            now = time.monotonic()
+            n = rec.received
+            rate = (n - last_count) / (now - last_t)
+            last_count, last_t = n, now
+            seq += 1
+            pub.put(health_message(rec, "record", rate, seq))
+            sys.stderr.write(f"\r{now - t0:7.1f} s  {n} msgs  {sum(s.bytes for s in rec.stats.values()) / 1e6:9.1f} MB  "
+                             f"dropped {rec.dropped}  ")
+            sys.stderr.flush()
+            if a.duration and now - t0 >= a.duration:
+                break
+    finally:
+        files = rec.stop()
+        pub.undeclare()
+        session.close()
+    sys.stderr.write("\n")
+    for f in files:
+        print(f)
+    return 0
+
+
+def _health_encoding():
+    import zenoh
+
+    from rowpilot.messages import encoding_for
+    from rowpilot.messages.common import Health
+
+    return zenoh.Encoding(encoding_for(Health))
+
+
+# -- info ------------------------------------------------------------------------------------------
+def info_main(argv: list[str]) -> int:
+    from rowpilot.recorder.info import format_info, recording_info
+
+    ap = argparse.ArgumentParser(prog="rowpilot info", description="Summarise MCAP recordings.")
+    ap.add_argument("files", nargs="+")
+    ap.add_argument("--json", action="store_true", help="one JSON object per file")
+    ap.add_argument("--scan", action="store_true", help="read every message instead of the summary")
+    a = ap.parse_args(argv)
+    rc = 0
+    for f in a.files:
+        try:
+            info = recording_info(f, scan=a.scan)
+        except RowpilotError as e:
+            rc = _fail("info", e)
+            continue
+        print(json.dumps(info.to_json()) if a.json else format_info(info))
+    return rc
+
+
+# -- recover ---------------------------------------------------------------------------------------
+def recover_main(argv: list[str]) -> int:
+    from rowpilot.recorder.recover import recover
+
+    ap = argparse.ArgumentParser(prog="rowpilot recover", description="Rewrite a truncated MCAP recording as a valid file.")
+    ap.add_argument("file")
+    ap.add_argument("-o", "--output", help="default: <stem>.recovered.mcap")
+    a = ap.parse_args(argv)
+    try:
+        r = recover(a.file, a.output)
+    except RowpilotError as e:
+        return _fail("recover", e)
+    if r.already_valid:
+        print(f"{a.file} was already complete; rewritten anyway", file=sys.stderr)
+    lost = r.input_bytes - r.kept_bytes
+    print(f"{r.output}: {r.messages} messages in {r.chunks} chunks, "
+          f"{(r.end_ns - r.start_ns) / 1e9:.3f} s; discarded {lost} bytes at the end"
+          + (f", skipped {r.skipped_chunks} damaged chunks" if r.skipped_chunks else "")
+          + (f" (stopped: {r.stopped})" if r.stopped not in ("footer", "end of file") else ""))
+    return 0
+
+
+# -- replay ----------------------------------------------------------------------------------------
+def replay_main(argv: list[str]) -> int:
+    from rowpilot.recorder.replay import Replayer, ReplayOptions, parse_remap
+
+    ap = argparse.ArgumentParser(prog="rowpilot replay", description="Publish an MCAP recording onto its keys.")
+    ap.add_argument("file")
+    ap.add_argument("--rate", type=float, default=1.0, help="speed factor; 0 = as fast as possible")
+    ap.add_argument("--loop", action="store_true")
+    ap.add_argument("--start", type=float, help="seconds after the first message")
+    ap.add_argument("--end", type=float, help="seconds after the first message")
+    ap.add_argument("--keys", nargs="+", default=[], help="replay only these key expressions")
+    ap.add_argument("--remap", action="append", default=[], help="FROM=TO key prefix")
+    ap.add_argument("--replace", action="store_true", help="only the sources (camera, GNSS): the live graph does the rest")
+    ap.add_argument("--clock", metavar="KEY", help="publish Clock(stamp_ns=recorded time) on KEY before each message")
+    ap.add_argument("--connect", action="append", help="Zenoh endpoint of the graph (default tcp/127.0.0.1:7447)")
+    ap.add_argument("--through", metavar="GRAPH", help="deterministic replay through this graph.yaml")
+    ap.add_argument("-o", "--output", help="with --through: the MCAP file of the graph's outputs")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if not os.path.exists(a.file):
+        return _fail("replay", RecordingError(f"{a.file}: no such file"))
+    try:
+        remap = parse_remap(a.remap)
+    except ValueError as e:
+        return _fail("replay", e)
+    if a.through:
+        from rowpilot.recorder.deterministic import deterministic_main
+
+        return deterministic_main(a)
+    if a.rate < 0:
+        return _fail("replay", ValueError(f"--rate must be >= 0, found {a.rate}"))
+    opt = ReplayOptions(rate=a.rate, loop=a.loop, start_s=a.start, end_s=a.end, keys=tuple(a.keys), remap=remap,
+                        sources_only=a.replace, clock_key=a.clock, progress=not a.no_progress)
+    try:
+        session = _session(a.connect)
+    except Exception as e:  # zenoh raises ZError on a bad endpoint
+        return _fail("replay", f"cannot open the Zenoh session: {e}")
+    rp = Replayer(a.file, session, opt)
+    try:
+        st = rp.run()
+    except RowpilotError as e:
+        return _fail("replay", e)
+    finally:
+        rp.close()
+        session.close()
+    print(f"published {st.published} messages ({st.bytes / 1e6:.1f} MB), {st.recorded_s:.2f} s of recording "
+          f"in {st.wall_s:.2f} s ({st.realtime_x:.2f}x real time)", file=sys.stderr)
+    return 0

@@ -1,0 +1,60 @@
+"""The recorder as a graph node: `run: rowpilot.recorder` in graph.yaml.
+
+```yaml
+  - name: recorder
+    run: rowpilot.recorder
+    params: {output: field.mcap, keys: ["rover/1/**"], split_s: 600}
+```
+
+It subscribes to its key expressions directly on the node's Zenoh session (it records whatever is
+on the bus, not declared inputs) and reports its counts through the node's health: received,
+processed (written), dropped (queue full) and the `seq_gaps` counter.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from rowpilot.messages import encode
+from rowpilot.messages.common import Health
+from rowpilot.recorder.writer import Recorder, RecorderParams
+
+Params = RecorderParams
+
+
+def health_message(rec: Recorder, name: str, rate_hz: float, seq: int) -> bytes:
+    """The recorder's heartbeat (rowpilot.messages.common.Health), JSON bytes."""
+    written = sum(s.count for s in rec.stats.values())
+    return encode(Health(
+        stamp_ns=time.time_ns(), seq=seq, node=name, state="running", pid=os.getpid(), rate_hz=float(rate_hz),
+        received=rec.received, processed=written, dropped=rec.dropped, errors=rec.errors,
+        last_error=rec.last_error,
+        counters={"seq_gaps": sum(s.seq_gaps for s in rec.stats.values()), "files": len(rec.files),
+                  "queue_high_water_bytes": rec.queue_high_water}))
+
+
+def _session_of(node):
+    for attr in ("session", "zenoh", "bus"):
+        s = getattr(node, attr, None)
+        if s is not None and hasattr(s, "declare_subscriber"):
+            return s
+    raise RuntimeError("the node runtime exposes no Zenoh session (node.session) for the recorder to subscribe with")
+
+
+def main(node) -> None:
+    params = node.params(Params)
+    rec = Recorder(params).start(_session_of(node))
+    reported = {"dropped": 0, "seq_gaps": 0, "written": 0}
+    try:
+        for _ in node.every(0.5):
+            now = {"dropped": rec.dropped, "seq_gaps": sum(s.seq_gaps for s in rec.stats.values()),
+                   "written": sum(s.count for s in rec.stats.values())}
+            for k, v in now.items():
+                if v > reported[k]:
+                    node.count(k, v - reported[k])
+            reported = now
+            if node.stopping:
+                break
+    finally:
+        files = rec.stop()
+        node.log.info("recorded %s", ", ".join(files))
