@@ -24,13 +24,13 @@ class EdgeParams:
     gw: int = 75  # grid columns (along y, left)                       §5, §8
     ch: float = 0.25  # cell height (extent along x), m                §5 (20-25 cm), §8
     cw: float = 0.10  # cell width (extent along y), m                 §5 (10-15 cm), §8
-    ox: float = 2.0  # grid near edge ahead of the vehicle origin, m; §5 names o but gives no value:
-    #                  ours, just ahead of the simulated header
-    oy: float = -3.75  # grid right edge, m (y left); §5 names o, no value: ours, grid centred on the
-    #                    vehicle so an edge at either header divider (±half the header) is inside
-    x_max: float = 14.5  # depth cut-off in the vehicle frame, m; §5 Fig. 4 cuts at 12.5 m, which with
-    #                      ox = 2 m is ox + gh·ch: the grid's far edge
-    y_max: float = 3.75  # lateral cut-off (y ≤ y_max), m; §5 names it: ours, oy + gw·cw
+    ox: float = 6.0  # grid near edge, m ahead of the vehicle origin; §5 names o, gives no value:
+    #                  ours, where the seed-003 rig (sim/camera.py) first sees the ground at the edge
+    oy: float = 0.25  # grid right edge, m (y left); §5 names o, gives no value: ours, centres the grid
+    #                   on the left header divider, half of §8's 8 m header beside the vehicle
+    x_max: float = 18.5  # depth cut-off in the vehicle frame, m: Fig. 4's 12.5 m of grid (gh·ch)
+    #                      beyond ox
+    y_max: float = 7.75  # lateral cut-off, m; §5 names it, gives no value: ours, oy + gw·cw
     buffer_size: int = 3  # circular buffer of a cell's last representatives          §5
     min_points: int = 1  # points a cell needs for a median this frame; §5 takes the median of
     #                      whatever falls in: ours, 1

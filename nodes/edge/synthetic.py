@@ -30,9 +30,10 @@ class StepScene:
         return side & (x < self.x_end) & (x >= self.x_start)
 
 
-def step_cloud(scene: StepScene, n: int, rng: np.random.Generator, x_range=(2.0, 14.5),
-               y_range=(-3.75, 3.75), noise_m: float = 0.0) -> np.ndarray:
-    """n points spread uniformly over the ground plan, at the scene's height: (n, 3) float32."""
+def step_cloud(scene: StepScene, n: int, rng: np.random.Generator, x_range=(6.0, 18.5),
+               y_range=(0.25, 7.75), noise_m: float = 0.0) -> np.ndarray:
+    """n points spread uniformly over the ground plan (default: EdgeParams' grid), at the scene's
+    height plus Gaussian noise of noise_m: (n, 3) float32."""
     x = rng.uniform(*x_range, n)
     y = rng.uniform(*y_range, n)
     z = np.where(scene.is_crop(x, y), scene.crop_m, scene.ground_m) + rng.normal(0.0, noise_m, n) \
@@ -40,17 +41,19 @@ def step_cloud(scene: StepScene, n: int, rng: np.random.Generator, x_range=(2.0,
     return np.stack([x, y, z], axis=1).astype(np.float32)
 
 
-def camera_info(width: int = 640, height: int = 512, f_px: float = 400.0, position=(1.0, 0.0, 3.0),
-                pitch_deg: float = 20.0) -> CameraInfo:
-    """A camera at `position` (vehicle frame, m) looking forward, pitched down by pitch_deg."""
-    a = np.radians(pitch_deg)
-    # optical axes in the vehicle frame: x_c right = −y_v; z_c forward, tilted down; y_c = z_c × x_c
-    z_c = np.array([np.cos(a), 0.0, -np.sin(a)])
-    x_c = np.array([0.0, -1.0, 0.0])
-    y_c = np.cross(z_c, x_c)
+def camera_info(width: int = 640, height: int = 512, hfov_deg: float = 62.0,
+                position=(3.2, 1.2, 3.8), pitch_deg: float = 22.0, yaw_deg: float = 10.0) -> CameraInfo:
+    """A pinhole camera at `position` (vehicle frame, m), pitched down by pitch_deg and turned
+    yaw_deg to the left. The defaults are the simulator's seed-003 rig (a 640x512 stereo camera on
+    the cab roof, looking ahead and towards the header's left divider), without its distortion."""
+    a, g = np.radians(pitch_deg), np.radians(yaw_deg)
+    z_c = np.array([np.cos(a) * np.cos(g), np.cos(a) * np.sin(g), -np.sin(a)])  # optical axis
+    x_c = np.array([np.sin(g), -np.cos(g), 0.0])  # image right
+    y_c = np.cross(z_c, x_c)  # image down
     T = np.eye(4)
     T[:3, :3] = np.stack([x_c, y_c, z_c], axis=1)
     T[:3, 3] = position
+    f_px = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
     return CameraInfo(stamp_ns=0, width=width, height=height, fx=f_px, fy=f_px, cx=(width - 1) / 2,
                       cy=(height - 1) / 2, T_vehicle_camera=T.ravel().tolist())
 

@@ -47,7 +47,7 @@ def test_em_on_bare_ground_reports_no_crop_and_keeps_the_last_crop_class():
 
 def test_cell_medians_equal_numpys_median_per_cell():
     rng = np.random.default_rng(8)
-    pts = np.stack([rng.uniform(0, 16, 20000), rng.uniform(-4, 4, 20000), rng.normal(0.3, 0.2, 20000)], 1)
+    pts = np.stack([rng.uniform(5, 20, 20000), rng.uniform(0, 8, 20000), rng.normal(0.3, 0.2, 20000)], 1)
     med, counts = cell_medians(pts, P)
     i = np.floor((pts[:, 0] - P.ox) / P.ch).astype(int)
     j = np.floor((pts[:, 1] - P.oy) / P.cw).astype(int)
@@ -89,10 +89,10 @@ def test_cloud_from_depth_puts_a_rendered_flat_field_at_its_height():
 
 def test_cloud_from_depth_places_the_crop_top_at_its_height_and_edge():
     info = camera_info()
-    scene = StepScene(b=0.5, m=0.0, crop_m=0.7, ground_m=0.0)
+    scene = StepScene(b=4.0, m=0.0, crop_m=0.7, ground_m=0.0)
     cloud = cloud_from_depth(render_depth(scene, info), info)
     top = cloud[cloud[:, 2] > 0.69]
-    assert top.shape[0] > 1000 and np.all(top[:, 1] > 0.5 - 1e-2)
+    assert top.shape[0] > 1000 and np.all(top[:, 1] > 4.0 - 1e-2)
 
 
 def test_cloud_from_depth_rejects_a_mismatched_image():

@@ -57,7 +57,7 @@ def test_confidence_weights_sum_to_one():
     ("b", 1.5, r"EdgeParams: b: expected a number in \(0, 1\], found 1.5"),
     ("gh", 0, r"EdgeParams: gh: expected an integer ≥ 1, found 0"),
     ("crop_side", "up", r"EdgeParams: crop_side: expected one of \('left', 'right'\), found 'up'"),
-    ("x_max", 1.0, r"EdgeParams: x_max: expected more than ox = 2.0, found 1.0"),
+    ("x_max", 1.0, r"EdgeParams: x_max: expected more than ox = 6.0, found 1.0"),
 ])
 def test_a_bad_value_names_the_field_and_what_was_found(field, value, match):
     with pytest.raises(ConfigError, match=match):

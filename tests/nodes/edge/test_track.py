@@ -60,8 +60,8 @@ def test_bayes_filter_needs_consecutive_evidence_to_flip_a_cell():
     assert labels.all()
 
 
-@pytest.mark.parametrize("b, heading_deg, side", [(0.43, 3.0, "left"), (-1.77, -5.0, "left"),
-                                                  (2.05, 1.0, "right")])
+@pytest.mark.parametrize("b, heading_deg, side", [(4.03, 3.0, "left"), (5.23, -5.0, "left"),
+                                                  (3.55, 1.0, "right")])
 def test_a_step_shaped_cloud_gives_its_edge(b, heading_deg, side):
     rng = np.random.default_rng(1)
     p = EdgeParams(crop_side=side)
@@ -79,14 +79,14 @@ def test_a_step_shaped_cloud_gives_its_edge(b, heading_deg, side):
 
 def test_a_rendered_depth_image_gives_the_edge_through_the_whole_pipeline():
     info = camera_info()
-    scene = StepScene(b=1.5, m=np.tan(np.radians(-2.0)))
+    scene = StepScene(b=4.0, m=np.tan(np.radians(-2.0)))
     depth = render_depth(scene, info, noise_m=0.02, rng=np.random.default_rng(2))
     track = EdgeTrack.empty(P)
     for _ in range(3):
         track, edge = step(track, cloud_from_depth(depth, info), P)
     # the crop's wall (seen face-on from the camera) raises the medians of the cells it crosses,
     # which pulls the edge up to one cell towards the ground side
-    assert edge.line.b == pytest.approx(1.5, abs=0.07)
+    assert edge.line.b == pytest.approx(4.0, abs=0.07)
     assert np.degrees(edge.line.heading_rad) == pytest.approx(-2.0, abs=0.5)
     msg = edge.to_message(stamp_ns=123)
     assert msg.state == "guidance" and msg.quality == "ok"
@@ -99,16 +99,16 @@ def test_a_gated_out_edge_is_held_then_dropped_then_reacquired():
     p = EdgeParams(reacquire_frames=3)
     track = EdgeTrack.empty(p)
     for _ in range(3):
-        track, edge = step(track, step_cloud(StepScene(b=0.0, m=0.0), 40000, rng), p)
-    assert edge.line.b == pytest.approx(0.0, abs=0.06)
+        track, edge = step(track, step_cloud(StepScene(b=4.0, m=0.0), 40000, rng), p)
+    assert edge.line.b == pytest.approx(4.0, abs=0.06)
     # a tramline: the edge jumps 1.3 m (§8 second field), outside γ = 0.5 m
-    jumped = StepScene(b=-1.3, m=0.0)
+    jumped = StepScene(b=2.7, m=0.0)
     qualities = []
     for _ in range(8):
         track, edge = step(track, step_cloud(jumped, 40000, rng), p)
         qualities.append(edge.quality)
     assert qualities[:4] == ["ok", "held", "held", "none"]  # the filter lags one frame
-    assert qualities[-1] == "ok" and edge.line.b == pytest.approx(-1.3, abs=0.06)
+    assert qualities[-1] == "ok" and edge.line.b == pytest.approx(2.7, abs=0.06)
 
 
 def test_nothing_to_see_is_an_answer_with_a_reason():
