@@ -1,0 +1,66 @@
+"""gnss node: NMEA from a serial port (or a log file) to `gnss/fix`, one message per receiver epoch."""
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass
+
+from rowpilot.drivers.gnss import nmea
+from rowpilot.drivers.gnss.port import ReconnectingPort
+from rowpilot.drivers.gnss.source import CounterDeltas, file_epochs, serial_epochs, to_message
+
+
+@dataclass(frozen=True)
+class Params:
+    """None of these comes from a paper; each says where its value is from."""
+
+    port: str = "/dev/ttyACM0"  # device or pyserial URL; u-blox F9P over USB appears as ttyACM0
+    baud: int = 115200  # u-blox F9P default on UART1 is 38400, over USB the rate is ignored
+    file: str = ""  # read this NMEA log instead of the port (published as fast as it decodes)
+    idle_flush_s: float = 0.03  # quiet line for this long = the epoch's burst is over (ours; a
+    #                             115200-baud burst has no gaps, USB CDC gaps are a few ms)
+    backoff_min_s: float = 0.1  # first reopen delay after the port disappears; doubles ...
+    backoff_max_s: float = 5.0  # ... up to this
+    position: str = nmea.NmeaParams.position  # "precise" | "last" (see nmea.py)
+    require_checksum: bool = nmea.NmeaParams.require_checksum
+    max_sentence_bytes: int = nmea.NmeaParams.max_sentence_bytes
+    rollover_weeks_back: int = 512  # receiver dates this many weeks before the clock's are taken as
+    #                                 1024-week rollovers (half the period: either side is unambiguous)
+
+    def nmea_params(self, now_ns: int) -> nmea.NmeaParams:
+        pivot = None
+        if self.rollover_weeks_back > 0:
+            today = _dt.datetime.fromtimestamp(now_ns / 1e9, _dt.timezone.utc).date()
+            pivot = (today - _dt.timedelta(weeks=self.rollover_weeks_back)).isoformat()
+        return nmea.NmeaParams(max_sentence_bytes=self.max_sentence_bytes,
+                               require_checksum=self.require_checksum, position=self.position,
+                               rollover_pivot=pivot)
+
+
+def main(node) -> None:
+    params = node.params(Params)
+    nmea_params = params.nmea_params(node.clock.now_ns())
+    deltas = CounterDeltas()
+    if params.file:
+        epochs = file_epochs(params.file, nmea_params)
+        port = None
+    else:
+        port = ReconnectingPort(params.port, params.baud, read_timeout_s=params.idle_flush_s,
+                                backoff_min_s=params.backoff_min_s, backoff_max_s=params.backoff_max_s,
+                                log=node.log, sleep=node.clock.sleep)
+        epochs = serial_epochs(port, nmea_params, lambda: node.stopping)
+    opens = losses = 0
+    try:
+        for fixes, counts in epochs:
+            for fix in fixes:
+                node.publish("fix", to_message(fix, node.clock.now_ns()))
+            for name, n in deltas(counts).items():
+                node.count(name, n)
+            if port is not None and (port.opens, port.losses) != (opens, losses):
+                node.count("port_opens", port.opens - opens)
+                node.count("port_losses", port.losses - losses)
+                opens, losses = port.opens, port.losses
+            if node.stopping:
+                break
+    finally:
+        if port is not None:
+            port.close()

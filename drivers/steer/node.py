@@ -1,0 +1,44 @@
+"""steer node: `steer/cmd` to an AgOpenGPS steering module over serial, its reports on `steer/status`."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rowpilot.drivers.gnss.port import ReconnectingPort
+from rowpilot.drivers.steer.link import LinkParams, SteerLink
+from rowpilot.drivers.steer.watchdog import WatchdogParams
+
+
+@dataclass(frozen=True)
+class Params:
+    port: str = "/dev/ttyUSB0"  # device or pyserial URL of the steering module
+    baud: int = 38400  # the issue; AgOpenGPS's USB steering modules run 38400 8N1
+    rate_hz: float = WatchdogParams.rate_hz  # PGN 254 rate, the issue
+    watchdog_s: float = WatchdogParams.watchdog_s  # no fresh command this long -> steer off, speed 0
+    send_on_command: bool = WatchdogParams.send_on_command  # a fresh command goes out at once
+    status_timeout_s: float = LinkParams.status_timeout_s
+    backoff_min_s: float = 0.1  # reopen delays when the port disappears, doubling to the max
+    backoff_max_s: float = 2.0  # shorter than gnss's: the module's own watchdog has stopped it meanwhile
+
+
+def main(node) -> None:
+    params = node.params(Params)
+    port = ReconnectingPort(params.port, params.baud, read_timeout_s=0.0, write_timeout_s=0.05,
+                            backoff_min_s=params.backoff_min_s, backoff_max_s=params.backoff_max_s,
+                            log=node.log, sleep=node.clock.sleep)
+    link = SteerLink(port, WatchdogParams(params.rate_hz, params.watchdog_s, params.send_on_command),
+                     LinkParams(status_timeout_s=params.status_timeout_s))
+    counted = {"frames_sent": 0, "write_failures": 0, "status_frames": 0, "bad_frames": 0,
+               "watchdog_trips": 0, "port_losses": 0}
+
+    def publish_status(status) -> None:
+        node.publish("status", status)
+        now = {"frames_sent": link.frames_sent, "write_failures": link.write_failures,
+               "status_frames": link.status_frames, "bad_frames": link.bad_frames,
+               "watchdog_trips": link.state.trips, "port_losses": port.losses}
+        for k, v in now.items():
+            if v != counted[k]:
+                node.count(k, v - counted[k])
+                counted[k] = v
+
+    link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.clock.sleep, lambda: node.stopping,
+             publish_status)
