@@ -166,6 +166,8 @@ def replay_main(argv: list[str]) -> int:
     ap.add_argument("--through", metavar="GRAPH", help="deterministic replay through this graph.yaml")
     ap.add_argument("-o", "--output", help="with --through: the MCAP file of the graph's outputs")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                    help="first wait up to S seconds until every replayed key has a subscriber")
     a = ap.parse_args(argv)
     if not os.path.exists(a.file):
         return _fail("replay", RecordingError(f"{a.file}: no such file"))
@@ -180,7 +182,8 @@ def replay_main(argv: list[str]) -> int:
     if a.rate < 0:
         return _fail("replay", ValueError(f"--rate must be >= 0, found {a.rate}"))
     opt = ReplayOptions(rate=a.rate, loop=a.loop, start_s=a.start, end_s=a.end, keys=tuple(a.keys), remap=remap,
-                        sources_only=a.replace, clock_key=a.clock, progress=not a.no_progress)
+                        sources_only=a.replace, clock_key=a.clock, progress=not a.no_progress,
+                        wait_subscribers_s=a.wait_subscribers)
     try:
         session = _session(a.connect)
     except Exception as e:  # zenoh raises ZError on a bad endpoint

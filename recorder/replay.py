@@ -42,6 +42,7 @@ class ReplayOptions:
     clock_key: str | None = None  # publish Clock(stamp_ns=log_time) here before each message
     progress: bool = True
     interactive: bool = True  # space pauses, right arrow steps (only when stdin is a terminal)
+    wait_subscribers_s: float = 0.0  # first wait (up to this long) until every replayed key has a subscriber
 
 
 def key_matches(patterns: tuple[str, ...], topic: str) -> bool:
@@ -169,15 +170,34 @@ class Replayer:
         self.stats = ReplayStats()
 
     def _publish(self, out: Outgoing) -> None:
-        pub = self._pubs.get((out.key, out.encoding))
-        if pub is None:
-            pub = self.session.declare_publisher(out.key, encoding=zenoh.Encoding(out.encoding),
-                                                 congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[(out.key, out.encoding)] = pub
-        pub.put(out.payload)
+        self._publisher(out.key, out.encoding).put(out.payload)
         self.stats.published += 1
         self.stats.bytes += len(out.payload)
         self.stats.per_key[out.key] = self.stats.per_key.get(out.key, 0) + 1
+
+    def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
+        pub = self._pubs.get((key, encoding))
+        if pub is None:
+            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
+                                                 congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[(key, encoding)] = pub
+        return pub
+
+    def _wait_for_subscribers(self, s, topics: set[str], timeout_s: float) -> bool:
+        pubs = []
+        for c in s.channels.values():
+            if c.topic in topics:
+                key = remap_key(self.opt.remap, c.metadata.get("zenoh.key", c.topic))
+                enc = c.metadata.get("zenoh.encoding") or FRAME_ENCODING
+                if c.metadata.get("rowpilot.kind") == "frame" and enc in ("", "zenoh/bytes"):
+                    enc = FRAME_ENCODING
+                pubs.append(self._publisher(key, enc))
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(p.matching_status.matching for p in pubs):
+                return True
+            time.sleep(0.02)
+        return False
 
     def _clock(self, log_time: int) -> None:
         if self.opt.clock_key:
@@ -198,6 +218,8 @@ class Replayer:
                       and (not opt.sources_only or key_matches(SOURCE_PATTERNS, c.metadata.get("zenoh.key", c.topic)))}
             if not topics:
                 raise RecordingError(f"{self.path}: no recorded key matches {list(opt.keys) or 'the sources'}")
+            if opt.wait_subscribers_s > 0:
+                self._wait_for_subscribers(s, topics, opt.wait_subscribers_s)
             span_start = start_ns if start_ns is not None else t_first
             span_end = min(end_ns, t_last) if end_ns is not None else t_last
             total_s = max(span_end - span_start, 0) / 1e9

@@ -247,6 +247,7 @@ class Recorder:
         if self.params.deterministic:
             notes.pop("queue_high_water_bytes")
             notes.pop("codecs")
+            notes["params"].pop("output")  # the same run written to two paths gives the same bytes
         w.add_metadata("rowpilot.recorder", {"json": json.dumps(notes, sort_keys=True)})
         w.close()
         self._writer = None

@@ -1,0 +1,164 @@
+"""The MCAP layer on its own: bytes against foxglove-sdk and the `mcap` package, codecs on real frames."""
+from __future__ import annotations
+
+import time
+
+import cv2
+import foxglove.messages as fg
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from conftest import DATA, EYE
+from rowpilot.messages import encode, encoding_for
+from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
+from rowpilot.messages.common import Health
+from rowpilot.recorder.mcapfile import McapWriter, choose_codec
+from rowpilot.recorder.reader import McapReader
+from rowpilot.recorder.replay import key_matches, outgoing, remap_key
+from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_raw_image, raw_image_parts
+from rowpilot.recorder.writer import Recorder, RecorderParams
+
+T0 = 1_700_000_000_123_456_789
+
+
+@pytest.mark.parametrize("stamp,w,h,enc", [(T0, 4, 3, "bgr8"), (1_000_000_000, 7, 2, "16UC1"), (5, 1, 1, "mono8")])
+def test_raw_image_bytes_equal_foxglove_sdk_encoder(stamp, w, h, enc):
+    bpp = {"bgr8": 3, "16UC1": 2, "mono8": 1}[enc]
+    pixels = bytes(range(256)) * 2
+    pixels = pixels[: w * h * bpp]
+    ours = b"".join(raw_image_parts(stamp, "rover/1/camera/rgb", w, h, enc, w * bpp, pixels))
+    sec, nsec = divmod(stamp, 1_000_000_000)
+    theirs = fg.RawImage(timestamp=fg.Timestamp(sec=sec, nsec=nsec), frame_id="rover/1/camera/rgb", width=w,
+                         height=h, encoding=enc, step=w * bpp, data=pixels).encode()
+    assert ours == theirs
+
+
+def _record(path, n=30, **params):
+    rec = Recorder(RecorderParams(output=str(path), **params)).start()
+    rng = np.random.default_rng(7)
+    payloads = []
+    for i in range(n):
+        stamp = T0 + i * 33_333_333
+        rgb = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+        depth = (np.arange(24 * 32, dtype=np.uint16).reshape(24, 32) + i)
+        for key, enc, payload in (
+            ("rover/1/camera/rgb", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "bgr8", rgb))),
+            ("rover/1/camera/depth", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "16UC1", depth))),
+            ("rover/1/camera/info", encoding_for(CameraInfo),
+             encode(CameraInfo(stamp_ns=stamp, seq=i + 1, width=32, height=24, fx=30.0, fy=30.0, cx=16.0, cy=12.0,
+                               T_vehicle_camera=EYE))),
+            ("rover/1/node/rows/health", encoding_for(Health),
+             encode(Health(stamp_ns=stamp, seq=i + 1, node="rows", state="running", pid=1, rate_hz=30.0,
+                           received=i, processed=i, dropped=0, errors=0))),
+        ):
+            rec.put(key, enc, payload, stamp + 1_000_000, block=True)
+            payloads.append((key, payload))
+    files = rec.stop()
+    return files, payloads
+
+
+def test_mcap_package_reads_every_message_with_crcs_in_log_time_order(tmp_path):
+    files, payloads = _record(tmp_path / "a.mcap", n=40, chunk_bytes=10_000)
+    with open(files[0], "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        msgs = [(ch.topic, m) for _s, ch, m in r.iter_messages(log_time_order=True)]
+        assert r.get_summary().statistics.message_count == len(msgs)
+    main = [(t, m) for t, m in msgs if not t.endswith("/foxglove")]
+    assert len(main) == len(payloads) and len(msgs) == len(payloads) + 40
+    times = [m.log_time for _, m in msgs]
+    assert times == sorted(times)
+    # several chunk groups (per frame channel, one for JSON) and more than one chunk each
+    with McapReader(files[0]) as rd:
+        s = rd.summary()
+        assert len(s.chunk_indexes) > 3
+        assert len({c.compression for c in s.chunk_indexes}) >= 1
+
+
+def test_replayed_payloads_equal_what_was_recorded(tmp_path):
+    files, payloads = _record(tmp_path / "b.mcap", n=10)
+    with McapReader(files[0]) as rd:
+        got = [(o.key, o.payload) for o in (outgoing(m) for m in rd.messages()) if o is not None]
+    # same bytes per key, in order (the recorder stamps arrive in put order)
+    for key in {k for k, _ in payloads}:
+        assert [p for k, p in got if k == key] == [p for k, p in payloads if k == key]
+
+
+def test_raw_image_frames_round_trip_with_stamp_and_seq(tmp_path):
+    files, _ = _record(tmp_path / "c.mcap", n=3)
+    with McapReader(files[0]) as rd:
+        frames = [frame_from_raw_image(m.data, m.sequence, m.publish_time) for m in rd.messages(topics={"rover/1/camera/depth"})]
+    assert [f.seq for f in frames] == [1, 2, 3]
+    assert [f.stamp_ns for f in frames] == [T0, T0 + 33_333_333, T0 + 66_666_666]
+    assert frames[2].data.dtype == np.uint16 and frames[2].data[0, 5] == 5 + 2
+
+
+def test_deterministic_writer_gives_identical_bytes(tmp_path):
+    a, _ = _record(tmp_path / "d1.mcap", n=20, deterministic=True, chunk_bytes=20_000)
+    time.sleep(0.01)
+    b, _ = _record(tmp_path / "d2.mcap", n=20, deterministic=True, chunk_bytes=20_000)
+    assert open(a[0], "rb").read() == open(b[0], "rb").read()
+
+
+def test_split_by_size_gives_valid_files_with_every_message(tmp_path):
+    # a split is checked on the writer's tick; feed slowly enough that several ticks pass
+    rec = Recorder(RecorderParams(output=str(tmp_path / "s.mcap"), split_bytes=20_000, flush_s=0.1)).start()
+    n = 0
+    rng = np.random.default_rng(3)  # noise: the codec cannot shrink it, so sizes are predictable
+    for i in range(60):
+        stamp = T0 + i * 10_000_000
+        rec.put("rover/1/camera/rgb", FRAME_ENCODING,
+                pack_frame(Frame(stamp, i + 1, "bgr8", rng.integers(0, 256, (40, 40, 3), dtype=np.uint8))), stamp,
+                block=True)
+        n += 1
+        time.sleep(0.01)
+    files = rec.stop()
+    assert len(files) >= 3
+    total = 0
+    for f in files:
+        with open(f, "rb") as fh:
+            total += sum(1 for _ in make_reader(fh, validate_crcs=True).iter_messages())
+    assert total == n
+
+
+def test_a_full_queue_drops_and_counts_without_blocking():
+    rec = Recorder(RecorderParams(output="/nonexistent/never-opened.mcap", queue_bytes=1000))  # writer not started
+    t0 = time.perf_counter()
+    ok = [rec.put("k", "application/json", b"x" * 400, i) for i in range(10)]
+    dt = time.perf_counter() - t0
+    assert ok == [True, True] + [False] * 8
+    assert rec.stats["k"].dropped == 8 and rec.dropped == 8
+    assert dt < 0.05
+
+
+def _bonirob():
+    rgb = sorted((DATA / "bonirob" / "jai" / "rgb").glob("*.png"))
+    depth = sorted((DATA / "bonirob" / "kinect" / "depth").glob("*.png"))
+    if not rgb or not depth:
+        pytest.skip(f"real frames missing: {DATA / 'bonirob'}")
+    return rgb, depth
+
+
+def test_auto_codec_on_real_frames_picks_zstd_for_colour_and_depth_and_none_for_noise():
+    rgb_files, depth_files = _bonirob()
+    rgb = cv2.imread(str(rgb_files[0]))[:720, :1280].copy()  # JAI 1296x966 cut to 720p
+    depth = cv2.imread(str(depth_files[0]), cv2.IMREAD_UNCHANGED)
+    # min_mb_per_s=0: the rule without the throughput gate (the machine is shared; speed is the bench's job)
+    codec, trials = choose_codec(rgb.tobytes(), min_mb_per_s=0)
+    ratio = {t.codec: t.ratio for t in trials}
+    assert codec == "zstd"
+    assert ratio["lz4"] > 0.9 and ratio["zstd"] < 0.8  # lz4 finds nothing in real colour pixels, zstd-1 a quarter
+    codec, trials = choose_codec(depth.tobytes(), min_mb_per_s=0)
+    ratio = {t.codec: t.ratio for t in trials}
+    assert codec in ("zstd", "lz4") and ratio[codec] < 0.5
+    noise = np.random.default_rng(0).integers(0, 256, 2_000_000, dtype=np.uint8).tobytes()
+    assert choose_codec(noise, min_mb_per_s=0)[0] == ""
+
+
+def test_key_patterns_and_remaps():
+    assert key_matches(("camera/rgb",), "rover/1/camera/rgb")
+    assert key_matches(("rover/1/**",), "rover/1/gnss/fix")
+    assert not key_matches(("camera/*",), "rover/1/gnss/fix")
+    assert remap_key((("rover/1", "rover/2"),), "rover/1/camera/rgb") == "rover/2/camera/rgb"
+    assert remap_key((("camera/rgb", "cam2/rgb"),), "rover/1/camera/rgb") == "rover/1/cam2/rgb"
+    assert remap_key((("camera/rgb", "cam2/rgb"),), "rover/1/camera/rgbx") == "rover/1/camera/rgbx"

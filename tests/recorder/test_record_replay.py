@@ -1,0 +1,134 @@
+"""Record a live bus with `rowpilot record`, `info` it, `replay` it: the same payloads come back."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import time
+
+from mcap.reader import make_reader
+
+from conftest import Collector, Sources, rowpilot, run_rowpilot, stop, wait_recorder_ready
+from rowpilot.recorder.reader import McapReader
+
+N = 60  # frames at 30 Hz: 2 s
+
+
+def test_record_info_replay_gives_back_every_payload(hub, tmp_path):
+    endpoint, session = hub
+    out = tmp_path / "live.mcap"
+    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "rover/1/camera/**")
+    try:
+        wait_recorder_ready(session)
+        src = Sources(session)
+        src.run(N, rate_hz=30.0)
+        time.sleep(0.3)
+    finally:
+        rc, _, err = stop(rec)
+    assert rc == 0, err
+
+    # info: every key with its schema, count, rate and no drops
+    r = run_rowpilot("info", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    keys = {k["topic"]: k for k in info["keys"]}
+    assert keys["rover/1/camera/rgb"]["schema"] == "foxglove.RawImage"
+    assert keys["rover/1/camera/depth"]["schema"] == "foxglove.RawImage"
+    assert keys["rover/1/camera/info"]["schema"] == "CameraInfo"
+    assert keys["rover/1/camera/info/foxglove"]["schema"] == "foxglove.CameraCalibration"
+    for k in ("rgb", "depth", "info"):
+        ki = keys[f"rover/1/camera/{k}"]
+        assert ki["count"] == N and ki["dropped"] == 0 and ki["seq_gaps"] == 0
+        assert 25.0 < ki["rate_hz"] < 36.0  # published at 30 Hz; receive-time jitter on a shared VM
+    assert 1.6 < info["duration_s"] < 2.6  # 59 periods of 33 ms
+    text = run_rowpilot("info", str(out)).stdout
+    assert "duration:" in text and "rover/1/camera/rgb" in text and "foxglove.RawImage" in text
+
+    # times: log_time is receive time, publish_time the source stamp (a little earlier)
+    with McapReader(out) as rd:
+        lag = [m.log_time - m.publish_time for m in rd.messages(topics={"rover/1/camera/rgb"})]
+        seqs = [m.sequence for m in rd.messages(topics={"rover/1/camera/rgb"})]
+    assert seqs == list(range(1, N + 1))
+    assert all(0 <= d < 2_000_000_000 for d in lag)
+
+    # replay as fast as possible into a subscriber: the same bytes per key, in order
+    got = Collector(session, "rover/1/**")
+    try:
+        rp = rowpilot("replay", str(out), "--rate", "0", "--connect", endpoint, "--wait-subscribers", "10",
+                      "--no-progress")
+        assert got.wait(3 * N, 30.0), f"replay delivered {len(got.samples)} of {3 * N}"
+        _, err = rp.communicate(timeout=30)
+        assert rp.returncode == 0, err
+    finally:
+        got.close()
+    for k in ("camera/rgb", "camera/depth", "camera/info"):
+        mine = [hashlib.sha256(p).hexdigest() for key, _, p in got.samples if key == f"rover/1/{k}"]
+        assert mine == src.sent[k], k
+    assert not [key for key, _, _ in got.samples if key.endswith("/foxglove")]
+    enc = {key: e for key, e, _ in got.samples}
+    assert enc["rover/1/camera/info"] == "application/json;CameraInfo"
+
+
+def test_replay_paces_by_recorded_time_and_filters_keys_window_and_remaps(hub, tmp_path):
+    endpoint, session = hub
+    out = tmp_path / "paced.mcap"
+    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "rover/1/**")
+    try:
+        wait_recorder_ready(session)
+        Sources(session).run(45, rate_hz=30.0)  # 1.5 s
+        time.sleep(0.3)
+    finally:
+        stop(rec)
+    got = Collector(session, "rover/9/**")
+    try:
+        t0 = time.monotonic()
+        r = run_rowpilot("replay", str(out), "--rate", "2", "--start", "0.5", "--keys", "camera/rgb",
+                         "--remap", "rover/1=rover/9", "--connect", endpoint, "--wait-subscribers", "10",
+                         "--no-progress")
+        wall = time.monotonic() - t0
+        assert r.returncode == 0, r.stderr
+        got.wait(1, 1.0)
+    finally:
+        got.close()
+    keys = {k for k, _, _ in got.samples}
+    assert keys == {"rover/9/camera/rgb"}
+    # 1.5 s recording minus the first 0.5 s = ~30 frames, at twice the speed: ~0.5 s of pacing
+    assert 27 <= len(got.samples) <= 31
+    assert wall > 0.45  # it waited for the recorded times (not as fast as possible)
+
+
+def test_kill_9_then_recover_loses_at_most_the_last_second(hub, tmp_path):
+    endpoint, session = hub
+    out = tmp_path / "crash.mcap"
+    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "rover/1/**")
+    wait_recorder_ready(session)
+    src = Sources(session)
+    t0 = time.monotonic()
+    i = 0
+    killed_at = None
+    while time.monotonic() - t0 < 3.5:
+        src.publish(i)
+        i += 1
+        if killed_at is None and time.monotonic() - t0 > 2.5:
+            os.kill(rec.pid, signal.SIGKILL)
+            killed_at = time.time()
+        time.sleep(1 / 30)
+    rec.communicate(timeout=10)
+    assert rec.returncode == -signal.SIGKILL
+
+    r = run_rowpilot("info", str(out))
+    assert r.returncode == 0 and "truncated" in r.stdout  # read by scanning, flagged
+    r = run_rowpilot("replay", str(out), "--connect", endpoint, "--no-progress")
+    assert r.returncode == 1 and "rowpilot recover" in r.stderr and str(out) in r.stderr
+
+    fixed = tmp_path / "crash.recovered.mcap"
+    r = run_rowpilot("recover", str(out))
+    assert r.returncode == 0, r.stderr
+    assert str(fixed) in r.stdout
+    with open(fixed, "rb") as f:  # an independent reader, CRCs on
+        reader = make_reader(f, validate_crcs=True)
+        seqs = sorted(m.sequence for _s, ch, m in reader.iter_messages() if ch.topic == "rover/1/camera/rgb")
+    assert seqs == list(range(1, len(seqs) + 1))  # a clean prefix: nothing lost in the middle
+    sent_before = [seq for seq, t in src.sent_at if t < killed_at - 1.0]
+    assert sent_before and max(sent_before) <= seqs[-1], (max(sent_before), seqs[-1])
