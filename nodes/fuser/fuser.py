@@ -10,7 +10,8 @@ Readings of issue #8 and departures:
   seen here (< 2 deg), under 3 mm across it); they are never re-ordered.
 * Heading: HDT when the fix has it; course over ground only above `cog_min_speed_mps`, with
   sigma = max(floor, sigma_sog / speed). Until either arrives, the yaw is initialised from the
-  displacement between two fixes 0.5 m apart.
+  guidance line (a rover parked at the start of a row faces along it; `initial_yaw_from_line`,
+  `sigma_initial_yaw_rad`) or, with no line, from the displacement between two fixes 0.5 m apart.
 * Vision: a rows (or edge) measurement is the line the camera sees; it is associated with the
   row of the guidance line whose predicted image is nearest to it (the rows, and the passes along
   a crop edge, repeat every `row_spacing_m`), and compared through the offset state of its source
@@ -171,12 +172,18 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     lever = (params.antenna_x_m, params.antenna_y_m)
     yaw_obs = _yaw_observation(obs, params)
     if st.est is None:
-        psi0, spsi = (yaw_obs if yaw_obs is not None else (0.0, math.pi))
+        psi0, spsi, known = 0.0, math.pi, False
+        if yaw_obs is not None:
+            (psi0, spsi), known = yaw_obs, True
+        elif st.line is not None and params.initial_yaw_from_line:
+            # parked at a row start, aligned with the rows: the line's direction, loosely
+            _, psi0 = st.line.tangent(z)
+            spsi, known = params.sigma_initial_yaw_rad, True
         est = ekf.Estimate.initial(z[0], z[1], psi0, obs.stamp_ns, float(sigma.max()), spsi,
                                    v=obs.speed_mps or 0.0, sigma_b=params.sigma_vision_offset_m,
                                    b_edge=params.edge_offset_m)
         est = replace(est, x=_lever_corrected(est.x, z, lever))
-        st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=yaw_obs is not None,
+        st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=known,
                      used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
         return st, results
     st = at(st, obs.stamp_ns, params)

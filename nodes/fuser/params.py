@@ -48,6 +48,8 @@ class FuserParams:
 
     # --- heading
     sigma_hdt_rad: float = 0.0035  # dual-antenna heading, 0.2 deg (F9P moving base, 1 m baseline), data sheet order
+    initial_yaw_from_line: bool = True  # no heading source at start: face along the guidance line
+    sigma_initial_yaw_rad: float = 0.1  # ... with this 1-sigma (about 6 deg), ours
     cog_min_speed_mps: float = 0.4  # course over ground used only above this speed, ours
     sigma_sog_mps: float = 0.05  # speed over ground 1-sigma (F9P data sheet: 0.05 m/s)
     sigma_cog_floor_rad: float = 0.01  # COG sigma = max(floor, sigma_sog / speed)

@@ -116,4 +116,3 @@ def distance_along(path: Path) -> float:
     return float(np.sum(np.hypot(*np.diff(path.xy, axis=0).T)))
 
 
-__all__ = ["StateView", "Path", "Command", "command", "distance_along", "math"]

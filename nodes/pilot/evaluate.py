@@ -1,0 +1,316 @@
+"""`rowpilot eval guidance [--seed N]`: the closed loop in the simulator, scored against truth.
+
+Issue #8: 200 m of rows at 3 km/h; cross-track error (XTE) RMS and maximum with RTK fixed
+(target RMS <= 2.5 cm), with RTK dropped to single-point fixes for 30 s in the middle (target RMS
+<= 5 cm through the outage and never leaving the row), and the same outage without vision.
+
+The loop runs in-process, deterministic for a seed, 50 Hz physics:
+
+    vehicle truth -> receiver model -> NMEA bytes -> drivers.gnss.nmea (the real parser) -> Fix
+                  -> fuser -> pilot (10 Hz) -> drivers.steer.protocol bytes (PGN 254) -> parsed back
+                  -> vehicle (steer and speed through first-order actuator lags)
+
+* The field is `rowpilot.sim.field.make_field("cotton", seed, row_length_m=...)` (rows 76-102 cm
+  apart, gently curving). The guidance is the field's map: the centre line between the two rows
+  the rover straddles, with its parallels (fuser guidance "map"); truth XTE is the distance of the
+  vehicle's reference point from that centre line.
+* Vision: the rows detector is not run on rendered frames here (nodes/rows had no detector when
+  this was written); the measurement is sim truth plus noise modelled on a real detector: the
+  centre line's offset and angle in the vehicle frame with white noise (2 cm, 1 deg), a slowly
+  varying error (1.5 cm, 1 s correlation), 100 ms latency, 5 % dropped frames and 3 % outliers
+  (a neighbouring feature, 20-45 cm off). `--vision detector` is reserved for the real detector.
+* Vehicle and receiver: rowpilot.sim had no vehicle or NMEA receiver model when this was written;
+  `SimVehicle` and `SimReceiver` below are small stand-ins (kinematic bicycle with actuator lags
+  and a yaw disturbance; a receiver with RTK-fixed white noise 8.5 mm and single-point errors as a
+  Gauss-Markov process, 1.2 m with a 60 s time constant, plus 0.3 m white), emitting GGA, RMC and
+  GST sentences at 10 Hz.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import sys
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rowpilot.drivers.gnss import nmea
+from rowpilot.drivers.gnss.source import to_message as fix_to_message
+from rowpilot.drivers.steer import protocol
+from rowpilot.nodes.fuser import fuser
+from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.nodes.fuser.guidance import GuidanceLine
+from rowpilot.nodes.fuser.params import FuserParams
+from rowpilot.nodes.pilot import pilot
+from rowpilot.nodes.pilot.params import PilotParams
+
+NS = 1_000_000_000
+PHYSICS_HZ = 50
+GNSS_HZ = 10
+VISION_HZ = 10
+PILOT_HZ = 10
+
+
+# ------------------------------------------------------------------------------------ stand-ins
+@dataclass
+class SimVehicle:
+    """Kinematic bicycle (rear-axle reference), steer and speed through first-order lags, with a
+    yaw-rate disturbance (uneven ground) as an Ornstein-Uhlenbeck process."""
+
+    x: float
+    y: float
+    yaw: float
+    v: float = 0.0
+    delta: float = 0.0
+    wheelbase_m: float = 1.5
+    tau_steer_s: float = 0.15
+    tau_speed_s: float = 0.5
+    max_steer_rad: float = 0.6
+    disturbance_radps: float = 0.01
+    disturbance_tau_s: float = 2.0
+    _dist: float = 0.0
+
+    def step(self, dt, delta_cmd, v_cmd, rng):
+        a = 1.0 - math.exp(-dt / self.tau_steer_s)
+        self.delta += a * (max(-self.max_steer_rad, min(self.max_steer_rad, delta_cmd)) - self.delta)
+        self.v += (1.0 - math.exp(-dt / self.tau_speed_s)) * (v_cmd - self.v)
+        phi = math.exp(-dt / self.disturbance_tau_s)
+        self._dist = phi * self._dist + math.sqrt(1 - phi * phi) * self.disturbance_radps * rng.normal()
+        w = self.v * math.tan(self.delta) / self.wheelbase_m + self._dist
+        self.x += self.v * dt * math.cos(self.yaw + 0.5 * w * dt)
+        self.y += self.v * dt * math.sin(self.yaw + 0.5 * w * dt)
+        self.yaw += w * dt
+
+
+def _nmea(body: str) -> bytes:
+    cs = 0
+    for b in body.encode():
+        cs ^= b
+    return f"${body}*{cs:02X}\r\n".encode()
+
+
+def _dm(value: float, deg_digits: int) -> tuple[str, int]:
+    a = abs(value)
+    d = int(a)
+    m = (a - d) * 60.0
+    return f"{d:0{deg_digits}d}{m:011.8f}", (1 if value >= 0 else -1)
+
+
+@dataclass
+class SimReceiver:
+    """NMEA at 10 Hz: GGA (quality 4 RTK fixed / 1 single), RMC (speed, course), GST (sigmas)."""
+
+    datum: Datum
+    rng: np.random.Generator
+    sigma_rtk_m: float = 0.0085
+    sigma_single_gm_m: float = 1.2
+    tau_single_s: float = 60.0
+    sigma_single_white_m: float = 0.3
+    sigma_vel_mps: float = 0.03
+    _bias: np.ndarray | None = None
+
+    def epoch(self, t_s: float, x, y, vx, vy, rtk: bool, dt: float) -> bytes:
+        if self._bias is None:
+            self._bias = self.rng.normal(0, self.sigma_single_gm_m, 2)
+        phi = math.exp(-dt / self.tau_single_s)
+        self._bias = phi * self._bias + math.sqrt(1 - phi * phi) * self.sigma_single_gm_m * self.rng.normal(size=2)
+        if rtk:
+            err = self.rng.normal(0, self.sigma_rtk_m, 2)
+            q, sig = 4, 0.01
+        else:
+            err = self._bias + self.rng.normal(0, self.sigma_single_white_m, 2)
+            q, sig = 1, math.hypot(self.sigma_single_gm_m, self.sigma_single_white_m)
+        lat, lon, _ = self.datum.to_geodetic(x + err[0], y + err[1], 0.0)
+        lat_s, lat_h = _dm(float(lat), 2)
+        lon_s, lon_h = _dm(float(lon), 3)
+        ns, ew = ("N" if lat_h > 0 else "S"), ("E" if lon_h > 0 else "W")
+        when = _dt.datetime(2026, 6, 1, 12, 0, 0) + _dt.timedelta(seconds=t_s)
+        hms = when.strftime("%H%M%S") + f".{when.microsecond // 10000:02d}"
+        dmy = when.strftime("%d%m%y")
+        ve, vn = vx + self.rng.normal(0, self.sigma_vel_mps), vy + self.rng.normal(0, self.sigma_vel_mps)
+        sog_kn = math.hypot(ve, vn) / nmea.KNOT_MPS
+        cog = math.degrees(math.atan2(ve, vn)) % 360.0
+        alt = self.datum.alt_m
+        out = _nmea(f"GNGGA,{hms},{lat_s},{ns},{lon_s},{ew},{q},14,0.8,{alt:.3f},M,0.0,M,,")
+        out += _nmea(f"GNRMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog_kn:.3f},{cog:.2f},{dmy},,,{'R' if rtk else 'A'},V")
+        out += _nmea(f"GNGST,{hms},{sig:.3f},{sig:.3f},{sig:.3f},0.0,{sig:.3f},{sig:.3f},{2 * sig:.3f}")
+        return out
+
+
+@dataclass
+class VisionModel:
+    """Sim truth + detector-like noise (see the module docstring)."""
+
+    rng: np.random.Generator
+    sigma_white_m: float = 0.02
+    sigma_white_rad: float = math.radians(1.0)
+    sigma_slow_m: float = 0.015
+    tau_slow_s: float = 1.0
+    p_drop: float = 0.05
+    p_outlier: float = 0.03
+    _slow: float = 0.0
+
+    def measure(self, d_true_m: float, phi_true_rad: float, dt: float):
+        """d_true_m: vehicle's signed distance (left +) from the centre line; phi: line angle in the
+        vehicle frame. Returns (lateral_offset_m, heading_rad, confidence) or None (no detection)."""
+        a = math.exp(-dt / self.tau_slow_s)
+        self._slow = a * self._slow + math.sqrt(1 - a * a) * self.sigma_slow_m * self.rng.normal()
+        u = self.rng.random()
+        if u < self.p_drop:
+            return None
+        y0 = -d_true_m / math.cos(phi_true_rad) + self._slow + self.rng.normal(0, self.sigma_white_m)
+        if u < self.p_drop + self.p_outlier:
+            y0 += self.rng.choice([-1.0, 1.0]) * self.rng.uniform(0.20, 0.45)
+        conf = float(np.clip(self.rng.normal(0.85, 0.1), 0.0, 1.0))
+        return y0, phi_true_rad + self.rng.normal(0, self.sigma_white_rad), conf
+
+
+# ------------------------------------------------------------------------------------ the loop
+@dataclass(frozen=True)
+class Scenario:
+    seed: int = 0
+    length_m: float = 200.0
+    speed_kmh: float = 3.0
+    outage_s: float = 30.0  # 0 = RTK fixed throughout
+    vision: bool = True
+
+
+@dataclass(frozen=True)
+class Result:
+    xte_rms_cm: float
+    xte_max_cm: float
+    xte_rms_outage_cm: float | None
+    xte_max_outage_cm: float | None
+    row_half_width_cm: float
+    duration_s: float
+    gated: dict
+
+
+def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: PilotParams | None = None,
+        field=None) -> Result:
+    from rowpilot.sim.field import make_field
+
+    rng = np.random.default_rng([sc.seed, 8])
+    fld = field or make_field("cotton", sc.seed, row_length_m=sc.length_m + 20.0)
+    spacing = float(fld.row_spacing_m)
+    datum = Datum(fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
+    x0, y0, yaw0 = fld.start_pose()
+    # the centre line between the two rows the rover straddles at the start
+    xs = np.arange(-20.0, fld.params.row_length_m + 20.0, 0.5)
+    y_mid0 = y0 - float(fld.row_shift_m(x0))
+    centre = np.stack([xs, y_mid0 + fld.row_shift_m(xs)], axis=1)
+
+    fp = replace(fuser_params or FuserParams(), guidance="map", row_spacing_m=spacing,
+                 datum_lat_deg=datum.lat_deg, datum_lon_deg=datum.lon_deg, datum_alt_m=datum.alt_m,
+                 use_rows=sc.vision, use_edge=False)
+    pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
+    st = fuser.with_line(fuser.empty(fp), GuidanceLine.from_path(centre, spacing))
+
+    veh = SimVehicle(x0, y0, yaw0, wheelbase_m=pp.wheelbase_m)
+    rx = SimReceiver(datum, np.random.default_rng([sc.seed, 9]))
+    vis = VisionModel(np.random.default_rng([sc.seed, 10]))
+    decoder = nmea.Decoder()
+    nparams = nmea.NmeaParams()
+    parser = protocol.ParserState()
+    wheel_cmd = (0.0, 0.0, 0.0)  # (steer rad, speed m/s, time s of the last frame)
+    pending_vision: list = []  # (deliver_at_s, LineObs)
+
+    duration = sc.length_m / (sc.speed_kmh / 3.6) + 3.0
+    t_mid = 0.5 * duration
+    outage = (t_mid - 0.5 * sc.outage_s, t_mid + 0.5 * sc.outage_s) if sc.outage_s > 0 else None
+    dt = 1.0 / PHYSICS_HZ
+    t0_ns = 1_780_315_200 * NS  # 2026-06-01T12:00:00Z, the receiver's clock
+    n_steps = int(duration * PHYSICS_HZ)
+    xte_all, xte_out = [], []
+    for i in range(1, n_steps + 1):
+        t = i * dt
+        now_ns = t0_ns + int(round(t * NS))
+        veh.step(dt, wheel_cmd[0] if t - wheel_cmd[2] <= 0.2 else 0.0,
+                 wheel_cmd[1] if t - wheel_cmd[2] <= 0.2 else 0.0, rng)  # 200 ms watchdog (#8)
+        d_true = _distance_to_centre(fld, veh.x, veh.y, y_mid0)
+        if t > 5.0 and veh.x <= x0 + sc.length_m:  # scored after the 5 s start-up, over the 200 m
+            xte_all.append(d_true)
+            if outage and outage[0] <= t <= outage[1]:
+                xte_out.append(d_true)
+        if i % (PHYSICS_HZ // GNSS_HZ) == 0:
+            rtk = not (outage and outage[0] <= t < outage[1])
+            data = rx.epoch(t, veh.x, veh.y, veh.v * math.cos(veh.yaw), veh.v * math.sin(veh.yaw), rtk,
+                            1.0 / GNSS_HZ)
+            decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
+            for fx in fixes:
+                msg = fix_to_message(fx, now_ns)
+                st, _ = fuser.on_gnss(st, _obs(msg, now_ns), fp)
+        if sc.vision and i % (PHYSICS_HZ // VISION_HZ) == 0:
+            phi = math.atan(float(fld.row_slope(veh.x))) - veh.yaw
+            m = vis.measure(d_true, phi, 1.0 / VISION_HZ)
+            if m is not None:
+                pending_vision.append((t + 0.1, fuser.LineObs(now_ns, "rows", m[0], m[1], m[2])))
+        while pending_vision and pending_vision[0][0] <= t + 1e-9:
+            st, _ = fuser.on_line(st, pending_vision.pop(0)[1], fp)
+        if i % (PHYSICS_HZ // PILOT_HZ) == 0:
+            out = fuser.output(st, now_ns, fp)
+            view = None if out is None else pilot.StateView(
+                now_ns, float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]), out.valid,
+                out.xte_m, out.heading_error_rad, out.xte_sigma_m)
+            cmd = pilot.command(view, now_ns, None, pp)
+            st = fuser.on_command(st, fuser.CommandObs(now_ns, cmd.speed_mps, cmd.curvature_1pm), fp)
+            wire = protocol.encode_cmd(cmd.steer_angle_rad, cmd.speed_mps, cmd.steer_on, cmd.xte_m)
+            parser, frames, _ = protocol.parse(parser, wire)
+            for fr in frames:
+                if isinstance(fr, protocol.SteerData):
+                    wheel_cmd = (fr.steer_angle_rad if fr.steer_on else veh.delta, fr.speed_mps, t)
+    xa = np.asarray(xte_all)
+    xo = np.asarray(xte_out) if xte_out else None
+    return Result(
+        xte_rms_cm=float(100 * np.sqrt(np.mean(xa**2))), xte_max_cm=float(100 * np.max(np.abs(xa))),
+        xte_rms_outage_cm=None if xo is None else float(100 * np.sqrt(np.mean(xo**2))),
+        xte_max_outage_cm=None if xo is None else float(100 * np.max(np.abs(xo))),
+        row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters))
+
+
+def _distance_to_centre(fld, x, y, y_mid0) -> float:
+    """Signed distance (left +) of (x, y) from the centre line y = y_mid0 + shift(x)."""
+    slope = float(fld.row_slope(x))
+    return (y - y_mid0 - float(fld.row_shift_m(x))) / math.sqrt(1.0 + slope * slope)
+
+
+def _obs(msg, stamp_ns) -> fuser.GnssObs:
+    """rowpilot.messages.gnss.Fix -> the fuser's GnssObs (alt: ellipsoidal where the geoid is known)."""
+    alt = None if msg.alt_m is None else msg.alt_m + (msg.geoid_sep_m or 0.0)
+    return fuser.GnssObs(stamp_ns, msg.lat_deg if msg.lat_deg is not None else math.nan,
+                         msg.lon_deg if msg.lon_deg is not None else math.nan, msg.quality, alt,
+                         msg.lon_sigma_m, msg.lat_sigma_m, msg.speed_mps, msg.course_rad, msg.heading_rad)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="rowpilot eval guidance", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--length-m", type=float, default=200.0)
+    ap.add_argument("--method", choices=("pure-pursuit", "stanley"), default="pure-pursuit")
+    args = ap.parse_args(argv)
+    pp = PilotParams(method=args.method)
+    runs = {
+        "rtk": Scenario(args.seed, args.length_m, outage_s=0.0),
+        "outage": Scenario(args.seed, args.length_m, outage_s=30.0),
+        "outage_novision": Scenario(args.seed, args.length_m, outage_s=30.0, vision=False),
+    }
+    res = {}
+    for name, sc in runs.items():
+        r = run(sc, pilot_params=pp)
+        res[name] = r
+        extra = "" if r.xte_rms_outage_cm is None else \
+            f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"
+        print(f"{name:16s} xte rms {r.xte_rms_cm:.2f} cm max {r.xte_max_cm:.2f} cm{extra} "
+              f"(half row {r.row_half_width_cm:.1f} cm; counters {r.gated})")
+    o = res["outage"]
+    left_row = o.xte_max_outage_cm >= o.row_half_width_cm
+    print(f"left the row during the outage: {'yes' if left_row else 'no'}")
+    print(f"summary: xte_rms_cm_rtk={res['rtk'].xte_rms_cm:.2f} xte_rms_cm_outage={o.xte_rms_outage_cm:.2f} "
+          f"xte_max_cm_outage={o.xte_max_outage_cm:.2f} "
+          f"xte_rms_cm_outage_novision={res['outage_novision'].xte_rms_outage_cm:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
