@@ -1,6 +1,70 @@
-"""Messages of the sim part (see docs/ARCHITECTURE.md). Owned by that part."""
+"""Messages of the sim part: the simulator's ground truth, on key `sim/truth`.
+
+Vehicle frame x forward, y left, z up, origin on the ground under the rear axle centre; headings are
+angles of a line's direction relative to the vehicle's +x, counter-clockwise positive (a row that
+bends to the left ahead has a positive heading). Optional fields are None where the field kind has no
+such thing (no rows on a harvest field, no crop edge on a row crop) or it is out of reach.
+"""
 from __future__ import annotations
 
-import msgspec  # noqa: F401
+import msgspec
 
-from rowpilot.messages import Message, register  # noqa: F401
+from rowpilot.messages import Message, register
+
+
+class TruthRow(msgspec.Struct, frozen=True, kw_only=True):
+    """One crop row's centre line near the vehicle."""
+
+    index: int                 # row number in the field (0 = the row with the smallest field y)
+    offset_m: float            # lateral position where the row crosses the vehicle's y axis (x = 0)
+    heading_rad: float         # row direction there, relative to the vehicle's +x
+    points_m: list[list[float]] = msgspec.field(default_factory=list)  # [[x, y], ...] ahead, vehicle frame
+
+
+class TruthBoll(msgspec.Struct, frozen=True, kw_only=True):
+    """A cotton boll that the camera sees (in the image and not hidden by leaves)."""
+
+    id: int
+    x_m: float                 # boll centre, vehicle frame
+    y_m: float
+    z_m: float                 # height above the datum (the ground, off ridges)
+    diameter_m: float
+    height_above_ground_m: float
+    u_px: float                # where its centre projects in the image (with distortion)
+    v_px: float
+    depth_m: float             # optical-frame z of its centre
+
+
+@register
+class Truth(Message, frozen=True):
+    """Ground truth of the simulated world at `stamp_ns` (the camera frame or GNSS epoch it matches)."""
+
+    field_kind: str            # "cotton" | "soybean" | "beet" | "harvest"
+    seed: int
+    difficulty: str
+    # true vehicle pose in the field frame (ENU around the datum) and geodetic
+    x_m: float
+    y_m: float
+    yaw_rad: float             # from east, counter-clockwise
+    lat_deg: float
+    lon_deg: float
+    heading_deg: float         # true heading, clockwise from north (as NMEA HDT)
+    speed_mps: float = 0.0
+    steer_rad: float = 0.0     # actual steering / articulation angle
+    # rows
+    row_spacing_m: float | None = None
+    nearest_row_offset_m: float | None = None     # lateral offset of the row nearest the origin
+    nearest_row_heading_rad: float | None = None
+    centre_offset_m: float | None = None          # centre line between the rows either side of the origin
+    centre_heading_rad: float | None = None
+    rows: list[TruthRow] = msgspec.field(default_factory=list)
+    # crop edge (harvest): standing crop on the edge's left side (larger field y)
+    edge_offset_m: float | None = None
+    edge_heading_rad: float | None = None
+    crop_state: str | None = None   # "before_crop" | "in_crop" | "after_crop" (harvest only)
+    # headland line (end of the rows / of the crop)
+    headland_distance_m: float | None = None      # along the vehicle's +x to the headland line
+    headland_heading_rad: float | None = None     # the headland line's direction
+    # bolls the camera sees
+    bolls: list[TruthBoll] = msgspec.field(default_factory=list)
+    camera: str | None = None       # rig the visibility refers to

@@ -1,0 +1,650 @@
+"""The field world: rows of plants, bolls, weeds, ridges, a crop edge and a headland.
+
+Field frame: x east, y north, z up, metres (ENU around the field's GNSS datum). Rows run along +x
+from x = 0 to x = row_length_m; the headland line is x = row_length_m. A field is a description
+(row centre lines, plant and leaf lists, bolls, edge, datum, sun) plus `patch()`, which rasterises
+any window of it into an orthographic height map and colour map; the renderer ray-casts those.
+Everything comes from `make_field(kind, seed, difficulty)`: same arguments, same field, same bytes.
+
+Geometry from the seeds (../shared/seeds):
+- cotton (seed 000/001): rows 76-102 cm apart (91.4 cm in 000 §2.5), canopy 0.6-1.2 m, bolls
+  3-5 cm, skips where plants are missing (000 §3.1 false negatives);
+- soybean V3-V8 (seed 002 §2.1, Fig. 2B): three rows on each ridge, ridge base 1.100 m, top
+  0.700 m, height 0.250 m, rows 0.225 m either side of the ridge centre, headland at the field end;
+- sugar beet seedlings (seed 004, BoniRob): plants 1-5 cm across on bare soil, rows 45-50 cm;
+- cereal / rapeseed at harvest (seed 003 §7.4, §8): standing crop 0.5-1.5 m beside stubble,
+  straight or gently curving edge, flattened patches, tramlines, start and end of the crop.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field as dc_field
+
+import cv2
+import numpy as np
+
+from rowpilot.errors import ConfigError
+from rowpilot.sim import noise
+
+KINDS = ("cotton", "soybean", "beet", "harvest")
+DIFFICULTIES = ("default", "hard")
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    """Every knob of a field. Defaults are per kind (see `kind_defaults`); units in the names."""
+
+    kind: str = "cotton"
+    crop: str = "cotton"                  # cotton | soybean | beet | wheat | rapeseed
+    difficulty: str = "default"
+    n_rows: int = 8
+    row_spacing_m: float = 0.914          # seed 000 §2.5: 91.4 cm
+    row_length_m: float = 60.0            # rows from x = 0 to x = row_length_m (headland line)
+    headland_m: float = 12.0              # bare / grass strip beyond the row ends
+    curve_amplitude_m: float = 0.15       # rows: y += A sin(2πx/λ + φ), all rows parallel
+    curve_wavelength_m: float = 60.0
+    row_jitter_m: float = 0.02            # plant stems off the row centre line, 1σ
+    plant_spacing_m: float = 0.15
+    plant_height_m: tuple[float, float] = (0.6, 1.2)   # canopy top above the ground
+    plant_width_m: tuple[float, float] = (0.45, 0.75)  # canopy diameter
+    leaf_size_m: tuple[float, float] = (0.06, 0.12)    # leaf length
+    leaves_per_plant: int = 28
+    gap_probability: float = 0.04         # chance that a gap (run of missing plants) starts
+    gap_length_plants: float = 3.0        # mean gap length, in plants
+    weeds_per_m2: float = 0.3
+    weed_size_m: tuple[float, float] = (0.03, 0.12)
+    bolls_per_plant: float = 6.0
+    boll_diameter_m: tuple[float, float] = (0.03, 0.05)
+    ridge_spacing_m: float = 0.0          # 0 = flat field
+    ridge_base_m: float = 1.1
+    ridge_top_m: float = 0.7
+    ridge_height_m: float = 0.25
+    rows_per_ridge: int = 3
+    soil_bgr: tuple[int, int, int] = (88, 118, 150)     # dry loam
+    soil_relief_m: float = 0.012          # micro-relief amplitude (clods)
+    stones_per_m2: float = 2.0
+    leaf_bgr: tuple[int, int, int] = (48, 112, 62)
+    leaf_senescent: float = 0.25          # fraction of yellow / brown leaves (undefoliated cotton)
+    # harvest
+    crop_height_m: float = 0.9
+    stubble_height_m: float = 0.15
+    edge_y_m: float = 0.0                 # standing crop where y > edge(x)
+    edge_curve_amplitude_m: float = 0.0
+    crop_start_x_m: float = 0.0
+    crop_end_x_m: float = 140.0
+    flattened_patches: int = 4
+    tramline_spacing_m: float = 18.0
+    tramline_offset_m: float = 6.0
+    # light
+    sun_elevation_deg: float = 50.0
+    sun_azimuth_deg: float = 200.0        # from north, clockwise
+    shadow_strength: float = 0.55         # 0 = overcast, 1 = black shadows
+    ambient: float = 0.45
+    exposure_sigma: float = 0.06          # frame-to-frame exposure change, 1σ relative
+    color_noise_sigma: float = 3.0        # per-pixel colour noise, 1σ in 8-bit counts
+    depth_noise_scale: float = 1.0        # multiplies the stereo depth error
+    # GNSS datum of the field origin (WGS84)
+    lat0_deg: float = 31.4667
+    lon0_deg: float = -83.5167
+    alt0_m: float = 110.0
+    texel_m: float = 0.004                # resolution of the orthographic patches
+
+
+def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
+    """The default FieldParams of one kind of field (and crop for "harvest")."""
+    if kind not in KINDS:
+        raise ConfigError("make_field", None, "kind", f"expected one of {KINDS}, found {kind!r}")
+    if kind == "cotton":
+        return FieldParams()
+    if kind == "soybean":
+        # seed 002 §2.1: Heihe, Heilongjiang (48°52'N 125°25'E); V3-V8 plants are small
+        return FieldParams(
+            kind="soybean", crop="soybean", n_rows=15, row_spacing_m=0.225, row_length_m=40.0,
+            headland_m=15.0, curve_amplitude_m=0.08, curve_wavelength_m=50.0, row_jitter_m=0.012,
+            plant_spacing_m=0.06, plant_height_m=(0.12, 0.30), plant_width_m=(0.10, 0.22),
+            leaf_size_m=(0.035, 0.07), leaves_per_plant=9, gap_probability=0.03,
+            weeds_per_m2=1.0, weed_size_m=(0.02, 0.08), bolls_per_plant=0.0, ridge_spacing_m=1.1,
+            soil_bgr=(60, 74, 92), leaf_bgr=(40, 128, 72), leaf_senescent=0.02,
+            lat0_deg=48.8714, lon0_deg=125.4193, alt0_m=180.0, texel_m=0.004, stones_per_m2=0.5)
+    if kind == "beet":
+        # seed 004 / BoniRob Sugar Beets 2016 (Bonn): seedlings on bare, cloddy soil
+        return FieldParams(
+            kind="beet", crop="beet", n_rows=8, row_spacing_m=0.475, row_length_m=40.0,
+            headland_m=8.0, curve_amplitude_m=0.05, curve_wavelength_m=40.0, row_jitter_m=0.008,
+            plant_spacing_m=0.18, plant_height_m=(0.01, 0.03), plant_width_m=(0.01, 0.05),
+            leaf_size_m=(0.008, 0.025), leaves_per_plant=4, gap_probability=0.08,
+            gap_length_plants=1.5, weeds_per_m2=4.0, weed_size_m=(0.005, 0.03),
+            bolls_per_plant=0.0, soil_bgr=(112, 124, 134), soil_relief_m=0.015,
+            stones_per_m2=60.0, leaf_bgr=(40, 140, 90), leaf_senescent=0.0,
+            lat0_deg=50.6203, lon0_deg=6.9848, alt0_m=70.0, texel_m=0.0025)
+    crop = crop or "wheat"
+    if crop not in ("wheat", "rapeseed"):
+        raise ConfigError("make_field", None, "crop", f"expected 'wheat' or 'rapeseed', found {crop!r}")
+    # seed 003 §8: wheat and rapeseed, 8 m header, edge ~4 m beside the combine
+    return FieldParams(
+        kind="harvest", crop=crop, n_rows=0, row_spacing_m=0.0, row_length_m=140.0, headland_m=20.0,
+        curve_amplitude_m=0.0, plant_height_m=(0.5, 1.5), bolls_per_plant=0.0, weeds_per_m2=0.05,
+        crop_height_m=0.9 if crop == "wheat" else 1.3, stubble_height_m=0.15,
+        edge_curve_amplitude_m=0.6, soil_bgr=(96, 128, 160),
+        leaf_bgr=(70, 160, 200) if crop == "wheat" else (60, 120, 140),
+        lat0_deg=49.4447, lon0_deg=7.7517, alt0_m=240.0, texel_m=0.02, stones_per_m2=0.0)
+
+
+def _hard(p: FieldParams) -> FieldParams:
+    """difficulty="hard": more curvature, gaps, weeds, harsher light, twice the sensor noise."""
+    lo, hi = p.plant_height_m
+    return dataclasses.replace(
+        p, difficulty="hard", curve_amplitude_m=p.curve_amplitude_m * 2.5,
+        curve_wavelength_m=p.curve_wavelength_m * 0.7, row_jitter_m=p.row_jitter_m * 1.8,
+        gap_probability=min(0.5, p.gap_probability * 2.5), gap_length_plants=p.gap_length_plants * 1.5,
+        weeds_per_m2=p.weeds_per_m2 * 4.0, plant_height_m=(lo * 0.8, hi * 1.1),
+        edge_curve_amplitude_m=p.edge_curve_amplitude_m * 2.0, flattened_patches=p.flattened_patches * 3,
+        sun_elevation_deg=25.0, shadow_strength=0.75, exposure_sigma=p.exposure_sigma * 2.5,
+        color_noise_sigma=p.color_noise_sigma * 2.0, depth_noise_scale=p.depth_noise_scale * 2.0,
+        leaf_senescent=min(0.6, p.leaf_senescent * 1.6))
+
+
+@dataclass(frozen=True)
+class Patch:
+    """An orthographic raster of a field window: texel (r, c) is at (x0 + c·texel, y0 + r·texel).
+
+    height_m: (h, w) float32 top surface above the datum; bgr: (h, w, 3) uint8, lit and shadowed;
+    ground_m: (h, w) float32 bare-ground height (for the truth of canopy heights).
+    """
+
+    x0_m: float
+    y0_m: float
+    texel_m: float
+    height_m: np.ndarray
+    bgr: np.ndarray
+    ground_m: np.ndarray
+
+    @property
+    def x1_m(self) -> float:
+        return self.x0_m + self.height_m.shape[1] * self.texel_m
+
+    @property
+    def y1_m(self) -> float:
+        return self.y0_m + self.height_m.shape[0] * self.texel_m
+
+
+@dataclass(frozen=True)
+class Bolls:
+    """Cotton bolls: ids (N,) int64, xyz_m (N, 3) float64 field frame (centre), diameter_m (N,)."""
+
+    ids: np.ndarray
+    xyz_m: np.ndarray
+    diameter_m: np.ndarray
+
+
+@dataclass
+class Field:
+    """A generated field. Build it with `make_field`; treat it as read-only."""
+
+    params: FieldParams
+    seed: int
+    row_y0_m: np.ndarray                 # (R,) row centre offsets at x where the curve term is 0
+    curve_phase_rad: float
+    edge_phase_rad: float
+    # leaves / primitives, sorted by top height (painter's order for the ortho raster)
+    prim_xy_m: np.ndarray = dc_field(repr=False, default=None)     # (L, 2)
+    prim_z_m: np.ndarray = dc_field(repr=False, default=None)      # (L,) top height above the local ground
+    prim_size_m: np.ndarray = dc_field(repr=False, default=None)   # (L, 2) semi-axes
+    prim_angle_rad: np.ndarray = dc_field(repr=False, default=None)
+    prim_bgr: np.ndarray = dc_field(repr=False, default=None)      # (L, 3) uint8
+    prim_shape: np.ndarray = dc_field(repr=False, default=None)    # (L,) 0 ellipse, 1 lobed leaf, 2 boll dome
+    plants_xyz_m: np.ndarray = dc_field(repr=False, default=None)  # (P, 3) stem base + canopy top height in z
+    bolls: Bolls = dc_field(repr=False, default=None)
+    flattened_xyr_m: np.ndarray = dc_field(repr=False, default=None)   # (F, 3) harvest patches
+
+    # ---------- geometry ----------
+    @property
+    def kind(self) -> str:
+        return self.params.kind
+
+    @property
+    def row_spacing_m(self) -> float:
+        return self.params.row_spacing_m
+
+    def row_shift_m(self, x_m: np.ndarray | float) -> np.ndarray:
+        """Lateral shift of every row at x (the gentle curve), metres."""
+        p = self.params
+        if p.curve_amplitude_m == 0.0:
+            return np.zeros_like(np.asarray(x_m, dtype=np.float64))
+        return p.curve_amplitude_m * np.sin(2 * np.pi * np.asarray(x_m, np.float64) / p.curve_wavelength_m
+                                            + self.curve_phase_rad)
+
+    def row_slope(self, x_m):
+        """dy/dx of the rows at x."""
+        p = self.params
+        if p.curve_amplitude_m == 0.0:
+            return np.zeros_like(np.asarray(x_m, dtype=np.float64))
+        k = 2 * np.pi / p.curve_wavelength_m
+        return p.curve_amplitude_m * k * np.cos(k * np.asarray(x_m, np.float64) + self.curve_phase_rad)
+
+    def row_polylines(self, step_m: float = 0.5) -> list[np.ndarray]:
+        """Row centre lines in the field frame: list of (N, 2) float64 arrays (x, y), one per row."""
+        x = np.arange(0.0, self.params.row_length_m + 1e-9, step_m)
+        s = self.row_shift_m(x)
+        return [np.stack([x, y0 + s], axis=1) for y0 in self.row_y0_m]
+
+    def edge_y_m(self, x_m):
+        """Crop edge (harvest): standing crop where y > edge_y_m(x)."""
+        p = self.params
+        x = np.asarray(x_m, np.float64)
+        return p.edge_y_m + p.edge_curve_amplitude_m * np.sin(2 * np.pi * x / 90.0 + self.edge_phase_rad)
+
+    def edge_slope(self, x_m):
+        p = self.params
+        k = 2 * np.pi / 90.0
+        return p.edge_curve_amplitude_m * k * np.cos(k * np.asarray(x_m, np.float64) + self.edge_phase_rad)
+
+    def edge_polyline(self, step_m: float = 0.5) -> np.ndarray:
+        """Crop edge in the field frame, (N, 2), from the start to the end of the crop."""
+        p = self.params
+        x = np.arange(p.crop_start_x_m, p.crop_end_x_m + 1e-9, step_m)
+        return np.stack([x, self.edge_y_m(x)], axis=1)
+
+    @property
+    def headland_x_m(self) -> float:
+        """The headland line is x = headland_x_m (end of the rows / end of the crop)."""
+        p = self.params
+        return p.crop_end_x_m if p.kind == "harvest" else p.row_length_m
+
+    def ground_height_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Bare-ground height (ridges, no micro-relief), float64, broadcast shape of x, y."""
+        p = self.params
+        x = np.asarray(x_m, np.float64)
+        y = np.asarray(y_m, np.float64)
+        if p.ridge_spacing_m <= 0:
+            return np.zeros(np.broadcast(x, y).shape)
+        # trapezoid ridges centred on every ridge centre line (seed 002 Fig. 2B)
+        yl = y - self.row_shift_m(x)
+        d = np.abs(((yl + p.ridge_spacing_m / 2) % p.ridge_spacing_m) - p.ridge_spacing_m / 2)
+        half_top, half_base = p.ridge_top_m / 2, p.ridge_base_m / 2
+        prof = np.clip((half_base - d) / (half_base - half_top), 0.0, 1.0) * p.ridge_height_m
+        # ridges end at the headland line with a 1 m ramp; the headland is flat
+        ramp = np.clip((p.row_length_m + 0.5 - x), 0.0, 1.0) * np.clip(x + 1.0, 0.0, 1.0)
+        return prof * ramp
+
+    def start_pose(self):
+        """A sensible starting pose (x_m, y_m, yaw_rad) for this kind of field."""
+        p = self.params
+        if p.kind == "harvest":
+            x = p.crop_start_x_m - 6.0
+            return (x, float(self.edge_y_m(x + 8.0)) - 4.0, 0.0)
+        x = 3.0
+        y = float(self.row_shift_m(x))
+        if p.kind == "soybean":
+            y += 0.0   # straddle the centre ridge (its middle row is at y = 0)
+        return (x, y, float(np.arctan(self.row_slope(x))))
+
+    # ---------- rasterising ----------
+    def patch(self, x0_m: float, y0_m: float, x1_m: float, y1_m: float, texel_m: float | None = None) -> Patch:
+        """Rasterise the window [x0, x1) × [y0, y1) of the field (orthographic, top-down).
+
+        The window is snapped to the texel grid, so a patch's content does not depend on where the
+        window starts. Cost grows with the area; the renderer caches patches.
+        """
+        t = float(texel_m or self.params.texel_m)
+        ix0, iy0 = math.floor(x0_m / t), math.floor(y0_m / t)
+        ix1, iy1 = math.ceil(x1_m / t), math.ceil(y1_m / t)
+        w, h = max(1, ix1 - ix0), max(1, iy1 - iy0)
+        if w * h > 40_000_000:
+            raise ConfigError("Field.patch", None, "window", f"{w}x{h} texels is too large; use a smaller window or a coarser texel")
+        return _rasterise(self, ix0 * t, iy0 * t, t, (h, w))
+
+
+def make_field(kind: str, seed: int = 0, difficulty: str = "default", crop: str | None = None,
+               **overrides) -> Field:
+    """Build a field of `kind` ("cotton" | "soybean" | "beet" | "harvest"), deterministic per seed.
+
+    difficulty: "default" | "hard" (more curvature, gaps, weeds, harsher light, more sensor noise).
+    crop: for "harvest", "wheat" (default) or "rapeseed".
+    overrides: any FieldParams field, applied last (e.g. row_spacing_m=0.76, curve_amplitude_m=0).
+    """
+    if difficulty not in DIFFICULTIES:
+        raise ConfigError("make_field", None, "difficulty", f"expected one of {DIFFICULTIES}, found {difficulty!r}")
+    p = kind_defaults(kind, crop)
+    if difficulty == "hard":
+        p = _hard(p)
+    names = {f.name for f in dataclasses.fields(FieldParams)}
+    for k in overrides:
+        if k not in names:
+            raise ConfigError("make_field", None, k, f"unknown field parameter; expected one of {sorted(names)}")
+    p = dataclasses.replace(p, **overrides)
+    rng = np.random.default_rng([int(seed), KINDS.index(kind), DIFFICULTIES.index(difficulty)])
+    if p.kind == "cotton" and "row_spacing_m" not in overrides and seed != 0:
+        # cotton rows are 76-102 cm apart (issue 3); seed 0 keeps seed 000's 91.4 cm
+        p = dataclasses.replace(p, row_spacing_m=float(rng.uniform(0.76, 1.02)))
+    curve_phase = float(rng.uniform(0, 2 * np.pi))
+    edge_phase = float(rng.uniform(0, 2 * np.pi))
+    if p.kind == "soybean":
+        n_ridges = max(1, p.n_rows // p.rows_per_ridge)
+        centres = (np.arange(n_ridges) - (n_ridges - 1) / 2) * p.ridge_spacing_m
+        off = (np.arange(p.rows_per_ridge) - (p.rows_per_ridge - 1) / 2) * p.row_spacing_m
+        row_y0 = (centres[:, None] + off[None, :]).ravel()
+    elif p.n_rows > 0:
+        row_y0 = (np.arange(p.n_rows) - (p.n_rows - 1) / 2) * p.row_spacing_m
+    else:
+        row_y0 = np.zeros(0)
+    f = Field(params=p, seed=int(seed), row_y0_m=row_y0, curve_phase_rad=curve_phase,
+              edge_phase_rad=edge_phase)
+    _populate(f, rng)
+    return f
+
+
+# ---------------------------------------------------------------- generation
+def _leaf_colours(rng, n, base, senescent):
+    base = np.asarray(base, np.float64)
+    c = base[None, :] * rng.uniform(0.75, 1.25, (n, 1)) + rng.normal(0, 8, (n, 3))
+    if senescent > 0:
+        m = rng.random(n) < senescent
+        yellow = np.array([50, 150, 170.0]) * rng.uniform(0.7, 1.1, (n, 1))
+        brown = np.array([45, 70, 120.0]) * rng.uniform(0.7, 1.1, (n, 1))
+        pick = np.where(rng.random((n, 1)) < 0.5, yellow, brown)
+        c[m] = pick[m]
+    return np.clip(c, 0, 255).astype(np.uint8)
+
+
+def _populate(f: Field, rng: np.random.Generator) -> None:
+    p = f.params
+    xy, z, size, ang, bgr, shape = [], [], [], [], [], []
+    plants = []
+    boll_xyz, boll_d = [], []
+    if p.kind != "harvest":
+        for y0 in f.row_y0_m:
+            xs = np.arange(0.2, p.row_length_m - 0.1, p.plant_spacing_m)
+            xs = xs + rng.normal(0, p.plant_spacing_m * 0.15, xs.size)
+            keep = np.ones(xs.size, bool)
+            i = 0
+            while i < xs.size:   # gaps: runs of missing plants
+                if rng.random() < p.gap_probability:
+                    n = 1 + int(rng.exponential(p.gap_length_plants))
+                    keep[i:i + n] = False
+                    i += n
+                i += 1
+            xs = xs[keep]
+            ys = y0 + f.row_shift_m(xs) + rng.normal(0, p.row_jitter_m, xs.size)
+            hs = rng.uniform(*p.plant_height_m, xs.size)
+            ws = rng.uniform(*p.plant_width_m, xs.size)
+            for px, py, ph, pw in zip(xs, ys, hs, ws):
+                plants.append((px, py, ph))
+                n = max(2, int(rng.poisson(p.leaves_per_plant * (0.6 + 0.8 * pw / np.mean(p.plant_width_m)) / 1.4)))
+                r = (pw / 2) * np.sqrt(rng.random(n))
+                th = rng.uniform(0, 2 * np.pi, n)
+                lx, ly = px + r * np.cos(th), py + r * np.sin(th)
+                # leaves high in the middle, lower at the rim: a rounded canopy
+                lz = ph * (1 - 0.45 * (r / (pw / 2 + 1e-9)) ** 2) * rng.uniform(0.55, 1.0, n) ** 0.5
+                ls = rng.uniform(*p.leaf_size_m, n)
+                xy.append(np.stack([lx, ly], 1))
+                z.append(lz)
+                size.append(np.stack([ls / 2, ls / 2 * rng.uniform(0.6, 0.95, n)], 1))
+                ang.append(np.where(p.kind == "soybean", th, rng.uniform(0, np.pi, n)))
+                shape.append(np.full(n, 1 if p.kind == "cotton" else 0, np.int8))
+                bgr.append(_leaf_colours(rng, n, p.leaf_bgr, p.leaf_senescent))
+                if p.bolls_per_plant > 0:
+                    nb = int(rng.poisson(p.bolls_per_plant))
+                    if nb:
+                        br = (pw / 2) * 0.85 * np.sqrt(rng.random(nb))
+                        bt = rng.uniform(0, 2 * np.pi, nb)
+                        bz = ph * (0.45 + 0.6 * rng.random(nb) ** 0.6)
+                        bd = rng.uniform(*p.boll_diameter_m, nb)
+                        boll_xyz.append(np.stack([px + br * np.cos(bt), py + br * np.sin(bt), bz], 1))
+                        boll_d.append(bd)
+    # weeds: off the rows, anywhere in the rasterised field (also in the headland)
+    if p.weeds_per_m2 > 0:
+        if p.kind == "harvest":
+            area_x, area_y = (p.crop_start_x_m - 30, p.crop_end_x_m + p.headland_m), (p.edge_y_m - 30, p.edge_y_m + 30)
+        else:
+            half = (np.ptp(f.row_y0_m) if f.row_y0_m.size else 0) / 2 + 1.5
+            area_x, area_y = (-5.0, p.row_length_m + p.headland_m), (-half, half)
+        nw = int(rng.poisson(p.weeds_per_m2 * np.ptp(area_x) * np.ptp(area_y)))
+        wx = rng.uniform(*area_x, nw)
+        wy = rng.uniform(*area_y, nw)
+        for cx, cy in zip(wx, wy):
+            ws = rng.uniform(*p.weed_size_m)
+            n = int(rng.integers(3, 8))
+            r = ws / 2 * np.sqrt(rng.random(n))
+            th = rng.uniform(0, 2 * np.pi, n)
+            xy.append(np.stack([cx + r * np.cos(th), cy + r * np.sin(th)], 1))
+            z.append(ws * rng.uniform(0.1, 0.6, n))
+            ls = ws * rng.uniform(0.25, 0.5, n)
+            size.append(np.stack([ls, ls * rng.uniform(0.2, 0.6, n)], 1))
+            ang.append(rng.uniform(0, np.pi, n))
+            shape.append(np.zeros(n, np.int8))
+            bgr.append(_leaf_colours(rng, n, (50, 150, 95), 0.05))
+    if boll_xyz:
+        bxyz = np.concatenate(boll_xyz)
+        bd = np.concatenate(boll_d)
+        f.bolls = Bolls(ids=np.arange(bxyz.shape[0], dtype=np.int64), xyz_m=bxyz, diameter_m=bd)
+        xy.append(bxyz[:, :2])
+        z.append(bxyz[:, 2] + bd / 2)
+        size.append(np.stack([bd / 2, bd / 2], 1))
+        ang.append(np.zeros(bd.size))
+        shape.append(np.full(bd.size, 2, np.int8))
+        white = np.clip(np.array([232, 238, 240.0]) * rng.uniform(0.92, 1.05, (bd.size, 1)), 0, 255)
+        bgr.append(white.astype(np.uint8))
+    else:
+        f.bolls = Bolls(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+    if xy:
+        allz = np.concatenate(z)
+        order = np.argsort(allz, kind="stable")
+        f.prim_xy_m = np.concatenate(xy)[order]
+        f.prim_z_m = allz[order]
+        f.prim_size_m = np.concatenate(size)[order]
+        f.prim_angle_rad = np.concatenate(ang)[order]
+        f.prim_bgr = np.concatenate(bgr)[order]
+        f.prim_shape = np.concatenate(shape)[order]
+    else:
+        f.prim_xy_m = np.zeros((0, 2)); f.prim_z_m = np.zeros(0); f.prim_size_m = np.zeros((0, 2))
+        f.prim_angle_rad = np.zeros(0); f.prim_bgr = np.zeros((0, 3), np.uint8); f.prim_shape = np.zeros(0, np.int8)
+    f.plants_xyz_m = np.asarray(plants, np.float64).reshape(-1, 3)
+    if p.kind == "harvest" and p.flattened_patches > 0:
+        fx = rng.uniform(p.crop_start_x_m + 10, p.crop_end_x_m - 10, p.flattened_patches)
+        fy = f.edge_y_m(fx) + rng.uniform(1.0, 12.0, p.flattened_patches)
+        fr = rng.uniform(0.8, 2.5, p.flattened_patches)
+        f.flattened_xyr_m = np.stack([fx, fy, fr], 1)
+    else:
+        f.flattened_xyr_m = np.zeros((0, 3))
+
+
+# ---------------------------------------------------------------- rasteriser
+_LOBED = None
+
+
+def _lobed_template() -> np.ndarray:
+    """Unit palmate (cotton) leaf outline: (K, 2), five lobes, radius ≤ 1."""
+    global _LOBED
+    if _LOBED is None:
+        th = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+        r = 0.78 + 0.22 * np.cos(5 * th)
+        _LOBED = np.stack([r * np.cos(th), r * np.sin(th)], 1)
+    return _LOBED
+
+
+def _soil(f: Field, x0, y0, t, shape):
+    """Soil colour (h, w, 3) float32 in [0, 255] and micro-relief height (h, w) float32."""
+    p, s = f.params, f.seed * 7919 + 17
+    coarse = noise.fbm(x0, y0, t, shape, 1.6, s + 1, octaves=3)
+    clods = noise.fbm(x0, y0, t, shape, 0.06, s + 2, octaves=3)
+    fine = noise.value_noise(x0, y0, t, shape, max(t * 2.2, 0.006), s + 3)
+    relief = (clods - 0.5) * 2 * p.soil_relief_m + (fine - 0.5) * p.soil_relief_m * 0.5
+    tone = 0.78 + 0.38 * coarse + 0.22 * (clods - 0.5) + 0.18 * (fine - 0.5)
+    # moisture: darker, browner soil in the low parts
+    wet = np.clip(0.5 - coarse, 0, 0.5)[..., None] * np.array([0.25, 0.18, 0.10], np.float32)
+    base = np.asarray(p.soil_bgr, np.float32)
+    col = base[None, None, :] * tone[..., None] * (1 - wet)
+    return col, relief.astype(np.float32)
+
+
+def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int]) -> Patch:
+    p = f.params
+    h, w = shape
+    xs = x0 + (np.arange(w) + 0.5) * t
+    ys = y0 + (np.arange(h) + 0.5) * t
+    ground = f.ground_height_m(xs[None, :], ys[:, None]).astype(np.float32)
+    col, relief = _soil(f, x0, y0, t, shape)
+    height = ground + relief
+    if p.kind == "soybean":
+        # ridge flanks catch light differently; the furrow bottoms are darker and damper
+        col *= (0.8 + 0.2 * ground / max(p.ridge_height_m, 1e-6))[..., None]
+    if p.kind == "harvest":
+        height, col = _harvest_surface(f, xs, ys, t, height, col)
+    # stones (bright, slightly raised): a hashed 0.5 m lattice, so windows agree
+    if p.stones_per_m2 > 0:
+        bump = np.zeros((h, w), np.float32)
+        cell = 0.5
+        ix0, iy0 = int(np.floor(x0 / cell)) - 1, int(np.floor(y0 / cell)) - 1
+        ix1, iy1 = int(np.ceil((x0 + w * t) / cell)) + 1, int(np.ceil((y0 + h * t) / cell)) + 1
+        gx, gy = np.meshgrid(np.arange(ix0, ix1), np.arange(iy0, iy1))
+        k = max(1, int(round(p.stones_per_m2 * cell * cell)))
+        base = np.asarray(p.soil_bgr, np.float64)
+        for j in range(k):
+            u = noise.hash01(gx, gy, f.seed * 101 + j * 4 + 1).ravel()
+            v = noise.hash01(gx, gy, f.seed * 101 + j * 4 + 2).ravel()
+            g = noise.hash01(gx, gy, f.seed * 101 + j * 4 + 3).ravel()
+            a = noise.hash01(gx, gy, f.seed * 101 + j * 4 + 4).ravel()
+            sx = ((gx.ravel() + u) * cell - x0) / t
+            sy = ((gy.ravel() + v) * cell - y0) / t
+            rad_m = 0.003 + 0.025 * g ** 4
+            rad = rad_m / t
+            ok = (rad >= 0.7) & (sx > -rad) & (sx < w + rad) & (sy > -rad) & (sy < h + rad)
+            for cx, cy, rr, rm, gg, aa in zip(sx[ok], sy[ok], rad[ok], rad_m[ok], g[ok], a[ok]):
+                c = tuple(float(q) for q in base * (0.95 + 0.45 * aa))
+                ctr = (int(cx * 16), int(cy * 16))
+                axes = (max(1, int(rr * 16)), max(1, int(rr * 16 * (0.55 + 0.45 * aa))))
+                cv2.ellipse(col, ctr, axes, aa * 360, 0, 360, c, -1, cv2.LINE_8, 4)
+                cv2.ellipse(bump, ctr, axes, aa * 360, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
+        height = height + cv2.GaussianBlur(bump, (0, 0), 1.0)
+    # plants: leaves and bolls in painter's order (low first)
+    if f.prim_z_m.size:
+        m = ((f.prim_xy_m[:, 0] > x0 - 0.2) & (f.prim_xy_m[:, 0] < x0 + w * t + 0.2)
+             & (f.prim_xy_m[:, 1] > y0 - 0.2) & (f.prim_xy_m[:, 1] < y0 + h * t + 0.2))
+        idx = np.nonzero(m)[0]
+        if idx.size:
+            gz = f.ground_height_m(f.prim_xy_m[idx, 0], f.prim_xy_m[idx, 1])
+            _draw_prims(f, idx, gz, x0, y0, t, height, col)
+    bgr = _light(f, height, col, t)
+    return Patch(x0, y0, t, height.astype(np.float32), bgr, ground)
+
+
+def _draw_prims(f, idx, gz, x0, y0, t, height, col):
+    sh = 4  # fixed-point bits for sub-texel drawing
+    one = 1 << sh
+    lobed = _lobed_template()
+    for j, i in enumerate(idx):
+        cx = (f.prim_xy_m[i, 0] - x0) / t
+        cy = (f.prim_xy_m[i, 1] - y0) / t
+        a, b = f.prim_size_m[i] / t
+        zt = float(f.prim_z_m[i] + gz[j])
+        c = tuple(int(v) for v in f.prim_bgr[i])
+        kind = f.prim_shape[i]
+        if kind == 2:   # boll: a white dome, drawn as rings so its height is spherical
+            r = max(a, 0.6)
+            for q in (1.0, 0.75, 0.5, 0.25):
+                rr = r * q
+                cv2.circle(col, (int(cx * one), int(cy * one)), max(1, int(rr * one)), c, -1, cv2.LINE_8, sh)
+                cv2.circle(height, (int(cx * one), int(cy * one)), max(1, int(rr * one)),
+                           zt - (f.prim_size_m[i, 0]) * (1 - math.sqrt(1 - q * q)), -1, cv2.LINE_8, sh)
+            continue
+        if a < 0.5 and b < 0.5:
+            continue
+        th = f.prim_angle_rad[i]
+        if kind == 1:
+            ca, sa = math.cos(th), math.sin(th)
+            pts = lobed * np.array([a, b])
+            pts = np.stack([cx + pts[:, 0] * ca - pts[:, 1] * sa, cy + pts[:, 0] * sa + pts[:, 1] * ca], 1)
+            pts = (pts * one).astype(np.int32)
+            cv2.fillPoly(col, [pts], c, cv2.LINE_8, sh)
+            cv2.fillPoly(height, [pts], zt, cv2.LINE_8, sh)
+        else:
+            ctr = (int(cx * one), int(cy * one))
+            axes = (max(1, int(a * one)), max(1, int(b * one)))
+            deg = math.degrees(th)
+            cv2.ellipse(col, ctr, axes, deg, 0, 360, c, -1, cv2.LINE_8, sh)
+            cv2.ellipse(height, ctr, axes, deg, 0, 360, zt, -1, cv2.LINE_8, sh)
+
+
+def _harvest_surface(f, xs, ys, t, height, col):
+    """Standing crop (y > edge), stubble elsewhere, tramlines, flattened patches, crop start/end."""
+    p = f.params
+    X = xs[None, :]
+    Y = ys[:, None]
+    h, w = height.shape
+    x0, y0 = xs[0] - t / 2, ys[0] - t / 2
+    s = f.seed * 7919 + 99
+    inside_x = (X >= p.crop_start_x_m) & (X <= p.crop_end_x_m)
+    standing = (Y > f.edge_y_m(X)) & inside_x
+    # tramlines: pairs of 0.5 m wheel tracks, 1.8 m apart, every tramline_spacing_m
+    d = (Y - (p.edge_y_m + p.tramline_offset_m)) % p.tramline_spacing_m
+    tram = (np.abs(d - 0.9) < 0.25) | (np.abs(d + 0.9 - p.tramline_spacing_m) < 0.25) | (np.abs(d - p.tramline_spacing_m + 0.9) < 0.25)
+    tram = tram & np.ones_like(X, bool)
+    ear = noise.value_noise(x0, y0, t, (h, w), 0.05, s + 1)
+    lump = noise.fbm(x0, y0, t, (h, w), 2.0, s + 2, octaves=3)
+    crop_h = p.crop_height_m * (0.85 + 0.3 * lump) + 0.06 * (ear - 0.5)
+    flat = np.zeros((h, w), bool)
+    for fx, fy, fr in f.flattened_xyr_m:
+        flat |= (X - fx) ** 2 + ((Y - fy) * 1.4) ** 2 < fr * fr
+    crop_h = np.where(flat, 0.25 + 0.1 * ear, crop_h)
+    # stubble: drilled rows 0.15 m apart along x, straw lying between
+    rowsig = 0.5 + 0.5 * np.cos(2 * np.pi * Y / 0.15)
+    stub_h = p.stubble_height_m * (0.6 + 0.4 * rowsig) * (0.8 + 0.4 * ear)
+    harvested = (~standing) & (X >= p.crop_start_x_m - 0.0) & (X <= p.crop_end_x_m) & (Y > f.edge_y_m(X) - 60)
+    top = np.where(standing & ~tram, crop_h, np.where(harvested, stub_h, 0.0))
+    top = (height + top).astype(np.float32)
+    straw = np.array([150, 190, 215], np.float32)
+    crop_c = np.asarray(p.leaf_bgr, np.float32)
+    cc = crop_c[None, None, :] * (0.75 + 0.5 * ear[..., None]) * (0.85 + 0.3 * lump[..., None])
+    cc = np.where(flat[..., None], cc * 0.85, cc)
+    sc = straw[None, None, :] * (0.7 + 0.45 * ear[..., None] * rowsig[..., None])
+    sc = sc * 0.7 + col * 0.3
+    out = np.where((standing & ~tram)[..., None], cc, np.where(harvested[..., None], sc, col))
+    return top, out.astype(np.float32)
+
+
+def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float) -> np.ndarray:
+    """Lambert shading, cast shadows from the sun and canopy ambient occlusion -> bgr uint8."""
+    p = f.params
+    el, az = math.radians(p.sun_elevation_deg), math.radians(p.sun_azimuth_deg)
+    sun = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])  # ENU
+    gx = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3) / (8 * t)
+    gy = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3) / (8 * t)
+    nz = 1.0 / np.sqrt(1 + gx * gx + gy * gy)
+    lam = np.clip((-gx * sun[0] - gy * sun[1] + sun[2]) * nz, 0, 1)
+    # cast shadows on a coarse grid: a texel is shadowed when the surface towards the sun rises above
+    # the sun ray through it
+    k = max(1, int(round(0.02 / t)))
+    hc = cv2.resize(height, (max(1, height.shape[1] // k), max(1, height.shape[0] // k)), interpolation=cv2.INTER_AREA)
+    tc = t * height.shape[1] / hc.shape[1]
+    zmax = float(hc.max() - hc.min())
+    shadow = np.zeros(hc.shape, np.float32)
+    if zmax > 0.01 and el > 0.05:
+        length = zmax / math.tan(el)
+        n = int(min(200, length / tc)) + 1
+        dx, dy = sun[0] / math.hypot(sun[0], sun[1]), sun[1] / math.hypot(sun[0], sun[1])
+        for s in range(1, n + 1):
+            ox, oy = int(round(dx * s)), int(round(dy * s))
+            shifted = np.full_like(hc, -1e9)
+            H, W = hc.shape
+            ys0, ys1 = max(0, -oy), min(H, H - oy)
+            xs0, xs1 = max(0, -ox), min(W, W - ox)
+            if ys1 <= ys0 or xs1 <= xs0:
+                break
+            shifted[ys0:ys1, xs0:xs1] = hc[ys0 + oy:ys1 + oy, xs0 + ox:xs1 + ox]
+            rise = shifted - hc - s * tc * math.tan(el)
+            shadow = np.maximum(shadow, np.clip(rise / 0.03, 0, 1))
+        shadow = cv2.GaussianBlur(shadow, (0, 0), 1.0)
+        shadow = cv2.resize(shadow, (height.shape[1], height.shape[0]), interpolation=cv2.INTER_LINEAR)
+    else:
+        shadow = np.zeros_like(height)
+    # ambient occlusion: texels far below their neighbourhood's top see less sky
+    r = max(1, int(round(0.08 / tc)))
+    top = cv2.dilate(hc, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    top = cv2.resize(top, (height.shape[1], height.shape[0]), interpolation=cv2.INTER_LINEAR)
+    ao = np.clip(1 - (top - height) / 0.6, 0.35, 1.0)
+    direct = lam * (1 - p.shadow_strength * shadow)
+    light = (p.ambient * ao + (1 - p.ambient) * direct * 1.25)
+    out = col * light[..., None]
+    return np.clip(out, 0, 255).astype(np.uint8)

@@ -1,0 +1,281 @@
+"""GNSS receiver model: NMEA 0183 bytes as a real RTK receiver sends them.
+
+Per epoch (rate_hz, 1-10 Hz) it emits, with the GN talker, valid checksums and CRLF:
+RMC, VTG, GGA, GST and HDT, in the formats of a u-blox ZED-F9P with high-precision NMEA (7 decimals
+of arc-minutes, NMEA 4.11 RMC with mode and navigational status; compare
+../shared/data/nmea/nmea_navsat_driver/f9p-rtk-fixed.log) plus a dual-antenna HDT.
+
+Error model: the reported antenna position = truth + a first-order Gauss-Markov error per axis whose
+σ and time constant depend on the fix quality (RTK fixed 1-2 cm, float 10-30 cm, DGPS ~0.5 m,
+single 1-3 m). Scripted degradations (e.g. RTK lost for 30 s under trees) switch the quality; after
+one ends the receiver re-converges through float for `reconverge_s` before it is fixed again.
+Receiver faults (garbled characters, truncated lines without CR/LF, dropped sentences) are injected
+at given probabilities, each counted.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tty
+from dataclasses import dataclass, field as dc_field, replace
+from datetime import datetime, timezone
+
+import numpy as np
+
+from rowpilot.errors import ConfigError
+
+QUALITIES = ("none", "single", "dgps", "float", "fixed")
+GGA_QUALITY = {"none": 0, "single": 1, "dgps": 2, "fixed": 4, "float": 5}
+RMC_MODE = {"none": "N", "single": "A", "dgps": "D", "fixed": "R", "float": "F"}
+
+
+@dataclass(frozen=True)
+class Degradation:
+    """From start_s to end_s (sim time since the receiver's start) the fix quality is `quality`."""
+
+    start_s: float
+    end_s: float
+    quality: str = "float"
+
+    def __post_init__(self):
+        if self.quality not in QUALITIES:
+            raise ConfigError("Degradation", None, "quality", f"expected one of {QUALITIES}, found {self.quality!r}")
+
+
+@dataclass(frozen=True)
+class GnssParams:
+    rate_hz: float = 10.0
+    quality: str = "fixed"                         # nominal quality when nothing is scripted
+    sentences: tuple[str, ...] = ("RMC", "VTG", "GGA", "GST", "HDT")
+    talker: str = "GN"
+    sigma_m: dict = dc_field(default_factory=lambda: {   # horizontal 1σ per axis (issue 3)
+        "fixed": 0.012, "float": 0.18, "dgps": 0.5, "single": 1.6, "none": 0.0})
+    tau_s: dict = dc_field(default_factory=lambda: {     # error correlation time (ours)
+        "fixed": 5.0, "float": 20.0, "dgps": 40.0, "single": 60.0, "none": 1.0})
+    vertical_factor: float = 1.8                   # vertical σ / horizontal σ
+    reconverge_s: float = 15.0                     # float after an outage before RTK fixes again
+    script: tuple[Degradation, ...] = ()
+    heading_sigma_deg: float = 0.15                # dual-antenna heading (HDT)
+    garble_probability: float = 0.0                # per sentence: one character replaced
+    truncate_probability: float = 0.0              # per sentence: cut short, no CR/LF
+    drop_probability: float = 0.0                  # per sentence: not sent
+    geoid_separation_m: float = 47.5
+    diff_station_id: str = "0000"
+    noise_scale: float = 1.0                       # multiplies the σ (difficulty "hard": 2)
+
+    def __post_init__(self):
+        if not (1.0 <= self.rate_hz <= 10.0):
+            raise ConfigError("GnssParams", None, "rate_hz", f"expected 1-10 Hz, found {self.rate_hz}")
+        if self.quality not in QUALITIES:
+            raise ConfigError("GnssParams", None, "quality", f"expected one of {QUALITIES}, found {self.quality!r}")
+        bad = [s for s in self.sentences if s not in ("RMC", "VTG", "GGA", "GST", "HDT")]
+        if bad:
+            raise ConfigError("GnssParams", None, "sentences", f"unknown sentence types {bad}")
+
+
+@dataclass(frozen=True)
+class GnssState:
+    """Receiver state handed from epoch to epoch."""
+
+    seed: int
+    start_ns: int | None = None
+    last_ns: int | None = None
+    err_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quality: str = "fixed"
+    bad_until_s: float = -1e9        # end of the last degraded period (for re-convergence)
+    epochs: int = 0
+    garbled: int = 0
+    truncated: int = 0
+    dropped: int = 0
+
+
+@dataclass(frozen=True)
+class GnssEpoch:
+    """What one epoch reported (for tests and truth): geodetic position, quality, its σ."""
+
+    t_ns: int
+    quality: str
+    lat_deg: float | None
+    lon_deg: float | None
+    alt_m: float | None
+    err_enu_m: tuple[float, float, float]
+    sigma_m: float
+    sentences: tuple[bytes, ...]
+
+
+def checksum(body: str) -> str:
+    """NMEA checksum (XOR of the characters between '$' and '*') as two upper-case hex digits."""
+    c = 0
+    for ch in body.encode("ascii"):
+        c ^= ch
+    return f"{c:02X}"
+
+
+def sentence(body: str) -> bytes:
+    """'$' + body + '*' + checksum + CRLF."""
+    return f"${body}*{checksum(body)}\r\n".encode("ascii")
+
+
+def _latlon_fields(lat: float, lon: float, decimals: int = 7) -> tuple[str, str, str, str]:
+    la, lo = abs(lat), abs(lon)
+    dla, dlo = int(la), int(lo)
+    mla, mlo = (la - dla) * 60.0, (lo - dlo) * 60.0
+    # carry when rounding reaches 60'
+    if round(mla, decimals) >= 60.0:
+        dla, mla = dla + 1, 0.0
+    if round(mlo, decimals) >= 60.0:
+        dlo, mlo = dlo + 1, 0.0
+    return (f"{dla:02d}{mla:0{3 + decimals}.{decimals}f}", "N" if lat >= 0 else "S",
+            f"{dlo:03d}{mlo:0{3 + decimals}.{decimals}f}", "E" if lon >= 0 else "W")
+
+
+def quality_at(t_s: float, state: GnssState, params: GnssParams) -> tuple[str, float]:
+    """Fix quality at t_s (since start) from the script and re-convergence; and the new bad_until."""
+    bad_until = state.bad_until_s
+    for d in params.script:
+        if d.start_s <= t_s < d.end_s:
+            if QUALITIES.index(d.quality) < QUALITIES.index("fixed"):
+                bad_until = max(bad_until, d.end_s)
+            return d.quality, bad_until
+    q = params.quality
+    if q == "fixed" and t_s < bad_until + params.reconverge_s and bad_until > -1e8:
+        q = "float"
+    return q, bad_until
+
+
+def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad: float,
+          datum: tuple[float, float, float], params: GnssParams = GnssParams()) -> tuple[GnssState, bytes, GnssEpoch]:
+    """One receiver epoch at time t_ns (ns since the Unix epoch, UTC) -> (state, NMEA bytes, report).
+
+    antenna_enu_m: true (e, n, u) of the antenna in the field frame; velocity_enu_mps: (ve, vn);
+    yaw_rad: vehicle yaw (ENU, from east, CCW) for HDT; datum: (lat0_deg, lon0_deg, alt0_m).
+    """
+    from rowpilot.sim.geo import enu_to_geodetic, yaw_to_heading_deg
+
+    start = state.start_ns if state.start_ns is not None else int(t_ns)
+    t_s = (int(t_ns) - start) * 1e-9
+    dt = 1.0 / params.rate_hz if state.last_ns is None else max(1e-3, (int(t_ns) - state.last_ns) * 1e-9)
+    rng = np.random.default_rng([state.seed, state.epochs, 77])
+    q, bad_until = quality_at(t_s, state, params)
+    sig = params.sigma_m[q] * params.noise_scale
+    tau = params.tau_s[q]
+    a = math.exp(-dt / tau)
+    e = np.asarray(state.err_m, np.float64)
+    if q != state.quality:
+        # a change of solution moves the error to the new solution's statistics
+        prev_sig = params.sigma_m[state.quality] * params.noise_scale
+        e = e * (sig / prev_sig) if prev_sig > 0 else rng.normal(0, 1, 3) * np.array([sig, sig, sig * params.vertical_factor])
+    sv = np.array([sig, sig, sig * params.vertical_factor])
+    e = a * e + math.sqrt(max(0.0, 1 - a * a)) * sv * rng.normal(0, 1, 3)
+    ant = np.asarray(antenna_enu_m, np.float64)
+    lat0, lon0, alt0 = datum
+    lat, lon, alt = enu_to_geodetic(ant[0] + e[0], ant[1] + e[1], ant[2] + e[2], lat0, lon0, alt0)
+    lat, lon, alt = float(lat), float(lon), float(alt)
+    utc = datetime.fromtimestamp(int(t_ns) // 1_000_000_000, tz=timezone.utc)
+    cs = (int(t_ns) // 10_000_000) % 100
+    hms = f"{utc:%H%M%S}.{cs:02d}"
+    date = f"{utc:%d%m%y}"
+    ve, vn = float(velocity_enu_mps[0]), float(velocity_enu_mps[1])
+    speed = math.hypot(ve, vn) + (abs(rng.normal(0, 0.005 * (1 + sig))) if q != "none" else 0.0)
+    cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if speed > 0.1 else None
+    knots, kmh = speed / 0.514444, speed * 3.6
+    T = params.talker
+    fix = q != "none"
+    sats = {"none": 0, "single": 9, "dgps": 11, "float": 14, "fixed": 18}[q] + int(rng.integers(0, 4)) if fix else 0
+    hdop = {"none": 99.99, "single": 0.95, "dgps": 0.8, "float": 0.62, "fixed": 0.52}[q] + float(rng.uniform(0, 0.1))
+    out: list[bytes] = []
+    la, ns_, lo, ew = _latlon_fields(lat, lon) if fix else ("", "", "", "")
+    for s in params.sentences:
+        if s == "RMC":
+            body = (f"{T}RMC,{hms},{'A' if fix else 'V'},{la},{ns_},{lo},{ew},{knots:.3f},"
+                    f"{'' if cog is None else f'{cog:.2f}'},{date},,,{RMC_MODE[q]},{'V' if fix else 'V'}")
+        elif s == "VTG":
+            body = (f"{T}VTG,{'' if cog is None else f'{cog:.2f}'},T,,M,{knots:.3f},N,{kmh:.3f},K,"
+                    f"{'A' if q == 'single' else 'D' if fix else 'N'}")
+        elif s == "GGA":
+            age = "" if q in ("single", "none") else f"{float(rng.uniform(0.2, 1.5)):.1f}"
+            sid = "" if q in ("single", "none") else params.diff_station_id
+            alt_f = f"{alt - params.geoid_separation_m:.3f}" if fix else ""
+            body = (f"{T}GGA,{hms},{la},{ns_},{lo},{ew},{GGA_QUALITY[q]},{sats:02d},{hdop:.2f},{alt_f},M,"
+                    f"{params.geoid_separation_m:.3f},M,{age},{sid}")
+        elif s == "GST":
+            if fix:
+                sh = max(sig, 0.005)
+                body = (f"{T}GST,{hms},{sh * 1.2:.3f},{sh * 1.1:.3f},{sh * 0.9:.3f},{float(rng.uniform(0, 180)):.1f},"
+                        f"{sh:.3f},{sh:.3f},{sh * params.vertical_factor:.3f}")
+            else:
+                body = f"{T}GST,{hms},,,,,,,"
+        else:  # HDT: dual-antenna true heading, valid with any carrier solution
+            if q in ("fixed", "float"):
+                hd = (yaw_to_heading_deg(yaw_rad) + rng.normal(0, params.heading_sigma_deg)) % 360.0
+                body = f"{T}HDT,{hd:.2f},T"
+            else:
+                body = f"{T}HDT,,T"
+        out.append(sentence(body))
+    # receiver faults
+    garbled = truncated = dropped = 0
+    wire: list[bytes] = []
+    for b in out:
+        r = rng.random(3)
+        if r[0] < params.drop_probability:
+            dropped += 1
+            continue
+        if r[1] < params.garble_probability:
+            i = int(rng.integers(1, len(b) - 5))
+            ch = b[i]
+            new = ch
+            while new == ch or new in b"$*\r\n":
+                new = int(rng.integers(0x20, 0x7F))
+            b = b[:i] + bytes([new]) + b[i + 1:]
+            garbled += 1
+        if r[2] < params.truncate_probability:
+            b = b[: int(rng.integers(6, len(b) - 3))]
+            truncated += 1
+        wire.append(b)
+    new_state = replace(state, start_ns=start, last_ns=int(t_ns), err_m=tuple(float(v) for v in e), quality=q,
+                        bad_until_s=bad_until, epochs=state.epochs + 1, garbled=state.garbled + garbled,
+                        truncated=state.truncated + truncated, dropped=state.dropped + dropped)
+    rep = GnssEpoch(int(t_ns), q, lat if fix else None, lon if fix else None, alt if fix else None,
+                    tuple(float(v) for v in e), sig, tuple(out))
+    return new_state, b"".join(wire), rep
+
+
+class PtyPort:
+    """A pseudo-terminal pair: the simulator holds the master, a serial driver opens `path`.
+
+    The slave side is put in raw mode (no CR/LF translation, no echo) and kept open by us, so the
+    driver may open and close it without the master seeing EIO.
+    """
+
+    def __init__(self):
+        self.master_fd, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)
+        self.path = os.ttyname(self.slave_fd)
+        os.set_blocking(self.master_fd, False)
+
+    def write(self, data: bytes) -> int:
+        """Write to the master (what the driver reads); returns bytes written (drops when full)."""
+        try:
+            return os.write(self.master_fd, data)
+        except BlockingIOError:
+            return 0
+
+    def read(self, n: int = 4096) -> bytes:
+        """Bytes the driver wrote to its side (b"" when none)."""
+        try:
+            return os.read(self.master_fd, n)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def close(self) -> None:
+        for fd in (self.master_fd, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,347 @@
+"""Renderer: colour + metric depth of a field from a camera rig at a vehicle pose.
+
+The field is a height field (ground, ridges, leaves, bolls, standing crop), rasterised top-down into
+a cached `Patch` (height + lit colour). Each pixel's ray is intersected with it by a three-level
+march: 1/4 resolution over the whole height range, 1/2 resolution inside the coarse bracket with a
+secant step, and the hit height is upsampled to full resolution, where colour and depth are read.
+Because the vehicle only yaws in the plane, a pixel's ray slope dz is constant: everything that does
+not depend on the pose is computed once per (field, rig).
+
+Depth is the optical-frame z of the hit (what a stereo camera's depth image holds), in mm, with
+stereo error σ_Z = Z²·σ_d / (f·b) (spatially correlated like block matching), holes where the right
+camera cannot see the point (occlusion), on untextured or saturated surfaces, at random and outside
+[min_range_m, max_range_m]. Colour gets vignetting, an exposure change per frame and noise.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from rowpilot.errors import ShapeError
+from rowpilot.sim.camera import CameraRig
+from rowpilot.sim.field import Field, Patch
+
+
+@dataclass(frozen=True)
+class Pose:
+    """The vehicle's pose in the field frame: origin (ground under the rear axle) and yaw from +x."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+def as_pose(pose) -> Pose:
+    """Pose from a Pose, anything with x_m/y_m/yaw_rad (VehicleState), or an (x, y, yaw) tuple."""
+    if isinstance(pose, Pose):
+        return pose
+    if hasattr(pose, "x_m"):
+        return Pose(float(pose.x_m), float(pose.y_m), float(pose.yaw_rad))
+    x, y, yaw = pose
+    return Pose(float(x), float(y), float(yaw))
+
+
+def T_field_vehicle(pose) -> np.ndarray:
+    p = as_pose(pose)
+    c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3], T[1, 3] = p.x_m, p.y_m
+    return T
+
+
+def _check_out(arr, shape, dtype, name):
+    if arr is None:
+        return np.empty(shape, dtype)
+    if arr.shape != shape or arr.dtype != dtype:
+        raise ShapeError(f"render: {name} must be {shape} {np.dtype(dtype)}, found {arr.shape} {arr.dtype}")
+    return arr
+
+
+class Renderer:
+    """Renders one field through one rig; keeps the pose-independent work and the patch cache."""
+
+    COARSE = 4          # coarse march resolution divisor
+    LEVELS = 28         # coarse height levels
+    FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
+
+    def __init__(self, field: Field, rig: CameraRig):
+        self.field, self.rig = field, rig
+        H, W = rig.height, rig.width
+        rays = rig.rays()                                   # optical frame, z = 1
+        Tvc = rig.T()
+        dv = rays.reshape(-1, 3) @ Tvc[:3, :3].T.astype(np.float32)   # vehicle frame
+        dv = dv.reshape(H, W, 3)
+        self.cam_v = Tvc[:3, 3].copy()
+        dz = dv[..., 2]
+        self.down = dz < -1e-6                              # rays that can reach the ground
+        dzs = np.where(self.down, dz, -1e-6).astype(np.float32)
+        self.ax_v = (dv[..., 0] / -dzs).astype(np.float32)  # horizontal travel per metre of descent
+        self.ay_v = (dv[..., 1] / -dzs).astype(np.float32)
+        self.w = (1.0 / -dzs).astype(np.float32)            # depth (optical z) per metre of descent
+        self.levels = self._pyramid()
+        self.patch: Patch | None = None
+        self.far: Patch | None = None
+        rng = np.random.default_rng([field.seed, 9173, W, H])
+        pad = 64
+        self.pad = pad
+        # colour noise (around 128), correlated depth noise (unit σ) and speckle-hole field, each
+        # larger than the frame; a frame uses a random window of them
+        self._cnoise = np.clip(128 + rng.normal(0, 1, (H + pad, W + pad, 3)) * field.params.color_noise_sigma,
+                               0, 255).astype(np.uint8)
+        small = rng.normal(0, 1, ((H + pad) // 4 + 2, (W + pad) // 4 + 2)).astype(np.float32)
+        dn = cv2.resize(small, (W + pad, H + pad), interpolation=cv2.INTER_CUBIC)
+        dn = 0.85 * dn / (dn.std() + 1e-9) + 0.5 * rng.normal(0, 1, dn.shape).astype(np.float32)
+        self._dnoise = (dn / dn.std()).astype(np.float32)
+        sp = cv2.GaussianBlur(rng.random((H + pad, W + pad)).astype(np.float32), (0, 0), 1.2)
+        self._speckle = ((sp - sp.mean()) / (sp.std() + 1e-9)).astype(np.float32)
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        r2 = ((xx - rig.cx) ** 2 + (yy - rig.cy) ** 2) / float(rig.cx ** 2 + rig.cy ** 2)
+        self._vignette = (1.0 - 0.28 * r2).astype(np.float32)
+        f_b = rig.fx * rig.baseline_m
+        self.depth_k = (rig.disparity_sigma_px / f_b if f_b > 0 else 0.0) * field.params.depth_noise_scale
+        self.sky = self._sky()
+
+    # ---------------------------------------------------------------- set-up
+    def _pyramid(self):
+        out = []
+        for k in (self.COARSE, 2, 1):
+            if k == 1:
+                out.append((self.ax_v, self.ay_v, self.w, self.down))
+                continue
+            H, W = self.rig.height // k, self.rig.width // k
+            sl = (slice(k // 2, k // 2 + H * k, k), slice(k // 2, k // 2 + W * k, k))
+            out.append((np.ascontiguousarray(self.ax_v[sl]), np.ascontiguousarray(self.ay_v[sl]),
+                        np.ascontiguousarray(self.w[sl]), np.ascontiguousarray(self.down[sl])))
+        return out
+
+    def _sky(self):
+        H, W = self.rig.height, self.rig.width
+        top = np.array([215, 190, 160], np.float32)   # BGR pale blue
+        hor = np.array([225, 222, 215], np.float32)
+        v = np.linspace(0, 1, H, dtype=np.float32)[:, None, None]
+        return np.broadcast_to(top * (1 - v) + hor * v, (H, W, 3)).astype(np.uint8)
+
+    def _camera_in_field(self, pose: Pose):
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        cx = pose.x_m + c * self.cam_v[0] - s * self.cam_v[1]
+        cy = pose.y_m + s * self.cam_v[0] + c * self.cam_v[1]
+        return cx, cy, float(self.cam_v[2]), c, s
+
+    def _footprint(self, pose: Pose, zlo: float, zhi: float, max_range: float):
+        Cx, Cy, Cz, c, s = self._camera_in_field(pose)
+        ax, ay, w, down = self.levels[0]
+        g = (slice(None, None, 3), slice(None, None, 3))
+        a, b, ww, d = ax[g][down[g]], ay[g][down[g]], w[g][down[g]], down[g]
+        pts = []
+        for z in (zlo, zhi):
+            desc = Cz - z
+            if desc <= 0:
+                continue
+            t = desc * ww
+            scale = np.where(t > max_range, max_range / t, 1.0) * desc
+            px = Cx + (c * a - s * b) * scale
+            py = Cy + (s * a + c * b) * scale
+            pts.append(np.stack([px, py], 1))
+        pts.append(np.array([[Cx, Cy]]))
+        P = np.concatenate(pts)
+        return P[:, 0].min(), P[:, 1].min(), P[:, 0].max(), P[:, 1].max()
+
+    def ensure_patch(self, pose) -> Patch:
+        """The cached patch around the camera's footprint, rasterised again when the view leaves it."""
+        pose = as_pose(pose)
+        p = self.field.params
+        zhi = 1.6 if p.kind == "harvest" else max(p.plant_height_m[1] * 1.25, 0.06) + p.ridge_height_m * (p.ridge_spacing_m > 0)
+        rng_max = min(self.rig.max_range_m * 1.5, 45.0)
+        x0, y0, x1, y1 = self._footprint(pose, -0.05, zhi, rng_max)
+        P = self.patch
+        if P is not None and P.x0_m <= x0 and P.y0_m <= y0 and P.x1_m >= x1 and P.y1_m >= y1:
+            return P
+        mx = max(1.0, 0.5 * (x1 - x0))
+        my = max(1.0, 0.5 * (y1 - y0))
+        # extend the window ahead of the vehicle (it drives forward) more than behind
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        ex, ey = 2.0 * mx * c, 2.0 * my * s
+        self.patch = self.field.patch(x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0),
+                                      y1 + my + max(ey, 0))
+        return self.patch
+
+    # ---------------------------------------------------------------- rendering
+    def _maps(self, level, P: Patch, Cx, Cy, Cz, c, s, z):
+        """Texel coordinates of each pixel's ray at height z (array or scalar) in patch P."""
+        ax, ay = level[0], level[1]
+        inv = 1.0 / P.texel_m
+        desc = (Cz - z)
+        ux = (c * ax - s * ay) * desc
+        uy = (s * ax + c * ay) * desc
+        mapx = ux * inv + ((Cx - P.x0_m) * inv - 0.5)
+        mapy = uy * inv + ((Cy - P.y0_m) * inv - 0.5)
+        return mapx.astype(np.float32, copy=False), mapy.astype(np.float32, copy=False)
+
+    def hit_height(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel height (H, W) float32 of the first surface each ray meets, and a hit mask."""
+        pose = as_pose(pose)
+        P = self.ensure_patch(pose)
+        Cx, Cy, Cz, c, s = self._camera_in_field(pose)
+        Hm = P.height_m
+        zmin = float(Hm.min()) - 0.01
+        zmax = min(float(Hm.max()) + 0.01, Cz - 0.05)
+        # level 0: coarse march
+        lev = self.levels[0]
+        down = lev[3]
+        shape = down.shape
+        K = self.LEVELS
+        zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
+        z_hi = np.full(shape, zmin, np.float32)
+        z_lo = np.full(shape, zmin, np.float32)
+        found = np.zeros(shape, bool)
+        for k in range(1, K + 1):
+            mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, float(zs[k]))
+            h = cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
+            new = (h >= zs[k]) & ~found
+            z_hi[new] = zs[k - 1]
+            z_lo[new] = zs[k]
+            found |= new
+        z_hi[~found] = zmin
+        # level 1: half resolution, inside the (dilated) coarse bracket
+        lev = self.levels[1]
+        shape1 = lev[3].shape
+        ker = np.ones((3, 3), np.uint8)
+        zh = cv2.resize(cv2.dilate(z_hi, ker), (shape1[1], shape1[0]), interpolation=cv2.INTER_NEAREST)
+        zl = cv2.resize(cv2.erode(np.where(found, z_lo, zmin).astype(np.float32), ker), (shape1[1], shape1[0]),
+                        interpolation=cv2.INTER_NEAREST)
+        zh = np.minimum(zh, zmax).astype(np.float32)
+        n = self.FINE_STEPS + 1
+        prev_z = zh
+        mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, prev_z)
+        prev_f = prev_z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
+        a_z, a_f = prev_z.copy(), prev_f.copy()
+        b_z, b_f = zl.copy(), np.full(shape1, -1.0, np.float32)
+        done = prev_f <= 0
+        b_z[done], b_f[done] = prev_z[done], prev_f[done]
+        for i in range(1, n + 1):
+            z = (zh + (zl - zh) * (i / n)).astype(np.float32)
+            mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, z)
+            f = z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
+            cross = (f <= 0) & ~done
+            a_z[cross], a_f[cross] = prev_z[cross], prev_f[cross]
+            b_z[cross], b_f[cross] = z[cross], f[cross]
+            done |= cross
+            prev_z, prev_f = z, f
+        # secant inside the bracket (a above the surface, b on or below it)
+        denom = a_f - b_f
+        zz = np.where(denom > 1e-6, a_z - a_f * (a_z - b_z) / np.maximum(denom, 1e-6), b_z).astype(np.float32)
+        zz = np.where(done, zz, zl)
+        # level 2: full resolution
+        full = cv2.resize(zz, (self.rig.width, self.rig.height), interpolation=cv2.INTER_LINEAR)
+        return full, self.down
+
+    def render(self, pose, seed: int | np.random.Generator = 0, out_rgb: np.ndarray | None = None,
+               out_depth: np.ndarray | None = None, *, ideal: bool = False):
+        """(bgr8 (H, W, 3) uint8, depth 16UC1 (H, W) uint16 mm, 0 = hole) at `pose`.
+
+        seed: an int (this frame's noise seed; same seed, same bytes) or a Generator.
+        out_rgb / out_depth: arrays to render into (e.g. loaned shared-memory frames); returned.
+        ideal: no colour noise, exposure change or depth error/holes (for ground-truth checks).
+        """
+        rig = self.rig
+        H, W = rig.height, rig.width
+        rgb = _check_out(out_rgb, (H, W, 3), np.uint8, "out_rgb")
+        depth = _check_out(out_depth, (H, W), np.uint16, "out_depth")
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng([int(seed), 5])
+        pose = as_pose(pose)
+        z, down = self.hit_height(pose)
+        P = self.patch
+        Cx, Cy, Cz, c, s = self._camera_in_field(pose)
+        lev = self.levels[2]
+        mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, z)
+        inside = (mx >= 0) & (my >= 0) & (mx <= P.height_m.shape[1] - 1) & (my <= P.height_m.shape[0] - 1) & down
+        cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        Zm = (Cz - z) * self.w                               # optical-frame depth, metres
+        inside &= Zm < rig.max_range_m * 1.5
+        np.copyto(rgb, self.sky, where=~inside[..., None])
+        if ideal:
+            dmm = np.where(inside, Zm * 1000.0 + 0.5, 0)
+            np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
+            return rgb, depth
+        # ---- colour: vignetting, exposure, noise
+        pr = self.field.params
+        gain = float(math.exp(rng.normal(0, pr.exposure_sigma)))
+        oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+        vg = cv2.merge([self._vignette] * 3) if not hasattr(self, "_vg3") else self._vg3
+        self._vg3 = vg
+        cv2.multiply(rgb, vg, dst=rgb, scale=gain, dtype=cv2.CV_8U)
+        cv2.addWeighted(rgb, 1.0, self._cnoise[oy:oy + H, ox:ox + W], 1.0, -128.0, dst=rgb)
+        # ---- depth: stereo error ∝ Z², holes
+        oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+        noise = self._dnoise[oy2:oy2 + H, ox2:ox2 + W]
+        Zn = Zm + (self.depth_k * Zm * Zm) * noise
+        holes = ~inside | (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
+        holes |= self._holes(rgb, Zm, inside, rng)
+        dmm = Zn * 1000.0 + 0.5
+        dmm[holes] = 0
+        np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
+        return rgb, depth
+
+    def _holes(self, rgb, Zm, inside, rng):
+        """Stereo holes: occlusion in the right camera, untextured or saturated patches, speckle."""
+        rig = self.rig
+        H, W = rig.height, rig.width
+        k = 4
+        h, w = H // k, W // k
+        Zs = cv2.resize(np.where(inside, Zm, 1e3).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        holes_s = np.zeros((h, w), bool)
+        if rig.baseline_m > 0:
+            # a left pixel is hidden from the right camera when a pixel to its right is nearer by
+            # more disparity than their distance: d(u + j) - d(u) >= j (all in pixels)
+            disp = (rig.fx * rig.baseline_m / np.maximum(Zs, 1e-3)) / k
+            maxj = int(min(w - 1, np.ceil(disp.max() - disp.min())))
+            for j in range(1, min(maxj, 48) + 1):
+                holes_s[:, :-j] |= (disp[:, j:] - disp[:, :-j]) >= j
+        gray = cv2.cvtColor(cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
+        lap = np.abs(cv2.Laplacian(gray, cv2.CV_16S, ksize=3)).astype(np.float32)
+        tex = cv2.blur(lap, (5, 5))
+        holes_s |= (tex < 2.5) | (cv2.blur(gray, (3, 3)) >= 250)
+        holes = cv2.resize(holes_s.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
+        oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+        sp = self._speckle[oy:oy + H, ox:ox + W]
+        # more speckle far away and at depth edges
+        thr = 2.6 - 0.08 * np.minimum(Zm, 15.0)
+        holes |= sp > thr
+        return holes
+
+
+_CACHE: dict = {}
+
+
+def renderer_for(field: Field, rig: CameraRig) -> Renderer:
+    """A cached Renderer per (field, rig) (the patch and noise buffers are reused)."""
+    key = (id(field), rig)
+    r = _CACHE.get(key)
+    if r is None or r.field is not field:
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        r = _CACHE[key] = Renderer(field, rig)
+    return r
+
+
+def render(field: Field, pose, rig: CameraRig, seed: int | np.random.Generator = 0,
+           out_rgb: np.ndarray | None = None, out_depth: np.ndarray | None = None, *, ideal: bool = False):
+    """Render colour (bgr8 (H, W, 3) uint8) and depth (16UC1 (H, W) uint16 mm, 0 = hole).
+
+    pose: Pose, VehicleState or (x_m, y_m, yaw_rad) of the vehicle in the field frame.
+    seed: this frame's noise seed (int) or a Generator. out_rgb/out_depth: caller's arrays to fill.
+    """
+    return renderer_for(field, rig).render(pose, seed, out_rgb, out_depth, ideal=ideal)
+
+
+def render_pair(field: Field, pose, rig: CameraRig, seed: int = 0):
+    """Left and right colour images of the stereo pair (for host-side stereo matching) + left depth.
+
+    Returns (left bgr8, right bgr8, left depth 16UC1)."""
+    left, depth = render(field, pose, rig, seed)
+    right, _ = render(field, pose, rig.right(), seed + 1_000_003)
+    return left, right, depth
