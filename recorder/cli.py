@@ -123,6 +123,11 @@ def info_main(argv: list[str]) -> int:
             rc = _fail("info", e)
             continue
         print(json.dumps(info.to_json()) if a.json else format_info(info))
+        if info.problem:  # the readable part is printed; the damage is an error all the same
+            rc = _fail("info", info.problem)
+        elif not info.complete:
+            rc = _fail("info", f"{f}: offset {info.size_bytes}: no footer (was the recorder killed?); "
+                               f"run `rowpilot recover {f}`")
     return rc
 
 

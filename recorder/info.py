@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 
 from mcap.opcode import Opcode
 
+from rowpilot.errors import RecordingError
 from rowpilot.recorder.reader import McapReader
 
 _MI = struct.Struct("<QQ")
@@ -38,6 +39,7 @@ class RecordingInfo:
     chunks: int
     compression: dict[str, int]
     keys: list[KeyInfo] = field(default_factory=list)
+    problem: str | None = None  # where and why reading stopped early (truncated or damaged file)
 
     @property
     def duration_s(self) -> float:
@@ -63,11 +65,28 @@ def _notes(metadata: dict) -> dict:
     return {}
 
 
+def _scan(rd: McapReader, per: dict, last_seq: dict, metadata: dict) -> None:
+    for kind, obj, _off in rd.scan():
+        if kind == "message":
+            p = per.setdefault(obj.channel.id, {"count": 0, "first": None, "last": None, "gaps": 0})
+            p["count"] += 1
+            t = obj.log_time
+            p["first"] = t if p["first"] is None else min(p["first"], t)
+            p["last"] = t if p["last"] is None else max(p["last"], t)
+            prev = last_seq.get(obj.channel.id)
+            if prev is not None and obj.sequence > prev + 1:
+                p["gaps"] += obj.sequence - prev - 1
+            last_seq[obj.channel.id] = obj.sequence
+        elif kind == "metadata":
+            metadata[obj.name] = obj.metadata
+
+
 def recording_info(path: str, *, scan: bool = False) -> RecordingInfo:
     """Read the summary (or, for a file without one or with `scan`, every message)."""
     with McapReader(path) as rd:
         s = None if scan else rd.summary()
         per: dict[int, dict] = {}
+        problem = None
         compression: dict[str, int] = {}
         metadata: dict[str, dict] = {}
         if s is not None:
@@ -97,25 +116,19 @@ def recording_info(path: str, *, scan: bool = False) -> RecordingInfo:
         else:
             last_seq: dict[int, int] = {}
             chunks = 0
-            for kind, obj, _off in rd.scan():
-                if kind == "message":
-                    p = per.setdefault(obj.channel.id, {"count": 0, "first": None, "last": None, "gaps": 0})
-                    p["count"] += 1
-                    t = obj.log_time
-                    p["first"] = t if p["first"] is None else min(p["first"], t)
-                    p["last"] = t if p["last"] is None else max(p["last"], t)
-                    prev = last_seq.get(obj.channel.id)
-                    if prev is not None and obj.sequence > prev + 1:
-                        p["gaps"] += obj.sequence - prev - 1
-                    last_seq[obj.channel.id] = obj.sequence
-                elif kind == "metadata":
-                    metadata[obj.name] = obj.metadata
-            for off, op, content in rd.records(check_crcs=False):
-                if op == Opcode.CHUNK:
-                    chunks += 1
-                    (clen,) = struct.unpack_from("<I", content, 28)
-                    c = bytes(content[32:32 + clen]).decode() or "none"
-                    compression[c] = compression.get(c, 0) + 1
+            try:
+                _scan(rd, per, last_seq, metadata)
+            except RecordingError as e:  # report what was readable, and where it stopped
+                problem = str(e)
+            try:
+                for off, op, content in rd.records(check_crcs=False):
+                    if op == Opcode.CHUNK:
+                        chunks += 1
+                        (clen,) = struct.unpack_from("<I", content, 28)
+                        c = bytes(content[32:32 + clen]).decode() or "none"
+                        compression[c] = compression.get(c, 0) + 1
+            except RecordingError:
+                pass
             channels, schemas = rd.channels, rd.schemas
             firsts = [p["first"] for p in per.values() if p["first"] is not None]
             lasts = [p["last"] for p in per.values() if p["last"] is not None]
@@ -134,7 +147,7 @@ def recording_info(path: str, *, scan: bool = False) -> RecordingInfo:
             keys.append(KeyInfo(ch.topic, sc.name if sc else "(none)", ch.message_encoding, p["count"], p["first"],
                                 p["last"], rate, None if derived else note.get("dropped"),
                                 max(p["gaps"], 0 if derived else int(note.get("seq_gaps", 0))), derived))
-        return RecordingInfo(path, rd.size, s is not None, start, end, total, chunks, compression, keys)
+        return RecordingInfo(path, rd.size, s is not None, start, end, total, chunks, compression, keys, problem)
 
 
 def format_info(info: RecordingInfo) -> str:
@@ -144,6 +157,8 @@ def format_info(info: RecordingInfo) -> str:
         lines.append(f"duration:  {info.duration_s:.3f} s")
         lines.append(f"start:     {_iso(info.start_ns)}  ({info.start_ns} ns)")
         lines.append(f"end:       {_iso(info.end_ns)}  ({info.end_ns} ns)")
+    if info.problem:
+        lines.append(f"problem:   {info.problem}")
     lines.append(f"messages:  {info.messages} in {info.chunks} chunks ("
                  + ", ".join(f"{k} {v}" for k, v in sorted(info.compression.items())) + ")")
     w = max([len(k.topic) for k in info.keys] + [3])

@@ -118,7 +118,8 @@ def test_kill_9_then_recover_loses_at_most_the_last_second(hub, tmp_path):
     assert rec.returncode == -signal.SIGKILL
 
     r = run_rowpilot("info", str(out))
-    assert r.returncode == 0 and "truncated" in r.stdout  # read by scanning, flagged
+    # read by scanning, flagged, and an error: the file needs recovering
+    assert r.returncode == 1 and "truncated" in r.stdout and "rowpilot recover" in r.stderr
     r = run_rowpilot("replay", str(out), "--connect", endpoint, "--no-progress")
     assert r.returncode == 1 and "rowpilot recover" in r.stderr and str(out) in r.stderr
 
@@ -129,6 +130,7 @@ def test_kill_9_then_recover_loses_at_most_the_last_second(hub, tmp_path):
     with open(fixed, "rb") as f:  # an independent reader, CRCs on
         reader = make_reader(f, validate_crcs=True)
         seqs = sorted(m.sequence for _s, ch, m in reader.iter_messages() if ch.topic == "rover/1/camera/rgb")
+    assert seqs, "nothing survived the kill"
     assert seqs == list(range(1, len(seqs) + 1))  # a clean prefix: nothing lost in the middle
     sent_before = [seq for seq, t in src.sent_at if t < killed_at - 1.0]
     assert sent_before and max(sent_before) <= seqs[-1], (max(sent_before), seqs[-1])

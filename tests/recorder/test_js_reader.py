@@ -1,0 +1,61 @@
+"""Our files in a reader that is not ours: @mcap/core + @mcap/support + @mcap/nodejs under Node.js.
+
+Installs the npm packages into tests/recorder/js (npm ci) when node_modules is missing.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from conftest import JS_DIR, node_available
+from rowpilot.recorder.recover import recover
+from test_mcapfile import _record
+
+
+def _check(*files):
+    return subprocess.run(["node", str(JS_DIR / "check.mjs"), *map(str, files)], capture_output=True, text=True,
+                          timeout=120, cwd=JS_DIR)
+
+
+@pytest.fixture(scope="module")
+def js():
+    why = node_available()
+    if why:
+        pytest.skip(why)
+
+
+def test_typescript_reader_validates_crcs_and_decodes_every_channel(js, tmp_path):
+    files, payloads = _record(tmp_path / "js.mcap", n=25, chunk_bytes=30_000)
+    r = _check(files[0])
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["messages"] == len(payloads) + 25  # + CameraCalibration derived from each CameraInfo
+    assert set(out["decoded"]) == {"rover/1/camera/rgb", "rover/1/camera/depth", "rover/1/camera/info",
+                                   "rover/1/camera/info/foxglove", "rover/1/node/rows/health"}
+    assert out["decoded"]["rover/1/camera/rgb"]["schema"] == "foxglove.RawImage"
+    assert out["decoded"]["rover/1/camera/info/foxglove"]["schema"] == "foxglove.CameraCalibration"
+    assert "stamp_ns" in out["decoded"]["rover/1/node/rows/health"]["fields"]
+
+
+def test_typescript_reader_rejects_a_flipped_byte(js, tmp_path):
+    files, _ = _record(tmp_path / "js.mcap", n=10)
+    data = bytearray(open(files[0], "rb").read())
+    data[len(data) // 2] ^= 0x01
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    r = _check(bad)
+    assert r.returncode == 1
+    assert "CRC" in r.stderr or "crc" in r.stderr
+
+
+def test_typescript_reader_accepts_a_recovered_file(js, tmp_path):
+    files, _ = _record(tmp_path / "js.mcap", n=30, chunk_bytes=20_000)
+    data = open(files[0], "rb").read()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    res = recover(str(cut), str(tmp_path / "fixed.mcap"))
+    r = _check(res.output)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["messages"] == res.messages
