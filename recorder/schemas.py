@@ -164,36 +164,33 @@ def _first(msg, *names, default=None):
     return default
 
 
-def location_fix(msg) -> bytes:
-    """A GNSS fix (rowpilot.messages.gnss) as foxglove.LocationFix; field names tried in order."""
-    lat = _first(msg, "lat_deg", "latitude_deg", "latitude", "lat")
-    lon = _first(msg, "lon_deg", "longitude_deg", "longitude", "lon")
+def location_fix(msg) -> bytes | None:
+    """A GNSS fix (rowpilot.messages.gnss.Fix) as foxglove.LocationFix; None when it has no position.
+
+    Covariance is diagonal in East-North-Up from the GST sigmas (lon_sigma_m east, lat_sigma_m
+    north, alt_sigma_m up) where the receiver gave them, else "unknown".
+    """
+    lat = _first(msg, "lat_deg", "latitude_deg")
+    lon = _first(msg, "lon_deg", "longitude_deg")
     if lat is None or lon is None:
-        raise ValueError(f"{type(msg).__name__} has no latitude/longitude field")
-    alt = _first(msg, "alt_m", "altitude_m", "height_m", "altitude", default=0.0) or 0.0
+        return None
+    alt = _first(msg, "alt_m", "altitude_m", default=0.0)
     cov = [0.0] * 9
     ctype = fg.LocationFixPositionCovarianceType.Unknown
-    full = _first(msg, "position_covariance_m2", "covariance_enu_m2")
-    if full is not None and len(full) == 9:
-        cov, ctype = [float(x) for x in full], fg.LocationFixPositionCovarianceType.Known
-    else:
-        sh = _first(msg, "std_horizontal_m", "h_std_m", "horizontal_std_m", "std_east_m")
-        sv = _first(msg, "std_vertical_m", "v_std_m", "vertical_std_m", "std_up_m")
-        sn = _first(msg, "std_north_m", default=sh)
-        if sh is not None:
-            cov[0], cov[4] = float(sh) ** 2, float(sn) ** 2
-            cov[8] = float(sv) ** 2 if sv is not None else float(sh) ** 2
-            ctype = fg.LocationFixPositionCovarianceType.DiagonalKnown
-    return fg.LocationFix(timestamp=_fg_time(msg.stamp_ns), frame_id=str(_first(msg, "frame_id", default="gnss")),
-                          latitude=float(lat), longitude=float(lon), altitude=float(alt),
-                          position_covariance=cov, position_covariance_type=ctype).encode()
+    se, sn, su = _first(msg, "lon_sigma_m"), _first(msg, "lat_sigma_m"), _first(msg, "alt_sigma_m")
+    if se is not None and sn is not None:
+        cov[0], cov[4] = float(se) ** 2, float(sn) ** 2
+        cov[8] = float(su) ** 2 if su is not None else 0.0
+        ctype = fg.LocationFixPositionCovarianceType.DiagonalKnown
+    return fg.LocationFix(timestamp=_fg_time(msg.stamp_ns), frame_id="gnss", latitude=float(lat),
+                          longitude=float(lon), altitude=float(alt), position_covariance=cov,
+                          position_covariance_type=ctype).encode()
 
 
 # type name -> (schema, converter from the decoded message to Foxglove bytes)
 DERIVED: dict[str, tuple[tuple[str, str, bytes], Callable]] = {
     "CameraInfo": (CAMERA_CALIBRATION_SCHEMA, camera_calibration),
     "Fix": (LOCATION_FIX_SCHEMA, location_fix),
-    "GnssFix": (LOCATION_FIX_SCHEMA, location_fix),
 }
 
 

@@ -212,7 +212,9 @@ class Recorder:
         w.add_message(plan.channel_id, item.log_time, stamp or item.log_time, seq, *parts)
         if plan.derived is not None and decoded is not None:
             try:
-                w.add_message(plan.derived_channel_id, item.log_time, stamp, seq, plan.derived[1](decoded))
+                derived = plan.derived[1](decoded)
+                if derived is not None:  # e.g. a fix without a position
+                    w.add_message(plan.derived_channel_id, item.log_time, stamp, seq, derived)
             except (ValueError, TypeError) as e:
                 self.errors += 1
                 self.last_error = f"{item.key}: no {plan.derived[0][0]} ({e})"

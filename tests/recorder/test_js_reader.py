@@ -59,3 +59,15 @@ def test_typescript_reader_accepts_a_recovered_file(js, tmp_path):
     r = _check(res.output)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["messages"] == res.messages
+
+
+def test_typescript_reader_decodes_real_gnss_as_location_fix(js, tmp_path):
+    from test_mcapfile import record_fixes
+
+    path, fixes = record_fixes(tmp_path / "gnss.mcap")
+    r = _check(path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["messages"] == 2 * len(fixes)
+    assert out["decoded"]["rover/1/gnss/fix/foxglove"]["schema"] == "foxglove.LocationFix"
+    assert {"latitude", "longitude", "altitude"} <= set(out["decoded"]["rover/1/gnss/fix/foxglove"]["fields"])

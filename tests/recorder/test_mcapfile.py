@@ -162,3 +162,52 @@ def test_key_patterns_and_remaps():
     assert remap_key((("rover/1", "rover/2"),), "rover/1/camera/rgb") == "rover/2/camera/rgb"
     assert remap_key((("camera/rgb", "cam2/rgb"),), "rover/1/camera/rgb") == "rover/1/cam2/rgb"
     assert remap_key((("camera/rgb", "cam2/rgb"),), "rover/1/camera/rgbx") == "rover/1/camera/rgbx"
+
+
+def real_fixes():
+    """Fix messages from the real u-blox F9P log, decoded by the gnss part's own CLI."""
+    import json
+    import subprocess
+    import sys
+
+    from rowpilot.messages.gnss import Fix
+
+    log = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
+    if not log.exists():
+        pytest.skip(f"real NMEA log missing: {log.parent}")
+    r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "gnss", "parse", str(log)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    rows = [json.loads(line) for line in r.stdout.splitlines() if line.strip()]
+    fields = set(Fix.__struct_fields__)
+    return [Fix(stamp_ns=d["time_ns"], seq=i + 1, **{k: v for k, v in d.items() if k in fields and k not in
+                                                     ("stamp_ns", "seq")}) for i, d in enumerate(rows)]
+
+
+def record_fixes(path):
+    from rowpilot.messages.gnss import Fix
+
+    fixes = real_fixes()
+    rec = Recorder(RecorderParams(output=str(path))).start()
+    for f in fixes:
+        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + 20_000_000, block=True)
+    return rec.stop()[0], fixes
+
+
+def test_gnss_fixes_become_foxglove_location_fixes_with_the_same_position(tmp_path):
+    import struct
+
+    from rowpilot.recorder.schemas import parse_protobuf
+
+    path, fixes = record_fixes(tmp_path / "gnss.mcap")
+    assert len(fixes) == 120  # the F9P log: 120 epochs at 2 Hz
+    with McapReader(path) as rd:
+        loc = [parse_protobuf(m.data) for m in rd.messages(topics={"rover/1/gnss/fix/foxglove"})]
+        schema = {c.topic: rd.schemas[c.schema_id].name for c in rd.summary().channels.values()}
+    assert schema["rover/1/gnss/fix/foxglove"] == "foxglove.LocationFix"
+    assert schema["rover/1/gnss/fix"] == "Fix"
+    # foxglove LocationFix.proto: latitude = 1, longitude = 2, altitude = 3 (doubles)
+    as_double = lambda u: struct.unpack("<d", struct.pack("<Q", u))[0]  # noqa: E731
+    assert [as_double(d[1]) for d in loc] == [f.lat_deg for f in fixes]
+    assert [as_double(d[2]) for d in loc] == [f.lon_deg for f in fixes]
+    assert [as_double(d[3]) for d in loc] == [f.alt_m for f in fixes]
