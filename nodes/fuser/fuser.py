@@ -80,6 +80,7 @@ class FuserState:
     yaw_known: bool = False
     gnss_rejects: int = 0
     gnss_quality: str = "none"
+    row: int | None = None  # the row being followed (sticky; see _follow_row)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
     counters: dict = field(default_factory=dict)
 
@@ -235,6 +236,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
         results.append(("sog", res))
         if res.accepted:
             st = replace(st, est=est)
+    st = _follow_row(st, params)
     # first-pass guidance line
     if st.line is None and params.guidance == "first-pass" and obs.quality == "rtk-fixed":
         track = st.first_pass + ((float(st.est.x[0]), float(st.est.x[1])),)
@@ -249,6 +251,19 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 track = ()
         st = replace(st, first_pass=track)
     return st, results
+
+
+def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
+    """Keep following the same row while the estimate stays within `row_switch_m` of it: a position
+    that wanders in an RTK outage must not hand the pilot the neighbouring row."""
+    if st.line is None or st.est is None:
+        return st
+    k_near = st.line.nearest_row(st.est.x[:2])
+    if st.row is None:
+        return replace(st, row=k_near)
+    if abs(st.line.offset_of(st.est.x[:2]) - st.row * st.line.spacing_m) > params.row_switch_m:
+        return replace(st, row=k_near, counters=_count(st, "row_switches"))
+    return st
 
 
 def _yaw_observation(obs: GnssObs, params: FuserParams):
@@ -338,7 +353,7 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     line_xy = line_yaw = None
     k = 0
     if st.line is not None:
-        k = st.line.nearest_row(x[:2])
+        k = st.row if st.row is not None else st.line.nearest_row(x[:2])
         origin, yaw = st.line.row_line(k, x[:2])
         line_xy, line_yaw = (float(origin[0]), float(origin[1])), float(yaw)
         xte = float(model.cross_track(x, origin, line_yaw))

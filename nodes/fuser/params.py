@@ -28,6 +28,7 @@ class FuserParams:
     first_pass_length_m: float = 10.0  # RTK-fixed distance driven before the line is fitted     ours
     first_pass_max_rms_m: float = 0.05  # the fitted line is accepted only if the track is this straight, ours
     row_spacing_m: float = 0.762  # spacing of the guided lines; 30 in, seed 000 §1 ("30 to 40 inches (76 to 101.6 cm)")
+    row_switch_m: float = 1.5  # follow another row only when this far from the current one, ours
     edge_offset_m: float = 0.0  # lateral offset of the guidance line from the crop edge (+ = edge left of it)
 
     # --- antenna lever arm, vehicle frame (x fwd, y left), m

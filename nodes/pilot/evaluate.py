@@ -19,16 +19,16 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   centre line's offset and angle in the vehicle frame with white noise (2 cm, 1 deg), a slowly
   varying error (1.5 cm, 1 s correlation), 100 ms latency, 5 % dropped frames and 3 % outliers
   (a neighbouring feature, 20-45 cm off). `--vision detector` is reserved for the real detector.
-* Vehicle and receiver: rowpilot.sim had no vehicle or NMEA receiver model when this was written;
-  `SimVehicle` and `SimReceiver` below are small stand-ins (kinematic bicycle with actuator lags
-  and a yaw disturbance; a receiver with RTK-fixed white noise 8.5 mm and single-point errors as a
-  Gauss-Markov process, 1.2 m with a 60 s time constant, plus 0.3 m white), emitting GGA, RMC and
-  GST sentences at 10 Hz.
+* Vehicle and receiver are the simulator's: `rowpilot.sim.vehicle` (the articulated rover of seed
+  000 with a steering actuator: 0.1 s dead time, 20 deg/s slew, 35 deg limit) and
+  `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
+  fixed 1.2 cm / 5 s, single 1.6 m / 60 s; HDT only with a carrier solution; float for 15 s after
+  the outage before RTK fixes again). The outage is a scripted `Degradation(..., "single")`.
+* A 200 ms command watchdog on the vehicle side stops it when commands stop (as drivers/steer).
 """
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import math
 import sys
 from dataclasses import dataclass, replace
@@ -52,92 +52,7 @@ VISION_HZ = 10
 PILOT_HZ = 10
 
 
-# ------------------------------------------------------------------------------------ stand-ins
-@dataclass
-class SimVehicle:
-    """Kinematic bicycle (rear-axle reference), steer and speed through first-order lags, with a
-    yaw-rate disturbance (uneven ground) as an Ornstein-Uhlenbeck process."""
-
-    x: float
-    y: float
-    yaw: float
-    v: float = 0.0
-    delta: float = 0.0
-    wheelbase_m: float = 1.5
-    tau_steer_s: float = 0.15
-    tau_speed_s: float = 0.5
-    max_steer_rad: float = 0.6
-    disturbance_radps: float = 0.01
-    disturbance_tau_s: float = 2.0
-    _dist: float = 0.0
-
-    def step(self, dt, delta_cmd, v_cmd, rng):
-        a = 1.0 - math.exp(-dt / self.tau_steer_s)
-        self.delta += a * (max(-self.max_steer_rad, min(self.max_steer_rad, delta_cmd)) - self.delta)
-        self.v += (1.0 - math.exp(-dt / self.tau_speed_s)) * (v_cmd - self.v)
-        phi = math.exp(-dt / self.disturbance_tau_s)
-        self._dist = phi * self._dist + math.sqrt(1 - phi * phi) * self.disturbance_radps * rng.normal()
-        w = self.v * math.tan(self.delta) / self.wheelbase_m + self._dist
-        self.x += self.v * dt * math.cos(self.yaw + 0.5 * w * dt)
-        self.y += self.v * dt * math.sin(self.yaw + 0.5 * w * dt)
-        self.yaw += w * dt
-
-
-def _nmea(body: str) -> bytes:
-    cs = 0
-    for b in body.encode():
-        cs ^= b
-    return f"${body}*{cs:02X}\r\n".encode()
-
-
-def _dm(value: float, deg_digits: int) -> tuple[str, int]:
-    a = abs(value)
-    d = int(a)
-    m = (a - d) * 60.0
-    return f"{d:0{deg_digits}d}{m:011.8f}", (1 if value >= 0 else -1)
-
-
-@dataclass
-class SimReceiver:
-    """NMEA at 10 Hz: GGA (quality 4 RTK fixed / 1 single), RMC (speed, course), GST (sigmas)."""
-
-    datum: Datum
-    rng: np.random.Generator
-    sigma_rtk_m: float = 0.0085
-    sigma_single_gm_m: float = 1.2
-    tau_single_s: float = 60.0
-    sigma_single_white_m: float = 0.3
-    sigma_vel_mps: float = 0.03
-    _bias: np.ndarray | None = None
-
-    def epoch(self, t_s: float, x, y, vx, vy, rtk: bool, dt: float) -> bytes:
-        if self._bias is None:
-            self._bias = self.rng.normal(0, self.sigma_single_gm_m, 2)
-        phi = math.exp(-dt / self.tau_single_s)
-        self._bias = phi * self._bias + math.sqrt(1 - phi * phi) * self.sigma_single_gm_m * self.rng.normal(size=2)
-        if rtk:
-            err = self.rng.normal(0, self.sigma_rtk_m, 2)
-            q, sig = 4, 0.01
-        else:
-            err = self._bias + self.rng.normal(0, self.sigma_single_white_m, 2)
-            q, sig = 1, math.hypot(self.sigma_single_gm_m, self.sigma_single_white_m)
-        lat, lon, _ = self.datum.to_geodetic(x + err[0], y + err[1], 0.0)
-        lat_s, lat_h = _dm(float(lat), 2)
-        lon_s, lon_h = _dm(float(lon), 3)
-        ns, ew = ("N" if lat_h > 0 else "S"), ("E" if lon_h > 0 else "W")
-        when = _dt.datetime(2026, 6, 1, 12, 0, 0) + _dt.timedelta(seconds=t_s)
-        hms = when.strftime("%H%M%S") + f".{when.microsecond // 10000:02d}"
-        dmy = when.strftime("%d%m%y")
-        ve, vn = vx + self.rng.normal(0, self.sigma_vel_mps), vy + self.rng.normal(0, self.sigma_vel_mps)
-        sog_kn = math.hypot(ve, vn) / nmea.KNOT_MPS
-        cog = math.degrees(math.atan2(ve, vn)) % 360.0
-        alt = self.datum.alt_m
-        out = _nmea(f"GNGGA,{hms},{lat_s},{ns},{lon_s},{ew},{q},14,0.8,{alt:.3f},M,0.0,M,,")
-        out += _nmea(f"GNRMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog_kn:.3f},{cog:.2f},{dmy},,,{'R' if rtk else 'A'},V")
-        out += _nmea(f"GNGST,{hms},{sig:.3f},{sig:.3f},{sig:.3f},0.0,{sig:.3f},{sig:.3f},{2 * sig:.3f}")
-        return out
-
-
+# ------------------------------------------------------------------------------------ vision
 @dataclass
 class VisionModel:
     """Sim truth + detector-like noise (see the module docstring)."""
@@ -189,36 +104,45 @@ class Result:
 
 def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: PilotParams | None = None,
         field=None) -> Result:
+    from rowpilot.sim import gnss as simgnss
+    from rowpilot.sim import vehicle as simveh
     from rowpilot.sim.field import make_field
+    from rowpilot.sim.geo import enu_to_geodetic
 
-    rng = np.random.default_rng([sc.seed, 8])
     fld = field or make_field("cotton", sc.seed, row_length_m=sc.length_m + 20.0)
     spacing = float(fld.row_spacing_m)
-    datum = Datum(fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
+    datum_t = (fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
+    datum = Datum(*datum_t)
     x0, y0, yaw0 = fld.start_pose()
-    # the centre line between the two rows the rover straddles at the start
+    # the map: the centre line between the two rows the rover straddles at the start, stored (as a
+    # real map would be) in WGS84 through the simulator's own geodesy, read back through ours
     xs = np.arange(-20.0, fld.params.row_length_m + 20.0, 0.5)
     y_mid0 = y0 - float(fld.row_shift_m(x0))
-    centre = np.stack([xs, y_mid0 + fld.row_shift_m(xs)], axis=1)
+    lat, lon, _ = enu_to_geodetic(xs, y_mid0 + fld.row_shift_m(xs), 0.0, *datum_t)
+    e, n, _ = datum.to_enu(lat, lon)
+    centre = np.stack([e, n], axis=1)
 
     fp = replace(fuser_params or FuserParams(), guidance="map", row_spacing_m=spacing,
                  datum_lat_deg=datum.lat_deg, datum_lon_deg=datum.lon_deg, datum_alt_m=datum.alt_m,
                  use_rows=sc.vision, use_edge=False)
     pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
+    vp = simveh.VehicleParams()
+    fp = replace(fp, antenna_x_m=vp.antenna_xyz_m[0], antenna_y_m=vp.antenna_xyz_m[1])
     st = fuser.with_line(fuser.empty(fp), GuidanceLine.from_path(centre, spacing))
-
-    veh = SimVehicle(x0, y0, yaw0, wheelbase_m=pp.wheelbase_m)
-    rx = SimReceiver(datum, np.random.default_rng([sc.seed, 9]))
-    vis = VisionModel(np.random.default_rng([sc.seed, 10]))
-    decoder = nmea.Decoder()
-    nparams = nmea.NmeaParams()
-    parser = protocol.ParserState()
-    wheel_cmd = (0.0, 0.0, 0.0)  # (steer rad, speed m/s, time s of the last frame)
-    pending_vision: list = []  # (deliver_at_s, LineObs)
 
     duration = sc.length_m / (sc.speed_kmh / 3.6) + 3.0
     t_mid = 0.5 * duration
     outage = (t_mid - 0.5 * sc.outage_s, t_mid + 0.5 * sc.outage_s) if sc.outage_s > 0 else None
+    gp = simgnss.GnssParams(script=(simgnss.Degradation(outage[0], outage[1], "single"),) if outage else ())
+    gstate = simgnss.GnssState(seed=sc.seed)
+    veh = simveh.VehicleState(x_m=x0, y_m=y0, yaw_rad=yaw0)
+    vis = VisionModel(np.random.default_rng([sc.seed, 10]))
+    decoder = nmea.Decoder()
+    nparams = nmea.NmeaParams()
+    parser = protocol.ParserState()
+    wheel_cmd = (0.0, 0.0, -1.0)  # (steer rad, speed m/s, time s of the last frame)
+    pending_vision: list = []  # (deliver_at_s, LineObs)
+
     dt = 1.0 / PHYSICS_HZ
     t0_ns = 1_780_315_200 * NS  # 2026-06-01T12:00:00Z, the receiver's clock
     n_steps = int(duration * PHYSICS_HZ)
@@ -226,23 +150,21 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     for i in range(1, n_steps + 1):
         t = i * dt
         now_ns = t0_ns + int(round(t * NS))
-        veh.step(dt, wheel_cmd[0] if t - wheel_cmd[2] <= 0.2 else 0.0,
-                 wheel_cmd[1] if t - wheel_cmd[2] <= 0.2 else 0.0, rng)  # 200 ms watchdog (#8)
-        d_true = _distance_to_centre(fld, veh.x, veh.y, y_mid0)
-        if t > 5.0 and veh.x <= x0 + sc.length_m:  # scored after the 5 s start-up, over the 200 m
+        fresh = t - wheel_cmd[2] <= 0.2  # 200 ms watchdog (#8)
+        veh = simveh.step(veh, wheel_cmd[0] if fresh else veh.target_rad, wheel_cmd[1] if fresh else 0.0, dt, vp)
+        d_true = _distance_to_centre(fld, veh.x_m, veh.y_m, y_mid0)
+        if t > 5.0 and veh.x_m <= x0 + sc.length_m:  # scored after a 5 s start, over the 200 m
             xte_all.append(d_true)
             if outage and outage[0] <= t <= outage[1]:
                 xte_out.append(d_true)
         if i % (PHYSICS_HZ // GNSS_HZ) == 0:
-            rtk = not (outage and outage[0] <= t < outage[1])
-            data = rx.epoch(t, veh.x, veh.y, veh.v * math.cos(veh.yaw), veh.v * math.sin(veh.yaw), rtk,
-                            1.0 / GNSS_HZ)
+            gstate, data, _ = simgnss.epoch(gstate, now_ns, simveh.antenna_position(veh, vp),
+                                            simveh.antenna_velocity(veh, vp), veh.yaw_rad, datum_t, gp)
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
-                msg = fix_to_message(fx, now_ns)
-                st, _ = fuser.on_gnss(st, _obs(msg, now_ns), fp)
+                st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
         if sc.vision and i % (PHYSICS_HZ // VISION_HZ) == 0:
-            phi = math.atan(float(fld.row_slope(veh.x))) - veh.yaw
+            phi = math.atan(float(fld.row_slope(veh.x_m))) - veh.yaw_rad
             m = vis.measure(d_true, phi, 1.0 / VISION_HZ)
             if m is not None:
                 pending_vision.append((t + 0.1, fuser.LineObs(now_ns, "rows", m[0], m[1], m[2])))
@@ -259,7 +181,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             parser, frames, _ = protocol.parse(parser, wire)
             for fr in frames:
                 if isinstance(fr, protocol.SteerData):
-                    wheel_cmd = (fr.steer_angle_rad if fr.steer_on else veh.delta, fr.speed_mps, t)
+                    wheel_cmd = (fr.steer_angle_rad if fr.steer_on else veh.target_rad, fr.speed_mps, t)
     xa = np.asarray(xte_all)
     xo = np.asarray(xte_out) if xte_out else None
     return Result(

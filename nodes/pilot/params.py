@@ -16,10 +16,10 @@ class PilotParams:
     speed_mps: float = 3.0 / 3.6  # 3 km/h, issue #8's evaluation speed
 
     # --- pure pursuit look-ahead: L = clip(L0 + k_v v - k_e |xte|, L_min, L_max)
-    lookahead_base_m: float = 1.0  # L0, ours (sim seeds 0-4)
+    lookahead_base_m: float = 2.0  # L0, ours (rowpilot eval guidance, seed 0: 1.6 cm RMS vs 2.0 at 3 m, 3.0 at 5 m)
     lookahead_speed_gain_s: float = 1.0  # k_v, ours
     lookahead_xte_gain: float = 1.0  # k_e (m per m of cross-track error), ours
-    lookahead_min_m: float = 0.8  # ours
+    lookahead_min_m: float = 1.5  # ours: shorter oscillates with the 0.1 s actuator delay
     lookahead_max_m: float = 6.0  # ours
 
     # --- Stanley: delta = -heading_error + atan(-k e_front / (k_soft + v))
@@ -28,11 +28,13 @@ class PilotParams:
     stanley_heading_gain: float = 1.0  # weight of the heading term, 1 in Hoffmann et al. eq. (1)
 
     # --- vehicle geometry: steer angle from path curvature
-    vehicle: str = "ackermann"  # "ackermann" (front-wheel steer) | "articulated"
-    wheelbase_m: float = 1.5  # ackermann: rear axle to front axle, ours
-    front_m: float = 1.45  # articulated: joint to front axle; seed 000 §2.1 (front part 145 cm)
-    rear_m: float = 1.95  # articulated: joint to rear axle; seed 000 §2.1 (rear part 195 cm)
-    max_steer_rad: float = 0.6  # ours (35 deg)
+    vehicle: str = "articulated"  # "articulated" (seed 000's rover) | "ackermann" (front-wheel steer)
+    wheelbase_m: float = 2.70  # ackermann: rear axle to front axle (rowpilot.sim's front_steer), ours
+    # articulated, seed 000 §2.1: bodies 145 and 195 cm long; the paper gives no axle positions, so
+    # these are rowpilot.sim.vehicle's reading (tyre radius 30.48 cm in from each body end)
+    front_m: float = 1.10  # joint to front axle
+    rear_m: float = 1.60  # rear axle to joint
+    max_steer_rad: float = 0.6109  # 35 deg, rowpilot.sim.vehicle's actuator limit
 
     # --- safety
     stale_s: float = 0.5  # state older than this: stop, ours (steer's watchdog is 200 ms on commands)
