@@ -57,7 +57,7 @@ def test_vehicle_left_of_the_line_steers_right_with_both_laws():
 
 
 def test_stanley_matches_its_control_law():
-    p = PilotParams(method="stanley")
+    p = PilotParams(method="stanley", vehicle="ackermann")
     xte, herr, v = 0.1, 0.05, 0.83
     e_front = -(xte + p.wheelbase_m * math.sin(herr))
     expect = -herr + math.atan(p.stanley_gain * e_front / (p.stanley_softening_mps + v))
