@@ -24,6 +24,28 @@ class Message(msgspec.Struct, kw_only=True, frozen=True, omit_defaults=False):
     seq: int = 0  # per-key sequence number; the publisher overwrites it
 
 
+# The type each standard key carries (DESIGN.md's keys, relative to the namespace), for payloads that
+# arrive without a type in their encoding (a program in another language sending plain JSON) and
+# for inputs that must be frames. A graph input may name another type with `type:`.
+KEY_TYPES: dict[str, str] = {
+    "camera/rgb": "Frame",
+    "camera/depth": "Frame",
+    "camera/left": "Frame",
+    "camera/right": "Frame",
+    "camera/info": "CameraInfo",
+    "gnss/fix": "Fix",
+    "rows": "RowsMsg",
+    "bolls": "BollsMsg",
+    "edge": "EdgeMsg",
+    "headland": "HeadlandMsg",
+    "state": "State",
+    "steer/cmd": "SteerCmd",
+    "steer/status": "SteerStatus",
+    "sim/truth": "Truth",
+    "clock": "Clock",
+}
+
+
 def register(cls):
     """Class decorator: put a message type in REGISTRY under its class name."""
     name = cls.__name__

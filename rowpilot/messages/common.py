@@ -39,3 +39,24 @@ class Clock(Message, frozen=True):
 
     stamp_ns is the driven time. Nodes read it through their runtime clock, never directly.
     """
+
+
+class ProcessStatus(msgspec.Struct, frozen=True):
+    """One node's process as the launcher sees it."""
+
+    name: str
+    state: str  # starting | running | waiting for ... | hung | unresponsive | restarting | exited | failed | gave-up | stopped
+    pid: int | None
+    restarts: int
+    last_exit: int | None  # exit code, negative for a signal
+    command: str
+
+
+@register
+class LaunchStatus(Message, frozen=True):
+    """The launcher's view of the graph's processes, on `launch/status`, twice a second."""
+
+    graph: str
+    profile: str | None
+    launcher_pid: int
+    nodes: list[ProcessStatus]

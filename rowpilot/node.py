@@ -1,0 +1,607 @@
+"""The node base: what every node process gets from the runtime.
+
+A node module has `main(node)` and, where it has tunables, `Params` (a frozen dataclass). The
+launcher starts it as `python -m rowpilot.node` with the node's resolved spec in the environment
+variable ROWPILOT_NODE (JSON: name, namespace, module, params, inputs, outputs, bus, clock), so that
+a node written in another language can read the same spec (`cmd:` nodes get it too).
+
+Inputs are Zenoh subscriptions (frames: rowpilot.frames) whose callbacks only decode and enqueue,
+so a slow node never stalls a publisher or another subscriber. Each input has a queue policy:
+`latest` keeps only the newest message (camera streams), `fifo` keeps up to `depth` in order and
+counts what overflows (commands). Decode failures are counted and reported in health; they never
+reach `main`.
+
+Health goes out on `node/<name>/health` twice a second. A loop that has not come back to the
+runtime (to take an input, publish, or tick) for `hang_timeout_s` shows as `hung` although the
+process is alive; a process that stopped publishing health at all is shown as unresponsive by
+whoever watches (the launcher, `rowpilot nodes`).
+"""
+from __future__ import annotations
+
+import collections
+import importlib
+import itertools
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any, Callable, Iterator
+
+import msgspec
+import zenoh
+
+from rowpilot import messages
+from rowpilot.bus import BusConfig, full_key, open_session
+from rowpilot.clock import Clock, DrivenClock, WallClock
+from rowpilot.errors import ConfigError, DecodeError
+from rowpilot.messages.camera import Frame, unpack_frame
+from rowpilot.messages.common import Clock as ClockMsg
+from rowpilot.messages.common import Health, Log
+from rowpilot.params import build_params
+
+SPEC_ENV = "ROWPILOT_NODE"
+FRAME_ENCODING = "application/x-rowpilot-frame"
+HEALTH_PERIOD_S = 0.5
+
+
+# ---------------------------------------------------------------------------------------------
+# The spec the launcher hands a node process
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class InputSpec:
+    key: str  # full key, namespace applied
+    queue: str = "fifo"  # "latest" | "fifo"
+    depth: int = 100  # fifo length before the oldest is dropped (and counted)
+    type: str | None = None  # message type name; None: from the sample's encoding / the key
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    namespace: str
+    module: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+    inputs: dict[str, InputSpec] = field(default_factory=dict)
+    outputs: dict[str, str] = field(default_factory=dict)  # output name -> full key
+    bus: BusConfig = field(default_factory=BusConfig)
+    clock: str = "wall"  # "wall" | "driven" (follow the `clock` key)
+    hang_timeout_s: float = 1.5
+    parent_pid: int | None = None
+
+    def to_json(self) -> str:
+        d = {
+            "name": self.name, "namespace": self.namespace, "module": self.module, "params": self.params,
+            "inputs": {k: vars(v) for k, v in self.inputs.items()}, "outputs": self.outputs,
+            "bus": self.bus.to_json(), "clock": self.clock, "hang_timeout_s": self.hang_timeout_s,
+            "parent_pid": self.parent_pid,
+        }
+        return json.dumps(d)
+
+    @classmethod
+    def from_json(cls, text: str) -> "NodeSpec":
+        d = json.loads(text)
+        d["inputs"] = {k: InputSpec(**v) for k, v in d.get("inputs", {}).items()}
+        d["bus"] = BusConfig.from_json(d.get("bus", {}))
+        return cls(**d)
+
+
+def resolve_module(run: str) -> tuple[ModuleType, Callable, type | None]:
+    """`rowpilot.nodes.rows` -> (module, main, Params). Looks in `<run>.node` when `<run>` itself
+    has no main (a package whose __init__ stays light for the algorithm modules)."""
+    module = importlib.import_module(run)
+    if not hasattr(module, "main"):
+        try:
+            module = importlib.import_module(run + ".node")
+        except ModuleNotFoundError as e:
+            if e.name != run + ".node":
+                raise
+            raise AttributeError(f"module {run} has no main(node) (nor does {run}.node)") from None
+        if not hasattr(module, "main"):
+            raise AttributeError(f"module {module.__name__} has no main(node)")
+    return module, module.main, getattr(module, "Params", None)
+
+
+# ---------------------------------------------------------------------------------------------
+# Input queues
+# ---------------------------------------------------------------------------------------------
+
+
+class _Input:
+    def __init__(self, name: str, spec: InputSpec, wake: threading.Condition, arrivals: Iterator[int]):
+        self.name, self.spec, self._wake, self._arrivals = name, spec, wake, arrivals
+        maxlen = 1 if spec.queue == "latest" else max(1, spec.depth)
+        self.queue: collections.deque = collections.deque(maxlen=maxlen)
+        self.latest: Any = None
+        self.received = 0
+        self.dropped = 0
+        self.last_stamp_ns: int | None = None
+
+    def push(self, msg: Any) -> None:
+        with self._wake:
+            if len(self.queue) == self.queue.maxlen:
+                # latest-only replaces by design; a full fifo loses its oldest: both are drops
+                self.dropped += 1
+            self.queue.append((next(self._arrivals), msg))  # arrival number: order across inputs
+            self.latest = msg
+            self.received += 1
+            self.last_stamp_ns = getattr(msg, "stamp_ns", None)
+            self._wake.notify_all()
+
+
+class _BusLogHandler(logging.Handler):
+    def __init__(self, node: "Node"):
+        super().__init__(logging.INFO)
+        self.node = node
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = Log(stamp_ns=self.node.clock.now_ns(), node=self.node.name,
+                      level=record.levelname.lower(), text=record.getMessage())
+            self.node._put(self.node._log_key, msg)
+        except Exception:  # logging must never take a node down
+            pass
+
+
+# ---------------------------------------------------------------------------------------------
+# The node
+# ---------------------------------------------------------------------------------------------
+
+
+class Node:
+    """What `main(node)` receives. See docs/ARCHITECTURE.md for the contract."""
+
+    def __init__(self, spec: NodeSpec, session: zenoh.Session | None = None):
+        self.spec = spec
+        self.name = spec.name
+        self.namespace = spec.namespace
+        self.session = session if session is not None else open_session(spec.bus)
+        self._stop = threading.Event()
+        self._wake = threading.Condition()
+        arrivals = itertools.count()
+        self._inputs: dict[str, _Input] = {n: _Input(n, s, self._wake, arrivals) for n, s in spec.inputs.items()}
+        self._publishers: dict[str, Any] = {}
+        self._frame_publishers: dict[str, Any] = {}
+        self._seq: dict[str, int] = collections.defaultdict(int)
+        self._subscribers: list[Any] = []
+        self._lock = threading.Lock()
+        self.processed = 0
+        self.errors = 0
+        self.last_error: str | None = None
+        self.counters: dict[str, int] = collections.defaultdict(int)
+        self._state = "starting"
+        self._waiting_on: tuple[str, ...] = ()
+        self._in_wait = False
+        self._last_activity = time.monotonic()
+        self._processed_times: collections.deque = collections.deque(maxlen=256)
+
+        self.clock: Clock = WallClock() if spec.clock == "wall" else DrivenClock()
+        self._health_key = full_key(self.namespace, f"node/{self.name}/health")
+        self._log_key = full_key(self.namespace, f"node/{self.name}/log")
+        self.log = logging.getLogger(f"rowpilot.{self.name}")
+        self.log.setLevel(logging.INFO)
+        self.log.propagate = False
+        if not self.log.handlers:
+            stderr = logging.StreamHandler(sys.stderr)
+            stderr.setFormatter(logging.Formatter("%(levelname)s %(message)s"))
+            self.log.addHandler(stderr)
+            self.log.addHandler(_BusLogHandler(self))
+
+        if isinstance(self.clock, DrivenClock):
+            clock_key = full_key(self.namespace, "clock")
+            self._subscribers.append(self.session.declare_subscriber(clock_key, self._on_clock))
+        for inp in self._inputs.values():
+            self._subscribe(inp)
+        self._health_pub = self.session.declare_publisher(self._health_key)
+        self._health_thread = threading.Thread(target=self._health_loop, name="health", daemon=True)
+        self._health_thread.start()
+
+    # -- parameters ----------------------------------------------------------------------------
+
+    def params(self, cls: type):
+        """The node's params as an instance of dataclass `cls` (graph.yaml + --set)."""
+        return build_params(cls, self.spec.params)
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def _subscribe(self, inp: _Input) -> None:
+        type_name = inp.spec.type or messages.KEY_TYPES.get(self._relative(inp.spec.key))
+        if type_name == "Frame":
+            from rowpilot.frames import FrameSubscriber
+
+            sub = FrameSubscriber(self.session, inp.spec.key, inp.push,
+                                  on_error=lambda e, i=inp: self._decode_failed(i, e))
+        else:
+            cls = messages.REGISTRY.get(type_name) if type_name else None
+
+            def on_sample(sample: zenoh.Sample, inp=inp, cls=cls) -> None:
+                try:
+                    inp.push(self._decode(sample, inp.spec.key, cls))
+                except Exception as e:  # noqa: BLE001 -- any bad payload is counted, never raised
+                    self._decode_failed(inp, e)
+
+            sub = self.session.declare_subscriber(inp.spec.key, on_sample)
+        self._subscribers.append(sub)
+
+    def _relative(self, key: str) -> str:
+        prefix = self.namespace.strip("/") + "/"
+        return key[len(prefix):] if key.startswith(prefix) else key
+
+    @staticmethod
+    def _decode(sample: zenoh.Sample, key: str, cls: type | None) -> Any:
+        encoding = str(sample.encoding)
+        payload = sample.payload.to_bytes()
+        if encoding.startswith(FRAME_ENCODING):
+            return unpack_frame(payload, key)
+        named = messages.type_from_encoding(encoding)
+        target = named or cls
+        try:
+            if target is not None:
+                return msgspec.json.decode(payload, type=target)
+            if encoding.startswith("application/json") or encoding.startswith("text/json"):
+                return msgspec.json.decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError) as e:
+            raise DecodeError(key, None, f"{target.__name__ if target else 'JSON'}: {e}") from None
+        return payload
+
+    def _decode_failed(self, inp: _Input, e: Exception) -> None:
+        with self._lock:
+            self.errors += 1
+            inp.dropped += 1
+            self.last_error = f"{inp.name}: {e}"
+
+    def _mark(self) -> None:
+        self._last_activity = time.monotonic()
+
+    def inputs(self, *names: str) -> Iterator[Any]:
+        """Messages of the named inputs as they arrive; ends when the node is asked to stop.
+
+        One name yields messages; several yield (name, message) in arrival order.
+        """
+        if not names:
+            names = tuple(self._inputs)
+        for n in names:
+            self._check_input(n)
+        single = len(names) == 1
+        queues = [self._inputs[n] for n in names]
+        while True:
+            item = self._take(queues)
+            if item is None:
+                return
+            name, msg = item
+            yield msg if single else (name, msg)
+
+    def _take(self, queues: list[_Input], timeout_s: float | None = None) -> tuple[str, Any] | None:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._wake:
+            self._in_wait = True
+            self._waiting_on = tuple(q.name for q in queues if q.received == 0)
+            try:
+                while not self._stop.is_set():
+                    # the oldest head first, so that several fifo inputs come out in arrival order
+                    ready = [q for q in queues if q.queue]
+                    if ready:
+                        q = min(ready, key=lambda q: q.queue[0][0])
+                        _, msg = q.queue.popleft()
+                        self.processed += 1
+                        self._processed_times.append(time.monotonic())
+                        return q.name, msg
+                    if deadline is not None and time.monotonic() >= deadline:
+                        return None
+                    self._wake.wait(0.1)
+                    self._waiting_on = tuple(q.name for q in queues if q.received == 0)
+                return None
+            finally:
+                self._in_wait = False
+                self._waiting_on = ()
+                self._mark()
+
+    def synced(self, *names: str, slop_ns: int = 0, keep: int = 8) -> Iterator[tuple]:
+        """Tuples of one message per input whose stamp_ns agree within slop_ns (rgb with its depth)."""
+        pending: dict[str, collections.deque] = {n: collections.deque(maxlen=keep) for n in names}
+        for name, msg in self.inputs(*names):
+            pending[name].append(msg)
+            stamp = msg.stamp_ns
+            match = []
+            for n in names:
+                found = next((m for m in pending[n] if abs(m.stamp_ns - stamp) <= slop_ns), None)
+                if found is None:
+                    break
+                match.append(found)
+            else:
+                for n, m in zip(names, match):
+                    while pending[n] and pending[n][0].stamp_ns <= m.stamp_ns:
+                        pending[n].popleft()
+                yield tuple(match)
+
+    def latest(self, name: str) -> Any:
+        """The newest message of an input, or None; never blocks (calibration, state)."""
+        self._check_input(name)
+        self._mark()
+        return self._inputs[name].latest
+
+    def wait_for(self, name: str, timeout_s: float | None = None) -> Any:
+        """The first message of an input (health shows `waiting` until it comes); None if stopped."""
+        self._check_input(name)
+        inp = self._inputs[name]
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._wake:
+            self._in_wait = True
+            try:
+                while inp.latest is None and not self._stop.is_set():
+                    self._waiting_on = (name,)
+                    if deadline is not None and time.monotonic() >= deadline:
+                        return None
+                    self._wake.wait(0.1)
+                return inp.latest
+            finally:
+                self._in_wait = False
+                self._waiting_on = ()
+                self._mark()
+
+    def _check_input(self, name: str) -> None:
+        if name not in self._inputs:
+            raise ConfigError("graph", None, f"nodes.{self.name}.inputs.{name}",
+                              f"node reads input {name!r}, but the graph declares only: {', '.join(self._inputs) or 'none'}")
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    def _output_key(self, output: str) -> str:
+        if output not in self.spec.outputs:
+            self.count("refused_undeclared_output")
+            raise ConfigError("graph", None, f"nodes.{self.name}.outputs.{output}",
+                              f"node publishes {output!r}, but the graph declares only: {', '.join(self.spec.outputs) or 'none'}")
+        return self.spec.outputs[output]
+
+    def publish(self, output: str, msg: Any) -> int:
+        """Publish a Message (JSON), a Frame (shared memory / Zenoh), a dict (JSON) or bytes.
+
+        Returns the sequence number given to it."""
+        key = self._output_key(output)
+        self._mark()
+        if isinstance(msg, Frame):
+            return self.frame_output(output).publish(msg.data, msg.encoding, msg.stamp_ns)
+        return self._put(key, msg)
+
+    def _put(self, key: str, msg: Any) -> int:
+        with self._lock:
+            self._seq[key] += 1
+            seq = self._seq[key]
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                self._publishers[key] = pub
+        if isinstance(msg, messages.Message):
+            msg = msgspec.structs.replace(msg, seq=seq)
+            pub.put(messages.encode(msg), encoding=messages.encoding_for(type(msg)))
+        elif isinstance(msg, (bytes, bytearray, memoryview)):
+            pub.put(bytes(msg), encoding="application/octet-stream")
+        else:
+            pub.put(msgspec.json.encode(msg), encoding="application/json")
+        return seq
+
+    def frame_output(self, output: str):
+        """The FramePublisher of an output: `loan(encoding, w, h)` to render into, `send(loan, stamp_ns)`."""
+        key = self._output_key(output)
+        pub = self._frame_publishers.get(output)
+        if pub is None:
+            from rowpilot.frames import FramePublisher
+
+            pub = FramePublisher(self.session, key)
+            self._frame_publishers[output] = pub
+        return pub
+
+    # -- time ----------------------------------------------------------------------------------
+
+    def every(self, period_s: float) -> Iterator[int]:
+        """now_ns at a fixed rate on the runtime clock, until the node is asked to stop."""
+        period_ns = int(period_s * 1e9)
+        if isinstance(self.clock, DrivenClock):
+            self.clock.sleep_until(1, self._stop)  # the first tick
+        next_ns = self.clock.now_ns()
+        while not self._stop.is_set():
+            self._mark()
+            yield next_ns
+            next_ns += period_ns
+            now = self.clock.now_ns()
+            if next_ns < now - period_ns:  # fell behind by more than a period: skip, don't burst
+                self.count("ticks_skipped", (now - next_ns) // period_ns)
+                next_ns = now
+            self._in_wait = True
+            try:
+                if not self.clock.sleep_until(next_ns, self._stop):
+                    return
+            finally:
+                self._in_wait = False
+                self._mark()
+
+    def _on_clock(self, sample: zenoh.Sample) -> None:
+        try:
+            tick = msgspec.json.decode(sample.payload.to_bytes(), type=ClockMsg)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            self.count("bad_clock_ticks")
+            return
+        self.clock.advance(tick.stamp_ns)
+
+    # -- health --------------------------------------------------------------------------------
+
+    def count(self, name: str, n: int = 1) -> None:
+        """A node-specific counter, shown in health (e.g. `nmea_bad_checksum`)."""
+        with self._lock:
+            self.counters[name] += int(n)
+
+    def error(self, problem: str | BaseException) -> None:
+        """Count an error the node handled itself, and show it as last_error."""
+        with self._lock:
+            self.errors += 1
+            self.last_error = str(problem)
+        self.log.warning("%s", problem)
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def request_stop(self) -> None:
+        self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
+
+    def health(self) -> Health:
+        now = time.monotonic()
+        while self._processed_times and now - self._processed_times[0] > 5.0:
+            self._processed_times.popleft()
+        window = min(5.0, max(1e-3, now - (self._processed_times[0] if self._processed_times else now)))
+        rate = len(self._processed_times) / window if len(self._processed_times) > 1 else 0.0
+        if self._state in ("starting", "stopping"):
+            state = self._state
+        elif not self._in_wait and now - self._last_activity > self.spec.hang_timeout_s:
+            state = "hung"
+        elif self._waiting_on:
+            state = "waiting"
+        else:
+            state = "running"
+        stamps = [i.last_stamp_ns for i in self._inputs.values() if i.last_stamp_ns is not None]
+        with self._lock:
+            return Health(
+                stamp_ns=self.clock.now_ns() or time.time_ns(), node=self.name, state=state, pid=os.getpid(),
+                rate_hz=round(rate, 3), received=sum(i.received for i in self._inputs.values()),
+                processed=self.processed, dropped=sum(i.dropped for i in self._inputs.values()),
+                errors=self.errors, last_input_stamp_ns=max(stamps) if stamps else None,
+                last_error=self.last_error, waiting_for=list(self._waiting_on), counters=dict(self.counters))
+
+    def _health_loop(self) -> None:
+        seq = 0
+        while not self._stop.wait(HEALTH_PERIOD_S):
+            seq += 1
+            try:
+                h = msgspec.structs.replace(self.health(), seq=seq)
+                self._health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))
+            except Exception:  # noqa: BLE001 -- a closing session; the process is on its way out
+                return
+
+    # -- lifetime ------------------------------------------------------------------------------
+
+    def run(self, main: Callable[["Node"], Any]) -> int:
+        self._state = "running"
+        self._mark()
+        try:
+            main(self)
+            return 0
+        finally:
+            self._state = "stopping"
+
+    def close(self) -> None:
+        self.request_stop()
+        for pub in self._frame_publishers.values():
+            try:
+                pub.close()
+            except Exception:  # noqa: BLE001
+                pass
+        for sub in self._subscribers:
+            try:
+                sub.close() if hasattr(sub, "close") else sub.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            self.session.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+# ---------------------------------------------------------------------------------------------
+# Process entry points
+# ---------------------------------------------------------------------------------------------
+
+
+def _set_parent_death_signal() -> None:
+    """Linux: ask the kernel to send SIGTERM when the launcher dies (even by SIGKILL)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _watch_parent(parent_pid: int, node: Node) -> None:
+    """Belt and braces to PDEATHSIG: exit within 2 s of the launcher going away."""
+    while True:
+        time.sleep(0.25)
+        if os.getppid() != parent_pid:
+            node.log.error("launcher (pid %d) is gone: stopping", parent_pid)
+            node.request_stop()
+            time.sleep(1.0)
+            os._exit(3)
+
+
+def run_spec(spec: NodeSpec) -> int:
+    module, main, _ = resolve_module(spec.module)
+    node = Node(spec)
+
+    def on_signal(signum, frame):
+        node.request_stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    if spec.parent_pid:
+        if os.getppid() != spec.parent_pid:
+            return 3
+        threading.Thread(target=_watch_parent, args=(spec.parent_pid, node), daemon=True).start()
+    try:
+        return node.run(main)
+    finally:
+        node.close()
+
+
+def run_main(argv: list[str]) -> int:
+    """`rowpilot run MODULE`: one node by hand, outside a graph (connects to a running graph's hub)."""
+    import argparse
+
+    from rowpilot.params import parse_set_value
+
+    ap = argparse.ArgumentParser(prog="rowpilot run", description=run_main.__doc__)
+    ap.add_argument("module", help="node module, e.g. rowpilot.nodes.rows")
+    ap.add_argument("--name", help="node name (default: the module's last part)")
+    ap.add_argument("--namespace", default="rover/1")
+    ap.add_argument("--hub", default=BusConfig().hub, help="the graph's hub endpoint")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
+    ap.add_argument("--input", action="append", default=[], metavar="NAME=KEY")
+    ap.add_argument("--output", action="append", default=[], metavar="NAME=KEY")
+    ap.add_argument("--clock", choices=["wall", "driven"], default="wall")
+    a = ap.parse_args(argv)
+    name = a.name or a.module.rsplit(".", 1)[-1]
+    params = {}
+    for item in a.set:
+        k, _, v = item.partition("=")
+        params[k] = parse_set_value(v)
+
+    def pairs(items):
+        return dict(item.partition("=")[::2] for item in items)
+
+    inputs = {k: InputSpec(key=full_key(a.namespace, v), queue="latest" if messages.KEY_TYPES.get(v) == "Frame" else "fifo")
+              for k, v in pairs(a.input).items()}
+    outputs = {k: full_key(a.namespace, v) for k, v in pairs(a.output).items()}
+    spec = NodeSpec(name=name, namespace=a.namespace, module=a.module, params=params, inputs=inputs,
+                    outputs=outputs, bus=BusConfig(hub=a.hub), clock=a.clock)
+    return run_spec(spec)
+
+
+def main() -> int:
+    text = os.environ.get(SPEC_ENV)
+    if not text:
+        print(f"python -m rowpilot.node is started by `rowpilot launch`; {SPEC_ENV} is not set "
+              f"(to run a node by hand: rowpilot run MODULE)", file=sys.stderr)
+        return 2
+    spec = NodeSpec.from_json(text)
+    if spec.parent_pid:
+        _set_parent_death_signal()
+    return run_spec(spec)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""Node parameters: a frozen dataclass per node, filled from graph.yaml and `--set`.
+
+`check_params` is what the graph validator runs before anything starts; `build_params` is what a
+node calls at start-up. Both use the dataclass's type hints, so a parameter's type and default live
+in exactly one place (the dataclass).
+"""
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+
+class ParamTypeError(ValueError):
+    """`value` does not fit the parameter's type; the message says expected and found."""
+
+
+def _type_name(tp: Any) -> str:
+    if get_origin(tp) is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def coerce(tp: Any, value: Any) -> Any:
+    """Check `value` against type hint `tp`; returns the value converted where lossless (int -> float,
+    list -> tuple). Raises ParamTypeError."""
+    origin, args = get_origin(tp), get_args(tp)
+    if tp is Any:
+        return value
+    if origin is Literal:
+        if value in args:
+            return value
+        raise ParamTypeError(f"expected one of {', '.join(repr(a) for a in args)}, found {value!r}")
+    if origin in (typing.Union, types.UnionType):
+        for a in args:
+            try:
+                return coerce(a, value)
+            except ParamTypeError:
+                continue
+        raise ParamTypeError(f"expected {' | '.join(_type_name(a) for a in args)}, found {value!r}")
+    if tp is type(None):
+        if value is None:
+            return None
+        raise ParamTypeError(f"expected null, found {value!r}")
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ParamTypeError(f"expected true or false, found {value!r}")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ParamTypeError(f"expected an integer, found {value!r}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise ParamTypeError(f"expected a number, found {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ParamTypeError(f"expected a string, found {value!r}")
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ParamTypeError(f"expected a list, found {value!r}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(args) != len(value):
+                raise ParamTypeError(f"expected a list of {len(args)}, found {len(value)} items: {value!r}")
+            items = [coerce(a, v) for a, v in zip(args, value)]
+        else:
+            item_type = args[0] if args else Any
+            items = [coerce(item_type, v) for v in value]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ParamTypeError(f"expected a mapping, found {value!r}")
+        return dict(value)
+    if isinstance(tp, type) and isinstance(value, tp):
+        return value
+    raise ParamTypeError(f"expected {_type_name(tp)}, found {value!r}")
+
+
+def param_types(cls: type) -> dict[str, Any]:
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
+
+
+def check_params(cls: type, values: dict[str, Any]) -> dict[str, str]:
+    """Problems with `values` for dataclass `cls`, by parameter name (empty when all is well)."""
+    types_ = param_types(cls)
+    problems = {}
+    for name, value in values.items():
+        if name not in types_:
+            problems[name] = f"unknown parameter; {cls.__name__} has: {', '.join(types_)}"
+            continue
+        try:
+            coerce(types_[name], value)
+        except ParamTypeError as e:
+            problems[name] = str(e)
+    return problems
+
+
+def build_params(cls: type, values: dict[str, Any]):
+    types_ = param_types(cls)
+    problems = check_params(cls, values)
+    if problems:
+        raise ParamTypeError("; ".join(f"{k}: {v}" for k, v in problems.items()))
+    return cls(**{k: coerce(types_[k], v) for k, v in values.items()})
+
+
+def parse_set_value(text: str) -> Any:
+    """`--set node.param=VALUE`: VALUE is read as YAML (so 3, 0.5, true, [1, 2], 'text')."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def param_table(cls: type) -> str:
+    """Markdown table of a params dataclass (name, default, comment from the source), for READMEs."""
+    import inspect
+    import re
+
+    src = inspect.getsource(cls)
+    comments = dict(re.findall(r"^\s+(\w+)\s*:[^#\n]*#\s*(.*)$", src, flags=re.M))
+    rows = ["| parameter | default | meaning |", "|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else "")
+        rows.append(f"| `{f.name}` | `{default!r}` | {comments.get(f.name, '')} |")
+    return "\n".join(rows)
