@@ -122,9 +122,9 @@ def test_uncertain_state_slows_then_stops():
 
 
 def test_headland_path_is_followed_when_published():
-    """A quarter circle of radius 4 m to the left: on the path, pure pursuit asks for kappa = 1/4 m."""
+    """A quarter circle of radius 6 m to the left: on the path, pure pursuit asks for kappa = 1/6 m."""
     p = PilotParams(lookahead_base_m=1.0, lookahead_speed_gain_s=0.0)
-    R = 4.0
+    R = 6.0
     a = np.linspace(0, math.pi / 2, 200)
     path = Path(np.stack([R * np.sin(a), R - R * np.cos(a)], axis=1), 10 * NS)
     # vehicle on the path at angle 0.3, heading along the tangent
