@@ -24,7 +24,7 @@ from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import pack_frame
 from rowpilot.messages.common import Clock
 from rowpilot.recorder.reader import McapReader, Msg
-from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_compressed, frame_from_raw_image
+from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_compressed, raw_image_to_frame_bytes
 
 # keys that a sensor driver publishes: what --replace replays (the rest the live graph recomputes)
 SOURCE_PATTERNS = ("**/camera/**", "**/gnss/**", "camera/**", "gnss/**")
@@ -96,14 +96,14 @@ def outgoing(msg: Msg, remap=()) -> Outgoing | None:
     kind = meta.get("rowpilot.kind")
     if kind == "frame":
         if meta.get("rowpilot.image_format", "raw") == "raw":
-            frame = frame_from_raw_image(msg.data, msg.sequence, msg.publish_time, ch.topic)
+            payload = raw_image_to_frame_bytes(msg.data, msg.sequence, msg.publish_time, ch.topic)
         else:
-            frame = frame_from_compressed(msg.data, msg.sequence, msg.publish_time, ch.topic,
-                                          meta.get("rowpilot.frame_encoding", "bgr8"))
+            payload = pack_frame(frame_from_compressed(msg.data, msg.sequence, msg.publish_time, ch.topic,
+                                                       meta.get("rowpilot.frame_encoding", "bgr8")))
         enc = meta.get("zenoh.encoding") or FRAME_ENCODING
         if enc in ("", "zenoh/bytes"):
             enc = FRAME_ENCODING
-        return Outgoing(key, pack_frame(frame), enc, msg.log_time)
+        return Outgoing(key, payload, enc, msg.log_time)
     enc = meta.get("zenoh.encoding") or ("application/json" if ch.message_encoding == "json" else "zenoh/bytes")
     return Outgoing(key, bytes(msg.data), enc, msg.log_time)
 

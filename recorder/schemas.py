@@ -120,17 +120,23 @@ def parse_protobuf(buf: memoryview) -> dict[int, object]:
     return out
 
 
-def frame_from_raw_image(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> Frame:
-    """A foxglove.RawImage message back to the rowpilot Frame it was recorded from."""
+def raw_image_to_frame_bytes(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> bytes:
+    """A foxglove.RawImage message back to the FRAME_HEADER + pixels it was recorded from (one copy)."""
     try:
         f = parse_protobuf(memoryview(data))
         width, height, step = int(f.get(2, 0)), int(f.get(3, 0)), int(f.get(5, 0))
         encoding = bytes(f.get(4, b"")).decode()
         pixels = f.get(6, memoryview(b""))
-        head = pack_frame_header(publish_time, seq, encoding, width, height, step)
-        return unpack_frame(head + bytes(pixels), topic)
-    except (ValueError, struct.error, DecodeError) as e:
+        out = b"".join((pack_frame_header(publish_time, seq, encoding, width, height, step), pixels))
+        unpack_frame(out, topic)  # validates sizes and encoding; a view, no copy
+        return out
+    except (ValueError, struct.error, UnicodeDecodeError, DecodeError) as e:
         raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.RawImage ({e})") from None
+
+
+def frame_from_raw_image(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> Frame:
+    """A foxglove.RawImage message back to the rowpilot Frame it was recorded from."""
+    return unpack_frame(raw_image_to_frame_bytes(data, seq, publish_time, topic), topic)
 
 
 def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: str, encoding: str) -> Frame:
@@ -234,7 +240,7 @@ def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_
         frame = unpack_frame(payload, key)
         meta.update({"rowpilot.kind": "frame", "rowpilot.frame_encoding": frame.encoding, "rowpilot.image_format": fmt})
         # each frame stream gets its own chunks: its codec is measured on its own pixels
-        return Plan(key, "frame", key, "protobuf", schema, meta, codecs.get("frame", "auto"), None,
+        return Plan(key, "frame", key, "protobuf", schema, meta, codecs.get("frame", "auto"), key,
                     image_format=fmt)
     cls = type_from_encoding(encoding)
     if encoding.startswith("application/json") or encoding.startswith("text/json"):

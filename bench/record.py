@@ -1,0 +1,231 @@
+"""Recorder and replay throughput: 1280x720 colour + depth at 30 Hz over Zenoh.
+
+    python bench/record.py [--seconds 10] [--repeats 3]
+
+A camera-like publisher process sends 720p bgr8 + 16UC1 frames (real BoniRob JAI colour cut to
+720p and Kinect depth scaled to 720p, from ../shared/data/bonirob, each frame shifted so no two are
+alike; synthetic frames where the data is absent) and a CameraInfo at 30 Hz for `--seconds`;
+`rowpilot record` records them (auto codec per channel). Reported per run and as the median:
+frame pairs recorded per second, MB/s into the file, drops (recorder queue drops + sequence gaps),
+the recorder's CPU, the codecs it chose, and the publisher's worst put() time (it must never be held
+up). Then `rowpilot replay --rate 0` publishes the recording into a subscriber as fast as it takes
+it: recorded seconds per wall second. Deterministic replay through a 3-node graph needs the runtime
+(rowpilot.launch); until it exists, deterministic_fps prints as nan.
+
+Last line: `summary: record_fps_720p_rgbd=<x> record_drops=<n> replay_realtime_x=<x> deterministic_fps=<x>`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"
+W, H = 1280, 720
+
+
+def frames(n: int) -> tuple[list[np.ndarray], list[np.ndarray], str]:
+    import cv2
+
+    rgb_files = sorted((DATA / "bonirob" / "jai" / "rgb").glob("*.png"))
+    depth_files = sorted((DATA / "bonirob" / "kinect" / "depth").glob("*.png"))
+    if rgb_files and depth_files:
+        base_rgb = [cv2.imread(str(p))[:H, :W].copy() for p in rgb_files]
+        base_depth = [cv2.resize(cv2.imread(str(p), cv2.IMREAD_UNCHANGED), (W, H), interpolation=cv2.INTER_NEAREST)
+                      for p in depth_files]
+        source = "BoniRob JAI colour (cut to 720p) + Kinect depth (scaled to 720p)"
+    else:
+        rng = np.random.default_rng(0)
+        yy, xx = np.mgrid[0:H, 0:W]
+        base_rgb = [np.dstack([(xx + 7 * k) % 256, (yy + 3 * k) % 256, ((xx + yy) // 4) % 256]).astype(np.uint8)
+                    + rng.integers(0, 8, (H, W, 3), dtype=np.uint8) for k in range(3)]
+        base_depth = [(1000 + yy * 4 + k * 10).astype(np.uint16) for k in range(3)]
+        source = f"synthetic (no {DATA / 'bonirob'})"
+    rgb = [np.roll(base_rgb[i % len(base_rgb)], 3 * i, axis=1) for i in range(n)]
+    depth = [np.roll(base_depth[i % len(base_depth)], 3 * i, axis=1) for i in range(n)]
+    return rgb, depth, source
+
+
+# -- the publisher process ---------------------------------------------------------------------------
+def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
+    import zenoh
+
+    from rowpilot.bus import BusConfig, open_session
+    from rowpilot.messages import encode, encoding_for
+    from rowpilot.messages.camera import CameraInfo, pack_frame_header
+    from rowpilot.recorder.schemas import FRAME_ENCODING
+
+    rgb, depth, _ = frames(30)
+    s = open_session(BusConfig(hub=endpoint))
+    block = zenoh.CongestionControl.BLOCK
+    p_rgb = s.declare_publisher("rover/1/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+    p_depth = s.declare_publisher("rover/1/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+    p_info = s.declare_publisher("rover/1/camera/info", encoding=zenoh.Encoding(encoding_for(CameraInfo)))
+    deadline = time.monotonic() + 30
+    while not (p_rgb.matching_status.matching and p_depth.matching_status.matching) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    eye = [float(x) for x in np.eye(4).ravel()]
+    # header + pixels as one buffer per frame variant, built before the clock starts
+    rgb_buf = [bytearray(pack_frame_header(0, 0, "bgr8", W, H, W * 3) + f.tobytes()) for f in rgb]
+    depth_buf = [bytearray(pack_frame_header(0, 0, "16UC1", W, H, W * 2) + f.tobytes()) for f in depth]
+    n = int(seconds * rate_hz)
+    put_s = []
+    late = 0
+    t0 = time.monotonic()
+    for i in range(n):
+        due = t0 + i / rate_hz
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        elif wait < -1 / rate_hz:
+            late += 1
+        stamp = time.time_ns()
+        k = i % len(rgb_buf)
+        for buf, enc, step, pub in ((rgb_buf[k], "bgr8", W * 3, p_rgb), (depth_buf[k], "16UC1", W * 2, p_depth)):
+            buf[: len(pack_frame_header(0, 0, enc, W, H, step))] = pack_frame_header(stamp, i + 1, enc, W, H, step)
+            payload = bytes(buf)
+            a = time.perf_counter()
+            pub.put(payload)
+            put_s.append(time.perf_counter() - a)
+        p_info.put(encode(CameraInfo(stamp_ns=stamp, seq=i + 1, width=W, height=H, fx=900.0, fy=900.0, cx=640.0,
+                                     cy=360.0, T_vehicle_camera=eye)))
+    wall = time.monotonic() - t0
+    print(json.dumps({"published": n, "wall_s": wall, "late": late, "put_p50_ms": 1e3 * float(np.median(put_s)),
+                      "put_max_ms": 1e3 * max(put_s)}), flush=True)
+    time.sleep(0.5)
+    s.close()
+
+
+# -- the runs ------------------------------------------------------------------------------------------
+def one_record(endpoint: str, session, out: str, seconds: float) -> dict:
+    import psutil
+
+    sys.path.insert(0, str(REPO / "tests" / "recorder"))
+    from conftest import wait_recorder_ready  # noqa: E402  (the tests' readiness wait, reused)
+
+    rec = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "record", "-o", out, "--connect", endpoint,
+                            "rover/1/camera/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_recorder_ready(session)
+        pub = subprocess.run([sys.executable, __file__, "--publisher", endpoint, "--seconds", str(seconds)],
+                             capture_output=True, text=True, timeout=seconds + 120)
+        if pub.returncode != 0:
+            raise RuntimeError(pub.stderr[-2000:])
+        p = json.loads(pub.stdout.strip().splitlines()[-1])
+        cpu = psutil.Process(rec.pid).cpu_times()
+        rss = psutil.Process(rec.pid).memory_info().rss
+        time.sleep(0.5)
+    finally:
+        rec.send_signal(2)
+        rec.communicate(timeout=120)
+    from rowpilot.recorder.info import recording_info
+    from rowpilot.recorder.reader import McapReader, recorder_metadata
+
+    info = recording_info(out)
+    keys = {k.topic: k for k in info.keys}
+    rgb, depth = keys["rover/1/camera/rgb"], keys["rover/1/camera/depth"]
+    pairs = min(rgb.count, depth.count)
+    drops = sum((k.dropped or 0) + k.seq_gaps for k in (rgb, depth))
+    drops += sum(p["published"] - k.count for k in (rgb, depth))  # anything that never arrived at all
+    with McapReader(out) as rd:
+        codecs = recorder_metadata(rd.summary()).get("codecs", {})
+    size = os.path.getsize(out)
+    return {"pairs": pairs, "published": p["published"], "fps": pairs / p["wall_s"], "drops": drops,
+            "mb_per_s": size / 1e6 / p["wall_s"], "raw_mb_per_s": (W * H * 5) * pairs / 1e6 / p["wall_s"],
+            "recorder_cpu": (cpu.user + cpu.system) / p["wall_s"], "recorder_rss_mb": rss / 1e6,
+            "publisher_late": p["late"], "put_max_ms": p["put_max_ms"],
+            "codecs": {g: c["codec"] for g, c in codecs.items()},
+            "duration_s": info.duration_s}
+
+
+def one_replay(endpoint: str, session, path: str, expected: int) -> dict:
+    got = [0]
+    done = threading.Event()
+
+    def on(_s):
+        got[0] += 1
+        if got[0] >= expected:
+            done.set()
+
+    sub = session.declare_subscriber("rover/1/**", on)
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "replay", path, "--rate", "0", "--connect", endpoint,
+                        "--wait-subscribers", "20", "--no-progress"], capture_output=True, text=True, timeout=600)
+    done.wait(30)
+    sub.undeclare()
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr[-2000:])
+    # the replayer's own figure (it excludes process start and the wait for subscribers)
+    line = [x for x in r.stderr.splitlines() if "real time" in x][-1]
+    x = float(line.rsplit("(", 1)[1].split("x")[0])
+    return {"realtime_x": x, "received": got[0], "expected": expected, "wall_incl_start_s": time.monotonic() - t0}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--publisher")
+    a = ap.parse_args(argv)
+    if a.publisher:
+        publisher_main(a.publisher, a.seconds, 30.0)
+        return 0
+    from rowpilot.bus import BusConfig, open_session
+
+    sys.path.insert(0, str(REPO / "tests" / "recorder"))
+    from conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = open_session(BusConfig(hub=endpoint), hub=True)
+    _, _, source = frames(1)
+    print(f"frames: {source}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
+          f"load {os.getloadavg()[0]:.2f} (shared with other work)")
+    runs, replays = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(a.repeats):
+            out = os.path.join(tmp, f"run{k}.mcap")
+            r = one_record(endpoint, session, out, a.seconds)
+            runs.append(r)
+            print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']}, "
+                  f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
+                  f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
+                  f"codecs {r['codecs']}, publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
+                  flush=True)
+            rp = one_replay(endpoint, session, out, 3 * r["pairs"])
+            replays.append(rp)
+            print(f"replay run {k}: {rp['realtime_x']:.2f}x real time, {rp['received']}/{rp['expected']} received",
+                  flush=True)
+            if k < a.repeats - 1:
+                os.remove(out)
+    session.close()
+    fps = statistics.median(r["fps"] for r in runs)
+    drops = max(r["drops"] for r in runs)
+    rx = statistics.median(r["realtime_x"] for r in replays)
+    print(f"median: {fps:.2f} fps, {statistics.median(r['mb_per_s'] for r in runs):.1f} MB/s, worst drops {drops}, "
+          f"replay {rx:.2f}x real time")
+    det = float("nan")
+    try:
+        import rowpilot.launch  # noqa: F401
+
+        from rowpilot.recorder.deterministic import bench_fps
+
+        det = bench_fps()
+    except ImportError as e:
+        print(f"deterministic replay: not measured ({e})")
+    print(f"summary: record_fps_720p_rgbd={fps:.2f} record_drops={drops} replay_realtime_x={rx:.2f} "
+          f"deterministic_fps={det:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
