@@ -56,7 +56,27 @@ class Frame:
     rgb: np.ndarray        # (H, W, 3) uint8 BGR
     depth_mm: np.ndarray   # (H, W) uint16
     stamp_ns: int
-    x_m: float             # vehicle pose in the field (y = 0, yaw = 0: straight between the rows)
+    x_m: float             # vehicle pose in the field (straight between the rows: y = 0, yaw = 0,
+    y_m: float = 0.0       # except on an injected jerk)
+    yaw_rad: float = 0.0
+    injected: str | None = None   # "blur" | "jerk": a bad frame this evaluation made on purpose
+
+
+# --difficulty hard adds the bad frames seed 000 §2.4 describes, which the simulator does not make:
+# the rover's "jerk" (a side step and a twist of the camera for one frame) and motion blur.
+JERK = (0.10, math.radians(4.0))          # y_m, yaw_rad of the vehicle on a jerk frame; ours
+BLUR_KERNEL = np.full((31, 1), 1 / 31.0)  # 31 px of vertical smear (the direction of travel); ours
+
+
+def injected_bad_frame(k: int, difficulty: str) -> str | None:
+    """Which frames of a pass are made bad on purpose (hard only): blur every 15th, a jerk every 20th."""
+    if difficulty != "hard":
+        return None
+    if k % 15 == 7:
+        return "blur"
+    if k % 20 == 13:
+        return "jerk"
+    return None
 
 
 def pass_poses(speed_kmh: float, fps: float, field) -> list[float]:
@@ -90,9 +110,13 @@ def _render(speed_kmh, seed, difficulty, fps, n_frames, field):
     frames = []
     dt_ns = int(round(1e9 / fps))
     for k, x in enumerate(xs):
-        pose = Pose(x, 0.0, 0.0)
+        bad = injected_bad_frame(k, difficulty)
+        pose = Pose(x, *JERK) if bad == "jerk" else Pose(x, 0.0, 0.0)
         rgb, depth = render(field, pose, rig, seed=seed * 100_003 + k)
-        frames.append(Frame(rgb.copy(), depth.copy(), 1_000_000_000 + k * dt_ns, x))
+        rgb = rgb.copy()
+        if bad == "blur":
+            rgb = cv2.filter2D(rgb, -1, BLUR_KERNEL)
+        frames.append(Frame(rgb, depth.copy(), 1_000_000_000 + k * dt_ns, x, pose.y_m, pose.yaw_rad, bad))
     return frames, rig.info(), rig, field
 
 
@@ -158,7 +182,7 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     prev_id: list[int | None] = [None] * n
     switches = 0
     for f, res in zip(frames, results):
-        truth = visible_bolls(field, Pose(f.x_m, 0.0, 0.0), rig)
+        truth = visible_bolls(field, Pose(f.x_m, f.y_m, f.yaw_rad), rig)
         for t in truth:
             visible[index[t.id]] = True
             true_h[index[t.id]] = t.height_above_ground_m
@@ -192,7 +216,10 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
            "detected_fraction": float(detected.mean()) if n else float("nan"),
            "detected_of_visible": float(detected[visible].mean()) if visible.any() else float("nan"),
            "id_switches": switches, "tracks": len(last), "measured": int(len(est)),
-           "bad_frames": sum(1 for r in results if not r.ok), "errors_m": err}
+           "bad_frames": sum(1 for r in results if not r.ok),
+           "injected": sum(1 for f in frames if f.injected),
+           "injected_flagged": sum(1 for f, r in zip(frames, results) if f.injected and not r.ok),
+           "errors_m": err}
     if len(est) >= 2:
         out["rmse_mm"] = float(np.sqrt(np.mean(err ** 2)) * 1000)
         out["mean_error_mm"] = float(np.mean(err) * 1000)
@@ -228,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
     base = BollsParams() if a.height_method is None else BollsParams(height_method=a.height_method)
     print(f"seed 000 §2.6 plot, sim seed {a.seed}, difficulty {a.difficulty}, {a.fps:g} frames/s, "
           f"height_method {base.height_method}")
-    print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'bolls':>5} {'visible':>7} {'detected':>9} "
+    print("bad: frames the tracker flagged; inj: injected bad frames it flagged / injected (hard only)")
+    print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'inj':>5} {'bolls':>5} {'visible':>7} {'detected':>9} "
           f"{'id_sw':>5} {'tracks':>6} {'rmse_mm':>7} {'mean_mm':>7} {'sd_mm':>6} {'r2':>5} {'r2_id':>6}  paper")
     table = {}
     for v in speeds:
@@ -236,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         for m in ms:
             s = evaluate(v, m, a.seed, a.difficulty, a.fps, base, rendered)
             table[(v, m)] = s
-            print(f"{v:>5.2f} {m:>3d} {len(rendered[0]):>6d} {s['bad_frames']:>4d} {s['bolls']:>5d} {s['visible']:>7d} "
+            print(f"{v:>5.2f} {m:>3d} {len(rendered[0]):>6d} {s['bad_frames']:>4d} {str(s['injected_flagged']) + '/' + str(s['injected']):>5} {s['bolls']:>5d} {s['visible']:>7d} "
                   f"{_fmt(s['detected_fraction'], 3):>9} {s['id_switches']:>5d} {s['tracks']:>6d} "
                   f"{_fmt(s.get('rmse_mm')):>7} {_fmt(s.get('mean_error_mm')):>7} {_fmt(s.get('sd_mm')):>6} "
                   f"{_fmt(s.get('r2'), 3):>5} {_fmt(s.get('r2_identity'), 3):>6}  {PAPER.get((v, m), '')}")

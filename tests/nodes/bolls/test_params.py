@@ -63,3 +63,12 @@ def test_params_are_frozen():
 def test_bad_params_are_refused_naming_the_field(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         BollsParams(**kwargs)
+
+
+def test_readme_parameter_table_is_the_dataclass():
+    from pathlib import Path
+
+    from rowpilot.nodes.bolls.params import markdown_table
+
+    readme = Path(__file__).resolve().parents[3] / "nodes" / "bolls" / "README.md"
+    assert markdown_table() in readme.read_text(), "regenerate: python -m rowpilot.nodes.bolls.params"
