@@ -376,7 +376,9 @@ def _populate(f: Field, rng: np.random.Generator) -> None:
                 th = rng.uniform(0, 2 * np.pi, n)
                 lx, ly = px + r * np.cos(th), py + r * np.sin(th)
                 # leaves high in the middle, lower at the rim: a rounded canopy
-                lz = ph * (1 - 0.45 * (r / (pw / 2 + 1e-9)) ** 2) * rng.uniform(0.55, 1.0, n) ** 0.5
+                # a dome: leaves near the top in the middle, down to the ground at the rim
+                rr = r / (pw / 2 + 1e-9)
+                lz = ph * np.sqrt(np.clip(1 - rr ** 2, 0.02, 1)) * rng.uniform(0.5, 1.0, n) ** 0.35
                 ls = rng.uniform(*p.leaf_size_m, n)
                 xy.append(np.stack([lx, ly], 1))
                 z.append(lz)

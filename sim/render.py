@@ -61,10 +61,32 @@ def _check_out(arr, shape, dtype, name):
     return arr
 
 
-class Renderer:
-    """Renders one field through one rig; keeps the pose-independent work and the patch cache."""
+class _Band:
+    """A run of image rows rendered from one level of detail (texel size) of the field."""
 
-    COARSE = 4          # coarse march resolution divisor
+    def __init__(self, r0, r1, texel_m, range_m, ax, ay, w, down):
+        self.r0, self.r1, self.texel_m, self.range_m = r0, r1, texel_m, range_m
+        self.levels = []
+        for k in (Renderer.COARSE, 2, 1):
+            if k == 1:
+                self.levels.append((ax, ay, w, down))
+                continue
+            H, W = max(1, ax.shape[0] // k), max(1, ax.shape[1] // k)
+            sl = (slice(k // 2, k // 2 + H * k, k), slice(k // 2, k // 2 + W * k, k))
+            self.levels.append((np.ascontiguousarray(ax[sl]), np.ascontiguousarray(ay[sl]),
+                                np.ascontiguousarray(w[sl]), np.ascontiguousarray(down[sl])))
+        self.patch: Patch | None = None
+        self.top: np.ndarray | None = None       # local maximum of the patch height (wall detection)
+
+
+class Renderer:
+    """Renders one field through one rig; keeps the pose-independent work and the patch cache.
+
+    Image rows are split into bands by their distance to the ground; each band ray-casts its own
+    level of detail (texel 1×, 4×, 16× the field's texel_m, up to 1000, 4000, 16000 texels away).
+    """
+
+    COARSE = 8          # coarse march resolution divisor
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
 
@@ -73,8 +95,7 @@ class Renderer:
         H, W = rig.height, rig.width
         rays = rig.rays()                                   # optical frame, z = 1
         Tvc = rig.T()
-        dv = rays.reshape(-1, 3) @ Tvc[:3, :3].T.astype(np.float32)   # vehicle frame
-        dv = dv.reshape(H, W, 3)
+        dv = (rays.reshape(-1, 3) @ Tvc[:3, :3].T.astype(np.float32)).reshape(H, W, 3)   # vehicle frame
         self.cam_v = Tvc[:3, 3].copy()
         dz = dv[..., 2]
         self.down = dz < -1e-6                              # rays that can reach the ground
@@ -82,9 +103,10 @@ class Renderer:
         self.ax_v = (dv[..., 0] / -dzs).astype(np.float32)  # horizontal travel per metre of descent
         self.ay_v = (dv[..., 1] / -dzs).astype(np.float32)
         self.w = (1.0 / -dzs).astype(np.float32)            # depth (optical z) per metre of descent
-        self.levels = self._pyramid()
-        self.patch: Patch | None = None
-        self.far: Patch | None = None
+        self.render_range_m = rig.max_range_m * 1.5
+        self.bands = self._make_bands()
+        # every ray meets the ground within the render range: no sky, no far field to paint
+        self.all_near = bool(self.down.all() and (self.cam_v[2] * self.w).max() < self.render_range_m * 0.9)
         rng = np.random.default_rng([field.seed, 9173, W, H])
         pad = 64
         self.pad = pad
@@ -100,23 +122,38 @@ class Renderer:
         self._speckle = ((sp - sp.mean()) / (sp.std() + 1e-9)).astype(np.float32)
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
         r2 = ((xx - rig.cx) ** 2 + (yy - rig.cy) ** 2) / float(rig.cx ** 2 + rig.cy ** 2)
-        self._vignette = (1.0 - 0.28 * r2).astype(np.float32)
+        self._vg3 = cv2.merge([(1.0 - 0.28 * r2).astype(np.float32)] * 3)
         f_b = rig.fx * rig.baseline_m
         self.depth_k = (rig.disparity_sigma_px / f_b if f_b > 0 else 0.0) * field.params.depth_noise_scale
         self.sky = self._sky()
+        self.wall_texture = field.params.kind in ("cotton", "soybean", "harvest")
+        self.wall_amp_m = 0.05 if field.params.kind != "harvest" else 0.3
+        self.far_bgr = np.array(field.params.soil_bgr, np.float32) * 0.6 + np.array([200, 195, 190], np.float32) * 0.4
 
     # ---------------------------------------------------------------- set-up
-    def _pyramid(self):
-        out = []
-        for k in (self.COARSE, 2, 1):
-            if k == 1:
-                out.append((self.ax_v, self.ay_v, self.w, self.down))
-                continue
-            H, W = self.rig.height // k, self.rig.width // k
-            sl = (slice(k // 2, k // 2 + H * k, k), slice(k // 2, k // 2 + W * k, k))
-            out.append((np.ascontiguousarray(self.ax_v[sl]), np.ascontiguousarray(self.ay_v[sl]),
-                        np.ascontiguousarray(self.w[sl]), np.ascontiguousarray(self.down[sl])))
-        return out
+    def _make_bands(self):
+        H = self.rig.height
+        t0 = self.cam_v[2] * self.w                         # optical z where each ray meets z = 0
+        t0 = np.where(self.down, t0, np.inf)
+        base = self.field.params.texel_m * 1000.0
+        nlev = 3
+        row_far = t0.max(axis=1)
+        lev = np.zeros(H, int)
+        for k in range(1, nlev):
+            lev[row_far > base * 4 ** (k - 1)] = k
+        blk = 4 * self.COARSE
+        bl = [int(lev[i:i + blk].max()) for i in range(0, H, blk)]
+        bands, start = [], 0
+        for j in range(1, len(bl) + 1):
+            if j == len(bl) or bl[j] != bl[start]:
+                r0, r1 = start * blk, min(H, j * blk)
+                k = bl[start]
+                sl = slice(r0, r1)
+                bands.append(_Band(r0, r1, self.field.params.texel_m * 4 ** k,
+                                   min(base * 4 ** k, self.render_range_m) if k < nlev - 1 else self.render_range_m,
+                                   self.ax_v[sl], self.ay_v[sl], self.w[sl], self.down[sl]))
+                start = j
+        return bands
 
     def _sky(self):
         H, W = self.rig.height, self.rig.width
@@ -131,113 +168,159 @@ class Renderer:
         cy = pose.y_m + s * self.cam_v[0] + c * self.cam_v[1]
         return cx, cy, float(self.cam_v[2]), c, s
 
-    def _footprint(self, pose: Pose, zlo: float, zhi: float, max_range: float):
+    def _zrange(self):
+        p = self.field.params
+        zhi = 1.7 if p.kind == "harvest" else max(p.plant_height_m[1] * 1.25, 0.06) + p.ridge_height_m * (p.ridge_spacing_m > 0)
+        return -0.05, zhi
+
+    def _footprint(self, band: _Band, pose: Pose):
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
-        ax, ay, w, down = self.levels[0]
-        g = (slice(None, None, 3), slice(None, None, 3))
-        a, b, ww, d = ax[g][down[g]], ay[g][down[g]], w[g][down[g]], down[g]
-        pts = []
-        for z in (zlo, zhi):
+        ax, ay, w, down = band.levels[0]
+        a, b, ww = ax[down], ay[down], w[down]
+        pts = [np.array([[Cx, Cy]])]
+        zlo, zhi = self._zrange()
+        for z in (zlo, min(zhi, Cz - 0.05)):
             desc = Cz - z
-            if desc <= 0:
+            if desc <= 0 or a.size == 0:
                 continue
             t = desc * ww
-            scale = np.where(t > max_range, max_range / t, 1.0) * desc
+            scale = np.where(t > band.range_m, band.range_m / t, 1.0) * desc
             px = Cx + (c * a - s * b) * scale
             py = Cy + (s * a + c * b) * scale
             pts.append(np.stack([px, py], 1))
-        pts.append(np.array([[Cx, Cy]]))
         P = np.concatenate(pts)
         return P[:, 0].min(), P[:, 1].min(), P[:, 0].max(), P[:, 1].max()
 
-    def ensure_patch(self, pose) -> Patch:
-        """The cached patch around the camera's footprint, rasterised again when the view leaves it."""
+    def ensure_patch(self, pose, band: _Band | None = None) -> Patch:
+        """The cached patch of a band (default: the nearest) around the camera's footprint,
+        rasterised again when the view leaves it."""
         pose = as_pose(pose)
-        p = self.field.params
-        zhi = 1.6 if p.kind == "harvest" else max(p.plant_height_m[1] * 1.25, 0.06) + p.ridge_height_m * (p.ridge_spacing_m > 0)
-        rng_max = min(self.rig.max_range_m * 1.5, 45.0)
-        x0, y0, x1, y1 = self._footprint(pose, -0.05, zhi, rng_max)
-        P = self.patch
+        if band is None:
+            band = min(self.bands, key=lambda b: b.texel_m)
+        x0, y0, x1, y1 = self._footprint(band, pose)
+        P = band.patch
         if P is not None and P.x0_m <= x0 and P.y0_m <= y0 and P.x1_m >= x1 and P.y1_m >= y1:
             return P
-        mx = max(1.0, 0.5 * (x1 - x0))
-        my = max(1.0, 0.5 * (y1 - y0))
+        mx = max(0.5, 0.25 * (x1 - x0))
+        my = max(0.5, 0.25 * (y1 - y0))
         # extend the window ahead of the vehicle (it drives forward) more than behind
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        ex, ey = 2.0 * mx * c, 2.0 * my * s
-        self.patch = self.field.patch(x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0),
-                                      y1 + my + max(ey, 0))
-        return self.patch
+        ex, ey = 3.0 * mx * c, 3.0 * my * s
+        band.patch = self.field.patch(x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0),
+                                      y1 + my + max(ey, 0), band.texel_m)
+        r = max(1, int(round(0.02 / band.texel_m)))
+        band.top = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        band.zmin, band.zmax = float(band.patch.height_m.min()), float(band.patch.height_m.max())
+        return band.patch
+
+    @property
+    def patch(self) -> Patch | None:
+        """The finest band's current patch."""
+        return min(self.bands, key=lambda b: b.texel_m).patch
 
     # ---------------------------------------------------------------- rendering
-    def _maps(self, level, P: Patch, Cx, Cy, Cz, c, s, z):
-        """Texel coordinates of each pixel's ray at height z (array or scalar) in patch P."""
+    @staticmethod
+    def _slopes(level, P: Patch, c, s):
+        """Per-frame texel travel per metre of descent (bx, by) for a level, float32."""
         ax, ay = level[0], level[1]
-        inv = 1.0 / P.texel_m
-        desc = (Cz - z)
-        ux = (c * ax - s * ay) * desc
-        uy = (s * ax + c * ay) * desc
-        mapx = ux * inv + ((Cx - P.x0_m) * inv - 0.5)
-        mapy = uy * inv + ((Cy - P.y0_m) * inv - 0.5)
-        return mapx.astype(np.float32, copy=False), mapy.astype(np.float32, copy=False)
+        inv = np.float32(1.0 / P.texel_m)
+        bx = ax * np.float32(c * inv)
+        bx -= ay * np.float32(s * inv)
+        by = ax * np.float32(s * inv)
+        by += ay * np.float32(c * inv)
+        return bx, by
 
-    def hit_height(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        """Per-pixel height (H, W) float32 of the first surface each ray meets, and a hit mask."""
-        pose = as_pose(pose)
-        P = self.ensure_patch(pose)
+    @staticmethod
+    def _maps(bxy, P: Patch, Cx, Cy, Cz, z, out=None):
+        """Texel coordinates of each pixel's ray at height z (array or scalar) in patch P."""
+        bx, by = bxy
+        kx = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
+        ky = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
+        if np.isscalar(z):
+            desc = np.float32(Cz - z)
+        else:
+            desc = np.float32(Cz) - z
+        if out is None:
+            out = (np.empty_like(bx), np.empty_like(by))
+        mx, my = out
+        np.multiply(bx, desc, out=mx)
+        mx += kx
+        np.multiply(by, desc, out=my)
+        my += ky
+        return mx, my
+
+    def _band_height(self, band: _Band, pose: Pose) -> np.ndarray:
+        P = self.ensure_patch(pose, band)
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
         Hm = P.height_m
-        zmin = float(Hm.min()) - 0.01
-        zmax = min(float(Hm.max()) + 0.01, Cz - 0.05)
-        # level 0: coarse march
-        lev = self.levels[0]
-        down = lev[3]
-        shape = down.shape
+        zmin = float(band.zmin) - 0.01
+        zmax = min(float(band.zmax) + 0.01, Cz - 0.05)
+        BV = -1e3
+        # level 0: coarse march over the whole height range
+        lev = band.levels[0]
+        shape = lev[3].shape
+        bxy = self._slopes(lev, P, c, s)
         K = self.LEVELS
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
         z_hi = np.full(shape, zmin, np.float32)
         z_lo = np.full(shape, zmin, np.float32)
         found = np.zeros(shape, bool)
+        buf = (np.empty(shape, np.float32), np.empty(shape, np.float32))
+        h = np.empty(shape, np.float32)
         for k in range(1, K + 1):
-            mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, float(zs[k]))
-            h = cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
-            new = (h >= zs[k]) & ~found
-            z_hi[new] = zs[k - 1]
-            z_lo[new] = zs[k]
+            mx, my = self._maps(bxy, P, Cx, Cy, Cz, float(zs[k]), buf)
+            cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, dst=h, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
+            new = h >= zs[k]
+            new &= ~found
+            np.copyto(z_hi, zs[k - 1], where=new)
+            np.copyto(z_lo, zs[k], where=new)
             found |= new
-        z_hi[~found] = zmin
-        # level 1: half resolution, inside the (dilated) coarse bracket
-        lev = self.levels[1]
+            if k % 4 == 0 and found.all():
+                break
+        # level 1: half resolution, inside the (dilated) coarse bracket, then one secant step
+        lev = band.levels[1]
         shape1 = lev[3].shape
+        bxy = self._slopes(lev, P, c, s)
+        buf = (np.empty(shape1, np.float32), np.empty(shape1, np.float32))
         ker = np.ones((3, 3), np.uint8)
         zh = cv2.resize(cv2.dilate(z_hi, ker), (shape1[1], shape1[0]), interpolation=cv2.INTER_NEAREST)
-        zl = cv2.resize(cv2.erode(np.where(found, z_lo, zmin).astype(np.float32), ker), (shape1[1], shape1[0]),
-                        interpolation=cv2.INTER_NEAREST)
-        zh = np.minimum(zh, zmax).astype(np.float32)
+        zl = cv2.resize(cv2.erode(z_lo, ker), (shape1[1], shape1[0]), interpolation=cv2.INTER_NEAREST)
+        np.minimum(zh, np.float32(zmax), out=zh)
         n = self.FINE_STEPS + 1
         prev_z = zh
-        mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, prev_z)
-        prev_f = prev_z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
+        mx, my = self._maps(bxy, P, Cx, Cy, Cz, prev_z, buf)
+        prev_f = prev_z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
         a_z, a_f = prev_z.copy(), prev_f.copy()
         b_z, b_f = zl.copy(), np.full(shape1, -1.0, np.float32)
         done = prev_f <= 0
-        b_z[done], b_f[done] = prev_z[done], prev_f[done]
+        np.copyto(b_z, prev_z, where=done)
+        np.copyto(b_f, prev_f, where=done)
+        dz = (zl - zh) * np.float32(1.0 / n)
         for i in range(1, n + 1):
-            z = (zh + (zl - zh) * (i / n)).astype(np.float32)
-            mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, z)
-            f = z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
-            cross = (f <= 0) & ~done
-            a_z[cross], a_f[cross] = prev_z[cross], prev_f[cross]
-            b_z[cross], b_f[cross] = z[cross], f[cross]
+            z = zh + dz * np.float32(i)
+            mx, my = self._maps(bxy, P, Cx, Cy, Cz, z, buf)
+            f = z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
+            cross = f <= 0
+            cross &= ~done
+            np.copyto(a_z, prev_z, where=cross)
+            np.copyto(a_f, prev_f, where=cross)
+            np.copyto(b_z, z, where=cross)
+            np.copyto(b_f, f, where=cross)
             done |= cross
             prev_z, prev_f = z, f
-        # secant inside the bracket (a above the surface, b on or below it)
         denom = a_f - b_f
         zz = np.where(denom > 1e-6, a_z - a_f * (a_z - b_z) / np.maximum(denom, 1e-6), b_z).astype(np.float32)
         zz = np.where(done, zz, zl)
         # level 2: full resolution
-        full = cv2.resize(zz, (self.rig.width, self.rig.height), interpolation=cv2.INTER_LINEAR)
-        return full, self.down
+        return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
+
+    def hit_height(self, pose) -> np.ndarray:
+        """Per-pixel height (H, W) float32 of the first surface each ray meets."""
+        pose = as_pose(pose)
+        out = np.empty((self.rig.height, self.rig.width), np.float32)
+        for band in self.bands:
+            out[band.r0:band.r1] = self._band_height(band, pose)
+        return out
 
     def render(self, pose, seed: int | np.random.Generator = 0, out_rgb: np.ndarray | None = None,
                out_depth: np.ndarray | None = None, *, ideal: bool = False):
@@ -253,16 +336,35 @@ class Renderer:
         depth = _check_out(out_depth, (H, W), np.uint16, "out_depth")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng([int(seed), 5])
         pose = as_pose(pose)
-        z, down = self.hit_height(pose)
-        P = self.patch
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
-        lev = self.levels[2]
-        mx, my = self._maps(lev, P, Cx, Cy, Cz, c, s, z)
-        inside = (mx >= 0) & (my >= 0) & (mx <= P.height_m.shape[1] - 1) & (my <= P.height_m.shape[0] - 1) & down
-        cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        z = self.hit_height(pose)
         Zm = (Cz - z) * self.w                               # optical-frame depth, metres
-        inside &= Zm < rig.max_range_m * 1.5
-        np.copyto(rgb, self.sky, where=~inside[..., None])
+        inside = self.down & (Zm < self.render_range_m)
+        for band in self.bands:
+            sl = slice(band.r0, band.r1)
+            P = band.patch
+            zb = z[sl]
+            mx, my = self._maps(self._slopes(band.levels[2], P, c, s), P, Cx, Cy, Cz, zb)
+            # walls of the height field (the sides of leaves and plants): a height field would smear
+            # the rim texel down the wall; instead the wall shows the canopy texture displaced by a
+            # function of height (leaves at other depths) and darkens with depth below the local top
+            below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            below -= zb
+            if self.wall_texture:
+                amp = np.clip(below, 0.0, 0.02)
+                amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
+                ph = zb * np.float32(2 * np.pi / 0.045)
+                mx += amp * np.sin(ph)
+                my += amp * np.cos(ph * np.float32(0.7) + np.float32(1.0))
+            cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb[sl], borderMode=cv2.BORDER_REPLICATE)
+            shade = np.clip(below, 0.0, 0.3)
+            shade *= np.float32(-1.2)
+            shade += np.float32(1.0)
+            cv2.multiply(rgb[sl], cv2.merge([shade, shade, shade]), dst=rgb[sl], dtype=cv2.CV_8U)
+        if not self.all_near:
+            far = self.down & ~inside
+            np.copyto(rgb, self.far_bgr.astype(np.uint8), where=far[..., None])
+            np.copyto(rgb, self.sky, where=~self.down[..., None])
         if ideal:
             dmm = np.where(inside, Zm * 1000.0 + 0.5, 0)
             np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
@@ -271,9 +373,7 @@ class Renderer:
         pr = self.field.params
         gain = float(math.exp(rng.normal(0, pr.exposure_sigma)))
         oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
-        vg = cv2.merge([self._vignette] * 3) if not hasattr(self, "_vg3") else self._vg3
-        self._vg3 = vg
-        cv2.multiply(rgb, vg, dst=rgb, scale=gain, dtype=cv2.CV_8U)
+        cv2.multiply(rgb, self._vg3, dst=rgb, scale=gain, dtype=cv2.CV_8U)
         cv2.addWeighted(rgb, 1.0, self._cnoise[oy:oy + H, ox:ox + W], 1.0, -128.0, dst=rgb)
         # ---- depth: stereo error ∝ Z², holes
         oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
@@ -281,9 +381,11 @@ class Renderer:
         Zn = Zm + (self.depth_k * Zm * Zm) * noise
         holes = ~inside | (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
         holes |= self._holes(rgb, Zm, inside, rng)
-        dmm = Zn * 1000.0 + 0.5
-        dmm[holes] = 0
-        np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
+        Zn *= np.float32(1000.0)
+        Zn += np.float32(0.5)
+        np.copyto(Zn, np.float32(0.0), where=holes)
+        np.clip(Zn, 0, 65535, out=Zn)
+        np.copyto(depth, Zn, casting="unsafe")
         return rgb, depth
 
     def _holes(self, rgb, Zm, inside, rng):
