@@ -407,6 +407,8 @@ class Node:
         next_ns = self.clock.now_ns()
         while not self._stop.is_set():
             self._mark()
+            self.processed += 1  # a source's rate is its tick rate
+            self._processed_times.append(time.monotonic())
             yield next_ns
             next_ns += period_ns
             now = self.clock.now_ns()
