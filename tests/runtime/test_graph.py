@@ -1,0 +1,127 @@
+"""graph.yaml validation: every malformed case names the file, the line and the field."""
+import re
+import textwrap
+
+import pytest
+
+from rowpilot.errors import ConfigError
+from rowpilot.graph import load_graph
+
+GOOD = """\
+namespace: rover/7
+bus: {hub: tcp/127.0.0.1:17999}
+nodes:
+  - name: source
+    run: rowpilot.drivers.demo.source
+    params: {rate_hz: 5}
+    outputs: [count]
+  - name: sink
+    run: rowpilot.drivers.demo.sink
+    inputs: {count: count}
+    restart: {policy: always, max_restarts: 3}
+profiles:
+  quick:
+    nodes:
+      source: {params: {rate_hz: 50}}
+      sink: null
+"""
+
+
+def write(tmp_path, text):
+    p = tmp_path / "graph.yaml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_good_graph_resolves_keys_params_and_policies(tmp_path):
+    g = load_graph(write(tmp_path, GOOD))
+    assert [n.name for n in g.nodes] == ["source", "sink"]
+    assert g.node("source").outputs == {"count": "rover/7/count"}
+    assert g.node("sink").inputs["count"].key == "rover/7/count"
+    assert g.node("sink").inputs["count"].queue == "fifo"
+    assert g.node("sink").restart.policy == "always" and g.node("sink").restart.max_restarts == 3
+    assert g.bus.hub == "tcp/127.0.0.1:17999" and not g.bus.multicast_scouting
+    assert g.warnings == []
+
+
+def test_profile_overrides_params_and_removes_nodes(tmp_path):
+    g = load_graph(write(tmp_path, GOOD), profile="quick")
+    assert [n.name for n in g.nodes] == ["source"]
+    assert g.node("source").params == {"rate_hz": 50}
+
+
+def test_set_overrides_a_param_and_the_namespace(tmp_path):
+    g = load_graph(write(tmp_path, GOOD), sets=["source.rate_hz=2.5", "namespace=rover/9"])
+    assert g.node("source").params["rate_hz"] == 2.5
+    assert g.node("sink").inputs["count"].key == "rover/9/count"
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (("    outputs: [count]\n", "    outputs: [count]\n    colour: red\n"),
+     r"graph.yaml:8: nodes\[0\]\.colour: unknown field"),
+    (("  - name: sink\n", "  - name: source\n"),
+     r"graph.yaml:8: nodes\[1\]\.name: duplicate node name 'source' \(first declared at line 4\)"),
+    (("run: rowpilot.drivers.demo.sink", "run: rowpilot.drivers.no_such_module"),
+     r"graph.yaml:9: nodes\[1\]\.run: module 'rowpilot.drivers.no_such_module' does not import: ModuleNotFoundError"),
+    (("params: {rate_hz: 5}", "params: {rate_hz: fast}"),
+     r"graph.yaml:6: nodes\[0\]\.params\.rate_hz: expected a number, found 'fast'"),
+    (("params: {rate_hz: 5}", "params: {rate_hz: 5, speed: 3}"),
+     r"graph.yaml:6: nodes\[0\]\.params\.speed: unknown parameter; Params has: rate_hz"),
+    (("    restart: {policy: always, max_restarts: 3}", "    restart: sometimes"),
+     r"graph.yaml:11: nodes\[1\]\.restart: expected one of never, on-failure, always, found 'sometimes'"),
+    (("    inputs: {count: count}", "    inputs: {count: {key: count, queue: newest}}"),
+     r"graph.yaml:10: nodes\[1\]\.inputs\.count\.queue: expected latest or fifo, found 'newest'"),
+    (("    run: rowpilot.drivers.demo.source\n", "    run: rowpilot.drivers.demo.source\n    cmd: [./x]\n"),
+     r"graph.yaml:5: nodes\[0\]\.run: node 'source' needs exactly one of run: \(a Python module\) or cmd:"),
+    (("      source: {params: {rate_hz: 50}}", "      source: {params: {rate_hz: [1]}}"),
+     r"graph.yaml:15: profiles\.quick\.nodes\.source\.params\.rate_hz: expected a number"),
+    (("namespace: rover/7\n", "namespace: rover/7\nnamespace: rover/8\n"),
+     r"graph.yaml:2: namespace: appears twice in the same mapping"),
+    (("    params: {rate_hz: 5}\n", "    params: {rate_hz: 5\n"),
+     r"graph.yaml:\d+: not valid YAML"),
+])
+def test_malformed_graph_names_file_line_and_field(tmp_path, edit, expected):
+    old, new = edit
+    assert old in GOOD
+    path = write(tmp_path, GOOD.replace(old, new, 1))
+    profile = "quick" if "profiles" in expected else None
+    with pytest.raises(ConfigError) as info:
+        load_graph(path, profile=profile)
+    assert re.search(expected, str(info.value)), str(info.value)
+    assert str(path) in str(info.value)
+
+
+def test_unknown_profile_lists_the_known_ones(tmp_path):
+    with pytest.raises(ConfigError, match=r"graph.yaml:12: --profile: no profile named 'vehicle'; the graph has: quick"):
+        load_graph(write(tmp_path, GOOD), profile="vehicle")
+
+
+def test_set_of_a_missing_node_or_a_wrong_type_is_an_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"--set: camera\.fps: no node named 'camera' \(nodes: source, sink\)"):
+        load_graph(write(tmp_path, GOOD), sets=["camera.fps=30"])
+    with pytest.raises(ConfigError, match=r"--set: source\.rate_hz: expected a number, found 'x'"):
+        load_graph(write(tmp_path, GOOD), sets=["source.rate_hz=x"])
+
+
+def test_all_problems_of_a_file_are_reported_at_once(tmp_path):
+    bad = GOOD.replace("params: {rate_hz: 5}", "params: {rate_hz: no}").replace("run: rowpilot.drivers.demo.sink", "run: nope.nope")
+    with pytest.raises(ConfigError) as info:
+        load_graph(write(tmp_path, bad))
+    assert len(str(info.value).splitlines()) == 2
+
+
+def test_input_that_nobody_publishes_is_a_warning_not_an_error(tmp_path):
+    g = load_graph(write(tmp_path, GOOD.replace("inputs: {count: count}", "inputs: {count: elsewhere/count}")))
+    assert len(g.warnings) == 1
+    assert re.search(r"graph.yaml:8: nodes.sink.inputs.count: no node of this graph publishes rover/7/elsewhere/count",
+                     g.warnings[0])
+
+
+def test_check_command_reports_errors_and_exit_codes(tmp_path, capsys):
+    from rowpilot.cli import main
+
+    assert main(["check", str(write(tmp_path, GOOD))]) == 0
+    assert "ok: 2 nodes under rover/7" in capsys.readouterr().out
+    bad = write(tmp_path, GOOD.replace("rate_hz: 5}", "rate_hz: '5'}", 1))
+    assert main(["check", str(bad)]) == 1
+    assert "nodes[0].params.rate_hz: expected a number, found '5'" in capsys.readouterr().err
