@@ -15,9 +15,10 @@ class Params:
 
     port: str = "/dev/ttyACM0"  # device or pyserial URL; u-blox F9P over USB appears as ttyACM0
     baud: int = 115200  # u-blox F9P default on UART1 is 38400, over USB the rate is ignored
-    file: str = ""  # read this NMEA log instead of the port (published as fast as it decodes)
+    file: str = ""  # read this NMEA log instead of the port, at the pace of its receiver times
     idle_flush_s: float = 0.03  # quiet line for this long = the epoch's burst is over (ours; a
     #                             115200-baud burst has no gaps, USB CDC gaps are a few ms)
+    poll_s: float = 0.005  # how often the port is read
     backoff_min_s: float = 0.1  # first reopen delay after the port disappears; doubles ...
     backoff_max_s: float = 5.0  # ... up to this
     position: str = nmea.NmeaParams.position  # "precise" | "last" (see nmea.py)
@@ -40,14 +41,14 @@ def main(node) -> None:
     params = node.params(Params)
     nmea_params = params.nmea_params(node.clock.now_ns())
     deltas = CounterDeltas()
+    port = None
     if params.file:
-        epochs = file_epochs(params.file, nmea_params)
-        port = None
+        epochs = _paced(file_epochs(params.file, nmea_params), node)
     else:
-        port = ReconnectingPort(params.port, params.baud, read_timeout_s=params.idle_flush_s,
+        port = ReconnectingPort(params.port, params.baud, read_timeout_s=0.0,
                                 backoff_min_s=params.backoff_min_s, backoff_max_s=params.backoff_max_s,
-                                log=node.log, sleep=node.clock.sleep)
-        epochs = serial_epochs(port, nmea_params, lambda: node.stopping)
+                                log=node.log)
+        epochs = serial_epochs(port, nmea_params, node.every(params.poll_s), params.idle_flush_s)
     opens = losses = 0
     try:
         for fixes, counts in epochs:
@@ -64,3 +65,21 @@ def main(node) -> None:
     finally:
         if port is not None:
             port.close()
+
+
+def _paced(epochs, node):
+    """A log's fixes at the pace the receiver sent them (gaps capped at 1 s), then the node idles."""
+    last = None
+    for fixes, counts in epochs:
+        for fix in fixes:
+            if fix.time_ns is not None:
+                if last is not None and fix.time_ns > last:
+                    node.clock.sleep(min(1.0, (fix.time_ns - last) / 1e9))
+                last = fix.time_ns
+            yield [fix], counts
+            if node.stopping:
+                return
+        if not fixes:
+            yield [], counts
+    for _ in node.every(0.5):  # stay up (and healthy) after the log ends, like a quiet receiver
+        yield [], counts

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Iterable, Iterator
 
 from rowpilot.drivers.gnss import nmea
 from rowpilot.drivers.gnss.port import ReconnectingPort
@@ -46,26 +46,35 @@ class CounterDeltas:
         return out
 
 
-def serial_epochs(port: ReconnectingPort, params: nmea.NmeaParams,
-                  stopping: Callable[[], bool]) -> Iterator[tuple[list[nmea.Fix], dict[str, int]]]:
-    """Read the port until `stopping()`; yield (fixes closed by this read, cumulative counts).
+def serial_epochs(port: ReconnectingPort, params: nmea.NmeaParams, ticks: Iterable[int],
+                  idle_flush_s: float = 0.03) -> Iterator[tuple[list[nmea.Fix], dict[str, int]]]:
+    """Poll the port once per tick (now_ns from the runtime clock); yield (fixes, cumulative counts).
 
-    A read that times out (port.read_timeout_s without a byte) means the receiver finished its
-    burst, so the open epoch is complete and is flushed: that keeps the latency of a fix to the
-    idle timeout instead of one epoch period. A lost port flushes too, and decoding resumes on the
-    next bytes after it comes back (a sentence cut by the loss is counted as truncated).
+    When the line has been quiet for idle_flush_s the receiver has finished its burst, so the open
+    epoch is complete and is flushed: that keeps a fix's latency to the idle time plus a tick,
+    instead of one epoch period. While the port is gone it is reopened with backoff; the epoch
+    open at the loss is flushed, and a sentence cut by it is counted as truncated.
     """
     decoder = nmea.Decoder()
-    while not stopping():
-        data = port.read()
-        if data is None:  # the port is gone; ReconnectingPort waits and retries
+    idle_ns = round(idle_flush_s * 1e9)
+    last_byte_ns = None
+    for now_ns in ticks:
+        data = port.read_nowait() if port.open_now() else None
+        if data is None:  # gone (or just lost): close what we were decoding, once
             if decoder.framer.pending or decoder.epochs.tod_us is not None:
                 decoder, fixes = nmea.feed(decoder, b"", params, final=True)
                 yield fixes, decoder.counts
             else:
                 yield [], decoder.counts
             continue
-        decoder, fixes = nmea.feed(decoder, data, params, idle=not data)
+        if data:
+            last_byte_ns = now_ns
+            decoder, fixes = nmea.feed(decoder, data, params)
+        elif (decoder.epochs.tod_us is not None and last_byte_ns is not None
+              and now_ns - last_byte_ns >= idle_ns):
+            decoder, fixes = nmea.feed(decoder, b"", params, idle=True)
+        else:
+            fixes = []
         yield fixes, decoder.counts
     decoder, fixes = nmea.feed(decoder, b"", params, final=True)
     yield fixes, decoder.counts

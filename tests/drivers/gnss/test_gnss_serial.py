@@ -29,8 +29,14 @@ class Reader:
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
+    def ticks(self):
+        """What node.every(0.005) yields: now_ns at 200 Hz until stopped."""
+        while not self.stop:
+            yield time.monotonic_ns()
+            time.sleep(0.005)
+
     def _run(self):
-        for fixes, counts in serial_epochs(self.port, NmeaParams(), lambda: self.stop):
+        for fixes, counts in serial_epochs(self.port, NmeaParams(), self.ticks(), idle_flush_s=0.03):
             self.fixes += [(time.monotonic(), f) for f in fixes]
             self.counts = counts
 
@@ -42,7 +48,7 @@ class Reader:
 
 def test_fixes_arrive_within_the_idle_timeout_and_survive_unplugging(linked_pty, wait):
     epochs = epochs_of(F9P)
-    port = ReconnectingPort(linked_pty.path, 115200, read_timeout_s=0.03, backoff_min_s=0.05, backoff_max_s=0.4)
+    port = ReconnectingPort(linked_pty.path, 115200, read_timeout_s=0.0, backoff_min_s=0.05, backoff_max_s=0.4)
     reader = Reader(port)
     try:
         wait(lambda: port.connected, 2.0, "the port to open")
