@@ -6,8 +6,6 @@ wire protocol counts both the other way (right positive); drivers/steer/protocol
 """
 from __future__ import annotations
 
-import msgspec  # noqa: F401
-
 from rowpilot.messages import Message, register
 
 
