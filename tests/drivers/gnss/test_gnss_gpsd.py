@@ -23,16 +23,15 @@ Known, explained differences (asserted below, not skipped):
   the last position of the epoch (GGA's, or RMC's where the GGA is missing), at equal precision.
   Where we differ, gpsd's is exactly the GLL position stamped T, which the test checks with pynmea2.
 - position="precise" (our default) keeps GGA's 5 decimals of minutes where RMC sends 4 after it
-  (ac12.log, udp-test.log); gpsd keeps the later RMC. The difference is then within RMC's rounding.
+  (ac12.log, udp-test.log, tcp-torture.log); gpsd keeps the later RMC. The difference is then within RMC's rounding.
 """
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
 
 import pytest
 
+from rowpilot.drivers.gnss.gpsd import TOL_DEG, compare, gpsfake_bytes
 from rowpilot.drivers.gnss.nmea import NmeaParams, decode_bytes
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
@@ -40,60 +39,6 @@ GPSD = DATA / "nmea" / "gpsd"
 F9P = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
 LOGS = sorted(p.name for p in GPSD.glob("*.log")) if GPSD.is_dir() else []
 needs_gpsd = pytest.mark.skipif(not LOGS, reason=f"no gpsd logs in {GPSD} (../shared/data/nmea/gpsd)")
-
-ROLLED_BY_GPSD = {"rst39.log", "tcp-torture.log"}
-GPSD_STATUS = {1: "single", 2: "dgps", 3: "rtk-fixed", 4: "rtk-float", 5: "dead-reckoning"}
-TOL_DEG = 1e-7
-
-
-def gpsfake_bytes(path: Path) -> bytes:
-    """The bytes gpsfake writes to gpsd for a log: header lines dropped, delay cookies removed."""
-    lines = path.read_bytes().split(b"\n")
-    cookie = None
-    for line in lines:
-        m = re.match(rb"# Delay-Cookie: (\S)", line)
-        if m:
-            cookie = m.group(1)
-    body = b"\n".join(line for line in lines if not line.startswith(b"#"))
-    return body.replace(cookie, b"") if cookie else body
-
-
-def gpsd_epochs(chk: Path) -> dict[str, dict]:
-    """time -> gpsd's last TPV with that time which is a fix (mode >= 2, lat and lon)."""
-    out: dict[str, dict] = {}
-    for line in chk.read_text(errors="replace").splitlines():
-        if not line.startswith('{"class":"TPV"'):
-            continue
-        tpv = json.loads(line)
-        if tpv.get("mode", 0) >= 2 and "time" in tpv and "lat" in tpv and "lon" in tpv:
-            out[tpv["time"]] = tpv
-    return out
-
-
-def ours(name: str, position: str) -> tuple[dict, dict]:
-    pivot = "2017-01-01" if name in ROLLED_BY_GPSD else None
-    fixes, counts = decode_bytes(gpsfake_bytes(GPSD / name), NmeaParams(position=position, rollover_pivot=pivot))
-    by_time = {}
-    for f in fixes:
-        if f.time is not None:
-            by_time[f.time] = f
-    return by_time, counts
-
-
-def compare(name: str, position: str) -> tuple[int, list]:
-    mine, _ = ours(name, position)
-    theirs = gpsd_epochs(GPSD / (name + ".chk"))
-    problems = []
-    for t, tpv in theirs.items():
-        f = mine.get(t)
-        if f is None or f.lat_deg is None:
-            problems.append((t, "no fix from us", tpv["lat"], tpv["lon"], f))
-            continue
-        if abs(f.lat_deg - tpv["lat"]) > TOL_DEG or abs(f.lon_deg - tpv["lon"]) > TOL_DEG:
-            problems.append((t, "position", tpv["lat"], tpv["lon"], f))
-        elif f.quality != GPSD_STATUS.get(tpv.get("status", 1)):
-            problems.append((t, "quality", tpv.get("status", 1), f.quality, f))
-    return len(theirs), problems
 
 
 @needs_gpsd
@@ -105,7 +50,7 @@ def test_every_gpsd_log_is_present():
 @needs_gpsd
 @pytest.mark.parametrize("name", [n for n in LOGS if n != "bundg_zeus_9.log"])
 def test_gpsd_fixes_match_in_time_position_and_quality(name):
-    n, problems = compare(name, position="last")
+    n, problems = compare(GPSD / name, position="last")
     assert n > 0, f"{name}: gpsd reports no fix at all; the oracle is empty"
     assert problems == [], f"{name}: {len(problems)} of {n} gpsd fixes differ, first: {problems[:3]}"
 
@@ -114,7 +59,7 @@ def test_gpsd_fixes_match_in_time_position_and_quality(name):
 def test_chartplotter_log_differs_only_where_gpsd_reported_before_the_epochs_gga():
     pynmea2 = pytest.importorskip("pynmea2")
     name = "bundg_zeus_9.log"
-    n, problems = compare(name, position="last")
+    n, problems = compare(GPSD / name, position="last")
     gll = {}
     for line in gpsfake_bytes(GPSD / name).decode("ascii", "replace").splitlines():
         if line.startswith("$GPGLL"):
@@ -125,7 +70,7 @@ def test_chartplotter_log_differs_only_where_gpsd_reported_before_the_epochs_gga
             gll[f"2018-08-20T{m.timestamp.strftime('%H:%M:%S')}.000Z"] = (m.latitude, m.longitude)
     assert n == 147
     assert 30 <= len(problems) <= 40  # 38 today: the epochs where the boat moved a 1e-4' step
-    for t, kind, lat, lon, f in problems:
+    for t, kind, (lat, lon), f in problems:
         assert kind == "position", (t, kind)
         assert "GLL" in f.sentences and ("GGA" in f.sentences or "RMC" in f.sentences)
         g_lat, g_lon = gll[t]
@@ -133,12 +78,12 @@ def test_chartplotter_log_differs_only_where_gpsd_reported_before_the_epochs_gga
 
 
 @needs_gpsd
-@pytest.mark.parametrize("name", ["ac12.log", "udp-test.log"])
+@pytest.mark.parametrize("name", ["ac12.log", "udp-test.log", "tcp-torture.log"])
 def test_precise_position_keeps_gga_decimals_where_gpsd_takes_coarser_rmc(name):
-    n, problems = compare(name, position="precise")
+    n, problems = compare(GPSD / name, position="precise")
     assert n > 0 and len(problems) == n  # every epoch: RMC (4 decimals) follows GGA (5)
     half_step = 0.5e-4 / 60.0  # half of RMC's last digit, in degrees
-    for t, kind, lat, lon, f in problems:
+    for t, kind, (lat, lon), f in problems:
         assert kind == "position"
         assert abs(f.lat_deg - lat) <= half_step + 1e-9 and abs(f.lon_deg - lon) <= half_step + 1e-9
 
