@@ -12,12 +12,13 @@ processed (written), dropped (queue full) and the `seq_gaps` counter.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
 from rowpilot.messages import encode
 from rowpilot.messages.common import Health
-from rowpilot.recorder.writer import Recorder, RecorderParams
+from rowpilot.recorder.writer import Recorder, RecorderParams, shm_frame_keys
 
 Params = RecorderParams
 
@@ -43,6 +44,8 @@ def _session_of(node):
 
 def main(node) -> None:
     params = node.params(Params)
+    if not params.frame_keys:  # the graph's camera streams through shared memory, not Zenoh copies
+        params = dataclasses.replace(params, frame_keys=shm_frame_keys(node.namespace, params.keys))
     rec = Recorder(params).start(_session_of(node))
     reported = {"dropped": 0, "seq_gaps": 0, "written": 0}
     try:

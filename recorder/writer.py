@@ -20,9 +20,12 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from rowpilot.errors import DecodeError
+from rowpilot.messages.camera import pack_frame_header
 from rowpilot.recorder.mcapfile import McapWriter
-from rowpilot.recorder.schemas import DERIVED_SUFFIX, Plan, frame_message_parts, json_stamp_seq, plan_for
+from rowpilot.recorder.schemas import DERIVED_SUFFIX, FRAME_ENCODING, Plan, frame_message_parts, json_stamp_seq, plan_for
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,7 @@ class RecorderParams:
 
     output: str = "recording.mcap"  # file; with splitting, <stem>_000.mcap, <stem>_001.mcap, ...
     keys: tuple[str, ...] = ("**",)  # Zenoh key expressions to record
+    frame_keys: tuple[str, ...] = ()  # full keys of frame streams to take from shared memory (rowpilot.frames)
     queue_bytes: int = 256 << 20  # bound on samples waiting for the writer; beyond it samples drop
     chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
     flush_s: float = 0.5  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
@@ -42,6 +46,17 @@ class RecorderParams:
     min_codec_mb_per_s: float = 250.0  # auto codec: slowest acceptable compression throughput
     notes_s: float = 5.0  # drop counts are written into the file this often (they survive a crash)
     deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
+
+
+def shm_frame_keys(namespace: str, patterns: tuple[str, ...]) -> tuple[str, ...]:
+    """The graph's frame streams (rowpilot.messages.KEY_TYPES) under `namespace` that `patterns` cover."""
+    import zenoh
+
+    from rowpilot.bus import full_key
+    from rowpilot.messages import KEY_TYPES
+
+    keys = [full_key(namespace, k) for k, t in KEY_TYPES.items() if t == "Frame"]
+    return tuple(k for k in keys if any(zenoh.KeyExpr(p).intersects(zenoh.KeyExpr(k)) for p in patterns))
 
 
 @dataclass
@@ -86,6 +101,7 @@ class Recorder:
         self._writer: McapWriter | None = None
         self._file_start_wall = 0.0
         self._lock = threading.Lock()  # guards stats updated from both threads
+        self._frame_keys = set(params.frame_keys)
 
     # -- input ------------------------------------------------------------------------------------
     def start(self, session=None) -> "Recorder":
@@ -95,11 +111,32 @@ class Recorder:
         if session is not None:
             for k in self.params.keys:
                 self._subs.append(session.declare_subscriber(k, self._on_sample))
+            if self.params.frame_keys:
+                from rowpilot.frames import FrameSubscriber
+
+                for k in self.params.frame_keys:
+                    self._subs.append(FrameSubscriber(session, k, lambda f, k=k: self._on_frame(k, f),
+                                                      on_error=self._on_frame_error))
         return self
 
     def _on_sample(self, sample) -> None:
         t = time.time_ns()
-        self.put(str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), t)
+        key = str(sample.key_expr)
+        encoding = str(sample.encoding)
+        if key in self._frame_keys and encoding.startswith(FRAME_ENCODING):
+            return  # this stream comes through shared memory (a Zenoh copy is the same frame again)
+        self.put(key, encoding, sample.payload.to_bytes(), t)
+
+    def _on_frame(self, key: str, frame) -> None:
+        """A frame from rowpilot.frames (a view of shared memory): copied out at once, the sample returned."""
+        t = time.time_ns()
+        data = np.ascontiguousarray(frame.data)
+        head = pack_frame_header(frame.stamp_ns, frame.seq, frame.encoding, data.shape[1], data.shape[0], data.strides[0])
+        self.put(key, FRAME_ENCODING, b"".join((head, data.data)), t)
+
+    def _on_frame_error(self, exc: Exception) -> None:
+        self.errors += 1
+        self.last_error = str(exc)
 
     def put(self, key: str, encoding: str, payload: bytes, log_time_ns: int, *, block: bool = False) -> bool:
         """Queue one sample; False (and counted as dropped) when the queue is full and not `block`."""
@@ -267,7 +304,7 @@ class Recorder:
         """Unsubscribe, write what is queued, close the file. Returns the files written."""
         for s in self._subs:
             try:
-                s.undeclare()
+                s.close() if hasattr(s, "close") else s.undeclare()
             except Exception:  # zenoh raises if the session closed first; the subscriber is gone either way
                 pass
         self._subs.clear()
