@@ -1,0 +1,445 @@
+"""rowpilot.frames between real processes: iceoryx2 on this host, Zenoh as the fallback.
+
+Each test starts publisher / subscriber processes (this file run as a script, see `_child`), over
+a Zenoh hub session held by the test, in a namespace of its own. Children print one JSON line per
+event; the test waits for lines with deadlines, never fixed sleeps.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from rowpilot.errors import DecodeError
+from rowpilot.frames import FRAME_ENCODING, FramePublisher, FrameSubscriber, service_name
+from rowpilot.messages.camera import pack_frame_header
+
+W, H = 1280, 720
+KEYS = ("camera/rgb", "camera/depth")
+
+
+# ---------------------------------------------------------------------------------------------
+# sessions
+# ---------------------------------------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def open_session(hub: str, *, is_hub: bool) -> zenoh.Session:
+    """Peer session, multicast scouting off, loopback only (rowpilot.bus where it exists)."""
+    try:
+        from rowpilot.bus import BusConfig, zenoh_config
+    except ImportError:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("listen/endpoints", json.dumps([hub] if is_hub else ["tcp/127.0.0.1:0"]))
+        conf.insert_json5("connect/endpoints", json.dumps([] if is_hub else [hub]))
+        return zenoh.open(conf)
+    return zenoh.open(zenoh_config(BusConfig(hub=hub), hub=is_hub))
+
+
+# ---------------------------------------------------------------------------------------------
+# what the children do
+# ---------------------------------------------------------------------------------------------
+
+
+def _fill(data: np.ndarray, seq: int, gen: int) -> None:
+    """A frame content that differs per seq and per publisher generation."""
+    flat = data.reshape(-1)
+    flat[:] = (np.arange(flat.size, dtype=np.uint32) * (seq + 7) + gen).astype(flat.dtype, copy=False)
+    flat[0] = gen
+
+
+def _crc(data: np.ndarray) -> int:
+    return zlib.crc32(np.ascontiguousarray(data).data)
+
+
+def _emit(**kw) -> None:
+    sys.stdout.write(json.dumps(kw) + "\n")
+    sys.stdout.flush()
+
+
+def _child_pub(hub: str, ns: str, gen: int, count: int) -> None:
+    session = open_session(hub, is_hub=False)
+    pubs = {k: FramePublisher(session, f"{ns}/{k}") for k in KEYS}
+    _emit(event="ready", shm=all(p.shared_memory for p in pubs.values()))
+    period = 1 / 30
+    t_next = time.monotonic()
+    for i in range(count):
+        worst = 0.0
+        for k, enc in zip(KEYS, ("bgr8", "16UC1")):
+            loan = pubs[k].loan(enc, W, H)
+            _fill(loan.data, i, gen)
+            crc = _crc(loan.data)
+            t0 = time.monotonic()
+            seq = pubs[k].send(loan, time.time_ns())
+            worst = max(worst, time.monotonic() - t0)
+            _emit(event="sent", key=k, seq=seq, crc=crc, gen=gen, send_s=worst,
+                  remote=pubs[k].remote_subscribers, zenoh=pubs[k].counters["sent_zenoh"])
+        t_next += period
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    for p in pubs.values():
+        p.close()
+    session.close()
+    _emit(event="closed")
+
+
+def _child_sub(hub: str, ns: str, mode: str) -> None:
+    session = open_session(hub, is_hub=False)
+    held: list = []
+    lock = threading.Lock()
+
+    def deliver(key: str, frame) -> None:
+        if mode == "hog":  # holds every frame and is slow: it must hurt nobody but itself
+            held.append(frame)
+            time.sleep(0.2)
+        with lock:
+            _emit(event="frame", key=key, seq=frame.seq, crc=_crc(frame.data), gen=int(frame.data.reshape(-1)[0]),
+                  encoding=frame.encoding, shape=list(frame.data.shape), dtype=str(frame.data.dtype),
+                  shm=subs[key].shared_memory and frame._keepalive.__class__.__name__ == "_Lease",
+                  copied=subs[key].counters["copied_over_borrow_limit"])
+
+    subs: dict[str, FrameSubscriber] = {}
+    for k in KEYS:
+        subs[k] = FrameSubscriber(session, f"{ns}/{k}", lambda f, k=k: deliver(k, f),
+                                  on_error=lambda e: _emit(event="error", error=str(e)),
+                                  shared_memory=(mode != "zenoh"))
+    if mode == "hog":  # plus a raw iceoryx2 subscriber port that never receives
+        _raw_never_reading_port(f"{ns}/{KEYS[0]}")
+    _emit(event="ready")
+    sys.stdin.read()  # until the test closes our stdin
+    for s in subs.values():
+        s.close()
+    session.close()
+
+
+def _raw_never_reading_port(key: str) -> None:
+    import ctypes
+
+    import iceoryx2 as iox
+
+    node = iox.NodeBuilder.new().signal_handling_mode(iox.SignalHandlingMode.Disabled).create(iox.ServiceType.Ipc)
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            ps = (node.service_builder(iox.ServiceName.new(service_name(key)))
+                  .publish_subscribe(iox.Slice[ctypes.c_uint8]).max_publishers(1).max_subscribers(1)
+                  .max_nodes(1).subscriber_max_buffer_size(1).subscriber_max_borrowed_samples(1)
+                  .history_size(0).enable_safe_overflow(True).open())
+            break
+        except Exception:  # noqa: BLE001 -- the publisher is not up yet
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+    _raw_never_reading_port.keep = (node, ps, ps.subscriber_builder().create())
+
+
+def _child(argv: list[str]) -> None:
+    role, hub, ns = argv[:3]
+    if role == "pub":
+        _child_pub(hub, ns, int(argv[3]), int(argv[4]))
+    else:
+        _child_sub(hub, ns, argv[3])
+
+
+# ---------------------------------------------------------------------------------------------
+# test-side helpers
+# ---------------------------------------------------------------------------------------------
+
+
+class Child:
+    """A child process whose JSON stdout lines arrive on a queue."""
+
+    def __init__(self, *args: str):
+        self.proc = subprocess.Popen([sys.executable, __file__, *args], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list[dict] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            try:
+                self.lines.put(json.loads(line))
+            except ValueError:
+                self.lines.put({"event": "garbage", "line": line})
+
+    def wait(self, pred, timeout_s: float, what: str) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                tail = self.seen[-3:]
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; last lines {tail}")
+            try:
+                msg = self.lines.get(timeout=min(left, 0.5))
+            except queue.Empty:
+                if self.proc.poll() is not None and self.lines.empty():
+                    raise AssertionError(f"child exited ({self.proc.returncode}) while waiting for {what}")
+                continue
+            self.seen.append(msg)
+            if msg.get("event") == "error" and "expect_errors" not in what:
+                raise AssertionError(f"child reported an error: {msg['error']}")
+            if pred(msg):
+                return msg
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                pass
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait()
+
+
+@pytest.fixture
+def hub():
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    session = open_session(endpoint, is_hub=True)
+    children: list[Child] = []
+
+    def spawn(*args: str) -> Child:
+        c = Child(*args)
+        children.append(c)
+        return c
+
+    ns = f"test/{uuid.uuid4().hex[:8]}"
+    yield endpoint, ns, spawn, session
+    for c in children:
+        c.stop()
+    session.close()
+
+
+def _sent_crcs(pub: Child) -> dict[tuple[str, int, int], int]:
+    return {(m["key"], m["gen"], m["seq"]): m["crc"] for m in pub.seen if m.get("event") == "sent"}
+
+
+def _drain(child: Child) -> None:
+    while True:
+        try:
+            child.seen.append(child.lines.get_nowait())
+        except queue.Empty:
+            return
+
+
+def _check_frames_intact(sub: Child, pub: Child) -> int:
+    """Every frame the subscriber got has the checksum the publisher computed; returns the count."""
+    _drain(sub)
+    _drain(pub)
+    got = [m for m in sub.seen if m.get("event") == "frame"]
+    gen = max((m["gen"] for m in got), default=0)
+    for key in KEYS:
+        last = max((m["seq"] for m in got if m["gen"] == gen and m["key"] == key), default=-1)
+
+        def pred(m, key=key, last=last):
+            return m.get("event") == "sent" and m["gen"] == gen and m["key"] == key and m["seq"] >= last
+
+        if not any(pred(m) for m in pub.seen):
+            pub.wait(pred, 10, f"the publisher's line for {key} seq {last}")
+    sent = _sent_crcs(pub)
+    n = 0
+    for m in sub.seen:
+        if m.get("event") != "frame":
+            continue
+        want = sent.get((m["key"], m["gen"], m["seq"]))
+        if want is None:
+            continue  # sent after we last read the publisher's lines
+        assert m["crc"] == want, f"{m['key']} seq {m['seq']}: crc {m['crc']:#x}, publisher wrote {want:#x}"
+        expected = ([H, W, 3], "uint8", "bgr8") if m["key"] == "camera/rgb" else ([H, W], "uint16", "16UC1")
+        assert (m["shape"], m["dtype"], m["encoding"]) == expected
+        n += 1
+    return n
+
+
+def _frames_via_shm(child: Child, n: int, timeout_s: float, gen: int = 1) -> None:
+    """Wait until `n` frames of each key of publisher generation `gen` came through shared memory."""
+    got = {k: 0 for k in KEYS}
+
+    def pred(m):
+        if m.get("event") == "frame" and m["shm"] and m["gen"] == gen:
+            got[m["key"]] += 1
+        return all(v >= n for v in got.values())
+
+    child.wait(pred, timeout_s, f"{n} shared-memory frames per key from generation {gen}")
+
+
+# ---------------------------------------------------------------------------------------------
+# tests
+# ---------------------------------------------------------------------------------------------
+
+
+def test_720p_bgr_and_depth_reach_two_subscriber_processes_intact_over_shared_memory(hub):
+    endpoint, ns, spawn, _ = hub
+    pub = spawn("pub", endpoint, ns, "1", "100000")
+    assert pub.wait(lambda m: m["event"] == "ready", 30, "publisher ready")["shm"] is True
+    subs = [spawn("sub", endpoint, ns, "shm") for _ in range(2)]
+    for s in subs:
+        s.wait(lambda m: m["event"] == "ready", 30, "subscriber ready")
+    for s in subs:
+        _frames_via_shm(s, 5, 30)
+    for s in subs:
+        assert _check_frames_intact(s, pub) >= 10
+    # Every subscriber is local: they dropped Zenoh, the matching status went false, no more copies.
+    pub.wait(lambda m: m["event"] == "sent" and m["remote"] is False, 10, "matching status false")
+    zenoh_before = max(m["zenoh"] for m in pub.seen if m.get("event") == "sent" and m["key"] == KEYS[0])
+    target = max(m["seq"] for m in pub.seen if m.get("event") == "sent") + 15
+    pub.wait(lambda m: m["event"] == "sent" and m["key"] == KEYS[0] and m["seq"] >= target, 10, "15 more frames")
+    assert max(m["zenoh"] for m in pub.seen if m.get("event") == "sent" and m["key"] == KEYS[0]) == zenoh_before
+
+
+def test_subscriber_started_before_publisher_gets_shared_memory_frames(hub):
+    endpoint, ns, spawn, _ = hub
+    sub = spawn("sub", endpoint, ns, "shm")
+    sub.wait(lambda m: m["event"] == "ready", 30, "subscriber ready")
+    pub = spawn("pub", endpoint, ns, "1", "100000")
+    _frames_via_shm(sub, 5, 30)
+    assert _check_frames_intact(sub, pub) >= 10
+
+
+def test_publisher_killed_with_sigkill_and_restarted_reaches_the_same_subscriber(hub):
+    endpoint, ns, spawn, _ = hub
+    sub = spawn("sub", endpoint, ns, "shm")
+    sub.wait(lambda m: m["event"] == "ready", 30, "subscriber ready")
+    first = spawn("pub", endpoint, ns, "1", "100000")
+    _frames_via_shm(sub, 3, 30, gen=1)
+    first.kill()
+    t_killed = time.monotonic()
+    second = spawn("pub", endpoint, ns, "2", "100000")
+    _frames_via_shm(sub, 3, 30, gen=2)
+    recovery_s = time.monotonic() - t_killed
+    assert recovery_s < 20
+    assert _check_frames_intact(sub, second) >= 6
+
+
+def test_a_subscriber_that_holds_frames_and_never_keeps_up_blocks_nobody(hub):
+    endpoint, ns, spawn, _ = hub
+    pub = spawn("pub", endpoint, ns, "1", "100000")
+    pub.wait(lambda m: m["event"] == "ready", 30, "publisher ready")
+    hog = spawn("sub", endpoint, ns, "hog")
+    good = spawn("sub", endpoint, ns, "shm")
+    for s in (hog, good):
+        s.wait(lambda m: m["event"] == "ready", 30, "subscriber ready")
+    _frames_via_shm(good, 5, 30)
+    # The hog holds every frame it gets: past its borrow limit its frames are heap copies.
+    hog.wait(lambda m: m["event"] == "frame" and m["copied"] > 0, 30, "hog over its borrow limit")
+    # Meanwhile the good subscriber sees every frame of a 60-frame window, and sends stay short.
+    _drain(good)
+    start = max(m["seq"] for m in good.seen if m.get("event") == "frame" and m["key"] == KEYS[0])
+    want = set(range(start + 1, start + 61))
+    seen: set[int] = set()
+
+    def pred(m):
+        if m.get("event") == "frame" and m["key"] == KEYS[0] and m["seq"] in want:
+            seen.add(m["seq"])
+        return m.get("event") == "frame" and m["key"] == KEYS[0] and m["seq"] >= start + 60
+
+    good.wait(pred, 30, "60 more frames")
+    assert len(seen) >= 57, f"good subscriber missed {sorted(want - seen)[:10]}... while the hog held frames"
+    _drain(pub)
+    sends = [m["send_s"] for m in pub.seen if m.get("event") == "sent" and m["seq"] in want]
+    assert np.median(sends) < 0.005 and max(sends) < 0.25, f"send took up to {max(sends):.3f} s"
+    assert _check_frames_intact(hog, pub) >= 3
+
+
+def test_subscriber_without_shared_memory_gets_intact_frames_over_zenoh(hub):
+    endpoint, ns, spawn, _ = hub
+    pub = spawn("pub", endpoint, ns, "1", "100000")
+    sub = spawn("sub", endpoint, ns, "zenoh")
+    got = {k: 0 for k in KEYS}
+
+    def pred(m):
+        if m.get("event") == "frame":
+            assert m["shm"] is False
+            got[m["key"]] += 1
+        return all(v >= 5 for v in got.values())
+
+    sub.wait(pred, 40, "5 Zenoh frames per key")
+    assert _check_frames_intact(sub, pub) >= 10
+    pub.wait(lambda m: m["event"] == "sent" and m["remote"] is True and m["zenoh"] > 0, 10, "Zenoh copies")
+
+
+def test_garbage_on_the_key_is_reported_through_on_error_and_frames_still_flow(hub):
+    endpoint, ns, spawn, session = hub
+    key = f"{ns}/camera/rgb"
+    frames, errors = queue.Queue(), queue.Queue()
+    sub = FrameSubscriber(session, key, frames.put, on_error=errors.put)
+    other = open_session(endpoint, is_hub=False)
+    try:
+        zpub = other.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+        deadline = time.monotonic() + 20
+        while not zpub.matching_status.matching:  # our subscriber is known to the other session
+            assert time.monotonic() < deadline, "subscriber never matched"
+            time.sleep(0.01)
+        zpub.put(b"short")
+        zpub.put(b"not a frame at all, just some bytes, long enough to hold a header" * 2)
+        header = pack_frame_header(123, 9, "bgr8", 640, 480, 640 * 3)
+        zpub.put(header + b"\0" * 1000)  # truncated: a header promising 921,600 bytes
+        zpub.put(pack_frame_header(5, 1, "yuv9", 4, 4, 4) + b"\0" * 16)  # unknown encoding
+        good = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+        zpub.put(pack_frame_header(77, 3, "bgr8", 6, 4, 18) + good.tobytes())
+        e0, e1, e2, e3 = (errors.get(timeout=10) for _ in range(4))
+        assert isinstance(e0, DecodeError) and "frame of 5 bytes is shorter than its 50-byte header" in str(e0)
+        assert isinstance(e1, DecodeError) and "not a rowpilot frame" in str(e1) and key in str(e1)
+        assert isinstance(e2, DecodeError) and "needs 921650 bytes, found 1050" in str(e2)
+        assert isinstance(e3, DecodeError) and "unknown frame encoding 'yuv9'" in str(e3)
+        frame = frames.get(timeout=10)
+        assert (frame.stamp_ns, frame.seq, frame.encoding) == (77, 3, "bgr8")
+        np.testing.assert_array_equal(frame.data, good)
+        assert sub.counters["decode_errors"] == 4
+    finally:
+        sub.close()
+        other.close()
+
+
+def test_close_removes_the_services_files_from_dev_shm(hub):
+    _, ns, _, session = hub
+    key = f"{ns}/camera/rgb"
+    shm = Path("/dev/shm")
+    if not shm.is_dir():
+        pytest.skip("no /dev/shm on this host")
+    before = set(os.listdir(shm))
+    got = queue.Queue()
+    pub = FramePublisher(session, key, max_bytes=64 * 64)
+    sub = FrameSubscriber(session, key, got.put)
+    deadline = time.monotonic() + 20
+    while not sub.shared_memory:
+        assert time.monotonic() < deadline, "subscriber never connected to the service"
+        time.sleep(0.01)
+    pub.publish(np.full((64, 64), 7, np.uint8), "mono8", 1)
+    assert got.get(timeout=10).data[0, 0] == 7
+    assert set(os.listdir(shm)) - before, "expected the service's files in /dev/shm"
+    del got
+    sub.close()
+    pub.close()
+    left = set(os.listdir(shm)) - before
+    assert not left, f"left behind in /dev/shm: {sorted(left)}"
+
+
+if __name__ == "__main__":
+    _child(sys.argv[1:])
