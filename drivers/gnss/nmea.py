@@ -68,12 +68,11 @@ KNOWN = TIMED | UNTIMED
 class NmeaParams:
     """Tunables of the decoder. None of them comes from a paper; each says where its value is from."""
 
-    max_sentence_bytes: int = 256  # NMEA 0183 caps a sentence at 82 bytes; u-blox HP and Trimble
-    #                                sentences run to 131 and proprietary ones to 203 in the gpsd logs
+    max_sentence_bytes: int = 256  # NMEA allows 82; u-blox HP and Trimble send 131, proprietary 203
     require_checksum: bool = True  # the issue: sentences without a checksum are counted and dropped
-    position: str = "precise"  # "precise" | "last" (gpsd's choice); see the module docstring
-    rollover_pivot: str | None = None  # ISO date; receiver dates before it are moved on 1024 weeks
-    max_binary_frame_bytes: int = 4096  # longest UBX/RTCM3 frame we wait for before giving up on it
+    position: str = "precise"  # "precise" (most decimals) or "last" (gpsd's choice); see above
+    rollover_pivot: str | None = None  # ISO date; receiver dates before it move on 1024 weeks
+    max_binary_frame_bytes: int = 4096  # longest UBX/RTCM3 frame waited for before giving up on it
 
     def __post_init__(self):
         if self.position not in ("precise", "last"):

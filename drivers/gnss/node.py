@@ -11,21 +11,19 @@ from rowpilot.drivers.gnss.source import CounterDeltas, file_epochs, serial_epoc
 
 @dataclass(frozen=True)
 class Params:
-    """None of these comes from a paper; each says where its value is from."""
+    """None of these comes from a paper; each comment says where its value is from."""
 
-    port: str = "/dev/ttyACM0"  # device or pyserial URL; u-blox F9P over USB appears as ttyACM0
-    baud: int = 115200  # u-blox F9P default on UART1 is 38400, over USB the rate is ignored
-    file: str = ""  # read this NMEA log instead of the port, at the pace of its receiver times
-    idle_flush_s: float = 0.03  # quiet line for this long = the epoch's burst is over (ours; a
-    #                             115200-baud burst has no gaps, USB CDC gaps are a few ms)
+    port: str = "/dev/ttyACM0"  # device or pyserial URL; a u-blox F9P on USB appears as ttyACM0
+    baud: int = 115200  # F9P UART1 default is 38400; over USB the rate is ignored
+    file: str = ""  # read this NMEA log instead of the port, paced by its receiver times
+    idle_flush_s: float = 0.03  # line quiet this long = the epoch's burst is over (ours: USB gaps are ms)
     poll_s: float = 0.005  # how often the port is read
-    backoff_min_s: float = 0.1  # first reopen delay after the port disappears; doubles ...
-    backoff_max_s: float = 5.0  # ... up to this
-    position: str = nmea.NmeaParams.position  # "precise" | "last" (see nmea.py)
-    require_checksum: bool = nmea.NmeaParams.require_checksum
-    max_sentence_bytes: int = nmea.NmeaParams.max_sentence_bytes
-    rollover_weeks_back: int = 512  # receiver dates this many weeks before the clock's are taken as
-    #                                 1024-week rollovers (half the period: either side is unambiguous)
+    backoff_min_s: float = 0.1  # first reopen delay after the port disappears, doubling each try
+    backoff_max_s: float = 5.0  # longest reopen delay
+    position: str = nmea.NmeaParams.position  # "precise" or "last" (gpsd's); see nmea.py
+    require_checksum: bool = nmea.NmeaParams.require_checksum  # drop sentences without *hh (the issue)
+    max_sentence_bytes: int = nmea.NmeaParams.max_sentence_bytes  # longer ones are counted and dropped
+    rollover_weeks_back: int = 512  # dates this many weeks before the clock's are 1024-week rollovers
 
     def nmea_params(self, now_ns: int) -> nmea.NmeaParams:
         pivot = None

@@ -15,9 +15,9 @@ class Params:
     rate_hz: float = WatchdogParams.rate_hz  # PGN 254 rate, the issue
     watchdog_s: float = WatchdogParams.watchdog_s  # no fresh command this long -> steer off, speed 0
     send_on_command: bool = WatchdogParams.send_on_command  # a fresh command goes out at once
-    status_timeout_s: float = LinkParams.status_timeout_s
-    backoff_min_s: float = 0.1  # reopen delays when the port disappears, doubling to the max
-    backoff_max_s: float = 2.0  # shorter than gnss's: the module's own watchdog has stopped it meanwhile
+    status_timeout_s: float = LinkParams.status_timeout_s  # no PGN 253 this long: link no-status (ours)
+    backoff_min_s: float = 0.1  # first reopen delay when the port disappears, doubling each try
+    backoff_max_s: float = 2.0  # longest reopen delay (the module's own watchdog stops it meanwhile)
 
 
 def main(node) -> None:
