@@ -31,13 +31,21 @@ class Candidates:
     """One crop-edge candidate per scan line (grid row), vehicle frame.
 
     x: (gh,) float64 m, the row centres; y: (gh,) float64 m, the edge (NaN where invalid);
-    r_max: (gh,) float64, eq. (5)'s maximum (NaN where invalid); valid: (gh,) bool.
+    r_max: (gh,) float64, eq. (5)'s maximum (NaN where invalid); valid: (gh,) bool;
+    d: (gh,) int64, the step's column: the edge lies between columns d − 1 and d.
     """
 
     x: np.ndarray
     y: np.ndarray
     r_max: np.ndarray
     valid: np.ndarray
+    d: np.ndarray
+
+    def without(self, drop: np.ndarray) -> "Candidates":
+        """The same candidates with the rows in `drop` (gh,) bool made invalid."""
+        keep = self.valid & ~drop
+        return Candidates(self.x, np.where(keep, self.y, np.nan), np.where(keep, self.r_max, np.nan),
+                          keep, self.d)
 
 
 @dataclass(frozen=True)
@@ -97,4 +105,26 @@ def scanline_candidates(labels: np.ndarray, observed: np.ndarray, p: EdgeParams)
     x = p.ox + (np.arange(p.gh) + 0.5) * p.ch
     # eq. (7): the edge sits half a cell beside the arg-max cell's centre, on the columns' boundary
     y = np.where(valid, p.oy + d * p.cw, np.nan)
-    return Candidates(x=x, y=y, r_max=np.where(valid, r_max, np.nan), valid=valid)
+    return Candidates(x=x, y=y, r_max=np.where(valid, r_max, np.nan), valid=valid, d=d)
+
+
+def refine(c: Candidates, crop_fraction: np.ndarray, p: EdgeParams) -> Candidates:
+    """Departure (line_method="refined"): move each candidate inside the two cells beside its step.
+
+    crop_fraction: (gh, gw) share of each cell's points above the classes' midpoint this frame
+    (NaN where the cell has no point). With crop on the left, the edge lies f_{d-1}·cw to the right
+    of the step when the ground-side cell d − 1 holds a share f_{d-1} of crop points, and
+    (1 − f_d)·cw to its left when the crop-side cell d lacks some: y = y_step + ((1 − f_d) − f_{d−1})·cw,
+    mirrored for crop on the right. A cell without points contributes nothing.
+    """
+    rows = np.nonzero(c.valid)[0]
+    d = c.d[rows]
+    f_lo = crop_fraction[rows, d - 1]  # the cell right of the step (smaller y)
+    f_hi = crop_fraction[rows, d]  # the cell left of it
+    if p.crop_side == "left":  # ground at d − 1, crop at d
+        shift = np.nan_to_num(1.0 - f_hi, nan=0.0) - np.nan_to_num(f_lo, nan=0.0)
+    else:  # crop at d − 1, ground at d
+        shift = np.nan_to_num(f_hi, nan=0.0) - np.nan_to_num(1.0 - f_lo, nan=0.0)
+    y = c.y.copy()
+    y[rows] = c.y[rows] + shift * p.cw
+    return Candidates(c.x, y, c.r_max, c.valid, c.d)

@@ -80,12 +80,36 @@ def cloud_from_depth(depth_mm: np.ndarray, info, stride: int = 1) -> np.ndarray:
                     axis=1)
 
 
-def cell_medians(points: np.ndarray, p: EdgeParams) -> tuple[np.ndarray, np.ndarray]:
-    """Median height per grid cell (§5).
+@dataclass(frozen=True)
+class CellHeights:
+    """The points of one frame sorted into the grid (§5): per-cell medians and the sorted heights.
+
+    median: (gh, gw) float64, NaN where the cell got fewer than min_points points;
+    counts: (gh, gw) int64 points per cell. `fraction_above(t)` is the share of each cell's points
+    higher than t (m), (gh, gw) float64, NaN where the cell has no point.
+    """
+
+    median: np.ndarray
+    counts: np.ndarray
+    _keys: np.ndarray  # sorted (cell << 28 | quantised height)
+    _start: np.ndarray  # (gh·gw,) index of each cell's first key
+
+    def fraction_above(self, t_m: float) -> np.ndarray:
+        n_cells = self.counts.size
+        zq = int(np.clip(np.rint(t_m / _Z_QUANTUM_M) + _Z_OFFSET_Q, 0, 2 * _Z_OFFSET_Q - 1))
+        first_above = np.searchsorted(self._keys, (np.arange(n_cells, dtype=np.int64) << 28) | zq,
+                                      side="right")
+        c = self.counts.ravel()
+        above = self._start + c - first_above
+        with np.errstate(invalid="ignore", divide="ignore"):
+            f = np.where(c > 0, above / c, np.nan)
+        return f.reshape(self.counts.shape)
+
+
+def cell_heights(points: np.ndarray, p: EdgeParams) -> CellHeights:
+    """Sort a cloud into the grid and take each cell's median height (§5).
 
     points: (N, 3) float, metres, vehicle frame.
-    Returns h_median (gh, gw) float64 (NaN where the cell got fewer than p.min_points points) and
-    counts (gh, gw) int64, the points per cell.
     """
     if points.ndim != 2 or points.shape[1] != 3:
         raise ShapeError(f"points must be (N, 3), found {points.shape}")
@@ -110,7 +134,14 @@ def cell_medians(points: np.ndarray, p: EdgeParams) -> tuple[np.ndarray, np.ndar
     lo = zs[s + (c - 1) // 2]
     hi = zs[s + c // 2]
     med[has] = 0.5 * (lo + hi)
-    return med.reshape(p.gh, p.gw), counts.reshape(p.gh, p.gw)
+    return CellHeights(med.reshape(p.gh, p.gw), counts.reshape(p.gh, p.gw), key, start)
+
+
+def cell_medians(points: np.ndarray, p: EdgeParams) -> tuple[np.ndarray, np.ndarray]:
+    """Median height per grid cell (§5): (gh, gw) float64 (NaN where the cell got fewer than
+    p.min_points points) and the points per cell (gh, gw) int64. See cell_heights."""
+    h = cell_heights(points, p)
+    return h.median, h.counts
 
 
 def update_buffers(buffer: np.ndarray, h_median: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from rowpilot.errors import ConfigError
 
 CROP_SIDES = ("left", "right")
+LINE_METHODS = ("faithful", "refined")
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,9 @@ class EdgeParams:
     min_candidates: int = 5  # valid candidates a frame needs for a new line: ours
     reacquire_frames: int = 10  # frames without a line before the prediction is dropped: ours, so a
     #                             new edge (a tramline, §8 second field) can be taken up
+    line_method: str = "refined"  # "faithful": candidates on the cells' boundaries, eq. (7);
+    #                               "refined": ours, moved inside the two cells beside the step by
+    #                               their share of points above the classes' midpoint
     w0: float = 0.4  # confidence weight of model compliance, eq. (11)            §7.3
     w1: float = 0.4  # confidence weight of correlation, eq. (11)                  §7.3
     w2: float = 0.2  # confidence weight of the valid ratio, eq. (11)             §7.3
@@ -76,6 +80,9 @@ class EdgeParams:
     empty_ratio: float = 0.9  # a grid row is empty when this share of its cells is ground     §7.4
     min_row_coverage: float = 0.5  # share of a row's cells that must hold a height for the row to
     #                                count as seen at all: ours (holes are neither crop nor ground)
+    end_margin: float = 1.5  # candidates in the rows this far (m) before a seen crop end are
+    #                          dropped: ours (the end's silhouette smears in depth; §8 saw the line
+    #                          curve at the field end); 0 = the paper
     confirm_frames: int = 3  # frames a start or an end must be seen before the state changes: ours
 
     @property
@@ -105,6 +112,8 @@ class EdgeParams:
             bad("y_max", f"expected more than oy = {self.oy}, found {self.y_max}")
         if self.crop_side not in CROP_SIDES:
             bad("crop_side", f"expected one of {CROP_SIDES}, found {self.crop_side!r}")
+        if self.line_method not in LINE_METHODS:
+            bad("line_method", f"expected one of {LINE_METHODS}, found {self.line_method!r}")
         if self.mu_crop0 - self.mu_ground0 < self.min_separation:
             bad("mu_crop0", f"expected at least min_separation = {self.min_separation} m above "
                             f"mu_ground0 = {self.mu_ground0}, found {self.mu_crop0}")

@@ -98,6 +98,7 @@ def render_depth(scene: StepScene, info: CameraInfo, max_range_m: float = 20.0,
     t = np.minimum.reduce([top, ground, *walls])
     if noise_m > 0:
         rng = rng if rng is not None else np.random.default_rng(0)
-        t = t + rng.normal(0.0, 1.0, t.shape) * noise_m * (t / 5.0) ** 2
+        finite = np.isfinite(t)
+        t[finite] += rng.normal(0.0, 1.0, int(finite.sum())) * noise_m * (t[finite] / 5.0) ** 2
     t[~np.isfinite(t) | (t > max_range_m) | (t <= 0)] = 0.0
     return np.rint(t * 1000.0).astype(np.uint16)

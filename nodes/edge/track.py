@@ -17,8 +17,8 @@ import numpy as np
 
 from rowpilot.errors import ShapeError
 from rowpilot.nodes.edge.belief import bayes_update
-from rowpilot.nodes.edge.candidates import Candidates, scanline_candidates
-from rowpilot.nodes.edge.elevation import Mixture, cell_medians, em_gmm, update_buffers
+from rowpilot.nodes.edge.candidates import Candidates, refine, scanline_candidates
+from rowpilot.nodes.edge.elevation import Mixture, cell_heights, em_gmm, update_buffers
 from rowpilot.nodes.edge.line import Confidence, Line, confidence, ewma, gate, huber_line
 from rowpilot.nodes.edge.params import EdgeParams
 from rowpilot.nodes.edge.states import CropExtent, Machine, advance, crop_extent, row_status
@@ -88,8 +88,8 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
         raise ShapeError(f"track was made for a ({track.buffer.shape}) buffer, params want "
                          f"({p.buffer_size}, {p.gh}, {p.gw}): build it with EdgeTrack.empty(params)")
     # §5: medians, buffers, holes
-    h_median, _ = cell_medians(cloud, p)
-    buffer, rep, filled = update_buffers(track.buffer, h_median)
+    heights = cell_heights(cloud, p)
+    buffer, rep, filled = update_buffers(track.buffer, heights.median)
     observed = ~np.isnan(rep)
     holes = int(observed.size - np.count_nonzero(observed))
     # §5.1 EM, warm-started; §5.2 Bayes filter
@@ -100,6 +100,11 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
     machine = advance(track.machine, extent, p)
     # §6 candidates, §7.2 gate against the prediction Y_{t-1}
     cand = scanline_candidates(labels, observed, p)
+    if extent.end_x is not None and p.end_margin > 0:
+        # departure: the crop's far end smears into the rows behind it; their candidates go
+        cand = cand.without(cand.x > extent.end_x - p.end_margin)
+    if p.line_method == "refined" and mixture.crop_seen:
+        cand = refine(cand, heights.fraction_above(0.5 * (mixture.mu[0] + mixture.mu[1])), p)
     inlier = cand.valid.copy()
     inlier[cand.valid] = gate(cand.x[cand.valid], cand.y[cand.valid], track.line, p.gamma)
     fitted: Line | None = None

@@ -117,3 +117,18 @@ def test_nothing_to_see_is_an_answer_with_a_reason():
     assert edge.holes == P.gh * P.gw
     with pytest.raises(ShapeError, match="EdgeTrack.empty"):
         step(track, np.zeros((0, 3)), EdgeParams(gh=40))
+
+
+def test_refined_candidates_find_an_edge_inside_a_cell_that_the_faithful_ones_round():
+    rng = np.random.default_rng(9)
+    scene = StepScene(b=4.03, m=0.0)  # 0.3 of a cell past the boundary at 4.0 (oy = 0.25, cw = 0.1)
+    out = {}
+    for method in ("faithful", "refined"):
+        p = EdgeParams(line_method=method)
+        track = EdgeTrack.empty(p)
+        for _ in range(3):
+            track, edge = step(track, step_cloud(scene, 150000, rng, noise_m=0.02), p)
+        out[method] = edge.line.b
+    assert out["faithful"] == pytest.approx(4.0, abs=1e-6)  # eq. (7): on a cell boundary
+    # 40 points a cell: the crop share of the boundary cell is 0.7 ± 0.07, averaged over 50 rows
+    assert out["refined"] == pytest.approx(4.03, abs=0.005)
