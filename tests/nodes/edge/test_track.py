@@ -121,7 +121,7 @@ def test_nothing_to_see_is_an_answer_with_a_reason():
 
 def test_refined_candidates_find_an_edge_inside_a_cell_that_the_faithful_ones_round():
     rng = np.random.default_rng(9)
-    scene = StepScene(b=4.03, m=0.0)  # 0.3 of a cell past the boundary at 4.0 (oy = 0.25, cw = 0.1)
+    scene = StepScene(b=4.02, m=0.0)  # cell [3.95, 4.05) (oy = 0.25, cw = 0.1) holds 30 % crop
     out = {}
     for method in ("faithful", "refined"):
         p = EdgeParams(line_method=method)
@@ -129,6 +129,6 @@ def test_refined_candidates_find_an_edge_inside_a_cell_that_the_faithful_ones_ro
         for _ in range(3):
             track, edge = step(track, step_cloud(scene, 150000, rng, noise_m=0.02), p)
         out[method] = edge.line.b
-    assert out["faithful"] == pytest.approx(4.0, abs=1e-6)  # eq. (7): on a cell boundary
-    # 40 points a cell: the crop share of the boundary cell is 0.7 ± 0.07, averaged over 50 rows
-    assert out["refined"] == pytest.approx(4.03, abs=0.005)
+    assert out["faithful"] == pytest.approx(4.05, abs=1e-6)  # eq. (7): on the nearest boundary
+    # 40 points a cell: the crop share of the boundary cell is 0.3 ± 0.07, averaged over 50 rows
+    assert out["refined"] == pytest.approx(4.02, abs=0.005)
