@@ -81,9 +81,13 @@ def _child_pub(hub: str, ns: str, gen: int, count: int) -> None:
     session = open_session(hub, is_hub=False)
     pubs = {k: FramePublisher(session, f"{ns}/{k}") for k in KEYS}
     _emit(event="ready", shm=all(p.shared_memory for p in pubs.values()))
+    stop = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     period = 1 / 30
     t_next = time.monotonic()
     for i in range(count):
+        if stop.is_set():
+            break
         worst = 0.0
         for k, enc in zip(KEYS, ("bgr8", "16UC1")):
             loan = pubs[k].loan(enc, W, H)
@@ -391,7 +395,8 @@ def test_garbage_on_the_key_is_reported_through_on_error_and_frames_still_flow(h
     sub = FrameSubscriber(session, key, frames.put, on_error=errors.put)
     other = open_session(endpoint, is_hub=False)
     try:
-        zpub = other.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+        zpub = other.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING),
+                                       congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + 20
         while not zpub.matching_status.matching:  # our subscriber is known to the other session
             assert time.monotonic() < deadline, "subscriber never matched"
