@@ -79,6 +79,7 @@ class SteerLink:
             publish_status: Callable[[SteerStatus], None] | None = None) -> None:
         seen = None
         status_period_ns = round(1e9 / self.params.status_rate_hz)
+        watchdog_ns = round(self.watchdog.watchdog_s * 1e9)
         next_status = now_ns()
         self.port.open_now()
         try:
@@ -96,7 +97,17 @@ class SteerLink:
                 if publish_status is not None and now >= next_status:
                     publish_status(self._status(now))
                     next_status = now + status_period_ns
-                sleep(self.params.check_period_s)
+                # wake at the watchdog's deadline rather than up to a check period after it
+                # and at the next frame's due time, rather than up to a check period after them
+                t = now_ns()
+                wake = [self.state.next_due_ns]
+                if not self.state.tripped and self.state.cmd_rx_ns is not None:
+                    wake.append(self.state.cmd_rx_ns + watchdog_ns + 20_000)
+                pause = self.params.check_period_s
+                for w in wake:
+                    if w is not None:
+                        pause = min(pause, max(0.0, (w - t) / 1e9))
+                sleep(pause)
         finally:
             # the issue: on shutdown, a stop before the port closes
             if self.port.connected or self.port.open_now():

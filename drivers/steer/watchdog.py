@@ -49,7 +49,7 @@ class Command:
 class WatchState:
     cmd: Command | None = None
     cmd_rx_ns: int | None = None  # when the driver received it
-    last_sent_ns: int | None = None
+    next_due_ns: int | None = None  # when the next periodic frame is due (None: at once)
     tripped: bool = True  # sending stops (no command yet, or the last one went stale)
     trips: int = 0  # times a live command went stale
 
@@ -58,23 +58,29 @@ def step(state: WatchState, now_ns: int, fresh: Command | None,
          params: WatchdogParams) -> tuple[WatchState, bytes | None]:
     """Advance to now_ns, with `fresh` the command received since the last step (or None).
 
-    Returns the new state and the frame to write now (None: nothing is due).
+    Returns the new state and the frame to write now (None: nothing is due). Periodic frames keep
+    their schedule (due times step by exactly one period), so a late step does not slow the rate;
+    a frame sent out of schedule (a trip, a fresh command) restarts it.
     """
     cmd, rx = state.cmd, state.cmd_rx_ns
     if fresh is not None:
         cmd, rx = fresh, now_ns
     stale = rx is None or now_ns - rx > round(params.watchdog_s * 1e9)
     period_ns = round(1e9 / params.rate_hz)
-    due = state.last_sent_ns is None or now_ns - state.last_sent_ns >= period_ns
     trips = state.trips
-    send_now = due
     if stale and not state.tripped:
         trips += 1
-        send_now = True  # the stop goes out at once, not at the next slot
-    elif not stale and (state.tripped or (fresh is not None and params.send_on_command)):
-        send_now = True
-    new = WatchState(cmd, rx, state.last_sent_ns, stale, trips)
-    if not send_now:
-        return new, None
+        at_once = True  # the stop goes out now, not at the next slot
+    else:
+        at_once = not stale and (state.tripped or (fresh is not None and params.send_on_command))
+    due = state.next_due_ns is None or now_ns >= state.next_due_ns
+    if not (at_once or due):
+        return WatchState(cmd, rx, state.next_due_ns, stale, trips), None
+    if at_once or state.next_due_ns is None:
+        next_due = now_ns + period_ns
+    else:
+        next_due = state.next_due_ns + period_ns
+        if next_due <= now_ns:  # fell more than a period behind: skip, do not burst
+            next_due = now_ns + period_ns
     frame = protocol.stop_frame() if stale else cmd.frame()
-    return WatchState(cmd, rx, now_ns, stale, trips), frame
+    return WatchState(cmd, rx, next_due, stale, trips), frame
