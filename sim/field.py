@@ -159,6 +159,7 @@ class Patch:
     height_m: np.ndarray
     bgr: np.ndarray
     ground_m: np.ndarray
+    boll_mask: np.ndarray | None = None     # (h, w) uint8, 1 where a boll is the top surface
 
     @property
     def x1_m(self) -> float:
@@ -521,18 +522,20 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
                 cv2.ellipse(bump, ctr, axes, aa * 360, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
         height = height + cv2.GaussianBlur(bump, (0, 0), 1.0)
     # plants: leaves and bolls in painter's order (low first)
+    ident = np.zeros((h, w), np.uint8)     # what is on top: 0 soil, 1 leaf, 2 boll
     if f.prim_z_m.size:
         m = ((f.prim_xy_m[:, 0] > x0 - 0.2) & (f.prim_xy_m[:, 0] < x0 + w * t + 0.2)
              & (f.prim_xy_m[:, 1] > y0 - 0.2) & (f.prim_xy_m[:, 1] < y0 + h * t + 0.2))
         idx = np.nonzero(m)[0]
         if idx.size:
             gz = f.ground_height_m(f.prim_xy_m[idx, 0], f.prim_xy_m[idx, 1])
-            _draw_prims(f, idx, gz, x0, y0, t, height, col)
-    bgr = _light(f, height, col, t)
-    return Patch(x0, y0, t, height.astype(np.float32), bgr, ground)
+            _draw_prims(f, idx, gz, x0, y0, t, height, col, ident)
+    bolls = (ident == 2).astype(np.uint8)
+    bgr = _light(f, height, col, t, bolls)
+    return Patch(x0, y0, t, height.astype(np.float32), bgr, ground, bolls)
 
 
-def _draw_prims(f, idx, gz, x0, y0, t, height, col):
+def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident):
     sh = 4  # fixed-point bits for sub-texel drawing
     one = 1 << sh
     lobed = _lobed_template()
@@ -548,6 +551,7 @@ def _draw_prims(f, idx, gz, x0, y0, t, height, col):
             for q in (1.0, 0.75, 0.5, 0.25):
                 rr = r * q
                 cv2.circle(col, (int(cx * one), int(cy * one)), max(1, int(rr * one)), c, -1, cv2.LINE_8, sh)
+                cv2.circle(ident, (int(cx * one), int(cy * one)), max(1, int(rr * one)), 2, -1, cv2.LINE_8, sh)
                 cv2.circle(height, (int(cx * one), int(cy * one)), max(1, int(rr * one)),
                            zt - (f.prim_size_m[i, 0]) * (1 - math.sqrt(1 - q * q)), -1, cv2.LINE_8, sh)
             continue
@@ -561,12 +565,14 @@ def _draw_prims(f, idx, gz, x0, y0, t, height, col):
             pts = (pts * one).astype(np.int32)
             cv2.fillPoly(col, [pts], c, cv2.LINE_8, sh)
             cv2.fillPoly(height, [pts], zt, cv2.LINE_8, sh)
+            cv2.fillPoly(ident, [pts], 1, cv2.LINE_8, sh)
         else:
             ctr = (int(cx * one), int(cy * one))
             axes = (max(1, int(a * one)), max(1, int(b * one)))
             deg = math.degrees(th)
             cv2.ellipse(col, ctr, axes, deg, 0, 360, c, -1, cv2.LINE_8, sh)
             cv2.ellipse(height, ctr, axes, deg, 0, 360, zt, -1, cv2.LINE_8, sh)
+            cv2.ellipse(ident, ctr, axes, deg, 0, 360, 1, -1, cv2.LINE_8, sh)
 
 
 def _harvest_surface(f, xs, ys, t, height, col):
@@ -606,7 +612,7 @@ def _harvest_surface(f, xs, ys, t, height, col):
     return top, out.astype(np.float32)
 
 
-def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float) -> np.ndarray:
+def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float, bolls: np.ndarray | None = None) -> np.ndarray:
     """Lambert shading, cast shadows from the sun and canopy ambient occlusion -> bgr uint8."""
     p = f.params
     el, az = math.radians(p.sun_elevation_deg), math.radians(p.sun_azimuth_deg)
@@ -648,5 +654,8 @@ def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float) -> np.ndarra
     ao = np.clip(1 - (top - height) / 0.6, 0.35, 1.0)
     direct = lam * (1 - p.shadow_strength * shadow)
     light = (p.ambient * ao + (1 - p.ambient) * direct * 1.25)
+    if bolls is not None and bolls.any():
+        # lint is a diffuse-specular white: bright from every side, greyer in shadow (seed 000 §2.3)
+        light = np.where(bolls > 0, 0.82 + 0.25 * lam - 0.3 * p.shadow_strength * shadow, light)
     out = col * light[..., None]
     return np.clip(out, 0, 255).astype(np.uint8)

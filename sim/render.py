@@ -126,6 +126,8 @@ class Renderer:
         f_b = rig.fx * rig.baseline_m
         self.depth_k = (rig.disparity_sigma_px / f_b if f_b > 0 else 0.0) * field.params.depth_noise_scale
         self.sky = self._sky()
+        wn = cv2.resize(rng.normal(0, 1, (H // 6 + 2, W // 6 + 2)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+        self._wall_noise = (wn * np.float32(2.5)).astype(np.float32)
         self.wall_texture = field.params.kind in ("cotton", "soybean", "harvest")
         self.wall_amp_m = 0.05 if field.params.kind != "harvest" else 0.3
         self.far_bgr = np.array(field.params.soil_bgr, np.float32) * 0.6 + np.array([200, 195, 190], np.float32) * 0.4
@@ -210,6 +212,9 @@ class Renderer:
                                       y1 + my + max(ey, 0), band.texel_m)
         r = max(1, int(round(0.02 / band.texel_m)))
         band.top = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        band.r_dil_m = max(0.03, 3 * band.texel_m)
+        r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
+        band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
         band.zmin, band.zmax = float(band.patch.height_m.min()), float(band.patch.height_m.max())
         return band.patch
 
@@ -250,68 +255,91 @@ class Renderer:
         return mx, my
 
     def _band_height(self, band: _Band, pose: Pose) -> np.ndarray:
+        """First-hit heights of a band's rays.
+
+        1. 1/8 resolution, conservative: march the height levels against the patch dilated by
+           `band.r_dil_m` (no ray can pass a surface between two levels or two coarse pixels
+           unnoticed), giving a start height above the true hit for every ray;
+        2. 1/2 resolution: from there, step each ray down (steps of at most 1.2 cm sideways) on the
+           true height field until it crosses it, only the rays still in flight; a secant step
+           between the last two samples gives the hit; 3. bilinear upsampling to full resolution.
+        """
         P = self.ensure_patch(pose, band)
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
         Hm = P.height_m
-        zmin = float(band.zmin) - 0.01
-        zmax = min(float(band.zmax) + 0.01, Cz - 0.05)
+        zmin = float(band.zmin) - 0.005
+        zmax = min(float(band.zmax) + 0.005, Cz - 0.05)
         BV = -1e3
-        # level 0: coarse march over the whole height range
         lev = band.levels[0]
         shape = lev[3].shape
         bxy = self._slopes(lev, P, c, s)
-        K = self.LEVELS
+        amax = float(np.sqrt(lev[0] ** 2 + lev[1] ** 2)[lev[3]].max()) if lev[3].any() else 1.0
+        K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.6 * band.r_dil_m)))))
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
-        z_hi = np.full(shape, zmin, np.float32)
-        z_lo = np.full(shape, zmin, np.float32)
+        start = np.full(shape, zmin, np.float32)
         found = np.zeros(shape, bool)
         buf = (np.empty(shape, np.float32), np.empty(shape, np.float32))
         h = np.empty(shape, np.float32)
-        for k in range(1, K + 1):
+        for k in range(0, K + 1):
             mx, my = self._maps(bxy, P, Cx, Cy, Cz, float(zs[k]), buf)
-            cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, dst=h, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
+            cv2.remap(band.dil, mx, my, cv2.INTER_LINEAR, dst=h, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
             new = h >= zs[k]
             new &= ~found
-            np.copyto(z_hi, zs[k - 1], where=new)
-            np.copyto(z_lo, zs[k], where=new)
+            np.copyto(start, zs[max(0, k - 1)], where=new)
             found |= new
-            if k % 4 == 0 and found.all():
+            if found.all():
                 break
-        # level 1: half resolution, inside the (dilated) coarse bracket, then one secant step
+        start = cv2.dilate(start, np.ones((3, 3), np.uint8))
+        # level 1: half resolution, active rays only
         lev = band.levels[1]
-        shape1 = lev[3].shape
-        bxy = self._slopes(lev, P, c, s)
-        buf = (np.empty(shape1, np.float32), np.empty(shape1, np.float32))
-        ker = np.ones((3, 3), np.uint8)
-        zh = cv2.resize(cv2.dilate(z_hi, ker), (shape1[1], shape1[0]), interpolation=cv2.INTER_NEAREST)
-        zl = cv2.resize(cv2.erode(z_lo, ker), (shape1[1], shape1[0]), interpolation=cv2.INTER_NEAREST)
-        np.minimum(zh, np.float32(zmax), out=zh)
-        n = self.FINE_STEPS + 1
-        prev_z = zh
-        mx, my = self._maps(bxy, P, Cx, Cy, Cz, prev_z, buf)
-        prev_f = prev_z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
-        a_z, a_f = prev_z.copy(), prev_f.copy()
-        b_z, b_f = zl.copy(), np.full(shape1, -1.0, np.float32)
-        done = prev_f <= 0
-        np.copyto(b_z, prev_z, where=done)
-        np.copyto(b_f, prev_f, where=done)
-        dz = (zl - zh) * np.float32(1.0 / n)
-        for i in range(1, n + 1):
-            z = zh + dz * np.float32(i)
-            mx, my = self._maps(bxy, P, Cx, Cy, Cz, z, buf)
-            f = z - cv2.remap(Hm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
-            cross = f <= 0
-            cross &= ~done
-            np.copyto(a_z, prev_z, where=cross)
-            np.copyto(a_f, prev_f, where=cross)
-            np.copyto(b_z, z, where=cross)
-            np.copyto(b_f, f, where=cross)
-            done |= cross
-            prev_z, prev_f = z, f
-        denom = a_f - b_f
-        zz = np.where(denom > 1e-6, a_z - a_f * (a_z - b_z) / np.maximum(denom, 1e-6), b_z).astype(np.float32)
-        zz = np.where(done, zz, zl)
-        # level 2: full resolution
+        h1, w1 = lev[3].shape
+        z = cv2.resize(start, (w1, h1), interpolation=cv2.INTER_NEAREST).ravel()
+        bx, by = (a.ravel() for a in self._slopes(lev, P, c, s))
+        amag = np.sqrt(lev[0] ** 2 + lev[1] ** 2).ravel()
+        step = np.clip(np.float32(0.012) / np.maximum(amag, 1e-3), 0.003, 0.04).astype(np.float32)
+        kx = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
+        ky = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
+        Czf = np.float32(Cz)
+
+        def f_of(zv, bxv, byv):
+            # remap wants 2-D maps under 32767 rows: lay the active rays out 1024 to a row
+            n = zv.size
+            m = -(-n // 1024) * 1024
+            d = np.empty(m, np.float32)
+            d[:n] = Czf - zv
+            d[n:] = 0
+            mxv = np.empty(m, np.float32)
+            myv = np.empty(m, np.float32)
+            mxv[:n] = bxv * d[:n] + kx
+            myv[:n] = byv * d[:n] + ky
+            mxv[n:] = -10
+            myv[n:] = -10
+            hv = cv2.remap(Hm, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=BV).ravel()[:n]
+            return zv - hv
+
+        out = np.full(z.size, zmin, np.float32)
+        idx = np.arange(z.size)
+        fz = f_of(z, bx, by)
+        hit0 = fz <= 0
+        out[idx[hit0]] = z[hit0]
+        keep = ~hit0
+        idx, z, fz, bx, by, step = idx[keep], z[keep], fz[keep], bx[keep], by[keep], step[keep]
+        for _ in range(600):
+            if idx.size == 0:
+                break
+            zn = z - step
+            fn = f_of(zn, bx, by)
+            cross = fn <= 0
+            bottom = zn <= zmin
+            if cross.any():
+                # secant between (z, f > 0) and (zn, fn <= 0)
+                zc = z[cross] - fz[cross] * (z[cross] - zn[cross]) / np.maximum(fz[cross] - fn[cross], 1e-6)
+                out[idx[cross]] = zc
+            fin = cross | bottom
+            keep = ~fin
+            idx, z, fz, bx, by, step = idx[keep], zn[keep], fn[keep], bx[keep], by[keep], step[keep]
+        zz = out.reshape(h1, w1)
         return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
 
     def hit_height(self, pose) -> np.ndarray:
@@ -351,13 +379,20 @@ class Renderer:
             below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             below -= zb
             if self.wall_texture:
-                amp = np.clip(below, 0.0, 0.02)
+                # walls lower than a boll (5 cm) keep their own texel: small steps are real edges;
+                # bolls keep theirs too. The displacement mixes height and a fixed screen-space
+                # noise, so walls look like leaves at other depths rather than regular ripples.
+                amp = np.clip(below - np.float32(0.05), 0.0, 0.02)
                 amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
+                if P.boll_mask is not None:
+                    bm = cv2.remap(P.boll_mask, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                    amp[bm > 0] = 0
                 ph = zb * np.float32(2 * np.pi / 0.045)
+                ph += self._wall_noise[sl]
                 mx += amp * np.sin(ph)
                 my += amp * np.cos(ph * np.float32(0.7) + np.float32(1.0))
             cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb[sl], borderMode=cv2.BORDER_REPLICATE)
-            shade = np.clip(below, 0.0, 0.3)
+            shade = np.clip(below - np.float32(0.05), 0.0, 0.3)
             shade *= np.float32(-1.2)
             shade += np.float32(1.0)
             cv2.multiply(rgb[sl], cv2.merge([shade, shade, shade]), dst=rgb[sl], dtype=cv2.CV_8U)
