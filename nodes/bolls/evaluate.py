@@ -237,6 +237,25 @@ def evaluate(speed_kmh: float, m: int, seed: int = 0, difficulty: str = "default
     return score(frames, results, last, rig, field, params)
 
 
+def params_with(overrides: list[str]) -> BollsParams:
+    """BollsParams with NAME=VALUE overrides (values read as YAML: 180, 0.5, eq7)."""
+    import dataclasses
+
+    import yaml
+
+    from rowpilot.errors import ConfigError
+
+    names = {f.name for f in dataclasses.fields(BollsParams)}
+    kw = {}
+    for item in overrides:
+        name, sep, value = item.partition("=")
+        if not sep or name not in names:
+            raise ConfigError("rowpilot eval bolls", None, f"--param {item}",
+                              f"expected NAME=VALUE with NAME one of {sorted(names)}")
+        kw[name] = yaml.safe_load(value)
+    return BollsParams(**kw)
+
+
 def _fmt(x, nd=1):
     return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
 
@@ -248,13 +267,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--difficulty", default="default", choices=("default", "hard"))
     ap.add_argument("--fps", type=float, default=FPS, help=f"camera frame rate (default {FPS:g}, seed 000 §2.1)")
-    ap.add_argument("--height-method", default=None, choices=("extrinsics", "eq7"))
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a BollsParams field (repeatable), e.g. --param height_method=eq7")
     a = ap.parse_args(argv)
     speeds = tuple(a.speed) if a.speed else SPEEDS_KMH
     ms = tuple(a.m) if a.m else MS
-    base = BollsParams() if a.height_method is None else BollsParams(height_method=a.height_method)
+    base = params_with(a.param)
     print(f"seed 000 §2.6 plot, sim seed {a.seed}, difficulty {a.difficulty}, {a.fps:g} frames/s, "
-          f"height_method {base.height_method}")
+          f"height_method {base.height_method}" + (f", params {' '.join(a.param)}" if a.param else ""))
     print("bad: frames the tracker flagged; inj: injected bad frames it flagged / injected (hard only)")
     print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'inj':>5} {'bolls':>5} {'visible':>7} {'detected':>9} "
           f"{'id_sw':>5} {'tracks':>6} {'rmse_mm':>7} {'mean_mm':>7} {'sd_mm':>6} {'r2':>5} {'r2_id':>6}  paper")

@@ -22,6 +22,11 @@ as well as ours) reports depth as the distance along the optical axis ("perpendi
 the left camera lens", §2.4); eq7_depth="z" feeds that as the paper did, "range" converts it to the
 distance along the ray first.
 
+Departure (centre_offset_m, ours): the depth over a contour is that of the boll's visible surface;
+the harvester needs its centre, which lies about 0.71 r further along the ray for the median depth of
+a sphere's cap (half the cap's projected area is within r/sqrt(2) of its axis). 0 keeps the paper's
+surface height.
+
 The general form, from the calibrated extrinsics: back-project the pixel with its depth,
 p_camera = Z * K^-1 [u, v, 1]^T (after undistortion), p_vehicle = T_vehicle_camera p_camera, and
 the height above (flat) ground is p_vehicle's z, the vehicle frame having its origin on the ground.
@@ -102,16 +107,19 @@ def eq7_height_m(depth_m: np.ndarray, theta_rad: np.ndarray, camera_height_m: fl
 def heights_m(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo, params: BollsParams) -> tuple[np.ndarray, np.ndarray]:
     """Height above ground and vehicle-frame position of bolls seen at uv_px with depth z_m.
 
-    uv_px: (N, 2) pixels; z_m: (N,) depth along the optical axis, m.
-    Returns height_m (N,) by params.height_method, and p_vehicle (N, 3), m (always from the
-    extrinsics: eqs. (5)-(7) give only the height).
+    uv_px: (N, 2) pixels; z_m: (N,) depth along the optical axis, m, of the surface the camera sees.
+    The boll's centre is taken params.centre_offset_m further along the ray.
+    Returns height_m (N,) by params.height_method, and p_vehicle (N, 3), m, of the centre (always
+    from the extrinsics: eqs. (5)-(7) give only the height).
     """
-    p_cam = camera_points(uv_px, z_m, info)
+    rays = normalized_rays(uv_px, info)
+    unit = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    p_cam = rays * np.asarray(z_m, np.float64).reshape(-1, 1) + params.centre_offset_m * unit
     p_vehicle = to_vehicle(p_cam, info.T())
     if params.height_method == "extrinsics":
         return p_vehicle[:, 2].copy(), p_vehicle
     theta = eq5_theta_rad(np.asarray(uv_px, np.float64).reshape(-1, 2)[:, 1], info.height, params)
-    depth = np.linalg.norm(p_cam, axis=1) if params.eq7_depth == "range" else np.asarray(z_m, np.float64)
+    depth = np.linalg.norm(p_cam, axis=1) if params.eq7_depth == "range" else p_cam[:, 2]
     return eq7_height_m(depth, theta, params.camera_height_m), p_vehicle
 
 

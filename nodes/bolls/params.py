@@ -30,6 +30,9 @@ class BollsParams:
     # --- association and memory, §2.4 (the paper gives no numbers) ------------------------------
     gate_px: float = 25.0         # propagated boll to detection, and detection mapped back by the
                                   # inverse homography to the stored boll, both within this; ours
+    parallax_alpha: float = 0.5   # each boll's image motion beyond the homography (a boll above the
+                                  # plane the homography fits moves faster), smoothed by this EWMA
+                                  # weight and added to its prediction; 0 = the paper (H alone); ours
     max_missed: int = 30          # frames an undetected boll is remembered (1 s at 30 frames/s); ours
     border_px: float = 10.0       # a remembered boll propagated this far outside the image is
                                   # retired; ours
@@ -62,6 +65,10 @@ class BollsParams:
                                   # gives) or "range" (distance along the ray, what eq. 7 assumes)
     depth_percentile: float = 50.0  # depth at a boll: this percentile of the valid depths inside its
                                   # contour (the median); ours
+    centre_offset_m: float = 0.014  # the boll's centre lies this far beyond that depth along the ray:
+                                  # the median depth over a sphere's visible cap is 0.71 r short of its
+                                  # centre; r = 2 cm (bolls 3-5 cm across). 0 = the paper (the
+                                  # surface the camera sees); ours
     height_window: int = 0        # moving average over the last N heights; 0 = all observations
                                   # ("multiple values obtained were averaged")                  §3.2
 
@@ -87,6 +94,8 @@ class BollsParams:
             bad("eq7_depth", f"expected 'z' or 'range', found {self.eq7_depth!r}")
         if not (0.0 <= self.depth_percentile <= 100.0):
             bad("depth_percentile", f"expected 0..100, found {self.depth_percentile}")
+        if not (0.0 <= self.parallax_alpha <= 1.0):
+            bad("parallax_alpha", f"expected 0..1, found {self.parallax_alpha}")
         if self.height_window < 0:
             bad("height_window", f"expected 0 (all) or a positive count, found {self.height_window}")
 

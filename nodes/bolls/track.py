@@ -66,6 +66,7 @@ class Boll:
     height_count: int              # number of height observations (detections with a depth)
     p_vehicle_m: tuple[float, float, float] | None  # at its last detection, None if it had no depth
     observed: bool                 # detected in the reference frame
+    parallax_px_s: tuple[float, float] = (0.0, 0.0)  # smoothed image motion beyond the homography's
 
     def height_m(self, window: int = 0) -> float | None:
         """Moving average of the heights: all of them (window 0) or the last `window`."""
@@ -179,18 +180,26 @@ def check_frame(feat: Features, state: TrackState, H: np.ndarray | None, matches
     return None
 
 
-def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: float) -> list[tuple[int, int]]:
-    """Pairs (boll index, detection index): H p within gate of d and H^-1 d within gate of p (§2.4).
+def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: float,
+              offset_px: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """Pairs (boll index, detection index): H p (+ its offset) within gate of d, and H^-1 d (less the
+    offset) within gate of p (§2.4's inverse check); one to one, least total distance.
 
-    prev_uv: (N, 2) stored bolls, reference-frame pixels; det_uv: (M, 2) detections, this frame.
+    prev_uv: (N, 2) stored bolls, reference-frame pixels; det_uv: (M, 2) detections, this frame;
+    offset_px: (N, 2) per-boll motion beyond the homography (parallax), or None.
     """
     if len(prev_uv) == 0 or len(det_uv) == 0:
         return []
-    fwd = apply_h(H, prev_uv)
-    back = apply_h(np.linalg.inv(H), det_uv)
+    off = np.zeros((len(prev_uv), 2)) if offset_px is None else np.asarray(offset_px, np.float64).reshape(-1, 2)
+    fwd = apply_h(H, prev_uv) + off
     d_fwd = np.linalg.norm(fwd[:, None, :] - det_uv[None, :, :], axis=2)
-    d_back = np.linalg.norm(prev_uv[:, None, :] - back[None, :, :], axis=2)
-    ok = (d_fwd < gate_px) & (d_back < gate_px)
+    near = d_fwd < gate_px
+    if not near.any():
+        return []
+    bi, dj = np.nonzero(near)
+    back = apply_h(np.linalg.inv(H), det_uv[dj] - off[bi])
+    ok = np.zeros_like(near)
+    ok[bi, dj] = np.linalg.norm(back - prev_uv[bi], axis=1) < gate_px
     if not ok.any():
         return []
     rows = np.flatnonzero(ok.any(axis=1))
@@ -247,8 +256,12 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     hgt, p_veh = heights_m(det.centroid_px, np.where(zvalid, z, 1.0), info, params)
 
     prev_uv = np.array([b.uv_px for b in state.bolls], np.float64).reshape(-1, 2)
-    pairs = associate(prev_uv, det.centroid_px, H, params.gate_px) if H is not None else []
-    prop = apply_h(H, prev_uv) if H is not None else prev_uv
+    dt = (stamp_ns - state.ref_stamp_ns) * 1e-9 if state.ref_stamp_ns is not None else 0.0
+    # a boll above the plane the homography fits moves faster in the image (parallax): ours,
+    # each boll's own extra motion, smoothed over its matches (parallax_alpha 0 = the paper)
+    offset = np.array([b.parallax_px_s for b in state.bolls], np.float64).reshape(-1, 2) * dt
+    pairs = associate(prev_uv, det.centroid_px, H, params.gate_px, offset) if H is not None else []
+    prop = apply_h(H, prev_uv) + offset if H is not None else prev_uv
     matched_b = {i: j for i, j in pairs}
     matched_d = {j for _, j in pairs}
 
@@ -257,6 +270,10 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     for i, b in enumerate(state.bolls):
         if i in matched_b:
             j = matched_b[i]
+            if params.parallax_alpha > 0 and dt > 0:
+                a = params.parallax_alpha
+                extra = (det.centroid_px[j] - (prop[i] - offset[i])) / dt
+                b = replace(b, parallax_px_s=tuple(float(x) for x in (1 - a) * np.asarray(b.parallax_px_s) + a * extra))
             bolls.append(_observe(b, (float(det.centroid_px[j, 0]), float(det.centroid_px[j, 1])),
                                   float(hgt[j]) if zvalid[j] else None, p_veh[j] if zvalid[j] else None,
                                   stamp_ns, params))

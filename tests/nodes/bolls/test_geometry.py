@@ -28,7 +28,7 @@ def plane_depth_mm(info, a_m, s, float_out=False):
 
 @pytest.mark.parametrize("slope", [0.0, 0.1, -0.2])
 def test_tilted_plane_of_known_slope_gives_known_heights(slope):
-    p = BollsParams(height_method="extrinsics")
+    p = BollsParams(height_method="extrinsics", centre_offset_m=0.0)
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     Z = plane_depth_mm(info, 0.3, slope, float_out=True)
     rng = np.random.default_rng(3)
@@ -41,7 +41,7 @@ def test_tilted_plane_of_known_slope_gives_known_heights(slope):
 
 
 def test_extrinsics_form_recovers_the_plane_through_uint16_millimetres_within_1mm():
-    p = BollsParams()
+    p = BollsParams(centre_offset_m=0.0)
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     D = plane_depth_mm(info, 0.25, 0.15)
     v, u = np.mgrid[0:H:37, 0:W:53]
@@ -65,7 +65,7 @@ def test_eq5_as_printed_puts_the_optical_axis_at_45_9_degrees():
 @pytest.mark.parametrize("v", [0.0, H / 2, float(H - 1)])
 def test_eq7_with_range_depth_is_exact_on_a_level_plane_at_the_rows_eq5_maps_exactly(v):
     # On the centre column, the pinhole angle equals eq. (5)'s linear one at the top, middle and bottom
-    p = BollsParams(height_method="eq7", eq7_depth="range", camera_height_m=1.1)
+    p = BollsParams(height_method="eq7", eq7_depth="range", camera_height_m=1.1, centre_offset_m=0.0)
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     Z = plane_depth_mm(info, 0.4, 0.0, float_out=True)
     vv = v if v != H - 1 else H  # the bottom edge of the image
@@ -82,7 +82,7 @@ def test_eq7_with_range_depth_is_exact_on_a_level_plane_at_the_rows_eq5_maps_exa
 
 def test_eq7_between_those_rows_is_within_its_linear_angle_error():
     # max |linear - pinhole| angle over the image for Phi = 54 deg, and the height error it gives
-    p = BollsParams(height_method="eq7", eq7_depth="range", camera_height_m=1.1)
+    p = BollsParams(height_method="eq7", eq7_depth="range", camera_height_m=1.1, centre_offset_m=0.0)
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     v = np.arange(0, H + 1, 8, dtype=np.float64)
     uv = np.column_stack((np.full_like(v, info.cx), v))
@@ -125,3 +125,17 @@ def test_camera_rig_matches_the_papers_tilt():
     axis = info.T()[:3, 2]
     assert math.degrees(math.asin(-axis[2])) == pytest.approx(81.9)
     assert axis[0] > 0  # looking forward
+
+
+def test_centre_offset_moves_the_point_along_its_ray():
+    p0 = BollsParams(centre_offset_m=0.0)
+    p = BollsParams(centre_offset_m=0.014)
+    info = camera_info_from_params(W, H, p, camera_height_m=1.9)
+    uv = np.array([[640.0, 360.0], [50.0, 700.0]])
+    h0, pv0 = heights_m(uv, [1.0, 1.2], info, p0)
+    h, pv = heights_m(uv, [1.0, 1.2], info, p)
+    np.testing.assert_allclose(np.linalg.norm(pv - pv0, axis=1), 0.014, atol=1e-12)
+    cam = info.T()[:3, 3]
+    u0 = (pv0 - cam) / np.linalg.norm(pv0 - cam, axis=1, keepdims=True)
+    np.testing.assert_allclose(pv - pv0, 0.014 * u0, atol=1e-12)   # away from the camera
+    assert np.all(h < h0)

@@ -25,6 +25,8 @@ PAPER = [
 DEPARTURES = {
     "ransac_max_iters": (8, "§2.4 step 3: 8 iterations, set by the CUDA blocks; OpenCV's 4-point RANSAC needs more"),
     "orb_scale": (1.0, "the paper runs ORB on the whole frame; ours is resized for 30 frames/s on one core"),
+    "parallax_alpha": (0.0, "the paper propagates by the homography alone"),
+    "centre_offset_m": (0.0, "the paper's height is that of the surface the camera sees"),
 }
 
 
@@ -42,7 +44,7 @@ def test_departures_are_the_only_fields_with_paper_values_not_kept():
 def test_every_field_is_paper_departure_or_ours():
     ours = {"orb_features", "gate_px", "max_missed", "border_px", "min_matches", "blur_ratio", "sharpness_alpha",
             "jerk_px", "max_scale_change", "max_consecutive_bad", "camera_height_m", "height_method", "eq5_reading",
-            "eq7_depth", "depth_percentile", "seed"}
+            "eq7_depth", "depth_percentile", "seed", "parallax_alpha", "centre_offset_m"}
     fields = {f.name for f in dataclasses.fields(BollsParams)}
     assert fields == {f for f, _, _ in PAPER} | set(DEPARTURES) | ours
 
@@ -59,6 +61,7 @@ def test_params_are_frozen():
     ({"eq5_reading": "x"}, r"eq5_reading: expected 'printed' or 'corrected', found 'x'"),
     ({"eq7_depth": "x"}, r"eq7_depth: expected 'z' or 'range'"),
     ({"orb_scale": 2.0}, r"orb_scale: expected 0.05..1.0, found 2.0"),
+    ({"parallax_alpha": 1.5}, r"parallax_alpha: expected 0..1, found 1.5"),
 ])
 def test_bad_params_are_refused_naming_the_field(kwargs, match):
     with pytest.raises(ConfigError, match=match):

@@ -176,3 +176,24 @@ def test_association_needs_the_inverse_check_too():
 def test_one_detection_feeds_one_boll():
     prev = np.array([[100.0, 100.0], [104.0, 100.0]])
     assert sorted(associate(prev, np.array([[103.0, 100.0]]), np.eye(3), 25.0)) == [(1, 0)]
+
+
+def test_a_boll_above_the_ground_keeps_its_id_through_an_occlusion_by_its_parallax():
+    """The background moves by the homography; one boll (nearer the camera) moves 18 px/frame more.
+    Hidden for 3 frames, the paper's propagation (H alone) loses it by 3 x 18 px > gate; with its
+    own parallax it comes back under its id."""
+    field = S.make_field(2400, 700, 0, seed=5)
+
+    def render(k):
+        img = S.render(field, H_true(k), W, H)
+        if not 6 <= k < 9:
+            u = 600 - (12 + 18) * k  # the field drifts 12 px/frame to the left, the boll 18 more
+            cv2.circle(img, (int(u), 180), 6, (250, 250, 250), -1)
+        return img
+
+    def ids(params):
+        st, out = run(field, range(14), params, render=render)
+        return {b.id for _, res in out for b in res.bolls if b.observed}
+
+    assert ids(BollsParams(parallax_alpha=0.0)) == {1, 2}
+    assert ids(BollsParams()) == {1}
