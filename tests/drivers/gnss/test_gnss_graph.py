@@ -68,3 +68,25 @@ def test_gnss_node_publishes_fixes_counts_bad_lines_and_reconnects(tmp_path, lin
         h = probe.wait("node/gnss/health", timeout_s=10,
                        where=lambda h: isinstance(h, Health) and h.counters.get("port_opens", 0) == 2)
         assert h.state == "running"
+
+
+FILE_GRAPH = """
+namespace: test/gnssfile
+nodes:
+  - name: gnss
+    run: rowpilot.drivers.gnss
+    params: {{file: "{file}"}}
+    outputs: {{fix: gnss/fix}}
+"""
+
+
+def test_gnss_node_replays_a_log_file_at_the_receivers_pace(tmp_path):
+    with launch_graph(FILE_GRAPH.format(file=F9P), tmp_path) as g, \
+            BusProbe(g.hub, g.namespace, ["gnss/fix"]) as probe:
+        probe.wait("gnss/fix", timeout_s=30, count=4)
+        got = list(probe.received["gnss/fix"])
+    # the subscriber may join after the first fixes; those it saw are consecutive 2 Hz epochs
+    steps_receiver = {b.time_ns - a.time_ns for a, b in zip(got, got[1:])}
+    steps_sent = [(b.stamp_ns - a.stamp_ns) / 1e9 for a, b in zip(got, got[1:])]
+    assert steps_receiver == {500_000_000}
+    assert all(0.4 < s < 0.7 for s in steps_sent), steps_sent
