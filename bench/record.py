@@ -110,8 +110,7 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
 def one_record(endpoint: str, session, out: str, seconds: float) -> dict:
     import psutil
 
-    sys.path.insert(0, str(REPO / "tests" / "recorder"))
-    from conftest import wait_recorder_ready  # noqa: E402  (the tests' readiness wait, reused)
+    from rowpilot.recorder.testkit import wait_recorder_ready
 
     rec = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "record", "-o", out, "--connect", endpoint,
                             "rover/1/camera/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -182,8 +181,7 @@ def main(argv=None) -> int:
         return 0
     from rowpilot.bus import BusConfig, open_session
 
-    sys.path.insert(0, str(REPO / "tests" / "recorder"))
-    from conftest import free_port
+    from rowpilot.recorder.testkit import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = open_session(BusConfig(hub=endpoint), hub=True)

@@ -5,16 +5,15 @@ import os
 
 import pytest
 
-from conftest import run_rowpilot
 from rowpilot.errors import RecordingError
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.recover import recover
-from test_mcapfile import _record
+from rowpilot.recorder.testkit import run_rowpilot, write_sample_recording
 
 
 @pytest.fixture
 def good(tmp_path):
-    files, payloads = _record(tmp_path / "good.mcap", n=30, chunk_bytes=20_000)
+    files, payloads = write_sample_recording(tmp_path / "good.mcap", n=30, chunk_bytes=20_000)
     return files[0], len(payloads)
 
 

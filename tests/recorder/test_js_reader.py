@@ -6,29 +6,27 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import pytest
 
-from conftest import JS_DIR, node_available
 from rowpilot.recorder.recover import recover
-from test_mcapfile import _record
+from rowpilot.recorder.testkit import real_fixes, record_fixes, write_sample_recording
 
 
-def _check(*files):
-    return subprocess.run(["node", str(JS_DIR / "check.mjs"), *map(str, files)], capture_output=True, text=True,
-                          timeout=120, cwd=JS_DIR)
+F9P = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
 
 
-@pytest.fixture(scope="module")
-def js():
-    why = node_available()
-    if why:
-        pytest.skip(why)
+@pytest.fixture
+def check(js_check):
+    def run(*files):
+        return subprocess.run([*js_check, *map(str, files)], capture_output=True, text=True, timeout=120)
+    return run
 
 
-def test_typescript_reader_validates_crcs_and_decodes_every_channel(js, tmp_path):
-    files, payloads = _record(tmp_path / "js.mcap", n=25, chunk_bytes=30_000)
-    r = _check(files[0])
+def test_typescript_reader_validates_crcs_and_decodes_every_channel(check, tmp_path):
+    files, payloads = write_sample_recording(tmp_path / "js.mcap", n=25, chunk_bytes=30_000)
+    r = check(files[0])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["messages"] == len(payloads) + 25  # + CameraCalibration derived from each CameraInfo
@@ -39,33 +37,34 @@ def test_typescript_reader_validates_crcs_and_decodes_every_channel(js, tmp_path
     assert "stamp_ns" in out["decoded"]["rover/1/node/rows/health"]["fields"]
 
 
-def test_typescript_reader_rejects_a_flipped_byte(js, tmp_path):
-    files, _ = _record(tmp_path / "js.mcap", n=10)
+def test_typescript_reader_rejects_a_flipped_byte(check, tmp_path):
+    files, _ = write_sample_recording(tmp_path / "js.mcap", n=10)
     data = bytearray(open(files[0], "rb").read())
     data[len(data) // 2] ^= 0x01
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
-    r = _check(bad)
+    r = check(bad)
     assert r.returncode == 1
     assert "CRC" in r.stderr or "crc" in r.stderr
 
 
-def test_typescript_reader_accepts_a_recovered_file(js, tmp_path):
-    files, _ = _record(tmp_path / "js.mcap", n=30, chunk_bytes=20_000)
+def test_typescript_reader_accepts_a_recovered_file(check, tmp_path):
+    files, _ = write_sample_recording(tmp_path / "js.mcap", n=30, chunk_bytes=20_000)
     data = open(files[0], "rb").read()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])
     res = recover(str(cut), str(tmp_path / "fixed.mcap"))
-    r = _check(res.output)
+    r = check(res.output)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["messages"] == res.messages
 
 
-def test_typescript_reader_decodes_real_gnss_as_location_fix(js, tmp_path):
-    from test_mcapfile import record_fixes
-
-    path, fixes = record_fixes(tmp_path / "gnss.mcap")
-    r = _check(path)
+def test_typescript_reader_decodes_real_gnss_as_location_fix(check, tmp_path):
+    if not F9P.exists():
+        pytest.skip(f"real NMEA log missing: {F9P.parent}")
+    fixes = real_fixes(F9P)
+    path = record_fixes(tmp_path / "gnss.mcap", fixes)
+    r = check(path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["messages"] == 2 * len(fixes)

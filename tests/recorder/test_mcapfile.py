@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import cv2
 import foxglove.messages as fg
@@ -9,7 +10,6 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from conftest import DATA, EYE
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
 from rowpilot.messages.common import Health
@@ -17,9 +17,11 @@ from rowpilot.recorder.mcapfile import McapWriter, choose_codec
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.replay import key_matches, outgoing, remap_key
 from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_raw_image, raw_image_parts
+from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, write_sample_recording
 from rowpilot.recorder.writer import Recorder, RecorderParams
 
-T0 = 1_700_000_000_123_456_789
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+F9P = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
 
 
 @pytest.mark.parametrize("stamp,w,h,enc", [(T0, 4, 3, "bgr8"), (1_000_000_000, 7, 2, "16UC1"), (5, 1, 1, "mono8")])
@@ -34,32 +36,8 @@ def test_raw_image_bytes_equal_foxglove_sdk_encoder(stamp, w, h, enc):
     assert ours == theirs
 
 
-def _record(path, n=30, **params):
-    rec = Recorder(RecorderParams(output=str(path), **params)).start()
-    rng = np.random.default_rng(7)
-    payloads = []
-    for i in range(n):
-        stamp = T0 + i * 33_333_333
-        rgb = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
-        depth = (np.arange(24 * 32, dtype=np.uint16).reshape(24, 32) + i)
-        for key, enc, payload in (
-            ("rover/1/camera/rgb", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "bgr8", rgb))),
-            ("rover/1/camera/depth", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "16UC1", depth))),
-            ("rover/1/camera/info", encoding_for(CameraInfo),
-             encode(CameraInfo(stamp_ns=stamp, seq=i + 1, width=32, height=24, fx=30.0, fy=30.0, cx=16.0, cy=12.0,
-                               T_vehicle_camera=EYE))),
-            ("rover/1/node/rows/health", encoding_for(Health),
-             encode(Health(stamp_ns=stamp, seq=i + 1, node="rows", state="running", pid=1, rate_hz=30.0,
-                           received=i, processed=i, dropped=0, errors=0))),
-        ):
-            rec.put(key, enc, payload, stamp + 1_000_000, block=True)
-            payloads.append((key, payload))
-    files = rec.stop()
-    return files, payloads
-
-
 def test_mcap_package_reads_every_message_with_crcs_in_log_time_order(tmp_path):
-    files, payloads = _record(tmp_path / "a.mcap", n=40, chunk_bytes=10_000)
+    files, payloads = write_sample_recording(tmp_path / "a.mcap", n=40, chunk_bytes=10_000)
     with open(files[0], "rb") as f:
         r = make_reader(f, validate_crcs=True)
         msgs = [(ch.topic, m) for _s, ch, m in r.iter_messages(log_time_order=True)]
@@ -76,7 +54,7 @@ def test_mcap_package_reads_every_message_with_crcs_in_log_time_order(tmp_path):
 
 
 def test_replayed_payloads_equal_what_was_recorded(tmp_path):
-    files, payloads = _record(tmp_path / "b.mcap", n=10)
+    files, payloads = write_sample_recording(tmp_path / "b.mcap", n=10)
     with McapReader(files[0]) as rd:
         got = [(o.key, o.payload) for o in (outgoing(m) for m in rd.messages()) if o is not None]
     # same bytes per key, in order (the recorder stamps arrive in put order)
@@ -85,7 +63,7 @@ def test_replayed_payloads_equal_what_was_recorded(tmp_path):
 
 
 def test_raw_image_frames_round_trip_with_stamp_and_seq(tmp_path):
-    files, _ = _record(tmp_path / "c.mcap", n=3)
+    files, _ = write_sample_recording(tmp_path / "c.mcap", n=3)
     with McapReader(files[0]) as rd:
         frames = [frame_from_raw_image(m.data, m.sequence, m.publish_time) for m in rd.messages(topics={"rover/1/camera/depth"})]
     assert [f.seq for f in frames] == [1, 2, 3]
@@ -94,9 +72,9 @@ def test_raw_image_frames_round_trip_with_stamp_and_seq(tmp_path):
 
 
 def test_deterministic_writer_gives_identical_bytes(tmp_path):
-    a, _ = _record(tmp_path / "d1.mcap", n=20, deterministic=True, chunk_bytes=20_000)
+    a, _ = write_sample_recording(tmp_path / "d1.mcap", n=20, deterministic=True, chunk_bytes=20_000)
     time.sleep(0.01)
-    b, _ = _record(tmp_path / "d2.mcap", n=20, deterministic=True, chunk_bytes=20_000)
+    b, _ = write_sample_recording(tmp_path / "d2.mcap", n=20, deterministic=True, chunk_bytes=20_000)
     assert open(a[0], "rb").read() == open(b[0], "rb").read()
 
 
@@ -164,42 +142,15 @@ def test_key_patterns_and_remaps():
     assert remap_key((("camera/rgb", "cam2/rgb"),), "rover/1/camera/rgbx") == "rover/1/camera/rgbx"
 
 
-def real_fixes():
-    """Fix messages from the real u-blox F9P log, decoded by the gnss part's own CLI."""
-    import json
-    import subprocess
-    import sys
-
-    from rowpilot.messages.gnss import Fix
-
-    log = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
-    if not log.exists():
-        pytest.skip(f"real NMEA log missing: {log.parent}")
-    r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "gnss", "parse", str(log)], capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    rows = [json.loads(line) for line in r.stdout.splitlines() if line.strip()]
-    fields = set(Fix.__struct_fields__)
-    return [Fix(stamp_ns=d["time_ns"], seq=i + 1, **{k: v for k, v in d.items() if k in fields and k not in
-                                                     ("stamp_ns", "seq")}) for i, d in enumerate(rows)]
-
-
-def record_fixes(path):
-    from rowpilot.messages.gnss import Fix
-
-    fixes = real_fixes()
-    rec = Recorder(RecorderParams(output=str(path))).start()
-    for f in fixes:
-        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + 20_000_000, block=True)
-    return rec.stop()[0], fixes
-
-
 def test_gnss_fixes_become_foxglove_location_fixes_with_the_same_position(tmp_path):
     import struct
 
     from rowpilot.recorder.schemas import parse_protobuf
 
-    path, fixes = record_fixes(tmp_path / "gnss.mcap")
+    if not F9P.exists():
+        pytest.skip(f"real NMEA log missing: {F9P.parent}")
+    fixes = real_fixes(F9P)
+    path = record_fixes(tmp_path / "gnss.mcap", fixes)
     assert len(fixes) == 120  # the F9P log: 120 epochs at 2 Hz
     with McapReader(path) as rd:
         loc = [parse_protobuf(m.data) for m in rd.messages(topics={"rover/1/gnss/fix/foxglove"})]

@@ -9,7 +9,7 @@ import time
 
 from mcap.reader import make_reader
 
-from conftest import Collector, Sources, rowpilot, run_rowpilot, stop, wait_recorder_ready
+from rowpilot.recorder.testkit import Collector, Sources, rowpilot, run_rowpilot, stop, wait_recorder_ready
 from rowpilot.recorder.reader import McapReader
 
 N = 60  # frames at 30 Hz: 2 s

@@ -1,0 +1,270 @@
+"""Deterministic replay through a graph: the lockstep protocol, both sides.
+
+`rowpilot replay FILE --through graph.yaml -o OUT.mcap` runs the graph's algorithm nodes on a
+recording so that two runs give byte-identical OUT files whatever the machine's speed or load, and
+as fast as the nodes allow. The protocol (all keys under the graph's namespace):
+
+    clock              Clock(stamp_ns)  driver -> nodes   the graph's time (nodes run a DrivenClock)
+    <source key>       recorded payload driver -> nodes   one recorded message at a time
+    node/<name>/ack    Ack              node -> driver    "I have finished with my last input"
+
+Driver (this module, `LockstepDriver`), for each recorded message m on a key some node reads:
+  1. publish Clock(stamp_ns = m.log_time), then m itself (same session: nodes see the tick first);
+  2. expect one Ack per node that reads m's key;
+  3. on every output sample of a graph node: keep it, and expect one Ack per node that reads it;
+  4. on Ack(node, outputs=n): one expected Ack of that node is done; that node owes n outputs;
+  5. the step is over when no Ack is expected and every node's outputs have arrived; then the
+     step's outputs are written in a fixed order (the graph's node order, then each node's own
+     publish order) with log_time = m.log_time, and the next message goes out.
+  A node that does not answer within `step_timeout_s` stops the replay with its name and input.
+
+Why this is deterministic: every node sees exactly the same inputs in the same order (FIFO, nothing
+dropped, one recorded message in flight), the same clock readings, and takes its random seeds from
+params; the file's bytes depend only on what was published and the fixed write order. Why it is
+sound: Zenoh keeps the order of one session's samples on the way to another, so a node's outputs
+reach the driver before its Ack; frames that travel by shared memory are covered by Ack.outputs.
+
+Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node's environment;
+`Acker` below is the reference implementation, and what the test nodes use):
+  - every input queue is FIFO and unbounded (no latest-only replacement, no drops);
+  - count each message published (JSON or frame) since the previous Ack;
+  - when the node comes back for its next input (`inputs()` / `synced()` asks for one) after having
+    been handed one, publish Ack(node, key, input_seq, outputs) for the one it finished; also when
+    the input iterator ends;
+  - read time only from the DrivenClock (the `clock` key).
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import msgspec
+import zenoh
+
+from rowpilot.errors import RecordingError
+from rowpilot.messages import Message, encode, encoding_for, register
+from rowpilot.messages.common import Clock
+
+LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
+
+
+@register
+class Ack(Message, frozen=True):
+    """A node in lockstep mode has finished with one input, on `node/<name>/ack`.
+
+    key: full key of the input it finished; input_seq: that message's seq; outputs: how many
+    messages (JSON and frames) the node published since its previous Ack.
+    """
+
+    node: str
+    key: str
+    input_seq: int
+    outputs: int
+
+
+class Acker:
+    """The node side of the protocol: `published()` after each publish, `finished(key, seq)` when
+    the node asks for its next input."""
+
+    def __init__(self, session: zenoh.Session, ack_key: str, node: str):
+        self.node = node
+        self._pub = session.declare_publisher(ack_key, encoding=zenoh.Encoding(encoding_for(Ack)),
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        self.outputs = 0
+        self.seq = 0
+        self._lock = threading.Lock()
+
+    def published(self, n: int = 1) -> None:
+        with self._lock:
+            self.outputs += n
+
+    def finished(self, key: str, input_seq: int, stamp_ns: int = 0) -> None:
+        with self._lock:
+            self.seq += 1
+            msg = Ack(stamp_ns=stamp_ns, seq=self.seq, node=self.node, key=key, input_seq=input_seq,
+                      outputs=self.outputs)
+            self.outputs = 0
+        self._pub.put(encode(msg))
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Which node reads and writes which full key (from the graph)."""
+
+    nodes: tuple[str, ...]  # in graph order: the write order of a step's outputs
+    readers: dict[str, tuple[str, ...]]  # key -> nodes that read it (one entry per input)
+    producer: dict[str, str]  # key -> node that publishes it
+
+    @classmethod
+    def from_graph(cls, graph) -> "Topology":
+        readers: dict[str, list[str]] = collections.defaultdict(list)
+        producer: dict[str, str] = {}
+        for d in graph.nodes:
+            for inp in d.inputs.values():
+                readers[inp.key].append(d.name)
+            for key in d.outputs.values():
+                producer[key] = d.name
+        return cls(tuple(d.name for d in graph.nodes), {k: tuple(v) for k, v in readers.items()}, producer)
+
+
+@dataclass
+class StepStats:
+    steps: int = 0
+    outputs: int = 0
+    wall_s: float = 0.0
+    per_node_acks: dict = field(default_factory=lambda: collections.Counter())
+
+
+class LockstepDriver:
+    """Drives a running lockstep graph with recorded messages and collects its outputs.
+
+    session: a Zenoh session on the graph's bus. topology: from the graph (the nodes that run).
+    write(key, encoding, payload, log_time_ns): where a finished step's outputs go, in order.
+    """
+
+    def __init__(self, session: zenoh.Session, namespace: str, topology: Topology, write, *,
+                 step_timeout_s: float = 10.0):
+        self.session = session
+        self.ns = namespace.strip("/")
+        self.topo = topology
+        self.write = write
+        self.step_timeout_s = step_timeout_s
+        self._events: queue.Queue = queue.Queue()
+        self._subs = []
+        self._pubs: dict[tuple[str, str], zenoh.Publisher] = {}
+        self.stats = StepStats()
+        self._arrival = 0
+        for key in topology.producer:
+            self._subs.append(session.declare_subscriber(key, self._on_output))
+        self._subs.append(session.declare_subscriber(f"{self.ns}/node/*/ack", self._on_ack))
+        self._clock_key = f"{self.ns}/clock"
+
+    def _on_output(self, sample) -> None:
+        self._events.put(("out", str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes()))
+
+    def _on_ack(self, sample) -> None:
+        try:
+            ack = msgspec.json.decode(sample.payload.to_bytes(), type=Ack)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        self._events.put(("ack", ack))
+
+    def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
+        pub = self._pubs.get((key, encoding))
+        if pub is None:
+            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
+                                                 congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[(key, encoding)] = pub
+        return pub
+
+    def wait_ready(self, keys: list[str], health_timeout_s: float = 30.0) -> None:
+        """Wait for a heartbeat of every node that will run (their subscriptions are declared by then)
+        and a subscriber on every key the driver publishes."""
+        seen: set[str] = set()
+        cv = threading.Condition()
+
+        def on(sample):
+            name = str(sample.key_expr).split("/")[-2]
+            with cv:
+                seen.add(name)
+                cv.notify_all()
+
+        sub = self.session.declare_subscriber(f"{self.ns}/node/*/health", on)
+        deadline = time.monotonic() + health_timeout_s
+        try:
+            with cv:
+                while not set(self.topo.nodes) <= seen:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        missing = sorted(set(self.topo.nodes) - seen)
+                        raise RecordingError(f"lockstep replay: no heartbeat from {', '.join(missing)} within "
+                                             f"{health_timeout_s:g} s")
+                    cv.wait(min(left, 0.1))
+        finally:
+            sub.undeclare()
+        pubs = [self._publisher(k, e) for k, e in keys] + [self._publisher(self._clock_key, encoding_for(Clock))]
+        while not all(p.matching_status.matching for p in pubs):
+            if time.monotonic() > deadline:
+                raise RecordingError("lockstep replay: the graph's nodes never subscribed to the replayed keys")
+            time.sleep(0.02)
+
+    def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
+        """Publish one recorded message and wait until the graph has finished with it; returns the
+        number of outputs written."""
+        t0 = time.monotonic()
+        readers = self.topo.readers.get(key, ())
+        self._publisher(self._clock_key, encoding_for(Clock)).put(encode(Clock(stamp_ns=log_time_ns, seq=seq)))
+        self._publisher(key, encoding).put(payload)
+        expect: collections.Counter = collections.Counter(readers)
+        owed: collections.Counter = collections.Counter()
+        got: collections.Counter = collections.Counter()
+        outs: dict[str, list] = collections.defaultdict(list)
+        deadline = time.monotonic() + self.step_timeout_s
+        while any(v != 0 for v in expect.values()) or any(got[n] < owed[n] for n in owed):
+            left = deadline - time.monotonic()
+            try:
+                ev = self._events.get(timeout=max(left, 0.0)) if left > 0 else self._events.get_nowait()
+            except queue.Empty:
+                waiting = sorted(n for n, v in expect.items() if v > 0)
+                short = sorted(n for n in owed if got[n] < owed[n])
+                raise RecordingError(
+                    f"lockstep replay: step at log_time {log_time_ns} ({key} seq {seq}): "
+                    + (f"no Ack from {', '.join(waiting)}" if waiting else f"outputs of {', '.join(short)} missing")
+                    + f" within {self.step_timeout_s:g} s (is the node running with {LOCKSTEP_ENV}=1?)") from None
+            if ev[0] == "ack":
+                ack = ev[1]
+                expect[ack.node] -= 1
+                owed[ack.node] += ack.outputs
+                self.stats.per_node_acks[ack.node] += 1
+            else:
+                _, okey, oenc, opayload = ev
+                node = self.topo.producer.get(okey)
+                if node is None:
+                    continue
+                got[node] += 1
+                outs[node].append((okey, oenc, opayload))
+                for r in self.topo.readers.get(okey, ()):
+                    expect[r] += 1
+        n = 0
+        for node in self.topo.nodes:  # fixed order: graph order, then the node's own publish order
+            for okey, oenc, opayload in outs.get(node, ()):
+                self.write(okey, oenc, opayload, log_time_ns)
+                n += 1
+        self.stats.steps += 1
+        self.stats.outputs += n
+        self.stats.wall_s += time.monotonic() - t0
+        return n
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        for p in self._pubs.values():
+            p.undeclare()
+
+
+def lockstep_graph(graph, recorded_keys: set[str], hub: str):
+    """The graph to launch for a deterministic replay: driven clock, lockstep env, a private hub, and
+    without the nodes the recording replaces (sources: no inputs, or outputs that were recorded) and
+    without recorder nodes (the replay writes OUT itself)."""
+    keep = []
+    for d in graph.nodes:
+        if not d.inputs:
+            continue
+        if set(d.outputs.values()) & recorded_keys:
+            continue
+        if (d.run or "").startswith("rowpilot.recorder"):
+            continue
+        # every input FIFO and unbounded: in lockstep nothing may be replaced or dropped
+        inputs = {n: dataclasses.replace(i, queue="fifo", depth=1_000_000) for n, i in d.inputs.items()}
+        keep.append(dataclasses.replace(d, inputs=inputs, env={**d.env, LOCKSTEP_ENV: "1"}))
+    bus = dataclasses.replace(graph.bus, hub=hub)
+    return dataclasses.replace(graph, nodes=keep, clock="driven", bus=bus)
+
+
+def env_lockstep() -> bool:
+    return os.environ.get(LOCKSTEP_ENV) == "1"

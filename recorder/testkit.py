@@ -1,0 +1,183 @@
+"""Helpers for tests and benchmarks of recording and replay (as rowpilot.testing is for graphs).
+
+Real parts only: Zenoh sessions, `rowpilot` subprocesses, MCAP files written by the real recorder.
+"""
+from __future__ import annotations
+
+import hashlib
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.messages import encode, encoding_for
+from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
+from rowpilot.messages.common import Health
+from rowpilot.recorder.schemas import FRAME_ENCODING
+from rowpilot.recorder.writer import Recorder, RecorderParams
+
+EYE = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rowpilot(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "rowpilot.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def run_rowpilot(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rowpilot.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+class Collector:
+    """Subscribe to a key expression and keep (key, encoding, payload) of every sample."""
+
+    def __init__(self, session, key: str):
+        self.samples: list[tuple[str, str, bytes]] = []
+        self._cv = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, s) -> None:
+        with self._cv:
+            self.samples.append((str(s.key_expr), str(s.encoding), s.payload.to_bytes()))
+            self._cv.notify_all()
+
+    def wait(self, n: int = 1, timeout_s: float = 20.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while len(self.samples) < n and time.monotonic() < deadline:
+                self._cv.wait(0.05)
+            return len(self.samples) >= n
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def wait_recorder_ready(session, name: str = "record", timeout_s: float = 20.0) -> None:
+    """A recorder subprocess is ready once its heartbeat reaches us (then its subscriber is routed too)."""
+    c = Collector(session, f"**/node/{name}/health")
+    try:
+        if not c.wait(1, timeout_s):
+            raise TimeoutError(f"no heartbeat from the recorder within {timeout_s} s")
+    finally:
+        c.close()
+
+
+class Sources:
+    """Camera-like publishers on the test's session: small RGB + depth frames, CameraInfo."""
+
+    def __init__(self, session, ns: str = "rover/1", width: int = 160, height: int = 120):
+        self.ns, self.w, self.h = ns, width, height
+        block = zenoh.CongestionControl.BLOCK
+        self.rgb = session.declare_publisher(f"{ns}/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING),
+                                             congestion_control=block)
+        self.depth = session.declare_publisher(f"{ns}/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING),
+                                               congestion_control=block)
+        self.info = session.declare_publisher(f"{ns}/camera/info", encoding=zenoh.Encoding(encoding_for(CameraInfo)),
+                                              congestion_control=block)
+        self.sent: dict[str, list[str]] = {"camera/rgb": [], "camera/depth": [], "camera/info": []}
+        self.seq = 0
+        self.sent_at: list[tuple[int, float]] = []  # (seq, wall time.time() when sent)
+
+    def publish(self, i: int) -> None:
+        rng = np.random.default_rng(i)
+        self.seq += 1
+        stamp = time.time_ns()
+        rgb = rng.integers(0, 256, (self.h, self.w, 3), dtype=np.uint8)
+        depth = rng.integers(300, 5000, (self.h, self.w), dtype=np.uint16)
+        payloads = {
+            "camera/rgb": pack_frame(Frame(stamp, self.seq, "bgr8", rgb)),
+            "camera/depth": pack_frame(Frame(stamp, self.seq, "16UC1", depth)),
+            "camera/info": encode(CameraInfo(stamp_ns=stamp, seq=self.seq, width=self.w, height=self.h, fx=120.0,
+                                             fy=120.0, cx=80.0, cy=60.0, T_vehicle_camera=EYE)),
+        }
+        for k, pub in (("camera/rgb", self.rgb), ("camera/depth", self.depth), ("camera/info", self.info)):
+            pub.put(payloads[k])
+            self.sent[k].append(hashlib.sha256(payloads[k]).hexdigest())
+        self.sent_at.append((self.seq, time.time()))
+
+    def run(self, n: int, rate_hz: float = 30.0) -> None:
+        t0 = time.monotonic()
+        for i in range(n):
+            self.publish(i)
+            delay = t0 + (i + 1) / rate_hz - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 30) -> tuple[int, str, str]:
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+T0 = 1_700_000_000_123_456_789
+
+
+def write_sample_recording(path, n=30, **params):
+    """A small recording made by the real Recorder (no bus): rgb + depth frames, CameraInfo, Health.
+
+    Returns (files, [(key, payload), ...] in put order). Frame i is stamped T0 + i * 33.3 ms and
+    received 1 ms later.
+    """
+    rec = Recorder(RecorderParams(output=str(path), **params)).start()
+    rng = np.random.default_rng(7)
+    payloads = []
+    for i in range(n):
+        stamp = T0 + i * 33_333_333
+        rgb = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+        depth = (np.arange(24 * 32, dtype=np.uint16).reshape(24, 32) + i)
+        for key, enc, payload in (
+            ("rover/1/camera/rgb", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "bgr8", rgb))),
+            ("rover/1/camera/depth", FRAME_ENCODING, pack_frame(Frame(stamp, i + 1, "16UC1", depth))),
+            ("rover/1/camera/info", encoding_for(CameraInfo),
+             encode(CameraInfo(stamp_ns=stamp, seq=i + 1, width=32, height=24, fx=30.0, fy=30.0, cx=16.0, cy=12.0,
+                               T_vehicle_camera=EYE))),
+            ("rover/1/node/rows/health", encoding_for(Health),
+             encode(Health(stamp_ns=stamp, seq=i + 1, node="rows", state="running", pid=1, rate_hz=30.0,
+                           received=i, processed=i, dropped=0, errors=0))),
+        ):
+            rec.put(key, enc, payload, stamp + 1_000_000, block=True)
+            payloads.append((key, payload))
+    files = rec.stop()
+    return files, payloads
+
+
+def real_fixes(log) -> list:
+    """Fix messages from a real NMEA log, decoded by the gnss part's own CLI (`rowpilot gnss parse`)."""
+    import json
+    import subprocess
+    import sys
+
+    from rowpilot.messages.gnss import Fix
+
+    r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "gnss", "parse", str(log)], capture_output=True,
+                       text=True, timeout=60)
+    if r.returncode != 0:
+        raise RuntimeError(f"rowpilot gnss parse {log}: {r.stderr[-2000:]}")
+    rows = [json.loads(line) for line in r.stdout.splitlines() if line.strip()]
+    fields = set(Fix.__struct_fields__)
+    return [Fix(stamp_ns=d["time_ns"], seq=i + 1, **{k: v for k, v in d.items() if k in fields and k not in
+                                                     ("stamp_ns", "seq")}) for i, d in enumerate(rows)]
+
+
+def record_fixes(path, fixes) -> str:
+    """Record Fix messages on rover/1/gnss/fix, received 20 ms after their stamp."""
+    from rowpilot.messages.gnss import Fix
+
+    rec = Recorder(RecorderParams(output=str(path))).start()
+    for f in fixes:
+        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + 20_000_000, block=True)
+    return rec.stop()[0]

@@ -1,0 +1,60 @@
+"""`rowpilot replay FILE --through graph.yaml -o OUT`: two runs, byte-identical OUT files."""
+from __future__ import annotations
+
+import hashlib
+import textwrap
+from pathlib import Path
+
+from rowpilot.recorder.reader import McapReader
+from rowpilot.recorder.testkit import run_rowpilot, write_sample_recording
+
+HERE = Path(__file__).resolve().parent
+
+GRAPH = textwrap.dedent(f"""
+    namespace: rover/1
+    nodes:
+      - name: camera                      # replaced by the recording (a source: no inputs)
+        run: rowpilot.drivers.demo.source
+        outputs: [camera/rgb]
+      - name: rgbstat
+        run: lockstep_nodes
+        params: {{role: rgbstat}}
+        inputs: {{rgb: camera/rgb}}
+        outputs: [stat]
+        env: {{PYTHONPATH: "{HERE}"}}
+      - name: depthstat
+        run: lockstep_nodes
+        params: {{role: depthstat}}
+        inputs: {{depth: camera/depth}}
+        outputs: [dstat]
+        env: {{PYTHONPATH: "{HERE}"}}
+      - name: fuse
+        run: lockstep_nodes
+        params: {{role: fuse, seed: 7}}
+        inputs: {{stat: stat, dstat: dstat}}
+        outputs: [fused]
+        env: {{PYTHONPATH: "{HERE}"}}
+""")
+
+
+def test_two_deterministic_replays_through_a_three_node_graph_give_identical_files(tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", str(HERE))  # the graph loader imports the test nodes' module
+    files, _ = write_sample_recording(tmp_path / "in.mcap", n=15)
+    graph = tmp_path / "graph.yaml"
+    graph.write_text(GRAPH)
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"out{k}.mcap"
+        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=120)
+        assert r.returncode == 0, r.stderr[-3000:]
+        outs.append(out)
+    a, b = (o.read_bytes() for o in outs)
+    assert hashlib.sha256(a).hexdigest() == hashlib.sha256(b).hexdigest()
+    with McapReader(outs[0]) as rd:
+        by_key: dict[str, list] = {}
+        for m in rd.messages():
+            by_key.setdefault(m.channel.topic, []).append(m)
+    # 15 rgb and 15 depth frames in: 15 stats, 15 dstats, 30 fused (one per stat and per dstat)
+    assert {k: len(v) for k, v in by_key.items()} == {"rover/1/stat": 15, "rover/1/dstat": 15, "rover/1/fused": 30}
+    # outputs carry the recorded time: log_time is the input's, the node's stamp its driven clock
+    assert all(m.publish_time == m.log_time - 1_000_000 for m in by_key["rover/1/stat"])
