@@ -27,7 +27,7 @@ from rowpilot.nodes.fuser.model import NX
 
 @dataclass(frozen=True)
 class Estimate:
-    """x: (7,) state (see model.py), P: (7, 7) covariance, stamp_ns: the time they refer to."""
+    """x: (9,) state (see model.py), P: (9, 9) covariance, stamp_ns: the time they refer to."""
 
     x: np.ndarray
     P: np.ndarray
@@ -35,10 +35,15 @@ class Estimate:
 
     @staticmethod
     def initial(px, py, psi, stamp_ns, sigma_pos_m, sigma_psi_rad=np.pi, v=0.0, sigma_v=1.0,
-                sigma_w=0.2, b_rows=0.0, b_edge=0.0, sigma_b=1.0) -> "Estimate":
-        x = np.array([px, py, model.wrap(psi), v, 0.0, b_rows, b_edge], float)
-        P = np.diag([sigma_pos_m**2, sigma_pos_m**2, sigma_psi_rad**2, sigma_v**2, sigma_w**2,
-                     sigma_b**2, sigma_b**2])
+                sigma_w=0.2, b_rows=0.0, b_edge=0.0, sigma_b=1.0, sigma_g=0.0) -> "Estimate":
+        """From a first fix z = p + g + white: p = z with variance sigma_pos_m^2 (the white part)
+        + sigma_g^2, the GNSS error g = 0 with variance sigma_g^2, and cov(p, g) = -sigma_g^2."""
+        x = np.array([px, py, model.wrap(psi), v, 0.0, b_rows, b_edge, 0.0, 0.0], float)
+        sp2 = sigma_pos_m**2 + sigma_g**2
+        P = np.diag([sp2, sp2, sigma_psi_rad**2, sigma_v**2, sigma_w**2, sigma_b**2, sigma_b**2,
+                     sigma_g**2, sigma_g**2])
+        P[model.PX, model.G_E] = P[model.G_E, model.PX] = -sigma_g**2
+        P[model.PY, model.G_N] = P[model.G_N, model.PY] = -sigma_g**2
         return Estimate(x, P, int(stamp_ns))
 
 
@@ -63,10 +68,11 @@ def chi2_gate(prob: float, dof: int) -> float:
     return _gate_cache[key]
 
 
-def predict(est: Estimate, stamp_ns: int, u, params) -> Estimate:
+def predict(est: Estimate, stamp_ns: int, u, params, sigma_g: float = 0.0, tau_g: float = np.inf) -> Estimate:
     """Propagate to stamp_ns (never backwards: an older stamp returns est unchanged).
 
     u: (2,) [v_cmd_mps, kappa_cmd_1pm] or None. params: FuserParams (tau_*, q_*, max_step_s).
+    sigma_g, tau_g: the GNSS error process of the current fix quality (model.py).
     """
     dt_total = (int(stamp_ns) - est.stamp_ns) * 1e-9
     if dt_total <= 0.0:
@@ -75,10 +81,10 @@ def predict(est: Estimate, stamp_ns: int, u, params) -> Estimate:
     dt = dt_total / n
     x, P = est.x, est.P
     Q = model.Q_matrix(dt, params.q_position_m2ps, params.q_yaw_rad2ps, params.q_accel_m2ps3,
-                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps)
+                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps, sigma_g, tau_g)
     for _ in range(n):
-        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s)
-        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s)
+        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g)
+        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g)
         _, P = kf_predict(x, P, Fm, Q)
         x = x_new
     x = x.copy()

@@ -5,9 +5,10 @@ Inputs are small plain dataclasses (`GnssObs`, `LineObs`, `CommandObs`); node.py
 evaluation fill them from the bus messages (`gnss/fix`, `rows`, `edge`, `steer/cmd`).
 
 Readings of issue #8 and departures:
-* Measurements are applied at the filter's current time when they are older than it (a camera
-  frame ~0.1 s old at 0.8 m/s moves the vehicle 8 cm along the row but, with the heading errors
-  seen here (< 2 deg), under 3 mm across it); they are never re-ordered.
+* Measurements are never re-ordered. A vision line older than the filter's time (camera latency)
+  is moved into the current vehicle frame along the estimated speed and yaw rate (`_shift_to`)
+  before the update: uncompensated, 0.1 s of latency inside the loop set the rover weaving by
+  +-9 cm through an RTK outage in `rowpilot eval guidance`. GNSS fixes are applied at their stamp.
 * Heading: HDT when the fix has it; course over ground only above `cog_min_speed_mps`, with
   sigma = max(floor, sigma_sog / speed). Until either arrives, the yaw is initialised from the
   guidance line (a rover parked at the start of a row faces along it; `initial_yaw_from_line`,
@@ -16,6 +17,8 @@ Readings of issue #8 and departures:
   row of the guidance line whose predicted image is nearest to it (the rows, and the passes along
   a crop edge, repeat every `row_spacing_m`), and compared through the offset state of its source
   (model.py), so rows planted off the AB line do not fight GNSS.
+* GNSS errors are correlated in time (model.py's Gauss-Markov error state, per fix quality); the
+  fix's sigma (GST, else the quality table) is split into a white and a correlated part.
 * A GNSS fix the gate refuses `gnss_reset_after` times in a row re-initialises the position (the
   filter had diverged, or the receiver jumped to a new fix): a long RTK outage must not lock out
   the return of RTK.
@@ -80,6 +83,7 @@ class FuserState:
     yaw_known: bool = False
     gnss_rejects: int = 0
     gnss_quality: str = "none"
+    gnss_error: tuple = (0.0, math.inf)  # (sigma_m, tau_s) of the GNSS error process in force
     row: int | None = None  # the row being followed (sticky; see _follow_row)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
     counters: dict = field(default_factory=dict)
@@ -123,8 +127,22 @@ def with_line(st: FuserState, line: GuidanceLine) -> FuserState:
     return replace(st, line=line)
 
 
+def gnss_error_model(obs: GnssObs, params: FuserParams):
+    """(white 1-sigma (2,) east/north, correlated-error sigma (m), its time constant (s)), or None
+    for a fix with no position. The total sigma (GST, else the quality table) is split:
+    white = w sigma, correlated = sqrt(1 - w^2) sigma, w = gnss_white_fraction."""
+    sigma = sigma_for_fix(obs, params)
+    if sigma is None:
+        return None
+    tau = {"single": params.tau_single_s, "dgps": params.tau_dgps_s, "rtk-float": params.tau_rtk_float_s,
+           "rtk-fixed": params.tau_rtk_fixed_s, "dead-reckoning": params.tau_dead_reckoning_s}[obs.quality]
+    w = params.gnss_white_fraction
+    white = np.maximum(w * sigma, params.sigma_floor_m)
+    return white, float(math.sqrt(max(1.0 - w * w, 0.0)) * sigma.max()), float(tau)
+
+
 def sigma_for_fix(obs: GnssObs, params: FuserParams) -> np.ndarray | None:
-    """East/north 1-sigma (2,) of a fix: GST where present, else from the quality table."""
+    """East/north total 1-sigma (2,) of a fix: GST where present, else from the quality table."""
     if obs.sigma_east_m is not None and obs.sigma_north_m is not None \
             and math.isfinite(obs.sigma_east_m) and math.isfinite(obs.sigma_north_m):
         s = np.array([obs.sigma_east_m, obs.sigma_north_m], float)
@@ -149,7 +167,7 @@ def at(st: FuserState, stamp_ns: int, params: FuserParams) -> FuserState:
     """The state predicted forward to stamp_ns (unchanged if it is older than the estimate)."""
     if st.est is None or stamp_ns <= st.est.stamp_ns:
         return st
-    return replace(st, est=ekf.predict(st.est, stamp_ns, _u(st, stamp_ns, params), params))
+    return replace(st, est=ekf.predict(st.est, stamp_ns, _u(st, stamp_ns, params), params, *st.gnss_error))
 
 
 def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserState:
@@ -163,11 +181,24 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     results: list = []
     if obs.quality not in QUALITIES:
         raise ValueError(f"GNSS quality: expected one of {QUALITIES}, found {obs.quality!r}")
-    sigma = sigma_for_fix(obs, params)
-    if sigma is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
+    em = gnss_error_model(obs, params)
+    if em is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
         return replace(st, counters=_count(st, "gnss_no_fix")), results
+    sigma, sigma_g, tau_g = em
     datum = st.datum or Datum(obs.lat_deg, obs.lon_deg, obs.alt_m if obs.alt_m is not None else 0.0)
-    st = replace(st, datum=datum, gnss_quality=obs.quality)
+    if st.est is not None:
+        st = at(st, obs.stamp_ns, params)  # with the error process of the quality in force until now
+        if obs.quality != st.gnss_quality:
+            # a new solution has a new error: forget the old one
+            P = st.est.P.copy()
+            x = st.est.x.copy()
+            g = [model.G_E, model.G_N]
+            x[g] = 0.0
+            P[g, :] = 0.0
+            P[:, g] = 0.0
+            P[g, g] = sigma_g**2
+            st = replace(st, est=replace(st.est, x=x, P=P), counters=_count(st, "gnss_quality_changes"))
+    st = replace(st, datum=datum, gnss_quality=obs.quality, gnss_error=(sigma_g, tau_g))
     e, n, _ = datum.to_enu(obs.lat_deg, obs.lon_deg)
     z = np.array([float(e), float(n)])
     lever = (params.antenna_x_m, params.antenna_y_m)
@@ -182,12 +213,11 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             spsi, known = params.sigma_initial_yaw_rad, True
         est = ekf.Estimate.initial(z[0], z[1], psi0, obs.stamp_ns, float(sigma.max()), spsi,
                                    v=obs.speed_mps or 0.0, sigma_b=params.sigma_vision_offset_m,
-                                   b_edge=params.edge_offset_m)
+                                   b_edge=params.edge_offset_m, sigma_g=sigma_g)
         est = replace(est, x=_lever_corrected(est.x, z, lever))
         st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=known,
                      used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
         return st, results
-    st = at(st, obs.stamp_ns, params)
     est, res = ekf.update_gnss(st.est, z, sigma, lever, params.gnss_gate_prob)
     results.append(("gnss", res))
     if res.accepted:
@@ -197,10 +227,14 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
         st = replace(st, gnss_rejects=rejects, counters=_count(st, "gnss_gated"))
         if rejects >= params.gnss_reset_after:
             x = _lever_corrected(st.est.x.copy(), z, lever)
+            x[[model.G_E, model.G_N]] = 0.0
             P = st.est.P.copy()
-            P[:2, :] = 0.0
-            P[:, :2] = 0.0
-            P[0, 0], P[1, 1] = sigma**2
+            idx = [0, 1, model.G_E, model.G_N]
+            P[idx, :] = 0.0
+            P[:, idx] = 0.0
+            P[0, 0], P[1, 1] = sigma**2 + sigma_g**2
+            P[model.G_E, model.G_E] = P[model.G_N, model.G_N] = sigma_g**2
+            P[0, model.G_E] = P[model.G_E, 0] = P[1, model.G_N] = P[model.G_N, 1] = -sigma_g**2
             st = replace(st, est=replace(st.est, x=x, P=P), gnss_rejects=0,
                          counters=_count(st, "gnss_resets"))
     # yaw: HDT / COG, or from displacement until one of them has been seen
@@ -298,6 +332,7 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
             or not math.isfinite(obs.heading_rad):
         return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
     st = at(st, obs.stamp_ns, params)
+    obs = _shift_to(obs, st.est)
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
     x = st.est.x
@@ -316,6 +351,24 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     if res.accepted:
         return replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns)), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
+
+
+def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
+    """A line seen from the pose at obs.stamp_ns, re-expressed in the vehicle frame at est.stamp_ns
+    (the camera's latency): the vehicle has since driven v dt along an arc turning by omega dt."""
+    dt = (est.stamp_ns - obs.stamp_ns) * 1e-9
+    if dt <= 0.0:
+        return obs
+    v, w = float(est.x[model.V]), float(est.x[model.OMEGA])
+    dpsi = w * dt
+    tx, ty = v * dt * math.cos(0.5 * dpsi), v * dt * math.sin(0.5 * dpsi)  # new origin in the old frame
+    c, s = math.cos(dpsi), math.sin(dpsi)
+    # the line through (0, y0) with direction phi, in the new frame: point q = R(-dpsi) ((0, y0) - t)
+    qx, qy = c * (0.0 - tx) + s * (obs.lateral_offset_m - ty), -s * (0.0 - tx) + c * (obs.lateral_offset_m - ty)
+    phi = obs.heading_rad - dpsi
+    # where it crosses the new x = 0: q + l (cos phi, sin phi) with qx + l cos phi = 0
+    y0 = qy - qx * math.tan(phi)
+    return replace(obs, stamp_ns=est.stamp_ns, lateral_offset_m=y0, heading_rad=phi)
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,16 @@
 """Process and measurement models of the fuser's EKF, each with its analytic Jacobian.
 
-State x (7,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m]: the pose, speed and yaw
-rate of the vehicle-frame origin in the local tangent plane (ENU, psi from east counter-clockwise),
-and, per vision source, the lateral offset (m, + = left) of the line that source sees from the
-guidance line (rows planted off the AB line, a first pass that was not centred, the crop edge's
-distance from the line). The offsets are learned while RTK holds the position and carry the vehicle
-through an RTK outage on vision; they are constant up to a slow random walk. Input u (2,): [v_cmd_mps, kappa_cmd_1pm],
+State x (9,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m, g_east_m, g_north_m]:
+* the pose, speed and yaw rate of the vehicle-frame origin in the local tangent plane (ENU, psi
+  from east counter-clockwise);
+* per vision source, the lateral offset (m, + = left) of the line that source sees from the
+  guidance line (rows planted off the AB line, a first pass that was not centred, the crop edge's
+  distance from the line); constant up to a slow random walk, learned while RTK holds the position,
+  they carry the vehicle through an RTK outage on vision;
+* the GNSS position error (m, east and north): a first-order Gauss-Markov process whose sigma and
+  time constant depend on the fix quality (receiver errors are correlated over seconds in RTK and
+  over minutes single-point; treating them as white makes the filter believe an average of biased
+  fixes). Re-initialised whenever the fix quality changes, since a new solution has a new error. Input u (2,): [v_cmd_mps, kappa_cmd_1pm],
 the commanded speed and path curvature (from the pilot's steering command), or None.
 
 Process (one step of dt seconds; midpoint rule for the pose, exact first-order lags for v and omega):
@@ -16,6 +21,7 @@ Process (one step of dt seconds; midpoint rule for the pose, exact first-order l
     v'     = v + (1 - a_v) (v_cmd - v),                a_v = exp(-dt / tau_v)
     omega' = omega + (1 - a_w) (v kappa_cmd - omega),  a_w = exp(-dt / tau_w)
     b'     = b
+    g'     = a_g g,                                    a_g = exp(-dt / tau_g)
 Without an input v' = v and omega' = omega (constant speed and yaw rate).
 
 Every Jacobian here is checked against central finite differences in tests/nodes/fuser/test_model.py.
@@ -24,8 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 
-NX = 7
-PX, PY, PSI, V, OMEGA, B_ROWS, B_EDGE = range(NX)
+NX = 9
+PX, PY, PSI, V, OMEGA, B_ROWS, B_EDGE, G_E, G_N = range(NX)
 NV = 5  # the vehicle part: x[:NV]
 
 
@@ -34,12 +40,13 @@ def wrap(a):
     return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
-def f(x, u, dt, tau_v, tau_w):
-    """Process model: x (7,), u (2,) or None, dt s -> x' (7,)."""
+def f(x, u, dt, tau_v, tau_w, tau_g=np.inf):
+    """Process model: x (9,), u (2,) or None, dt s -> x' (9,)."""
     px, py, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
+    a_g = np.exp(-dt / tau_g)
     out = np.array([px + v * dt * np.cos(psi_m), py + v * dt * np.sin(psi_m), psi + w * dt, v, w,
-                    x[B_ROWS], x[B_EDGE]])
+                    x[B_ROWS], x[B_EDGE], a_g * x[G_E], a_g * x[G_N]])
     if u is not None:
         v_cmd, kappa = u
         gv = 1.0 - np.exp(-dt / tau_v)
@@ -49,12 +56,13 @@ def f(x, u, dt, tau_v, tau_w):
     return out
 
 
-def F_jacobian(x, u, dt, tau_v, tau_w):
-    """d f / d x, (7, 7)."""
+def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf):
+    """d f / d x, (9, 9)."""
     _, _, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
     c, s = np.cos(psi_m), np.sin(psi_m)
     J = np.eye(NX)
+    J[G_E, G_E] = J[G_N, G_N] = np.exp(-dt / tau_g)
     J[PX, PSI] = -v * dt * s
     J[PX, V] = dt * c
     J[PX, OMEGA] = -v * dt * s * 0.5 * dt
@@ -72,28 +80,32 @@ def F_jacobian(x, u, dt, tau_v, tau_w):
     return J
 
 
-def Q_matrix(dt, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias):
-    """Process noise of one step, (7, 7): random walks on every state, variances per second x dt."""
-    return np.diag([q_pos, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias, q_bias]) * dt
+def Q_matrix(dt, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias, sigma_g=0.0, tau_g=np.inf):
+    """Process noise of one step, (9, 9): random walks (variances per second x dt) on the vehicle
+    and the vision offsets; for the Gauss-Markov GNSS error, sigma_g^2 (1 - a_g^2)."""
+    g = sigma_g**2 * (1.0 - np.exp(-2.0 * dt / tau_g))
+    return np.diag([q_pos * dt, q_pos * dt, q_yaw * dt, q_acc * dt, q_yaw_acc * dt, q_bias * dt,
+                    q_bias * dt, g, g])
 
 
 # --- measurements -------------------------------------------------------------------------------
 
 
 def h_gnss(x, lever_xy):
-    """Antenna position (2,) in ENU: p + R(psi) a, with a = lever_xy (2,) in the vehicle frame."""
+    """Reported antenna position (2,) in ENU: p + R(psi) a + g, with a = lever_xy (2,) in the
+    vehicle frame and g the receiver's correlated error."""
     c, s = np.cos(x[PSI]), np.sin(x[PSI])
     ax, ay = lever_xy
-    return np.array([x[PX] + c * ax - s * ay, x[PY] + s * ax + c * ay])
+    return np.array([x[PX] + c * ax - s * ay + x[G_E], x[PY] + s * ax + c * ay + x[G_N]])
 
 
 def H_gnss(x, lever_xy):
-    """d h_gnss / d x, (2, 7)."""
+    """d h_gnss / d x, (2, 9)."""
     c, s = np.cos(x[PSI]), np.sin(x[PSI])
     ax, ay = lever_xy
     J = np.zeros((2, NX))
-    J[0, PX] = 1.0
-    J[1, PY] = 1.0
+    J[0, PX] = J[0, G_E] = 1.0
+    J[1, PY] = J[1, G_N] = 1.0
     J[0, PSI] = -s * ax - c * ay
     J[1, PSI] = c * ax - s * ay
     return J
@@ -140,7 +152,7 @@ def h_line(x, line_xy, line_yaw, bias_index):
 
 
 def H_line(x, line_xy, line_yaw, bias_index):
-    """d h_line / d x, (2, 7)."""
+    """d h_line / d x, (2, 9)."""
     ct, st = np.cos(line_yaw), np.sin(line_yaw)
     d = cross_track(x, line_xy, line_yaw) - x[bias_index]
     phi = line_yaw - x[PSI]

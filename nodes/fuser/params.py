@@ -43,6 +43,15 @@ class FuserParams:
     sigma_dgps_m: float = 0.85
     sigma_single_m: float = 1.27
     sigma_dead_reckoning_m: float = 10.0
+    # The fix errors are correlated in time (model.py): a share of the sigma is white, the rest a
+    # first-order Gauss-Markov process with these time constants. Ours: RTK multipath decorrelates
+    # in seconds, single-point errors (ionosphere, orbits, clocks) over minutes.
+    gnss_white_fraction: float = 0.3
+    tau_rtk_fixed_s: float = 10.0
+    tau_rtk_float_s: float = 30.0
+    tau_dgps_s: float = 60.0
+    tau_single_s: float = 60.0
+    tau_dead_reckoning_s: float = 60.0
     sigma_floor_m: float = 0.005  # lower bound on any GNSS sigma (GST may report 0.001), ours
     gnss_gate_prob: float = 0.9999  # chi-square gate on the 2-D position innovation, ours
     gnss_reset_after: int = 10  # consecutive gated fixes before the filter re-initialises on GNSS, ours

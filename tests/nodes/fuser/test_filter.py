@@ -17,36 +17,45 @@ DATUM = Datum(31.4667, -83.5167, 110.0)
 NS = 1_000_000_000
 
 
-def _truth_run(rng, params, steps, dt=0.05):
+def _truth_run(rng, params, steps, dt=0.05, sigma_gnss=0.01):
     """Truth from the filter's own process model with its own process noise (the consistency
-    test's premise), driven by a weaving command at 3 km/h."""
+    test's premise), driven by a weaving command at 3 km/h; the GNSS error state follows the
+    Gauss-Markov process of an RTK-fixed receiver reporting sigma_gnss."""
+    w = params.gnss_white_fraction
+    sigma_g = math.sqrt(1 - w * w) * sigma_gnss
+    tau_g = params.tau_rtk_fixed_s
     x = np.array([0.0, 0.0, 0.3, 0.83, 0.0, rng.normal(0, params.sigma_vision_offset_m),
-                  rng.normal(0, params.sigma_vision_offset_m)])
+                  rng.normal(0, params.sigma_vision_offset_m), rng.normal(0, sigma_g), rng.normal(0, sigma_g)])
     Q = model.Q_matrix(dt, params.q_position_m2ps, params.q_yaw_rad2ps, params.q_accel_m2ps3,
-                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps)
+                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps, sigma_g, tau_g)
     out = []
     for k in range(steps):
         u = np.array([0.83, 0.05 * math.sin(0.2 * k * dt)])
-        x = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s) + rng.multivariate_normal(np.zeros(7), Q)
+        x = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g) \
+            + rng.multivariate_normal(np.zeros(model.NX), Q)
         out.append((x.copy(), u))
-    return out
+    return out, sigma_g
 
 
-def _nees_run(seed, params, steps=400):
+def _nees_run(seed, params, steps=400, sigma_gnss=0.01):
     rng = np.random.default_rng(seed)
-    truth = _truth_run(rng, params, steps)
+    truth, sigma_g = _truth_run(rng, params, steps, sigma_gnss=sigma_gnss)
     line = GuidanceLine((0.0, 0.0), 0.3, params.row_spacing_m, "ab")
-    P0 = np.diag([0.02, 0.02, 0.01, 0.05, 0.01, params.sigma_vision_offset_m, params.sigma_vision_offset_m]) ** 2
-    x_true0 = truth[0][0]
-    est = ekf.Estimate(x_true0 + rng.multivariate_normal(np.zeros(7), P0), P0, 0)
-    st = replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
+    sb = params.sigma_vision_offset_m
+    P0 = np.diag([0.02, 0.02, 0.01, 0.05, 0.01, sb, sb, sigma_g, sigma_g]) ** 2
+    est = ekf.Estimate(truth[0][0] + rng.multivariate_normal(np.zeros(model.NX), P0), P0, 0)
+    est.x[[model.G_E, model.G_N]] = 0.0  # the prior mean of the GNSS error ...
+    est.x[:2] = truth[0][0][:2] + rng.normal(0, 0.02, 2)
+    P0[model.G_E, model.G_E] = P0[model.G_N, model.G_N] = sigma_g**2  # ... with its prior sigma
+    st = replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True,
+                 gnss_quality="rtk-fixed", gnss_error=(sigma_g, params.tau_rtk_fixed_s))
     nees = []
-    sigma_gnss = 0.01
+    white = params.gnss_white_fraction * sigma_gnss
     for k, (x, u) in enumerate(truth[1:], start=1):
         t = int(k * 0.05 * NS)
         st = fuser.on_command(st, fuser.CommandObs(t - int(0.05 * NS), float(u[0]), float(u[1])), params)
         if k % 2 == 0:  # GNSS at 10 Hz with GST sigma, vision at 10 Hz
-            e, n = x[:2] + rng.normal(0, sigma_gnss, 2)
+            e, n = x[:2] + x[[model.G_E, model.G_N]] + rng.normal(0, white, 2)
             lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
             st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "rtk-fixed",
                                                     sigma_east_m=sigma_gnss, sigma_north_m=sigma_gnss,
@@ -65,31 +74,31 @@ def _nees_run(seed, params, steps=400):
 
 
 def test_filter_is_consistent_on_simulated_runs_nees():
-    """Average NEES over 20 runs x 200 epochs lies in the two-sided 99% interval of chi2(7 N)/N."""
+    """Average NEES over 20 runs x 200 epochs lies in the two-sided 99% interval of chi2(9 N)/N."""
     params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0)
     runs = np.stack([_nees_run(seed, params) for seed in range(20)])
     burn = 20
     per_epoch = runs[:, burn:].mean(axis=0)  # average over runs, per epoch
     n_runs = runs.shape[0]
-    lo, hi = chi2.ppf([0.005, 0.995], 7 * n_runs) / n_runs
+    lo, hi = chi2.ppf([0.005, 0.995], model.NX * n_runs) / n_runs
     inside = np.mean((per_epoch > lo) & (per_epoch < hi))
     assert inside >= 0.9, f"only {inside:.0%} of epochs consistent; mean NEES {per_epoch.mean():.2f}, interval [{lo:.2f}, {hi:.2f}]"
-    assert 0.85 * 7 < per_epoch.mean() < 1.15 * 7
+    assert 0.85 * model.NX < per_epoch.mean() < 1.15 * model.NX
 
 
 def test_nees_detects_an_overconfident_filter():
     """The NEES test can fail: a GNSS sigma 5x too small makes the filter inconsistent."""
     params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0)
     rng = np.random.default_rng(0)
-    truth = _truth_run(rng, params, 200)
-    st = replace(fuser.empty(params), datum=DATUM, yaw_known=True,
-                 est=ekf.Estimate(truth[0][0], np.diag([1e-4] * 7), 0))
+    truth, _ = _truth_run(rng, params, 200)
+    st = replace(fuser.empty(params), datum=DATUM, yaw_known=True, gnss_quality="rtk-fixed",
+                 est=ekf.Estimate(truth[0][0] * np.r_[np.ones(7), 0, 0], np.diag([1e-4] * model.NX), 0))
     nees = []
     for k, (x, u) in enumerate(truth[1:], start=1):
         if k % 2:
             continue
         t = int(k * 0.05 * NS)
-        e, n = x[:2] + rng.normal(0, 0.05, 2)  # true noise 5 cm, the fix claims 1 cm
+        e, n = x[:2] + rng.normal(0, 0.05, 2)  # true noise 5 cm (white), the fix claims 1 cm
         lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
         st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "rtk-fixed", sigma_east_m=0.01,
                                                 sigma_north_m=0.01), params)
@@ -101,8 +110,8 @@ def test_nees_detects_an_overconfident_filter():
 def _fuser_on_line(params, y_true=0.05):
     """A fuser sitting at y = y_true on an east-west AB line, well converged on RTK."""
     line = GuidanceLine((0.0, 0.0), 0.0, params.row_spacing_m, "ab")
-    P = np.diag([0.01, 0.01, 0.005, 0.05, 0.01, 0.01, 0.01]) ** 2
-    est = ekf.Estimate(np.array([10.0, y_true, 0.0, 0.83, 0.0, 0.0, 0.0]), P, 0)
+    P = np.diag([0.01, 0.01, 0.005, 0.05, 0.01, 0.01, 0.01, 0.01, 0.01]) ** 2
+    est = ekf.Estimate(np.array([10.0, y_true, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0]), P, 0)
     return replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
 
 

@@ -26,7 +26,7 @@ def random_states(n=25, seed=7):
     for _ in range(n):
         yield np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-3.1, 3.1),
                         rng.uniform(-1, 3), rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4),
-                        rng.uniform(-0.4, 0.4)])
+                        rng.uniform(-0.4, 0.4), rng.uniform(-2, 2), rng.uniform(-2, 2)])
 
 
 @pytest.mark.parametrize("with_input", [False, True])
@@ -34,8 +34,8 @@ def test_process_jacobian_matches_finite_differences(with_input):
     u = np.array([0.9, 0.12]) if with_input else None
     for x in random_states():
         for dt in (0.01, 0.05, 0.2):
-            J = model.F_jacobian(x, u, dt, 0.5, 0.3)
-            Jn = numeric_jacobian(lambda s: model.f(s, u, dt, 0.5, 0.3), x)
+            J = model.F_jacobian(x, u, dt, 0.5, 0.3, 7.0)
+            Jn = numeric_jacobian(lambda s: model.f(s, u, dt, 0.5, 0.3, 7.0), x)
             np.testing.assert_allclose(J, Jn, atol=1e-7)
 
 
@@ -67,7 +67,7 @@ def test_line_jacobian_matches_finite_differences(bias_index):
 def test_line_seen_from_the_vehicle_has_the_closed_form_offset():
     # vehicle 0.3 m left of a line along +east, heading 0.1 rad left of it: the line crosses the
     # vehicle's x axis at y0 = -0.3 / cos(0.1) and runs at -0.1 rad in the vehicle frame
-    x = np.array([5.0, 0.3, 0.1, 1.0, 0.0, 0.0, 0.0])
+    x = np.array([5.0, 0.3, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     y0, phi = model.h_line(x, np.zeros(2), 0.0, model.B_ROWS)
     assert y0 == pytest.approx(-0.3 / math.cos(0.1), abs=1e-12)
     assert phi == pytest.approx(-0.1, abs=1e-12)
