@@ -520,10 +520,13 @@ def _date_for(state: EpochState, tod_us: int, own: _dt.date | None) -> _dt.date 
     if state.ref_date is None or state.ref_tod_us is None:
         return None
     d = state.ref_date
-    if tod_us < state.ref_tod_us - _DAY_US // 2:
-        d += _dt.timedelta(days=1)  # past midnight
-    elif tod_us > state.ref_tod_us + _DAY_US // 2:
-        d -= _dt.timedelta(days=1)  # a late sentence from before midnight
+    try:
+        if tod_us < state.ref_tod_us - _DAY_US // 2:
+            d += _dt.timedelta(days=1)  # past midnight
+        elif tod_us > state.ref_tod_us + _DAY_US // 2:
+            d -= _dt.timedelta(days=1)  # a late sentence from before midnight
+    except OverflowError:  # a receiver claiming 9999-12-31 (or 0001-01-01): no date, not a crash
+        return None
     return d
 
 
@@ -531,8 +534,11 @@ def _unroll(date: _dt.date, params: NmeaParams) -> _dt.date:
     if params.rollover_pivot is None:
         return date
     pivot = _dt.date.fromisoformat(params.rollover_pivot)
-    while date < pivot:
-        date += _dt.timedelta(weeks=1024)
+    try:
+        while date < pivot:
+            date += _dt.timedelta(weeks=1024)
+    except OverflowError:  # a pivot near year 9999
+        pass
     return date
 
 

@@ -5,6 +5,7 @@ SteerStatus; tests pass the same over a real pty pair.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -32,6 +33,7 @@ class SteerLink:
         self.write_failures = 0
         self.status_frames = 0
         self.bad_frames = 0
+        self.bad_commands = 0  # commands with a NaN/inf angle or speed, refused
         self.last_status: protocol.FromAutoSteer | None = None
         self.last_status_ns: int | None = None
         self.last_frame: bytes | None = None
@@ -89,7 +91,11 @@ class SteerLink:
                 fresh = None
                 if msg is not None and (msg.stamp_ns, msg.seq) != seen:
                     seen = (msg.stamp_ns, msg.seq)
-                    fresh = Command(msg.steer_angle_rad, msg.speed_mps, msg.steer_on, msg.xte_m)
+                    if math.isfinite(msg.steer_angle_rad) and math.isfinite(msg.speed_mps):
+                        xte = msg.xte_m if msg.xte_m is not None and math.isfinite(msg.xte_m) else None
+                        fresh = Command(msg.steer_angle_rad, msg.speed_mps, msg.steer_on, xte)
+                    else:  # refused: it does not refresh the watchdog either
+                        self.bad_commands += 1
                 self.state, frame = step(self.state, now, fresh, self.watchdog)
                 if frame is not None:
                     self._write(frame)

@@ -28,13 +28,14 @@ def main(node) -> None:
     link = SteerLink(port, WatchdogParams(params.rate_hz, params.watchdog_s, params.send_on_command),
                      LinkParams(status_timeout_s=params.status_timeout_s))
     counted = {"frames_sent": 0, "write_failures": 0, "status_frames": 0, "bad_frames": 0,
-               "watchdog_trips": 0, "port_losses": 0}
+               "watchdog_trips": 0, "port_losses": 0, "bad_commands": 0}
 
     def publish_status(status) -> None:
         node.publish("status", status)
         now = {"frames_sent": link.frames_sent, "write_failures": link.write_failures,
                "status_frames": link.status_frames, "bad_frames": link.bad_frames,
-               "watchdog_trips": link.state.trips, "port_losses": port.losses}
+               "watchdog_trips": link.state.trips, "port_losses": port.losses,
+               "bad_commands": link.bad_commands}
         for k, v in now.items():
             if v != counted[k]:
                 node.count(k, v - counted[k])

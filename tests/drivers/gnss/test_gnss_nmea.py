@@ -244,3 +244,13 @@ def test_course_and_heading_convert_to_radians_in_the_message():
     assert msg.heading_rad == pytest.approx(math.radians(270.0))
     assert msg.course_rad == pytest.approx(math.radians(84.4))
     assert msg.stamp_ns == 5 and msg.quality == "rtk-fixed" and msg.sentences == ["GGA", "HDT", "RMC"]
+
+
+def test_dates_at_the_ends_of_the_calendar_do_not_crash():
+    zda = s("GPZDA,235959.00,31,12,9999,00,00")
+    gga = s("GPGGA,000001.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,")
+    fixes, _ = decode_bytes(s("GPGGA,235959.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,") + zda + gga)
+    assert [f.time for f in fixes] == ["9999-12-31T23:59:59.000Z", None]
+    (fix,), _ = decode_bytes(s("GPRMC,120000.00,A,4807.038,N,01131.000,E,0.0,0.0,010190,,,A"),
+                             NmeaParams(rollover_pivot="9999-01-01"))
+    assert fix.time.startswith("9997-")  # 1990 moved on 1024 weeks at a time, as far as the calendar goes

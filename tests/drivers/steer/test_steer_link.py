@@ -151,3 +151,19 @@ def test_status_from_the_controller_and_reconnect_after_unplug(linked_pty, wait)
     finally:
         drv.close()
         ctl.close()
+
+
+def test_a_nan_command_is_refused_and_does_not_feed_the_watchdog(linked_pty, wait):
+    ctl, drv = Controller(linked_pty), Driver(linked_pty.path)
+    try:
+        wait(lambda: drv.port.connected, 2.0, "the port to open")
+        last = drv.send()
+        time.sleep(0.1)
+        drv.send(angle_rad=float("nan"))
+        wait(lambda: any(not f.steer_on and t > last for t, f in ctl.frames), 1.0, "the watchdog's stop")
+        stop = next(t for t, f in ctl.frames if t > last and not f.steer_on)
+    finally:
+        drv.close()
+        ctl.close()
+    assert drv.link.bad_commands == 1 and drv.thread.is_alive() is False
+    assert 0.195 <= stop - last <= 0.26  # timed from the last good command
