@@ -38,7 +38,7 @@ import zenoh
 from rowpilot import messages
 from rowpilot.bus import BusConfig, full_key, open_session
 from rowpilot.clock import Clock, DrivenClock, WallClock
-from rowpilot.errors import ConfigError, DecodeError
+from rowpilot.errors import ConfigError, DecodeError, RowpilotError
 from rowpilot.messages.camera import Frame, unpack_frame
 from rowpilot.messages.common import Clock as ClockMsg
 from rowpilot.messages.common import Health, Log
@@ -556,6 +556,9 @@ def run_spec(spec: NodeSpec) -> int:
         threading.Thread(target=_watch_parent, args=(spec.parent_pid, node), daemon=True).start()
     try:
         return node.run(main)
+    except RowpilotError as e:  # a problem the node explained (no device, bad file): its message, no traceback
+        node.log.error("%s: %s", type(e).__name__, e)
+        return 1
     finally:
         node.close()
 
