@@ -72,7 +72,11 @@ def record_main(argv: list[str]) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    rec = Recorder(params).start(session)
+    try:
+        rec = Recorder(params).start(session)
+    except OSError as e:
+        session.close()
+        return _fail("record", f"{e.filename or a.output}: cannot write ({e.strerror})")
     health_key = full_key(a.namespace, f"node/{a.health_name}/health")
     from rowpilot.recorder.node import health_message
 

@@ -105,6 +105,9 @@ class Recorder:
 
     # -- input ------------------------------------------------------------------------------------
     def start(self, session=None) -> "Recorder":
+        """Open the first file (here, so that a bad path raises OSError now), start the writer, subscribe."""
+        if self._writer is None and not self.files:
+            self._open_file()  # a recording with nothing in it is still a valid (empty) file
         if self._thread is None:
             self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
             self._thread.start()

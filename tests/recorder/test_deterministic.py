@@ -6,7 +6,7 @@ import textwrap
 from pathlib import Path
 
 from rowpilot.recorder.reader import McapReader
-from rowpilot.recorder.testkit import run_rowpilot, write_sample_recording
+from rowpilot.recorder.testkit import T0, run_rowpilot, write_sample_recording
 
 HERE = Path(__file__).resolve().parent
 
@@ -56,5 +56,9 @@ def test_two_deterministic_replays_through_a_three_node_graph_give_identical_fil
             by_key.setdefault(m.channel.topic, []).append(m)
     # 15 rgb and 15 depth frames in: 15 stats, 15 dstats, 30 fused (one per stat and per dstat)
     assert {k: len(v) for k, v in by_key.items()} == {"rover/1/stat": 15, "rover/1/dstat": 15, "rover/1/fused": 30}
-    # outputs carry the recorded time: log_time is the input's, the node's stamp its driven clock
-    assert all(m.publish_time == m.log_time - 1_000_000 for m in by_key["rover/1/stat"])
+    # outputs carry the recorded time: log_time is the input's receive time, which is what the driven
+    # clock read while the node worked on it (its stamp, the publish_time)
+    stat_times = [m.log_time for m in by_key["rover/1/stat"]]
+    assert stat_times == [T0 + i * 33_333_333 + 1_000_000 for i in range(15)]
+    assert all(m.publish_time == m.log_time for m in by_key["rover/1/stat"])
+    # and the seeded generator's numbers are in the fused texts, the same in both runs by the hash above
