@@ -90,6 +90,24 @@ def _positions(data: bytes) -> set[tuple[float, float]]:
     return out
 
 
+field_text = st.text(alphabet="0123456789.-+NSEWAVTMKDRFP", max_size=12)
+valid_sentence = st.builds(
+    lambda talker, kind, fields: (lambda body: b"$" + body + b"*%02X\r\n" % nmea.checksum(body))(
+        (talker + kind + "," + ",".join(fields)).encode()),
+    st.sampled_from(["GP", "GN", "BD", "GA"]), st.sampled_from(sorted(nmea.KNOWN)),
+    st.lists(field_text, max_size=16))
+
+
+@settings(**{**SETTINGS, "max_examples": 150})
+@given(st.lists(valid_sentence, min_size=1, max_size=12))
+def test_checksum_valid_sentences_with_random_fields_never_raise(sentences):
+    # past the checksum, every field decoder meets garbage: numbers out of range, dates that do
+    # not exist, years 0 and 9999, seconds 60, half coordinates
+    fixes, counts = decode_bytes(b"".join(sentences))
+    sane(fixes, counts)
+    assert counts["bad_checksum"] == 0 and counts["accepted"] + counts["bad_field"] == len(sentences)
+
+
 mutation = st.tuples(st.integers(0, 10**9), st.sampled_from(["insert", "delete", "flip", "dup"]),
                      st.binary(min_size=1, max_size=12))
 
