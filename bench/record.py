@@ -22,6 +22,7 @@ import os
 import statistics
 import subprocess
 import sys
+import shutil
 import tempfile
 import threading
 import time
@@ -170,11 +171,60 @@ def one_replay(endpoint: str, session, path: str, expected: int) -> dict:
     return {"realtime_x": x, "received": got[0], "expected": expected, "wall_incl_start_s": time.monotonic() - t0}
 
 
+DET_GRAPH = """
+namespace: rover/1
+nodes:
+  - name: rgbstat
+    run: rowpilot.recorder.lockstep_demo
+    params: {role: rgbstat, max_jitter_s: 0.0}
+    inputs: {rgb: camera/rgb}
+    outputs: [stat]
+  - name: depthstat
+    run: rowpilot.recorder.lockstep_demo
+    params: {role: depthstat, max_jitter_s: 0.0}
+    inputs: {depth: camera/depth}
+    outputs: [dstat]
+  - name: fuse
+    run: rowpilot.recorder.lockstep_demo
+    params: {role: fuse, seed: 7, max_jitter_s: 0.0}
+    inputs: {stat: stat, dstat: dstat}
+    outputs: [fused]
+"""
+
+
+def deterministic_fps(recording: str, frames_n: int) -> float:
+    """Frame pairs per second through rgbstat -> fuse <- depthstat (rowpilot.recorder.lockstep_demo),
+    in lockstep, twice; checks the two OUT files are identical."""
+    import hashlib
+
+    from rowpilot.recorder.deterministic import run_through
+
+    tmp = tempfile.mkdtemp(prefix="rowpilot-bench-det-")
+    graph = os.path.join(tmp, "graph.yaml")
+    with open(graph, "w") as f:
+        f.write(DET_GRAPH)
+    end_s = frames_n / 30.0
+    rates, digests = [], []
+    for k in range(2):
+        out = os.path.join(tmp, f"out{k}.mcap")
+        with open(os.path.join(tmp, "launch.log"), "w") as log:
+            r = run_through(recording, graph, out, keys=("camera/rgb", "camera/depth"), end_s=end_s, log=log)
+        pairs = r.steps / 2
+        rates.append(pairs / r.wall_s)
+        digests.append(hashlib.sha256(open(out, "rb").read()).hexdigest())
+        print(f"deterministic run {k}: {r.steps} frames through {', '.join(r.nodes)} in {r.wall_s:.2f} s "
+              f"({pairs / r.wall_s:.1f} frame pairs/s), {r.outputs} outputs, sha256 {digests[-1][:16]}", flush=True)
+    shutil.rmtree(tmp, ignore_errors=True)
+    print(f"deterministic: the two OUT files are {'identical' if digests[0] == digests[1] else 'DIFFERENT'}")
+    return statistics.median(rates)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--publisher")
+    ap.add_argument("--det-frames", type=int, default=90, help="720p frame pairs through the 3-node graph")
     a = ap.parse_args(argv)
     if a.publisher:
         publisher_main(a.publisher, a.seconds, 30.0)
@@ -189,37 +239,31 @@ def main(argv=None) -> int:
     print(f"frames: {source}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f} (shared with other work)")
     runs, replays = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        for k in range(a.repeats):
-            out = os.path.join(tmp, f"run{k}.mcap")
-            r = one_record(endpoint, session, out, a.seconds)
-            runs.append(r)
-            print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']}, "
-                  f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
-                  f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
-                  f"codecs {r['codecs']}, publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
-                  flush=True)
-            rp = one_replay(endpoint, session, out, 3 * r["pairs"])
-            replays.append(rp)
-            print(f"replay run {k}: {rp['realtime_x']:.2f}x real time, {rp['received']}/{rp['expected']} received",
-                  flush=True)
-            if k < a.repeats - 1:
-                os.remove(out)
+    tmp = tempfile.mkdtemp(prefix="rowpilot-bench-record-")
+    for k in range(a.repeats):
+        out = os.path.join(tmp, f"run{k}.mcap")
+        r = one_record(endpoint, session, out, a.seconds)
+        runs.append(r)
+        print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']}, "
+              f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
+              f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
+              f"codecs {r['codecs']}, publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
+              flush=True)
+        rp = one_replay(endpoint, session, out, 3 * r["pairs"])
+        replays.append(rp)
+        print(f"replay run {k}: {rp['realtime_x']:.2f}x real time, {rp['received']}/{rp['expected']} received",
+              flush=True)
+        if k < a.repeats - 1:
+            os.remove(out)
     session.close()
+    out_keep = out
     fps = statistics.median(r["fps"] for r in runs)
     drops = max(r["drops"] for r in runs)
     rx = statistics.median(r["realtime_x"] for r in replays)
     print(f"median: {fps:.2f} fps, {statistics.median(r['mb_per_s'] for r in runs):.1f} MB/s, worst drops {drops}, "
           f"replay {rx:.2f}x real time")
-    det = float("nan")
-    try:
-        import rowpilot.launch  # noqa: F401
-
-        from rowpilot.recorder.deterministic import bench_fps
-
-        det = bench_fps()
-    except ImportError as e:
-        print(f"deterministic replay: not measured ({e})")
+    det = deterministic_fps(out_keep, a.det_frames)
+    shutil.rmtree(tmp, ignore_errors=True)
     print(f"summary: record_fps_720p_rgbd={fps:.2f} record_drops={drops} replay_realtime_x={rx:.2f} "
           f"deterministic_fps={det:.2f}")
     return 0

@@ -1,4 +1,5 @@
-"""Three real rowpilot nodes (rowpilot.node runtime) that speak the lockstep protocol by hand.
+"""Three small real rowpilot nodes that speak the lockstep protocol by hand: what the tests and
+bench/record.py run deterministic replay through (`run: rowpilot.recorder.lockstep_demo`).
 
 Until rowpilot.node acks in lockstep mode itself, these shells call recorder.lockstep.Acker
 after each input, exactly as the runtime is to do. Each sleeps a random, unseeded 0-15 ms per

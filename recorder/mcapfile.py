@@ -30,7 +30,6 @@ from mcap.records import (
     Channel,
     ChunkIndex,
     DataEnd,
-    Footer,
     Header,
     MessageIndex,
     Metadata,

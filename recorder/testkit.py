@@ -15,7 +15,6 @@ import time
 import numpy as np
 import zenoh
 
-from rowpilot.bus import BusConfig, open_session
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
 from rowpilot.messages.common import Health

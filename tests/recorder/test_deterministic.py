@@ -3,42 +3,35 @@ from __future__ import annotations
 
 import hashlib
 import textwrap
-from pathlib import Path
 
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.testkit import T0, run_rowpilot, write_sample_recording
 
-HERE = Path(__file__).resolve().parent
-
-GRAPH = textwrap.dedent(f"""
+GRAPH = textwrap.dedent("""
     namespace: rover/1
     nodes:
       - name: camera                      # replaced by the recording (a source: no inputs)
         run: rowpilot.drivers.demo.source
         outputs: [camera/rgb]
       - name: rgbstat
-        run: lockstep_nodes
-        params: {{role: rgbstat}}
-        inputs: {{rgb: camera/rgb}}
+        run: rowpilot.recorder.lockstep_demo
+        params: {role: rgbstat}
+        inputs: {rgb: camera/rgb}
         outputs: [stat]
-        env: {{PYTHONPATH: "{HERE}"}}
       - name: depthstat
-        run: lockstep_nodes
-        params: {{role: depthstat}}
-        inputs: {{depth: camera/depth}}
+        run: rowpilot.recorder.lockstep_demo
+        params: {role: depthstat}
+        inputs: {depth: camera/depth}
         outputs: [dstat]
-        env: {{PYTHONPATH: "{HERE}"}}
       - name: fuse
-        run: lockstep_nodes
-        params: {{role: fuse, seed: 7}}
-        inputs: {{stat: stat, dstat: dstat}}
+        run: rowpilot.recorder.lockstep_demo
+        params: {role: fuse, seed: 7}
+        inputs: {stat: stat, dstat: dstat}
         outputs: [fused]
-        env: {{PYTHONPATH: "{HERE}"}}
 """)
 
 
-def test_two_deterministic_replays_through_a_three_node_graph_give_identical_files(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", str(HERE))  # the graph loader imports the test nodes' module
+def test_two_deterministic_replays_through_a_three_node_graph_give_identical_files(tmp_path):
     files, _ = write_sample_recording(tmp_path / "in.mcap", n=15)
     graph = tmp_path / "graph.yaml"
     graph.write_text(GRAPH)

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from rowpilot.messages import encode, encoding_for
-from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
-from rowpilot.messages.common import Health
-from rowpilot.recorder.mcapfile import McapWriter, choose_codec
+from rowpilot.messages.camera import Frame, pack_frame
+from rowpilot.recorder.mcapfile import choose_codec
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.replay import key_matches, outgoing, remap_key
 from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_raw_image, raw_image_parts
