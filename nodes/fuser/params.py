@@ -8,56 +8,57 @@ the simulator, `rowpilot eval guidance`, seeds 0-4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
 class FuserParams:
     # --- datum of the local tangent plane (ENU); nan = the first fix
-    datum_lat_deg: float = float("nan")
-    datum_lon_deg: float = float("nan")
-    datum_alt_m: float = float("nan")
+    datum_lat_deg: float = float("nan")  # WGS84 datum of the tangent plane; nan = the first fix
+    datum_lon_deg: float = float("nan")  # (the simulator's field datum when driving the sim)
+    datum_alt_m: float = float("nan")  # ellipsoidal height of the datum; nan = 0 or the first fix
 
     # --- guidance line. "ab": the AB line below; "first-pass": learned from the first RTK-fixed pass
     # (#8: "from params or taken from the first RTK pass"); the rows are parallel to it, row_spacing_m apart.
-    guidance: str = "first-pass"  # "ab" | "first-pass" | "map" (row 0 as a polyline, map_file)
+    guidance: Literal["ab", "first-pass", "map"] = "first-pass"  # see README: where the line comes from
     map_file: str = ""  # guidance "map": JSON [[lat_deg, lon_deg], ...] of row 0's centre line
-    ab_a_lat_deg: float = float("nan")
+    ab_a_lat_deg: float = float("nan")  # guidance "ab": point A of row 0 (WGS84)
     ab_a_lon_deg: float = float("nan")
-    ab_b_lat_deg: float = float("nan")
+    ab_b_lat_deg: float = float("nan")  # guidance "ab": point B; the line runs A -> B
     ab_b_lon_deg: float = float("nan")
-    first_pass_length_m: float = 10.0  # RTK-fixed distance driven before the line is fitted     ours
+    first_pass_length_m: float = 10.0  # RTK-fixed distance driven before the line is fitted, ours
     first_pass_max_rms_m: float = 0.05  # the fitted line is accepted only if the track is this straight, ours
     row_spacing_m: float = 0.762  # spacing of the guided lines; 30 in, seed 000 §1 ("30 to 40 inches (76 to 101.6 cm)")
     row_switch_m: float = 1.5  # follow another row only when this far from the current one, ours
     edge_offset_m: float = 0.0  # lateral offset of the guidance line from the crop edge (+ = edge left of it)
 
     # --- antenna lever arm, vehicle frame (x fwd, y left), m
-    antenna_x_m: float = 0.0
-    antenna_y_m: float = 0.0
+    antenna_x_m: float = 0.0  # GNSS antenna ahead of the vehicle origin, m
+    antenna_y_m: float = 0.0  # GNSS antenna left of the vehicle origin, m
 
     # --- GNSS position 1-sigma per fix quality, m, used when the fix carries no GST sigma.
     # u-blox ZED-F9P data sheet (UBX-17051259): PVT 1.5 m CEP, SBAS 1.0 m CEP, RTK 0.01 m + 1 ppm CEP;
     # CEP = 1.1774 sigma for a circular 2-D Gaussian. rtk-float and dead-reckoning: ours.
-    sigma_rtk_fixed_m: float = 0.0085
-    sigma_rtk_float_m: float = 0.40
-    sigma_dgps_m: float = 0.85
-    sigma_single_m: float = 1.27
-    sigma_dead_reckoning_m: float = 10.0
+    sigma_rtk_fixed_m: float = 0.0085  # 0.01 m CEP, ZED-F9P data sheet
+    sigma_rtk_float_m: float = 0.40  # ours
+    sigma_dgps_m: float = 0.85  # 1.0 m CEP (SBAS), ZED-F9P data sheet
+    sigma_single_m: float = 1.27  # 1.5 m CEP (PVT), ZED-F9P data sheet
+    sigma_dead_reckoning_m: float = 10.0  # ours
     # The fix errors are correlated in time (model.py): a share of the sigma is white, the rest a
     # first-order Gauss-Markov process with these time constants. Ours: RTK multipath decorrelates
     # in seconds, single-point errors (ionosphere, orbits, clocks) over minutes.
-    gnss_white_fraction: float = 0.3
-    tau_rtk_fixed_s: float = 10.0
-    tau_rtk_float_s: float = 30.0
-    tau_dgps_s: float = 60.0
-    tau_single_s: float = 60.0
-    tau_dead_reckoning_s: float = 60.0
+    gnss_white_fraction: float = 0.3  # share of the fix sigma that is white noise, ours
+    tau_rtk_fixed_s: float = 10.0  # correlation time of the RTK-fixed error, ours
+    tau_rtk_float_s: float = 30.0  # ours
+    tau_dgps_s: float = 60.0  # ours
+    tau_single_s: float = 60.0  # ours
+    tau_dead_reckoning_s: float = 60.0  # ours
     sigma_floor_m: float = 0.005  # lower bound on any GNSS sigma (GST may report 0.001), ours
     gnss_gate_prob: float = 0.9999  # chi-square gate on the 2-D position innovation, ours
     gnss_reset_after: int = 10  # consecutive gated fixes before the filter re-initialises on GNSS, ours
 
     # --- heading
-    sigma_hdt_rad: float = 0.0035  # dual-antenna heading, 0.2 deg (F9P moving base, 1 m baseline), data sheet order
+    sigma_hdt_rad: float = 0.0035  # dual-antenna heading, 0.2 deg: the order of an F9P moving base on a 1 m baseline
     initial_yaw_from_line: bool = True  # no heading source at start: face along the guidance line
     sigma_initial_yaw_rad: float = 0.1  # ... with this 1-sigma (about 6 deg), ours
     cog_min_speed_mps: float = 0.4  # course over ground used only above this speed, ours
@@ -69,8 +70,8 @@ class FuserParams:
     sigma_vision_heading_rad: float = 0.02  # ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
     vision_gate_prob: float = 0.99  # chi-square (2 dof) Mahalanobis gate, ours
-    use_rows: bool = True
-    use_edge: bool = True
+    use_rows: bool = True  # fuse the rows node's centre line
+    use_edge: bool = True  # fuse the edge node's crop edge
 
     # --- process model: constant speed and yaw rate, pulled towards the commanded ones when known
     tau_speed_s: float = 0.5  # first-order lag from commanded to actual speed, ours
@@ -84,7 +85,6 @@ class FuserParams:
     sigma_vision_offset_m: float = 0.10  # prior 1-sigma of those offsets, ours
     max_step_s: float = 0.05  # prediction sub-step, s
 
-    # --- output
-    publish_hz: float = 20.0  # state messages per second (the fuser predicts between updates)
+    # --- output (a state is published after every fix and every vision update)
     sources_window_s: float = 1.0  # a source is "in use" if it updated the filter this recently
     max_position_sigma_m: float = 5.0  # above this the state is published with valid = False

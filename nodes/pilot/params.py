@@ -8,11 +8,12 @@ when the state is stale or too uncertain. The seeds give no gains; values are ma
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
 class PilotParams:
-    method: str = "pure-pursuit"  # "pure-pursuit" | "stanley"
+    method: Literal["pure-pursuit", "stanley"] = "pure-pursuit"  # the path-following law
     speed_mps: float = 3.0 / 3.6  # 3 km/h, issue #8's evaluation speed
 
     # --- pure pursuit look-ahead: L = clip(L0 + k_v v - k_e |xte|, L_min, L_max)
@@ -28,7 +29,7 @@ class PilotParams:
     stanley_heading_gain: float = 1.0  # weight of the heading term, 1 in Hoffmann et al. eq. (1)
 
     # --- vehicle geometry: steer angle from path curvature
-    vehicle: str = "articulated"  # "articulated" (seed 000's rover) | "ackermann" (front-wheel steer)
+    vehicle: Literal["articulated", "ackermann"] = "articulated"  # seed 000's rover, or front-wheel steer
     wheelbase_m: float = 2.70  # ackermann: rear axle to front axle (rowpilot.sim's front_steer), ours
     # articulated, seed 000 §2.1: bodies 145 and 195 cm long; the paper gives no axle positions, so
     # these are rowpilot.sim.vehicle's reading (tyre radius 30.48 cm in from each body end)

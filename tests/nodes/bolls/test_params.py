@@ -18,6 +18,8 @@ PAPER = [
     ("tilt_deg", 81.9, "§2.1, §2.4 'inclined at 81.9 deg from horizontal'"),
     ("fov_v_deg", 54.0, "§2.4 Phi = 54 deg vertically"),
     ("fov_h_deg", 96.0, "§2.4 96 deg horizontally"),
+    ("parallax_alpha", 0.0, "§2.4 bolls propagated by the homography alone"),
+    ("centre_offset_m", 0.0, "§2.4 eq. (7): the height of the surface the camera sees"),
     ("height_window", 0, "§3.2 'Multiple values obtained were averaged' (all observations)"),
 ]
 
@@ -25,8 +27,6 @@ PAPER = [
 DEPARTURES = {
     "ransac_max_iters": (8, "§2.4 step 3: 8 iterations, set by the CUDA blocks; OpenCV's 4-point RANSAC needs more"),
     "orb_scale": (1.0, "the paper runs ORB on the whole frame; ours is resized for 30 frames/s on one core"),
-    "parallax_alpha": (0.0, "the paper propagates by the homography alone"),
-    "centre_offset_m": (0.0, "the paper's height is that of the surface the camera sees"),
 }
 
 
@@ -44,7 +44,7 @@ def test_departures_are_the_only_fields_with_paper_values_not_kept():
 def test_every_field_is_paper_departure_or_ours():
     ours = {"orb_features", "gate_px", "max_missed", "border_px", "min_matches", "blur_ratio", "sharpness_alpha",
             "jerk_px", "max_scale_change", "max_consecutive_bad", "camera_height_m", "height_method", "eq5_reading",
-            "eq7_depth", "depth_percentile", "seed", "parallax_alpha", "centre_offset_m"}
+            "eq7_depth", "depth_percentile", "seed"}
     fields = {f.name for f in dataclasses.fields(BollsParams)}
     assert fields == {f for f, _, _ in PAPER} | set(DEPARTURES) | ours
 

@@ -196,4 +196,4 @@ def test_a_boll_above_the_ground_keeps_its_id_through_an_occlusion_by_its_parall
         return {b.id for _, res in out for b in res.bolls if b.observed}
 
     assert ids(BollsParams(parallax_alpha=0.0)) == {1, 2}
-    assert ids(BollsParams()) == {1}
+    assert ids(BollsParams(parallax_alpha=0.5)) == {1}
