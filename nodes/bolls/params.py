@@ -30,9 +30,10 @@ class BollsParams:
     # --- association and memory, §2.4 (the paper gives no numbers) ------------------------------
     gate_px: float = 25.0         # propagated boll to detection, and detection mapped back by the
                                   # inverse homography to the stored boll, both within this; ours
-    parallax_alpha: float = 0.5   # each boll's image motion beyond the homography (a boll above the
+    parallax_alpha: float = 0.0   # each boll's image motion beyond the homography (a boll above the
                                   # plane the homography fits moves faster), smoothed by this EWMA
-                                  # weight and added to its prediction; 0 = the paper (H alone); ours
+                                  # weight and added to its prediction; 0 = the paper (H alone);
+                                  # 0.5 keeps ids through occlusions in tests, not yet on the sim
     max_missed: int = 30          # frames an undetected boll is remembered (1 s at 30 frames/s); ours
     border_px: float = 10.0       # a remembered boll propagated this far outside the image is
                                   # retired; ours
@@ -65,10 +66,9 @@ class BollsParams:
                                   # gives) or "range" (distance along the ray, what eq. 7 assumes)
     depth_percentile: float = 50.0  # depth at a boll: this percentile of the valid depths inside its
                                   # contour (the median); ours
-    centre_offset_m: float = 0.014  # the boll's centre lies this far beyond that depth along the ray:
-                                  # the median depth over a sphere's visible cap is 0.71 r short of its
-                                  # centre; r = 2 cm (bolls 3-5 cm across). 0 = the paper (the
-                                  # surface the camera sees); ours
+    centre_offset_m: float = 0.0  # the boll's centre lies this far beyond that depth along the ray;
+                                  # 0 = the paper (the surface the camera sees); for a sphere's cap
+                                  # the median depth is 0.71 r short of the centre: 0.014 for r = 2 cm
     height_window: int = 0        # moving average over the last N heights; 0 = all observations
                                   # ("multiple values obtained were averaged")                  §3.2
 
