@@ -81,7 +81,11 @@ class NmeaParams:
             raise ValueError(f"NmeaParams.max_sentence_bytes: expected >= 82 (NMEA's own limit), "
                              f"found {self.max_sentence_bytes}")
         if self.rollover_pivot is not None:
-            _dt.date.fromisoformat(self.rollover_pivot)  # raises ValueError naming the bad date
+            try:
+                _dt.date.fromisoformat(self.rollover_pivot)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"NmeaParams.rollover_pivot: expected an ISO date (YYYY-MM-DD), "
+                                 f"found {self.rollover_pivot!r} ({e})") from None
 
 
 # ---------------------------------------------------------------------------------------------

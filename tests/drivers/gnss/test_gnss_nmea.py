@@ -233,7 +233,7 @@ def test_params_reject_bad_values_with_the_field_name():
         NmeaParams(position="best")
     with pytest.raises(ValueError, match="max_sentence_bytes"):
         NmeaParams(max_sentence_bytes=40)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"rollover_pivot: expected an ISO date \(YYYY-MM-DD\), found '2019-13-01'"):
         NmeaParams(rollover_pivot="2019-13-01")
 
 
