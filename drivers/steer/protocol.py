@@ -89,6 +89,20 @@ def encode_cmd(steer_angle_rad: float, speed_mps: float, steer_on: bool, xte_m: 
                              None if xte_m is None else -xte_m * 100.0)
 
 
+def encode_from_autosteer(actual_steer_angle_deg: float, heading_deg: float | None = None,
+                          roll_deg: float | None = None, switch_byte: int = 0, pwm: int = 0) -> bytes:
+    """PGN 253 as a steering module sends it, in wire units (angle + = right; None = no IMU)."""
+    angle = _clamp(round(actual_steer_angle_deg * 100.0), -0x8000, 0x7FFF)
+    heading = HEADING_NONE if heading_deg is None else _clamp(round(heading_deg * 10.0), -0x8000, 0x7FFF)
+    roll = ROLL_NONE if roll_deg is None else _clamp(round(roll_deg * 10.0), -0x8000, 0x7FFF)
+    return frame(PGN_FROM_AUTOSTEER, _FROM.pack(angle, heading, roll, switch_byte & 0xFF, _clamp(int(pwm), 0, 255)))
+
+
+def encode_status(actual_steer_angle_rad: float, switch_byte: int = 0b010, pwm: int = 0) -> bytes:
+    """PGN 253 from a vehicle-frame actual angle (+ = left), no IMU: what a simulated module sends."""
+    return encode_from_autosteer(-math.degrees(actual_steer_angle_rad), None, None, switch_byte, pwm)
+
+
 def stop_frame() -> bytes:
     """Steer off, speed 0, no line: what the watchdog and the shutdown send."""
     return encode_steer_data(0.0, False, 0.0, None)

@@ -115,3 +115,11 @@ def test_a_frame_split_across_reads_is_held_until_complete():
     assert out == [] and state.pending == WORKED[:7]
     state, out, _ = parse(state, WORKED[7:])
     assert len(out) == 1 and state.pending == b""
+
+
+def test_pgn253_encoders_match_the_table_layout():
+    assert protocol.encode_from_autosteer(-12.34, 270.5, -3.5, 0b010, 87) == _from_autosteer(-1234, 2705, -35, 2, 87)
+    raw = protocol.encode_status(math.radians(4.5), pwm=30)  # 4.5 deg left, as a simulated module
+    _, (msg,), _ = parse(ParserState(), raw)
+    assert msg.actual_steer_angle_deg == -4.5 and msg.heading_deg is None and msg.roll_deg is None
+    assert msg.actual_steer_angle_rad == pytest.approx(math.radians(4.5), abs=1e-4) and msg.pwm == 30
