@@ -257,7 +257,7 @@ def lockstep_graph(graph, recorded_keys: set[str], hub: str):
             continue
         if set(d.outputs.values()) & recorded_keys:
             continue
-        if (d.run or "").startswith("rowpilot.recorder"):
+        if d.run in ("rowpilot.recorder", "rowpilot.recorder.node"):
             continue
         # every input FIFO and unbounded: in lockstep nothing may be replaced or dropped
         inputs = {n: dataclasses.replace(i, queue="fifo", depth=1_000_000) for n, i in d.inputs.items()}
