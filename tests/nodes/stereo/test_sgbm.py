@@ -13,7 +13,7 @@ def ideal_info(w=320, h=240, f=300.0, baseline=0.12):
 
 def test_texture_shifted_by_d_pixels_gives_depth_f_b_over_d():
     rng = np.random.default_rng(3)
-    texture = (rng.random((240, 360)) * 255).astype(np.uint8)
+    texture = (rng.random((240, 400)) * 255).astype(np.uint8)
     d = 24
     left, right = texture[:, 20:340], texture[:, 20 + d:340 + d]  # right sees the scene shifted left by d
     info = ideal_info()
