@@ -9,6 +9,10 @@ from rowpilot.drivers.gnss.port import ReconnectingPort
 from rowpilot.drivers.gnss.source import CounterDeltas, file_epochs, serial_epochs, to_message
 
 
+DROPPED = ("bad_checksum", "no_checksum", "truncated", "oversize", "bad_field")
+REPORT_PERIOD_NS = 10 * 10**9
+
+
 @dataclass(frozen=True)
 class Params:
     """None of these comes from a paper; each comment says where its value is from."""
@@ -48,12 +52,22 @@ def main(node) -> None:
                                 log=node.log)
         epochs = serial_epochs(port, nmea_params, node.every(params.poll_s), params.idle_flush_s)
     opens = losses = 0
+    source = params.file or params.port
+    dropped: dict[str, int] = {}
+    next_report_ns = node.clock.now_ns() + REPORT_PERIOD_NS
     try:
         for fixes, counts in epochs:
             for fix in fixes:
                 node.publish("fix", to_message(fix, node.clock.now_ns()))
             for name, n in deltas(counts).items():
                 node.count(name, n)
+                if name in DROPPED:
+                    dropped[name] = dropped.get(name, 0) + n
+            if dropped and node.clock.now_ns() >= next_report_ns:  # one line per period, not per line
+                node.log.warning("%s: dropped in the last %.0f s: %s", source, REPORT_PERIOD_NS / 1e9,
+                                 " ".join(f"{k}={v}" for k, v in sorted(dropped.items())))
+                dropped = {}
+                next_report_ns = node.clock.now_ns() + REPORT_PERIOD_NS
             if port is not None and (port.opens, port.losses) != (opens, losses):
                 node.count("port_opens", port.opens - opens)
                 node.count("port_losses", port.losses - losses)
