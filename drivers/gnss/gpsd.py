@@ -10,6 +10,12 @@ sentences merge in; the last TPV carrying a given `time` is gpsd's final word fo
 Where that TPV is a fix (mode >= 2, with lat and lon), we must report an epoch with the same time,
 a position within 1e-7° and the same quality (gpsd's status 1 single, 2 DGPS, 3 RTK fixed,
 4 RTK float, 5 dead reckoning).
+
+Why the last TPV that is a fix, not the last TPV: when the next epoch's sentence is void (RMC
+status V, a GGA with no time), gpsd prints a mode-1 TPV that still carries the previous epoch's
+time, because it does not take the time from a void sentence. In 5 epochs of these logs
+(eXplorist210 2, meinberg-gps164, quectel, tomtom-mkII) that report follows a fix of that time;
+it belongs to the void epoch after it, and we report the fix.
 """
 from __future__ import annotations
 
