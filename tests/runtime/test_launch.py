@@ -98,7 +98,7 @@ def test_waiting_node_shows_waiting_not_failed(tmp_path):
 def test_hung_loop_shows_unhealthy_within_2_s(tmp_path):
     graph = DEMO.replace("params: {rate_hz: 20}", "params: {rate_hz: 20, hang_after: 10}")
     with launch_graph(graph, tmp_path) as g, BusProbe(g.hub, g.namespace, ["node/source/health", "count"]) as probe:
-        probe.wait("count", count=10, timeout_s=15)
+        g.wait_output("hang_after=10 reached: hanging", timeout_s=20)
         t_hang = time.monotonic()
         h = health_of(probe, "source", where=lambda h: h.state == "hung")
         assert time.monotonic() - t_hang < 2.5
