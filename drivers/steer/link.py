@@ -103,8 +103,8 @@ class SteerLink:
                 if publish_status is not None and now >= next_status:
                     publish_status(self._status(now))
                     next_status = now + status_period_ns
-                # wake at the watchdog's deadline rather than up to a check period after it
-                # and at the next frame's due time, rather than up to a check period after them
+                # wake at the watchdog's deadline and at the next frame's due time, not up to a
+                # check period after them
                 t = now_ns()
                 wake = [self.state.next_due_ns]
                 if not self.state.tripped and self.state.cmd_rx_ns is not None:
