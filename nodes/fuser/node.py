@@ -71,7 +71,10 @@ def main(node) -> None:
         st = fuser.with_line(st, load_map(params.map_file, st.datum, params.row_spacing_m))
     names = [n for n in ("fix", "rows", "edge", "cmd") if n in node.spec.inputs]
     shown: dict = {}
-    for name, msg in node.inputs(*names):
+    stream = node.inputs(*names)
+    if len(names) == 1:  # one input yields bare messages
+        stream = ((names[0], m) for m in stream)
+    for name, msg in stream:
         if name == "cmd":
             st = fuser.on_command(st, fuser.CommandObs(msg.stamp_ns, msg.speed_mps, msg.curvature_1pm or 0.0), params)
             continue

@@ -17,7 +17,7 @@ class PilotParams:
     speed_mps: float = 3.0 / 3.6  # 3 km/h, issue #8's evaluation speed
 
     # --- pure pursuit look-ahead: L = clip(L0 + k_v v - k_e |xte|, L_min, L_max)
-    lookahead_base_m: float = 2.0  # L0, ours (rowpilot eval guidance, seed 0: 1.6 cm RMS vs 2.0 at 3 m, 3.0 at 5 m)
+    lookahead_base_m: float = 3.0  # L0, ours: eval guidance seed 0, outage RMS 2.8 / 2.1 / 1.8 cm at L0 = 2 / 2.5 / 3 m, 1.5 m oscillates
     lookahead_speed_gain_s: float = 1.0  # k_v, ours
     lookahead_xte_gain: float = 1.0  # k_e (m per m of cross-track error), ours
     lookahead_min_m: float = 1.5  # ours: shorter oscillates with the 0.1 s actuator delay
