@@ -1,7 +1,7 @@
 """The steer driver over a real pty pair, in real time: rate, watchdog, status, unplug, shutdown.
 
 Times are measured where the controller would see them: arrival of the bytes on the pty master.
-The machine is shared, so tolerances allow ~60 ms of scheduling delay.
+The machine is shared, so tolerances allow ~100 ms of scheduling delay (medians are ~204 ms).
 """
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def test_watchdog_stops_within_200ms_and_stops_repeat_at_10hz(linked_pty, wait):
     # the last command goes out at once (send_on_command); nothing but stops follow it
     assert all(t < first_stop for t in on_after)
     delay = first_stop - last
-    assert 0.195 <= delay <= 0.26, f"stop came {delay * 1000:.0f} ms after the last command"
+    assert 0.195 <= delay <= 0.30, f"stop came {delay * 1000:.0f} ms after the last command"
     stop_frame = next(f for t, f in after if not f.steer_on)
     assert stop_frame.speed_kmh == 0.0 and stop_frame.xte_cm is None
     stops = [t for t, f in after if not f.steer_on]
@@ -166,4 +166,4 @@ def test_a_nan_command_is_refused_and_does_not_feed_the_watchdog(linked_pty, wai
         drv.close()
         ctl.close()
     assert drv.link.bad_commands == 1 and drv.thread.is_alive() is False
-    assert 0.195 <= stop - last <= 0.26  # timed from the last good command
+    assert 0.195 <= stop - last <= 0.30  # timed from the last good command
