@@ -215,6 +215,15 @@ class Renderer:
         band.r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
         band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        # a max pyramid by dilation radius (r, 3r, 9r, 27r) for long safe jumps of the rays
+        r0 = 2.5 * band.texel_m
+        rr0 = max(1, int(math.ceil(r0 / band.texel_m)))
+        band.dil_levels = [(r0, cv2.dilate(band.patch.height_m, np.ones((2 * rr0 + 1, 2 * rr0 + 1), np.uint8))),
+                           (band.r_dil_m, band.dil)]
+        for k in (2,):
+            rk = band.r_dil_m * 3 ** k
+            rr = max(1, int(math.ceil(rk / band.texel_m)))
+            band.dil_levels.append((rk, cv2.dilate(band.patch.height_m, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
         band.zmin, band.zmax = float(band.patch.height_m.min()), float(band.patch.height_m.max())
         return band.patch
 
@@ -274,7 +283,7 @@ class Renderer:
         shape = lev[3].shape
         bxy = self._slopes(lev, P, c, s)
         amax = float(np.sqrt(lev[0] ** 2 + lev[1] ** 2)[lev[3]].max()) if lev[3].any() else 1.0
-        K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.6 * band.r_dil_m)))))
+        K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.0 * band.r_dil_m)))))
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
         start = np.full(shape, zmin, np.float32)
         found = np.zeros(shape, bool)
@@ -289,56 +298,67 @@ class Renderer:
             found |= new
             if found.all():
                 break
-        start = cv2.dilate(start, np.ones((3, 3), np.uint8))
         # level 1: half resolution, active rays only
         lev = band.levels[1]
         h1, w1 = lev[3].shape
         z = cv2.resize(start, (w1, h1), interpolation=cv2.INTER_NEAREST).ravel()
         bx, by = (a.ravel() for a in self._slopes(lev, P, c, s))
         amag = np.sqrt(lev[0] ** 2 + lev[1] ** 2).ravel()
-        step = np.clip(np.float32(0.012) / np.maximum(amag, 1e-3), 0.003, 0.04).astype(np.float32)
+        step = np.clip(np.float32(0.015) / np.maximum(amag, 1e-3), 0.004, 0.05).astype(np.float32)
+        # descent that keeps the ray within the dilation radius sideways
+        safe = (np.float32(band.r_dil_m * 0.9) / np.maximum(amag, 1e-4)).astype(np.float32)
         kx = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
         ky = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
         Czf = np.float32(Cz)
 
-        def f_of(zv, bxv, byv):
+        mbuf = np.empty((2, -(-z.size // 1024) * 1024), np.float32)
+
+        def sample(img, zv, bxv, byv):
             # remap wants 2-D maps under 32767 rows: lay the active rays out 1024 to a row
             n = zv.size
             m = -(-n // 1024) * 1024
-            d = np.empty(m, np.float32)
-            d[:n] = Czf - zv
-            d[n:] = 0
-            mxv = np.empty(m, np.float32)
-            myv = np.empty(m, np.float32)
-            mxv[:n] = bxv * d[:n] + kx
-            myv[:n] = byv * d[:n] + ky
+            mxv, myv = mbuf[0, :m], mbuf[1, :m]
+            d = Czf - zv
+            np.multiply(bxv, d, out=mxv[:n])
+            mxv[:n] += kx
+            np.multiply(byv, d, out=myv[:n])
+            myv[:n] += ky
             mxv[n:] = -10
             myv[n:] = -10
-            hv = cv2.remap(Hm, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=BV).ravel()[:n]
-            return zv - hv
+            return cv2.remap(img, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=BV).ravel()[:n]
 
         out = np.full(z.size, zmin, np.float32)
         idx = np.arange(z.size)
-        fz = f_of(z, bx, by)
+        fz = z - sample(Hm, z, bx, by)
         hit0 = fz <= 0
         out[idx[hit0]] = z[hit0]
         keep = ~hit0
-        idx, z, fz, bx, by, step = idx[keep], z[keep], fz[keep], bx[keep], by[keep], step[keep]
-        for _ in range(600):
+        idx, z, fz, bx, by, step, safe = (v[keep] for v in (idx, z, fz, bx, by, step, safe))
+        self._active = []
+        for it in range(400):
+            self._active.append(idx.size)
             if idx.size == 0:
                 break
-            zn = z - step
-            fn = f_of(zn, bx, by)
+            # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing for the few
+            # rays that graze a wall for long; and where a dilated surface (radius r_k) is below the
+            # ray, no surface lies above it within r_k sideways, so the ray may jump down to it as
+            # far as r_k sideways allows: take the longest of these
+            zn = z - step * np.float32(1.0 + it / 12.0)
+            for rk, Hk in band.dil_levels:
+                hd = sample(Hk, z, bx, by)
+                cand = np.maximum(hd, z - safe * np.float32(rk / band.r_dil_m))
+                np.copyto(zn, np.minimum(zn, cand), where=hd < z)
+            np.maximum(zn, np.float32(zmin), out=zn)
+            fn = zn - sample(Hm, zn, bx, by)
             cross = fn <= 0
-            bottom = zn <= zmin
             if cross.any():
                 # secant between (z, f > 0) and (zn, fn <= 0)
                 zc = z[cross] - fz[cross] * (z[cross] - zn[cross]) / np.maximum(fz[cross] - fn[cross], 1e-6)
                 out[idx[cross]] = zc
-            fin = cross | bottom
+            fin = cross | (zn <= zmin)
             keep = ~fin
-            idx, z, fz, bx, by, step = idx[keep], zn[keep], fn[keep], bx[keep], by[keep], step[keep]
+            idx, z, fz, bx, by, step, safe = (v[keep] for v in (idx, zn, fn, bx, by, step, safe))
         zz = out.reshape(h1, w1)
         return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
 
