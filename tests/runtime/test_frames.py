@@ -109,17 +109,22 @@ def _child_pub(hub: str, ns: str, gen: int, count: int) -> None:
 def _child_sub(hub: str, ns: str, mode: str) -> None:
     session = open_session(hub, is_hub=False)
     held: list = []
+    first_shm: dict = {}
     lock = threading.Lock()
 
     def deliver(key: str, frame) -> None:
         if mode == "hog":  # holds every frame and is slow: it must hurt nobody but itself
             held.append(frame)
             time.sleep(0.2)
+        elif key not in first_shm and frame._keepalive.__class__.__name__ == "_Lease":
+            first_shm[key] = (frame, _crc(frame.data))  # kept: must stay valid whatever happens
         with lock:
+            kept = first_shm.get(key)
             _emit(event="frame", key=key, seq=frame.seq, crc=_crc(frame.data), gen=int(frame.data.reshape(-1)[0]),
                   encoding=frame.encoding, shape=list(frame.data.shape), dtype=str(frame.data.dtype),
                   shm=subs[key].shared_memory and frame._keepalive.__class__.__name__ == "_Lease",
-                  copied=subs[key].counters["copied_over_borrow_limit"])
+                  copied=subs[key].counters["copied_over_borrow_limit"],
+                  kept_intact=None if kept is None else _crc(kept[0].data) == kept[1])
 
     subs: dict[str, FrameSubscriber] = {}
     for k in KEYS:
@@ -338,6 +343,9 @@ def test_publisher_killed_with_sigkill_and_restarted_reaches_the_same_subscriber
     _frames_via_shm(sub, 3, 30, gen=2)
     recovery_s = time.monotonic() - t_killed
     assert recovery_s < 20
+    # The first shared-memory frame of the dead publisher, still held, still reads back intact.
+    after = [m for m in sub.seen if m.get("event") == "frame" and m["gen"] == 2]
+    assert after and all(m["kept_intact"] is True for m in after)
     assert _check_frames_intact(sub, second) >= 6
 
 
