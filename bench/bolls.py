@@ -4,7 +4,9 @@ on one core (cv2.setNumThreads(1)).
 
 Frames: the simulator's cotton pass (rowpilot.sim) when it is importable, else the closed-form
 textured field of rowpilot.nodes.bolls.synthetic. They are rendered before the clock starts.
-Prints one line per variant and repeat, then `summary: fps_720p=<median of the default variant>`.
+Prints one line per variant (wall-clock and CPU-time rates of each repeat), then
+`summary: fps_720p=<median CPU-time rate of the default variant>`: on a shared machine the CPU time of
+this single-threaded process is what one free core would take.
 
     python bench/bolls.py [--frames 60] [--repeats 5]
 """
@@ -52,13 +54,15 @@ def frames_synthetic(n: int):
     return "synthetic textured field", out, info
 
 
-def run_once(frames, info, params) -> float:
+def run_once(frames, info, params) -> tuple[float, float]:
+    """(frames/s by the wall clock, frames/s by this process's CPU time). On a shared machine the
+    second is the rate one free core would give; with one OpenCV thread the two agree when idle."""
     orb = cv2.ORB_create(nfeatures=params.orb_features)
     st = TrackState.empty()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for rgb, depth, stamp in frames:
-        st, _ = step(st, rgb, depth, info, stamp, params, "rgb8", orb)
-    return len(frames) / (time.perf_counter() - t0)
+        st, _ = step(st, rgb, depth, info, stamp, params, "bgr8", orb)
+    return len(frames) / (time.perf_counter() - t0), len(frames) / (time.process_time() - c0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,9 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     variants = [("default (orb_scale=0.5)", BollsParams()), ("paper (orb_scale=1.0)", BollsParams(orb_scale=1.0))]
     med = {}
     for name, params in variants:
-        fps = [run_once(frames, info, params) for _ in range(a.repeats)]
-        med[name] = statistics.median(fps)
-        print(f"{name:<26} fps per repeat: {' '.join(f'{x:.1f}' for x in fps)}  median {med[name]:.1f}")
+        runs = [run_once(frames, info, params) for _ in range(a.repeats)]
+        wall = statistics.median(r[0] for r in runs)
+        cpu = statistics.median(r[1] for r in runs)
+        med[name] = cpu
+        print(f"{name:<26} wall fps per repeat: {' '.join(f'{r[0]:.1f}' for r in runs)} (median {wall:.1f}); "
+              f"CPU-time fps: {' '.join(f'{r[1]:.1f}' for r in runs)} (median {cpu:.1f})")
     print(f"summary: fps_720p={med[variants[0][0]]:.1f}")
     return 0
 

@@ -5,8 +5,10 @@ Estimation in Direct Sunlight"), §2.3: threshold 240-255 on R, G and B; AND of 
 image, converted to grey; contours of the white pixels; the centroid and the pixel count of each;
 contours with fewer than M pixels removed.
 
-Reading: "grey(image AND mask)" equals "grey(image) AND mask" pixel for pixel, so the grey image is
-computed once and shared with the ORB step (track.py).
+Reading: "grey(image AND mask)" equals "grey(image) AND mask" pixel for pixel, and every masked pixel
+has all channels >= rgb_low, so its grey value is > 0 whenever rgb_low > 0: the contours of that grey
+image are the contours of the mask. We take them from the mask and compute the grey image once, for
+the ORB step (track.py).
 The pixel count of a contour is the number of pixels inside it and on it (the filled contour), not
 cv2.contourArea, which is the polygon's area and is 0 for a one-pixel-wide blob.
 """
@@ -64,10 +66,10 @@ def detect(image: np.ndarray, params: BollsParams, encoding: str = "rgb8") -> De
     """
     grey = to_grey(image, encoding)
     mask = white_mask(image, params)
-    # step 3: AND of the mask with the image, in grey; its non-zero pixels are the mask's.
-    masked = cv2.bitwise_and(grey, grey, mask=mask)
-    # step 4: contours of the clustered white pixels
-    contours, _ = cv2.findContours((masked > 0).view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if params.rgb_low == 0:  # black pixels pass the threshold but vanish in grey(image AND mask)
+        mask[grey == 0] = 0
+    # steps 3-4: contours of the clustered white pixels of grey(image AND mask) (see the module note)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     cents, counts, boxes, masks = [], [], [], []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
