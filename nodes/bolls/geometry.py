@@ -144,8 +144,8 @@ def camera_info_from_params(width: int, height: int, params: BollsParams, camera
     fy = (height / 2.0) / math.tan(math.radians(params.fov_v_deg) / 2.0)
     T = T_vehicle_camera_pitched(params.tilt_deg, params.camera_height_m if camera_height_m is None else camera_height_m,
                                  x_m, y_m)
-    return CameraInfo(stamp_ns=0, width=width, height=height, fx=fx, fy=fy, cx=width / 2.0, cy=height / 2.0,
-                      T_vehicle_camera=list(T.ravel()))
+    return CameraInfo(stamp_ns=0, width=int(width), height=int(height), fx=float(fx), fy=float(fy),
+                      cx=width / 2.0, cy=height / 2.0, T_vehicle_camera=[float(x) for x in T.ravel()])
 
 
 def T_vehicle_camera_pitched(tilt_deg: float, height_m: float, x_m: float = 0.0, y_m: float = 0.0) -> np.ndarray:

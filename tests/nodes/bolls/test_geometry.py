@@ -139,3 +139,11 @@ def test_centre_offset_moves_the_point_along_its_ray():
     u0 = (pv0 - cam) / np.linalg.norm(pv0 - cam, axis=1, keepdims=True)
     np.testing.assert_allclose(pv - pv0, 0.014 * u0, atol=1e-12)   # away from the camera
     assert np.all(h < h0)
+
+
+def test_camera_info_from_params_encodes_as_a_message():
+    from rowpilot.messages import decode, encode
+    from rowpilot.messages.camera import CameraInfo
+
+    info = camera_info_from_params(W, H, BollsParams(), camera_height_m=1.9)
+    assert decode(encode(info), CameraInfo) == info
