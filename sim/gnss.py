@@ -87,6 +87,7 @@ class GnssState:
     garbled: int = 0
     truncated: int = 0
     dropped: int = 0
+    faulty: int = 0                  # sentences sent garbled and/or truncated
 
 
 @dataclass(frozen=True)
@@ -213,28 +214,33 @@ def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad:
                 body = f"{T}HDT,,T"
         out.append(sentence(body))
     # receiver faults
-    garbled = truncated = dropped = 0
+    garbled = truncated = dropped = faulty = 0
     wire: list[bytes] = []
     for b in out:
         r = rng.random(3)
         if r[0] < params.drop_probability:
             dropped += 1
             continue
+        bad = False
+        if r[2] < params.truncate_probability:
+            b = b[: int(rng.integers(6, len(b) - 3))]
+            truncated += 1
+            bad = True
         if r[1] < params.garble_probability:
-            i = int(rng.integers(1, len(b) - 5))
+            i = int(rng.integers(1, len(b) - (2 if bad else 5)))
             ch = b[i]
             new = ch
             while new == ch or new in b"$*\r\n":
                 new = int(rng.integers(0x20, 0x7F))
             b = b[:i] + bytes([new]) + b[i + 1:]
             garbled += 1
-        if r[2] < params.truncate_probability:
-            b = b[: int(rng.integers(6, len(b) - 3))]
-            truncated += 1
+            bad = True
+        faulty += bad
         wire.append(b)
     new_state = replace(state, start_ns=start, last_ns=int(t_ns), err_m=tuple(float(v) for v in e), quality=q,
                         bad_until_s=bad_until, epochs=state.epochs + 1, garbled=state.garbled + garbled,
-                        truncated=state.truncated + truncated, dropped=state.dropped + dropped)
+                        truncated=state.truncated + truncated, dropped=state.dropped + dropped,
+                        faulty=state.faulty + faulty)
     rep = GnssEpoch(int(t_ns), q, lat if fix else None, lon if fix else None, alt if fix else None,
                     tuple(float(v) for v in e), sig, tuple(out))
     return new_state, b"".join(wire), rep

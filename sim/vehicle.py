@@ -91,7 +91,7 @@ def step(state: VehicleState, steer_angle_rad: float, speed_mps: float, dt: floa
     wr = state.yaw_rate_rad_s
     for _ in range(n):
         t_next = t + h
-        while pending and pending[0][0] <= t_next + 1e-12:
+        while pending and pending[0][0] <= t + 1e-9:
             target = pending[0][1]
             pending = pending[1:]
         dg = max(-p.rate_rad_s * h, min(p.rate_rad_s * h, target - g))

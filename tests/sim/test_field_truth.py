@@ -1,0 +1,96 @@
+"""Field geometry from the seeds and the ground truth in the vehicle frame."""
+import math
+
+import numpy as np
+import pytest
+
+from rowpilot.errors import ConfigError
+from rowpilot.sim import make_field, truth
+
+
+def test_soybean_ridges_follow_seed_002_fig_2b():
+    f = make_field("soybean", seed=0)
+    p = f.params
+    # seed 002 §2.1: three rows on the ridge platform, 0.225 m either side of its centre line;
+    # ridge bottom 1.100 m, platform 0.700 m, height 0.250 m
+    assert (p.rows_per_ridge, p.row_spacing_m, p.ridge_base_m, p.ridge_top_m, p.ridge_height_m) == (3, 0.225, 1.1, 0.7, 0.25)
+    x = 10.0
+    c = float(f.row_shift_m(x))
+    g = f.ground_height_m(np.full(5, x), c + np.array([0.0, 0.34, 0.36, 0.55, 0.56]))
+    assert g[0] == pytest.approx(0.25) and g[1] == pytest.approx(0.25)
+    assert 0 < g[2] < 0.25 and g[3] == pytest.approx(0.0, abs=1e-9)
+    rows = np.sort(f.row_y0_m[:3])
+    assert np.diff(rows) == pytest.approx([0.225, 0.225])
+
+
+def test_cotton_geometry_is_within_the_issue_ranges_for_many_seeds():
+    for seed in range(1, 6):
+        f = make_field("cotton", seed=seed)
+        assert 0.76 <= f.row_spacing_m <= 1.02
+        assert f.bolls.ids.size > 1000 and np.unique(f.bolls.ids).size == f.bolls.ids.size
+        assert 0.03 <= f.bolls.diameter_m.min() and f.bolls.diameter_m.max() <= 0.05
+        h = f.plants_xyz_m[:, 2]
+        assert 0.6 <= h.min() and h.max() <= 1.2
+    assert make_field("cotton", seed=0).row_spacing_m == 0.914        # seed 000 §2.5: 91.4 cm
+
+
+def test_beet_plants_and_spacing():
+    f = make_field("beet", seed=2)
+    assert 0.45 <= f.row_spacing_m <= 0.50
+    lo, hi = f.params.plant_width_m
+    assert (lo, hi) == (0.01, 0.05)
+
+
+def test_same_seed_same_field_and_hard_is_harder():
+    a, b = make_field("beet", 4), make_field("beet", 4)
+    assert np.array_equal(a.prim_xy_m, b.prim_xy_m) and np.array_equal(a.prim_bgr, b.prim_bgr)
+    h = make_field("beet", 4, difficulty="hard")
+    assert h.params.weeds_per_m2 > a.params.weeds_per_m2 and h.params.curve_amplitude_m > a.params.curve_amplitude_m
+    with pytest.raises(ConfigError, match="row_spacing: unknown field parameter"):
+        make_field("beet", 0, row_spacing=0.5)
+    with pytest.raises(ConfigError, match="kind: expected one of"):
+        make_field("maize")
+
+
+def test_patches_agree_where_they_overlap():
+    f = make_field("cotton", seed=3)
+    a = f.patch(5.0, -1.0, 6.0, 0.0)
+    b = f.patch(5.4, -0.6, 6.4, 0.4)
+    k = int(round(0.4 / f.params.texel_m))
+    # the same texels (float rounding of the noise lattice coordinates aside), away from the border
+    # where the stones' blur sees different neighbours
+    m = slice(40, -40)
+    assert np.allclose(a.height_m[k:, k:][m, m], b.height_m[:-k, :-k][m, m], atol=1e-5)
+    # lighting is computed per patch (shadows near a border may differ): compare away from borders
+    d = np.abs(a.bgr[k:, k:][m, m].astype(int) - b.bgr[:-k, :-k][m, m].astype(int))
+    assert np.mean(d <= 2) > 0.97
+
+
+def test_truth_rows_offsets_and_headland_in_the_vehicle_frame():
+    f = make_field("cotton", seed=0, curve_amplitude_m=0.0)
+    s = f.row_spacing_m
+    t = truth(f, (10.0, 0.0, 0.0))
+    assert t.centre_offset_m == pytest.approx(0.0, abs=1e-9)
+    assert abs(t.nearest_row_offset_m) == pytest.approx(s / 2)
+    assert t.headland_distance_m == pytest.approx(f.params.row_length_m - 10.0)
+    # 0.1 m to the left and turned 5° left: rows appear 0.1 m further right, heading -5°
+    psi = math.radians(5)
+    t = truth(f, (10.0, 0.1, psi))
+    assert t.centre_offset_m == pytest.approx(-0.1 / math.cos(psi), abs=1e-9)
+    assert t.centre_heading_rad == pytest.approx(-psi)
+    assert t.headland_distance_m == pytest.approx((f.params.row_length_m - 10.0) / math.cos(psi))
+    offs = [r.offset_m for r in t.rows]
+    assert np.allclose(np.diff(offs), s / math.cos(psi))
+    # a row's sampled points ahead lie on the line with that heading
+    r = t.rows[0]
+    pts = np.array(r.points_m)
+    assert np.allclose(pts[:, 1], r.offset_m + pts[:, 0] * math.tan(r.heading_rad), atol=1e-4)
+
+
+def test_truth_edge_and_crop_state_on_a_harvest_field():
+    f = make_field("harvest", seed=1, edge_curve_amplitude_m=0.0, edge_y_m=2.0)
+    t = truth(f, (-3.0, 0.0, 0.0))
+    assert t.crop_state == "before_crop" and t.edge_offset_m == pytest.approx(2.0)
+    t = truth(f, (50.0, -1.0, 0.0))
+    assert t.crop_state == "in_crop" and t.edge_offset_m == pytest.approx(3.0) and t.rows == []
+    assert t.headland_distance_m == pytest.approx(f.params.crop_end_x_m - 50.0)
