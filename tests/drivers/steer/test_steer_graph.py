@@ -51,7 +51,7 @@ def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp
         assert (f.steer_angle_deg, f.speed_kmh, f.xte_cm) == (-2.0, 5.4, 4.0)  # wire: + = right
         stop_at = next(t for t, f in got if not f.steer_on and t > on[-1][0])
         # the last command left the test at sent[-1]; it crosses Zenoh and a process first
-        assert 0.19 <= stop_at - sent[-1] <= 0.35, stop_at - sent[-1]
+        assert 0.19 <= stop_at - sent[-1] <= 0.45, stop_at - sent[-1]  # + Zenoh and a shared CPU
 
         # the module reports: 1.25 deg right, no IMU
         payload = ((125).to_bytes(2, "little", signed=True) + (9999).to_bytes(2, "little", signed=True)

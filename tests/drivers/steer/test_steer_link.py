@@ -158,10 +158,12 @@ def test_a_nan_command_is_refused_and_does_not_feed_the_watchdog(linked_pty, wai
     try:
         wait(lambda: drv.port.connected, 2.0, "the port to open")
         last = drv.send()
-        time.sleep(0.1)
+        wait(lambda: any(f.steer_on for _, f in ctl.frames), 1.0, "the command on the line")
+        on_at = next(t for t, f in ctl.frames if f.steer_on)
         drv.send(angle_rad=float("nan"))
-        wait(lambda: any(not f.steer_on and t > last for t, f in ctl.frames), 1.0, "the watchdog's stop")
-        stop = next(t for t, f in ctl.frames if t > last and not f.steer_on)
+        wait(lambda: drv.link.bad_commands == 1, 1.0, "the NaN command to be refused")
+        wait(lambda: any(not f.steer_on and t > on_at for t, f in ctl.frames), 1.0, "the watchdog's stop")
+        stop = next(t for t, f in ctl.frames if t > on_at and not f.steer_on)
     finally:
         drv.close()
         ctl.close()
