@@ -1,7 +1,8 @@
 """The pilot node: `state` (and `headland`) in, `steer/cmd` out at rate_hz (see README.md).
 
-A command goes out every 1/rate_hz whether or not a state came, so a stale state turns into stop
-commands (and the steer driver's own watchdog covers a dead pilot).
+A command goes out on every new state (polled at poll_hz) and at least every 1/rate_hz whether or
+not a state came, so a stale state turns into stop commands (and the steer driver's own watchdog covers a dead pilot). A command carries the stamp of
+the state it was computed from (bench/guidance.py follows a camera frame to the steering bytes by it).
 """
 from __future__ import annotations
 
@@ -29,8 +30,10 @@ def headland_path(msg, state) -> pilot.Path | None:
     return pilot.Path(xy, msg.stamp_ns)
 
 
-def to_message(cmd: pilot.Command) -> SteerCmd:
-    return SteerCmd(stamp_ns=cmd.stamp_ns, steer_angle_rad=cmd.steer_angle_rad, speed_mps=cmd.speed_mps,
+def to_message(cmd: pilot.Command, stamp_ns: int) -> SteerCmd:
+    """stamp_ns: the stamp of the state the command was computed from (when its source observed
+    the world, the project's time convention), or the pilot's time for a stop without a state."""
+    return SteerCmd(stamp_ns=stamp_ns, steer_angle_rad=cmd.steer_angle_rad, speed_mps=cmd.speed_mps,
                     steer_on=cmd.steer_on, xte_m=cmd.xte_m, curvature_1pm=cmd.curvature_1pm, mode=cmd.mode,
                     reason=cmd.reason)
 
@@ -39,13 +42,24 @@ def main(node) -> None:
     params = node.params(Params)
     has_headland = "headland" in node.spec.inputs
     path, path_seq = None, None
-    for now_ns in node.every(1.0 / params.rate_hz):
+    period_ns = int(1e9 / params.rate_hz)
+    last_pub_ns, last_state = None, None
+    # poll fast, publish on a new state (low latency) and at least every 1/rate_hz (stale -> stop)
+    poll_s = 1.0 / params.poll_hz if params.react_to_state else 1.0 / params.rate_hz
+    for now_ns in node.every(poll_s):
         msg = node.latest("state")
+        new_state = msg is not None and (msg.stamp_ns, msg.seq) != last_state
+        if not new_state and last_pub_ns is not None and now_ns - last_pub_ns < period_ns - poll_s * 0.5e9:
+            continue
+        if msg is not None:
+            last_state = (msg.stamp_ns, msg.seq)
         if has_headland:
             h = node.latest("headland")
             if h is not None and h.seq != path_seq:
                 path, path_seq = headland_path(h, msg), h.seq
         cmd = pilot.command(None if msg is None else state_view(msg), now_ns, path, params)
-        node.publish("cmd", to_message(cmd))
+        fresh_state = msg is not None and cmd.reason not in ("stale", "no-state")
+        node.publish("cmd", to_message(cmd, msg.stamp_ns if fresh_state else now_ns))
+        last_pub_ns = now_ns
         if cmd.reason != "ok":
             node.count(f"cmd_{cmd.reason}")

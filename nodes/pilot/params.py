@@ -45,4 +45,6 @@ class PilotParams:
     min_speed_fraction: float = 0.3  # slowest fraction of speed_mps while still moving, ours
     headland_stale_s: float = 2.0  # a headland path older than this is dropped, ours
     path_end_stop_m: float = 0.3  # stop this close to the end of a headland path, ours
-    rate_hz: float = 10.0  # command rate; the AgOpenGPS module expects 10 Hz (#8)
+    rate_hz: float = 10.0  # least command rate; the AgOpenGPS module expects 10 Hz (#8)
+    react_to_state: bool = True  # also command at once on each new state (bench/guidance.py: -60 ms p50)
+    poll_hz: float = 100.0  # how often the node looks for a new state when react_to_state
