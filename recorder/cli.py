@@ -66,17 +66,18 @@ def record_main(argv: list[str]) -> int:
         frame_codec=codec.get(a.frame_codec, a.frame_codec), json_codec=codec.get(a.json_codec, a.json_codec),
         image_format=a.image_format)
     try:
+        rec = Recorder(params).start()  # the file first: a path that cannot be written fails at once
+    except OSError as e:
+        return _fail("record", f"{e.filename or a.output}: cannot write ({e.strerror})")
+    try:
         session = _session(a.connect)
     except Exception as e:  # zenoh raises ZError on a bad endpoint
+        rec.stop()
         return _fail("record", f"cannot open the Zenoh session: {e}")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    try:
-        rec = Recorder(params).start(session)
-    except OSError as e:
-        session.close()
-        return _fail("record", f"{e.filename or a.output}: cannot write ({e.strerror})")
+    rec.subscribe(session)
     health_key = full_key(a.namespace, f"node/{a.health_name}/health")
     from rowpilot.recorder.node import health_message
 
@@ -104,7 +105,9 @@ def record_main(argv: list[str]) -> int:
     sys.stderr.write("\n")
     for f in files:
         print(f)
-    return 0
+    if rec.last_error:
+        print(f"rowpilot record: {rec.last_error}", file=sys.stderr)
+    return 1 if rec.broken else 0
 
 
 def _health_encoding():

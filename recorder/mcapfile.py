@@ -16,6 +16,7 @@ Record layouts follow https://mcap.dev/spec (v0). Records outside chunks are wri
 """
 from __future__ import annotations
 
+import os
 import struct
 import time
 import zlib
@@ -72,15 +73,16 @@ def choose_codec(data: bytes, *, min_mb_per_s: float = 250.0, min_gain: float = 
     """Pick a codec for a channel by compressing one of its chunks with each.
 
     Rule: start from no compression; take lz4, then zstd, if it runs at `min_mb_per_s` or faster
+    (measured in this thread's CPU time)
     (so a 138 MB/s 720p RGB-D stream costs at most about half a core) and writes at least
     `min_gain` fewer bytes than the choice so far. On a real 720p colour frame (BoniRob JAI) lz4
     saves 3.5 % and zstd-1 28 % at ~560 MB/s, so colour gets zstd; on real depth both save ~75 %.
     """
     trials = [CodecTrial("", 1.0, float("inf"))]
     for codec in ("lz4", "zstd"):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()  # CPU time: other processes on a shared machine do not make a codec look slow
         out = compress(codec, data, zstd_level)
-        dt = max(time.perf_counter() - t0, 1e-9)
+        dt = max(time.thread_time() - t0, 1e-6)
         trials.append(CodecTrial(codec, len(out) / max(len(data), 1), len(data) / dt / 1e6))
     best = trials[0]
     for t in trials[1:]:
@@ -149,10 +151,19 @@ class McapWriter:
 
     # -- low level ------------------------------------------------------------------------------
     def _write(self, *bufs) -> None:
-        for b in bufs:
-            self._crc = zlib.crc32(b, self._crc)
-            self._f.write(b)
-            self._pos += len(b)
+        fd = self._f.fileno()
+        for i in range(0, len(bufs), 512):  # writev takes at most IOV_MAX (1024) buffers
+            batch = bufs[i:i + 512]
+            total = 0
+            for b in batch:
+                self._crc = zlib.crc32(b, self._crc)
+                total += len(b)
+            n = os.writev(fd, batch)
+            if n < total:  # a short write (a signal, a full disk's last bytes): write the rest
+                rest = memoryview(b"".join(batch))[n:]
+                while len(rest):
+                    rest = rest[os.write(fd, rest):]
+            self._pos += total
 
     def _write_record(self, record) -> int:
         rb = RecordBuilder()
@@ -255,15 +266,41 @@ class McapWriter:
         return g.chosen
 
     def _finalize(self, g: _Group) -> None:
-        data = b"".join(g.parts)
-        codec = self._codec_for(g, data)
-        packed = compress(codec, data, self.zstd_level)
-        crc = zlib.crc32(data)
+        # Compress part by part (no joined copy of the chunk): one pass for the CRC, one for the codec.
+        size = g.size
+        if g.codec == "auto" and not self.deterministic and (g.chosen is None or g.chunks_since_trial >= self.retrial_chunks):
+            codec = self._codec_for(g, b"".join(g.parts))
+        else:
+            codec = self._codec_for(g, b"")
+        crc = 0
+        if codec == "":
+            for part in g.parts:
+                crc = zlib.crc32(part, crc)
+            packed_parts = g.parts
+        elif codec == "zstd":
+            c = zstandard.ZstdCompressor(level=self.zstd_level).compressobj(size=size)
+            packed_parts = []
+            for part in g.parts:
+                crc = zlib.crc32(part, crc)
+                out = c.compress(part)
+                if out:
+                    packed_parts.append(out)
+            packed_parts.append(c.flush())
+        else:
+            c = lz4.frame.LZ4FrameCompressor()
+            packed_parts = [c.begin(size)]
+            for part in g.parts:
+                crc = zlib.crc32(part, crc)
+                out = c.compress(part)
+                if out:
+                    packed_parts.append(out)
+            packed_parts.append(c.flush())
+        packed_len = sum(len(p) for p in packed_parts)
         cbytes = codec.encode()
-        length = 8 + 8 + 8 + 4 + 4 + len(cbytes) + 8 + len(packed)
-        head = _CHUNK_HEAD.pack(Opcode.CHUNK, length, g.start, g.end, len(data), crc)
+        length = 8 + 8 + 8 + 4 + 4 + len(cbytes) + 8 + packed_len
+        head = _CHUNK_HEAD.pack(Opcode.CHUNK, length, g.start, g.end, size, crc)
         chunk_start = self._pos
-        self._write(head, struct.pack("<I", len(cbytes)), cbytes, struct.pack("<Q", len(packed)), packed)
+        self._write(head, struct.pack("<I", len(cbytes)), cbytes, struct.pack("<Q", packed_len), *packed_parts)
         chunk_length = self._pos - chunk_start
         offsets = {}
         rb = RecordBuilder()
@@ -276,9 +313,9 @@ class McapWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=g.start, message_end_time=g.end, chunk_start_offset=chunk_start,
             chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=len(mi),
-            compression=codec, compressed_size=len(packed), uncompressed_size=len(data)))
-        g.bytes_in += len(data)
-        g.bytes_out += len(packed)
+            compression=codec, compressed_size=packed_len, uncompressed_size=size))
+        g.bytes_in += size
+        g.bytes_out += packed_len
         g.parts = []
         g.size = 0
         g.n = 0

@@ -102,6 +102,7 @@ class Recorder:
         self._file_start_wall = 0.0
         self._lock = threading.Lock()  # guards stats updated from both threads
         self._frame_keys = set(params.frame_keys)
+        self._broken = False
 
     # -- input ------------------------------------------------------------------------------------
     def start(self, session=None) -> "Recorder":
@@ -112,15 +113,19 @@ class Recorder:
             self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
             self._thread.start()
         if session is not None:
-            for k in self.params.keys:
-                self._subs.append(session.declare_subscriber(k, self._on_sample))
-            if self.params.frame_keys:
-                from rowpilot.frames import FrameSubscriber
-
-                for k in self.params.frame_keys:
-                    self._subs.append(FrameSubscriber(session, k, lambda f, k=k: self._on_frame(k, f),
-                                                      on_error=self._on_frame_error))
+            self.subscribe(session)
         return self
+
+    def subscribe(self, session) -> None:
+        """Subscribe to params.keys on Zenoh and params.frame_keys through rowpilot.frames."""
+        for k in self.params.keys:
+            self._subs.append(session.declare_subscriber(k, self._on_sample))
+        if self.params.frame_keys:
+            from rowpilot.frames import FrameSubscriber
+
+            for k in self.params.frame_keys:
+                self._subs.append(FrameSubscriber(session, k, lambda f, k=k: self._on_frame(k, f),
+                                                  on_error=self._on_frame_error))
 
     def _on_sample(self, sample) -> None:
         t = time.time_ns()
@@ -176,25 +181,49 @@ class Recorder:
                 self._cv.notify_all()
                 stopping = self._stop
             for item in batch:
+                if self._broken:  # the file cannot be written (disk full, I/O error): count, keep draining
+                    self.stats.setdefault(item.key, KeyStats()).dropped += 1
+                    continue
                 try:
                     self._write(item)
                 except DecodeError as e:
                     self.errors += 1
                     self.stats.setdefault(item.key, KeyStats()).errors += 1
                     self.last_error = str(e)
+                except OSError as e:
+                    self._fail_io(e, item.key)
             now = time.monotonic()
-            if now - last_flush >= tick:
+            if now - last_flush >= tick and not self._broken:
                 last_flush = now
-                if self._writer is not None:
-                    self._writer.flush_older_than(self.params.flush_s)
-                    if not self.params.deterministic and now - last_notes >= self.params.notes_s:
-                        # the drop counts so far, so that a recovered file still has them
-                        last_notes = now
-                        self._writer.add_metadata("rowpilot.recorder", {"json": json.dumps(self.notes(), sort_keys=True)})
-                    self._maybe_split()
+                try:
+                    self._tick(now, last_notes)
+                except OSError as e:
+                    self._fail_io(e, None)
+                if now - last_notes >= self.params.notes_s:
+                    last_notes = now
             if stopping and not self._q:
                 break
-        self._close_file()
+        if not self._broken:
+            try:
+                self._close_file()
+            except OSError as e:
+                self._fail_io(e, None)
+
+    def _fail_io(self, e: OSError, key: str | None) -> None:
+        self.errors += 1
+        self._broken = True
+        path = self._writer.path if self._writer else self.params.output
+        self.last_error = f"{path}: cannot write ({e.strerror}); recording stopped, samples are now dropped"
+        if key is not None:
+            self.stats.setdefault(key, KeyStats()).dropped += 1
+
+    def _tick(self, now: float, last_notes: float) -> None:
+        if self._writer is not None:
+            self._writer.flush_older_than(self.params.flush_s)
+            if not self.params.deterministic and now - last_notes >= self.params.notes_s:
+                # the drop counts so far, so that a recovered file still has them
+                self._writer.add_metadata("rowpilot.recorder", {"json": json.dumps(self.notes(), sort_keys=True)})
+            self._maybe_split()
 
     def _open_file(self) -> McapWriter:
         p = self.params
@@ -319,6 +348,11 @@ class Recorder:
         else:
             self._close_file()
         return list(self.files)
+
+    @property
+    def broken(self) -> bool:
+        """True once the file could not be written (disk full, I/O error)."""
+        return self._broken
 
     @property
     def dropped(self) -> int:

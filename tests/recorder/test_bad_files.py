@@ -77,3 +77,9 @@ def test_damaged_chunk_gives_its_offset_and_recover_skips_it(good, tmp_path):
     assert r.returncode == 1 and f"offset {chunk.chunk_start_offset}" in r.stderr
     res = recover(str(bad), str(tmp_path / "fixed.mcap"))
     assert res.skipped_chunks == 1
+
+
+def test_record_to_an_unwritable_file_says_so_at_once():
+    r = run_rowpilot("record", "-o", "/dev/full", "--connect", "tcp/127.0.0.1:9", timeout=30)  # ENOSPC on write
+    _no_traceback(r)
+    assert r.returncode == 1 and "/dev/full: cannot write (No space left on device)" in r.stderr
