@@ -179,3 +179,47 @@ def test_fuser_defaults_match_their_sources():
     assert p.sigma_dgps_m == pytest.approx(1.0 / 1.1774, abs=0.005)
     assert p.sigma_rtk_fixed_m == pytest.approx(0.01 / 1.1774, abs=0.0005)
     assert p.row_spacing_m == pytest.approx(0.0254 * 30)  # seed 000 §1: 30-40 in rows
+
+
+def test_camera_latency_is_undone_along_the_motion():
+    """A line seen 0.1 s ago: straight driving at v moves its crossing by v dt tan(phi); turning by
+    omega dt turns it by -omega dt. Closed form against an independent construction."""
+    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    est = ekf.Estimate(x, np.eye(model.NX), int(0.1 * NS))
+    obs = fuser.LineObs(0, "rows", -0.2, 0.05, 1.0)
+    moved = fuser._shift_to(obs, est)
+    assert moved.stamp_ns == est.stamp_ns
+    assert moved.lateral_offset_m == pytest.approx(-0.2 + 0.1 * math.tan(0.05), abs=1e-12)
+    assert moved.heading_rad == pytest.approx(0.05)
+    # turning: build the old-frame line's points, move them into the new frame by hand, refit
+    x[model.OMEGA] = 0.3
+    est = ekf.Estimate(x, np.eye(model.NX), int(0.1 * NS))
+    moved = fuser._shift_to(obs, est)
+    dpsi, d = 0.03, 0.1
+    origin = np.array([d * math.cos(dpsi / 2), d * math.sin(dpsi / 2)])
+    pts_old = np.array([[s, -0.2 + s * math.tan(0.05)] for s in (-1.0, 1.0)])
+    R = np.array([[math.cos(dpsi), math.sin(dpsi)], [-math.sin(dpsi), math.cos(dpsi)]])
+    p1, p2 = (R @ (pts_old - origin).T).T
+    y0 = p1[1] - p1[0] * (p2[1] - p1[1]) / (p2[0] - p1[0])
+    assert moved.lateral_offset_m == pytest.approx(y0, abs=1e-12)
+    assert moved.heading_rad == pytest.approx(0.05 - dpsi, abs=1e-12)
+
+
+def test_single_point_fixes_after_rtk_move_the_gnss_error_not_the_vehicle():
+    """RTK drops to single and the fixes jump 1.5 m: the filter puts the jump into the GNSS error
+    state (reset at the quality change), the position moves by centimetres, not metres."""
+    params = FuserParams()
+    st = _fuser_on_line(params, y_true=0.0)
+    st = replace(st, gnss_quality="rtk-fixed", gnss_error=(0.011, params.tau_rtk_fixed_s))
+    p_before = st.est.x[:2].copy()
+    for k in range(1, 11):
+        t = int(k * 0.1 * NS)
+        e, n = p_before[0] + 0.083 * k + 1.2, p_before[1] + 0.9  # truth drives east; fixes 1.5 m off
+        lat, lon, _ = DATUM.to_geodetic(e, n, 0.0)
+        st, res = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "single", speed_mps=0.83,
+                                                  course_rad=math.pi / 2), params)
+        assert res[0][1].accepted
+    assert st.counters["gnss_quality_changes"] == 1
+    truth = p_before + np.array([0.83, 0.0])
+    assert np.hypot(*(st.est.x[:2] - truth)) < 0.10
+    assert np.hypot(st.est.x[model.G_E] - 1.2, st.est.x[model.G_N] - 0.9) < 0.15
