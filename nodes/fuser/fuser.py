@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from rowpilot.errors import ConfigError
 from rowpilot.nodes.fuser import ekf, model
 from rowpilot.nodes.fuser.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
@@ -109,17 +110,19 @@ def empty(params: FuserParams) -> FuserState:
         datum = Datum(params.datum_lat_deg, params.datum_lon_deg, alt)
     st = FuserState(datum=datum)
     if params.guidance == "ab":
-        if any(math.isnan(v) for v in (params.ab_a_lat_deg, params.ab_a_lon_deg, params.ab_b_lat_deg,
-                                       params.ab_b_lon_deg)):
-            raise ValueError("fuser guidance 'ab' needs ab_a_lat_deg, ab_a_lon_deg, ab_b_lat_deg, "
-                             "ab_b_lon_deg; found nan")
+        missing = [k for k in ("ab_a_lat_deg", "ab_a_lon_deg", "ab_b_lat_deg", "ab_b_lon_deg")
+                   if math.isnan(getattr(params, k))]
+        if missing:
+            raise ConfigError("graph", None, f"fuser.params.{missing[0]}",
+                              f"guidance 'ab' needs {', '.join(missing)}; found none (nan)")
         if datum is None:
             datum = Datum(params.ab_a_lat_deg, params.ab_a_lon_deg, 0.0)
         a = datum.to_enu(params.ab_a_lat_deg, params.ab_a_lon_deg)[:2]
         b = datum.to_enu(params.ab_b_lat_deg, params.ab_b_lon_deg)[:2]
         st = replace(st, datum=datum, line=GuidanceLine.from_points(a, b, params.row_spacing_m, "ab"))
     elif params.guidance not in ("first-pass", "map"):
-        raise ValueError(f"fuser guidance: expected 'ab', 'first-pass' or 'map', found {params.guidance!r}")
+        raise ConfigError("graph", None, "fuser.params.guidance",
+                          f"expected 'ab', 'first-pass' or 'map', found {params.guidance!r}")
     return st
 
 
@@ -179,8 +182,8 @@ def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserSta
 def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserState, list]:
     """Apply one GNSS epoch. Returns (state, [(name, UpdateResult), ...])."""
     results: list = []
-    if obs.quality not in QUALITIES:
-        raise ValueError(f"GNSS quality: expected one of {QUALITIES}, found {obs.quality!r}")
+    if obs.quality not in QUALITIES:  # bad input is counted, never fatal
+        return replace(st, counters=_count(st, "gnss_bad_quality")), results
     em = gnss_error_model(obs, params)
     if em is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
         return replace(st, counters=_count(st, "gnss_no_fix")), results

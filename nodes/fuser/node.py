@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rowpilot.errors import ConfigError
 from rowpilot.messages.state import State
 from rowpilot.nodes.fuser import fuser
 from rowpilot.nodes.fuser.geodesy import Datum
@@ -42,9 +43,14 @@ def line_obs(msg, source: str) -> fuser.LineObs | None:
 
 
 def load_map(path: str, datum: Datum, spacing_m: float) -> GuidanceLine:
-    pts = json.loads(Path(path).read_text())
-    lat = [p[0] for p in pts]
-    lon = [p[1] for p in pts]
+    """Row 0 of guidance "map": a JSON list of [lat_deg, lon_deg] (WGS84), in driving order."""
+    try:
+        pts = json.loads(Path(path).read_text())
+        lat = [float(p[0]) for p in pts]
+        lon = [float(p[1]) for p in pts]
+    except (OSError, ValueError, TypeError, IndexError) as e:
+        raise ConfigError(path or "(map_file empty)", None, "fuser.params.map_file",
+                          f"expected a JSON list of [lat_deg, lon_deg] points: {e}") from None
     e, n, _ = datum.to_enu(lat, lon)
     return GuidanceLine.from_path(np.stack([e, n], axis=1), spacing_m)
 
@@ -67,7 +73,8 @@ def main(node) -> None:
     st = fuser.empty(params)
     if params.guidance == "map":
         if st.datum is None:
-            raise ValueError("fuser guidance 'map' needs datum_lat_deg / datum_lon_deg")
+            raise ConfigError("graph", None, "fuser.params.datum_lat_deg",
+                              "guidance 'map' needs datum_lat_deg / datum_lon_deg; found nan")
         st = fuser.with_line(st, load_map(params.map_file, st.datum, params.row_spacing_m))
     names = [n for n in ("fix", "rows", "edge", "cmd") if n in node.spec.inputs]
     shown: dict = {}

@@ -223,3 +223,30 @@ def test_single_point_fixes_after_rtk_move_the_gnss_error_not_the_vehicle():
     truth = p_before + np.array([0.83, 0.0])
     assert np.hypot(*(st.est.x[:2] - truth)) < 0.10
     assert np.hypot(st.est.x[model.G_E] - 1.2, st.est.x[model.G_N] - 0.9) < 0.15
+
+
+def test_configuration_and_input_errors_say_what_and_where(tmp_path):
+    from rowpilot.errors import ConfigError
+    from rowpilot.nodes.fuser.node import load_map
+
+    with pytest.raises(ConfigError, match=r"fuser.params.ab_a_lat_deg: guidance 'ab' needs ab_a_lat_deg"):
+        fuser.empty(FuserParams(guidance="ab", ab_b_lat_deg=31.0, ab_b_lon_deg=-83.0))
+    bad = tmp_path / "rows.json"
+    bad.write_text("[[31.0, -83.0], [31.0]]")
+    with pytest.raises(ConfigError, match=r"rows.json: fuser.params.map_file: expected a JSON list"):
+        load_map(str(bad), DATUM, 0.9)
+    # a fix with a quality nobody knows is counted and dropped, not fatal
+    st, res = fuser.on_gnss(fuser.empty(FuserParams()), fuser.GnssObs(0, 31.0, -83.0, "rtk-fixd"), FuserParams())
+    assert res == [] and st.est is None and st.counters == {"gnss_bad_quality": 1}
+
+
+def test_map_guidance_follows_a_curved_row():
+    """A sinusoidal row (15 cm, 60 m): the cross-track error is measured from the curve, not its chord."""
+    xs = np.arange(0.0, 60.5, 0.5)
+    path = np.stack([xs, 0.15 * np.sin(2 * np.pi * xs / 60.0)], axis=1)
+    line = GuidanceLine.from_path(path, 0.9)
+    for x in (7.5, 15.0, 33.0):
+        y_row = 0.15 * math.sin(2 * math.pi * x / 60.0)
+        assert line.offset_of((x, y_row + 0.05)) == pytest.approx(0.05, abs=2e-3)
+        k1 = line.nearest_row((x, y_row + 0.9 + 0.1))
+        assert k1 == 1
