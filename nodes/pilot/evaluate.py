@@ -24,6 +24,10 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
   fixed 1.2 cm / 5 s, single 1.6 m / 60 s; HDT only with a carrier solution; float for 15 s after
   the outage before RTK fixes again). The outage is a scripted `Degradation(..., "single")`.
+* The simulator's receiver reports the true velocity (course over ground without error); a real
+  one's Doppler velocity is good to 0.05 m/s (ZED-F9P data sheet), 3.4 deg of course at 3 km/h.
+  We add that error to the velocity handed to the receiver model (`velocity_noise_mps`), or dead
+  reckoning on a perfect course would hold the row through any outage, vision or not.
 * A 200 ms command watchdog on the vehicle side stops it when commands stop (as drivers/steer).
 """
 from __future__ import annotations
@@ -89,6 +93,7 @@ class Scenario:
     speed_kmh: float = 3.0
     outage_s: float = 30.0  # 0 = RTK fixed throughout
     vision: bool = True
+    velocity_noise_mps: float = 0.05  # receiver velocity error per axis (see the module docstring)
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     gstate = simgnss.GnssState(seed=sc.seed)
     veh = simveh.VehicleState(x_m=x0, y_m=y0, yaw_rad=yaw0)
     vis = VisionModel(np.random.default_rng([sc.seed, 10]))
+    vel_rng = np.random.default_rng([sc.seed, 11])
     decoder = nmea.Decoder()
     nparams = nmea.NmeaParams()
     parser = protocol.ParserState()
@@ -158,8 +164,9 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             if outage and outage[0] <= t <= outage[1]:
                 xte_out.append(d_true)
         if i % (PHYSICS_HZ // GNSS_HZ) == 0:
-            gstate, data, _ = simgnss.epoch(gstate, now_ns, simveh.antenna_position(veh, vp),
-                                            simveh.antenna_velocity(veh, vp), veh.yaw_rad, datum_t, gp)
+            vel = np.asarray(simveh.antenna_velocity(veh, vp)) + vel_rng.normal(0.0, sc.velocity_noise_mps, 2)
+            gstate, data, _ = simgnss.epoch(gstate, now_ns, simveh.antenna_position(veh, vp), vel,
+                                            veh.yaw_rad, datum_t, gp)
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
                 st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
