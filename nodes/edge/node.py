@@ -14,6 +14,8 @@ __all__ = ["Params", "main"]
 def main(node) -> None:
     params = node.params(Params)  # graph.yaml params + --set, validated once
     info = node.wait_for("info")  # health says "waiting" until the calibration arrives
+    if info is None:  # stopped while waiting
+        return
     track = EdgeTrack.empty(params)
     for frame in node.inputs("depth"):  # latest-only: a slow frame drops the ones behind it
         latest = node.latest("info")

@@ -53,9 +53,9 @@ def camera_info(width: int = 640, height: int = 512, hfov_deg: float = 62.0,
     T = np.eye(4)
     T[:3, :3] = np.stack([x_c, y_c, z_c], axis=1)
     T[:3, 3] = position
-    f_px = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
+    f_px = float((width / 2) / np.tan(np.radians(hfov_deg) / 2))
     return CameraInfo(stamp_ns=0, width=width, height=height, fx=f_px, fy=f_px, cx=(width - 1) / 2,
-                      cy=(height - 1) / 2, T_vehicle_camera=T.ravel().tolist())
+                      cy=(height - 1) / 2, T_vehicle_camera=[float(v) for v in T.ravel()])
 
 
 def render_depth(scene: StepScene, info: CameraInfo, max_range_m: float = 20.0,

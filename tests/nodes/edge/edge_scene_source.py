@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from rowpilot.messages.camera import Frame
@@ -25,6 +26,5 @@ def main(node) -> None:
     depth = render_depth(StepScene(b=p.b, m=float(np.tan(np.radians(p.heading_deg)))), info,
                          noise_m=0.02, rng=np.random.default_rng(0))
     for now_ns in node.every(1.0 / p.rate_hz):
-        node.publish("info", info.__class__(**{**{f: getattr(info, f) for f in info.__struct_fields__},
-                                               "stamp_ns": now_ns}))
+        node.publish("info", msgspec.structs.replace(info, stamp_ns=now_ns))
         node.publish("depth", Frame(now_ns, 0, "16UC1", depth))
