@@ -214,9 +214,10 @@ def _obs(msg, stamp_ns) -> fuser.GnssObs:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot eval guidance", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--length-m", type=float, default=200.0)
-    ap.add_argument("--method", choices=("pure-pursuit", "stanley"), default="pure-pursuit")
+    ap.add_argument("--seed", type=int, default=0, help="field, receiver and vision noise seed (default 0)")
+    ap.add_argument("--length-m", type=float, default=200.0, help="length of row driven and scored (default 200)")
+    ap.add_argument("--method", choices=("pure-pursuit", "stanley"), default="pure-pursuit",
+                    help="the pilot's path-following law")
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
     runs = {
