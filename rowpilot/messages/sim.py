@@ -68,3 +68,21 @@ class Truth(Message, frozen=True):
     # bolls the camera sees
     bolls: list[TruthBoll] = msgspec.field(default_factory=list)
     camera: str | None = None       # rig the visibility refers to
+
+
+@register
+class SimPose(Message, frozen=True):
+    """The simulated vehicle's true state, on `sim/pose` at the physics rate's fraction (sim_steer).
+
+    The sim_camera and sim_gnss drivers follow it; algorithms must not read it (use `sim/truth` for
+    scoring). Field frame (ENU around the datum); steer/articulation angle + = left.
+    """
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    speed_mps: float
+    yaw_rate_rad_s: float
+    steer_rad: float
+    steer_cmd_rad: float = 0.0
+    steer_on: bool = False

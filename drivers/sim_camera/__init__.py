@@ -1,0 +1,1 @@
+"""sim_camera: renders the simulated field as the camera driver would publish it."""

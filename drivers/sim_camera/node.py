@@ -1,0 +1,53 @@
+"""sim_camera node: renders the simulated field from the vehicle's true pose, like a camera driver.
+
+At `rate_hz` on the graph's clock it takes the newest `pose` (from sim_steer), renders colour
+(bgr8) and depth (16UC1, mm) straight into loaned shared-memory frames on `rgb` and `depth`
+(no copy on publish), and publishes the calibration on `info` and the ground truth for that pose
+(rows, edge, headland, the bolls this camera sees) on `truth`, all with the pose's stamp.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rowpilot.sim.camera import rig_preset
+from rowpilot.sim.render import Pose, Renderer
+from rowpilot.sim.truth import truth
+from rowpilot.sim.world import field_from
+
+
+@dataclass(frozen=True)
+class Params:
+    kind: str = "cotton"          # field kind: cotton | soybean | beet | harvest
+    seed: int = 0
+    difficulty: str = "default"
+    crop: str = ""
+    rig: str = ""                 # camera preset (seed000 ... bonirob); "" = the kind's own
+    width: int = 1280
+    height: int = 720
+    rate_hz: float = 5.0          # seed 000's ZED ran at 5 frames/s
+    frame_id: str = "camera"
+
+
+def main(node) -> None:
+    p = node.params(Params)
+    field = field_from(p.kind, p.seed, p.difficulty, p.crop)
+    rig = rig_preset(p.rig or p.kind, p.width, p.height)
+    renderer = Renderer(field, rig)
+    rgb_out, depth_out = node.frame_output("rgb"), node.frame_output("depth")
+    # the first patch of the field takes a few seconds: build it before the frame loop starts
+    renderer.ensure_patch(field.start_pose())
+    node.wait_for("pose")
+    k = 0
+    for _ in node.every(1.0 / p.rate_hz):
+        pose_msg = node.latest("pose")
+        stamp = pose_msg.stamp_ns
+        pose = Pose(pose_msg.x_m, pose_msg.y_m, pose_msg.yaw_rad)
+        rgb = rgb_out.loan("bgr8", rig.width, rig.height)
+        depth = depth_out.loan("16UC1", rig.width, rig.height)
+        renderer.render(pose, seed=k, out_rgb=rgb.data, out_depth=depth.data)
+        rgb_out.send(rgb, stamp)
+        depth_out.send(depth, stamp)
+        node.publish("info", rig.info(stamp, p.frame_id))
+        if "truth" in node.spec.outputs:
+            node.publish("truth", truth(field, pose, rig, stamp, pose_msg.speed_mps, pose_msg.steer_rad))
+        k += 1

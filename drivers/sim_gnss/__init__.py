@@ -1,0 +1,1 @@
+"""sim_gnss: the simulated RTK receiver, NMEA into a pty for the real gnss driver."""

@@ -1,0 +1,114 @@
+"""sim_steer node: the simulated vehicle and the world's clock.
+
+It owns the vehicle state. Each physics tick (10 ms of sim time) it reads what the real `steer`
+driver wrote into its pty (AgOpenGPS PGN 254, decoded with rowpilot.drivers.steer.protocol), steps
+the kinematic model (rowpilot.sim.vehicle: actuator delay, slew limit, saturation), publishes the
+driven clock on `clock` and the true state on `pose`, and answers with PGN 253 (the actual angle)
+as a steering module does. It paces sim time against the wall at `rate` × real time (inf: as fast
+as it can); with a `camera_truth` input wired it also waits, up to `lockstep_timeout_s` of wall
+time, until the camera has rendered the frame that is due, so a fast run stays frame-exact.
+
+The clock source itself must read the wall (time.monotonic) to pace: it is the one place that does.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+from rowpilot.drivers.steer import protocol
+from rowpilot.messages.common import Clock
+from rowpilot.messages.sim import SimPose
+from rowpilot.sim.clock import DEFAULT_START_NS
+from rowpilot.sim.vehicle import VehicleParams, VehicleState, step
+from rowpilot.sim.world import field_from, open_linked_pty
+
+
+@dataclass(frozen=True)
+class Params:
+    kind: str = "cotton"               # field kind: cotton | soybean | beet | harvest
+    seed: int = 0
+    difficulty: str = "default"        # default | hard
+    crop: str = ""                     # harvest only: wheat | rapeseed
+    model: str = "articulated"         # articulated (seed 000 rover) | front_steer
+    start_x_m: float | None = None     # start pose in the field frame; None: the field's start pose
+    start_y_m: float | None = None
+    start_yaw_rad: float | None = None
+    idle_speed_mps: float = 0.0        # speed before any command arrives (and with steer off: the sent speed)
+    link: str = "/tmp/rowpilot-sim/steer"   # the steer driver opens this path (symlink to our pty)
+    tick_s: float = 0.01               # physics tick, sim seconds
+    rate: float = 1.0                  # sim seconds per wall second; inf = unpaced
+    pose_hz: float = 50.0
+    status_hz: float = 10.0            # PGN 253 replies
+    start_ns: int = DEFAULT_START_NS   # sim epoch (ns since the Unix epoch)
+    lockstep_period_s: float = 0.2     # with camera_truth wired: its frame period
+    lockstep_timeout_s: float = 1.0
+
+
+def main(node) -> None:
+    p = node.params(Params)
+    field = field_from(p.kind, p.seed, p.difficulty, p.crop)
+    vp = VehicleParams(model=p.model)
+    x0, y0, yaw0 = field.start_pose()
+    state = VehicleState(x_m=x0 if p.start_x_m is None else p.start_x_m,
+                         y_m=y0 if p.start_y_m is None else p.start_y_m,
+                         yaw_rad=yaw0 if p.start_yaw_rad is None else p.start_yaw_rad)
+    port = open_linked_pty(p.link)
+    node.log.info("sim_steer: %s field seed %d (%s), steer port %s -> %s, rate %s",
+                  p.kind, p.seed, p.difficulty, p.link, port.path, p.rate)
+    parser = protocol.ParserState()
+    cmd_angle, cmd_speed, steer_on = 0.0, p.idle_speed_mps, False
+    tick_ns = int(round(p.tick_s * 1e9))
+    now_ns = int(p.start_ns)
+    pose_every = max(1, int(round(1.0 / (p.pose_hz * p.tick_s))))
+    status_every = max(1, int(round(1.0 / (p.status_hz * p.tick_s))))
+    lockstep = "camera_truth" in node.spec.inputs
+    wall0 = time.monotonic()
+    k = 0
+    try:
+        while not node.stopping:
+            data = port.read(4096)
+            if data:
+                parser, frames, counts = protocol.parse(parser, data)
+                if counts.bad_checksum:
+                    node.count("steer_bad_checksum", counts.bad_checksum)
+                for fr in frames:
+                    if isinstance(fr, protocol.SteerData):
+                        node.count("steer_frames")
+                        steer_on = fr.steer_on
+                        cmd_speed = fr.speed_mps
+                        if steer_on:
+                            cmd_angle = fr.steer_angle_rad
+            state = step(state, cmd_angle, cmd_speed, p.tick_s, vp)
+            now_ns += tick_ns
+            k += 1
+            node.publish("clock", Clock(stamp_ns=now_ns))
+            if k % pose_every == 0:
+                node.publish("pose", SimPose(stamp_ns=now_ns, x_m=state.x_m, y_m=state.y_m, yaw_rad=state.yaw_rad,
+                                             speed_mps=state.speed_mps, yaw_rate_rad_s=state.yaw_rate_rad_s,
+                                             steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on))
+            if k % status_every == 0:
+                port.write(protocol.encode_status(state.steer_rad))
+            # pace against the wall
+            if not math.isinf(p.rate):
+                ahead = (k * p.tick_s) / p.rate - (time.monotonic() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+            if lockstep:
+                _wait_camera(node, now_ns, p)
+    finally:
+        port.close()
+
+
+def _wait_camera(node, now_ns: int, p: Params) -> None:
+    """Hold the clock until the camera's latest truth is within one frame period of now."""
+    deadline = time.monotonic() + p.lockstep_timeout_s
+    period_ns = int(p.lockstep_period_s * 1e9)
+    while not node.stopping:
+        t = node.latest("camera_truth")
+        if t is None or t.stamp_ns >= now_ns - period_ns:
+            return
+        if time.monotonic() > deadline:
+            node.count("lockstep_timeouts")
+            return
+        time.sleep(0.001)

@@ -1,0 +1,55 @@
+"""What the three sim drivers share: the field spec in their params, and pty links for serial.
+
+Each driver process builds the same field from the same (kind, seed, difficulty, crop) — a field is
+deterministic — so the world is shared without shipping it over the bus; the vehicle's state travels
+on `sim/pose`.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from rowpilot.errors import ConfigError, DeviceError
+from rowpilot.sim.field import Field, make_field
+from rowpilot.sim.gnss import Degradation, PtyPort
+
+_FIELDS: dict = {}
+
+
+def field_from(kind: str, seed: int, difficulty: str, crop: str = "") -> Field:
+    """make_field with a per-process cache (drivers and tests ask for the same field often)."""
+    key = (kind, int(seed), difficulty, crop or None)
+    f = _FIELDS.get(key)
+    if f is None:
+        f = _FIELDS[key] = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None)
+    return f
+
+
+def open_linked_pty(link: str) -> PtyPort:
+    """A raw pty whose slave is reachable at `link` (a symlink, replaced if present)."""
+    port = PtyPort()
+    p = Path(link)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if p.is_symlink() or p.exists():
+            p.unlink()
+        os.symlink(port.path, p)
+    except OSError as e:
+        port.close()
+        raise DeviceError(f"cannot link the simulated serial port {port.path} at {link}: {e}; "
+                          f"choose a writable path for the link") from e
+    return port
+
+
+def parse_script(text: str) -> tuple[Degradation, ...]:
+    """'60-90:float, 120-150:single' -> Degradation windows (seconds since the receiver started)."""
+    out = []
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        try:
+            span, quality = item.split(":")
+            a, b = span.split("-")
+            out.append(Degradation(float(a), float(b), quality.strip()))
+        except ValueError:
+            raise ConfigError("graph", None, "script",
+                              f"expected 'start-end:quality' items like '60-90:float', found {item!r}") from None
+    return tuple(out)
