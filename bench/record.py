@@ -58,7 +58,7 @@ def frames(n: int) -> tuple[list[np.ndarray], list[np.ndarray], str]:
 
 
 # -- the publisher process ---------------------------------------------------------------------------
-def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
+def publisher_main(endpoint: str, seconds: float, rate_hz: float, transport: str) -> None:
     import zenoh
 
     from rowpilot.bus import BusConfig, open_session
@@ -69,12 +69,18 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
     rgb, depth, _ = frames(30)
     s = open_session(BusConfig(hub=endpoint))
     block = zenoh.CongestionControl.BLOCK
-    p_rgb = s.declare_publisher("rover/1/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
-    p_depth = s.declare_publisher("rover/1/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
     p_info = s.declare_publisher("rover/1/camera/info", encoding=zenoh.Encoding(encoding_for(CameraInfo)))
-    deadline = time.monotonic() + 30
-    while not (p_rgb.matching_status.matching and p_depth.matching_status.matching) and time.monotonic() < deadline:
-        time.sleep(0.02)
+    if transport == "shm":  # the runtime's frame path: iceoryx2 shared memory (rowpilot.frames)
+        from rowpilot.frames import FramePublisher
+
+        f_rgb, f_depth = FramePublisher(s, "rover/1/camera/rgb"), FramePublisher(s, "rover/1/camera/depth")
+        time.sleep(2.0)  # the recorder's FrameSubscribers look for the iceoryx2 service every 0.2 s
+    else:
+        p_rgb = s.declare_publisher("rover/1/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+        p_depth = s.declare_publisher("rover/1/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+        deadline = time.monotonic() + 30
+        while not (p_rgb.matching_status.matching and p_depth.matching_status.matching) and time.monotonic() < deadline:
+            time.sleep(0.02)
     eye = [float(x) for x in np.eye(4).ravel()]
     # header + pixels as one buffer per frame variant, built before the clock starts
     rgb_buf = [bytearray(pack_frame_header(0, 0, "bgr8", W, H, W * 3) + f.tobytes()) for f in rgb]
@@ -92,15 +98,25 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
             late += 1
         stamp = time.time_ns()
         k = i % len(rgb_buf)
-        for buf, enc, step, pub in ((rgb_buf[k], "bgr8", W * 3, p_rgb), (depth_buf[k], "16UC1", W * 2, p_depth)):
-            buf[: len(pack_frame_header(0, 0, enc, W, H, step))] = pack_frame_header(stamp, i + 1, enc, W, H, step)
-            payload = bytes(buf)
-            a = time.perf_counter()
-            pub.put(payload)
-            put_s.append(time.perf_counter() - a)
+        if transport == "shm":
+            for arr, enc, fp in ((rgb[k], "bgr8", f_rgb), (depth[k], "16UC1", f_depth)):
+                a = time.perf_counter()
+                fp.publish(arr, enc, stamp)  # a copy into the loan, as a camera driver's
+                put_s.append(time.perf_counter() - a)
+        else:
+            for buf, enc, step, pub in ((rgb_buf[k], "bgr8", W * 3, p_rgb), (depth_buf[k], "16UC1", W * 2, p_depth)):
+                buf[: len(pack_frame_header(0, 0, enc, W, H, step))] = pack_frame_header(stamp, i + 1, enc, W, H, step)
+                payload = bytes(buf)
+                a = time.perf_counter()
+                pub.put(payload)
+                put_s.append(time.perf_counter() - a)
         p_info.put(encode(CameraInfo(stamp_ns=stamp, seq=i + 1, width=W, height=H, fx=900.0, fy=900.0, cx=640.0,
                                      cy=360.0, T_vehicle_camera=eye)))
     wall = time.monotonic() - t0
+    if transport == "shm":
+        time.sleep(1.0)
+        f_rgb.close()
+        f_depth.close()
     print(json.dumps({"published": n, "wall_s": wall, "late": late, "put_p50_ms": 1e3 * float(np.median(put_s)),
                       "put_max_ms": 1e3 * max(put_s)}), flush=True)
     time.sleep(0.5)
@@ -108,16 +124,19 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float) -> None:
 
 
 # -- the runs ------------------------------------------------------------------------------------------
-def one_record(endpoint: str, session, out: str, seconds: float) -> dict:
+def one_record(endpoint: str, session, out: str, seconds: float, transport: str, exclusive: bool) -> dict:
     import psutil
 
     from rowpilot.recorder.testkit import wait_recorder_ready
 
+    extra = ["--namespace", "rover/1"] if transport == "shm" else []
+    extra += ["--frames-exclusive"] if exclusive else []
     rec = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "record", "-o", out, "--connect", endpoint,
-                            "rover/1/camera/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            *extra, "rover/1/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_recorder_ready(session)
-        pub = subprocess.run([sys.executable, __file__, "--publisher", endpoint, "--seconds", str(seconds)],
+        pub = subprocess.run([sys.executable, __file__, "--publisher", endpoint, "--seconds", str(seconds),
+                              "--transport", transport],
                              capture_output=True, text=True, timeout=seconds + 120)
         if pub.returncode != 0:
             raise RuntimeError(pub.stderr[-2000:])
@@ -144,7 +163,8 @@ def one_record(endpoint: str, session, out: str, seconds: float) -> dict:
             "mb_per_s": size / 1e6 / p["wall_s"], "raw_mb_per_s": (W * H * 5) * pairs / 1e6 / p["wall_s"],
             "recorder_cpu": (cpu.user + cpu.system) / p["wall_s"], "recorder_rss_mb": rss / 1e6,
             "publisher_late": p["late"], "put_max_ms": p["put_max_ms"],
-            "codecs": {g: c["codec"] for g, c in codecs.items()},
+            "codecs": {g: c["codec"] for g, c in codecs.items() if isinstance(c, dict)},
+            "downgraded_chunks": codecs.get("downgraded_chunks", 0),
             "duration_s": info.duration_s}
 
 
@@ -203,18 +223,21 @@ def deterministic_fps(recording: str, frames_n: int) -> float:
     graph = os.path.join(tmp, "graph.yaml")
     with open(graph, "w") as f:
         f.write(DET_GRAPH)
-    end_s = frames_n / 30.0
     rates, digests = [], []
     for k in range(2):
         out = os.path.join(tmp, f"out{k}.mcap")
         with open(os.path.join(tmp, "launch.log"), "w") as log:
-            r = run_through(recording, graph, out, keys=("camera/rgb", "camera/depth"), end_s=end_s, log=log)
+            r = run_through(recording, graph, out, keys=("camera/rgb", "camera/depth"),
+                            max_messages=2 * frames_n, log=log)
         pairs = r.steps / 2
         rates.append(pairs / r.wall_s)
         digests.append(hashlib.sha256(open(out, "rb").read()).hexdigest())
         print(f"deterministic run {k}: {r.steps} frames through {', '.join(r.nodes)} in {r.wall_s:.2f} s "
               f"({pairs / r.wall_s:.1f} frame pairs/s), {r.outputs} outputs, sha256 {digests[-1][:16]}", flush=True)
-    shutil.rmtree(tmp, ignore_errors=True)
+    if digests[0] != digests[1]:
+        print(f"deterministic: OUT files kept in {tmp} for a look")
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     print(f"deterministic: the two OUT files are {'identical' if digests[0] == digests[1] else 'DIFFERENT'}")
     return statistics.median(rates)
 
@@ -224,10 +247,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--publisher")
+    ap.add_argument("--transport", choices=["shm", "zenoh"], default="shm",
+                    help="frames through shared memory (rowpilot.frames, the runtime's path) or plain Zenoh puts")
+    ap.add_argument("--exclusive", action="store_true", help="record with --frames-exclusive (shm only)")
     ap.add_argument("--det-frames", type=int, default=90, help="720p frame pairs through the 3-node graph")
     a = ap.parse_args(argv)
     if a.publisher:
-        publisher_main(a.publisher, a.seconds, 30.0)
+        publisher_main(a.publisher, a.seconds, 30.0, a.transport)
         return 0
     from rowpilot.bus import BusConfig, open_session
 
@@ -236,18 +262,18 @@ def main(argv=None) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = open_session(BusConfig(hub=endpoint), hub=True)
     _, _, source = frames(1)
-    print(f"frames: {source}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
+    print(f"frames: {source}; {a.transport}{' exclusive' if a.exclusive else ''}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f} (shared with other work)")
     runs, replays = [], []
     tmp = tempfile.mkdtemp(prefix="rowpilot-bench-record-")
     for k in range(a.repeats):
         out = os.path.join(tmp, f"run{k}.mcap")
-        r = one_record(endpoint, session, out, a.seconds)
+        r = one_record(endpoint, session, out, a.seconds, a.transport, a.exclusive)
         runs.append(r)
         print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']}, "
               f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
               f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
-              f"codecs {r['codecs']}, publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
+              f"codecs {r['codecs']} (chunks downgraded under load {r['downgraded_chunks']}), publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
               flush=True)
         rp = one_replay(endpoint, session, out, 3 * r["pairs"])
         replays.append(rp)

@@ -49,18 +49,25 @@ def record_main(argv: list[str]) -> int:
     ap.add_argument("--queue-mb", type=float, default=256.0, help="bound on buffered samples")
     ap.add_argument("--flush-s", type=float, default=0.5, help="longest a chunk stays open (crash-loss bound)")
     ap.add_argument("--health-name", default="record", help="publish health on node/<name>/health")
+    ap.add_argument("--frames-exclusive", action="store_true",
+                    help="with shared-memory frames: keep the Zenoh patterns off the frame keys (no Zenoh copies "
+                         "of frames are made; keys outside rowpilot.messages.KEY_TYPES, node/** and launch/** are "
+                         "then not recorded)")
     ap.add_argument("--no-shm", action="store_true",
                     help="take frames over Zenoh only (default with --namespace: the namespace's camera streams "
                          "through shared memory)")
     a = ap.parse_args(argv)
     from rowpilot.bus import full_key
 
-    keys = tuple(full_key(a.namespace, k) if a.namespace and not k.startswith("**") else k for k in a.keys)
+    ns = a.namespace.strip("/")
+    # relative patterns (camera/**) go under the namespace; absolute ones (rover/1/**, **, /x) stay
+    keys = tuple(full_key(ns, k) if ns and not (k.startswith("**") or k.startswith("/") or k == ns
+                                                 or k.startswith(ns + "/")) else k.lstrip("/") for k in a.keys)
     codec = {"none": ""}
     from rowpilot.recorder.writer import shm_frame_keys
 
     frame_keys = shm_frame_keys(a.namespace, keys) if a.namespace and not a.no_shm else ()
-    params = RecorderParams(frame_keys=frame_keys,
+    params = RecorderParams(frame_keys=frame_keys, namespace=a.namespace, frames_exclusive=a.frames_exclusive,
         output=a.output, keys=keys, queue_bytes=int(a.queue_mb * MB), flush_s=a.flush_s,
         split_bytes=int(a.split_size_mb * MB), split_s=a.split_duration,
         frame_codec=codec.get(a.frame_codec, a.frame_codec), json_codec=codec.get(a.json_codec, a.json_codec),

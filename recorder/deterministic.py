@@ -32,6 +32,7 @@ class DeterministicResult:
 
 def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str, ...] = (),
                 start_s: float | None = None, end_s: float | None = None, sets: tuple[str, ...] = (),
+                max_messages: int | None = None,
                 step_timeout_s: float = 10.0, progress: bool = False, log=None) -> DeterministicResult:
     from rowpilot.bus import BusConfig, open_session
     from rowpilot.graph import load_graph
@@ -84,13 +85,18 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
             driver = LockstepDriver(session, g.namespace, topo,
                                     lambda k, e, p, t: rec.put(k, e, p, t, block=True),
                                     step_timeout_s=step_timeout_s)
-            driver.wait_ready(sorted(encodings.items()))
+            first = next(iter(rd.messages(start_ns, end_ns, topics)), None)
+            if first is None:
+                raise RecordingError(f"{recording}: no message of {', '.join(sorted(sources))} in the window")
+            driver.wait_ready(sorted(encodings.items()), prime_ns=first.log_time - 1)
             t0 = time.monotonic()
             for m in rd.messages(start_ns, end_ns, topics):
                 out = outgoing(m)
                 if out is None:
                     continue
                 driver.step(out.key, out.encoding, out.payload, m.log_time, m.sequence)
+                if max_messages is not None and driver.stats.steps >= max_messages:
+                    break
                 if progress and driver.stats.steps % 10 == 0:
                     sys.stderr.write(f"\r{driver.stats.steps} steps, {driver.stats.outputs} outputs")
                     sys.stderr.flush()

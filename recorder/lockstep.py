@@ -31,7 +31,8 @@ Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node
   - when the node comes back for its next input (`inputs()` / `synced()` asks for one) after having
     been handed one, publish Ack(node, key, input_seq, outputs) for the one it finished; also when
     the input iterator ends;
-  - read time only from the DrivenClock (the `clock` key).
+  - read time only from the DrivenClock (the `clock` key), and stamp health with it (the driver
+    waits until every node's heartbeat shows its priming tick before it sends anything).
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ import zenoh
 
 from rowpilot.errors import RecordingError
 from rowpilot.messages import Message, encode, encoding_for, register
-from rowpilot.messages.common import Clock
+from rowpilot.messages.common import Clock, Health
 
 LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
 
@@ -162,36 +163,42 @@ class LockstepDriver:
             self._pubs[(key, encoding)] = pub
         return pub
 
-    def wait_ready(self, keys: list[str], health_timeout_s: float = 30.0) -> None:
-        """Wait for a heartbeat of every node that will run (their subscriptions are declared by then)
-        and a subscriber on every key the driver publishes."""
-        seen: set[str] = set()
+    def wait_ready(self, keys: list[tuple[str, str]], prime_ns: int, timeout_s: float = 30.0) -> None:
+        """Wait until every node that will run reads our clock: publish Clock(prime_ns) until each
+        node's heartbeat carries stamp_ns == prime_ns (a driven clock stamps health with its time),
+        and until every key the driver publishes has a subscriber. Without this a node whose route
+        from the driver is not up yet would miss the first tick and read 0 as the time."""
+        primed: set[str] = set()
         cv = threading.Condition()
 
         def on(sample):
-            name = str(sample.key_expr).split("/")[-2]
-            with cv:
-                seen.add(name)
-                cv.notify_all()
+            try:
+                h = msgspec.json.decode(sample.payload.to_bytes(), type=Health)
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                return
+            if h.stamp_ns == prime_ns:
+                with cv:
+                    primed.add(h.node)
+                    cv.notify_all()
 
+        clock = self._publisher(self._clock_key, encoding_for(Clock))
+        pubs = [self._publisher(k, e) for k, e in keys] + [clock]
         sub = self.session.declare_subscriber(f"{self.ns}/node/*/health", on)
-        deadline = time.monotonic() + health_timeout_s
+        deadline = time.monotonic() + timeout_s
         try:
-            with cv:
-                while not set(self.topo.nodes) <= seen:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        missing = sorted(set(self.topo.nodes) - seen)
-                        raise RecordingError(f"lockstep replay: no heartbeat from {', '.join(missing)} within "
-                                             f"{health_timeout_s:g} s")
-                    cv.wait(min(left, 0.1))
+            while True:
+                with cv:
+                    if set(self.topo.nodes) <= primed and all(p.matching_status.matching for p in pubs):
+                        return
+                    if time.monotonic() > deadline:
+                        missing = sorted(set(self.topo.nodes) - primed)
+                        raise RecordingError(f"lockstep replay: {', '.join(missing) or 'the nodes'} did not follow "
+                                             f"the driven clock within {timeout_s:g} s (is the graph's clock `driven`?)")
+                clock.put(encode(Clock(stamp_ns=prime_ns)))
+                with cv:
+                    cv.wait(0.05)
         finally:
             sub.undeclare()
-        pubs = [self._publisher(k, e) for k, e in keys] + [self._publisher(self._clock_key, encoding_for(Clock))]
-        while not all(p.matching_status.matching for p in pubs):
-            if time.monotonic() > deadline:
-                raise RecordingError("lockstep replay: the graph's nodes never subscribed to the replayed keys")
-            time.sleep(0.02)
 
     def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
         """Publish one recorded message and wait until the graph has finished with it; returns the

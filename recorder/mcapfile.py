@@ -124,7 +124,8 @@ class McapWriter:
 
     def __init__(self, path: str, *, chunk_bytes: int = 8 << 20, chunk_span_ns: int = 500_000_000,
                  retrial_chunks: int = 64, zstd_level: int = 1, min_mb_per_s: float = 250.0,
-                 deterministic: bool = False, profile: str = "", library: str = LIBRARY):
+                 deterministic: bool = False, profile: str = "", library: str = LIBRARY,
+                 pressure=None, pressure_high: float = 0.25):
         self.path = str(path)
         self._f: BinaryIO = open(self.path, "wb", buffering=0)
         self.chunk_bytes = chunk_bytes
@@ -133,6 +134,9 @@ class McapWriter:
         self.zstd_level = zstd_level
         self.min_mb_per_s = min_mb_per_s
         self.deterministic = deterministic
+        self.pressure = pressure  # () -> fill of the recorder's queue in [0, 1]
+        self.pressure_high = pressure_high
+        self.downgraded_chunks = 0
         self._pos = 0
         self._crc = 0
         self._schemas: dict[int, Schema] = {}
@@ -263,6 +267,11 @@ class McapWriter:
             g.chosen, g.trials = choose_codec(data, min_mb_per_s=self.min_mb_per_s, zstd_level=self.zstd_level)
             g.chunks_since_trial = 0
         g.chunks_since_trial += 1
+        if g.chosen == "zstd" and self.pressure is not None and self.pressure() > self.pressure_high:
+            # falling behind (a starved CPU): a cheaper codec now beats a dropped frame later
+            self.downgraded_chunks += 1
+            ratio = {t.codec: t.ratio for t in g.trials}
+            return "lz4" if ratio.get("lz4", 1.0) <= 0.9 else ""
         return g.chosen
 
     def _finalize(self, g: _Group) -> None:
@@ -329,7 +338,7 @@ class McapWriter:
 
     def group_stats(self) -> dict[str, dict]:
         """Per chunk group: codec, bytes in and out, the last codec trial."""
-        out = {}
+        out = {"downgraded_chunks": self.downgraded_chunks} if self.downgraded_chunks else {}
         for g in self._groups.values():
             out[g.name] = {"codec": g.chosen if g.codec == "auto" else g.codec, "bytes_in": g.bytes_in,
                            "bytes_out": g.bytes_out,

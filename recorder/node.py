@@ -45,7 +45,8 @@ def _session_of(node):
 def main(node) -> None:
     params = node.params(Params)
     if not params.frame_keys:  # the graph's camera streams through shared memory, not Zenoh copies
-        params = dataclasses.replace(params, frame_keys=shm_frame_keys(node.namespace, params.keys))
+        params = dataclasses.replace(params, frame_keys=shm_frame_keys(node.namespace, params.keys),
+                                     namespace=node.namespace)
     rec = Recorder(params).start(_session_of(node))
     reported = {"dropped": 0, "seq_gaps": 0, "written": 0}
     try:

@@ -35,6 +35,8 @@ class RecorderParams:
     output: str = "recording.mcap"  # file; with splitting, <stem>_000.mcap, <stem>_001.mcap, ...
     keys: tuple[str, ...] = ("**",)  # Zenoh key expressions to record
     frame_keys: tuple[str, ...] = ()  # full keys of frame streams to take from shared memory (rowpilot.frames)
+    namespace: str = ""  # the graph's namespace (for frames_exclusive)
+    frames_exclusive: bool = False  # keep Zenoh patterns off frame_keys (see zenoh_patterns): cheaper, may miss keys
     queue_bytes: int = 256 << 20  # bound on samples waiting for the writer; beyond it samples drop
     chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
     flush_s: float = 0.5  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
@@ -57,6 +59,36 @@ def shm_frame_keys(namespace: str, patterns: tuple[str, ...]) -> tuple[str, ...]
 
     keys = [full_key(namespace, k) for k, t in KEY_TYPES.items() if t == "Frame"]
     return tuple(k for k in keys if any(zenoh.KeyExpr(p).intersects(zenoh.KeyExpr(k)) for p in patterns))
+
+
+def zenoh_patterns(namespace: str, patterns: tuple[str, ...], frame_keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The Zenoh subscriptions that record `patterns` when `frame_keys` come through shared memory.
+
+    A Zenoh subscriber whose key expression covers a frame key makes that frame's publisher put a
+    Zenoh copy of every frame (rowpilot.frames sends them while anyone matches), which the recorder
+    would only throw away: for 720p RGB-D that is ~140 MB/s through TCP. So a pattern that covers a
+    frame key is replaced by the graph's other well-known keys (rowpilot.messages.KEY_TYPES), the
+    nodes' health/log/ack (`node/**`) and the launcher's status (`launch/**`) under `namespace`. Keys
+    outside those are then not recorded: list them explicitly, or record with frames over Zenoh.
+    """
+    import zenoh
+
+    from rowpilot.bus import full_key
+    from rowpilot.messages import KEY_TYPES
+
+    if not frame_keys:
+        return tuple(patterns)
+    fk = [zenoh.KeyExpr(k) for k in frame_keys]
+    known = [full_key(namespace, k) for k, t in KEY_TYPES.items() if t != "Frame"]
+    known += [full_key(namespace, "node/**"), full_key(namespace, "launch/**")]
+    out: list[str] = []
+    for p in patterns:
+        ke = zenoh.KeyExpr(p)
+        if any(ke.intersects(f) for f in fk):
+            out += [k for k in known if ke.intersects(zenoh.KeyExpr(k)) and k not in out]
+        elif p not in out:
+            out.append(p)
+    return tuple(out)
 
 
 @dataclass
@@ -118,7 +150,10 @@ class Recorder:
 
     def subscribe(self, session) -> None:
         """Subscribe to params.keys on Zenoh and params.frame_keys through rowpilot.frames."""
-        for k in self.params.keys:
+        keys = self.params.keys
+        if self.params.frames_exclusive:
+            keys = zenoh_patterns(self.params.namespace, keys, self.params.frame_keys)
+        for k in keys:
             self._subs.append(session.declare_subscriber(k, self._on_sample))
         if self.params.frame_keys:
             from rowpilot.frames import FrameSubscriber
@@ -150,9 +185,9 @@ class Recorder:
         """Queue one sample; False (and counted as dropped) when the queue is full and not `block`."""
         n = len(payload)
         with self._cv:
-            while block and self.queued_bytes + n > self.params.queue_bytes and self._q and not self._stop:
+            while block and self.queued_bytes + n > self.params.queue_bytes and self.queued_bytes and not self._stop:
                 self._cv.wait(0.1)
-            if self.queued_bytes + n > self.params.queue_bytes and self._q:
+            if self.queued_bytes + n > self.params.queue_bytes and self.queued_bytes:
                 st = self.stats.get(key)
                 if st is None:
                     st = self.stats[key] = KeyStats()
@@ -177,12 +212,13 @@ class Recorder:
                         break
                 batch = list(self._q)
                 self._q.clear()
-                self.queued_bytes = 0
-                self._cv.notify_all()
                 stopping = self._stop
+            # queued_bytes counts a sample until it is written: the bound covers this batch too
             for item in batch:
                 if self._broken:  # the file cannot be written (disk full, I/O error): count, keep draining
                     self.stats.setdefault(item.key, KeyStats()).dropped += 1
+                    with self._cv:
+                        self.queued_bytes -= len(item.payload)
                     continue
                 try:
                     self._write(item)
@@ -192,6 +228,10 @@ class Recorder:
                     self.last_error = str(e)
                 except OSError as e:
                     self._fail_io(e, item.key)
+                finally:
+                    with self._cv:
+                        self.queued_bytes -= len(item.payload)
+                        self._cv.notify_all()
             now = time.monotonic()
             if now - last_flush >= tick and not self._broken:
                 last_flush = now
@@ -234,7 +274,8 @@ class Recorder:
             path = p.output
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         w = McapWriter(path, chunk_bytes=p.chunk_bytes, chunk_span_ns=int(p.flush_s * 1e9),
-                       min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic)
+                       min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic,
+                       pressure=lambda: self.queued_bytes / self.params.queue_bytes)
         self.files.append(path)
         self._file_start_wall = time.monotonic()
         self._file_keys: set[str] = set()
@@ -328,9 +369,9 @@ class Recorder:
         """Wait until everything queued so far is written (not flushed). True if it got there."""
         deadline = time.monotonic() + timeout_s
         with self._cv:
-            while self._q and time.monotonic() < deadline:
+            while self.queued_bytes and time.monotonic() < deadline:
                 self._cv.wait(0.05)
-            return not self._q
+            return not self.queued_bytes
 
     def stop(self) -> list[str]:
         """Unsubscribe, write what is queued, close the file. Returns the files written."""
