@@ -34,9 +34,12 @@ liveliness tokens or configuration.
 
 Limits and how they are kept (iceoryx2 fixes them when the service is created):
 
-* `subscriber_max_buffer_size = buffer_size` (1 by default) with safe overflow: a subscriber that
-  does not read only ever has the newest frame waiting; the publisher overwrites, never blocks.
-  Slow subscribers therefore drop, they never stall the publisher or each other.
+* `subscriber_max_buffer_size = buffer_size` (3 by default) with safe overflow: a subscriber that
+  does not read has at most the newest 3 frames waiting; the publisher overwrites the oldest, never
+  blocks. Slow subscribers therefore drop, they never stall the publisher or each other. With 1
+  (latest only) bench/bus.py lost 1-2 frames in 900 on this VM: a subscriber thread stalled for
+  more than one 33 ms period; the node runtime's latest-only queue does the dropping instead, and
+  counts it.
 * `subscriber_max_borrowed_samples = borrowed_max` (4): how many frames one subscriber process may
   hold at once. A frame's numpy array keeps its sample borrowed (the array's buffer owns the
   sample). When a subscriber already holds `borrowed_max - 1` frames, the next frame is copied to
@@ -81,6 +84,7 @@ _EVENT_MAX_LISTENERS = 64
 _EVENT_MAX_NOTIFIERS = 4
 _EVENT_MAX_NODES = 80
 _EVENT_NEW_FRAME = 1
+_MAX_LOANS = 2  # loans a publisher may hold unsent at once (a driver double-buffering)
 
 try:  # iceoryx2 is a hard dependency, but a host without it still gets Zenoh frames.
     import iceoryx2 as iox
@@ -166,14 +170,15 @@ class FramePublisher:
     session: the process's Zenoh session. key: the full key (namespace applied).
     max_bytes: initial largest pixel buffer (the service grows beyond it, power of two).
     subscribers_max: most subscriber processes on this host at once (fixed at service creation).
-    buffer_size: frames waiting per subscriber (1 = latest only; older ones are overwritten).
+    buffer_size: frames waiting per subscriber; when full the oldest is overwritten (never blocks).
+        3 = 100 ms at 30 Hz: a subscriber thread the VM stalls for that long still loses nothing.
     borrowed_max: frames one subscriber process may hold at once without copies.
     shared_memory: False runs Zenoh-only (every frame is put on Zenoh while anyone matches).
     zenoh_copy: "auto" (when Zenoh's matching status is true), "always" or "never".
     """
 
     def __init__(self, session: "zenoh.Session", key: str, *, max_bytes: int = 1280 * 720 * 3 * 2,
-                 subscribers_max: int = 8, buffer_size: int = 1, borrowed_max: int = 4,
+                 subscribers_max: int = 8, buffer_size: int = 3, borrowed_max: int = 4,
                  shared_memory: bool = True, zenoh_copy: str = "auto"):
         if zenoh_copy not in ("auto", "always", "never"):
             raise RowpilotError(f"zenoh_copy must be 'auto', 'always' or 'never', found {zenoh_copy!r}")
@@ -213,7 +218,7 @@ class FramePublisher:
         self._pub = (self._ps.publisher_builder()
                      .initial_max_slice_len(FRAME_HEADER.size + max_bytes)
                      .allocation_strategy(iox.AllocationStrategy.PowerOfTwo)
-                     .max_loaned_samples(2)
+                     .max_loaned_samples(_MAX_LOANS)
                      .create())
         self._notifier = (_event_service(self._node, self.service).notifier_builder()
                           .default_event_id(iox.EventId.new(_EVENT_NEW_FRAME)).create())
@@ -246,7 +251,12 @@ class FramePublisher:
         nbytes = int(np.prod(shape)) * dtype.itemsize
         total = FRAME_HEADER.size + nbytes
         if self._pub is not None:
-            sample = self._pub.loan_slice_uninit(total)
+            try:
+                sample = self._pub.loan_slice_uninit(total)
+            except Exception as e:  # noqa: BLE001 -- iceoryx2's LoanError, made readable
+                raise RowpilotError(f"{self.key}: cannot loan a {total}-byte frame in shared memory "
+                                    f"({type(e).__name__}: {e}); at most {_MAX_LOANS} loans may be open "
+                                    f"at once: send or drop one first") from e
             buf = _memoryview_at(sample.payload_ptr, total, sample)
         else:
             if self._heap is None or len(self._heap) != total:

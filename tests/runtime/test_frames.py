@@ -374,8 +374,13 @@ def test_a_subscriber_that_holds_frames_and_never_keeps_up_blocks_nobody(hub):
     good.wait(pred, 30, "60 more frames")
     assert len(seen) >= 57, f"good subscriber missed {sorted(want - seen)[:10]}... while the hog held frames"
     _drain(pub)
-    sends = [m["send_s"] for m in pub.seen if m.get("event") == "sent" and m["seq"] in want]
-    assert np.median(sends) < 0.005 and max(sends) < 0.25, f"send took up to {max(sends):.3f} s"
+    window = [m for m in pub.seen if m.get("event") == "sent" and m["seq"] in want]
+    sends = [m["send_s"] for m in window]
+    copies = window[-1]["zenoh"] - window[0]["zenoh"]
+    # A publisher waiting on the hog would take its 0.2 s per frame; CPU contention on a shared
+    # 2-core machine alone has been seen to push the median to ~10 ms.
+    assert np.median(sends) < 0.05 and max(sends) < 0.25, \
+        f"send took {np.median(sends):.4f} s (median), up to {max(sends):.3f} s; {copies} Zenoh copies in the window"
     assert _check_frames_intact(hog, pub) >= 3
 
 
@@ -409,18 +414,20 @@ def test_garbage_on_the_key_is_reported_through_on_error_and_frames_still_flow(h
         while not zpub.matching_status.matching:  # our subscriber is known to the other session
             assert time.monotonic() < deadline, "subscriber never matched"
             time.sleep(0.01)
-        zpub.put(b"short")
-        zpub.put(b"not a frame at all, just some bytes, long enough to hold a header" * 2)
         header = pack_frame_header(123, 9, "bgr8", 640, 480, 640 * 3)
-        zpub.put(header + b"\0" * 1000)  # truncated: a header promising 921,600 bytes
-        zpub.put(pack_frame_header(5, 1, "yuv9", 4, 4, 4) + b"\0" * 16)  # unknown encoding
         good = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+        expected = [
+            (b"short", "frame of 5 bytes is shorter than its 50-byte header"),
+            (b"not a frame at all, just some bytes, long enough to hold a header" * 2, "not a rowpilot frame"),
+            (header + b"\0" * 1000, "needs 921650 bytes, found 1050"),  # truncated 640x480 bgr8
+            (pack_frame_header(5, 1, "yuv9", 4, 4, 4) + b"\0" * 16, "unknown frame encoding 'yuv9'"),
+        ]
+        # One at a time: the Zenoh path keeps only the newest few samples of a burst (latest-only).
+        for payload, message in expected:
+            zpub.put(payload)
+            err = errors.get(timeout=10)
+            assert isinstance(err, DecodeError) and message in str(err) and key in str(err), str(err)
         zpub.put(pack_frame_header(77, 3, "bgr8", 6, 4, 18) + good.tobytes())
-        e0, e1, e2, e3 = (errors.get(timeout=10) for _ in range(4))
-        assert isinstance(e0, DecodeError) and "frame of 5 bytes is shorter than its 50-byte header" in str(e0)
-        assert isinstance(e1, DecodeError) and "not a rowpilot frame" in str(e1) and key in str(e1)
-        assert isinstance(e2, DecodeError) and "needs 921650 bytes, found 1050" in str(e2)
-        assert isinstance(e3, DecodeError) and "unknown frame encoding 'yuv9'" in str(e3)
         frame = frames.get(timeout=10)
         assert (frame.stamp_ns, frame.seq, frame.encoding) == (77, 3, "bgr8")
         np.testing.assert_array_equal(frame.data, good)
