@@ -27,7 +27,7 @@ from rowpilot.recorder.reader import McapReader, Msg
 from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_compressed, raw_image_to_frame_bytes
 
 # keys that a sensor driver publishes: what --replace replays (the rest the live graph recomputes)
-SOURCE_PATTERNS = ("**/camera/**", "**/gnss/**", "camera/**", "gnss/**")
+SOURCE_PATTERNS = ("camera/**", "gnss/**")  # relative: matched under any namespace
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,8 @@ def key_matches(patterns: tuple[str, ...], topic: str) -> bool:
     ke = zenoh.KeyExpr(topic)
     for p in patterns:
         p = p.strip("/")
-        if zenoh.KeyExpr(p).intersects(ke) or zenoh.KeyExpr("**/" + p).intersects(ke):
+        rel = p if p.startswith("**") else "**/" + p
+        if zenoh.KeyExpr(p).intersects(ke) or zenoh.KeyExpr(rel).intersects(ke):
             return True
     return False
 

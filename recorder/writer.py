@@ -43,7 +43,7 @@ class RecorderParams:
     split_bytes: int = 0  # start a new file past this size (0 = never)
     split_s: float = 0.0  # start a new file past this duration (0 = never)
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
-    json_codec: str = "zstd"
+    json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
     min_codec_mb_per_s: float = 250.0  # auto codec: slowest acceptable compression throughput
     notes_s: float = 5.0  # drop counts are written into the file this often (they survive a crash)
@@ -402,3 +402,17 @@ class Recorder:
     @property
     def received(self) -> int:
         return sum(s.count + s.dropped for s in self.stats.values())
+
+
+def params_markdown() -> str:
+    """The README's parameter table, made from RecorderParams (its defaults and comments), so the two agree."""
+    import dataclasses
+    import inspect
+
+    src = inspect.getsource(RecorderParams).splitlines()
+    rows = ["| parameter | default | meaning |", "|---|---|---|"]
+    for f in dataclasses.fields(RecorderParams):
+        line = next(ln for ln in src if ln.strip().startswith(f.name + ":"))
+        comment = line.split("#", 1)[1].strip() if "#" in line else ""
+        rows.append(f"| `{f.name}` | `{f.default!r}` | {comment.replace('|', chr(92) + '|')} |")
+    return "\n".join(rows)

@@ -160,3 +160,10 @@ def test_gnss_fixes_become_foxglove_location_fixes_with_the_same_position(tmp_pa
     assert [as_double(d[1]) for d in loc] == [f.lat_deg for f in fixes]
     assert [as_double(d[2]) for d in loc] == [f.lon_deg for f in fixes]
     assert [as_double(d[3]) for d in loc] == [f.alt_m for f in fixes]
+
+
+def test_readme_parameter_table_is_the_dataclass():
+    from rowpilot.recorder.writer import params_markdown
+
+    readme = (Path(__file__).resolve().parents[2] / "recorder" / "README.md").read_text()
+    assert params_markdown() in readme

@@ -134,3 +134,28 @@ def test_kill_9_then_recover_loses_at_most_the_last_second(hub, tmp_path):
     assert seqs == list(range(1, len(seqs) + 1))  # a clean prefix: nothing lost in the middle
     sent_before = [seq for seq, t in src.sent_at if t < killed_at - 1.0]
     assert sent_before and max(sent_before) <= seqs[-1], (max(sent_before), seqs[-1])
+
+
+def test_replace_replays_only_the_sources_and_drives_the_clock(hub, tmp_path):
+    from rowpilot.messages import decode
+    from rowpilot.messages.common import Clock
+    from rowpilot.recorder.replay import Replayer, ReplayOptions
+    from rowpilot.recorder.testkit import T0, write_sample_recording
+
+    endpoint, session = hub
+    files, _ = write_sample_recording(tmp_path / "src.mcap", n=10)  # camera/rgb, depth, info + node/rows/health
+    got = Collector(session, "rover/**")
+    try:
+        opt = ReplayOptions(rate=0, sources_only=True, clock_key="rover/1/clock", progress=False, interactive=False,
+                            wait_subscribers_s=5)
+        rp = Replayer(files[0], session, opt)
+        st = rp.run()
+        rp.close()
+        got.wait(60, 5.0)
+    finally:
+        got.close()
+    keys = [k for k, _, _ in got.samples]
+    assert set(keys) == {"rover/1/camera/rgb", "rover/1/camera/depth", "rover/1/camera/info", "rover/1/clock"}
+    assert st.published == 60  # 30 source messages, each after its clock tick
+    ticks = [decode(p, Clock).stamp_ns for k, _, p in got.samples if k == "rover/1/clock"]
+    assert ticks[0] == T0 + 1_000_000 and ticks == sorted(ticks)  # the recorded receive times
