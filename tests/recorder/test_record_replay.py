@@ -159,3 +159,42 @@ def test_replace_replays_only_the_sources_and_drives_the_clock(hub, tmp_path):
     assert st.published == 60  # 30 source messages, each after its clock tick
     ticks = [decode(p, Clock).stamp_ns for k, _, p in got.samples if k == "rover/1/clock"]
     assert ticks[0] == T0 + 1_000_000 and ticks == sorted(ticks)  # the recorded receive times
+
+
+def test_space_pauses_and_right_arrow_steps_on_a_terminal(hub, tmp_path):
+    import pty
+    import subprocess
+    import sys
+
+    from rowpilot.recorder.testkit import write_sample_recording
+
+    endpoint, session = hub
+    files, _ = write_sample_recording(tmp_path / "tty.mcap", n=40)  # 1.3 s of recording, 4 keys
+    got = Collector(session, "rover/1/camera/rgb")
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "replay", files[0], "--keys", "camera/rgb",
+                          "--rate", "0.5", "--connect", endpoint, "--wait-subscribers", "10"],
+                         stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert got.wait(3, 20.0)
+        os.write(master, b" ")  # pause
+        time.sleep(0.5)
+        n_paused = len(got.samples)
+        time.sleep(1.0)
+        assert len(got.samples) == n_paused  # nothing while paused (at rate 0.5, 15 would have come)
+        os.write(master, b"\x1b[C")  # right arrow: one message
+        assert got.wait(n_paused + 1, 5.0)
+        time.sleep(0.5)
+        assert len(got.samples) == n_paused + 1
+        os.write(master, b" ")  # resume
+        _, err = p.communicate(timeout=30)
+    finally:
+        got.close()
+        os.close(master)
+        os.close(slave)
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    got.wait(40, 2.0)
+    assert len(got.samples) == 40
+    assert "paused" in err  # the progress bar said so
