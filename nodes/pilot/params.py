@@ -24,7 +24,7 @@ class PilotParams:
     lookahead_max_m: float = 6.0  # ours
 
     # --- Stanley: delta = -heading_error + atan(-k e_front / (k_soft + v))
-    stanley_gain: float = 1.0  # k, 1/s, ours (Hoffmann et al. tune it per vehicle)
+    stanley_gain: float = 0.5  # k, 1/s, ours: eval guidance seed 0 (k = 1 oscillates off the row after the outage)
     stanley_softening_mps: float = 0.3  # k_soft, ours
     stanley_heading_gain: float = 1.0  # weight of the heading term, 1 in Hoffmann et al. eq. (1)
 
