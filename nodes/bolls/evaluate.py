@@ -11,7 +11,10 @@ Here: rowpilot.sim's cotton field with those numbers (defoliated: few, dry leave
 the camera's 5 frames/s (§2.1). The static test is 10 frames from a standstill over the middle
 plants. Truth: each boll's centre from the simulator. Scores per speed and M:
 - detected: fraction of the field's bolls that some track was matched to (a track observation
-  within max(8 px, the boll's projected diameter) of the boll's projected centre, nearest first);
+  within max(8 px, the boll's projected diameter) of the boll's projected centre, nearest first,
+  one to one, in the frames where the simulator says the boll is in view and not hidden, and
+  with the detection's depth within 10 cm of the boll's: where two bolls overlap in the image, the
+  nearer one is seen; `depth_refused` counts the candidate pairs this refused);
   "visible" bolls are those the camera sees unoccluded in at least one frame;
 - id_switches: CLEAR-MOT identity switches (a boll's matched track id changing between frames);
 - height error of each detected boll: its longest track's averaged height minus the true centre
@@ -134,28 +137,29 @@ def track_pass(frames, info, params: BollsParams):
     return results, last, st
 
 
-def _truth_to_detections(truth, det, fx_px: float, radius_px: float = 3.0) -> list[tuple[int, int]]:
-    """(truth index, detection index) pairs: the boll's projected centre inside the detection's
-    contour grown by radius_px (a boll's blob, or the streak a height-field renderer draws below it),
-    else its centroid within max(8 px, the boll's projected diameter); nearest centroid first,
-    one to one."""
+DEPTH_GATE_M = 0.10  # a detection whose depth is this far from a boll's is another boll behind or before it
+
+
+def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | None = None,
+                         refused: list | None = None) -> list[tuple[int, int]]:
+    """(truth index, detection index) pairs: a detection's centroid within max(8 px, the boll's
+    projected diameter) of the boll's projected centre and, where det_depth_m (the tracker's depth
+    at each detection, NaN = none) is given, its depth within DEPTH_GATE_M of the boll's (two bolls
+    can overlap in the image at different depths); nearest first, one to one. Pairs refused by the
+    depth gate alone are appended to `refused`."""
     if not truth or len(det) == 0:
         return []
     tuv = np.array([[t.u_px, t.v_px] for t in truth])
     diam = np.array([t.diameter_m for t in truth]) * fx_px / np.maximum([t.depth_m for t in truth], 1e-3)
     d = np.linalg.norm(tuv[:, None, :] - det.centroid_px[None, :, :], axis=2)
     ok = d < np.maximum(8.0, diam)[:, None]
-    r = int(math.ceil(radius_px))
-    for j in range(len(det)):
-        x, y, w, h = det.boxes[j]
-        inb = np.flatnonzero((tuv[:, 0] >= x - r) & (tuv[:, 0] < x + w + r) & (tuv[:, 1] >= y - r) & (tuv[:, 1] < y + h + r))
-        if inb.size == 0:
-            continue
-        m = cv2.dilate(np.pad(det.masks[j].astype(np.uint8), r), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-        for i in inb:
-            cu, cv_ = int(round(tuv[i, 0] - x + r)), int(round(tuv[i, 1] - y + r))
-            if 0 <= cv_ < m.shape[0] and 0 <= cu < m.shape[1] and m[cv_, cu]:
-                ok[i, j] = True
+    if det_depth_m is not None:
+        tz = np.array([t.depth_m for t in truth])
+        dz = np.abs(tz[:, None] - np.asarray(det_depth_m)[None, :])
+        far = ok & (dz > DEPTH_GATE_M)  # NaN (no depth) compares False: kept
+        if refused is not None:
+            refused.extend(zip(*np.nonzero(far)))
+        ok &= ~far
     pairs, used_t, used_d = [], set(), set()
     for flat in np.argsort(np.where(ok, d, np.inf), axis=None)[:int(ok.sum())]:
         i, j = np.unravel_index(flat, d.shape)
@@ -170,6 +174,7 @@ def _truth_to_detections(truth, det, fx_px: float, radius_px: float = 3.0) -> li
 def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     """Detection, identity and height scores of one tracked pass against the simulator's truth."""
     from rowpilot.nodes.bolls.detect import detect
+    from rowpilot.nodes.bolls.geometry import boll_depth_m
     from rowpilot.sim.render import Pose
     from rowpilot.sim.truth import visible_bolls
 
@@ -181,6 +186,8 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     true_h = np.array(B.xyz_m[:, 2], np.float64)
     prev_id: list[int | None] = [None] * n
     switches = 0
+    refused: list = []
+    refused_frames = 0
     for f, res in zip(frames, results):
         truth = visible_bolls(field, Pose(f.x_m, f.y_m, f.yaw_rad), rig)
         for t in truth:
@@ -191,7 +198,11 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
         track_at = {(round(b.uv_px[0], 6), round(b.uv_px[1], 6)): b.id
                     for b in res.bolls if b.observed and b.missed == 0}
         det = detect(f.rgb, params, "bgr8")
-        for ti, dj in _truth_to_detections(truth, det, rig.fx):
+        z, zok = boll_depth_m(f.depth_mm, det, params.depth_percentile)
+        before = len(refused)
+        pairs = _truth_to_detections(truth, det, rig.fx, np.where(zok, z, np.nan), refused)
+        refused_frames += len(refused) > before
+        for ti, dj in pairs:
             key = (round(float(det.centroid_px[dj, 0]), 6), round(float(det.centroid_px[dj, 1]), 6))
             tid = track_at.get(key)
             if tid is None:
@@ -219,7 +230,7 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
            "bad_frames": sum(1 for r in results if not r.ok),
            "injected": sum(1 for f in frames if f.injected),
            "injected_flagged": sum(1 for f, r in zip(frames, results) if f.injected and not r.ok),
-           "errors_m": err}
+           "depth_refused": len(refused), "errors_m": err}
     if len(est) >= 2:
         out["rmse_mm"] = float(np.sqrt(np.mean(err ** 2)) * 1000)
         out["mean_error_mm"] = float(np.mean(err) * 1000)
