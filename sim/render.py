@@ -83,7 +83,8 @@ class Renderer:
     """Renders one field through one rig; keeps the pose-independent work and the patch cache.
 
     Image rows are split into bands by their distance to the ground; each band ray-casts its own
-    level of detail (texel 1×, 4×, 16× the field's texel_m, up to 1000, 4000, 16000 texels away).
+    level of detail (texel 1×, 4×, 16× the field's texel_m), chosen so that a texel stays about
+    1/3 of the pixel footprint at the band's far end.
     """
 
     COARSE = 8          # coarse march resolution divisor
@@ -105,6 +106,7 @@ class Renderer:
         self.w = (1.0 / -dzs).astype(np.float32)            # depth (optical z) per metre of descent
         self.render_range_m = rig.max_range_m * 1.5
         self.bands = self._make_bands()
+        self._gains: dict = {}
         # every ray meets the ground within the render range: no sky, no far field to paint
         self.all_near = bool(self.down.all() and (self.cam_v[2] * self.w).max() < self.render_range_m * 0.9)
         rng = np.random.default_rng([field.seed, 9173, W, H])
@@ -137,7 +139,9 @@ class Renderer:
         H = self.rig.height
         t0 = self.cam_v[2] * self.w                         # optical z where each ray meets z = 0
         t0 = np.where(self.down, t0, np.inf)
-        base = self.field.params.texel_m * 1000.0
+        # level of detail by pixel footprint: a band's texel stays above 1/3 of the footprint
+        # Z / fx of its farthest pixels (finer would alias, coarser would blur)
+        base = self.field.params.texel_m * self.rig.fx * 3.0
         nlev = 3
         row_far = t0.max(axis=1)
         lev = np.zeros(H, int)
@@ -210,8 +214,10 @@ class Renderer:
         ex, ey = 3.0 * mx * c, 3.0 * my * s
         band.patch = self.field.patch(x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0),
                                       y1 + my + max(ey, 0), band.texel_m)
-        r = max(1, int(round(0.02 / band.texel_m)))
-        band.top = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        gain = self._lod_gain(band.texel_m)
+        if gain is not None:
+            cv2.multiply(band.patch.bgr, gain, dst=band.patch.bgr, dtype=cv2.CV_8U)
+        band.top = cv2.dilate(band.patch.height_m, np.ones((5, 5), np.uint8))   # top within 2 texels
         band.r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
         band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
@@ -226,6 +232,22 @@ class Renderer:
             band.dil_levels.append((rk, cv2.dilate(band.patch.height_m, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
         band.zmin, band.zmax = float(band.patch.height_m.min()), float(band.patch.height_m.max())
         return band.patch
+
+    def _lod_gain(self, texel_m: float):
+        """Colour gain (B, G, R) that makes a coarser level of detail as bright as the finest one.
+
+        Texture octaves and micro-relief shading finer than a texel vanish at coarse texels, which
+        shifts the mean colour; the gain is measured once on a fixed 1.5 m window of the field."""
+        fine = min(b.texel_m for b in self.bands)
+        if texel_m <= fine * 1.01:
+            return None
+        key = round(texel_m / fine)
+        if key not in self._gains:
+            x0, y0, _ = self.field.start_pose()
+            a = self.field.patch(x0 + 2.0, y0 - 0.75, x0 + 3.5, y0 + 0.75, fine).bgr.reshape(-1, 3).mean(0)
+            b = self.field.patch(x0 + 2.0, y0 - 0.75, x0 + 3.5, y0 + 0.75, texel_m).bgr.reshape(-1, 3).mean(0)
+            self._gains[key] = tuple(float(v) for v in np.clip(a / np.maximum(b, 1.0), 0.5, 2.0)) + (1.0,)
+        return self._gains[key]
 
     @property
     def patch(self) -> Patch | None:
@@ -399,21 +421,16 @@ class Renderer:
             below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             below -= zb
             if self.wall_texture:
-                # walls lower than a boll (5 cm) keep their own texel: small steps are real edges;
-                # bolls keep theirs too. The displacement mixes height and a fixed screen-space
-                # noise, so walls look like leaves at other depths rather than regular ripples.
-                amp = np.clip(below - np.float32(0.05), 0.0, 0.02)
+                # a hit more than 1.5 cm below the top of its own texel neighbourhood is on a wall
+                amp = np.clip(below - np.float32(0.015), 0.0, 0.02)
                 amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
-                if P.boll_mask is not None:
-                    bm = cv2.remap(P.boll_mask, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                    amp[bm > 0] = 0
                 ph = zb * np.float32(2 * np.pi / 0.045)
                 ph += self._wall_noise[sl]
                 mx += amp * np.sin(ph)
                 my += amp * np.cos(ph * np.float32(0.7) + np.float32(1.0))
             cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb[sl], borderMode=cv2.BORDER_REPLICATE)
-            shade = np.clip(below - np.float32(0.05), 0.0, 0.3)
-            shade *= np.float32(-1.2)
+            shade = np.clip(below - np.float32(0.015), 0.0, 0.35)
+            shade *= np.float32(-1.3)
             shade += np.float32(1.0)
             cv2.multiply(rgb[sl], cv2.merge([shade, shade, shade]), dst=rgb[sl], dtype=cv2.CV_8U)
         if not self.all_near:
