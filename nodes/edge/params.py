@@ -71,7 +71,9 @@ class EdgeParams:
     #                             new edge (a tramline, §8 second field) can be taken up
     line_method: str = "refined"  # "faithful": candidates on the cells' boundaries, eq. (7);
     #                               "refined": ours, moved inside the two cells beside the step by
-    #                               their share of points above the classes' midpoint
+    #                               their share of points above refine_level
+    refine_level: float = 0.5  # "refined": the height, as a share of the way from the ground mean to
+    #                            the crop mean, above which a point counts as crop: ours
     w0: float = 0.4  # confidence weight of model compliance, eq. (11)            §7.3
     w1: float = 0.4  # confidence weight of correlation, eq. (11)                  §7.3
     w2: float = 0.2  # confidence weight of the valid ratio, eq. (11)             §7.3

@@ -104,7 +104,8 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
         # departure: the crop's far end smears into the rows behind it; their candidates go
         cand = cand.without(cand.x > extent.end_x - p.end_margin)
     if p.line_method == "refined" and mixture.crop_seen:
-        cand = refine(cand, heights.fraction_above(0.5 * (mixture.mu[0] + mixture.mu[1])), p)
+        level = mixture.mu[0] + p.refine_level * (mixture.mu[1] - mixture.mu[0])
+        cand = refine(cand, heights.fraction_above(level), p)
     inlier = cand.valid.copy()
     inlier[cand.valid] = gate(cand.x[cand.valid], cand.y[cand.valid], track.line, p.gamma)
     fitted: Line | None = None
