@@ -52,6 +52,8 @@ class Truth:
     heading_rad: float | None
     crop_end_x_m: float | None  # distance ahead (vehicle x) of the crop's end at the edge
     crop_start_x_m: float | None
+    sim_offset_m: float | None = None  # rowpilot.sim.truth: the edge where it crosses the vehicle's
+    sim_heading_rad: float | None = None  # y axis, and its direction there (the local tangent)
 
 
 def _sim():
@@ -109,8 +111,14 @@ def truth_at(field, pose, p: EdgeParams) -> Truth:
         end = float(end_v)
     if p.ox <= start_v <= p.x_max:
         start = float(start_v)
+    sim_off = sim_head = None
+    if fp.crop_start_x_m <= x0 <= fp.crop_end_x_m:
+        from rowpilot.sim import truth as sim_truth
+
+        t = sim_truth(field, (x0, y0, yaw))
+        sim_off, sim_head = t.edge_offset_m, t.edge_heading_rad
     return Truth(x0, y0, yaw, None if b is None else float(b),
-                 None if m is None else float(math.atan(m)), end, start)
+                 None if m is None else float(math.atan(m)), end, start, sim_off, sim_head)
 
 
 def iter_run(field_crop: str = "wheat", seed: int = 0, difficulty: str = "default", run: str = "field",
@@ -160,6 +168,8 @@ class RunScore:
     end_frames: int
     start_error_m: float  # mean |error| of the crop start's distance ahead
     end_state_lag_m: float  # distance driven between the true end passing ox and the "end" state
+    sim_heading_rmse_deg: float  # against rowpilot.sim.truth's edge at the vehicle (in the crop)
+    sim_lateral_rmse_m: float
 
 
 class Scorer:
@@ -169,6 +179,7 @@ class Scorer:
         self.p = p
         self.track = EdgeTrack.empty(p)
         self.dh, self.dl, self.de, self.ds = [], [], [], []
+        self.sh, self.sl = [], []
         self.frames = self.scored = 0
         self.prev_end = None
         self.end_pass_x = self.end_state_x = None
@@ -180,6 +191,9 @@ class Scorer:
             if edge.line is not None:
                 self.dh.append(edge.line.heading_rad - truth.heading_rad)
                 self.dl.append(edge.line.b - truth.lateral_offset_m)
+                if truth.sim_heading_rad is not None:
+                    self.sh.append(edge.line.heading_rad - truth.sim_heading_rad)
+                    self.sl.append(edge.line.b - truth.sim_offset_m)
         if truth.crop_end_x_m is not None and edge.extent.end_x is not None:
             self.de.append(edge.extent.end_x - truth.crop_end_x_m)
         if truth.crop_start_x_m is not None and edge.extent.start_x is not None:
@@ -202,7 +216,8 @@ class Scorer:
         lag = (self.end_state_x - self.end_pass_x) if (self.end_state_x is not None and
                                                        self.end_pass_x is not None) else float("nan")
         return RunScore(run, self.frames, self.scored, len(self.dh), math.degrees(rms(self.dh)),
-                        rms(self.dl), mean_abs(self.de), len(self.de), mean_abs(self.ds), lag)
+                        rms(self.dl), mean_abs(self.de), len(self.de), mean_abs(self.ds), lag,
+                        math.degrees(rms(self.sh)), rms(self.sl))
 
 
 def score_run(frames, info, p: EdgeParams, run: str) -> RunScore:
@@ -228,7 +243,9 @@ def _line(s: RunScore) -> str:
     return (f"{s.frames} frames, {s.scored} scored in guidance ({s.with_line} with a line): heading RMSE "
             f"{s.heading_rmse_deg:.3f} deg, lateral RMSE {s.lateral_rmse_m:.3f} m, crop end "
             f"{s.end_error_m:.2f} m mean |error| over {s.end_frames} frames, crop start "
-            f"{s.start_error_m:.2f} m, end state {s.end_state_lag_m:.2f} m after the end passed the grid")
+            f"{s.start_error_m:.2f} m, end state {s.end_state_lag_m:.2f} m after the end passed the grid; "
+            f"against the simulator's edge at the vehicle: {s.sim_heading_rmse_deg:.3f} deg, "
+            f"{s.sim_lateral_rmse_m:.3f} m")
 
 
 def main(argv: list[str]) -> int:
