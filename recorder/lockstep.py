@@ -9,8 +9,11 @@ as fast as the nodes allow. The protocol (all keys under the graph's namespace):
     node/<name>/ack    Ack              node -> driver    "I have finished with my last input"
 
 Driver (this module, `LockstepDriver`), for each recorded message m on a key some node reads:
-  1. publish Clock(stamp_ns = m.log_time), then m itself (same session: nodes see the tick first);
-  2. expect one Ack per node that reads m's key;
+  1. when m.log_time differs from the last tick: publish Clock(stamp_ns = m.log_time, seq = k) and
+     wait for a clock Ack (key = the clock key, input_seq = k) from every node. A node receives
+     other nodes' outputs over other links than the driver's clock, so without this a node could
+     take an input before the tick that goes with it arrived, and read the previous time;
+  2. publish m; expect one Ack per node that reads m's key;
   3. on every output sample of a graph node: keep it, and expect one Ack per node that reads it;
   4. on Ack(node, outputs=n): one expected Ack of that node is done; that node owes n outputs;
   5. the step is over when no Ack is expected and every node's outputs have arrived; then the
@@ -31,8 +34,10 @@ Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node
   - when the node comes back for its next input (`inputs()` / `synced()` asks for one) after having
     been handed one, publish Ack(node, key, input_seq, outputs) for the one it finished; also when
     the input iterator ends;
-  - read time only from the DrivenClock (the `clock` key), and stamp health with it (the driver
-    waits until every node's heartbeat shows its priming tick before it sends anything).
+  - on each Clock tick: advance the DrivenClock, then publish Ack(node, key=<ns>/clock,
+    input_seq=tick.seq, outputs=0) at once (from the clock callback; it does not reset the output
+    count); the driver also uses this to wait until every node hears it before the first step;
+  - read time only from the DrivenClock.
 """
 from __future__ import annotations
 
@@ -49,7 +54,7 @@ import zenoh
 
 from rowpilot.errors import RecordingError
 from rowpilot.messages import Message, encode, encoding_for, register
-from rowpilot.messages.common import Clock, Health
+from rowpilot.messages.common import Clock
 
 LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
 
@@ -83,6 +88,13 @@ class Acker:
     def published(self, n: int = 1) -> None:
         with self._lock:
             self.outputs += n
+
+    def clock_tick(self, clock_key: str, tick_seq: int, stamp_ns: int) -> None:
+        """Acknowledge a Clock tick (after advancing the node's clock); the output count stays."""
+        with self._lock:
+            self.seq += 1
+            msg = Ack(stamp_ns=stamp_ns, seq=self.seq, node=self.node, key=clock_key, input_seq=tick_seq, outputs=0)
+        self._pub.put(encode(msg))
 
     def finished(self, key: str, input_seq: int, stamp_ns: int = 0) -> None:
         with self._lock:
@@ -144,6 +156,9 @@ class LockstepDriver:
             self._subs.append(session.declare_subscriber(key, self._on_output))
         self._subs.append(session.declare_subscriber(f"{self.ns}/node/*/ack", self._on_ack))
         self._clock_key = f"{self.ns}/clock"
+        self._tick_seq = 0
+        self._last_tick: int | None = None
+        self._stray: list = []
 
     def _on_output(self, sample) -> None:
         self._events.put(("out", str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes()))
@@ -163,49 +178,61 @@ class LockstepDriver:
             self._pubs[(key, encoding)] = pub
         return pub
 
-    def wait_ready(self, keys: list[tuple[str, str]], prime_ns: int, timeout_s: float = 30.0) -> None:
-        """Wait until every node that will run reads our clock: publish Clock(prime_ns) until each
-        node's heartbeat carries stamp_ns == prime_ns (a driven clock stamps health with its time),
-        and until every key the driver publishes has a subscriber. Without this a node whose route
-        from the driver is not up yet would miss the first tick and read 0 as the time."""
-        primed: set[str] = set()
-        cv = threading.Condition()
-
-        def on(sample):
-            try:
-                h = msgspec.json.decode(sample.payload.to_bytes(), type=Health)
-            except (msgspec.DecodeError, msgspec.ValidationError):
-                return
-            if h.stamp_ns == prime_ns:
-                with cv:
-                    primed.add(h.node)
-                    cv.notify_all()
-
-        clock = self._publisher(self._clock_key, encoding_for(Clock))
-        pubs = [self._publisher(k, e) for k, e in keys] + [clock]
-        sub = self.session.declare_subscriber(f"{self.ns}/node/*/health", on)
+    def _tick(self, stamp_ns: int, timeout_s: float, repeat_s: float | None = None) -> None:
+        """Publish Clock(stamp_ns) and wait for every node's clock Ack of it (re-sent every repeat_s)."""
+        self._tick_seq += 1
+        seq = self._tick_seq
+        pub = self._publisher(self._clock_key, encoding_for(Clock))
+        msg = encode(Clock(stamp_ns=stamp_ns, seq=seq))
+        pub.put(msg)
+        heard: set[str] = set()
+        want = set(self.topo.nodes)
         deadline = time.monotonic() + timeout_s
-        try:
-            while True:
-                with cv:
-                    if set(self.topo.nodes) <= primed and all(p.matching_status.matching for p in pubs):
-                        return
-                    if time.monotonic() > deadline:
-                        missing = sorted(set(self.topo.nodes) - primed)
-                        raise RecordingError(f"lockstep replay: {', '.join(missing) or 'the nodes'} did not follow "
-                                             f"the driven clock within {timeout_s:g} s (is the graph's clock `driven`?)")
-                clock.put(encode(Clock(stamp_ns=prime_ns)))
-                with cv:
-                    cv.wait(0.05)
-        finally:
-            sub.undeclare()
+        next_send = time.monotonic() + (repeat_s or timeout_s)
+        while not want <= heard:
+            now = time.monotonic()
+            if now > deadline:
+                missing = ", ".join(sorted(want - heard))
+                raise RecordingError(f"lockstep replay: no clock Ack from {missing} for tick {stamp_ns} within "
+                                     f"{timeout_s:g} s (is the graph's clock driven and the node in lockstep mode, "
+                                     f"{LOCKSTEP_ENV}=1?)")
+            if repeat_s and now >= next_send:
+                pub.put(msg)
+                next_send = now + repeat_s
+            try:
+                ev = self._events.get(timeout=max(min(deadline, next_send) - now, 0.001))
+            except queue.Empty:
+                continue
+            if ev[0] == "ack" and ev[1].key == self._clock_key:
+                if ev[1].input_seq == seq:
+                    heard.add(ev[1].node)
+            else:  # nothing else may be in flight between steps
+                self._stray.append(ev)
+        self._last_tick = stamp_ns
+
+    def wait_ready(self, keys: list[tuple[str, str]], prime_ns: int, timeout_s: float = 30.0) -> None:
+        """Wait until every node that will run hears our clock (a priming tick, re-sent until each
+        node acks it: a node whose route from the driver is not up yet would miss it) and every key
+        the driver publishes has a subscriber."""
+        pubs = [self._publisher(k, e) for k, e in keys]
+        self._tick(prime_ns, timeout_s, repeat_s=0.05)
+        deadline = time.monotonic() + timeout_s
+        while not all(p.matching_status.matching for p in pubs):
+            if time.monotonic() > deadline:
+                raise RecordingError("lockstep replay: the graph's nodes never subscribed to the replayed keys")
+            time.sleep(0.02)
+        self._stray.clear()  # heartbeats of outputs published while starting are not part of any step
 
     def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
         """Publish one recorded message and wait until the graph has finished with it; returns the
         number of outputs written."""
         t0 = time.monotonic()
+        if log_time_ns != self._last_tick:
+            self._tick(log_time_ns, self.step_timeout_s)
+        if self._stray:
+            raise RecordingError(f"lockstep replay: {len(self._stray)} messages arrived between steps "
+                                 f"(first: {self._stray[0][:2]}); a node published without an input")
         readers = self.topo.readers.get(key, ())
-        self._publisher(self._clock_key, encoding_for(Clock)).put(encode(Clock(stamp_ns=log_time_ns, seq=seq)))
         self._publisher(key, encoding).put(payload)
         expect: collections.Counter = collections.Counter(readers)
         owed: collections.Counter = collections.Counter()
@@ -225,6 +252,8 @@ class LockstepDriver:
                     + f" within {self.step_timeout_s:g} s (is the node running with {LOCKSTEP_ENV}=1?)") from None
             if ev[0] == "ack":
                 ack = ev[1]
+                if ack.key == self._clock_key:
+                    continue  # a late duplicate of a priming tick's Ack
                 expect[ack.node] -= 1
                 owed[ack.node] += ack.outputs
                 self.stats.per_node_acks[ack.node] += 1

@@ -15,10 +15,11 @@ import random
 import time
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from rowpilot.bus import full_key
-from rowpilot.messages.common import Log
+from rowpilot.messages.common import Clock, Log
 from rowpilot.recorder.lockstep import Acker, env_lockstep
 
 _jitter = random.Random(os.urandom(8))
@@ -32,7 +33,23 @@ class Params:
 
 
 def _acker(node):
-    return Acker(node.session, full_key(node.namespace, f"node/{node.name}/ack"), node.name) if env_lockstep() else None
+    """The protocol's node side, by hand: clock Acks from a clock subscriber of our own (it advances
+    the runtime's DrivenClock itself first, so the Ack never runs ahead of the clock)."""
+    if not env_lockstep():
+        return None
+    acker = Acker(node.session, full_key(node.namespace, f"node/{node.name}/ack"), node.name)
+    clock_key = full_key(node.namespace, "clock")
+
+    def on_clock(sample):
+        try:
+            tick = msgspec.json.decode(sample.payload.to_bytes(), type=Clock)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        node.clock.advance(tick.stamp_ns)
+        acker.clock_tick(clock_key, tick.seq, tick.stamp_ns)
+
+    node._lockstep_clock_sub = node.session.declare_subscriber(clock_key, on_clock)
+    return acker
 
 
 def _publish(node, acker, output, text):
