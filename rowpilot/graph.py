@@ -70,7 +70,8 @@ class _Doc:
         self.lines: dict[tuple, int] = {}
         self.errors: list[ConfigError] = []
         try:
-            root = yaml.compose(text, Loader=yaml.SafeLoader)
+            self._loader = yaml.SafeLoader(text)
+            root = self._loader.get_single_node()
         except yaml.YAMLError as e:
             mark = getattr(e, "problem_mark", None)
             line = mark.line + 1 if mark is not None else None
@@ -80,6 +81,7 @@ class _Doc:
     def _build(self, node: yaml.Node, path: tuple) -> Any:
         self.lines[path] = node.start_mark.line + 1
         if isinstance(node, yaml.MappingNode):
+            self._loader.flatten_mapping(node)  # YAML merge keys (`<<: *field`) share settings between nodes
             out = {}
             for k, v in node.value:
                 key = yaml.safe_load(yaml.serialize(k)) if k.tag != "tag:yaml.org,2002:str" else k.value

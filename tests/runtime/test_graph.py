@@ -125,3 +125,9 @@ def test_check_command_reports_errors_and_exit_codes(tmp_path, capsys):
     bad = write(tmp_path, GOOD.replace("rate_hz: 5}", "rate_hz: '5'}", 1))
     assert main(["check", str(bad)]) == 1
     assert "nodes[0].params.rate_hz: expected a number, found '5'" in capsys.readouterr().err
+
+
+def test_yaml_anchors_and_merge_keys_share_params_between_nodes(tmp_path):
+    text = GOOD.replace("    params: {rate_hz: 5}\n", "    params: {<<: &common {rate_hz: 5}, crash_after: 7}\n")
+    g = load_graph(write(tmp_path, text))
+    assert g.node("source").params == {"rate_hz": 5, "crash_after": 7}
