@@ -1,0 +1,344 @@
+"""The geometric headland detector: where the crop rows end, from the colour image and depth.
+
+No trained weights. Seed 002 (Ren et al. 2025) finds the headland with a YOLO-PFL model (§2.3.2;
+see onnx_detect.py for running one) and then takes its 3-D position from depth (§2.3.3). Here the
+rows' own end takes the model's place:
+
+1. §2.4.1 green mask: HSV thresholds (eqs. 4-5), erosion then dilation (eq. 6).
+2. The ground in front of the vehicle is cut into `strips` lateral bands (vehicle frame, from the
+   calibration's ray/ground-plane geometry). In each band, scan line by scan line from near to far,
+   the green fraction is a profile; the rows end where a stretch of crop (`before_m`, mean >=
+   crop_on) is followed by a stretch of bare ground (`after_m`, mean <= crop_off). Among the scan
+   lines that qualify, the one with the largest step (before − after mean) wins: the step
+   correlation idea of seed 003 §7.2 applied along the rows instead of across them.
+3. §2.3.3 eqs. (1)-(3): the green pixels of the last crop scan lines of each band give the row end's
+   3-D point from their depths (each shifted by the ground-plane geometry to the end's scan line,
+   so that the window does not pull the point towards the vehicle), in the camera and vehicle frames.
+4. The headland line is perpendicular to the rows (heading from §2.4: strip centroids, line fit,
+   eqs. 7-14); its distance along the vehicle's x axis is the median over the bands that agree.
+5. Over frames, seed 003 §7.4's start/end-of-crop machine (nodes/edge/states.py, reused) with
+   confirmation: `track_step`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from rowpilot.errors import ShapeError
+from rowpilot.nodes.edge.states import CropExtent, Machine, advance
+from rowpilot.nodes.headland.params import HeadlandParams
+from rowpilot.nodes.headland.position import camera_to_vehicle, vehicle_to_camera
+
+
+@dataclass(frozen=True)
+class Calib:
+    """What the detector needs of a CameraInfo: K (3, 3), D (5,), T_vehicle_camera (4, 4), size."""
+
+    width: int
+    height: int
+    K: np.ndarray
+    D: np.ndarray
+    T: np.ndarray
+
+    @staticmethod
+    def from_info(info) -> "Calib":
+        K = np.array([[info.fx, 0, info.cx], [0, info.fy, info.cy], [0, 0, 1.0]])
+        return Calib(int(info.width), int(info.height), K, np.asarray(info.D, np.float64),
+                     np.asarray(info.T_vehicle_camera, np.float64).reshape(4, 4))
+
+    def key(self) -> tuple:
+        return (self.width, self.height, tuple(self.K.ravel()), tuple(self.D.ravel()), tuple(self.T.ravel()))
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Per-pixel ray directions (H, W, 3) vehicle frame (optical z = 1) and the ground point of
+    each pixel's ray on z = 0: gx, gy (H, W) metres (NaN at and above the horizon)."""
+
+    rays_v: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    t: np.ndarray
+
+
+@lru_cache(maxsize=4)
+def _geometry(key: tuple) -> Geometry:
+    w, h, K, D, T = key
+    K = np.asarray(K).reshape(3, 3)
+    T = np.asarray(T).reshape(4, 4)
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
+    if any(D):
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
+        n = cv2.undistortPoints(pts, K, np.asarray(D), criteria=crit).reshape(-1, 2)
+    else:
+        n = np.stack([(u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1]], 1)
+    rc = np.concatenate([n, np.ones((n.shape[0], 1))], 1)
+    rv = rc @ T[:3, :3].T
+    t = T[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(rv[:, 2] < -1e-6, -t[2] / rv[:, 2], np.nan)
+    gx = (t[0] + s * rv[:, 0]).reshape(h, w)
+    gy = (t[1] + s * rv[:, 1]).reshape(h, w)
+    return Geometry(rv.reshape(h, w, 3).astype(np.float32), gx, gy, t)
+
+
+def geometry(calib: Calib) -> Geometry:
+    return _geometry(calib.key())
+
+
+def green_mask(bgr: np.ndarray, p: HeadlandParams) -> np.ndarray:
+    """§2.4.1: (H, W) uint8 0/255 mask of green pixels, eqs. (4)-(6). bgr: (H, W, 3) uint8."""
+    if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise ShapeError(f"bgr must be (H, W, 3) uint8, found {bgr.shape} {bgr.dtype}")
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, (p.h_min, p.s_min, p.v_min), (p.h_max, p.s_max, p.v_max))
+    if p.open_kernel_px > 1:
+        k = np.ones((p.open_kernel_px, p.open_kernel_px), np.uint8)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+    return mask
+
+
+@dataclass(frozen=True)
+class RowLines:
+    """§2.4.3: the crop rows' heading relative to the vehicle (rad, + left) and the lateral offset
+    (m) where the row nearest the vehicle's x axis crosses its y axis; n lines fitted."""
+
+    heading_rad: float
+    offset_m: float
+    n: int
+
+
+def row_lines(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams,
+              x_max_m: float | None = None) -> RowLines | None:
+    """§2.4.2-2.4.3: ROI strips (roi_height_px high, every roi_step_px), their overlaps with the
+    mask's contours (eq. 7, area-screened), the centroids (eqs. 8-9) in 3-D from depth, one L2 line
+    per contour (cv2.fitLine, eqs. 10-11), its angle (eq. 14) in the vehicle's ground plane.
+
+    Departure: the lines are fitted to the centroids' vehicle-frame ground positions, not in the
+    image, so the angle is the rows' direction relative to the vehicle (what §2.5 needs), not to the
+    image axis. Centroids beyond x_max_m (the row end) are left out. None when no line is found."""
+    H, W = mask.shape
+    n_lab, labels = cv2.connectedComponents(mask, connectivity=8)
+    g = geometry(calib)
+    pts: dict[int, list[tuple[float, float]]] = {}
+    for v0 in range(0, H - p.roi_height_px + 1, p.roi_step_px):
+        lab = labels[v0:v0 + p.roi_height_px]
+        flat = lab.ravel()
+        counts = np.bincount(flat, minlength=n_lab)
+        vv, uu = np.nonzero(lab > 0)
+        if vv.size == 0:
+            continue
+        ids = lab[vv, uu]
+        su = np.bincount(ids, weights=uu, minlength=n_lab)
+        sv = np.bincount(ids, weights=vv, minlength=n_lab)
+        for c in np.nonzero(counts[1:] >= p.min_overlap_px)[0] + 1:
+            cu, cv_ = su[c] / counts[c], v0 + sv[c] / counts[c]   # eqs. (8)-(9)
+            iu, iv = int(round(cu)), int(round(cv_))
+            win = depth_mm[max(0, iv - 3):iv + 4, max(0, iu - 3):iu + 4]
+            d = win[win > 0]
+            if d.size == 0:
+                continue
+            Z = float(np.median(d)) * 1e-3
+            ray = g.rays_v[iv, iu].astype(np.float64)
+            q = g.t + Z * ray
+            if x_max_m is not None and q[0] > x_max_m:
+                continue
+            pts.setdefault(int(c), []).append((q[0], q[1]))
+    angles, offsets, weights = [], [], []
+    for c, pl in pts.items():
+        if len(pl) < 3:
+            continue
+        a = np.asarray(pl, np.float32)
+        if np.ptp(a[:, 0]) < 0.5:
+            continue
+        vx, vy, x0, y0 = cv2.fitLine(a, cv2.DIST_L2, 0, 0.01, 0.01).ravel()   # eqs. (10)-(11)
+        if vx < 0:
+            vx, vy = -vx, -vy
+        beta = math.atan2(vy, vx)                                            # eq. (14)
+        if abs(beta) > math.radians(30):
+            continue
+        angles.append(beta)
+        offsets.append(y0 - x0 * math.tan(beta))
+        weights.append(len(pl))
+    if not angles:
+        return None
+    angles = np.asarray(angles)
+    offsets = np.asarray(offsets)
+    order = np.argsort(angles)
+    cw = np.cumsum(np.asarray(weights)[order])
+    heading = float(angles[order][np.searchsorted(cw, cw[-1] / 2)])          # weighted median
+    return RowLines(heading, float(offsets[np.argmin(np.abs(offsets))]), len(angles))
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One frame's answer. detected False: `reason` says why and the geometry fields are None.
+
+    distance_m: along the vehicle's +x to the headland line. p_vehicle / p_camera: the row end
+    nearest the vehicle's x axis (3,), metres. ends_vehicle: (K, 3) the bands' row ends.
+    bbox_px: (u0, v0, u1, v1) of the region beyond the row ends (the headland in the image).
+    rows_seen: crop rows are in view at all (for seed 003's start-of-crop state)."""
+
+    detected: bool
+    reason: str = ""
+    confidence: float = 0.0
+    distance_m: float | None = None
+    p_vehicle: np.ndarray | None = None
+    p_camera: np.ndarray | None = None
+    ends_vehicle: np.ndarray | None = None
+    bbox_px: tuple[float, float, float, float] | None = None
+    rows: RowLines | None = None
+    rows_seen: bool = False
+    method: str = "geometric"
+
+
+def _band_profiles(mask: np.ndarray, g: Geometry, p: HeadlandParams):
+    """Green fraction per (band, scan line): f (K, H), pixel counts n (K, H), band of each pixel."""
+    H, W = mask.shape
+    K = p.strips
+    band = np.floor((g.gy + p.band_m) / (2 * p.band_m / K))
+    ok = np.isfinite(band) & (band >= 0) & (band < K)
+    bidx = np.where(ok, band, -1).astype(np.int32)
+    rows = np.broadcast_to(np.arange(H)[:, None], (H, W))
+    sel = bidx >= 0
+    lin = bidx[sel] * H + rows[sel]
+    n = np.bincount(lin, minlength=K * H).reshape(K, H).astype(np.float64)
+    gsum = np.bincount(lin, weights=(mask[sel] > 0).astype(np.float64), minlength=K * H).reshape(K, H)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(n > 0, gsum / np.maximum(n, 1), np.nan)
+    return f, n, bidx
+
+
+def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
+    """In one band: scan lines ordered near -> far (x increasing), f their green fraction.
+
+    Returns (index of the last crop scan line, step) or None."""
+    good = np.isfinite(f) & np.isfinite(x)
+    idx = np.nonzero(good)[0]
+    if idx.size < 4:
+        return None
+    xs, fs = x[idx], f[idx]
+    cs = np.concatenate([[0.0], np.cumsum(fs)])
+    lo = np.searchsorted(xs, xs - p.before_m, side="left")
+    hi = np.searchsorted(xs, xs + p.after_m, side="right")
+    i = np.arange(idx.size)
+    nb = i + 1 - lo
+    na = hi - (i + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        before = (cs[i + 1] - cs[lo]) / np.maximum(nb, 1)
+        after = (cs[hi] - cs[i + 1]) / np.maximum(na, 1)
+    # both windows must lie inside the view: the near one reaches back before_m, the far one after_m
+    full = (xs - p.before_m >= xs[0] - 1e-9) & (xs + p.after_m <= xs[-1] + 1e-9) & (na > 0) & (nb > 0)
+    ok = full & (before >= p.crop_on) & (after <= p.crop_off) & (fs >= p.crop_off)
+    if not ok.any():
+        return None
+    step = np.where(ok, before - after, -np.inf)
+    j = int(np.argmax(step))
+    return int(idx[j]), float(step[j])
+
+
+def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams = HeadlandParams()) -> Detection:
+    """The headland in one colour + aligned depth frame.
+
+    bgr: (H, W, 3) uint8; depth_mm: (H, W) uint16, optical z in mm, 0 = no return, aligned to bgr;
+    calib: the frame's calibration. Returns a Detection (detected False with a reason when none)."""
+    if depth_mm.ndim != 2 or depth_mm.dtype != np.uint16:
+        raise ShapeError(f"depth_mm must be (H, W) uint16, found {depth_mm.shape} {depth_mm.dtype}")
+    if bgr.shape[:2] != depth_mm.shape or bgr.shape[:2] != (calib.height, calib.width):
+        raise ShapeError(f"bgr {bgr.shape[:2]}, depth {depth_mm.shape} and calibration "
+                         f"{(calib.height, calib.width)} must have the same size")
+    mask = green_mask(bgr, p)
+    g = geometry(calib)
+    f, n, bidx = _band_profiles(mask, g, p)
+    H, W = mask.shape
+    rows_seen = bool(np.nanmax(np.where(n > 20, f, 0.0)) >= p.crop_on) if n.size else False
+    ends, steps, bbox = [], [], []
+    for k in range(p.strips):
+        cols = bidx == k
+        has = n[k] > 5
+        if has.sum() < 8:
+            continue
+        vs = np.nonzero(has)[0][::-1]                          # near (bottom) -> far (top)
+        cnt = cols[vs].sum(axis=1)
+        xk = np.nansum(np.where(cols[vs], g.gx[vs], 0.0), axis=1) / np.maximum(cnt, 1)
+        order = np.argsort(xk, kind="stable")
+        vs, xk = vs[order], xk[order]
+        r = _row_end(f[k, vs], xk, p)
+        if r is None:
+            continue
+        j, step = r
+        v_end = int(vs[j])
+        # eqs. (1)-(3): green pixels of the band in the window of scan lines at and below the end
+        win = vs[max(0, j - p.depth_window_px + 1):j + 1]
+        pv, pu = [], []
+        for v in win:
+            uu = np.nonzero(cols[v] & (mask[v] > 0) & (depth_mm[v] > 0))[0]
+            pv.append(np.full(uu.size, v))
+            pu.append(uu)
+        pv = np.concatenate(pv) if pv else np.zeros(0, int)
+        pu = np.concatenate(pu) if pu else np.zeros(0, int)
+        if pu.size < 3:
+            continue
+        Z = depth_mm[pv, pu].astype(np.float64) * 1e-3
+        q = g.t[None, :] + Z[:, None] * g.rays_v[pv, pu].astype(np.float64)
+        # shift each point to the end's scan line by the ground geometry (the window spans rows)
+        q[:, 0] += xk[j] - g.gx[pv, pu]
+        ends.append(np.percentile(q, p.end_percentile, axis=0))
+        steps.append(step)
+        u_band = np.nonzero(cols[v_end])[0]
+        bbox.append((u_band.min(), u_band.max(), v_end))
+    if len(ends) < p.min_strips:
+        return Detection(False, reason=f"rows end in {len(ends)} of {p.strips} bands (need {p.min_strips})",
+                         rows_seen=rows_seen)
+    E = np.asarray(ends)
+    x_end_max = float(np.max(E[:, 0])) + 0.5
+    rows = row_lines(mask, depth_mm, calib, p, x_max_m=x_end_max)
+    theta = rows.heading_rad if rows is not None else 0.0
+    # the headland line is perpendicular to the rows: x cos θ + y sin θ = c; on the x axis x = c / cos θ
+    d = E[:, 0] + E[:, 1] * math.tan(theta)
+    med = float(np.median(d))
+    agree = np.abs(d - med) <= p.agree_m
+    if agree.sum() < p.min_strips:
+        return Detection(False, reason=f"the bands' row ends disagree (spread {np.ptp(d):.2f} m)",
+                         rows_seen=rows_seen, rows=rows)
+    dist = float(np.median(d[agree]))
+    Ea = E[agree]
+    near = Ea[np.argmin(np.abs(Ea[:, 1]))]
+    p_vehicle = np.array([dist - near[1] * math.tan(theta), near[1], near[2]])
+    p_camera = vehicle_to_camera(p_vehicle[None, :], calib.T)[0]
+    b = np.asarray(bbox, float)[agree]
+    bbox_px = (float(b[:, 0].min()), 0.0, float(b[:, 1].max()), float(b[:, 2].max()))
+    conf = float(np.clip(np.median(np.asarray(steps)[agree]) / max(p.crop_on, 1e-6), 0, 1)
+                 * agree.sum() / p.strips)
+    return Detection(True, confidence=conf, distance_m=dist, p_vehicle=p_vehicle, p_camera=p_camera,
+                     ends_vehicle=Ea, bbox_px=bbox_px, rows=rows, rows_seen=True)
+
+
+@dataclass(frozen=True)
+class HeadlandTrack:
+    """State between frames: seed 003 §7.4's machine and the run of frames with a row end."""
+
+    machine: Machine = Machine()
+    hits: int = 0
+
+    @staticmethod
+    def empty() -> "HeadlandTrack":
+        return HeadlandTrack()
+
+
+def track_step(track: HeadlandTrack, det: Detection, p: HeadlandParams) -> tuple[HeadlandTrack, bool]:
+    """One frame of the §7.4 machine (detect_start -> guidance -> end) plus confirmation.
+
+    Returns the new track and whether the headland counts as detected this frame: a row end in
+    confirm_frames consecutive frames."""
+    extent = CropExtent(start_found=det.rows_seen, start_x=None,
+                        end_x=det.distance_m if det.detected else None,
+                        no_crop=not det.rows_seen)
+    machine = advance(track.machine, extent, p)
+    hits = track.hits + 1 if det.detected else 0
+    return replace(track, machine=machine, hits=hits), hits >= p.confirm_frames

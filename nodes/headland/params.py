@@ -1,0 +1,109 @@
+"""Parameters of the headland node, one frozen dataclass (README's table is generated from it).
+
+Ren, Zhang, Li, Chen, Li, Ma: "Computer vision-based steering path visualization of headlands in
+soybean fields", Front. Plant Sci. 16 (2025) 1673567 (seed 002): §2.3.3 3-D position, §2.4 crop
+row centre lines, §2.5 arc turn path. The end-of-crop confirmation is seed 003 §7.4's machine
+(Kneip et al. 2020), reused from nodes/edge/states.py. Values the papers do not print are "ours".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Literal
+
+from rowpilot.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class HeadlandParams:
+    detector: Literal["geometric", "onnx"] = "geometric"  # the paper's is a trained YOLO-PFL (§2.3.2): "onnx" runs one
+
+    # --- §2.4.1 green mask: the paper gives eqs. (4)-(5) but no numbers; ours, OpenCV HSV (H 0-180)
+    h_min: int = 30  # H_min, eq. (4); ours
+    h_max: int = 90  # H_max, eq. (5); ours
+    s_min: int = 60  # S_min; ours
+    s_max: int = 255  # S_max
+    v_min: int = 30  # V_min; ours
+    v_max: int = 255  # V_max
+    open_kernel_px: int = 3  # erosion then dilation, eq. (6); the paper cycles (6-i, 6-i)/(i, i), ours one pass
+    # --- §2.4.2 ROI strips: 40 px high, every 60 px (§2.4.2)
+    roi_height_px: int = 40  # §2.4.2
+    roi_step_px: int = 60  # §2.4.2
+    min_overlap_px: int = 30  # area screening of strip/contour overlaps, §2.4.2/§3.2.2 (no value given); ours
+
+    # --- the geometric detector: rows ending, scan line by scan line (seed 003 §7.2 step idea; ours)
+    strips: int = 8  # image column strips over the rows, each finds its own row end; ours
+    band_m: float = 1.8  # lateral half-width of the ground looked at, vehicle frame; ours (5 ridges of 1.1 m)
+    crop_on: float = 0.12  # green fraction of a scan line counted as crop rows; ours
+    crop_off: float = 0.03  # ... and as bare headland; ours (weeds: seed 002 has straw and weeds)
+    before_m: float = 0.8  # ground length before the row end that must be crop; ours
+    after_m: float = 1.0  # ... and after it that must be bare; ours
+    min_strips: int = 3  # strips that must agree for a detection; ours
+    agree_m: float = 0.5  # their row ends within this of the median; ours
+    depth_window_px: int = 2  # scan lines below the row end whose depths give its range (eq. 1-3); ours
+    end_percentile: float = 90.0  # percentile (along x) of the end pixels' 3-D points taken as the row end: taller plants in front hide the last ones, ours (sim: 50 -> -7 %, 90 -> -4 %)
+    confirm_frames: int = 2  # seed 003 §7.4 machine (nodes/edge): frames agreeing before a change; ours
+
+    # --- §2.5 turn path
+    r_min_m: float = 5.0  # R_min, eq. (21); the paper gives none: rowpilot.sim's rover turns 4.20 m at 35°, plus slew margin, ours
+    turn: Literal["auto", "left", "right"] = "auto"  # auto: the side of X_W, eqs. (22)-(24)
+    row_spacing_m: float = 1.1  # lateral step to the next row: the ridge spacing of §2.2 (1.100 m base)
+    entry_m: float = 3.0  # straight into the next row after the turn; ours
+    lead_m: float = 1.5  # bulb turn: straight past the row end before swinging out; ours
+    join_min_m: float = 1.0  # shortest cubic-spline join from the vehicle onto the arc (eq. 26); ours
+    path_step_m: float = 0.1  # spacing of the published path points; ours
+    project_step_m: float = 0.05  # spacing of the points projected into the image (§2.5.2); ours
+    publish_path: bool = True  # the pilot follows the path (issue 9)
+
+    # --- onnx detector (a YOLOv8-style export: (1, 4 + classes, N) rows cx, cy, w, h, scores)
+    model_path: str = ""  # a user-supplied .onnx file; nothing is downloaded
+    input_size_px: int = 640  # §3.1.1: 640 × 640 input
+    class_id: int = 0  # "headland", the only class of §2.3.1
+    score_min: float = 0.25  # ours (the Ultralytics default)
+    nms_iou: float = 0.45  # ours (the Ultralytics default 0.7 keeps more; one class, one target)
+
+    def __post_init__(self):
+        def bad(name: str, problem: str):
+            raise ConfigError("HeadlandParams", None, name, problem)
+
+        if self.detector not in ("geometric", "onnx"):
+            bad("detector", f"expected 'geometric' or 'onnx', found {self.detector!r}")
+        if self.detector == "onnx" and not self.model_path:
+            bad("model_path", "detector 'onnx' needs model_path (a .onnx file), found ''")
+        if self.turn not in ("auto", "left", "right"):
+            bad("turn", f"expected 'auto', 'left' or 'right', found {self.turn!r}")
+        if not (0 <= self.h_min <= self.h_max <= 180):
+            bad("h_min", f"expected 0 <= h_min <= h_max <= 180, found {self.h_min}, {self.h_max}")
+        if not (0.0 <= self.crop_off < self.crop_on <= 1.0):
+            bad("crop_off", f"expected 0 <= crop_off < crop_on <= 1, found {self.crop_off}, {self.crop_on}")
+        if not (self.r_min_m > 0 and math.isfinite(self.r_min_m)):
+            bad("r_min_m", f"expected a positive radius, found {self.r_min_m}")
+        for name in ("strips", "min_strips", "depth_window_px", "confirm_frames", "roi_height_px", "roi_step_px"):
+            if getattr(self, name) < 1:
+                bad(name, f"expected >= 1, found {getattr(self, name)}")
+        if self.min_strips > self.strips:
+            bad("min_strips", f"expected <= strips = {self.strips}, found {self.min_strips}")
+        for name in ("row_spacing_m", "path_step_m", "project_step_m", "before_m", "after_m", "band_m"):
+            if not getattr(self, name) > 0:
+                bad(name, f"expected > 0, found {getattr(self, name)}")
+
+
+def parameter_table() -> str:
+    """The README's parameter table, from the dataclass and the comments in this file."""
+    import inspect
+    import re
+
+    notes = {}
+    for line in inspect.getsource(HeadlandParams).splitlines():
+        m = re.match(r"\s+(\w+): [^=]+= [^#]*#\s?(.*)$", line)
+        if m:
+            notes[m.group(1)] = m.group(2).strip()
+    d = HeadlandParams()
+    rows = ["| parameter | default | meaning, source |", "|---|---|---|"]
+    for f in fields(HeadlandParams):
+        rows.append(f"| `{f.name}` | `{getattr(d, f.name)!r}` | {notes.get(f.name, '')} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(parameter_table())
