@@ -366,6 +366,7 @@ class FrameSubscriber:
         self._closed = threading.Event()
         self._zq: collections.deque = collections.deque(maxlen=4)
         self._wake_r, self._wake_w = os.pipe()
+        self._wake_lock = threading.Lock()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self._zsub = None
@@ -411,10 +412,13 @@ class FrameSubscriber:
         self._wake()
 
     def _wake(self) -> None:
-        try:
-            os.write(self._wake_w, b"\0")
-        except (BlockingIOError, OSError):
-            pass  # a full pipe already wakes the thread
+        with self._wake_lock:  # never write to a closed (and maybe reused) descriptor
+            if self._wake_w < 0:
+                return
+            try:
+                os.write(self._wake_w, b"\0")
+            except (BlockingIOError, OSError):
+                pass  # a full pipe already wakes the thread
 
     # -- the thread ----------------------------------------------------------------------------
 
@@ -600,11 +604,15 @@ class FrameSubscriber:
         self._wake()
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=5)
-        for fd in (self._wake_r, self._wake_w):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        if self._thread.is_alive():
+            return  # still draining (deliver blocked?): leave the pipe to the daemon thread
+        with self._wake_lock:
+            for fd in (self._wake_r, self._wake_w):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            self._wake_r = self._wake_w = -1
 
     def __enter__(self) -> "FrameSubscriber":
         return self
