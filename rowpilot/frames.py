@@ -15,12 +15,14 @@ A frame on the wire is `pack_frame_header(...)` followed by the pixel rows
   the iceoryx2 service, keeps its Zenoh subscriber, and so keeps the copies flowing (so does any
   plain Zenoh subscriber on the key: `rowpilot echo`, a recorder that subscribes to `**`).
 
-Why this split, by measurement (2 vCPU VM, shared; /work/shared/BUS-MEASUREMENTS.md and
-`python bench/bus.py`, docs/bus.md has the tables): 4.6 MB to 3 subscribers, p50 latency from just
-before publish to the subscriber holding a numpy array: zenoh put 19.7 ms with 14/900 lost, zenoh's
-own SHM 4.3 ms (its Python API takes and returns `bytes`: a copy in and one per subscriber out, and
-it needs locked memory we do not have), an OS pipe 7.5 ms, iceoryx2 with the producer writing into
-the loan 0.93 ms, flat from 8 B. iceoryx2 cannot leave the host; Zenoh can.
+Why this split, by measurement (`python bench/bus.py`, 2 vCPU VM shared with other jobs; tables
+in docs/bus.md). 4.6 MB to 3 subscriber processes, p50 latency from just before publish to the
+subscriber holding a numpy array: this transport 0.67 ms (8 B: 0.59 ms), zero loss, ~1 % of a
+core per subscriber; a plain zenoh put of bytes 4.7 ms and ~4.5 % CPU per subscriber; an OS pipe
+6.9 ms (p99 145 ms). While planning (/work/shared/BUS-MEASUREMENTS.md): zenoh put 19.7 ms with
+14/900 lost, zenoh's own SHM 4.3 ms (its Python API takes and returns `bytes`, a copy in and one
+per subscriber out, and needs locked memory), dora-rs 3.4 ms tuned. iceoryx2 cannot leave the
+host; Zenoh can.
 
 Local vs remote is decided by each subscriber, not configured: a FrameSubscriber listens on Zenoh
 from the start and tries to open the iceoryx2 service (its name derives from the full key,
