@@ -10,8 +10,9 @@
    on a pty. The real F9P log (../shared/data/nmea/nmea_navsat_driver) is published on gnss/fix at
    its own 2 Hz, restamped. A frame's stamp travels: EdgeMsg.stamp_ns = frame stamp; the state
    published after that vision update carries it; the pilot stamps its command with its state's
-   stamp. Latency = arrival of the first PGN 254 bytes on the pty computed from a state carrying
-   the frame's stamp - the frame's stamp (the files driver's clock: wall time on this host).
+   stamp. Latency = arrival on the pty of the first PGN 254 bytes written after the first command
+   stamped with the frame's stamp reached the bus (and with its angle) - the frame's stamp (the
+   files driver's clock: wall time on this host).
    Frames whose state was overtaken by a newer fix before the pilot's tick are not counted (the
    count is printed). The pilot ticks at 10 Hz (the AgOpenGPS rate), so up to 100 ms of the figure
    is its tick phase; the camera runs at 9.3 Hz so that its phase against the pilot's ticks sweeps
@@ -136,6 +137,22 @@ def graph_latency(seconds: float) -> dict:
                 probe.wait(f"node/{name}/health", timeout_s=60,
                            where=lambda h: isinstance(h, Health) and h.state in ("running", "waiting"))
             pub = probe.publisher("gnss/fix")
+            from rowpilot.bus import full_key
+            from rowpilot.node import Node
+
+            arrivals: dict = {"edge": [], "state": [], "steer/cmd": []}  # key -> [(arrival wall ns, msg)]
+
+            def on(key):
+                def cb(sample):
+                    t = time.time_ns()
+                    try:
+                        arrivals[key].append((t, Node._decode(sample, str(sample.key_expr), None)))
+                    except Exception:  # noqa: BLE001 -- a message that does not decode is left out
+                        pass
+                return cb
+
+            subs = [probe.session.declare_subscriber(full_key(g.namespace, k), on(k)) for k in arrivals]
+            cmd_arrivals = arrivals["steer/cmd"]
             stop = threading.Event()
 
             def send_fixes():
@@ -157,24 +174,36 @@ def graph_latency(seconds: float) -> dict:
                     wire += [(t, f) for f in frames if isinstance(f, protocol.SteerData)]
             stop.set()
             th.join()
+            for sub in subs:
+                sub.undeclare()
             edges = [m for m in probe.received["edge"] if hasattr(m, "quality")]
             cmds = [m for m in probe.received["steer/cmd"] if hasattr(m, "steer_angle_rad")]
             fuser_health = probe.received["node/fuser/health"][-1]
     os.close(master)
     os.close(slave)
     frame_stamps = {e.stamp_ns for e in edges if e.quality == "ok"}
-    # first command per frame stamp, and the first wire frame after it with its angle
+    # the first command computed from each frame's state, when it reached the bus, and the first
+    # PGN 254 on the wire after that with its angle (the driver writes a fresh command at once)
     first_cmd = {}
-    for c in cmds:
-        if c.stamp_ns in frame_stamps and c.stamp_ns not in first_cmd and c.steer_on:
-            first_cmd[c.stamp_ns] = c
+    for t, c in cmd_arrivals:
+        if getattr(c, "stamp_ns", None) in frame_stamps and c.stamp_ns not in first_cmd and c.steer_on:
+            first_cmd[c.stamp_ns] = (t, c)
     lat_ms = []
-    for s, c in first_cmd.items():
+    for s, (t_cmd, c) in first_cmd.items():
         want = round(-math.degrees(c.steer_angle_rad) * 100.0) / 100.0
-        hit = next((t for t, f in wire if t >= s and f.steer_on and abs(f.steer_angle_deg - want) < 0.006), None)
+        hit = next((t for t, f in wire if t >= t_cmd and f.steer_on and abs(f.steer_angle_deg - want) < 0.006), None)
         if hit is not None:
             lat_ms.append((hit - s) / 1e6)
-    return {"frames_ok": len(frame_stamps), "frames_in_edge": len(edges), "frames_followed": len(lat_ms),
+    hops = {}
+    for key in ("edge", "state"):
+        first = {}
+        for t, m in arrivals[key]:
+            st_ = getattr(m, "stamp_ns", None)
+            if st_ in frame_stamps and st_ not in first:
+                first[st_] = t
+        hops[key] = np.asarray([(t - st_) / 1e6 for st_, t in first.items()])
+    hops["steer/cmd"] = np.asarray([(t - st_) / 1e6 for st_, (t, _) in first_cmd.items()])
+    return {"hops_ms": hops, "frames_ok": len(frame_stamps), "frames_in_edge": len(edges), "frames_followed": len(lat_ms),
             "commands": len(cmds), "wire_frames": len(wire), "lat_ms": np.asarray(lat_ms),
             "fuser_counters": dict(getattr(fuser_health, "counters", {}))}
 
@@ -197,6 +226,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['wire_frames']} PGN 254 frames on the pty; {r['frames_followed']} frames followed to the wire; "
               f"fuser counters {r['fuser_counters']}")
         p50, p99 = (float(np.percentile(lat, 50)), float(np.percentile(lat, 99))) if lat.size else (float("nan"),) * 2
+        for key, v in r["hops_ms"].items():
+            if v.size:
+                print(f"  frame -> {key} on the bus: p50 {np.percentile(v, 50):.1f} ms, p99 {np.percentile(v, 99):.1f} ms (n={v.size})")
         if lat.size:
             print(f"frame -> steer bytes: p50 {p50:.1f} ms, p99 {p99:.1f} ms, min {lat.min():.1f}, max {lat.max():.1f} (n={lat.size})")
     print(f"summary: fuser_hz={fuser_hz:.0f} frame_to_steer_ms_p50={p50:.1f} frame_to_steer_ms_p99={p99:.1f}")
