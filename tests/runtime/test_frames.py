@@ -17,6 +17,7 @@ import threading
 import time
 import uuid
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -459,6 +460,65 @@ def test_close_removes_the_services_files_from_dev_shm(hub):
     pub.close()
     left = set(os.listdir(shm)) - before
     assert not left, f"left behind in /dev/shm: {sorted(left)}"
+
+
+# ---------------------------------------------------------------------------------------------
+# end to end: the node runtime's frame output and input, in a launched graph
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Params:
+    """This file is also the node module of the graph below (`run: test_frames`)."""
+
+    role: str = "source"  # "source": renders frames into loans; "sink": reports what it received
+
+
+def main(node) -> None:
+    p = node.params(Params)
+    if p.role == "source":
+        out = node.frame_output("rgb")
+        for i, now_ns in enumerate(node.every(1 / 30)):
+            loan = out.loan("bgr8", W, H)
+            _fill(loan.data, i, 1)  # written straight into shared memory
+            out.send(loan, now_ns)
+    else:
+        from rowpilot.messages.common import Log
+
+        for frame in node.inputs("rgb"):
+            report = {"seq": frame.seq, "crc": _crc(frame.data), "shape": list(frame.data.shape),
+                      "shm": frame._keepalive.__class__.__name__ == "_Lease"}
+            node.publish("report", Log(stamp_ns=frame.stamp_ns, node=node.name, level="info",
+                                       text=json.dumps(report)))
+
+
+GRAPH = """
+namespace: {ns}
+nodes:
+  - name: cam
+    run: test_frames
+    params: {{role: source}}
+    outputs: {{rgb: camera/rgb}}
+  - name: check
+    run: test_frames
+    params: {{role: sink}}
+    inputs: {{rgb: camera/rgb}}
+    outputs: [report]
+"""
+
+
+def test_a_launched_graph_moves_frames_from_frame_output_to_inputs_through_shared_memory(tmp_path, monkeypatch):
+    testing = pytest.importorskip("rowpilot.testing", reason="rowpilot.testing (the lead's runtime) is absent")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    ns = f"test/{uuid.uuid4().hex[:8]}"
+    with testing.launch_graph(GRAPH.format(ns=ns), tmp_path) as g:
+        with testing.BusProbe(g.hub, g.namespace, ["report"]) as probe:
+            msg = probe.wait("report", timeout_s=60, where=lambda m: json.loads(m.text)["shm"])
+            got = json.loads(msg.text)
+            assert got["shape"] == [H, W, 3]
+            expected = np.empty((H, W, 3), np.uint8)
+            _fill(expected, got["seq"], 1)
+            assert got["crc"] == _crc(expected), "the frame the sink read is not the frame the source wrote"
 
 
 if __name__ == "__main__":
