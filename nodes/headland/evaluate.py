@@ -1,0 +1,197 @@
+"""`rowpilot eval headland [--seed N] [--difficulty hard]`: simulated soybean headlands.
+
+Scores (issue 9):
+- distance error by range, |d̂ − d| / d in % (mean over frames; max printed too), d the distance
+  from the camera to the headland line along the vehicle's x axis (seed 002 Table 4 measures Z from
+  the camera), in 0-3, 3-7 and 7-10 m; seed 002 §3.1.5: <= 2 / 4 / 6 %, the issue's target half;
+- detection precision and recall over frames with the headland in view (camera distance 1-10 m)
+  and frames without it (rows running out of view, 16-30 m);
+- the closed-loop turn: from ~6 m before the row end the detector and the §2.5 path plan the turn
+  once, the pilot's pure pursuit (nodes/pilot, in-process) drives rowpilot.sim's rover along it,
+  and the lateral distance from the next row's centre line where the rover's origin re-enters the
+  rows (crosses the headland line) is turn_landing_cm.
+
+The camera: rowpilot.sim's "seed002" rig (OAK-D-S2 lens, 2 m up, 0.5 m ahead of the rear axle) at
+640×480, the OAK-D-S2 colour sensor's 4:3 (VFOV 54.5°), pitched 37° below the horizontal.
+Departure (ours): the preset's 60° down sees the ground only 0.3-2.5 m ahead of the camera, so no
+headland at 3-10 m is ever in view; the paper's own eqs. (17)-(18) rotate the camera by 30°; 37°
+is the tilt that keeps 1-10 m in view with this lens (0.96-11.6 m).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+
+import numpy as np
+
+EVAL_PITCH_DEG = 37.0
+EVAL_SIZE = (640, 480)
+BINS = ((0.0, 3.0), (3.0, 7.0), (7.0, 10.0))
+
+
+def eval_rig():
+    from rowpilot.sim.camera import mount_transform, rig_preset
+
+    rig = rig_preset("seed002", *EVAL_SIZE)
+    T = rig.T()
+    return dataclasses.replace(rig, T_vehicle_camera=tuple(
+        mount_transform(T[0, 3], T[1, 3], T[2, 3], EVAL_PITCH_DEG).ravel()))
+
+
+def _pose_before(field, d_cam_m: float, cam_x_m: float, rng) -> tuple[float, float, float]:
+    """A pose with the camera d_cam_m before the headland line, near the centre row, small errors."""
+    X = field.headland_x_m - cam_x_m - d_cam_m
+    y = float(field.row_shift_m(X)) + float(rng.uniform(-0.08, 0.08))
+    yaw = float(np.arctan(field.row_slope(X))) + math.radians(float(rng.uniform(-2.0, 2.0)))
+    # keep the camera distance along the vehicle's x axis exact under the yaw
+    return X, y, yaw
+
+
+def make_detector(p):
+    from rowpilot.nodes.headland import detect as geo
+
+    if p.detector == "onnx":
+        from rowpilot.nodes.headland.onnx_detect import OnnxDetector
+
+        det = OnnxDetector(p)
+        return lambda bgr, depth, calib: det.detect(bgr, depth, calib)
+    return lambda bgr, depth, calib: geo.detect(bgr, depth, calib, p)
+
+
+def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: bool = True):
+    from rowpilot.nodes.headland.detect import Calib
+    from rowpilot.sim import render, truth
+
+    rng = np.random.default_rng([seed, 9])
+    calib = Calib.from_info(rig.info(0))
+    cam_x = rig.T()[0, 3]
+    run = make_detector(p)
+    d_pos = np.linspace(1.0, 10.0, n_pos) + rng.uniform(-0.1, 0.1, n_pos)
+    d_pos = np.clip(d_pos, 1.0, 10.0)
+    d_neg = rng.uniform(16.0, 30.0, n_neg)
+    errs: list[tuple[float, float]] = []
+    tp = fp = fn = tn = 0
+    for i, (d, positive) in enumerate([(d, True) for d in d_pos] + [(d, False) for d in d_neg]):
+        pose = _pose_before(field, float(d), cam_x, rng)
+        bgr, depth = render(field, pose, rig, seed=1000 * seed + i)
+        t = truth(field, pose, rig)
+        d_true = t.headland_distance_m - cam_x
+        det = run(bgr, depth, calib)
+        if positive:
+            if det.detected:
+                tp += 1
+                e = (det.distance_m - cam_x - d_true) / d_true * 100.0
+                errs.append((d_true, e))
+            else:
+                fn += 1
+        else:
+            fp += int(det.detected)
+            tn += int(not det.detected)
+        if verbose:
+            got = f"{det.distance_m - cam_x:.3f}" if det.detected else f"none ({det.reason})"
+            print(f"frame {i:2d} {'with' if positive else 'without'} headland: camera distance {d_true:6.3f} m, "
+                  f"detected {got}")
+    precision = tp / (tp + fp) if tp + fp else float("nan")
+    recall = tp / (tp + fn) if tp + fn else float("nan")
+    by_bin = []
+    for lo, hi in BINS:
+        e = [abs(x) for dd, x in errs if lo <= dd < hi or (hi == 10.0 and dd == 10.0)]
+        s = [x for dd, x in errs if lo <= dd < hi or (hi == 10.0 and dd == 10.0)]
+        by_bin.append((float(np.mean(e)) if e else float("nan"), float(np.max(e)) if e else float("nan"),
+                       float(np.mean(s)) if s else float("nan"), len(e)))
+    return by_bin, precision, recall
+
+
+def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True) -> float:
+    """Plan once from a frame ~6 m before the row end, drive the path; lateral landing error, cm."""
+    from rowpilot.nodes.headland.detect import Calib
+    from rowpilot.nodes.headland.path import turn_path
+    from rowpilot.nodes.pilot import pilot
+    from rowpilot.nodes.pilot.params import PilotParams
+    from rowpilot.sim import render
+    from rowpilot.sim.vehicle import VehicleParams, VehicleState, step
+
+    rng = np.random.default_rng([seed, 17])
+    calib = Calib.from_info(rig.info(0))
+    cam_x = rig.T()[0, 3]
+    X, y, yaw = _pose_before(field, 6.0, cam_x, rng)
+    bgr, depth = render(field, (X, y, yaw), rig, seed=7 + seed)
+    det = make_detector(p)(bgr, depth, calib)
+    if not det.detected:
+        if verbose:
+            print(f"turn: no headland detected at the start ({det.reason})")
+        return float("nan")
+    rows = det.rows
+    tp = turn_path((float(det.p_vehicle[0]), float(det.p_vehicle[1])),
+                   rows.heading_rad if rows else 0.0, rows.offset_m if rows else 0.0, p)
+    c, s = math.cos(yaw), math.sin(yaw)
+    P = tp.points
+    path_xy = np.stack([X + c * P[:, 0] - s * P[:, 1], y + s * P[:, 0] + c * P[:, 1]], 1)
+    # the row the rover follows (nearest centre line) and the next one, side * row_spacing away
+    y_rows = field.row_y0_m + field.row_shift_m(X)
+    k0 = int(np.argmin(np.abs(y_rows - y)))
+    k1 = int(np.argmin(np.abs(field.row_y0_m - (field.row_y0_m[k0] + tp.side * p.row_spacing_m))))
+    pp = PilotParams()
+    vp = VehicleParams()
+    st = VehicleState(t_s=0.0, x_m=X, y_m=y, yaw_rad=yaw, speed_mps=pp.speed_mps)
+    L = field.headland_x_m
+    went_out = False
+    prev = (st.x_m, st.y_m)
+    dt = 0.1
+    for k in range(3000):
+        now = int(round(st.t_s * 1e9))
+        view = pilot.StateView(now, st.x_m, st.y_m, st.yaw_rad, st.speed_mps, True)
+        cmd = pilot.command(view, now, pilot.Path(path_xy, now), pp)
+        if cmd.speed_mps <= 0:
+            break
+        st = step(st, cmd.steer_angle_rad, cmd.speed_mps, dt, vp)
+        if st.x_m > L + 1.0:
+            went_out = True
+        if went_out and prev[0] >= L > st.x_m:
+            f = (prev[0] - L) / (prev[0] - st.x_m)
+            yc = prev[1] + f * (st.y_m - prev[1])
+            y_next = float(field.row_y0_m[k1] + field.row_shift_m(L))
+            err_cm = abs(yc - y_next) * 100.0
+            if verbose:
+                print(f"turn: {tp.pattern} to the {'left' if tp.side > 0 else 'right'}, R = {tp.R:.2f} m, "
+                      f"planned at {det.distance_m:.2f} m; re-entered the rows {err_cm:.1f} cm from "
+                      f"row {k1}'s centre after {st.t_s:.1f} s")
+            return err_cm
+        prev = (st.x_m, st.y_m)
+    if verbose:
+        print("turn: the rover did not come back into the rows")
+    return float("nan")
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="rowpilot eval headland", description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--difficulty", default="default", choices=("default", "hard"))
+    ap.add_argument("--frames", type=int, default=24, help="frames with the headland in view")
+    ap.add_argument("--negatives", type=int, default=8, help="frames without it")
+    ap.add_argument("--detector", default="geometric", choices=("geometric", "onnx"))
+    ap.add_argument("--model", default="", help="the .onnx file for --detector onnx")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    from rowpilot.nodes.headland.params import HeadlandParams
+    from rowpilot.sim import make_field
+
+    p = HeadlandParams(detector=a.detector, model_path=a.model)
+    field = make_field("soybean", a.seed, difficulty=a.difficulty)
+    rig = eval_rig()
+    print(f"headland eval: soybean seed {a.seed} ({a.difficulty}), camera seed002 {rig.width}x{rig.height} "
+          f"pitched {EVAL_PITCH_DEG:.0f} deg down, detector {a.detector}")
+    by_bin, precision, recall = score_detection(field, rig, p, a.frames, a.negatives, a.seed, not a.quiet)
+    for (lo, hi), (mean, mx, bias, n) in zip(BINS, by_bin):
+        print(f"distance {lo:.0f}-{hi:.0f} m: mean |error| {mean:.2f} %, max {mx:.2f} %, mean signed "
+              f"{bias:+.2f} % over {n} frames")
+    landing = closed_loop_turn(field, rig, p, a.seed, not a.quiet)
+    print(f"summary: err_pct_0_3={by_bin[0][0]:.2f} err_pct_3_7={by_bin[1][0]:.2f} err_pct_7_10={by_bin[2][0]:.2f} "
+          f"precision={precision:.3f} recall={recall:.3f} turn_landing_cm={landing:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
