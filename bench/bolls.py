@@ -23,7 +23,7 @@ import numpy as np
 from rowpilot.nodes.bolls import synthetic
 from rowpilot.nodes.bolls.geometry import camera_info_from_params
 from rowpilot.nodes.bolls.params import BollsParams
-from rowpilot.nodes.bolls.track import TrackState, step
+from rowpilot.nodes.bolls.track import TrackState, make_orb, step
 
 W, H = 1280, 720
 
@@ -57,7 +57,7 @@ def frames_synthetic(n: int):
 def run_once(frames, info, params) -> tuple[float, float]:
     """(frames/s by the wall clock, frames/s by this process's CPU time). On a shared machine the
     second is the rate one free core would give; with one OpenCV thread the two agree when idle."""
-    orb = cv2.ORB_create(nfeatures=params.orb_features)
+    orb = make_orb(params)
     st = TrackState.empty()
     t0, c0 = time.perf_counter(), time.process_time()
     for rgb, depth, stamp in frames:

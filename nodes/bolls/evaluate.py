@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from rowpilot.nodes.bolls.params import BollsParams
-from rowpilot.nodes.bolls.track import TrackState, step
+from rowpilot.nodes.bolls.track import TrackState, make_orb, step
 
 SPEEDS_KMH = (0.0, 0.64, 0.80, 1.04)      # §2.6
 MS = (5, 15)                              # §2.3, §3.2
@@ -126,7 +126,7 @@ def _render(speed_kmh, seed, difficulty, fps, n_frames, field):
 def track_pass(frames, info, params: BollsParams):
     """Run the tracker over a pass. Returns (per-frame results, every track's last Boll by id)."""
     cv2.setRNGSeed(params.seed)
-    orb = cv2.ORB_create(nfeatures=params.orb_features)
+    orb = make_orb(params)
     st = TrackState.empty()
     results, last = [], {}
     for f in frames:

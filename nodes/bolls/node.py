@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 
 from rowpilot.nodes.bolls.params import BollsParams as Params
-from rowpilot.nodes.bolls.track import TrackState, step, to_message
+from rowpilot.nodes.bolls.track import TrackState, make_orb, step, to_message
 
 __all__ = ["Params", "main"]
 
@@ -15,7 +15,7 @@ SLOP_NS = 5_000_000  # rgb and depth of one stereo frame carry the same stamp; 5
 def main(node) -> None:
     params = node.params(Params)
     cv2.setRNGSeed(params.seed)
-    orb = cv2.ORB_create(nfeatures=params.orb_features)
+    orb = make_orb(params)
     info = node.wait_for("info")
     state = TrackState.empty()
     for rgb, depth in node.synced("rgb", "depth", slop_ns=SLOP_NS):

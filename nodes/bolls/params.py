@@ -19,6 +19,9 @@ class BollsParams:
 
     # --- frame matching, §2.4 -------------------------------------------------------------------
     orb_features: int = 500       # ORB keypoints per frame; the paper gives none: OpenCV's default
+    orb_fast_threshold: int = 10  # FAST corner threshold of ORB; OpenCV's 20 finds too few corners on
+                                  # faint soil (17-65 inliers a pair on the simulator's cotton at
+                                  # orb_scale 0.5, against 145-218 with 10); ours
     orb_scale: float = 0.5        # ORB runs on the grey image resized by this factor. The paper
                                   # uses the full frame (1.0); ours, for 30 frames/s on one core
                                   # (bench/bolls.py measures both)
@@ -34,6 +37,9 @@ class BollsParams:
                                   # plane the homography fits moves faster), smoothed by this EWMA
                                   # weight and added to its prediction; 0 = the paper (H alone);
                                   # 0.5 keeps ids through occlusions in tests, not yet on the sim
+    fragment_px: float = 0.0      # an unpaired detection this close to a boll already held is a second
+                                  # contour of it (M = 5 splits bolls, §4), not a new boll; 0 = the
+                                  # paper (every unpaired detection is new); ours
     max_missed: int = 30          # frames an undetected boll is remembered (1 s at 30 frames/s); ours
     border_px: float = 10.0       # a remembered boll propagated this far outside the image is
                                   # retired; ours
@@ -94,6 +100,8 @@ class BollsParams:
             bad("eq7_depth", f"expected 'z' or 'range', found {self.eq7_depth!r}")
         if not (0.0 <= self.depth_percentile <= 100.0):
             bad("depth_percentile", f"expected 0..100, found {self.depth_percentile}")
+        if self.fragment_px < 0:
+            bad("fragment_px", f"expected >= 0 px, found {self.fragment_px}")
         if not (0.0 <= self.parallax_alpha <= 1.0):
             bad("parallax_alpha", f"expected 0..1, found {self.parallax_alpha}")
         if self.height_window < 0:

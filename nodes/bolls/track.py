@@ -115,12 +115,17 @@ class FrameResult:
     positions_vehicle_m: np.ndarray  # (N, 3) vehicle-frame position of each boll in `bolls`, NaN row = unknown
 
 
+def make_orb(params: BollsParams) -> cv2.ORB:
+    """The ORB detector of params (create once, pass to step())."""
+    return cv2.ORB_create(nfeatures=params.orb_features, fastThreshold=params.orb_fast_threshold)
+
+
 def orb_features(grey: np.ndarray, params: BollsParams, orb: cv2.ORB | None = None) -> Features:
     """ORB keypoints and descriptors of a grey frame, and its sharpness (variance of the Laplacian),
     both on the frame resized by orb_scale. grey: (H, W) uint8."""
     s = params.orb_scale
     small = grey if s == 1.0 else cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-    orb = orb or cv2.ORB_create(nfeatures=params.orb_features)
+    orb = orb or make_orb(params)
     kps, desc = orb.detectAndCompute(small, None)
     xy = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
     if s != 1.0:
@@ -285,9 +290,13 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         bolls.append(replace(b, uv_px=(float(u), float(v)), missed=b.missed + 1, observed=False))
     next_id = state.next_id
     new_ids = []
+    kept_uv = np.array([b.uv_px for b in bolls], np.float64).reshape(-1, 2)
     for j in range(len(det)):
         if j in matched_d:
             continue
+        if params.fragment_px > 0 and len(kept_uv) and \
+                np.min(np.hypot(*(kept_uv - det.centroid_px[j]).T)) < params.fragment_px:
+            continue  # a second contour of a boll already held (ours; 0 = the paper)
         b = Boll(id=next_id, uv_px=(float(det.centroid_px[j, 0]), float(det.centroid_px[j, 1])), observations=0,
                  missed=0, last_seen_ns=stamp_ns, heights_m=(), height_sum_m=0.0, height_count=0,
                  p_vehicle_m=None, observed=False)

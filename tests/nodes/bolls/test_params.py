@@ -19,6 +19,7 @@ PAPER = [
     ("fov_v_deg", 54.0, "§2.4 Phi = 54 deg vertically"),
     ("fov_h_deg", 96.0, "§2.4 96 deg horizontally"),
     ("parallax_alpha", 0.0, "§2.4 bolls propagated by the homography alone"),
+    ("fragment_px", 0.0, "§2.4: every detection not matched to a stored boll is a new boll"),
     ("centre_offset_m", 0.0, "§2.4 eq. (7): the height of the surface the camera sees"),
     ("height_window", 0, "§3.2 'Multiple values obtained were averaged' (all observations)"),
 ]
@@ -42,7 +43,7 @@ def test_departures_are_the_only_fields_with_paper_values_not_kept():
 
 
 def test_every_field_is_paper_departure_or_ours():
-    ours = {"orb_features", "gate_px", "max_missed", "border_px", "min_matches", "blur_ratio", "sharpness_alpha",
+    ours = {"orb_features", "orb_fast_threshold", "gate_px", "max_missed", "border_px", "min_matches", "blur_ratio", "sharpness_alpha",
             "jerk_px", "max_scale_change", "max_consecutive_bad", "camera_height_m", "height_method", "eq5_reading",
             "eq7_depth", "depth_percentile", "seed"}
     fields = {f.name for f in dataclasses.fields(BollsParams)}
