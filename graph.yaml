@@ -1,17 +1,86 @@
-# The default graph. Until the simulator drivers land it runs a demo source and sink that show data
-# flowing; `rowpilot check graph.yaml` validates it, `rowpilot launch graph.yaml` runs it.
+# The default graph: the whole system, closed loop, against the built-in field simulator.
+#   rowpilot launch graph.yaml                     # the simulator (no hardware)
+#   rowpilot launch graph.yaml --profile vehicle   # on the rover: OAK-D camera, serial GNSS and steering
+# The rover (seed 000's articulated cotton harvester) drives along the centre line between two cotton
+# rows at 3 km/h; the monitor prints a status line every second and refreshes out/view.png.
 namespace: rover/1
-clock: wall
+clock: driven                  # sim_steer publishes the simulated time on `clock`
 bus:
   hub: tcp/127.0.0.1:7447      # the launcher listens here; nodes and tools connect here
   multicast_scouting: false    # fails silently in containers and on a rover without Wi-Fi
   shared_memory: true
+
+# One field for every simulated driver (straight rows, so that the AB line below is the row centre).
+x-field: &field {kind: cotton, seed: 0}
+
 nodes:
-  - name: source
-    run: rowpilot.drivers.demo.source
-    params: {rate_hz: 10}
-    outputs: [count]
-  - name: sink
-    run: rowpilot.drivers.demo.sink
-    inputs: {count: count}
-    params: {every: 10}
+  # -- simulated drivers: one world, the real serial protocols over ptys ----------------------
+  - name: sim_steer
+    run: rowpilot.drivers.sim_steer
+    params: {<<: *field, link: /tmp/rowpilot-sim/steer}
+    outputs: {clock: clock, pose: sim/pose}
+  - name: sim_gnss
+    run: rowpilot.drivers.sim_gnss
+    params: {<<: *field, link: /tmp/rowpilot-sim/gnss, rate_hz: 10}
+    inputs: {pose: sim/pose}
+  - name: camera
+    run: rowpilot.drivers.sim_camera
+    params: {<<: *field, width: 640, height: 480, rate_hz: 5}
+    inputs: {pose: sim/pose}
+    outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}
+    hang_timeout_s: 15         # it builds the field's first patch before its first frame
+
+  # -- the real drivers, reading the simulator's ptys exactly as they read a receiver and a controller
+  - name: gnss
+    run: rowpilot.drivers.gnss
+    params: {port: /tmp/rowpilot-sim/gnss}
+    outputs: {fix: gnss/fix}
+  - name: steer
+    run: rowpilot.drivers.steer
+    params: {port: /tmp/rowpilot-sim/steer}
+    inputs: {cmd: steer/cmd}
+    outputs: {status: steer/status}
+
+  # -- perception ----------------------------------------------------------------------------
+  - name: bolls
+    run: rowpilot.nodes.bolls
+    inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
+    outputs: [bolls]
+    hang_timeout_s: 5
+  - name: edge
+    run: rowpilot.nodes.edge
+    inputs: {depth: camera/depth, info: camera/info}
+    outputs: [edge]
+
+  # -- guidance --------------------------------------------------------------------------------
+  - name: fuser
+    run: rowpilot.nodes.fuser
+    params: {guidance: ab, ab_a_lat_deg: 31.4667, ab_a_lon_deg: -83.5167,
+             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914}
+    inputs: {fix: gnss/fix, cmd: steer/cmd}
+    outputs: [state]
+  - name: pilot
+    run: rowpilot.nodes.pilot
+    inputs: {state: state}
+    outputs: {cmd: steer/cmd}
+
+  # -- what a person sees ------------------------------------------------------------------------
+  - name: monitor
+    run: rowpilot.drivers.monitor
+    params: {picture: out/view.png}
+    inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
+             info: camera/info, bolls: bolls, edge: edge}
+
+profiles:
+  # On the rover: the simulator's drivers give way to the hardware ones.
+  vehicle:
+    clock: wall
+    nodes:
+      sim_steer: null
+      sim_gnss: null
+      camera: {run: rowpilot.drivers.oakd, params: {width: 1280, height: 720, fps: 30},
+                   outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}, inputs: {}}
+      gnss: {params: {port: /dev/ttyACM0, baud: 115200}}
+      steer: {params: {port: /dev/ttyUSB0, baud: 38400}}
+      monitor: {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, rgb: camera/rgb, info: camera/info,
+                         bolls: bolls, edge: edge}}

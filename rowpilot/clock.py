@@ -11,6 +11,12 @@ import time
 
 
 class Clock:
+    """`stop`: when set, every sleep returns False at once (a node asked to stop never sleeps on,
+    even on a driven clock whose source has gone away)."""
+
+    def __init__(self, stop: threading.Event | None = None) -> None:
+        self.stop = stop
+
     def now_ns(self) -> int:
         raise NotImplementedError
 
@@ -21,6 +27,9 @@ class Clock:
     def sleep(self, seconds: float, stop: threading.Event | None = None) -> bool:
         return self.sleep_until(self.now_ns() + int(seconds * 1e9), stop)
 
+    def _stopped(self, stop: threading.Event | None) -> bool:
+        return any(e is not None and e.is_set() for e in (stop, self.stop))
+
 
 class WallClock(Clock):
     def now_ns(self) -> int:
@@ -28,20 +37,19 @@ class WallClock(Clock):
 
     def sleep_until(self, t_ns: int, stop: threading.Event | None = None) -> bool:
         while True:
+            if self._stopped(stop):
+                return False
             remaining = (t_ns - time.time_ns()) / 1e9
             if remaining <= 0:
                 return True
-            if stop is not None:
-                if stop.wait(min(remaining, 0.2)):
-                    return False
-            else:
-                time.sleep(min(remaining, 0.2))
+            time.sleep(min(remaining, 0.05))
 
 
 class DrivenClock(Clock):
     """Time set from outside by `advance(t_ns)`; reads 0 until the first tick arrives."""
 
-    def __init__(self) -> None:
+    def __init__(self, stop: threading.Event | None = None) -> None:
+        super().__init__(stop)
         self._now = 0
         self._cond = threading.Condition()
 
@@ -57,7 +65,7 @@ class DrivenClock(Clock):
     def sleep_until(self, t_ns: int, stop: threading.Event | None = None) -> bool:
         with self._cond:
             while self._now < t_ns:
-                if stop is not None and stop.is_set():
+                if self._stopped(stop):
                     return False
                 self._cond.wait(0.1)
         return True

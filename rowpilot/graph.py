@@ -178,7 +178,8 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
     def err(path: tuple, problem: str, line_path: tuple | None = None):
         errors.append(ConfigError(file, doc.line(line_path if line_path is not None else path), _fmt(path), problem))
 
-    _unknown(data, GRAPH_FIELDS, (), err)
+    # top-level `x-...` keys are free for YAML anchors shared by nodes (`x-field: &field {...}`)
+    _unknown({k: v for k, v in data.items() if not str(k).startswith("x-")}, GRAPH_FIELDS, (), err)
 
     # nodes, each remembering where each field came from (the base file or a profile)
     raw_nodes: list[tuple[dict, dict[str, tuple]]] = []  # (node dict, field -> source path)

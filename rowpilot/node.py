@@ -181,7 +181,7 @@ class Node:
         self._last_activity = time.monotonic()
         self._processed_times: collections.deque = collections.deque(maxlen=256)
 
-        self.clock: Clock = WallClock() if spec.clock == "wall" else DrivenClock()
+        self.clock: Clock = WallClock(self._stop) if spec.clock == "wall" else DrivenClock(self._stop)
         self._health_key = full_key(self.namespace, f"node/{self.name}/health")
         self._log_key = full_key(self.namespace, f"node/{self.name}/log")
         self.log = logging.getLogger(f"rowpilot.{self.name}")
@@ -403,7 +403,11 @@ class Node:
         """now_ns at a fixed rate on the runtime clock, until the node is asked to stop."""
         period_ns = int(period_s * 1e9)
         if isinstance(self.clock, DrivenClock):
-            self.clock.sleep_until(1, self._stop)  # the first tick
+            self._in_wait = True  # waiting for the clock's source is waiting, not hanging
+            try:
+                self.clock.sleep_until(1, self._stop)  # the first tick
+            finally:
+                self._in_wait = False
         next_ns = self.clock.now_ns()
         while not self._stop.is_set():
             self._mark()

@@ -1,0 +1,52 @@
+"""The monitor: a live status line (speed, fix quality, cross-track error, what each node sees) and
+a picture of the camera view with the detections drawn on it, refreshed in a file you can open.
+
+Every input is optional; wire the ones the graph has. The picture is replaced atomically, so a viewer
+never reads half a file.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from rowpilot.drivers.monitor.draw import overlay, status_line
+
+OPTIONAL = ("state", "fix", "cmd", "truth", "rows", "bolls", "edge", "headland", "info")
+DRAWN = ("info", "truth", "rows", "bolls", "edge", "headland")
+
+
+@dataclass(frozen=True)
+class Params:
+    period_s: float = 1.0  # how often the line is printed and the picture written
+    picture: str = "out/view.png"  # "" = no picture
+    max_width_px: int = 960  # the picture is scaled down to this width
+
+
+def main(node) -> None:
+    p = node.params(Params)
+    wired = [n for n in OPTIONAL if n in node.spec.inputs]
+    out = Path(p.picture) if p.picture else None
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    start_ns = None
+    written = False
+    for now_ns in node.every(p.period_s):
+        latest = {n: node.latest(n) for n in wired}
+        start_ns = start_ns or now_ns
+        node.log.info("%s", status_line(now_ns, start_ns, **{k: v for k, v in latest.items() if k != "info"}))
+        rgb = node.latest("rgb") if "rgb" in node.spec.inputs else None
+        if out is not None and rgb is not None:
+            img = overlay(rgb.data, **{k: v for k, v in latest.items() if k in DRAWN})
+            if img.shape[1] > p.max_width_px:
+                scale = p.max_width_px / img.shape[1]
+                img = cv2.resize(img, (p.max_width_px, int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+            tmp = out.with_suffix(".tmp.png")
+            cv2.imwrite(str(tmp), img)
+            os.replace(tmp, out)
+            if not written:
+                node.log.info("picture of the camera view with detections: %s (refreshed every %g s)",
+                              out.resolve(), p.period_s)
+                written = True
