@@ -72,6 +72,8 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
     d_pos = np.clip(d_pos, 1.0, 10.0)
     d_neg = rng.uniform(16.0, 30.0, n_neg)
     errs: list[tuple[float, float]] = []
+    crop_end_err_m: list[float] = []
+    plants = np.asarray(field.plants_xyz_m)
     tp = fp = fn = tn = 0
     for i, (d, positive) in enumerate([(d, True) for d in d_pos] + [(d, False) for d in d_neg]):
         pose = _pose_before(field, float(d), cam_x, rng)
@@ -84,6 +86,11 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
                 tp += 1
                 e = (det.distance_m - cam_x - d_true) / d_true * 100.0
                 errs.append((d_true, e))
+                # the crop's own end: the last plant stem of the rows in the band, field frame
+                band = np.abs(plants[:, 1] - pose[1]) <= p.band_m
+                x_last = float(plants[band, 0].max())
+                d_crop = (x_last - pose[0]) / math.cos(pose[2]) - cam_x
+                crop_end_err_m.append(det.distance_m - cam_x - d_crop)
             else:
                 fn += 1
         else:
@@ -101,6 +108,9 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
         s = [x for dd, x in errs if lo <= dd < hi or (hi == 10.0 and dd == 10.0)]
         by_bin.append((float(np.mean(e)) if e else float("nan"), float(np.max(e)) if e else float("nan"),
                        float(np.mean(s)) if s else float("nan"), len(e)))
+    if crop_end_err_m and verbose:
+        print(f"the last plant stem lies {np.mean([d for d in crop_end_err_m]):+.3f} m (mean) from the detected "
+              f"row end; rowpilot.sim plants the last stem 0.10-0.16 m before headland_x_m")
     return by_bin, precision, recall
 
 

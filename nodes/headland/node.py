@@ -1,0 +1,64 @@
+"""The headland node: colour + depth + calibration in, HeadlandMsg on `headland` out (seed 002).
+
+Subscribes, decodes, calls detect / track_step / plan, publishes. With the optional `state` input
+(the fuser's ENU pose) the newest planned path is held in the field frame and re-published in the
+current vehicle frame after the row end has left the view, until the rover nears its end, so the
+pilot can follow the whole turn (see README.md).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, detect, track_step
+from rowpilot.nodes.headland.params import HeadlandParams as Params
+from rowpilot.nodes.headland.report import plan, to_message
+
+__all__ = ["Params", "main"]
+
+
+def _to_enu(pts, s):
+    c, n = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
+    return np.stack([s.x_east_m + c * pts[:, 0] - n * pts[:, 1], s.y_north_m + n * pts[:, 0] + c * pts[:, 1]], 1)
+
+
+def _to_vehicle(xy, s):
+    c, n = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
+    d = xy - np.array([s.x_east_m, s.y_north_m])
+    return np.stack([c * d[:, 0] + n * d[:, 1], -n * d[:, 0] + c * d[:, 1]], 1)
+
+
+def main(node) -> None:
+    p = node.params(Params)
+    if p.detector == "onnx":
+        from rowpilot.nodes.headland.onnx_detect import OnnxDetector
+
+        onnx = OnnxDetector(p)
+        run = onnx.detect
+    else:
+        run = lambda bgr, depth, calib: detect(bgr, depth, calib, p)  # noqa: E731
+    info = node.wait_for("info")
+    if info is None:
+        return
+    has_state = "state" in node.spec.inputs
+    track, held, held_turn = HeadlandTrack.empty(), None, None
+    for rgb, depth in node.synced("rgb", "depth", slop_ns=5_000_000):
+        info = node.latest("info") or info
+        calib = Calib.from_info(info)
+        det = run(rgb.data, depth.data, calib)
+        track, confirmed = track_step(track, det, p)
+        turn = plan(det, p) if confirmed else None
+        state = node.latest("state") if has_state else None
+        path_xy = None
+        if state is not None and turn is not None:
+            held, held_turn = _to_enu(turn.points, state), turn
+        elif state is not None and held is not None:
+            path_xy = _to_vehicle(held, state)
+            if np.hypot(*path_xy[-1]) < 2 * p.path_step_m + 0.5:
+                held, held_turn, path_xy = None, None, None   # the turn is done
+            else:
+                turn = held_turn
+        node.count("detected" if det.detected else "not_detected")
+        node.publish("headland", to_message(rgb.stamp_ns, det, confirmed, track.machine.state, calib, p,
+                                            turn, path_xy))

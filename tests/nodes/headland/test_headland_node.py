@@ -1,0 +1,51 @@
+"""The headland node in a real launched graph: a rendered soybean camera, the node, a probe on Zenoh."""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rowpilot.messages.headland import HeadlandMsg
+from rowpilot.testing import BusProbe, launch_graph
+
+HERE = Path(__file__).resolve().parent
+
+
+def test_headland_node_publishes_the_row_end_and_a_turn_path(tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", f"{HERE}")
+    graph = textwrap.dedent("""
+        namespace: rover/1
+        nodes:
+          - name: camera
+            run: headland_scene_source
+            params: {camera_distance_m: 5.0, rate_hz: 5.0}
+            outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
+          - name: headland
+            run: rowpilot.nodes.headland
+            inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
+            outputs: [headland]
+    """)
+    with launch_graph(graph, tmp_path) as g:
+        probe = BusProbe(g.hub, g.namespace, ["headland", "node/headland/health"])
+        try:
+            msg = probe.wait("headland", timeout_s=90, where=lambda m: isinstance(m, HeadlandMsg) and m.detected)
+        except TimeoutError as e:
+            raise AssertionError(f"{e}; launcher output:\n{g.output()[-3000:]}") from None
+        health = probe.wait("node/headland/health", timeout_s=30, where=lambda h: h.counters.get("detected", 0) >= 1)
+        probe.close()
+        assert g.stop() == 0, g.output()[-3000:]
+    # the camera is 5.0 m before the headland line, 0.5 m ahead of the rear axle: 5.5 m; the
+    # detector's row end lies up to 6 % short (the last plants stand 0.1-0.16 m before the line)
+    assert msg.distance_m == pytest.approx(5.5, rel=0.07)
+    assert msg.state == "guidance" and msg.method == "geometric" and 0 < msg.confidence <= 1
+    assert msg.camera_z_m is not None and msg.camera_z_m > 3.0
+    # the path the pilot follows: from the vehicle's origin, R >= R_min, back into a row 1.1 m over
+    x, y = np.asarray(msg.path_x_m), np.asarray(msg.path_y_m)
+    assert len(x) == len(y) > 50 and abs(x[0]) < 1e-6 and abs(y[0]) < 1e-6
+    assert msg.radius_m == pytest.approx(5.0) and msg.pattern == "bulb"
+    assert abs(abs(y[-1]) - 1.1) < 0.15 and x[-1] < msg.distance_m
+    assert len(msg.path_u_px) == len(msg.path_v_px) > 10
+    assert 0 <= min(msg.path_u_px) and max(msg.path_u_px) <= 639 and max(msg.path_v_px) <= 479
+    assert health.errors == 0 and health.processed >= 1
