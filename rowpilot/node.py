@@ -259,10 +259,12 @@ class Node:
     def _mark(self) -> None:
         self._last_activity = time.monotonic()
 
-    def inputs(self, *names: str) -> Iterator[Any]:
+    def inputs(self, *names: str, timeout_s: float | None = None) -> Iterator[Any]:
         """Messages of the named inputs as they arrive; ends when the node is asked to stop.
 
-        One name yields messages; several yield (name, message) in arrival order.
+        One name yields messages; several yield (name, message) in arrival order. With timeout_s,
+        None (or (None, None)) is yielded whenever nothing arrived for that long, so a node can act
+        on time as well as on input (a pilot that must stop when its state goes stale).
         """
         if not names:
             names = tuple(self._inputs)
@@ -271,9 +273,12 @@ class Node:
         single = len(names) == 1
         queues = [self._inputs[n] for n in names]
         while True:
-            item = self._take(queues)
+            item = self._take(queues, timeout_s)
             if item is None:
-                return
+                if self._stop.is_set() or timeout_s is None:
+                    return
+                yield None if single else (None, None)
+                continue
             name, msg = item
             yield msg if single else (name, msg)
 

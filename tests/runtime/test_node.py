@@ -1,0 +1,84 @@
+"""The node base in-process, on a real Zenoh session (the launcher's hub opened by the test)."""
+import threading
+import time
+
+import pytest
+
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.errors import ConfigError
+from rowpilot.messages.common import Log
+from rowpilot.node import InputSpec, Node, NodeSpec
+from rowpilot.testing import free_port
+
+
+@pytest.fixture
+def hub():
+    bus = BusConfig(hub=f"tcp/127.0.0.1:{free_port()}")
+    s = open_session(bus, hub=True)
+    yield bus
+    s.close()
+
+
+def make(bus, name, inputs=None, outputs=None, **kw):
+    spec = NodeSpec(name=name, namespace="rover/1", bus=bus,
+                    inputs={k: InputSpec(key=f"rover/1/{v}", **kw) for k, v in (inputs or {}).items()},
+                    outputs={k: f"rover/1/{v}" for k, v in (outputs or {}).items()})
+    return Node(spec)
+
+
+def test_inputs_with_a_timeout_yield_none_when_nothing_comes(hub):
+    node = make(hub, "a", inputs={"x": "x"})
+    try:
+        t0 = time.monotonic()
+        it = node.inputs("x", timeout_s=0.2)
+        assert next(it) is None
+        assert 0.15 < time.monotonic() - t0 < 1.0
+    finally:
+        node.close()
+
+
+def test_a_full_fifo_drops_its_oldest_and_counts_it(hub):
+    sink = make(hub, "sink", inputs={"x": "x"}, depth=3)
+    src = make(hub, "src", outputs={"x": "x"})
+    try:
+        deadline = time.monotonic() + 10
+        while sink.health().received == 0 and time.monotonic() < deadline:  # until the route exists
+            src.publish("x", Log(stamp_ns=0, node="src", level="info", text="hello"))
+            time.sleep(0.05)
+        for i in range(10):
+            src.publish("x", Log(stamp_ns=i + 1, node="src", level="info", text=str(i)))
+        while sink.health().received < 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        h = sink.health()
+        assert h.dropped >= 7  # 3 kept of everything that came
+        kept = [m.text for m in (next(sink.inputs("x")) for _ in range(3))]
+        assert kept == ["7", "8", "9"]
+    finally:
+        src.close()
+        sink.close()
+
+
+def test_publishing_an_undeclared_output_is_refused_and_counted(hub):
+    node = make(hub, "a", outputs={"ok": "ok"})
+    try:
+        with pytest.raises(ConfigError, match=r"nodes.a.outputs.steer: node publishes 'steer', but the graph declares only: ok"):
+            node.publish("steer", Log(stamp_ns=0, node="a", level="info", text="x"))
+        assert node.health().counters["refused_undeclared_output"] == 1
+    finally:
+        node.close()
+
+
+def test_stop_ends_a_node_blocked_on_its_inputs(hub):
+    node = make(hub, "a", inputs={"x": "x"})
+    done = threading.Event()
+
+    def loop():
+        for _ in node.inputs("x"):
+            pass
+        done.set()
+
+    threading.Thread(target=loop, daemon=True).start()
+    time.sleep(0.2)
+    node.request_stop()
+    assert done.wait(1.0)
+    node.close()
