@@ -277,28 +277,35 @@ def main(argv: list[str]) -> int:
         overrides[name] = type(fields[name].default)(value)
     p = EdgeParams(**overrides)
     # the paper's pipeline without our departures, scored on the same frames
-    paper = dataclasses.replace(p, line_method="faithful", end_margin=0.0)
-    scores, paper_scores = [], []
+    paper = dataclasses.replace(p, line_method="faithful", end_margin=0.0, smoothing="ewma")
+    ewma_variant = dataclasses.replace(p, smoothing="ewma")
+    scores, paper_scores, ewma_scores = [], [], []
     for run in runs:
         info, frames = iter_run(args.field, args.seed, difficulty=args.difficulty, run=run,
                                 speed_kmh=args.speed_kmh, rate_hz=args.rate_hz, length_m=args.length_m,
                                 params=p)
-        ours, faithful = Scorer(p), Scorer(paper)
+        ours, faithful, with_ewma = Scorer(p), Scorer(paper), Scorer(ewma_variant)
         for depth, truth in frames:
             cloud = cloud_from_depth(depth, info, p.pixel_stride)
             ours.add(cloud, truth)
             faithful.add(cloud, truth)
+            with_ewma.add(cloud, truth)
         scores.append(ours.score(run))
         paper_scores.append(faithful.score(run))
+        ewma_scores.append(with_ewma.score(run))
         print(f"run {run}: {_line(scores[-1])}")
-        print(f"run {run}, the paper's pipeline (line_method=faithful, end_margin=0): {_line(paper_scores[-1])}")
+        print(f"run {run}, the paper's pipeline (line_method=faithful end_margin=0 smoothing=ewma): "
+              f"{_line(paper_scores[-1])}")
+        print(f"run {run}, ours with the paper's EWMA (smoothing=ewma): {_line(ewma_scores[-1])}")
         sys.stdout.flush()
     hd0, lat0, end0 = pooled(paper_scores)
+    hd1, lat1, end1 = pooled(ewma_scores)
     hd, lat, end = pooled(scores)
     print(f"field {args.field}, seed {args.seed}, difficulty {args.difficulty}, {args.speed_kmh} km/h at "
           f"{args.rate_hz} Hz, runs {','.join(runs)}")
     print(f"the paper's pipeline: heading_rmse_deg={hd0:.3f} lateral_rmse_m={lat0:.3f} end_error_m={end0:.2f}"
           f" (paper §8: 0.94 deg, 0.09 m against RTK)")
+    print(f"ours with smoothing=ewma: heading_rmse_deg={hd1:.3f} lateral_rmse_m={lat1:.3f} end_error_m={end1:.2f}")
     print(f"summary: heading_rmse_deg={hd:.3f} lateral_rmse_m={lat:.3f} end_error_m={end:.2f}")
     return 0
 

@@ -80,6 +80,35 @@ def ewma(previous: Line | None, new: Line, beta: float) -> Line:
     return Line(beta * new.b + (1 - beta) * previous.b, beta * new.m + (1 - beta) * previous.m)
 
 
+def fit_covariance(x_m: np.ndarray, y_m: np.ndarray, line: Line, w: np.ndarray,
+                   scale_min: float) -> np.ndarray:
+    """Covariance (2, 2) of (b, m) from a weighted fit: s²·(AᵀWA)⁻¹, s the residuals' normalised MAD."""
+    x = np.asarray(x_m, dtype=np.float64)
+    r = np.asarray(y_m, dtype=np.float64) - line.y_at(x)
+    s = max(np.median(np.abs(r - np.median(r))) / 0.6745, scale_min)
+    A = np.stack([np.ones_like(x), x], axis=1)
+    return s * s * np.linalg.inv(A.T @ (A * w[:, None]))
+
+
+def kalman(previous: Line | None, P: np.ndarray | None, new: Line, R: np.ndarray,
+           Q: np.ndarray) -> tuple[Line, np.ndarray]:
+    """Departure from eq. (9) (smoothing="kalman"): a random-walk Kalman filter on (b, m).
+
+    P: (2, 2) covariance of `previous`; R: of the new fit (fit_covariance); Q: process noise per frame.
+    The gain K = P⁻(P⁻ + R)⁻¹ with P⁻ = P + Q weighs a line by how well its candidates pin it down,
+    so the short far segment of a crop's start ahead moves the estimate less than a full grid.
+    """
+    z = np.array([new.b, new.m])
+    if previous is None or P is None:
+        return new, R.copy()
+    x = np.array([previous.b, previous.m])
+    Pm = P + Q
+    K = Pm @ np.linalg.inv(Pm + R)
+    x = x + K @ (z - x)
+    Pn = (np.eye(2) - K) @ Pm
+    return Line(float(x[0]), float(x[1])), 0.5 * (Pn + Pn.T)
+
+
 def gate(x_m: np.ndarray, y_m: np.ndarray, predicted: Line | None, gamma: float) -> np.ndarray:
     """Eq. (10): a candidate is kept when it lies within ŷ ± γ of the predicted line. (N,) bool."""
     if predicted is None:

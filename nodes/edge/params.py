@@ -16,6 +16,7 @@ from rowpilot.errors import ConfigError
 
 CROP_SIDES = ("left", "right")
 LINE_METHODS = ("faithful", "refined")
+SMOOTHINGS = ("ewma", "kalman")
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,10 @@ class EdgeParams:
     huber_iterations: int = 20  # IRLS iterations at most: ours
     scale_min: float = 0.029  # residual scale floor, m: ours, cw/sqrt(12), the candidates' quantisation
     beta: float = 0.5  # EWMA weight of the new line, eq. (9); the paper gives none: ours
+    smoothing: str = "kalman"  # "ewma": eq. (9) with beta; "kalman": ours, a random-walk Kalman
+    #                            filter on (b, m) weighing each fit by its covariance
+    q_offset: float = 0.02  # "kalman": process noise of the offset per frame (10 Hz), m: ours
+    q_slope: float = 0.003  # "kalman": process noise of the slope per frame (10 Hz, ~0.17°): ours
     gamma_cells: float = 5.0  # gate half-width around the predicted line in cell widths, γ = 5·cw  §7.2
     min_candidates: int = 5  # valid candidates a frame needs for a new line: ours
     reacquire_frames: int = 10  # frames without a line before the prediction is dropped: ours, so a
@@ -116,6 +121,8 @@ class EdgeParams:
             bad("crop_side", f"expected one of {CROP_SIDES}, found {self.crop_side!r}")
         if self.line_method not in LINE_METHODS:
             bad("line_method", f"expected one of {LINE_METHODS}, found {self.line_method!r}")
+        if self.smoothing not in SMOOTHINGS:
+            bad("smoothing", f"expected one of {SMOOTHINGS}, found {self.smoothing!r}")
         if self.mu_crop0 - self.mu_ground0 < self.min_separation:
             bad("mu_crop0", f"expected at least min_separation = {self.min_separation} m above "
                             f"mu_ground0 = {self.mu_ground0}, found {self.mu_crop0}")

@@ -19,7 +19,8 @@ from rowpilot.errors import ShapeError
 from rowpilot.nodes.edge.belief import bayes_update
 from rowpilot.nodes.edge.candidates import Candidates, refine, scanline_candidates
 from rowpilot.nodes.edge.elevation import Mixture, cell_heights, em_gmm, update_buffers
-from rowpilot.nodes.edge.line import Confidence, Line, confidence, ewma, gate, huber_line
+from rowpilot.nodes.edge.line import (Confidence, Line, confidence, ewma, fit_covariance, gate,
+                                     huber_line, kalman)
 from rowpilot.nodes.edge.params import EdgeParams
 from rowpilot.nodes.edge.states import CropExtent, Machine, advance, crop_extent, row_status
 
@@ -32,6 +33,7 @@ class EdgeTrack:
     logodds: np.ndarray  # (gh, gw) float64, Bayes-filter log-odds of crop
     mixture: Mixture  # θ of the previous frame (warm start of EM)
     line: Line | None = None  # Y_{t-1}, the smoothed line
+    line_cov: np.ndarray | None = None  # (2, 2) its covariance (smoothing="kalman")
     misses: int = 0  # frames in a row without a fitted line
     machine: Machine = field(default_factory=Machine)
     frames: int = 0
@@ -50,6 +52,7 @@ class Edge:
     quality: str
     reason: str
     line: Line | None
+    line_cov: np.ndarray | None  # (2, 2) covariance of (b, m) of `line`
     mixture: Mixture
     confidence: Confidence
     candidates: Candidates
@@ -70,6 +73,9 @@ class Edge:
             stamp_ns=int(stamp_ns), state=self.state, quality=self.quality, reason=self.reason,
             lateral_offset_m=None if self.line is None else self.line.b,
             heading_rad=None if self.line is None else self.line.heading_rad,
+            lateral_offset_std_m=None if self.line_cov is None else float(np.sqrt(self.line_cov[0, 0])),
+            heading_std_rad=None if self.line_cov is None or self.line is None else
+            float(np.sqrt(self.line_cov[1, 1]) / (1.0 + self.line.m ** 2)),
             crop_height_m=float(self.mixture.mu[1]) if crop_seen else None,
             ground_height_m=float(self.mixture.mu[0]),
             confidence=self.confidence.total,
@@ -117,10 +123,15 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
                   f"({np.count_nonzero(cand.valid)} valid), need {p.min_candidates}")
     else:
         # §7.1 Huber line by IRLS
-        fitted, _ = huber_line(cand.x[inlier], cand.y[inlier], p.huber_k, p.huber_iterations,
+        fitted, w = huber_line(cand.x[inlier], cand.y[inlier], p.huber_k, p.huber_iterations,
                                p.scale_min)
     if fitted is not None:
-        smoothed = ewma(track.line, fitted, p.beta)  # eq. (9)
+        R = fit_covariance(cand.x[inlier], cand.y[inlier], fitted, w, p.scale_min)
+        if p.smoothing == "kalman":
+            Q = np.diag([p.q_offset ** 2, p.q_slope ** 2])
+            smoothed, line_cov = kalman(track.line, track.line_cov, fitted, R, Q)
+        else:
+            smoothed, line_cov = ewma(track.line, fitted, p.beta), R  # eq. (9); R: this fit's
         reference = track.line if track.line is not None else fitted
         conf = confidence(cand.x[inlier], cand.y[inlier], cand.r_max[inlier], reference, p.gh,
                           p.gamma, (p.w0, p.w1, p.w2))
@@ -128,11 +139,13 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
     else:
         misses = track.misses + 1
         smoothed = track.line if misses < p.reacquire_frames else None
+        line_cov = None if smoothed is None else track.line_cov
         conf = Confidence(0.0, 0.0, 0.0, 0.0)
         quality = "held" if smoothed is not None else "none"
-    new_track = EdgeTrack(buffer=buffer, logodds=logodds, mixture=mixture, line=smoothed,
+    new_track = EdgeTrack(buffer=buffer, logodds=logodds, mixture=mixture, line=smoothed, line_cov=line_cov,
                           misses=misses, machine=machine, frames=track.frames + 1)
-    edge = Edge(state=machine.state, quality=quality, reason=reason, line=smoothed, mixture=mixture,
+    edge = Edge(state=machine.state, quality=quality, reason=reason, line=smoothed, line_cov=line_cov,
+                mixture=mixture,
                 confidence=conf, candidates=cand, inlier=inlier, extent=extent, labels=labels,
                 observed=observed, filled_cells=filled, holes=holes, em_iterations=em_iterations)
     return new_track, edge

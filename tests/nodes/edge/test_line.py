@@ -83,3 +83,33 @@ def test_confidence_is_equations_11_to_14():
     assert c.correlation == pytest.approx(0.85)
     assert c.valid == pytest.approx(4 / 50)
     assert c.total == pytest.approx(0.4 * compliance + 0.4 * 0.85 + 0.2 * 4 / 50)
+
+
+def test_kalman_smoothing_without_process_noise_is_the_covariance_weighted_mean():
+    from rowpilot.nodes.edge.line import kalman
+
+    rng = np.random.default_rng(2)
+    lines = [Line(4.0 + e, 0.01 + f) for e, f in rng.normal(0, [0.05, 0.002], (6, 2))]
+    covs = [np.diag([0.05 ** 2, 0.002 ** 2]) * s for s in (1.0, 4.0, 1.0, 0.25, 2.0, 1.0)]
+    est, P = None, None
+    for ln, R in zip(lines, covs):
+        est, P = kalman(est, P, ln, R, np.zeros((2, 2)))
+    info = sum(np.linalg.inv(R) for R in covs)
+    mean = np.linalg.solve(info, sum(np.linalg.inv(R) @ [ln.b, ln.m] for ln, R in zip(lines, covs)))
+    assert (est.b, est.m) == pytest.approx(tuple(mean), rel=1e-9)
+    assert P == pytest.approx(np.linalg.inv(info), rel=1e-9)
+
+
+def test_fit_covariance_of_an_unweighted_line_is_the_textbook_one():
+    from rowpilot.nodes.edge.line import fit_covariance
+
+    rng = np.random.default_rng(4)
+    x = np.linspace(6.0, 18.5, 50)
+    y = 4.0 + 0.02 * x + rng.normal(0, 0.03, x.size)
+    line, _ = huber_line(x, y, k=100.0)  # k large: least squares
+    cov = fit_covariance(x, y, line, np.ones_like(x), 1e-9)
+    r = y - line.y_at(x)
+    s = np.median(np.abs(r - np.median(r))) / 0.6745
+    sxx = np.sum((x - x.mean()) ** 2)
+    assert cov[1, 1] == pytest.approx(s * s / sxx, rel=1e-9)
+    assert cov[0, 0] == pytest.approx(s * s * (1 / x.size + x.mean() ** 2 / sxx), rel=1e-9)
