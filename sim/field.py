@@ -115,8 +115,8 @@ def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
             plant_spacing_m=0.18, plant_height_m=(0.01, 0.03), plant_width_m=(0.01, 0.05),
             leaf_size_m=(0.008, 0.025), leaves_per_plant=4, gap_probability=0.08,
             gap_length_plants=1.5, weeds_per_m2=4.0, weed_size_m=(0.005, 0.03),
-            bolls_per_plant=0.0, soil_bgr=(112, 124, 134), soil_relief_m=0.015,
-            stones_per_m2=60.0, leaf_bgr=(40, 140, 90), leaf_senescent=0.0,
+            bolls_per_plant=0.0, soil_bgr=(150, 158, 165), soil_relief_m=0.012,
+            stones_per_m2=1400.0, leaf_bgr=(40, 140, 90), leaf_senescent=0.0,
             lat0_deg=50.6203, lon0_deg=6.9848, alt0_m=70.0, texel_m=0.0025)
     crop = crop or "wheat"
     if crop not in ("wheat", "rapeseed"):
@@ -471,10 +471,10 @@ def _soil(f: Field, x0, y0, t, shape):
     """Soil colour (h, w, 3) float32 in [0, 255] and micro-relief height (h, w) float32."""
     p, s = f.params, f.seed * 7919 + 17
     coarse = noise.fbm(x0, y0, t, shape, 1.6, s + 1, octaves=3)
-    clods = noise.fbm(x0, y0, t, shape, 0.06, s + 2, octaves=3)
+    clods = noise.fbm(x0, y0, t, shape, 0.15, s + 2, octaves=3)
     fine = noise.value_noise(x0, y0, t, shape, max(t * 2.2, 0.006), s + 3)
-    relief = (clods - 0.5) * 2 * p.soil_relief_m + (fine - 0.5) * p.soil_relief_m * 0.5
-    tone = 0.78 + 0.38 * coarse + 0.22 * (clods - 0.5) + 0.18 * (fine - 0.5)
+    relief = (clods - 0.5) * 2 * p.soil_relief_m + (fine - 0.5) * p.soil_relief_m * 0.15
+    tone = 0.78 + 0.38 * coarse + 0.22 * (clods - 0.5) + 0.25 * (fine - 0.5)
     # moisture: darker, browner soil in the low parts
     wet = np.clip(0.5 - coarse, 0, 0.5)[..., None] * np.array([0.25, 0.18, 0.10], np.float32)
     base = np.asarray(p.soil_bgr, np.float32)
@@ -511,11 +511,11 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
             a = noise.hash01(gx, gy, f.seed * 101 + j * 4 + 4).ravel()
             sx = ((gx.ravel() + u) * cell - x0) / t
             sy = ((gy.ravel() + v) * cell - y0) / t
-            rad_m = 0.003 + 0.025 * g ** 4
+            rad_m = 0.002 + 0.014 * g ** 2.5
             rad = rad_m / t
             ok = (rad >= 0.7) & (sx > -rad) & (sx < w + rad) & (sy > -rad) & (sy < h + rad)
             for cx, cy, rr, rm, gg, aa in zip(sx[ok], sy[ok], rad[ok], rad_m[ok], g[ok], a[ok]):
-                c = tuple(float(q) for q in base * (0.95 + 0.45 * aa))
+                c = tuple(float(q) for q in base * (0.7 + 0.6 * aa) * np.array([0.97, 1.0, 1.03]))
                 ctr = (int(cx * 16), int(cy * 16))
                 axes = (max(1, int(rr * 16)), max(1, int(rr * 16 * (0.55 + 0.45 * aa))))
                 cv2.ellipse(col, ctr, axes, aa * 360, 0, 360, c, -1, cv2.LINE_8, 4)
@@ -598,7 +598,7 @@ def _harvest_surface(f, xs, ys, t, height, col):
     crop_h = np.where(flat, 0.25 + 0.1 * ear, crop_h)
     # stubble: drilled rows 0.15 m apart along x, straw lying between
     rowsig = 0.5 + 0.5 * np.cos(2 * np.pi * Y / 0.15)
-    stub_h = p.stubble_height_m * (0.6 + 0.4 * rowsig) * (0.8 + 0.4 * ear)
+    stub_h = p.stubble_height_m * (0.75 + 0.25 * rowsig) * (0.7 + 0.6 * ear)
     harvested = (~standing) & (X >= p.crop_start_x_m - 0.0) & (X <= p.crop_end_x_m) & (Y > f.edge_y_m(X) - 60)
     top = np.where(standing & ~tram, crop_h, np.where(harvested, stub_h, 0.0))
     top = (height + top).astype(np.float32)
@@ -606,7 +606,7 @@ def _harvest_surface(f, xs, ys, t, height, col):
     crop_c = np.asarray(p.leaf_bgr, np.float32)
     cc = crop_c[None, None, :] * (0.75 + 0.5 * ear[..., None]) * (0.85 + 0.3 * lump[..., None])
     cc = np.where(flat[..., None], cc * 0.85, cc)
-    sc = straw[None, None, :] * (0.7 + 0.45 * ear[..., None] * rowsig[..., None])
+    sc = straw[None, None, :] * (0.78 + 0.25 * ear[..., None] + 0.08 * rowsig[..., None])
     sc = sc * 0.7 + col * 0.3
     out = np.where((standing & ~tram)[..., None], cc, np.where(harvested[..., None], sc, col))
     return top, out.astype(np.float32)

@@ -67,7 +67,7 @@ class _Band:
     def __init__(self, r0, r1, texel_m, range_m, ax, ay, w, down):
         self.r0, self.r1, self.texel_m, self.range_m = r0, r1, texel_m, range_m
         self.levels = []
-        for k in (Renderer.COARSE, 2, 1):
+        for k in (Renderer.COARSE, Renderer.FINE, 1):
             if k == 1:
                 self.levels.append((ax, ay, w, down))
                 continue
@@ -88,6 +88,8 @@ class Renderer:
     """
 
     COARSE = 8          # coarse march resolution divisor
+    FINE = 4            # resolution divisor of the per-ray refinement
+    SHARPEN_M = 0.12    # largest height change of the full-resolution fixed-point steps
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
 
@@ -124,12 +126,16 @@ class Renderer:
         self._speckle = ((sp - sp.mean()) / (sp.std() + 1e-9)).astype(np.float32)
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
         r2 = ((xx - rig.cx) ** 2 + (yy - rig.cy) ** 2) / float(rig.cx ** 2 + rig.cy ** 2)
-        self._vg3 = cv2.merge([(1.0 - 0.28 * r2).astype(np.float32)] * 3)
+        self._vignette = (1.0 - 0.15 * r2).astype(np.float32)
         f_b = rig.fx * rig.baseline_m
         self.depth_k = (rig.disparity_sigma_px / f_b if f_b > 0 else 0.0) * field.params.depth_noise_scale
         self.sky = self._sky()
-        wn = cv2.resize(rng.normal(0, 1, (H // 6 + 2, W // 6 + 2)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
-        self._wall_noise = (wn * np.float32(2.5)).astype(np.float32)
+        def smooth(k):
+            n = cv2.resize(rng.normal(0, 1, (H // k + 2, W // k + 2)).astype(np.float32), (W, H),
+                           interpolation=cv2.INTER_CUBIC)
+            return (n / (n.std() + 1e-9)).astype(np.float32)
+        self._wall_jx, self._wall_jy = smooth(5), smooth(5)
+        self.has_bolls = field.bolls is not None and field.bolls.ids.size > 0
         self.wall_texture = field.params.kind in ("cotton", "soybean", "harvest")
         self.wall_amp_m = 0.05 if field.params.kind != "harvest" else 0.3
         self.far_bgr = np.array(field.params.soil_bgr, np.float32) * 0.6 + np.array([200, 195, 190], np.float32) * 0.4
@@ -218,6 +224,7 @@ class Renderer:
         if gain is not None:
             cv2.multiply(band.patch.bgr, gain, dst=band.patch.bgr, dtype=cv2.CV_8U)
         band.top = cv2.dilate(band.patch.height_m, np.ones((5, 5), np.uint8))   # top within 2 texels
+        band.top3 = cv2.dilate(band.patch.height_m, np.ones((3, 3), np.uint8))  # within 1 texel
         band.r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
         band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
@@ -408,31 +415,54 @@ class Renderer:
         pose = as_pose(pose)
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
         z = self.hit_height(pose)
-        Zm = (Cz - z) * self.w                               # optical-frame depth, metres
-        inside = self.down & (Zm < self.render_range_m)
+        pr = self.field.params
+        gain = 1.0 if ideal else float(math.exp(rng.normal(0, pr.exposure_sigma)))
+        shade = np.empty((H, W), np.float32)
         for band in self.bands:
             sl = slice(band.r0, band.r1)
             P = band.patch
             zb = z[sl]
-            mx, my = self._maps(self._slopes(band.levels[2], P, c, s), P, Cx, Cy, Cz, zb)
+            bxy = self._slopes(band.levels[2], P, c, s)
+            mx, my = self._maps(bxy, P, Cx, Cy, Cz, zb)
+            # the hit height comes upsampled from 1/4 resolution: one fixed-point step on the full
+            # resolution height field (twice) sharpens small things (bolls, leaf tips, gaps) where it
+            # stays near the same surface (within SHARPEN_M), and the depth follows
+            for _ in range(2):
+                dz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                np.subtract(zb, dz, out=dz)
+                dz[np.abs(dz) > self.SHARPEN_M] = 0
+                zb -= dz
+                mx += dz * bxy[0]
+                my += dz * bxy[1]
             # walls of the height field (the sides of leaves and plants): a height field would smear
-            # the rim texel down the wall; instead the wall shows the canopy texture displaced by a
-            # function of height (leaves at other depths) and darkens with depth below the local top
+            # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
+            # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
+            # the top of its own texel neighbourhood (more than 1.5 cm below it: a wall)
             below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             below -= zb
+            below -= np.float32(0.015)
+            if P.boll_mask is not None and self.has_bolls:
+                # a boll (its dome, and below the dome its lower half) is up to its diameter below
+                # its top: not a wall
+                bm = cv2.remap(P.boll_mask, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                below -= bm.astype(np.float32) * np.float32(0.045)
+            np.clip(below, 0.0, 0.35, out=below)
             if self.wall_texture:
-                # a hit more than 1.5 cm below the top of its own texel neighbourhood is on a wall
-                amp = np.clip(below - np.float32(0.015), 0.0, 0.02)
+                amp = np.minimum(below, np.float32(0.02))
                 amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
-                ph = zb * np.float32(2 * np.pi / 0.045)
-                ph += self._wall_noise[sl]
-                mx += amp * np.sin(ph)
-                my += amp * np.cos(ph * np.float32(0.7) + np.float32(1.0))
+                mx += amp * self._wall_jx[sl]
+                my += amp * self._wall_jy[sl]
             cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb[sl], borderMode=cv2.BORDER_REPLICATE)
-            shade = np.clip(below - np.float32(0.015), 0.0, 0.35)
-            shade *= np.float32(-1.3)
-            shade += np.float32(1.0)
-            cv2.multiply(rgb[sl], cv2.merge([shade, shade, shade]), dst=rgb[sl], dtype=cv2.CV_8U)
+            sh = shade[sl]
+            np.multiply(below, np.float32(-1.3), out=sh)
+            sh += np.float32(1.0)
+            if not ideal:
+                sh *= self._vignette[sl]
+                sh *= np.float32(gain)
+        cv2.multiply(rgb, cv2.merge([shade, shade, shade]), dst=rgb, dtype=cv2.CV_8U)
+        Zm = np.float32(Cz) - z
+        Zm *= self.w                                         # optical-frame depth, metres
+        inside = self.down & (Zm < self.render_range_m)
         if not self.all_near:
             far = self.down & ~inside
             np.copyto(rgb, self.far_bgr.astype(np.uint8), where=far[..., None])
@@ -441,20 +471,21 @@ class Renderer:
             dmm = np.where(inside, Zm * 1000.0 + 0.5, 0)
             np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
             return rgb, depth
-        # ---- colour: vignetting, exposure, noise
-        pr = self.field.params
-        gain = float(math.exp(rng.normal(0, pr.exposure_sigma)))
+        # ---- colour noise
         oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
-        cv2.multiply(rgb, self._vg3, dst=rgb, scale=gain, dtype=cv2.CV_8U)
         cv2.addWeighted(rgb, 1.0, self._cnoise[oy:oy + H, ox:ox + W], 1.0, -128.0, dst=rgb)
         # ---- depth: stereo error ∝ Z², holes
         oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
         noise = self._dnoise[oy2:oy2 + H, ox2:ox2 + W]
-        Zn = Zm + (self.depth_k * Zm * Zm) * noise
-        holes = ~inside | (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
-        holes |= self._holes(rgb, Zm, inside, rng)
-        Zn *= np.float32(1000.0)
+        Zn = np.multiply(Zm, Zm)
+        Zn *= noise
+        Zn *= np.float32(self.depth_k * 1000.0)
+        Zn += Zm * np.float32(1000.0)
         Zn += np.float32(0.5)
+        holes = (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
+        if not self.all_near:
+            holes |= ~inside
+        holes |= self._holes(rgb, Zm, inside, rng)
         np.copyto(Zn, np.float32(0.0), where=holes)
         np.clip(Zn, 0, 65535, out=Zn)
         np.copyto(depth, Zn, casting="unsafe")
@@ -483,8 +514,10 @@ class Renderer:
         oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
         sp = self._speckle[oy:oy + H, ox:ox + W]
         # more speckle far away and at depth edges
-        thr = 2.6 - 0.08 * np.minimum(Zm, 15.0)
-        holes |= sp > thr
+        t = np.minimum(Zm, np.float32(15.0))
+        t *= np.float32(0.08)
+        t += sp
+        holes |= t > np.float32(2.6)
         return holes
 
 

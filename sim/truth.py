@@ -83,7 +83,10 @@ def visible_bolls(field: Field, pose, rig: CameraRig) -> list[TruthBoll]:
     fy = Y + seg[..., 0] * sn + seg[..., 1] * c
     mx = ((fx - P.x0_m) / P.texel_m - 0.5).astype(np.float32)
     my = ((fy - P.y0_m) / P.texel_m - 0.5).astype(np.float32)
-    hs = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
+    # against the height field grown by one texel: a boll whose centre ray only grazes a leaf edge
+    # is not counted as seen (its pixel would mix leaf and lint)
+    band = min(r.bands, key=lambda b: b.texel_m)
+    hs = cv2.remap(band.top3, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3)
     visible = ~(hs > seg[..., 2]).any(axis=1)
     out = []
     gz = field.ground_height_m(b.xyz_m[idx, 0], b.xyz_m[idx, 1])
