@@ -17,9 +17,9 @@ A frame on the wire is `pack_frame_header(...)` followed by the pixel rows
 
 Why this split, by measurement (`python bench/bus.py`, 2 vCPU VM shared with other jobs; tables
 in docs/bus.md). 4.6 MB to 3 subscriber processes, p50 latency from just before publish to the
-subscriber holding a numpy array: this transport 0.67 ms (8 B: 0.59 ms), zero loss, ~1 % of a
-core per subscriber; a plain zenoh put of bytes 4.7 ms and ~4.5 % CPU per subscriber; an OS pipe
-6.9 ms (p99 145 ms). While planning (/work/shared/BUS-MEASUREMENTS.md): zenoh put 19.7 ms with
+subscriber holding a numpy array: this transport 0.67 ms (8 B: 0.63 ms), p99 3.7 ms, zero loss,
+~1 % of a core per subscriber; a plain zenoh put of bytes 4.7 ms and ~4.6 % CPU per subscriber; an
+OS pipe 11.5 ms (p99 197 ms). While planning (/work/shared/BUS-MEASUREMENTS.md): zenoh put 19.7 ms with
 14/900 lost, zenoh's own SHM 4.3 ms (its Python API takes and returns `bytes`, a copy in and one
 per subscriber out, and needs locked memory), dora-rs 3.4 ms tuned. iceoryx2 cannot leave the
 host; Zenoh can.
