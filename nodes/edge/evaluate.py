@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rowpilot.errors import ConfigError
 from rowpilot.nodes.edge.elevation import cloud_from_depth
 from rowpilot.nodes.edge.params import EdgeParams
 from rowpilot.nodes.edge.states import GUIDANCE
@@ -274,8 +275,21 @@ def main(argv: list[str]) -> int:
         if name not in fields:
             print(f"rowpilot eval edge: --set {item}: unknown parameter {name!r}", file=sys.stderr)
             return 2
-        overrides[name] = type(fields[name].default)(value)
-    p = EdgeParams(**overrides)
+        kind = type(fields[name].default)
+        if kind is bool:
+            overrides[name] = value.lower() in ("1", "true", "yes")
+        else:
+            try:
+                overrides[name] = kind(value)
+            except ValueError:
+                print(f"rowpilot eval edge: --set {item}: expected {kind.__name__}, found {value!r}",
+                      file=sys.stderr)
+                return 2
+    try:
+        p = EdgeParams(**overrides)
+    except ConfigError as e:
+        print(f"rowpilot eval edge: --set: {e}", file=sys.stderr)
+        return 2
     # the paper's pipeline without our departures, scored on the same frames
     paper = dataclasses.replace(p, line_method="faithful", end_margin=0.0, smoothing="ewma")
     ewma_variant = dataclasses.replace(p, smoothing="ewma")
