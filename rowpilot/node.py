@@ -478,13 +478,18 @@ class Node:
         else:
             state = "running"
         stamps = [i.last_stamp_ns for i in self._inputs.values() if i.last_stamp_ns is not None]
+        counters = dict(self.counters)
+        for sub in self._subscribers:  # the frame transport's own counts (copies over the borrow limit, ...)
+            for k, v in (getattr(sub, "counters", None) or {}).items():
+                if v:
+                    counters[f"frames_{k}"] = counters.get(f"frames_{k}", 0) + int(v)
         with self._lock:
             return Health(
                 stamp_ns=self.clock.now_ns() or time.time_ns(), node=self.name, state=state, pid=os.getpid(),
                 rate_hz=round(rate, 3), received=sum(i.received for i in self._inputs.values()),
                 processed=self.processed, dropped=sum(i.dropped for i in self._inputs.values()),
                 errors=self.errors, last_input_stamp_ns=max(stamps) if stamps else None,
-                last_error=self.last_error, waiting_for=list(self._waiting_on), counters=dict(self.counters))
+                last_error=self.last_error, waiting_for=list(self._waiting_on), counters=counters)
 
     def _health_loop(self) -> None:
         seq = 0
