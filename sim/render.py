@@ -89,7 +89,8 @@ class Renderer:
 
     COARSE = 8          # coarse march resolution divisor
     FINE = 4            # resolution divisor of the per-ray refinement
-    SHARPEN_M = 0.12    # largest height change of the full-resolution fixed-point steps
+    SHARPEN_M = 0.05    # largest height change of the full-resolution fixed-point steps
+    SHARPEN_STEPS = 1
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
 
@@ -425,9 +426,9 @@ class Renderer:
             bxy = self._slopes(band.levels[2], P, c, s)
             mx, my = self._maps(bxy, P, Cx, Cy, Cz, zb)
             # the hit height comes upsampled from 1/4 resolution: one fixed-point step on the full
-            # resolution height field (twice) sharpens small things (bolls, leaf tips, gaps) where it
+            # resolution height field sharpens small things (bolls, leaf tips, gaps) where it
             # stays near the same surface (within SHARPEN_M), and the depth follows
-            for _ in range(2):
+            for _ in range(self.SHARPEN_STEPS):
                 dz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                 np.subtract(zb, dz, out=dz)
                 dz[np.abs(dz) > self.SHARPEN_M] = 0
