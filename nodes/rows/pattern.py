@@ -1,0 +1,338 @@
+"""Feature maps on the ground plane and the crop-row pattern detectors of seed 004.
+
+Winterhalter, Fleckenstein, Dornhege, Burgard: "Crop row detection on tiny plants with the Pattern
+Hough transform", IEEE Robotics and Automation Letters 3(4), 2018. §III (feature maps), §IV-A Line
+Hough, §IV-B Dual-Line Hough (eq. 4), §IV-C Pattern Hough (eqs. 2, 5), §IV-D Pattern RANSAC, §V
+(resolutions 0.57° and 1 cm, RANSAC 2 500 / 5 000 / 25 000 iterations).
+
+A line is r = x·cos θ + y·sin θ (eq. 1, vehicle frame: x forward, y left); a pattern p_{o,θ,s} is the
+lines r = n·s + o, o ∈ [0, s) (eq. 2). Rows along the vehicle's x axis have θ ≈ 90°.
+
+Readings and departures:
+* TGI (§III-a cites Hunt et al. 2011) is taken in its camera form TGI = G − 0.39·R − 0.61·B on colours
+  in [0, 1] (Hunt et al. 2013), on which the paper's threshold 0.06 is meaningful.
+* "Re-weight by the squared distance from the camera" (§III-a): cell weight × (distance / 1 m)².
+* Height features (§III-b): the paper takes heights in the robot frame; a real camera's mounting is
+  never exact, so heights are taken above a least-squares ground plane fitted to the lowest 50 % of
+  points (ours), then the highest 10 % are kept with their height as weight.
+* The Pattern Hough histogram is computed per θ by binning r at the 1 cm resolution, then folding the
+  1-D histogram at each spacing s (bin index mod s): the same bins as mapping each cell onto H_P(c).
+* Pattern RANSAC counts an iteration per candidate evaluated (samples whose spacing falls outside
+  [s−, s+] are redrawn, at most 20× the iterations); a cell lies on a pattern when its distance to the
+  nearest line is within `ransac_tolerance_m` (the paper gives no value).
+* `theta_range_deg` < 180 searches θ only that far either side of 90° (rows roughly ahead), a speed
+  option; 180 is the paper's θ ∈ [0, π).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rowpilot.errors import ShapeError
+from rowpilot.nodes.rows.geometry import Camera, Row, RowsResult, summarise
+from rowpilot.nodes.rows.params import RowsParams
+
+
+@dataclass(frozen=True)
+class FeatureMap:
+    """Sparse feature map: cell centres (N, 2) m in the vehicle frame and weights (N,) > 0."""
+
+    xy_m: np.ndarray
+    weight: np.ndarray
+    cell_m: float
+
+    @property
+    def empty(self) -> bool:
+        return len(self.weight) == 0
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """p_{o,θ,s}: o, s in m, θ in rad (normal angle); support = accumulated weight on the pattern."""
+
+    o: float
+    theta: float
+    s: float
+    support: float
+    total: float  # total feature weight
+    contrast: float  # (support − mean support over offsets at this θ, s) / support, in [0, 1]
+
+
+def tgi(bgr: np.ndarray) -> np.ndarray:
+    """Triangular greenness index, camera form: G − 0.39 R − 0.61 B on [0, 1]. bgr: (H, W, 3) uint8."""
+    if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise ShapeError(f"colour image must be (H, W, 3) uint8, found {bgr.shape} {bgr.dtype}")
+    f = bgr.astype(np.float32) * (1 / 255)
+    return f[..., 1] - 0.39 * f[..., 2] - 0.61 * f[..., 0]
+
+
+def _grid(xy: np.ndarray, w: np.ndarray, params: RowsParams) -> FeatureMap:
+    c = params.cell_m
+    nx = int(np.ceil((params.map_x_max_m - params.map_x_min_m) / c))
+    ny = int(np.ceil(2 * params.map_y_half_m / c))
+    ix = np.floor((xy[:, 0] - params.map_x_min_m) / c).astype(np.int64)
+    iy = np.floor((xy[:, 1] + params.map_y_half_m) / c).astype(np.int64)
+    ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    flat = ix[ok] * ny + iy[ok]
+    cells, inv = np.unique(flat, return_inverse=True)
+    weight = np.bincount(inv, w[ok], len(cells))
+    xy_c = np.column_stack([params.map_x_min_m + (cells // ny + 0.5) * c, -params.map_y_half_m + (cells % ny + 0.5) * c])
+    return FeatureMap(xy_c, weight, c)
+
+
+def _keep_best(fm: FeatureMap, fraction: float) -> FeatureMap:
+    if fm.empty:
+        return fm
+    thr = np.quantile(fm.weight, 1 - fraction)
+    keep = fm.weight >= thr
+    return FeatureMap(fm.xy_m[keep], fm.weight[keep], fm.cell_m)
+
+
+def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = RowsParams()) -> FeatureMap:
+    """§III-a: TGI > threshold, each pixel's ray meets the ground in a cell whose weight grows by the
+    index; weights × squared distance from the camera; the best `keep_colour` of cells kept."""
+    if bgr.shape[:2] != (camera.height, camera.width):
+        raise ShapeError(f"colour image {bgr.shape[:2]} does not match the calibration ({camera.height}, {camera.width})")
+    g = tgi(bgr)
+    vv, uu = np.nonzero(g > params.tgi_threshold)
+    if len(vv) > params.max_feature_points:
+        pick = np.linspace(0, len(vv) - 1, params.max_feature_points).astype(np.int64)
+        vv, uu = vv[pick], uu[pick]
+    if len(vv) == 0:
+        return FeatureMap(np.zeros((0, 2)), np.zeros(0), params.cell_m)
+    xy, ok = camera.pixels_to_ground(np.column_stack([uu, vv]).astype(np.float64))
+    w = g[vv, uu].astype(np.float64)[ok]
+    xy = xy[ok]
+    cam = camera.T_vehicle_camera[:3, 3]
+    dist2 = (xy[:, 0] - cam[0]) ** 2 + (xy[:, 1] - cam[1]) ** 2 + cam[2] ** 2
+    return _keep_best(_grid(xy, w * dist2, params), params.keep_colour)
+
+
+def feature_map_depth(depth_mm: np.ndarray, camera: Camera, params: RowsParams = RowsParams(),
+                      stride: int = 2) -> FeatureMap:
+    """§III-b: 3-D points, height above the ground plane, the highest `keep_depth` kept, weight = height."""
+    p, _ = camera.points_from_depth(depth_mm, stride)
+    inside = (p[:, 0] >= params.map_x_min_m) & (p[:, 0] < params.map_x_max_m) & (np.abs(p[:, 1]) < params.map_y_half_m)
+    p = p[inside]
+    if len(p) < 10:
+        return FeatureMap(np.zeros((0, 2)), np.zeros(0), params.cell_m)
+    # ground plane z = a·x + b·y + c through the lower half of the points (ours, see module docstring)
+    low = p[p[:, 2] <= np.median(p[:, 2])]
+    A = np.column_stack([low[:, 0], low[:, 1], np.ones(len(low))])
+    coef, *_ = np.linalg.lstsq(A, low[:, 2], rcond=None)
+    h = p[:, 2] - (coef[0] * p[:, 0] + coef[1] * p[:, 1] + coef[2])
+    thr = np.quantile(h, 1 - params.keep_depth)
+    keep = (h >= thr) & (h > 0)
+    return _grid(p[keep, :2], h[keep], params)
+
+
+def _thetas(params: RowsParams) -> np.ndarray:
+    step = np.deg2rad(params.theta_res_deg)
+    if params.theta_range_deg >= 180:
+        return np.arange(0, np.pi, step)
+    half = np.deg2rad(params.theta_range_deg)
+    return np.pi / 2 + np.arange(-half, half + step / 2, step)
+
+
+def _r_hist(fm: FeatureMap, thetas: np.ndarray, res: float):
+    """Histogram of r = x cos θ + y sin θ at resolution `res` per θ: (Θ, L) and r of bin 0."""
+    r = fm.xy_m[:, 0][None, :] * np.cos(thetas)[:, None] + fm.xy_m[:, 1][None, :] * np.sin(thetas)[:, None]
+    r0 = float(r.min())
+    bins = np.floor((r - r0) / res).astype(np.int64)
+    L = int(bins.max()) + 1
+    flat = bins + (np.arange(len(thetas)) * L)[:, None]
+    h = np.bincount(flat.ravel(), np.broadcast_to(fm.weight, r.shape).ravel(), len(thetas) * L)
+    return h.reshape(len(thetas), L), r0
+
+
+def _spacings(params: RowsParams) -> np.ndarray:
+    res = params.offset_res_m
+    lo = params.expected_spacing_m - params.spacing_tolerance_m
+    hi = params.expected_spacing_m + params.spacing_tolerance_m
+    return np.arange(np.round(lo / res), np.round(hi / res) + 1).astype(np.int64)  # in bins
+
+
+def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern | None:
+    """§IV-C: the maximum of H_P over θ, s ∈ [s−, s+] and o ∈ [0, s), jointly."""
+    if fm.empty:
+        return None
+    res = params.offset_res_m
+    thetas = _thetas(params)
+    h, r0 = _r_hist(fm, thetas, res)
+    T, L = h.shape
+    best = (-1.0, 0, 0, 0, 0.0)
+    for s in _spacings(params):
+        # fold: bin b of r (r = r0 + b·res) belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
+        shift = int(np.floor(r0 / res)) % s
+        ob = (np.arange(L) + shift) % s
+        H = _fold(h, ob, s)
+        t, o = np.unravel_index(int(np.argmax(H)), H.shape)
+        if H[t, o] > best[0]:
+            best = (float(H[t, o]), t, o, int(s), float(H[t].mean()))
+    support, t, o, s, mean = best
+    return Pattern(o=(o + 0.5) * res, theta=float(thetas[t]), s=s * res, support=support,
+                   total=float(fm.weight.sum()), contrast=max(0.0, (support - mean) / max(support, 1e-12)))
+
+
+def _fold(h: np.ndarray, ob: np.ndarray, s: int) -> np.ndarray:
+    """(Θ, L) histogram folded into (Θ, s) offset bins by the bin map ob (L,)."""
+    T = h.shape[0]
+    flat = (ob[None, :] + (np.arange(T) * s)[:, None]).ravel()
+    return np.bincount(flat, h.ravel(), T * s).reshape(T, s)
+
+
+def line_hough(fm: FeatureMap, params: RowsParams = RowsParams()):
+    """§IV-A: the best single line (θ*, r*) and the (Θ, L) histogram with its r of bin 0."""
+    thetas = _thetas(params)
+    h, r0 = _r_hist(fm, thetas, params.offset_res_m)
+    t, b = np.unravel_index(int(np.argmax(h)), h.shape)
+    return thetas, h, r0, int(t), int(b)
+
+
+def _pattern_from_line(theta: float, r: float, s: float, support: float, total: float, contrast: float) -> Pattern:
+    return Pattern(o=float(r % s), theta=float(theta), s=float(s), support=support, total=total, contrast=contrast)
+
+
+def line_hough_pattern(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern | None:
+    """§IV-A with the pre-given spacing s* = expected_spacing_m."""
+    if fm.empty:
+        return None
+    thetas, h, r0, t, b = line_hough(fm, params)
+    r = r0 + (b + 0.5) * params.offset_res_m
+    sup = float(h[t, b])
+    return _pattern_from_line(thetas[t], r, params.expected_spacing_m, sup, float(fm.weight.sum()),
+                              max(0.0, 1 - float(h[t].mean()) / max(sup, 1e-12)))
+
+
+def dual_line_hough(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern | None:
+    """§IV-B eq. 4: the best parallel line at s− ≤ |r* − r'| ≤ s+ gives the spacing."""
+    if fm.empty:
+        return None
+    thetas, h, r0, t, b = line_hough(fm, params)
+    sp = _spacings(params)
+    cand = np.concatenate([b - sp[::-1], b + sp])
+    cand = cand[(cand >= 0) & (cand < h.shape[1])]
+    if len(cand) == 0:
+        return line_hough_pattern(fm, params)
+    b2 = int(cand[np.argmax(h[t, cand])])
+    res = params.offset_res_m
+    r = r0 + (b + 0.5) * res
+    sup = float(h[t, b] + h[t, b2])
+    return _pattern_from_line(thetas[t], r, abs(b2 - b) * res, sup, float(fm.weight.sum()),
+                              max(0.0, 1 - 2 * float(h[t].mean()) / max(sup, 1e-12)))
+
+
+def pattern_ransac(fm: FeatureMap, params: RowsParams = RowsParams(), iterations: int | None = None,
+                   rng: np.random.Generator | None = None) -> Pattern | None:
+    """§IV-D: three cells → line through the first two, spacing = the third's distance; keep the
+    candidate with the most weight within `ransac_tolerance_m` of its lines. Seeded by `params.seed`."""
+    if fm.empty or len(fm.weight) < 3:
+        return None
+    n_iter = params.ransac_iterations if iterations is None else iterations
+    rng = np.random.default_rng(params.seed) if rng is None else rng
+    lo = params.expected_spacing_m - params.spacing_tolerance_m
+    hi = params.expected_spacing_m + params.spacing_tolerance_m
+    xy, w = fm.xy_m, fm.weight
+    N = len(w)
+    cands = []
+    drawn = 0
+    while sum(len(c[0]) for c in cands) < n_iter and drawn < 20 * n_iter:
+        k = max(n_iter, 256)
+        drawn += k
+        i = rng.integers(0, N, size=(k, 3))
+        p1, p2, p3 = xy[i[:, 0]], xy[i[:, 1]], xy[i[:, 2]]
+        d = p2 - p1
+        norm = np.hypot(d[:, 0], d[:, 1])
+        ok = norm > 1e-9
+        nrm = np.column_stack([-d[:, 1], d[:, 0]]) / np.where(ok, norm, 1)[:, None]  # unit normal
+        theta = np.arctan2(nrm[:, 1], nrm[:, 0])
+        r = (p1 * nrm).sum(axis=1)
+        s = np.abs(((p3 - p1) * nrm).sum(axis=1))
+        ok &= (s >= lo) & (s <= hi)
+        cands.append((theta[ok], r[ok], s[ok]))
+    theta = np.concatenate([c[0] for c in cands])[:n_iter]
+    r = np.concatenate([c[1] for c in cands])[:n_iter]
+    s = np.concatenate([c[2] for c in cands])[:n_iter]
+    if len(theta) == 0:
+        return None
+    best_sup, best_i = -1.0, 0
+    tol = params.ransac_tolerance_m
+    for start in range(0, len(theta), 512):
+        sl = slice(start, start + 512)
+        rr = xy[:, 0][None, :] * np.cos(theta[sl])[:, None] + xy[:, 1][None, :] * np.sin(theta[sl])[:, None]
+        frac = (rr - r[sl, None]) / s[sl, None]
+        dist = np.abs(frac - np.round(frac)) * s[sl, None]
+        sup = ((dist <= tol) * w[None, :]).sum(axis=1)
+        j = int(np.argmax(sup))
+        if sup[j] > best_sup:
+            best_sup, best_i = float(sup[j]), start + j
+    th, rb, sb = float(theta[best_i]), float(r[best_i]), float(s[best_i])
+    if th < 0:  # normal angle in [0, π)
+        th, rb = th + np.pi, -rb
+    # contrast: support against the mean support of the same (θ, s) shifted by a random offset
+    rr = xy[:, 0] * np.cos(th) + xy[:, 1] * np.sin(th)
+    shifts = np.linspace(0, sb, 16, endpoint=False)
+    frac = (rr[None, :] - rb - shifts[:, None]) / sb
+    mean = float(((np.abs(frac - np.round(frac)) * sb <= tol) * w[None, :]).sum(axis=1).mean())
+    return Pattern(o=rb % sb, theta=th, s=sb, support=best_sup, total=float(w.sum()),
+                   contrast=max(0.0, (best_sup - mean) / max(best_sup, 1e-12)))
+
+
+DETECTORS = {
+    "pattern-hough": pattern_hough,
+    "line-hough": line_hough_pattern,
+    "dual-line-hough": dual_line_hough,
+    "ransac": pattern_ransac,
+}
+
+
+def pattern_rows(pat: Pattern, fm: FeatureMap, camera: Camera | None, params: RowsParams) -> list[Row]:
+    """The pattern's lines that carry features, as Rows (vehicle frame + image polylines)."""
+    c, s_ = np.cos(pat.theta), np.sin(pat.theta)
+    r_f = fm.xy_m[:, 0] * c + fm.xy_m[:, 1] * s_
+    n_lo, n_hi = int(np.floor((r_f.min() - pat.o) / pat.s)), int(np.ceil((r_f.max() - pat.o) / pat.s))
+    rows = []
+    for n in range(n_lo, n_hi + 1):
+        r = n * pat.s + pat.o
+        on = np.abs(r_f - r) <= max(2 * params.offset_res_m, 0.1 * pat.s)
+        if fm.weight[on].sum() < 0.05 * pat.support:
+            continue
+        if abs(s_) < 1e-6:
+            continue
+        # line r = x cos θ + y sin θ → y = r/sin θ − x·cos θ/sin θ
+        offset = r / s_
+        heading = np.arctan2(-c, s_)
+        poly = np.zeros((0, 2))
+        if camera is not None:
+            xs = np.linspace(max(params.map_x_min_m, 0.05), params.map_x_max_m, 12)
+            uv, ok = camera.ground_to_pixels(np.column_stack([xs, offset + np.tan(heading) * xs]))
+            inside = ok & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+            poly = uv[inside]
+        rows.append(Row(float(offset), float(heading), poly))
+    return rows
+
+
+def detect_pattern(camera: Camera, params: RowsParams = RowsParams(), bgr: np.ndarray | None = None,
+                   depth_mm: np.ndarray | None = None) -> RowsResult:
+    """Feature map (colour or depth, `params.feature`) → pattern (`params.pattern_algorithm`) → rows."""
+    if params.feature == "colour":
+        if bgr is None:
+            raise ShapeError("feature='colour' needs the colour image, found None")
+        fm = feature_map_colour(bgr, camera, params)
+    else:
+        if depth_mm is None:
+            raise ShapeError("feature='depth' needs the depth image, found None")
+        fm = feature_map_depth(depth_mm, camera, params)
+    if fm.empty or len(fm.weight) < 10:
+        return RowsResult.none(f"{len(fm.weight)} feature cells", features=len(fm.weight))
+    pat = DETECTORS[params.pattern_algorithm](fm, params)
+    if pat is None:
+        return RowsResult.none("no pattern within the spacing range", features=len(fm.weight))
+    conf = pat.contrast
+    quality = "good" if conf >= params.good_confidence else "moderate" if conf >= params.moderate_confidence else "none"
+    rows = pattern_rows(pat, fm, camera, params)
+    detail = dict(o_m=pat.o, theta_rad=pat.theta, s_m=pat.s, support=pat.support, features=len(fm.weight))
+    if quality == "none":
+        return RowsResult.none(f"pattern contrast {conf:.2f} < {params.moderate_confidence}", conf, **detail)
+    return summarise(rows, quality, conf, spacing_m=pat.s, **detail)
