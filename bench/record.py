@@ -214,7 +214,7 @@ nodes:
 
 def deterministic_fps(recording: str, frames_n: int) -> float:
     """Frame pairs per second through rgbstat -> fuse <- depthstat (rowpilot.recorder.lockstep_demo),
-    in lockstep, twice; checks the two OUT files are identical."""
+    in lockstep, three times; checks the OUT files are identical."""
     import hashlib
 
     from rowpilot.recorder.deterministic import run_through
@@ -224,7 +224,7 @@ def deterministic_fps(recording: str, frames_n: int) -> float:
     with open(graph, "w") as f:
         f.write(DET_GRAPH)
     rates, digests = [], []
-    for k in range(2):
+    for k in range(3):
         out = os.path.join(tmp, f"out{k}.mcap")
         with open(os.path.join(tmp, "launch.log"), "w") as log:
             r = run_through(recording, graph, out, keys=("camera/rgb", "camera/depth"),
@@ -234,11 +234,12 @@ def deterministic_fps(recording: str, frames_n: int) -> float:
         digests.append(hashlib.sha256(open(out, "rb").read()).hexdigest())
         print(f"deterministic run {k}: {r.steps} frames through {', '.join(r.nodes)} in {r.wall_s:.2f} s "
               f"({pairs / r.wall_s:.1f} frame pairs/s), {r.outputs} outputs, sha256 {digests[-1][:16]}", flush=True)
-    if digests[0] != digests[1]:
+    same = len(set(digests)) == 1
+    if not same:
         print(f"deterministic: OUT files kept in {tmp} for a look")
     else:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"deterministic: the two OUT files are {'identical' if digests[0] == digests[1] else 'DIFFERENT'}")
+    print(f"deterministic: the {len(digests)} OUT files are {'identical' if same else 'DIFFERENT'}")
     return statistics.median(rates)
 
 

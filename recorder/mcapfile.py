@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 import struct
 import time
-import zlib
 from dataclasses import dataclass, field
 from typing import BinaryIO
 
@@ -39,6 +38,11 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+
+try:  # python-isal: the same CRC-32 as zlib's, ~10x faster here (27 vs 2.5 GB/s on a 4.6 MB frame pair)
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover - isal is a dependency; zlib gives identical values, slower
+    from zlib import crc32
 
 MAGIC = b"\x89MCAP0\r\n"
 LIBRARY = "rowpilot-recorder/1"
@@ -160,7 +164,7 @@ class McapWriter:
             batch = bufs[i:i + 512]
             total = 0
             for b in batch:
-                self._crc = zlib.crc32(b, self._crc)
+                self._crc = crc32(b, self._crc)
                 total += len(b)
             n = os.writev(fd, batch)
             if n < total:  # a short write (a signal, a full disk's last bytes): write the rest
@@ -284,13 +288,13 @@ class McapWriter:
         crc = 0
         if codec == "":
             for part in g.parts:
-                crc = zlib.crc32(part, crc)
+                crc = crc32(part, crc)
             packed_parts = g.parts
         elif codec == "zstd":
             c = zstandard.ZstdCompressor(level=self.zstd_level).compressobj(size=size)
             packed_parts = []
             for part in g.parts:
-                crc = zlib.crc32(part, crc)
+                crc = crc32(part, crc)
                 out = c.compress(part)
                 if out:
                     packed_parts.append(out)
@@ -299,7 +303,7 @@ class McapWriter:
             c = lz4.frame.LZ4FrameCompressor()
             packed_parts = [c.begin(size)]
             for part in g.parts:
-                crc = zlib.crc32(part, crc)
+                crc = crc32(part, crc)
                 out = c.compress(part)
                 if out:
                     packed_parts.append(out)
@@ -377,7 +381,7 @@ class McapWriter:
             o.write(rb)
         summary = rb.end()
         footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
-        summary_crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        summary_crc = crc32(footer_head, crc32(summary))
         self._f.write(summary)
         self._f.write(footer_head + struct.pack("<I", summary_crc))
         self._f.write(MAGIC)

@@ -15,7 +15,6 @@ import json
 import mmap
 import os
 import struct
-import zlib
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -26,7 +25,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Metadata, Schema, Statistics
 
 from rowpilot.errors import RecordingError
-from rowpilot.recorder.mcapfile import MAGIC
+from rowpilot.recorder.mcapfile import MAGIC, crc32
 
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
@@ -141,7 +140,7 @@ class McapReader:
             if op == Opcode.DATA_END:
                 if check_crcs:
                     (crc,) = struct.unpack_from("<I", content, 0)
-                    if crc and zlib.crc32(self.buf[:pos]) != crc:
+                    if crc and crc32(self.buf[:pos]) != crc:
                         raise RecordingError(f"{self.where(pos)}: data section CRC mismatch")
                 yield pos, op, content
                 if stop_at_data_end:
@@ -172,9 +171,9 @@ class McapReader:
         data = decompress(codec, content[p:p + rlen], usize, self.where(offset))
         if len(data) != usize:
             raise RecordingError(f"{self.where(offset)}: chunk decompresses to {len(data)} bytes, header says {usize}")
-        if check_crcs and ucrc and zlib.crc32(data) != ucrc:
+        if check_crcs and ucrc and crc32(data) != ucrc:
             raise RecordingError(f"{self.where(offset)}: chunk CRC mismatch (stored {ucrc:#010x}, "
-                                 f"computed {zlib.crc32(data):#010x})")
+                                 f"computed {crc32(data):#010x})")
         mv = memoryview(data)
         q = 0
         while q < len(mv):
@@ -239,7 +238,7 @@ class McapReader:
             return None
         if not (len(MAGIC) <= sstart <= fpos):
             raise RecordingError(f"{self.where(fpos)}: footer points at summary offset {sstart}, outside the file")
-        if scrc and zlib.crc32(self.buf[fpos:fpos + 1 + 8 + 16], zlib.crc32(self.buf[sstart:fpos])) != scrc:
+        if scrc and crc32(self.buf[fpos:fpos + 1 + 8 + 16], crc32(self.buf[sstart:fpos])) != scrc:
             raise RecordingError(f"{self.where(sstart)}: summary section CRC mismatch")
         schemas, channels, chunks, meta_idx = {}, {}, [], []
         stats = None

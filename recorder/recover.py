@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import struct
-import zlib
 from dataclasses import dataclass
 
 from mcap.data_stream import RecordBuilder
@@ -20,7 +19,7 @@ from mcap.opcode import Opcode
 from mcap.records import ChunkIndex, DataEnd, MessageIndex, MetadataIndex, Statistics, SummaryOffset
 
 from rowpilot.errors import RecordingError
-from rowpilot.recorder.mcapfile import MAGIC
+from rowpilot.recorder.mcapfile import MAGIC, crc32
 from rowpilot.recorder.reader import McapReader
 
 _MSG = struct.Struct("<HIQQ")
@@ -59,7 +58,7 @@ def recover(path: str, output: str | None = None) -> Recovered:
             nonlocal pos, crc
             for b in bufs:
                 out.write(b)
-                crc = zlib.crc32(b, crc)
+                crc = crc32(b, crc)
                 pos += len(b)
 
         write(MAGIC)
@@ -186,7 +185,7 @@ def recover(path: str, output: str | None = None) -> Recovered:
         summary = sb.end()
         footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
         out.write(summary)
-        out.write(footer_head + struct.pack("<I", zlib.crc32(footer_head, zlib.crc32(summary))))
+        out.write(footer_head + struct.pack("<I", crc32(footer_head, crc32(summary))))
         out.write(MAGIC)
         out.close()
         return Recovered(output, n_messages, len(chunk_indexes), skipped, kept_end, rd.size, start_ns or 0,

@@ -183,6 +183,8 @@ class Recorder:
 
     def put(self, key: str, encoding: str, payload: bytes, log_time_ns: int, *, block: bool = False) -> bool:
         """Queue one sample; False (and counted as dropped) when the queue is full and not `block`."""
+        if not isinstance(log_time_ns, int):
+            raise TypeError(f"{key}: log_time_ns must be an int (ns since the epoch), found {type(log_time_ns).__name__}")
         n = len(payload)
         with self._cv:
             while block and self.queued_bytes + n > self.params.queue_bytes and self.queued_bytes and not self._stop:
@@ -228,6 +230,10 @@ class Recorder:
                     self.last_error = str(e)
                 except OSError as e:
                     self._fail_io(e, item.key)
+                except Exception as e:  # noqa: BLE001 -- a bug must cost one sample, not the recording
+                    self.errors += 1
+                    self.stats.setdefault(item.key, KeyStats()).errors += 1
+                    self.last_error = f"{item.key}: {type(e).__name__}: {e}"
                 finally:
                     with self._cv:
                         self.queued_bytes -= len(item.payload)
