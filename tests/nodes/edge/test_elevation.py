@@ -101,3 +101,17 @@ def test_cloud_from_depth_rejects_a_mismatched_image():
         cloud_from_depth(np.zeros((512, 640), np.float32), info)
     with pytest.raises(ShapeError, match="320x256 but its CameraInfo is for 640x512"):
         cloud_from_depth(np.zeros((256, 320), np.uint16), info)
+
+
+def test_rays_with_distortion_match_the_simulators_independent_inversion():
+    sim_camera = pytest.importorskip("rowpilot.sim.camera", reason="rowpilot.sim (sim/) is absent")
+    from rowpilot.nodes.edge.elevation import _rays
+
+    rig = sim_camera.rig_preset("seed003")  # k1 = -0.02
+    info = rig.info()
+    rays, t = _rays(info.width, info.height, info.fx, info.fy, info.cx, info.cy, tuple(info.D),
+                    tuple(info.T_vehicle_camera), 1)
+    ref = (rig.rays().reshape(-1, 3) @ rig.T()[:3, :3].T).reshape(info.height, info.width, 3)
+    # float32 rays: 1e-6 of a unit ray is 0.02 mm at 20 m
+    assert np.max(np.abs(rays.transpose(1, 2, 0) - ref)) < 1e-6
+    assert t == pytest.approx(rig.T()[:3, 3])
