@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 from rowpilot.errors import ConfigError
 
@@ -56,8 +57,8 @@ class EdgeParams:
     logodds_max: float = 6.0  # accumulated log-odds clipped to ±this: ours (belief 0.9975)
 
     # §6 crop-edge candidates.
-    crop_side: str = "left"  # which side of the edge the standing crop is on (y > edge = "left"):
-    #                          §6 eq. (4) puts crop before the step; the side is the run's, ours
+    crop_side: Literal["left", "right"] = "left"  # side of the edge the crop stands on ("left":
+    #    y > edge); §6 eq. (4) puts crop before the step; the side is the run's: ours
     min_line_cells: int = 10  # observed cells a scan line needs to be correlated: ours
 
     # §7 linear crop-edge model.
@@ -66,17 +67,17 @@ class EdgeParams:
     huber_iterations: int = 20  # IRLS iterations at most: ours
     scale_min: float = 0.029  # residual scale floor, m: ours, cw/sqrt(12), the candidates' quantisation
     beta: float = 0.5  # EWMA weight of the new line, eq. (9); the paper gives none: ours
-    smoothing: str = "kalman"  # "ewma": eq. (9) with beta; "kalman": ours, a random-walk Kalman
-    #                            filter on (b, m) weighing each fit by its covariance
+    smoothing: Literal["ewma", "kalman"] = "kalman"  # "ewma": eq. (9) with beta; "kalman":
+    #    ours, a random-walk Kalman filter on (b, m) weighing each fit by its covariance
     q_offset: float = 0.02  # "kalman": process noise of the offset per frame (10 Hz), m: ours
     q_slope: float = 0.003  # "kalman": process noise of the slope per frame (10 Hz, ~0.17°): ours
     gamma_cells: float = 5.0  # gate half-width around the predicted line in cell widths, γ = 5·cw  §7.2
     min_candidates: int = 5  # valid candidates a frame needs for a new line: ours
     reacquire_frames: int = 10  # frames without a line before the prediction is dropped: ours, so a
     #                             new edge (a tramline, §8 second field) can be taken up
-    line_method: str = "refined"  # "faithful": candidates on the cells' boundaries, eq. (7);
-    #                               "refined": ours, moved inside the two cells beside the step by
-    #                               their share of points above refine_level
+    line_method: Literal["faithful", "refined"] = "refined"  # "faithful": candidates on the
+    #    cells' boundaries, eq. (7); "refined": ours, moved inside the two cells beside the step
+    #    by their share of points above refine_level
     refine_level: float = 0.5  # "refined": the height, as a share of the way from the ground mean to
     #                            the crop mean, above which a point counts as crop: ours
     w0: float = 0.4  # confidence weight of model compliance, eq. (11)            §7.3
@@ -137,7 +138,7 @@ def parameter_table() -> str:
     notes: dict[str, str] = {}
     current = None
     for line in src:
-        m = re.match(r"\s+(\w+): \w+ = [^#]*#\s?(.*)$", line)
+        m = re.match(r"\s+(\w+): [^=]+ = [^#]*#\s?(.*)$", line)
         if m:
             current = m.group(1)
             notes[current] = m.group(2).strip()
