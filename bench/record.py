@@ -154,8 +154,8 @@ def one_record(endpoint: str, session, out: str, seconds: float, transport: str,
     keys = {k.topic: k for k in info.keys}
     rgb, depth = keys["rover/1/camera/rgb"], keys["rover/1/camera/depth"]
     pairs = min(rgb.count, depth.count)
-    drops = sum((k.dropped or 0) + k.seq_gaps for k in (rgb, depth))
-    drops += sum(p["published"] - k.count for k in (rgb, depth))  # anything that never arrived at all
+    # per stream: what the recorder counted (its queue, sequence gaps) or, if more, what never arrived
+    drops = sum(max((k.dropped or 0) + k.seq_gaps, p["published"] - k.count) for k in (rgb, depth))
     with McapReader(out) as rd:
         codecs = recorder_metadata(rd.summary()).get("codecs", {})
     size = os.path.getsize(out)
