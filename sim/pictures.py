@@ -40,11 +40,13 @@ def overlay(rgb: np.ndarray, t, rig) -> np.ndarray:
     def poly(pts_v, colour, width=2):
         if len(pts_v) < 2:
             return
-        uv, z = rig.project(np.asarray(pts_v, np.float64))
-        ok = z > 0.1
-        uv = uv[ok]
-        inb = (np.abs(uv) < 1e5).all(axis=1)
-        uv = uv[inb]
+        pv = np.asarray(pts_v, np.float64)
+        T = rig.T()
+        pc = (pv - T[:3, 3]) @ T[:3, :3]
+        # only points inside the field of view (distortion folds far-off points back in)
+        ok = (pc[:, 2] > 0.1) & (np.abs(pc[:, 0] / np.maximum(pc[:, 2], 1e-6)) < 1.2 * rig.cx / rig.fx) \
+            & (np.abs(pc[:, 1] / np.maximum(pc[:, 2], 1e-6)) < 1.2 * rig.cy / rig.fy)
+        uv, _ = rig.project(pv[ok])
         if len(uv) >= 2:
             cv2.polylines(im, [np.round(uv * 4).astype(np.int32)], False, colour, width, cv2.LINE_AA, 2)
 
@@ -76,9 +78,9 @@ def _label(im, text):
     return im
 
 
-def kind_picture(kind: str, difficulty: str = "default", seed: int = 0, width: int = 640, height: int = 360,
+def kind_picture(kind: str, difficulty: str = "default", seed: int = 0, width: int = 480, height: int = 270,
                  crop: str | None = None):
-    rig = rig_preset(kind, width, height if kind != "harvest" else 512)
+    rig = rig_preset(kind, width, height if kind != "harvest" else 384)
     f = make_field(kind, seed=seed, difficulty=difficulty, crop=crop)
     pose = f.start_pose()
     if kind == "harvest":
@@ -138,9 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     for kind, crop in (("cotton", None), ("soybean", None), ("beet", None), ("harvest", "wheat"), ("harvest", "rapeseed")):
         for diff in ("default", "hard"):
             name = f"sim-{kind}{'-' + crop if crop and crop != 'wheat' else ''}{'-hard' if diff == 'hard' else ''}.png"
-            if crop == "rapeseed" and diff == "hard":
-                continue
-            cv2.imwrite(str(out / name), kind_picture(kind, diff, crop=crop))
+            if diff == "hard" and kind != "cotton":
+                continue   # one "hard" picture is enough to show what the difficulty does
+            cv2.imwrite(str(out / name), kind_picture(kind, diff, crop=crop), [cv2.IMWRITE_PNG_COMPRESSION, 9])
             print("wrote", out / name)
     data = Path(a.data)
     if (data / "crbd" / "Images").is_dir():
