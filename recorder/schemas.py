@@ -140,11 +140,16 @@ def frame_from_raw_image(data: memoryview, seq: int, publish_time: int, topic: s
 
 
 def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: str, encoding: str) -> Frame:
-    f = parse_protobuf(memoryview(data))
+    try:
+        f = parse_protobuf(memoryview(data))
+    except (ValueError, struct.error) as e:
+        raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.CompressedImage ({e})") from None
     img = cv2.imdecode(np.frombuffer(bytes(f.get(2, b"")), np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise RecordingError(f"{topic} (seq {seq}): compressed image does not decode")
-    return Frame(publish_time, seq, encoding, img)
+    if encoding == "rgb8":  # OpenCV encoded (and decodes) BGR
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return Frame(publish_time, seq, encoding, np.ascontiguousarray(img))
 
 
 def _fg_time(stamp_ns: int):
@@ -236,8 +241,10 @@ def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_
     meta = {"zenoh.key": key, "zenoh.encoding": encoding}
     if is_frame(payload):
         fmt = image_formats.get(key, image_formats.get("*", "raw"))
-        schema = RAW_IMAGE_SCHEMA if fmt == "raw" else COMPRESSED_IMAGE_SCHEMA
         frame = unpack_frame(payload, key)
+        if fmt == "jpeg" and frame.data.dtype != np.uint8:
+            fmt = "png"  # JPEG has no 16-bit samples: depth goes lossless as PNG
+        schema = RAW_IMAGE_SCHEMA if fmt == "raw" else COMPRESSED_IMAGE_SCHEMA
         meta.update({"rowpilot.kind": "frame", "rowpilot.frame_encoding": frame.encoding, "rowpilot.image_format": fmt})
         # each frame stream gets its own chunks: its codec is measured on its own pixels
         return Plan(key, "frame", key, "protobuf", schema, meta, codecs.get("frame", "auto"), key,

@@ -70,3 +70,13 @@ def test_typescript_reader_decodes_real_gnss_as_location_fix(check, tmp_path):
     assert out["messages"] == 2 * len(fixes)
     assert out["decoded"]["rover/1/gnss/fix/foxglove"]["schema"] == "foxglove.LocationFix"
     assert {"latitude", "longitude", "altitude"} <= set(out["decoded"]["rover/1/gnss/fix/foxglove"]["fields"])
+
+
+def test_typescript_reader_decodes_compressed_images(check, tmp_path):
+    files, _ = write_sample_recording(tmp_path / "jpeg.mcap", n=5, image_format="jpeg")
+    r = check(files[0])
+    assert r.returncode == 0, r.stderr
+    decoded = json.loads(r.stdout)["decoded"]
+    assert decoded["rover/1/camera/rgb"]["schema"] == "foxglove.CompressedImage"
+    assert decoded["rover/1/camera/depth"]["schema"] == "foxglove.CompressedImage"  # 16-bit: PNG
+    assert {"data", "format"} <= set(decoded["rover/1/camera/rgb"]["fields"])

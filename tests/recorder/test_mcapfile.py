@@ -167,3 +167,24 @@ def test_readme_parameter_table_is_the_dataclass():
 
     readme = (Path(__file__).resolve().parents[2] / "recorder" / "README.md").read_text()
     assert params_markdown() in readme
+
+
+@pytest.mark.parametrize("fmt", ["png", "jpeg"])
+def test_compressed_image_formats_replay_as_frames(tmp_path, fmt):
+    files, payloads = write_sample_recording(tmp_path / f"{fmt}.mcap", n=3, image_format=fmt)
+    with McapReader(files[0]) as rd:
+        names = {c.topic: rd.schemas[c.schema_id].name for c in rd.summary().channels.values()}
+        outs = [o for o in (outgoing(m) for m in rd.messages()) if o is not None]
+    assert names["rover/1/camera/rgb"] == names["rover/1/camera/depth"] == "foxglove.CompressedImage"
+    from rowpilot.messages.camera import unpack_frame
+
+    sent = {k: [unpack_frame(p) for kk, p in payloads if kk == k] for k in ("rover/1/camera/rgb", "rover/1/camera/depth")}
+    for key, frames in sent.items():
+        back = [unpack_frame(o.payload) for o in outs if o.key == key]
+        assert [f.seq for f in back] == [f.seq for f in frames]
+        for a, b in zip(frames, back):
+            assert a.data.shape == b.data.shape and a.data.dtype == b.data.dtype
+            if fmt == "png":  # lossless, 16-bit depth included
+                assert np.array_equal(a.data, b.data)
+            elif key.endswith("rgb"):  # JPEG of noise: lossy, but the mean survives
+                assert abs(float(a.data.mean()) - float(b.data.mean())) < 3.0
