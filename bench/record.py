@@ -159,7 +159,9 @@ def one_record(endpoint: str, session, out: str, seconds: float, transport: str,
     with McapReader(out) as rd:
         codecs = recorder_metadata(rd.summary()).get("codecs", {})
     size = os.path.getsize(out)
-    return {"pairs": pairs, "published": p["published"], "fps": pairs / p["wall_s"], "drops": drops,
+    how = {k.topic.rsplit("/", 1)[1]: {"queue": k.dropped or 0, "seq_gaps": k.seq_gaps, "missing": p["published"] - k.count}
+           for k in (rgb, depth)}
+    return {"pairs": pairs, "published": p["published"], "fps": pairs / p["wall_s"], "drops": drops, "how": how,
             "mb_per_s": size / 1e6 / p["wall_s"], "raw_mb_per_s": (W * H * 5) * pairs / 1e6 / p["wall_s"],
             "recorder_cpu": (cpu.user + cpu.system) / p["wall_s"], "recorder_rss_mb": rss / 1e6,
             "publisher_late": p["late"], "put_max_ms": p["put_max_ms"],
@@ -271,7 +273,7 @@ def main(argv=None) -> int:
         out = os.path.join(tmp, f"run{k}.mcap")
         r = one_record(endpoint, session, out, a.seconds, a.transport, a.exclusive)
         runs.append(r)
-        print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']}, "
+        print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']} {r['how']}, "
               f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
               f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
               f"codecs {r['codecs']} (chunks downgraded under load {r['downgraded_chunks']}), publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
