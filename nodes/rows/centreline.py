@@ -34,27 +34,35 @@ def green_mask(bgr: np.ndarray, params: RowsParams) -> np.ndarray:
 
 
 def centroids(mask: np.ndarray, params: RowsParams) -> list[np.ndarray]:
-    """Per contour above the minimum area: (n, 2) centroids of its ROI overlaps (eqs. 7–9)."""
+    """Per crop region above the minimum area: (n, 2) centroids of its ROI overlaps (eqs. 7–9).
+
+    The regions are the mask's 8-connected components (one labelling pass instead of filling each
+    external contour of cv2.findContours: the same pixels except for blobs inside a region's holes).
+    """
     H, W = mask.shape
     area_scale = (W / params.cl_ref_width_px) ** 2
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    out = []
-    for cnt in contours:
-        if cv2.contourArea(cnt) < params.cl_min_contour_area_px * area_scale:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8), connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= params.cl_min_contour_area_px * area_scale)
+    big = big[big != 0]
+    if len(big) == 0:
+        return []
+    remap = np.full(n, -1, np.int64)
+    remap[big] = np.arange(len(big))
+    pts: list[list[tuple[float, float]]] = [[] for _ in big]
+    xs = np.arange(W, dtype=np.float64)
+    for y0 in range(0, H, params.cl_roi_step_px):
+        lab = remap[labels[y0:y0 + params.cl_roi_height_px]]  # ROI & region (eq. 7)
+        ok = lab >= 0
+        if not ok.any():
             continue
-        filled = np.zeros_like(mask)
-        cv2.drawContours(filled, [cnt], -1, 255, thickness=cv2.FILLED)
-        filled &= mask
-        pts = []
-        for y0 in range(0, H, params.cl_roi_step_px):
-            strip = filled[y0:y0 + params.cl_roi_height_px]  # ROI & contour (eq. 7)
-            m = cv2.moments(strip, binaryImage=True)
-            if m["m00"] < params.cl_min_overlap_area_px * area_scale:
-                continue
-            pts.append((m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]))
-        if len(pts) >= 2:
-            out.append(np.array(pts))
-    return out
+        yy, xx = np.nonzero(ok)
+        li = lab[ok]
+        m00 = np.bincount(li, minlength=len(big)).astype(np.float64)
+        m10 = np.bincount(li, xs[xx], len(big))
+        m01 = np.bincount(li, yy.astype(np.float64), len(big))
+        for k in np.flatnonzero(m00 >= params.cl_min_overlap_area_px * area_scale):
+            pts[k].append((m10[k] / m00[k], y0 + m01[k] / m00[k]))  # eqs. 8–9
+    return [np.array(p) for p in pts if len(p) >= 2]
 
 
 def detect_centreline(bgr: np.ndarray, camera: Camera | None = None, params: RowsParams = RowsParams()) -> RowsResult:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from rowpilot.errors import ShapeError
@@ -63,8 +64,9 @@ def tgi(bgr: np.ndarray) -> np.ndarray:
     """Triangular greenness index, camera form: G − 0.39 R − 0.61 B on [0, 1]. bgr: (H, W, 3) uint8."""
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ShapeError(f"colour image must be (H, W, 3) uint8, found {bgr.shape} {bgr.dtype}")
-    f = bgr.astype(np.float32) * (1 / 255)
-    return f[..., 1] - 0.39 * f[..., 2] - 0.61 * f[..., 0]
+    b, g, r = cv2.split(bgr)
+    return cv2.addWeighted(cv2.addWeighted(g, 1 / 255, r, -0.39 / 255, 0, dtype=cv2.CV_32F), 1.0,
+                           b, -0.61 / 255, 0, dtype=cv2.CV_32F)
 
 
 def _grid(xy: np.ndarray, w: np.ndarray, params: RowsParams) -> FeatureMap:
@@ -74,9 +76,9 @@ def _grid(xy: np.ndarray, w: np.ndarray, params: RowsParams) -> FeatureMap:
     ix = np.floor((xy[:, 0] - params.map_x_min_m) / c).astype(np.int64)
     iy = np.floor((xy[:, 1] + params.map_y_half_m) / c).astype(np.int64)
     ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    flat = ix[ok] * ny + iy[ok]
-    cells, inv = np.unique(flat, return_inverse=True)
-    weight = np.bincount(inv, w[ok], len(cells))
+    dense = np.bincount(ix[ok] * ny + iy[ok], w[ok], nx * ny)
+    cells = np.flatnonzero(dense)
+    weight = dense[cells]
     xy_c = np.column_stack([params.map_x_min_m + (cells // ny + 0.5) * c, -params.map_y_half_m + (cells % ny + 0.5) * c])
     return FeatureMap(xy_c, weight, c)
 
@@ -176,10 +178,13 @@ def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern 
 
 
 def _fold(h: np.ndarray, ob: np.ndarray, s: int) -> np.ndarray:
-    """(Θ, L) histogram folded into (Θ, s) offset bins by the bin map ob (L,)."""
-    T = h.shape[0]
-    flat = (ob[None, :] + (np.arange(T) * s)[:, None]).ravel()
-    return np.bincount(flat, h.ravel(), T * s).reshape(T, s)
+    """(Θ, L) histogram folded into (Θ, s) offset bins; ob (L,) = (arange(L) + shift) mod s."""
+    T, L = h.shape
+    shift = int(ob[0])
+    n = -(-(L + shift) // s)
+    padded = np.zeros((T, n * s))
+    padded[:, shift:shift + L] = h  # bin b lands in column (b + shift), i.e. offset bin (b + shift) mod s
+    return padded.reshape(T, n, s).sum(axis=1)
 
 
 def line_hough(fm: FeatureMap, params: RowsParams = RowsParams()):
