@@ -37,7 +37,10 @@ class BollsParams:
                                   # plane the homography fits moves faster), smoothed by this EWMA
                                   # weight and added to its prediction; 0 = the paper (H alone);
                                   # 0.5 keeps ids through occlusions in tests, not yet on the sim
-    fragment_px: float = 0.0      # an unpaired detection this close to a boll already held is a second
+    height_gate_m: float = 0.05   # a detection whose height differs from a boll's average by more than
+                                  # this cannot be that boll (bolls stand still); 0 = the paper; ours
+                                  # (single heights are within 1-2 cm on the simulator)
+    fragment_px: float = 10.0     # an unpaired detection this close to a boll already held is a second
                                   # contour of it (M = 5 splits bolls, §4), not a new boll; 0 = the
                                   # paper (every unpaired detection is new); ours
     max_missed: int = 30          # frames an undetected boll is remembered (1 s at 30 frames/s); ours
@@ -72,9 +75,10 @@ class BollsParams:
                                   # gives) or "range" (distance along the ray, what eq. 7 assumes)
     depth_percentile: float = 50.0  # depth at a boll: this percentile of the valid depths inside its
                                   # contour (the median); ours
-    centre_offset_m: float = 0.0  # the boll's centre lies this far beyond that depth along the ray;
-                                  # 0 = the paper (the surface the camera sees); for a sphere's cap
-                                  # the median depth is 0.71 r short of the centre: 0.014 for r = 2 cm
+    centre_offset_m: float = 0.014  # the boll's centre lies this far beyond that depth along the ray:
+                                  # the median depth over a sphere's visible cap is 0.71 r short of
+                                  # its centre; r = 2 cm (bolls 3-5 cm across). 0 = the paper (the
+                                  # surface the camera sees; +16 mm mean error on the simulator); ours
     height_window: int = 0        # moving average over the last N heights; 0 = all observations
                                   # ("multiple values obtained were averaged")                  §3.2
 
@@ -100,6 +104,8 @@ class BollsParams:
             bad("eq7_depth", f"expected 'z' or 'range', found {self.eq7_depth!r}")
         if not (0.0 <= self.depth_percentile <= 100.0):
             bad("depth_percentile", f"expected 0..100, found {self.depth_percentile}")
+        if self.height_gate_m < 0:
+            bad("height_gate_m", f"expected >= 0 m, found {self.height_gate_m}")
         if self.fragment_px < 0:
             bad("fragment_px", f"expected >= 0 px, found {self.fragment_px}")
         if not (0.0 <= self.parallax_alpha <= 1.0):

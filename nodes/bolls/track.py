@@ -18,6 +18,10 @@ Readings and departures:
   speed); its keypoints are scaled back, so the homography and its 5 px threshold are in
   full-resolution pixels.
 - RANSAC is OpenCV's (the issue asks for it), not the paper's 8-iteration CUDA variant.
+- Options that are ours, each 0 = the paper: parallax_alpha (a boll's own image motion beyond the
+  homography, added to its prediction), height_gate_m (a detection whose height disagrees with a
+  boll's average by more than this is not that boll: bolls stand still), fragment_px (an unpaired
+  detection this close to a held boll is a second contour of it, not a new boll).
 - Bad frames (§2.4 names the rover's "jerk" and "bad rectified image frames"; detecting them is
   ours): "blur" (sharpness below blur_ratio of its running reference), "few_features" (too few
   keypoints, matches or inliers), "jerk" (inlier ratio below 20 %, a scale change, or image motion
@@ -186,12 +190,13 @@ def check_frame(feat: Features, state: TrackState, H: np.ndarray | None, matches
 
 
 def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: float,
-              offset_px: np.ndarray | None = None) -> list[tuple[int, int]]:
+              offset_px: np.ndarray | None = None, allowed: np.ndarray | None = None) -> list[tuple[int, int]]:
     """Pairs (boll index, detection index): H p (+ its offset) within gate of d, and H^-1 d (less the
     offset) within gate of p (§2.4's inverse check); one to one, least total distance.
 
     prev_uv: (N, 2) stored bolls, reference-frame pixels; det_uv: (M, 2) detections, this frame;
     offset_px: (N, 2) per-boll motion beyond the homography (parallax), or None.
+    allowed: (N, M) bool, pairs that may be made at all (the height gate), or None.
     """
     if len(prev_uv) == 0 or len(det_uv) == 0:
         return []
@@ -199,6 +204,8 @@ def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: f
     fwd = apply_h(H, prev_uv) + off
     d_fwd = np.linalg.norm(fwd[:, None, :] - det_uv[None, :, :], axis=2)
     near = d_fwd < gate_px
+    if allowed is not None:
+        near &= allowed
     if not near.any():
         return []
     bi, dj = np.nonzero(near)
@@ -265,7 +272,13 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     # a boll above the plane the homography fits moves faster in the image (parallax): ours,
     # each boll's own extra motion, smoothed over its matches (parallax_alpha 0 = the paper)
     offset = np.array([b.parallax_px_s for b in state.bolls], np.float64).reshape(-1, 2) * dt
-    pairs = associate(prev_uv, det.centroid_px, H, params.gate_px, offset) if H is not None else []
+    allowed = None
+    if params.height_gate_m > 0 and len(state.bolls) and len(det):
+        # a boll does not move: its height agrees with its own average (ours; 0 = the paper)
+        hb = np.array([b.height_m(params.height_window) if b.height_count else np.nan for b in state.bolls])
+        hd = np.where(zvalid, hgt, np.nan)
+        allowed = ~(np.abs(hb[:, None] - hd[None, :]) > params.height_gate_m)
+    pairs = associate(prev_uv, det.centroid_px, H, params.gate_px, offset, allowed) if H is not None else []
     prop = apply_h(H, prev_uv) + offset if H is not None else prev_uv
     matched_b = {i: j for i, j in pairs}
     matched_d = {j for _, j in pairs}
@@ -291,12 +304,18 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     next_id = state.next_id
     new_ids = []
     kept_uv = np.array([b.uv_px for b in bolls], np.float64).reshape(-1, 2)
+    kept_h = np.array([b.height_m(params.height_window) if b.height_count else np.nan for b in bolls])
     for j in range(len(det)):
         if j in matched_d:
             continue
-        if params.fragment_px > 0 and len(kept_uv) and \
-                np.min(np.hypot(*(kept_uv - det.centroid_px[j]).T)) < params.fragment_px:
-            continue  # a second contour of a boll already held (ours; 0 = the paper)
+        if params.fragment_px > 0 and len(kept_uv):
+            # a second contour of a boll already held (ours; 0 = the paper), unless its height
+            # says it is another boll
+            close = np.hypot(*(kept_uv - det.centroid_px[j]).T) < params.fragment_px
+            if params.height_gate_m > 0 and zvalid[j]:
+                close &= ~(np.abs(kept_h - hgt[j]) > params.height_gate_m)
+            if close.any():
+                continue
         b = Boll(id=next_id, uv_px=(float(det.centroid_px[j, 0]), float(det.centroid_px[j, 1])), observations=0,
                  missed=0, last_seen_ns=stamp_ns, heights_m=(), height_sum_m=0.0, height_count=0,
                  p_vehicle_m=None, observed=False)

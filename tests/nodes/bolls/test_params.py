@@ -19,14 +19,15 @@ PAPER = [
     ("fov_v_deg", 54.0, "§2.4 Phi = 54 deg vertically"),
     ("fov_h_deg", 96.0, "§2.4 96 deg horizontally"),
     ("parallax_alpha", 0.0, "§2.4 bolls propagated by the homography alone"),
-    ("fragment_px", 0.0, "§2.4: every detection not matched to a stored boll is a new boll"),
-    ("centre_offset_m", 0.0, "§2.4 eq. (7): the height of the surface the camera sees"),
     ("height_window", 0, "§3.2 'Multiple values obtained were averaged' (all observations)"),
 ]
 
 # Departures from the paper, each with the reason it is in params.py.
 DEPARTURES = {
     "ransac_max_iters": (8, "§2.4 step 3: 8 iterations, set by the CUDA blocks; OpenCV's 4-point RANSAC needs more"),
+    "centre_offset_m": (0.0, "§2.4 eq. (7): the height of the surface the camera sees; ours, the centre"),
+    "height_gate_m": (0.0, "§2.4 associates by the homography alone; ours also by height"),
+    "fragment_px": (0.0, "§2.4: every unmatched detection is a new boll; ours merges split contours"),
     "orb_scale": (1.0, "the paper runs ORB on the whole frame; ours is resized for 30 frames/s on one core"),
 }
 

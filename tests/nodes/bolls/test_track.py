@@ -141,7 +141,7 @@ def test_a_featureless_frame_is_few_features():
 
 
 def test_height_is_the_moving_average_of_its_observations(field):
-    params = BollsParams()
+    params = BollsParams(height_gate_m=0.0)  # the depth below changes 15 mm a frame
     info = camera_info_from_params(W, H, params, camera_height_m=1.0)
     st = TrackState.empty()
     per_frame = []
@@ -154,7 +154,7 @@ def test_height_is_the_moving_average_of_its_observations(field):
           for k, pf in enumerate(per_frame)]
     assert boll.height_count == 8
     assert boll.height_m() == pytest.approx(np.mean(hs), abs=1e-12)
-    p3 = BollsParams(height_window=3)
+    p3 = BollsParams(height_window=3, height_gate_m=0.0)
     st = TrackState.empty()
     for k in range(8):
         st, res = step(st, S.render(field, H_true(k), W, H), np.full((H, W), 700 + 15 * k, np.uint16), info,
@@ -197,3 +197,43 @@ def test_a_boll_above_the_ground_keeps_its_id_through_an_occlusion_by_its_parall
 
     assert ids(BollsParams(parallax_alpha=0.0)) == {1, 2}
     assert ids(BollsParams(parallax_alpha=0.5)) == {1}
+
+
+def test_height_gate_refuses_a_detection_at_another_height(field):
+    """Depth jumps by 30 cm at frame 5 (as if every blob were another boll further down): with the
+    height gate no detection pairs with a stored boll, without it every id carries on."""
+    params_gate = BollsParams(height_gate_m=0.05)
+    info = camera_info_from_params(W, H, params_gate, camera_height_m=1.0)
+
+    def run_gate(params):
+        st, out = TrackState.empty(), []
+        for k in range(7):
+            depth = np.full((H, W), 800 if k < 5 else 1100, np.uint16)
+            st, res = step(st, S.render(field, H_true(k), W, H), depth, info, k * DT_NS, params)
+            out.append(res)
+        return out
+
+    gated, free = run_gate(params_gate), run_gate(BollsParams(height_gate_m=0.0))
+    assert len(free[5].new_ids) <= 2 < len(gated[5].new_ids)
+    assert all(not b.observed for b in gated[5].bolls if b.id not in gated[5].new_ids)
+    assert len(gated[6].new_ids) <= 2   # the new bolls at the new height are then tracked
+
+
+def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px():
+    """From frame 3 a dark twig cuts one boll in two halves 7 px apart (M = 5 keeps both, §4)."""
+    field = S.make_field(2400, 700, 0, seed=5)
+
+    def render(k):
+        img = S.render(field, H_true(k), W, H)
+        u = int(round(600 - 12 * k))
+        cv2.circle(img, (u, 180), 7, (250, 250, 250), -1)
+        if k >= 3:
+            img[172:189, u - 1:u + 1] = (60, 70, 30)
+        return img
+
+    def ids(params):
+        st, out = run(field, range(6), params, render=render)
+        return {b.id for _, res in out for b in res.bolls}
+
+    assert len(ids(BollsParams(fragment_px=0.0))) == 2
+    assert len(ids(BollsParams())) == 1
