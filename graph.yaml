@@ -84,3 +84,14 @@ profiles:
       steer: {params: {port: /dev/ttyUSB0, baud: 38400}}
       monitor: {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, rgb: camera/rgb, info: camera/info,
                          bolls: bolls, edge: edge}}
+
+  # Nobody else can steer (docs/deploy.md): every Zenoh link logs in, the hub is a router whose access
+  # control is generated from this graph (only the pilot may put steer/cmd; each node exactly its keys).
+  #   rowpilot secrets graph.yaml --profile secure      # once: secrets/users.txt (random passwords, 0600)
+  #   rowpilot launch graph.yaml --profile secure
+  secure:
+    bus:
+      secure: {users: secrets/users.txt, viewers: [tools, base]}
+    nodes:
+      monitor: {inputs: {state: state, fix: gnss/fix, truth: sim/truth, rgb: camera/rgb,
+                         info: camera/info, bolls: bolls, edge: edge}}

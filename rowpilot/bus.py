@@ -27,11 +27,12 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True
     zenoh: dict = field(default_factory=dict)  # raw zenoh config entries, "path/to/key": value
+    secure: dict = field(default_factory=dict)  # credentials, TLS, access control: see rowpilot.security
 
     def to_json(self) -> dict:
         return {"mode": self.mode, "hub": self.hub, "connect": list(self.connect), "listen": list(self.listen),
                 "multicast_scouting": self.multicast_scouting, "shared_memory": self.shared_memory,
-                "zenoh": dict(self.zenoh)}
+                "zenoh": dict(self.zenoh), "secure": dict(self.secure)}
 
     @classmethod
     def from_json(cls, d: dict) -> "BusConfig":
@@ -42,8 +43,11 @@ class BusConfig:
         return cls(**d)
 
 
-def zenoh_config(bus: BusConfig, *, hub: bool = False) -> zenoh.Config:
-    """A zenoh.Config for one process of the graph; `hub=True` for the launcher."""
+def zenoh_config(bus: BusConfig, *, hub: bool = False, user: str | None = None) -> zenoh.Config:
+    """A zenoh.Config for one process of the graph; `hub=True` for the launcher.
+
+    With `bus.secure` the process logs in as `user` (a node: its name) and the hub is a router that
+    checks credentials: see rowpilot.security."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(bus.mode))
     if hub:
@@ -61,13 +65,18 @@ def zenoh_config(bus: BusConfig, *, hub: bool = False) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bus.multicast_scouting))
     conf.insert_json5("scouting/gossip/enabled", "true")
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(bus.shared_memory))
+    if bus.secure:
+        from rowpilot.security import session_entries
+
+        for path, value in session_entries(bus, user, hub).items():
+            conf.insert_json5(path, json.dumps(value))
     for path, value in bus.zenoh.items():
         conf.insert_json5(path, json.dumps(value))
     return conf
 
 
-def open_session(bus: BusConfig, *, hub: bool = False) -> zenoh.Session:
-    return zenoh.open(zenoh_config(bus, hub=hub))
+def open_session(bus: BusConfig, *, hub: bool = False, user: str | None = None) -> zenoh.Session:
+    return zenoh.open(zenoh_config(bus, hub=hub, user=user))
 
 
 def full_key(namespace: str, key: str) -> str:

@@ -17,6 +17,10 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("echo",): ("rowpilot.tools:echo_main", "print the messages on a key"),
     ("hz",): ("rowpilot.tools:hz_main", "measure the rate of a key"),
     ("run",): ("rowpilot.node:run_main", "run one node module by hand, outside a graph"),
+    ("secrets",): ("rowpilot.security:secrets_main", "make the credentials (and certificates) of a secure graph"),
+    # swarm
+    ("router",): ("rowpilot.swarm.router:main", "a Zenoh router linking rovers and a base station"),
+    ("base",): ("rowpilot.swarm.base:main", "the base station: rovers by liveliness, their state and tracks"),
     # recording
     ("record",): ("rowpilot.recorder.cli:record_main", "record keys to an MCAP file"),
     ("replay",): ("rowpilot.recorder.cli:replay_main", "publish an MCAP recording back onto its keys"),
@@ -32,6 +36,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("eval", "edge"): ("rowpilot.nodes.edge.evaluate:main", "score the crop-edge node on simulated harvests"),
     ("eval", "headland"): ("rowpilot.nodes.headland.evaluate:main", "score headland detection and the turn"),
     ("eval", "guidance"): ("rowpilot.nodes.pilot.evaluate:main", "closed-loop guidance in the simulator"),
+    ("eval", "swarm"): ("rowpilot.swarm.evaluate:main", "rovers through a router, one killed for 10 s"),
 }
 
 

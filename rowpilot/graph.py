@@ -39,7 +39,7 @@ from rowpilot.params import check_params, parse_set_value
 
 GRAPH_FIELDS = {"namespace", "clock", "bus", "nodes", "profiles", "description"}
 NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "env", "hang_timeout_s", "description"}
-BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh"}
+BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh", "secure"}
 INPUT_FIELDS = {"key", "queue", "depth", "type"}
 RESTART_FIELDS = {"policy", "max_restarts", "window_s", "backoff_s", "backoff_max_s"}
 RESTART_POLICIES = ("never", "on-failure", "always")
@@ -332,6 +332,16 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
                 bus = BusConfig(**good)
             except TypeError as e:
                 err_at(top_src["bus"], str(e), "bus")
+
+    if bus.secure:  # credentials and certificates: paths relative to the graph file's folder
+        from dataclasses import replace
+
+        from rowpilot.security import resolve_paths
+
+        if not isinstance(bus.secure, dict):
+            err_at(top_src["bus"], f"expected a mapping (users, tls, viewers), found {bus.secure!r}", "bus.secure")
+        else:
+            bus = replace(bus, secure=resolve_paths(bus.secure, path.resolve().parent))
 
     # nodes
     decls: list[NodeDecl] = []

@@ -189,9 +189,24 @@ class Launcher:
 
     def run(self, duration_s: float | None = None) -> int:
         g = self.graph
-        self.session = open_session(g.bus, hub=True)
+        hub_bus, refusals = g.bus, None
+        if g.bus.secure:  # the hub is a router that checks credentials and the graph's ACL (rowpilot.security)
+            from dataclasses import replace
+
+            from rowpilot import security
+
+            for problem in security.check_acl(g):
+                self.say("launch", f"warning: {problem}")
+            refusals = security.RefusalCounter()
+            refusals.start()
+            hub_bus = replace(g.bus, zenoh={"access_control": security.acl_for_graph(g), **g.bus.zenoh})
+        self.session = open_session(hub_bus, hub=True)
         health_sub = self.session.declare_subscriber(full_key(g.namespace, "node/*/health"), self._on_health)
         status_pub = self.session.declare_publisher(full_key(g.namespace, "launch/status"))
+        bus_health_pub = self.session.declare_publisher(full_key(g.namespace, "node/bus/health")) if refusals else None
+        # a base station discovers the rover by this token (rowpilot base); it goes when the launcher goes
+        alive = self.session.liveliness().declare_token(full_key(g.namespace, "alive"))
+        bus_seq = 0
         self.say("launch", f"{g.file}: {len(g.nodes)} nodes under {g.namespace}"
                            + (f", profile {g.profile}" if g.profile else "") + f", hub {g.bus.hub}")
         for p in self.procs.values():
@@ -206,6 +221,12 @@ class Launcher:
                 if now - last_status >= 0.5:
                     last_status = now
                     status_pub.put(messages.encode(self.status()), encoding=messages.encoding_for(LaunchStatus))
+                    if bus_health_pub is not None:
+                        from rowpilot.security import refusal_health
+
+                        bus_seq += 1
+                        h = refusal_health(refusals, g.namespace, os.getpid(), time.time_ns(), bus_seq)
+                        bus_health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))
                 if deadline is not None and now >= deadline:
                     self.say("launch", f"--duration {duration_s:g} s reached")
                     break
@@ -217,6 +238,7 @@ class Launcher:
             self._stop.set()
             self.shutdown()
             health_sub.undeclare()
+            alive.undeclare()
             self.session.close()
         failed = [p.decl.name for p in self.procs.values() if p.state in ("failed", "gave-up")]
         if failed:

@@ -161,7 +161,7 @@ class Node:
         self.spec = spec
         self.name = spec.name
         self.namespace = spec.namespace
-        self.session = session if session is not None else open_session(spec.bus)
+        self.session = session if session is not None else open_session(spec.bus, user=spec.name)
         self._stop = threading.Event()
         self._wake = threading.Condition()
         arrivals = itertools.count()
