@@ -30,10 +30,17 @@ def gnss_obs(msg) -> fuser.GnssObs:
 
 
 def line_obs(msg, source: str) -> fuser.LineObs | None:
-    """A rows or edge message -> LineObs; None when it carries no line. Both messages give the line
-    as lateral_offset_m / heading_rad in the vehicle frame; confidence from `confidence` where the
-    message has one (edge: eq. 11 of seed 003), else from its `quality` word."""
-    y0, phi = getattr(msg, "lateral_offset_m", None), getattr(msg, "heading_rad", None)
+    """A rows or edge message -> LineObs; None when it carries no line. The line in the vehicle frame:
+    RowsMsg's centre line between the rows (centre_offset_m / centre_heading_rad, the line a rover
+    straddling a row follows), EdgeMsg's lateral_offset_m / heading_rad; confidence from
+    `confidence` where the message has one (edge: eq. 11 of seed 003), else from its `quality` word."""
+    if str(getattr(msg, "quality", "")) == "none":
+        return None
+    if hasattr(msg, "centre_offset_m"):
+        y0 = msg.centre_offset_m
+        phi = msg.centre_heading_rad if msg.centre_heading_rad is not None else msg.heading_rad
+    else:
+        y0, phi = getattr(msg, "lateral_offset_m", None), getattr(msg, "heading_rad", None)
     if y0 is None or phi is None:
         return None
     conf = getattr(msg, "confidence", None)

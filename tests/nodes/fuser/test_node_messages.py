@@ -43,3 +43,14 @@ def test_state_message_round_trips_with_its_schema():
     schema = json_schema(State)
     assert schema["title"] == "State" and "xte_m" in schema["properties"]
     assert back.yaw_rad == msgspec.structs.asdict(back)["yaw_rad"] == math.pi / 2  # course north = ENU 90 deg
+
+
+def test_rows_message_gives_its_centre_line_and_none_quality_gives_nothing():
+    from rowpilot.messages.rows import RowsMsg
+
+    msg = RowsMsg(stamp_ns=7, method="depth-window", quality="good", confidence=0.8, nearest_row_offset_m=0.41,
+                  centre_offset_m=-0.05, centre_heading_rad=0.02, heading_rad=0.03, row_spacing_m=0.914)
+    obs = line_obs(msg, "rows")
+    assert (obs.stamp_ns, obs.lateral_offset_m, obs.heading_rad, obs.confidence) == (7, -0.05, 0.02, 0.8)
+    none = RowsMsg(stamp_ns=8, method="depth-window", quality="none", confidence=0.0, reason="bare soil")
+    assert line_obs(none, "rows") is None
