@@ -63,6 +63,7 @@ class FieldParams:
     rows_per_ridge: int = 3
     soil_bgr: tuple[int, int, int] = (88, 118, 150)     # dry loam
     soil_relief_m: float = 0.012          # micro-relief amplitude (clods)
+    soil_contrast: float = 1.0            # scales the soil's tone variation (BoniRob soil: 1.9)
     stones_per_m2: float = 2.0
     leaf_bgr: tuple[int, int, int] = (48, 112, 62)
     leaf_senescent: float = 0.25          # fraction of yellow / brown leaves (undefoliated cotton)
@@ -115,7 +116,7 @@ def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
             plant_spacing_m=0.18, plant_height_m=(0.01, 0.03), plant_width_m=(0.01, 0.05),
             leaf_size_m=(0.008, 0.025), leaves_per_plant=4, gap_probability=0.08,
             gap_length_plants=1.5, weeds_per_m2=4.0, weed_size_m=(0.005, 0.03),
-            bolls_per_plant=0.0, soil_bgr=(150, 158, 165), soil_relief_m=0.012,
+            bolls_per_plant=0.0, soil_bgr=(184, 189, 190), soil_relief_m=0.012, soil_contrast=1.9,
             stones_per_m2=1400.0, leaf_bgr=(40, 140, 90), leaf_senescent=0.0,
             lat0_deg=50.6203, lon0_deg=6.9848, alt0_m=70.0, texel_m=0.0025)
     crop = crop or "wheat"
@@ -475,6 +476,7 @@ def _soil(f: Field, x0, y0, t, shape):
     fine = noise.value_noise(x0, y0, t, shape, max(t * 2.2, 0.006), s + 3)
     relief = (clods - 0.5) * 2 * p.soil_relief_m + (fine - 0.5) * p.soil_relief_m * 0.15
     tone = 0.78 + 0.38 * coarse + 0.22 * (clods - 0.5) + 0.25 * (fine - 0.5)
+    tone = 0.97 + p.soil_contrast * (tone - 0.97)
     # moisture: darker, browner soil in the low parts
     wet = np.clip(0.5 - coarse, 0, 0.5)[..., None] * np.array([0.25, 0.18, 0.10], np.float32)
     base = np.asarray(p.soil_bgr, np.float32)
@@ -515,7 +517,8 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
             rad = rad_m / t
             ok = (rad >= 0.7) & (sx > -rad) & (sx < w + rad) & (sy > -rad) & (sy < h + rad)
             for cx, cy, rr, rm, gg, aa in zip(sx[ok], sy[ok], rad[ok], rad_m[ok], g[ok], a[ok]):
-                c = tuple(float(q) for q in base * (0.7 + 0.6 * aa) * np.array([0.97, 1.0, 1.03]))
+                c = tuple(float(q) for q in np.clip(base * (1 + p.soil_contrast * (0.6 * aa - 0.3))
+                                                    * np.array([0.97, 1.0, 1.03]), 0, 255))
                 ctr = (int(cx * 16), int(cy * 16))
                 axes = (max(1, int(rr * 16)), max(1, int(rr * 16 * (0.55 + 0.45 * aa))))
                 cv2.ellipse(col, ctr, axes, aa * 360, 0, 360, c, -1, cv2.LINE_8, 4)

@@ -370,11 +370,12 @@ class Renderer:
             self._active.append(idx.size)
             if idx.size == 0:
                 break
-            # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing for the few
+            # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing 20 % an
+            # iteration for the few
             # rays that graze a wall for long; and where a dilated surface (radius r_k) is below the
             # ray, no surface lies above it within r_k sideways, so the ray may jump down to it as
             # far as r_k sideways allows: take the longest of these
-            zn = z - step * np.float32(1.0 + it / 12.0)
+            zn = z - step * np.float32(1.2 ** it)
             for rk, Hk in band.dil_levels:
                 hd = sample(Hk, z, bx, by)
                 cand = np.maximum(hd, z - safe * np.float32(rk / band.r_dil_m))
