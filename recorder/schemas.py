@@ -9,9 +9,11 @@
   pixel buffer, without copying it; tests check them against foxglove-sdk's own encoder.
   `image_format="jpeg"` (colour) or `"png"` (colour or 16-bit depth) stores foxglove.CompressedImage
   instead: far smaller, but JPEG is lossy, so a replay of it is not bit-exact.
-- Where a Foxglove well-known schema fits a small message, a second, derived channel
-  `<key>/foxglove` carries it: CameraInfo as foxglove.CameraCalibration, a GNSS fix as
-  foxglove.LocationFix. Replay skips derived channels (metadata `rowpilot.derived_from`).
+- Where a Foxglove well-known schema fits a small message, derived channels carry it:
+  CameraInfo as `<key>/foxglove` foxglove.CameraCalibration, a GNSS fix as `<key>/foxglove`
+  foxglove.LocationFix, rows and bolls as `<key>/annotations` foxglove.ImageAnnotations (on the
+  camera image) and `<key>/scene` foxglove.SceneUpdate (3-D, vehicle frame). Replay skips derived
+  channels (metadata `rowpilot.derived_from`).
 - Anything else is stored as it came, encoding `application/octet-stream`, without a schema.
 """
 from __future__ import annotations
@@ -198,10 +200,69 @@ def location_fix(msg) -> bytes | None:
                           position_covariance_type=ctype).encode()
 
 
-# type name -> (schema, converter from the decoded message to Foxglove bytes)
-DERIVED: dict[str, tuple[tuple[str, str, bytes], Callable]] = {
-    "CameraInfo": (CAMERA_CALIBRATION_SCHEMA, camera_calibration),
-    "Fix": (LOCATION_FIX_SCHEMA, location_fix),
+IMAGE_ANNOTATIONS_SCHEMA = _schema(fg.ImageAnnotations)
+SCENE_UPDATE_SCHEMA = _schema(fg.SceneUpdate)
+_ROW_COLOUR = fg.Color(r=0.1, g=0.9, b=0.2, a=1.0)
+_BOLL_COLOUR = fg.Color(r=1.0, g=0.95, b=0.3, a=1.0)
+_IDENTITY = fg.Pose(position=fg.Vector3(x=0.0, y=0.0, z=0.0), orientation=fg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+ROW_DRAW_LENGTH_M = 10.0  # how far ahead a row line is drawn in 3-D
+
+
+def rows_image_annotations(msg) -> bytes | None:
+    """RowsMsg -> foxglove.ImageAnnotations: each row's polyline_px on the camera image."""
+    t = _fg_time(msg.stamp_ns)
+    points = [fg.PointsAnnotation(timestamp=t, type=fg.PointsAnnotationType.LineStrip, thickness=3.0,
+                                  outline_color=_ROW_COLOUR,
+                                  points=[fg.Point2(x=float(u), y=float(v)) for u, v in r.polyline_px])
+              for r in msg.rows if len(r.polyline_px) >= 2]
+    return fg.ImageAnnotations(points=points).encode() if points else None
+
+
+def rows_scene(msg) -> bytes | None:
+    """RowsMsg -> foxglove.SceneUpdate: each row as a ground line y = offset + tan(heading)·x in the
+    vehicle frame, from x = 0 to ROW_DRAW_LENGTH_M."""
+    import math
+
+    lines = []
+    for r in msg.rows:
+        k = math.tan(r.heading_rad)
+        pts = [fg.Point3(x=x, y=r.offset_m + k * x, z=0.0) for x in (0.0, ROW_DRAW_LENGTH_M)]
+        lines.append(fg.LinePrimitive(type=fg.LinePrimitiveLineType.LineStrip, pose=_IDENTITY, thickness=0.05,
+                                      scale_invariant=False, points=pts, color=_ROW_COLOUR))
+    entity = fg.SceneEntity(timestamp=_fg_time(msg.stamp_ns), frame_id="vehicle", id="rows", lines=lines,
+                            frame_locked=True)
+    return fg.SceneUpdate(entities=[entity]).encode()
+
+
+def bolls_image_annotations(msg) -> bytes | None:
+    """BollsMsg -> foxglove.ImageAnnotations: a circle on each boll seen in this frame."""
+    t = _fg_time(msg.stamp_ns)
+    circles = [fg.CircleAnnotation(timestamp=t, position=fg.Point2(x=float(b.u_px), y=float(b.v_px)), diameter=16.0,
+                                   thickness=2.0, outline_color=_BOLL_COLOUR, fill_color=fg.Color(r=0, g=0, b=0, a=0))
+               for b in msg.bolls if b.observed]
+    return fg.ImageAnnotations(circles=circles).encode() if circles else None
+
+
+def bolls_scene(msg) -> bytes | None:
+    """BollsMsg -> foxglove.SceneUpdate: a 4 cm sphere at each boll with a 3-D position (vehicle frame)."""
+    spheres = [fg.SpherePrimitive(pose=fg.Pose(position=fg.Vector3(x=b.x_m, y=b.y_m, z=b.z_m),
+                                               orientation=fg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                                  size=fg.Vector3(x=0.04, y=0.04, z=0.04), color=_BOLL_COLOUR)
+               for b in msg.bolls if b.x_m is not None and b.y_m is not None and b.z_m is not None]
+    entity = fg.SceneEntity(timestamp=_fg_time(msg.stamp_ns), frame_id="vehicle", id="bolls", spheres=spheres,
+                            frame_locked=True)
+    return fg.SceneUpdate(entities=[entity]).encode()
+
+
+# type name -> derived channels: (topic suffix, schema, converter from the decoded message to
+# Foxglove bytes, or None when a message has nothing to draw)
+DERIVED: dict[str, list[tuple[str, tuple[str, str, bytes], Callable]]] = {
+    "CameraInfo": [(DERIVED_SUFFIX, CAMERA_CALIBRATION_SCHEMA, camera_calibration)],
+    "Fix": [(DERIVED_SUFFIX, LOCATION_FIX_SCHEMA, location_fix)],
+    "RowsMsg": [("/annotations", IMAGE_ANNOTATIONS_SCHEMA, rows_image_annotations),
+                ("/scene", SCENE_UPDATE_SCHEMA, rows_scene)],
+    "BollsMsg": [("/annotations", IMAGE_ANNOTATIONS_SCHEMA, bolls_image_annotations),
+                 ("/scene", SCENE_UPDATE_SCHEMA, bolls_scene)],
 }
 
 
@@ -220,10 +281,10 @@ class Plan:
     group: str | None
     type_name: str | None = None
     image_format: str = "raw"  # frames: "raw" | "jpeg" | "png"
-    derived: tuple[tuple[str, str, bytes], Callable] | None = None
+    derived: list = field(default_factory=list)  # [(suffix, schema, converter)]
     msg_cls: type | None = None
     channel_id: int = 0
-    derived_channel_id: int = 0
+    derived_channel_ids: list = field(default_factory=list)
     extras: dict = field(default_factory=dict)
 
 
@@ -255,7 +316,7 @@ def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_
             schema = (cls.__name__, "jsonschema", json.dumps(json_schema(cls), sort_keys=True).encode())
             meta.update({"rowpilot.kind": "json", "rowpilot.type": cls.__name__})
             return Plan(key, "json", key, "json", schema, meta, codecs.get("json", "zstd"), "json",
-                        type_name=cls.__name__, derived=DERIVED.get(cls.__name__), msg_cls=cls)
+                        type_name=cls.__name__, derived=DERIVED.get(cls.__name__, []), msg_cls=cls)
         meta["rowpilot.kind"] = "json"
         name = encoding.partition(";")[2] or "json"
         return Plan(key, "json", key, "json", (name, "jsonschema", b"{}"), meta, codecs.get("json", "zstd"), "json")

@@ -180,3 +180,28 @@ def record_fixes(path, fixes) -> str:
     for f in fixes:
         rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + 20_000_000, block=True)
     return rec.stop()[0]
+
+
+def write_detections_recording(path, n=5) -> str:
+    """RowsMsg (two rows, with image polylines) and BollsMsg (one boll with, one without a 3-D
+    position) on rover/1/rows and rover/1/bolls, n of each."""
+    from rowpilot.messages.bolls import BollsMsg, TrackedBoll
+    from rowpilot.messages.rows import RowLine, RowsMsg
+
+    rec = Recorder(RecorderParams(output=str(path))).start()
+    for i in range(n):
+        stamp = T0 + i * 100_000_000
+        rows = RowsMsg(stamp_ns=stamp, seq=i + 1, method="pattern", quality="good", confidence=0.9,
+                       rows=[RowLine(offset_m=0.375, heading_rad=0.05, polyline_px=[[100.0, 700.0], [600.0, 100.0]]),
+                             RowLine(offset_m=-0.375, heading_rad=0.05, polyline_px=[[900.0, 700.0], [700.0, 100.0]])],
+                       image_width_px=1280, image_height_px=720)
+        bolls = BollsMsg(stamp_ns=stamp, seq=i + 1, matches=40, detections=2, frame_ok=True, homography=None,
+                         bolls=[TrackedBoll(id=1, u_px=640.0, v_px=360.0, x_m=1.2, y_m=0.1, z_m=0.8,
+                                            height_above_ground_m=0.8, height_count=3, observations=4, observed=True,
+                                            last_seen_ns=stamp),
+                                TrackedBoll(id=2, u_px=100.0, v_px=50.0, x_m=None, y_m=None, z_m=None,
+                                            height_above_ground_m=None, height_count=0, observations=1,
+                                            observed=True, last_seen_ns=stamp)])
+        rec.put("rover/1/rows", encoding_for(RowsMsg), encode(rows), stamp + 5_000_000, block=True)
+        rec.put("rover/1/bolls", encoding_for(BollsMsg), encode(bolls), stamp + 6_000_000, block=True)
+    return rec.stop()[0]

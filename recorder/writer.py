@@ -25,7 +25,7 @@ import numpy as np
 from rowpilot.errors import DecodeError
 from rowpilot.messages.camera import pack_frame_header
 from rowpilot.recorder.mcapfile import McapWriter
-from rowpilot.recorder.schemas import DERIVED_SUFFIX, FRAME_ENCODING, Plan, frame_message_parts, json_stamp_seq, plan_for
+from rowpilot.recorder.schemas import FRAME_ENCODING, Plan, frame_message_parts, json_stamp_seq, plan_for
 
 
 @dataclass(frozen=True)
@@ -294,12 +294,12 @@ class Recorder:
         sid = w.add_schema(*plan.schema) if plan.schema else 0
         plan.channel_id = w.add_channel(plan.topic, plan.message_encoding, sid, plan.metadata,
                                         group=plan.group, codec=plan.codec)
-        if plan.derived is not None:
-            dschema, _ = plan.derived
+        plan.derived_channel_ids = []
+        for suffix, dschema, _ in plan.derived:
             dsid = w.add_schema(*dschema)
-            plan.derived_channel_id = w.add_channel(plan.topic + DERIVED_SUFFIX, "protobuf", dsid,
-                                                    {"rowpilot.derived_from": plan.key}, group=plan.group,
-                                                    codec=plan.codec)
+            plan.derived_channel_ids.append(w.add_channel(plan.topic + suffix, "protobuf", dsid,
+                                                          {"rowpilot.derived_from": plan.key}, group=plan.group,
+                                                          codec=plan.codec))
 
     def _write(self, item: _Item) -> None:
         w = self._writer or self._open_file()
@@ -326,14 +326,16 @@ class Recorder:
                 st.seq_gaps += seq - st.last_seq - 1
             st.last_seq = seq
         w.add_message(plan.channel_id, item.log_time, stamp or item.log_time, seq, *parts)
-        if plan.derived is not None and decoded is not None:
-            try:
-                derived = plan.derived[1](decoded)
-                if derived is not None:  # e.g. a fix without a position
-                    w.add_message(plan.derived_channel_id, item.log_time, stamp, seq, derived)
-            except (ValueError, TypeError) as e:
-                self.errors += 1
-                self.last_error = f"{item.key}: no {plan.derived[0][0]} ({e})"
+        if decoded is not None:
+            for (suffix, dschema, convert), cid in zip(plan.derived, plan.derived_channel_ids):
+                try:
+                    derived = convert(decoded)
+                except (ValueError, TypeError, AttributeError) as e:
+                    self.errors += 1
+                    self.last_error = f"{item.key}: no {dschema[0]} ({e})"
+                    continue
+                if derived is not None:  # e.g. a fix without a position, a frame without rows
+                    w.add_message(cid, item.log_time, stamp, seq, derived)
         st.count += 1
         st.bytes += len(item.payload)
 

@@ -80,3 +80,15 @@ def test_typescript_reader_decodes_compressed_images(check, tmp_path):
     assert decoded["rover/1/camera/rgb"]["schema"] == "foxglove.CompressedImage"
     assert decoded["rover/1/camera/depth"]["schema"] == "foxglove.CompressedImage"  # 16-bit: PNG
     assert {"data", "format"} <= set(decoded["rover/1/camera/rgb"]["fields"])
+
+
+def test_typescript_reader_decodes_detection_overlays(check, tmp_path):
+    from rowpilot.recorder.testkit import write_detections_recording
+
+    r = check(write_detections_recording(tmp_path / "det.mcap", n=3))
+    assert r.returncode == 0, r.stderr
+    decoded = json.loads(r.stdout)["decoded"]
+    assert decoded["rover/1/rows/annotations"]["schema"] == "foxglove.ImageAnnotations"
+    assert decoded["rover/1/bolls/scene"]["schema"] == "foxglove.SceneUpdate"
+    assert "entities" in decoded["rover/1/bolls/scene"]["fields"]
+    assert decoded["rover/1/rows"]["schema"] == "RowsMsg"

@@ -188,3 +188,56 @@ def test_compressed_image_formats_replay_as_frames(tmp_path, fmt):
                 assert np.array_equal(a.data, b.data)
             elif key.endswith("rgb"):  # JPEG of noise: lossy, but the mean survives
                 assert abs(float(a.data.mean()) - float(b.data.mean())) < 3.0
+
+
+def test_rows_and_bolls_get_image_annotations_and_scene_updates(tmp_path):
+    import struct
+
+    from rowpilot.recorder.schemas import parse_protobuf
+    from rowpilot.recorder.testkit import write_detections_recording
+
+    path = write_detections_recording(tmp_path / "det.mcap", n=4)
+    with McapReader(path) as rd:
+        s = rd.summary()
+        schema = {c.topic: rd.schemas[c.schema_id].name for c in s.channels.values()}
+        scene = [bytes(m.data) for m in rd.messages(topics={"rover/1/rows/scene"})]
+        ann = [bytes(m.data) for m in rd.messages(topics={"rover/1/bolls/annotations"})]
+        counts = {s.channels[k].topic: v for k, v in s.statistics.channel_message_counts.items()}
+    assert schema["rover/1/rows/annotations"] == schema["rover/1/bolls/annotations"] == "foxglove.ImageAnnotations"
+    assert schema["rover/1/rows/scene"] == schema["rover/1/bolls/scene"] == "foxglove.SceneUpdate"
+    assert all(counts[t] == 4 for t in schema)
+    as_double = lambda u: struct.unpack("<d", struct.pack("<Q", u))[0]  # noqa: E731
+    # foxglove protos: SceneUpdate.entities = 2, SceneEntity.lines = 11, LinePrimitive.points = 5,
+    # Point3 x = 1, y = 2. The first row: offset 0.375 m, heading 0.05 rad, drawn from x = 0 to 10 m.
+    (entity,) = _repeated(scene[0], 2)
+    lines = list(_repeated(entity, 11))
+    assert len(lines) == 2
+    near, far = (parse_protobuf(p) for p in _repeated(lines[0], 5))
+    assert as_double(near.get(2, 0)) == 0.375 and as_double(far[1]) == 10.0
+    assert abs(as_double(far[2]) - (0.375 + np.tan(0.05) * 10.0)) < 1e-12
+    # ImageAnnotations.circles = 1 (CircleAnnotation.position = 2, Point2 x = 1, y = 2): both bolls
+    # were observed, so two circles, the first at (640, 360)
+    circles = list(_repeated(ann[0], 1))
+    assert len(circles) == 2
+    centre = parse_protobuf(parse_protobuf(circles[0])[2])
+    assert (as_double(centre[1]), as_double(centre[2])) == (640.0, 360.0)
+
+
+def _repeated(buf, field_no):
+    """Every occurrence of a length-delimited field of a protobuf message (parse_protobuf keeps the last)."""
+    from rowpilot.recorder.schemas import _read_varint
+
+    buf = memoryview(buf)
+    p = 0
+    while p < len(buf):
+        key, p = _read_varint(buf, p)
+        num, wt = key >> 3, key & 7
+        if wt == 2:
+            n, p = _read_varint(buf, p)
+            if num == field_no:
+                yield bytes(buf[p:p + n])
+            p += n
+        elif wt == 0:
+            _, p = _read_varint(buf, p)
+        else:
+            p += 8 if wt == 1 else 4
