@@ -23,7 +23,6 @@ import struct
 from dataclasses import dataclass, field
 from typing import Callable
 
-import cv2
 import foxglove.messages as fg
 import msgspec
 import numpy as np
@@ -146,6 +145,8 @@ def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: 
         f = parse_protobuf(memoryview(data))
     except (ValueError, struct.error) as e:
         raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.CompressedImage ({e})") from None
+    import cv2  # only for CompressedImage channels: keeps `rowpilot replay` quick to start
+
     img = cv2.imdecode(np.frombuffer(bytes(f.get(2, b"")), np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise RecordingError(f"{topic} (seq {seq}): compressed image does not decode")
@@ -336,6 +337,8 @@ def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
         prefix, px, suffix = raw_image_parts(frame.stamp_ns, plan.key, frame.width, frame.height, frame.encoding,
                                              frame.step, pixels)
         return frame.stamp_ns, frame.seq, [prefix, px, suffix]
+    import cv2  # only for CompressedImage channels
+
     ext = ".jpg" if plan.image_format == "jpeg" else ".png"
     params = [cv2.IMWRITE_JPEG_QUALITY, 90] if ext == ".jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
     data = frame.data
