@@ -93,7 +93,8 @@ def write_users(path: str | os.PathLike, users: Iterable[str], existing: dict[st
 def graph_users(graph, viewers: Iterable[str] | None = None) -> list[str]:
     """Every user a graph's processes log in as: the launcher, each node, the viewers."""
     v = list(viewers if viewers is not None else graph.bus.secure.get("viewers", DEFAULT_VIEWERS))
-    return [LAUNCH_USER, *[d.name for d in graph.nodes], *[u for u in v if u != LAUNCH_USER]]
+    up = [graph.bus.secure["uplink_user"]] if graph.bus.secure.get("uplink_user") else []
+    return [LAUNCH_USER, *up, *[d.name for d in graph.nodes], *[u for u in v if u != LAUNCH_USER]]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -109,7 +110,8 @@ def session_entries(bus, user: str | None, hub: bool) -> dict[str, Any]:
     users_file = sec.get("users")
     if not users_file:
         raise ConfigError("graph", None, "bus.secure.users", "a secure bus needs a credentials file (user:password lines)")
-    user = user or (LAUNCH_USER if hub else sec.get("user") or TOOLS_USER)
+    # the hub logs in to a swarm router as the rover (`uplink_user`, e.g. rover-1), else as `launch`
+    user = user or ((sec.get("uplink_user") or LAUNCH_USER) if hub else sec.get("user") or TOOLS_USER)
     users = read_users(users_file)
     if user not in users:
         raise ConfigError(str(users_file), None, "bus.secure.users", f"no password for user {user!r}")

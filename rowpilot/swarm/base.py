@@ -1,0 +1,227 @@
+"""`rowpilot base`: the base station. It finds rovers as they appear and shows what each is doing.
+
+Discovery is by liveliness: every rover's launcher declares the token `rover/<id>/alive`, so the base
+sees a rover join the moment its graph runs and leave when it stops or drops off the network (the
+token goes with the session). For each rover it subscribes to `rover/<id>/state` (the fuser's State:
+position, speed, guidance line, cross-track error, fix quality) and keeps its track.
+
+Every `--every` seconds it prints one line per rover and redraws `--picture` (a PNG written by
+rename, so a viewer never reads half a file): the tracks over the field in a local ENU frame, each
+rover in its own colour, with its id, fix quality and cross-track error. Foxglove's Map and 3D
+panels get the same through the live view (rowpilot.drivers.live).
+
+    rowpilot base --connect tls/10.0.0.2:7447 --users secrets/base-users.txt --tls-ca secrets/ca.pem
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import zenoh
+
+from rowpilot import security
+from rowpilot.messages.state import State
+
+TRACK_MAX = 20000
+COLOURS = [(66, 135, 245), (40, 180, 60), (230, 90, 40), (200, 60, 200), (30, 190, 200), (120, 120, 120)]  # BGR
+
+
+@dataclass
+class Rover:
+    name: str  # "rover/1"
+    alive: bool = True
+    joined_at: float = 0.0
+    left_at: float | None = None
+    joins: int = 0
+    state: State | None = None
+    states: int = 0
+    last_state_at: float | None = None
+    track: list[tuple[float, float]] = field(default_factory=list)  # (lat, lon)
+
+
+class BaseStation:
+    """Rovers by liveliness, their state, their tracks. Thread-safe; callbacks only record."""
+
+    def __init__(self, session: zenoh.Session, pattern: str = "rover/*"):
+        self.session = session
+        self.rovers: dict[str, Rover] = {}
+        self._lock = threading.Lock()
+        self._subs: dict[str, object] = {}
+        self._token_sub = session.liveliness().declare_subscriber(f"{pattern}/alive", self._on_token, history=True)
+
+    def _on_token(self, sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[0]
+        now = time.monotonic()
+        with self._lock:
+            r = self.rovers.get(name)
+            if sample.kind == zenoh.SampleKind.PUT:
+                if r is None:
+                    r = self.rovers[name] = Rover(name, joined_at=now)
+                r.alive, r.left_at = True, None
+                r.joins += 1
+                new = name not in self._subs
+            else:
+                if r is not None:
+                    r.alive, r.left_at = False, now
+                new = False
+        if new:  # subscribe per rover: the key is the rover's own, which its access control lets out
+            self._subs[name] = self.session.declare_subscriber(f"{name}/state", lambda s, n=name: self._on_state(n, s))
+
+    def _on_state(self, name: str, sample) -> None:
+        try:
+            st = msgspec.json.decode(sample.payload.to_bytes(), type=State)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        with self._lock:
+            r = self.rovers.setdefault(name, Rover(name, joined_at=time.monotonic()))
+            r.state, r.states, r.last_state_at = st, r.states + 1, time.monotonic()
+            if st.valid and (not r.track or r.track[-1] != (st.lat_deg, st.lon_deg)):
+                r.track.append((st.lat_deg, st.lon_deg))
+                if len(r.track) > TRACK_MAX:
+                    del r.track[: TRACK_MAX // 10]
+
+    def snapshot(self) -> dict[str, Rover]:
+        with self._lock:
+            return {k: Rover(**{**vars(v), "track": list(v.track)}) for k, v in self.rovers.items()}
+
+    def lines(self) -> list[str]:
+        now = time.monotonic()
+        out = []
+        for name, r in sorted(self.snapshot().items()):
+            if not r.alive:
+                out.append(f"{name}: gone ({now - (r.left_at or now):.0f} s ago)")
+                continue
+            st = r.state
+            if st is None:
+                out.append(f"{name}: joined, no state yet")
+                continue
+            xte = f"{st.xte_m * 100:+.1f} cm" if st.xte_m is not None else "-"
+            age = now - (r.last_state_at or now)
+            out.append(f"{name}: {'valid' if st.valid else 'invalid'} fix={st.gnss_quality} speed={st.speed_mps:.2f} m/s "
+                       f"xte={xte} line={st.line_index} track={len(r.track)} pts age={age:.1f} s")
+        return out or ["no rovers yet"]
+
+    def close(self) -> None:
+        for s in self._subs.values():
+            s.undeclare()
+        self._token_sub.undeclare()
+
+
+def draw(rovers: dict[str, Rover], path: str | Path, size_px: int = 800) -> np.ndarray:
+    """The rovers' tracks in a local ENU frame around their mean position; writes a PNG by rename."""
+    import cv2
+
+    img = np.full((size_px, size_px, 3), 245, np.uint8)
+    pts = [p for r in rovers.values() for p in r.track]
+    if pts:
+        lat0 = float(np.mean([p[0] for p in pts]))
+        lon0 = float(np.mean([p[1] for p in pts]))
+        k_lat = 111_320.0
+        k_lon = 111_320.0 * math.cos(math.radians(lat0))
+        enu = {n: np.array([[(lon - lon0) * k_lon, (lat - lat0) * k_lat] for lat, lon in r.track]).reshape(-1, 2)
+               for n, r in rovers.items()}
+        allp = np.concatenate([v for v in enu.values() if len(v)])
+        span = max(5.0, float(np.max(np.ptp(allp, axis=0))) * 1.15)
+        scale = (size_px - 80) / span
+        c = (allp.min(axis=0) + allp.max(axis=0)) / 2
+
+        def px(e, n):
+            return int(size_px / 2 + (e - c[0]) * scale), int(size_px / 2 - (n - c[1]) * scale)
+
+        # a 1 m grid
+        step = 1.0 if span < 40 else 10.0
+        for g in np.arange(math.floor((c[0] - span / 2) / step) * step, c[0] + span / 2, step):
+            x, _ = px(g, 0)
+            cv2.line(img, (x, 0), (x, size_px), (225, 225, 225), 1)
+        for g in np.arange(math.floor((c[1] - span / 2) / step) * step, c[1] + span / 2, step):
+            _, y = px(0, g)
+            cv2.line(img, (0, y), (size_px, y), (225, 225, 225), 1)
+        for i, (name, r) in enumerate(sorted(rovers.items())):
+            col = COLOURS[i % len(COLOURS)]
+            e = enu[name]
+            if len(e) >= 2:
+                cv2.polylines(img, [np.array([px(*p) for p in e], np.int32)], False, col, 2, cv2.LINE_AA)
+            if len(e):
+                x, y = px(*e[-1])
+                cv2.circle(img, (x, y), 6, col if r.alive else (160, 160, 160), -1, cv2.LINE_AA)
+                st = r.state
+                label = name + ("" if r.alive else " (gone)")
+                if st is not None and st.xte_m is not None:
+                    label += f"  {st.gnss_quality}  xte {st.xte_m * 100:+.1f} cm"
+                cv2.putText(img, label, (x + 10, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 1, cv2.LINE_AA)
+        cv2.putText(img, f"grid {step:g} m", (10, size_px - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (90, 90, 90), 1)
+    cv2.putText(img, f"rowpilot base: {sum(r.alive for r in rovers.values())} rovers", (10, 22),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    cv2.imwrite(str(tmp), img)
+    os.replace(tmp, path)
+    return img
+
+
+def client_config(connect: list[str], users_file: str | None = None, user: str = "base",
+                  tls: dict | None = None, timeout_ms: int = -1) -> zenoh.Config:
+    """A client session to a router (the base station, the swarm eval's observers)."""
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("connect/timeout_ms", str(timeout_ms))
+    c.insert_json5("connect/exit_on_failure", "false")
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("transport/shared_memory/enabled", "false")
+    if users_file:
+        users = security.read_users(users_file)
+        if user not in users:
+            raise security.ConfigError(users_file, None, "--user", f"no password for user {user!r}")
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": users[user]}))
+    if tls:
+        for path, value in security.tls_entries(tls, listen=False).items():
+            c.insert_json5(path, json.dumps(value))
+    return c
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="rowpilot base", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--connect", action="append", default=[], help="the router (default tcp/127.0.0.1:7447)")
+    ap.add_argument("--users", help="credentials file with this station's user")
+    ap.add_argument("--user", default="base")
+    ap.add_argument("--tls-ca", help="CA of the router's certificate (tls/ endpoints)")
+    ap.add_argument("--tls-cert", help="this station's certificate (routers that require mTLS)")
+    ap.add_argument("--tls-key")
+    ap.add_argument("--picture", default="out/base.png", help="PNG of the tracks, refreshed (empty: none)")
+    ap.add_argument("--every", type=float, default=1.0, help="seconds between status lines and pictures")
+    ap.add_argument("--duration", type=float, help="stop after S seconds")
+    a = ap.parse_args(argv)
+    tls = {k: v for k, v in (("ca", a.tls_ca), ("cert", a.tls_cert), ("key", a.tls_key)) if v}
+    try:
+        session = zenoh.open(client_config(a.connect or ["tcp/127.0.0.1:7447"], a.users, a.user, tls or None))
+    except (zenoh.ZError, security.ConfigError) as e:
+        print(f"rowpilot base: {e}", file=sys.stderr)
+        return 1
+    base = BaseStation(session)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    end = None if a.duration is None else time.monotonic() + a.duration
+    while not stop.wait(a.every):
+        print(f"--- {time.strftime('%H:%M:%S')}", flush=True)
+        for line in base.lines():
+            print(line, flush=True)
+        if a.picture:
+            draw(base.snapshot(), a.picture)
+        if end is not None and time.monotonic() >= end:
+            break
+    base.close()
+    session.close()
+    return 0
