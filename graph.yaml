@@ -10,7 +10,8 @@ bus:
   multicast_scouting: false    # fails silently in containers and on a rover without Wi-Fi
   shared_memory: true
 
-# One field for every simulated driver (straight rows, so that the AB line below is the row centre).
+# One field for every simulated driver. Its rows curve gently away from the straight AB line the
+# fuser is given: the rows node keeps the rover on them.
 x-field: &field {kind: cotton, seed: 0}
 
 nodes:
@@ -42,6 +43,11 @@ nodes:
     outputs: {status: steer/status}
 
   # -- perception ----------------------------------------------------------------------------
+  - name: rows
+    run: rowpilot.nodes.rows
+    params: {method: depth-window}     # seed 000's method, for its rover over cotton
+    inputs: {depth: camera/depth, rgb: camera/rgb, info: camera/info}
+    outputs: [rows]
   - name: bolls
     run: rowpilot.nodes.bolls
     inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
@@ -57,7 +63,7 @@ nodes:
     run: rowpilot.nodes.fuser
     params: {guidance: ab, ab_a_lat_deg: 31.4667, ab_a_lon_deg: -83.5167,
              ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914}
-    inputs: {fix: gnss/fix, cmd: steer/cmd}
+    inputs: {fix: gnss/fix, rows: rows, cmd: steer/cmd}
     outputs: [state]
   - name: pilot
     run: rowpilot.nodes.pilot
@@ -69,7 +75,7 @@ nodes:
     run: rowpilot.drivers.monitor
     params: {picture: out/view.png}
     inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
-             info: camera/info, bolls: bolls, edge: edge}
+             info: camera/info, rows: rows, bolls: bolls, edge: edge}
 
 profiles:
   # On the rover: the simulator's drivers give way to the hardware ones.
@@ -83,7 +89,7 @@ profiles:
       gnss: {params: {port: /dev/ttyACM0, baud: 115200}}
       steer: {params: {port: /dev/ttyUSB0, baud: 38400}}
       monitor: {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, rgb: camera/rgb, info: camera/info,
-                         bolls: bolls, edge: edge}}
+                         rows: rows, bolls: bolls, edge: edge}}
 
   # Nobody else can steer (docs/deploy.md): every Zenoh link logs in, the hub is a router whose access
   # control is generated from this graph (only the pilot may put steer/cmd; each node exactly its keys).

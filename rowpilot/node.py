@@ -176,7 +176,8 @@ class Node:
         self.last_error: str | None = None
         self.counters: dict[str, int] = collections.defaultdict(int)
         self._state = "starting"
-        self._waiting_on: tuple[str, ...] = ()
+        self._waiting_on: tuple[str, ...] = ()  # inputs waited on that never received anything
+        self._starved = False  # ... and none of the inputs waited on ever did
         self._in_wait = False
         self._last_activity = time.monotonic()
         self._processed_times: collections.deque = collections.deque(maxlen=256)
@@ -287,6 +288,7 @@ class Node:
         with self._wake:
             self._in_wait = True
             self._waiting_on = tuple(q.name for q in queues if q.received == 0)
+            self._starved = len(self._waiting_on) == len(queues)
             try:
                 while not self._stop.is_set():
                     # the oldest head first, so that several fifo inputs come out in arrival order
@@ -301,10 +303,12 @@ class Node:
                         return None
                     self._wake.wait(0.1)
                     self._waiting_on = tuple(q.name for q in queues if q.received == 0)
+                    self._starved = len(self._waiting_on) == len(queues)
                 return None
             finally:
                 self._in_wait = False
                 self._waiting_on = ()
+                self._starved = False
                 self._mark()
 
     def synced(self, *names: str, slop_ns: int = 0, keep: int = 8) -> Iterator[tuple]:
@@ -340,14 +344,14 @@ class Node:
             self._in_wait = True
             try:
                 while inp.latest is None and not self._stop.is_set():
-                    self._waiting_on = (name,)
+                    self._waiting_on, self._starved = (name,), True
                     if deadline is not None and time.monotonic() >= deadline:
                         return None
                     self._wake.wait(0.1)
                 return inp.latest
             finally:
                 self._in_wait = False
-                self._waiting_on = ()
+                self._waiting_on, self._starved = (), False
                 self._mark()
 
     def _check_input(self, name: str) -> None:
@@ -473,7 +477,7 @@ class Node:
             state = self._state
         elif not self._in_wait and now - self._last_activity > self.spec.hang_timeout_s:
             state = "hung"
-        elif self._waiting_on:
+        elif self._starved:  # nothing to work on yet; inputs that never came are listed either way
             state = "waiting"
         else:
             state = "running"

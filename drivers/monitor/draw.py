@@ -31,8 +31,8 @@ def overlay(rgb: np.ndarray, info=None, truth=None, rows=None, bolls=None, edge=
                 uv, ok = project_vehicle_points(info, np.array(row.points_m))
                 _polyline(img, uv[ok], TRUTH, 1)
     if rows is not None:
-        for line in getattr(rows, "lines_px", None) or []:
-            _polyline(img, np.asarray(line).reshape(-1, 2), ROWS, 2)
+        for row in rows.rows:
+            _polyline(img, np.asarray(row.polyline_px, dtype=np.float64).reshape(-1, 2), ROWS, 2)
     if bolls is not None:
         for b in bolls.bolls:
             c = (int(round(b.u_px)), int(round(b.v_px)))
@@ -63,7 +63,7 @@ def status_line(now_ns: int, start_ns: int, state=None, fix=None, cmd=None, trut
     if cmd is not None:
         parts.append(f"steer {math.degrees(cmd.steer_angle_rad):+5.1f}° {cmd.mode or ''}".rstrip())
     if rows is not None:
-        parts.append(f"rows {getattr(rows, 'quality', '?')}")
+        parts.append(f"rows {rows.quality}")
     if bolls is not None:
         parts.append(f"bolls {len(bolls.bolls)}")
     if edge is not None:
