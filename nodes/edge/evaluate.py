@@ -162,7 +162,7 @@ class RunScore:
     run: str
     frames: int
     scored: int  # guidance frames with a truth line
-    with_line: int  # ... of which the estimator gave a line
+    with_line: int  # ... of which the estimator gave a usable line (quality "ok" or "held")
     heading_rmse_deg: float
     lateral_rmse_m: float
     end_error_m: float  # mean |error| of the crop end's distance ahead
@@ -171,6 +171,9 @@ class RunScore:
     end_state_lag_m: float  # distance driven between the true end passing ox and the "end" state
     sim_heading_rmse_deg: float  # against rowpilot.sim.truth's edge at the vehicle (in the crop)
     sim_lateral_rmse_m: float
+    all_lines: int  # guidance frames with any line, "low" confidence ones too
+    all_heading_rmse_deg: float
+    all_lateral_rmse_m: float
 
 
 class Scorer:
@@ -181,6 +184,7 @@ class Scorer:
         self.track = EdgeTrack.empty(p)
         self.dh, self.dl, self.de, self.ds = [], [], [], []
         self.sh, self.sl = [], []
+        self.dh_all, self.dl_all = [], []  # every line, "low" ones too
         self.frames = self.scored = 0
         self.prev_end = None
         self.end_pass_x = self.end_state_x = None
@@ -190,6 +194,9 @@ class Scorer:
         if edge.state == GUIDANCE and truth.heading_rad is not None:
             self.scored += 1
             if edge.line is not None:
+                self.dh_all.append(edge.line.heading_rad - truth.heading_rad)
+                self.dl_all.append(edge.line.b - truth.lateral_offset_m)
+            if edge.line is not None and edge.quality in ("ok", "held"):
                 self.dh.append(edge.line.heading_rad - truth.heading_rad)
                 self.dl.append(edge.line.b - truth.lateral_offset_m)
                 if truth.sim_heading_rad is not None:
@@ -218,7 +225,8 @@ class Scorer:
                                                        self.end_pass_x is not None) else float("nan")
         return RunScore(run, self.frames, self.scored, len(self.dh), math.degrees(rms(self.dh)),
                         rms(self.dl), mean_abs(self.de), len(self.de), mean_abs(self.ds), lag,
-                        math.degrees(rms(self.sh)), rms(self.sl))
+                        math.degrees(rms(self.sh)), rms(self.sl), len(self.dh_all),
+                        math.degrees(rms(self.dh_all)), rms(self.dl_all))
 
 
 def score_run(frames, info, p: EdgeParams, run: str) -> RunScore:
@@ -241,7 +249,9 @@ def pooled(scores: list[RunScore]) -> tuple[float, float, float]:
 
 
 def _line(s: RunScore) -> str:
-    return (f"{s.frames} frames, {s.scored} scored in guidance ({s.with_line} with a line): heading RMSE "
+    return (f"{s.frames} frames, {s.scored} scored in guidance ({s.with_line} with a usable line; "
+            f"with the {s.all_lines - s.with_line} low-confidence ones too: {s.all_heading_rmse_deg:.3f} deg, "
+            f"{s.all_lateral_rmse_m:.3f} m): heading RMSE "
             f"{s.heading_rmse_deg:.3f} deg, lateral RMSE {s.lateral_rmse_m:.3f} m, crop end "
             f"{s.end_error_m:.2f} m mean |error| over {s.end_frames} frames, crop start "
             f"{s.start_error_m:.2f} m, end state {s.end_state_lag_m:.2f} m after the end passed the grid; "

@@ -54,6 +54,8 @@ class EdgeParams:
     b: float = 0.8  # belief in crop a cell needs to be labelled crop, eq. (3)      §5.2
     evidence_max: float = 4.0  # per-frame log-likelihood ratio clipped to ±this: ours, so one frame
     #                            cannot outweigh the last few ("a short time frame", abstract)
+    outlier_density: float = 0.0  # per metre, added to each class's density: ours, so heights
+    #    between the classes (a depth edge's flying pixels) are weak evidence; 0 = the paper
     logodds_max: float = 6.0  # accumulated log-odds clipped to ±this: ours (belief 0.9975)
 
     # §6 crop-edge candidates.
@@ -80,6 +82,8 @@ class EdgeParams:
     #    by their share of points above refine_level
     refine_level: float = 0.5  # "refined": the height, as a share of the way from the ground mean to
     #                            the crop mean, above which a point counts as crop: ours
+    min_confidence: float = 0.7  # a fitted line whose confidence (eq. 11) is lower goes out with
+    #    quality "low" (§7.3: the confidence may "influence the subsequent guidance system"): ours
     w0: float = 0.4  # confidence weight of model compliance, eq. (11)            §7.3
     w1: float = 0.4  # confidence weight of correlation, eq. (11)                  §7.3
     w2: float = 0.2  # confidence weight of the valid ratio, eq. (11)             §7.3

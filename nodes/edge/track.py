@@ -135,7 +135,11 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
         reference = track.line if track.line is not None else fitted
         conf = confidence(cand.x[inlier], cand.y[inlier], cand.r_max[inlier], reference, p.gh,
                           p.gamma, (p.w0, p.w1, p.w2))
-        misses, quality = 0, "ok"
+        misses = 0
+        # ours: a line the paper's own confidence (eq. 11) rates low goes out flagged "low"
+        quality = "ok" if conf.total >= p.min_confidence else "low"
+        if quality == "low":
+            reason = f"confidence {conf.total:.2f} below min_confidence {p.min_confidence}"
     else:
         misses = track.misses + 1
         smoothed = track.line if misses < p.reacquire_frames else None

@@ -13,7 +13,8 @@ class EdgeMsg(Message, frozen=True):
     The edge is the line y = lateral_offset_m + tan(heading_rad)·x in the vehicle frame (x forward,
     y left, origin on the ground under the rear axle): lateral_offset_m is where it passes the vehicle,
     heading_rad its direction relative to the vehicle's x axis (counter-clockwise positive).
-    quality: "ok" (fitted this frame), "held" (no fit this frame: the last smoothed line), or
+    quality: "ok" (fitted this frame), "low" (fitted, but its confidence is below the node's
+    min_confidence: do not steer on it), "held" (no fit this frame: the last smoothed line), or
     "none" (no line; `reason` says why, and the line fields are None).
     state: "detect_start" | "guidance" | "end" (§7.4).
     """
