@@ -31,7 +31,7 @@ def health_message(rec: Recorder, name: str, rate_hz: float, seq: int) -> bytes:
         received=rec.received, processed=written, dropped=rec.dropped, errors=rec.errors,
         last_error=rec.last_error,
         counters={"seq_gaps": sum(s.seq_gaps for s in rec.stats.values()), "files": len(rec.files),
-                  "queue_high_water_bytes": rec.queue_high_water}))
+                  "queue_high_water_bytes": rec.queue_high_water, "duplicate_frames": rec.duplicates}))
 
 
 def _session_of(node):

@@ -17,6 +17,7 @@ import json
 import os
 import threading
 import time
+import collections
 from collections import deque
 from dataclasses import dataclass
 
@@ -134,6 +135,8 @@ class Recorder:
         self._file_start_wall = 0.0
         self._lock = threading.Lock()  # guards stats updated from both threads
         self._frame_keys = set(params.frame_keys)
+        self._recent_frames: dict[str, collections.deque] = {}
+        self.duplicates = 0  # frames that arrived twice (both transports) and were written once
         self._broken = False
 
     # -- input ------------------------------------------------------------------------------------
@@ -171,8 +174,19 @@ class Recorder:
         self.put(key, encoding, sample.payload.to_bytes(), t)
 
     def _on_frame(self, key: str, frame) -> None:
-        """A frame from rowpilot.frames (a view of shared memory): copied out at once, the sample returned."""
+        """A frame from rowpilot.frames (a view of shared memory): copied out at once, the sample returned.
+
+        A frame seen before (same seq and stamp: the subscriber fell back to Zenoh and back, and both
+        transports delivered it) is counted in `duplicates` and not recorded twice."""
         t = time.time_ns()
+        recent = self._recent_frames.get(key)
+        if recent is None:
+            recent = self._recent_frames[key] = collections.deque(maxlen=256)
+        ident = (frame.seq, frame.stamp_ns)
+        if ident in recent:
+            self.duplicates += 1
+            return
+        recent.append(ident)
         data = np.ascontiguousarray(frame.data)
         head = pack_frame_header(frame.stamp_ns, frame.seq, frame.encoding, data.shape[1], data.shape[0], data.strides[0])
         self.put(key, FRAME_ENCODING, b"".join((head, data.data)), t)
@@ -355,6 +369,7 @@ class Recorder:
             "keys": {k: {"count": s.count, "dropped": s.dropped, "seq_gaps": s.seq_gaps, "errors": s.errors}
                      for k, s in items},
             "queue_high_water_bytes": self.queue_high_water,
+            "duplicate_frames": self.duplicates,
             "codecs": self._writer.group_stats() if self._writer else {},
             "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.__dict__.items()},
         }
@@ -366,6 +381,7 @@ class Recorder:
         notes = self.notes()
         if self.params.deterministic:
             notes.pop("queue_high_water_bytes")
+            notes.pop("duplicate_frames")
             notes.pop("codecs")
             notes["params"].pop("output")  # the same run written to two paths gives the same bytes
         w.add_metadata("rowpilot.recorder", {"json": json.dumps(notes, sort_keys=True)})

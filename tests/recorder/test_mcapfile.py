@@ -241,3 +241,15 @@ def _repeated(buf, field_no):
             _, p = _read_varint(buf, p)
         else:
             p += 8 if wt == 1 else 4
+
+
+def test_a_frame_delivered_twice_is_written_once(tmp_path):
+    # rowpilot.frames may hand a frame over both transports while switching; same seq and stamp
+    rec = Recorder(RecorderParams(output=str(tmp_path / "dup.mcap"))).start()
+    frames = [Frame(T0 + i, i + 1, "mono8", np.full((4, 6), i, np.uint8)) for i in range(5)]
+    for f in frames + frames[2:4]:
+        rec._on_frame("rover/1/camera/rgb", f)
+    rec.stop()
+    assert rec.duplicates == 2
+    with McapReader(tmp_path / "dup.mcap") as rd:
+        assert [m.sequence for m in rd.messages()] == [1, 2, 3, 4, 5]
