@@ -158,7 +158,9 @@ def draw(rovers: dict[str, Rover], path: str | Path, size_px: int = 800) -> np.n
                 label = name + ("" if r.alive else " (gone)")
                 if st is not None and st.xte_m is not None:
                     label += f"  {st.gnss_quality}  xte {st.xte_m * 100:+.1f} cm"
-                cv2.putText(img, label, (x + 10, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 1, cv2.LINE_AA)
+                (tw, _), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+                tx = x + 10 if x + 10 + tw < size_px - 5 else x - 10 - tw  # keep the label in the picture
+                cv2.putText(img, label, (tx, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 1, cv2.LINE_AA)
         cv2.putText(img, f"grid {step:g} m", (10, size_px - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (90, 90, 90), 1)
     cv2.putText(img, f"rowpilot base: {sum(r.alive for r in rovers.values())} rovers", (10, 22),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
