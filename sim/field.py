@@ -515,14 +515,18 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
             sy = ((gy.ravel() + v) * cell - y0) / t
             rad_m = 0.002 + 0.014 * g ** 2.5
             rad = rad_m / t
-            ok = (rad >= 0.7) & (sx > -rad) & (sx < w + rad) & (sy > -rad) & (sy < h + rad)
-            for cx, cy, rr, rm, gg, aa in zip(sx[ok], sy[ok], rad[ok], rad_m[ok], g[ok], a[ok]):
-                c = tuple(float(q) for q in np.clip(base * (1 + p.soil_contrast * (0.6 * aa - 0.3))
-                                                    * np.array([0.97, 1.0, 1.03]), 0, 255))
+            # stones under 1.5 texels are below this level of detail's pixel footprint: left out
+            ok = (rad >= 1.5) & (sx > -rad) & (sx < w + rad) & (sy > -rad) & (sy < h + rad)
+            if not ok.any():
+                continue
+            cols = np.clip(base[None, :] * (1 + p.soil_contrast * (0.6 * a[ok, None] - 0.3))
+                           * np.array([0.97, 1.0, 1.03]), 0, 255)
+            for cx, cy, rr, rm, aa, cc in zip(sx[ok], sy[ok], rad[ok], rad_m[ok], a[ok], cols):
                 ctr = (int(cx * 16), int(cy * 16))
                 axes = (max(1, int(rr * 16)), max(1, int(rr * 16 * (0.55 + 0.45 * aa))))
-                cv2.ellipse(col, ctr, axes, aa * 360, 0, 360, c, -1, cv2.LINE_8, 4)
-                cv2.ellipse(bump, ctr, axes, aa * 360, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
+                ang = float(aa * 360)
+                cv2.ellipse(col, ctr, axes, ang, 0, 360, (float(cc[0]), float(cc[1]), float(cc[2])), -1, cv2.LINE_8, 4)
+                cv2.ellipse(bump, ctr, axes, ang, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
         height = height + cv2.GaussianBlur(bump, (0, 0), 1.0)
     # plants: leaves and bolls in painter's order (low first)
     ident = np.zeros((h, w), np.uint8)     # what is on top: 0 soil, 1 leaf, 2 boll

@@ -1,3 +1,5 @@
+import dataclasses
+
 import cv2
 import pytest
 
@@ -26,4 +28,5 @@ def rig_cotton():
 
 @pytest.fixture(scope="session")
 def rig_beet():
-    return rig_preset("seed004", 640, 360)
+    # the seed 004 rig, its depth range cut to 6 m to keep the rasterised field small for tests
+    return dataclasses.replace(rig_preset("seed004", 640, 360), max_range_m=6.0)

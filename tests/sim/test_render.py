@@ -10,15 +10,15 @@ from rowpilot.sim import Renderer, make_field, render, rig_preset, truth
 
 def test_same_seed_gives_same_bytes_and_another_seed_does_not():
     rig = rig_preset("seed000", 320, 180)
-    a = make_field("cotton", seed=5)
-    b = make_field("cotton", seed=5)
+    a = make_field("cotton", seed=5, row_length_m=12.0)
+    b = make_field("cotton", seed=5, row_length_m=12.0)
     pose = a.start_pose()
     rgb1, d1 = Renderer(a, rig).render(pose, seed=11)
     rgb2, d2 = Renderer(b, rig).render(pose, seed=11)
     assert rgb1.tobytes() == rgb2.tobytes() and d1.tobytes() == d2.tobytes()
     rgb3, d3 = Renderer(a, rig).render(pose, seed=12)
     assert rgb3.tobytes() != rgb1.tobytes() and d3.tobytes() != d1.tobytes()
-    c = make_field("cotton", seed=6)
+    c = make_field("cotton", seed=6, row_length_m=12.0)
     rgb4, _ = Renderer(c, rig).render(c.start_pose(), seed=11)
     assert np.abs(rgb4.astype(int) - rgb1.astype(int)).mean() > 10
 
