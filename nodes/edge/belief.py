@@ -10,9 +10,7 @@ Departures (ours, the paper gives no values): each frame's evidence is clipped t
 the sum to ±logodds_max, so that the filter remembers "a short time frame" (abstract) and a cell can
 change class within a few frames as the vehicle moves; and a height is clamped to [μ_ground, μ_crop]
 before its ratio is taken, so that a height beyond the crop mean never counts as ground merely because
-the ground Gaussian is the wider one; and (outlier_density) each class's density has a floor, so a
-height between the classes (flying pixels at a depth edge, mixed cells) weighs little either way.
-Cells without a representative keep their log-odds.
+the ground Gaussian is the wider one. Cells without a representative keep their log-odds.
 """
 from __future__ import annotations
 
@@ -24,16 +22,9 @@ from rowpilot.nodes.edge.params import EdgeParams
 
 
 def evidence(rep: np.ndarray, mix: Mixture, p: EdgeParams) -> np.ndarray:
-    """Per-cell log-likelihood ratio crop : ground, clipped (gh, gw) float64; 0 where rep is NaN.
-
-    With p.outlier_density > 0 each class's density is N(h; μ, σ²) + outlier_density, so a height
-    far from both classes (a depth edge's flying pixels, a cell half crop and half stubble) is no
-    evidence either way instead of strong evidence for the nearer one.
-    """
+    """Per-cell log-likelihood ratio crop : ground, clipped (gh, gw) float64; 0 where rep is NaN."""
     h = np.clip(np.nan_to_num(rep, nan=mix.mu[0]), mix.mu[0], mix.mu[1])
     logn = mix.log_densities(h)
-    if p.outlier_density > 0:
-        logn = np.logaddexp(logn, np.log(p.outlier_density))
     e = np.clip(logn[1] - logn[0], -p.evidence_max, p.evidence_max)
     e[np.isnan(rep)] = 0.0
     return e

@@ -54,8 +54,6 @@ class EdgeParams:
     b: float = 0.8  # belief in crop a cell needs to be labelled crop, eq. (3)      §5.2
     evidence_max: float = 4.0  # per-frame log-likelihood ratio clipped to ±this: ours, so one frame
     #                            cannot outweigh the last few ("a short time frame", abstract)
-    outlier_density: float = 0.0  # per metre, added to each class's density: ours, so heights
-    #    between the classes (a depth edge's flying pixels) are weak evidence; 0 = the paper
     logodds_max: float = 6.0  # accumulated log-odds clipped to ±this: ours (belief 0.9975)
 
     # §6 crop-edge candidates.
