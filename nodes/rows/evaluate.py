@@ -114,7 +114,19 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--frames", type=int, default=30, help="frames with rows per kind")
     ap.add_argument("--empty-frames", type=int, default=10, help="frames without rows per kind")
     ap.add_argument("--size", default="640x360", help="render size WxH")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a RowsParams field, value in YAML (e.g. --set 'dw_src=[[0.65,0.4],[1,1],[0,1],[0.4,0.4]]')")
     args = ap.parse_args(argv)
+    overrides = {}
+    for item in args.set:
+        import yaml
+
+        name, _, value = item.partition("=")
+        if name not in RowsParams.__dataclass_fields__:
+            print(f"rowpilot eval rows: --set {item}: no parameter {name!r}", file=sys.stderr)
+            return 2
+        v = yaml.safe_load(value)
+        overrides[name] = tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -123,7 +135,7 @@ def main(argv: list[str]) -> int:
     pooled = dict(ok=0, n=0, ang=[], lat=[], tp=0, fp=0, tn=0, fn=0, ms=[])
     for kind in args.field or KINDS:
         method = METHOD_DEFAULT[kind] if args.method == "auto" else args.method
-        params = RowsParams(method=method, pattern_algorithm=args.pattern_algorithm, feature=args.feature)
+        params = RowsParams(method=method, pattern_algorithm=args.pattern_algorithm, feature=args.feature, **overrides)
         o = evaluate_kind(kind, args.seed, args.difficulty, params, args.frames, args.empty_frames, w, h)
         m = _metrics(o)
         print(f"{kind} method={method}: success_rate={m['success_rate']:.3f} angle_rmse_deg={m['angle_rmse_deg']:.2f} "

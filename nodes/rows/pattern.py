@@ -161,14 +161,29 @@ def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern 
         return None
     res = params.offset_res_m
     thetas = _thetas(params)
-    h, r0 = _r_hist(fm, thetas, res)
-    T, L = h.shape
+    T = len(thetas)
+    # r of every cell at every θ, in 1 cm bins from r0
+    r = fm.xy_m[:, 0][None, :] * np.cos(thetas)[:, None] + fm.xy_m[:, 1][None, :] * np.sin(thetas)[:, None]
+    r0 = float(np.floor(r.min() / res) * res)
+    rb = np.floor((r - r0) / res).astype(np.int64)  # (Θ, N)
+    L = int(rb.max()) + 1
+    sparse = fm.weight.size < L
+    if sparse:
+        wt = np.broadcast_to(fm.weight, rb.shape).ravel()
+        tbase = (np.arange(T, dtype=np.int64))[:, None]
+    else:
+        h = np.zeros((T, L))
+        np.add.at(h, (np.repeat(np.arange(T), rb.shape[1]), rb.ravel()), np.broadcast_to(fm.weight, rb.shape).ravel())
     best = (-1.0, 0, 0, 0, 0.0)
+    base = int(round(r0 / res))
     for s in _spacings(params):
-        # fold: bin b of r (r = r0 + b·res) belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
-        shift = int(np.floor(r0 / res)) % s
-        ob = (np.arange(L) + shift) % s
-        H = _fold(h, ob, s)
+        # a cell at r = r0 + b·res belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
+        shift = base % s
+        if sparse:
+            flat = (tbase * s + (rb + shift) % s).ravel()
+            H = np.bincount(flat, wt, T * s).reshape(T, s)
+        else:
+            H = _fold(h, (np.arange(L) + shift) % s, s)
         t, o = np.unravel_index(int(np.argmax(H)), H.shape)
         if H[t, o] > best[0]:
             best = (float(H[t, o]), t, o, int(s), float(H[t].mean()))
