@@ -1,0 +1,162 @@
+"""live node: the running graph in Foxglove, over the Foxglove WebSocket protocol (foxglove-sdk).
+
+Open Foxglove, "Open connection", ws://<rover>:8765. Every input is optional; wire what you want to
+see. What each becomes:
+
+| input (graph key)       | Foxglove topic          | schema                               | panel          |
+|-------------------------|-------------------------|--------------------------------------|----------------|
+| rgb (camera/rgb)        | /camera/image           | foxglove.CompressedImage (JPEG)      | Image          |
+| bolls, rows, headland   | /camera/annotations     | foxglove.ImageAnnotations            | Image (overlay)|
+| fix (gnss/fix)          | /gnss/fix               | foxglove.LocationFix                 | Map            |
+| state (state)           | /state                  | State (JSON Schema of the message)   | Plot, Raw      |
+| cmd (steer/cmd)         | /steer/cmd              | SteerCmd                             | Plot           |
+| status (steer/status)   | /steer/status           | SteerStatus                          | Plot           |
+| any other input `x`     | /x                      | its message's JSON Schema            | Raw, Plot      |
+
+Each camera frame goes out with the newest detections drawn over it (stamped with the frame's time):
+bolls as circles (green when seen in their frame, orange when only propagated) with their ids, rows
+as polylines. The detector runs a frame or two behind the camera, so the overlay may lag by that much. Images are downscaled to
+`max_width_px` and sent every `image_every`-th frame, so a Wi-Fi link is not flooded.
+The server listens on `host` (127.0.0.1 by default: reach it through an SSH tunnel, see
+docs/deploy.md; 0.0.0.0 only on a trusted network, it has no login of its own).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import msgspec
+
+from rowpilot import messages
+from rowpilot.messages.camera import Frame
+
+OPTIONAL_ANNOTATIONS = ("bolls", "rows", "headland")
+
+
+@dataclass(frozen=True)
+class Params:
+    host: str = "127.0.0.1"  # where the WebSocket server listens; ours (loopback: nobody else on the Wi-Fi)
+    port: int = 8765  # Foxglove's default WebSocket port
+    name: str = "rowpilot"  # server name shown in Foxglove
+    max_width_px: int = 640  # images wider than this are downscaled before JPEG, ours
+    jpeg_quality: int = 80  # ours
+    image_every: int = 1  # send every n-th camera frame
+
+
+def _ts(stamp_ns: int):
+    from foxglove.messages import Timestamp
+
+    return Timestamp(sec=int(stamp_ns // 1_000_000_000), nsec=int(stamp_ns % 1_000_000_000))
+
+
+def jpeg(frame: Frame, max_width_px: int, quality: int) -> tuple[bytes, float]:
+    """JPEG bytes of a frame (bgr8/rgb8/mono8/mono16), and the scale applied (<= 1)."""
+    import cv2
+    import numpy as np
+
+    img = frame.data
+    if frame.encoding == "rgb8":
+        img = img[..., ::-1]
+    elif frame.encoding in ("mono16", "16UC1"):
+        img = cv2.convertScaleAbs(img, alpha=255.0 / max(1.0, float(np.percentile(img, 99))))
+    scale = min(1.0, max_width_px / img.shape[1])
+    if scale < 1.0:
+        img = cv2.resize(img, (int(img.shape[1] * scale), int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(img), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return buf.tobytes(), scale
+
+
+def annotations(stamp_ns: int, scale: float, bolls=None, rows=None):
+    """foxglove ImageAnnotations for the frame at stamp_ns: bolls as circles with ids, rows as lines."""
+    from foxglove.messages import (CircleAnnotation, Color, ImageAnnotations, Point2, PointsAnnotation,
+                                   PointsAnnotationType, TextAnnotation)
+
+    ts = _ts(stamp_ns)
+    circles, texts, points = [], [], []
+    green, orange = Color(r=0.1, g=0.9, b=0.2, a=1.0), Color(r=1.0, g=0.6, b=0.1, a=1.0)
+    for b in (bolls.bolls if bolls is not None else []):
+        col = green if b.observed else orange
+        u, v = b.u_px * scale, b.v_px * scale
+        circles.append(CircleAnnotation(timestamp=ts, position=Point2(x=u, y=v), diameter=14.0 * max(scale, 0.5), thickness=2.0,
+                                        outline_color=col, fill_color=Color(r=0, g=0, b=0, a=0)))
+        texts.append(TextAnnotation(timestamp=ts, position=Point2(x=u + 8, y=v - 8), text=str(b.id),
+                                    font_size=12.0, text_color=col, background_color=Color(r=0, g=0, b=0, a=0.5)))
+    for r in (rows.rows if rows is not None else []):
+        if len(r.polyline_px) >= 2:
+            points.append(PointsAnnotation(timestamp=ts, type=PointsAnnotationType.LineStrip,
+                                           points=[Point2(x=u * scale, y=v * scale) for u, v in r.polyline_px],
+                                           outline_color=Color(r=0.2, g=0.6, b=1.0, a=1.0), thickness=3.0))
+    return ImageAnnotations(circles=circles, points=points, texts=texts)
+
+
+def location_fix(fix):
+    """foxglove LocationFix of a gnss Fix (None without a position)."""
+    from foxglove.messages import LocationFix, LocationFixPositionCovarianceType
+
+    if fix.lat_deg is None or fix.lon_deg is None:
+        return None
+    sx, sy, sz = fix.lon_sigma_m, fix.lat_sigma_m, fix.alt_sigma_m
+    if sx is not None and sy is not None:
+        sz = sz if sz is not None else 2 * max(sx, sy)
+        cov, kind = [sx * sx, 0, 0, 0, sy * sy, 0, 0, 0, sz * sz], LocationFixPositionCovarianceType.DiagonalKnown
+    else:
+        cov, kind = [0.0] * 9, LocationFixPositionCovarianceType.Unknown
+    return LocationFix(timestamp=_ts(fix.stamp_ns), frame_id="gnss", latitude=fix.lat_deg, longitude=fix.lon_deg,
+                       altitude=(fix.alt_m or 0.0) + (fix.geoid_sep_m or 0.0), position_covariance=cov,
+                       position_covariance_type=kind)
+
+
+def main(node) -> None:
+    import foxglove
+    from foxglove.channels import CompressedImageChannel, ImageAnnotationsChannel, LocationFixChannel
+    from foxglove.messages import CompressedImage
+
+    p = node.params(Params)
+    wired = list(node.spec.inputs)
+    server = foxglove.start_server(name=p.name, host=p.host, port=p.port)
+    node.log.info("live: Foxglove WebSocket on ws://%s:%d, inputs %s", p.host, server.port, ", ".join(wired) or "none")
+    channels: dict[str, object] = {}
+    if "rgb" in wired:
+        channels["rgb"] = CompressedImageChannel("/camera/image")
+        if any(n in wired for n in OPTIONAL_ANNOTATIONS):
+            channels["annotations"] = ImageAnnotationsChannel("/camera/annotations")
+    if "fix" in wired:
+        channels["fix"] = LocationFixChannel("/gnss/fix")
+    topics = {"state": "/state", "cmd": "/steer/cmd", "status": "/steer/status"}
+    for name in wired:
+        if name in ("rgb", "fix", "info", *OPTIONAL_ANNOTATIONS):
+            continue
+        key = node._relative(node.spec.inputs[name].key)
+        type_name = node.spec.inputs[name].type or messages.KEY_TYPES.get(key)
+        cls = messages.REGISTRY.get(type_name) if type_name else None
+        schema = messages.json_schema(cls) if cls is not None else {"type": "object"}
+        channels[name] = foxglove.Channel(topics.get(name, "/" + key), schema=schema, message_encoding="json")
+    latest: dict[str, object] = {}
+    frames = 0
+    try:
+        for name, msg in node.inputs(*wired):
+            if name in OPTIONAL_ANNOTATIONS or name == "info":
+                latest[name] = msg
+                continue
+            if name == "rgb":
+                frames += 1
+                if (frames - 1) % max(1, p.image_every):
+                    continue
+                data, scale = jpeg(msg, p.max_width_px, p.jpeg_quality)
+                channels["rgb"].log(CompressedImage(timestamp=_ts(msg.stamp_ns), frame_id="camera", data=data,
+                                                    format="jpeg"), log_time=msg.stamp_ns)
+                if "annotations" in channels:
+                    ann = annotations(msg.stamp_ns, scale, latest.get("bolls"), latest.get("rows"))
+                    channels["annotations"].log(ann, log_time=msg.stamp_ns)
+                node.count("images")
+            elif name == "fix":
+                lf = location_fix(msg)
+                if lf is not None:
+                    channels["fix"].log(lf, log_time=msg.stamp_ns)
+                    node.count("fixes")
+            else:
+                payload = msgspec.json.encode(msg) if isinstance(msg, msgspec.Struct) else json.dumps(msg).encode()
+                channels[name].log(payload, log_time=getattr(msg, "stamp_ns", None))
+                node.count("messages")
+    finally:
+        server.stop()

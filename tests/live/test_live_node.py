@@ -1,0 +1,111 @@
+"""The live node in a launched graph: a WebSocket client sees the advertised channels and the messages.
+
+The test publishes real messages on the graph's keys (a frame through shared memory, a fix, the state,
+a steering command, tracked bolls) and reads them back as Foxglove would, over the WebSocket protocol.
+"""
+from __future__ import annotations
+
+import json
+import struct
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from rowpilot import messages
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.frames import FramePublisher
+from rowpilot.messages.bolls import BollsMsg, TrackedBoll
+from rowpilot.messages.gnss import Fix
+from rowpilot.messages.state import State
+from rowpilot.messages.steer import SteerCmd
+from rowpilot.testing import free_port, launch_graph
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from wsclient import FoxgloveClient  # noqa: E402
+
+LAT, LON = 31.4667123, -83.5167456
+
+
+def _graph(port: int) -> str:
+    return yaml.safe_dump({
+        "namespace": "rover/1",
+        "nodes": [{"name": "live", "run": "rowpilot.drivers.live",
+                   "params": {"port": port, "max_width_px": 80},
+                   "inputs": {"rgb": "camera/rgb", "bolls": "bolls", "fix": "gnss/fix", "state": "state",
+                              "cmd": "steer/cmd"}}],
+    })
+
+
+def _put(session, key: str, msg) -> None:
+    session.put(key, messages.encode(msg), encoding=messages.encoding_for(type(msg)))
+
+
+def test_foxglove_client_gets_channels_and_messages(tmp_path):
+    port = free_port()
+    with launch_graph(_graph(port), tmp_path) as g:
+        g.wait_output("Foxglove WebSocket on", timeout_s=30)
+        session = open_session(BusConfig(hub=g.hub))
+        frames = FramePublisher(session, "rover/1/camera/rgb")
+        stop = threading.Event()
+
+        def publish():
+            img = np.zeros((120, 160, 3), np.uint8)
+            img[:, :80] = (0, 0, 255)
+            i = 0
+            while not stop.is_set():
+                i += 1
+                now = time.time_ns()
+                boll = TrackedBoll(id=7, u_px=40.0, v_px=60.0, x_m=1.0, y_m=0.1, z_m=0.5, height_above_ground_m=0.5,
+                                   height_count=1, observations=3, observed=True, last_seen_ns=now)
+                _put(session, "rover/1/bolls", BollsMsg(stamp_ns=now, seq=i, bolls=[boll], homography=None, matches=0,
+                                                        detections=1, frame_ok=True, reference_stamp_ns=now))
+                frames.publish(img, "bgr8", now)
+                _put(session, "rover/1/gnss/fix", Fix(stamp_ns=now, seq=i, quality="rtk-fixed", lat_deg=LAT,
+                                                      lon_deg=LON, alt_m=110.0, lat_sigma_m=0.01, lon_sigma_m=0.01))
+                _put(session, "rover/1/state", State(stamp_ns=now, seq=i, datum_lat_deg=LAT, datum_lon_deg=LON,
+                                                     datum_alt_m=0.0, x_east_m=0.0, y_north_m=0.0, yaw_rad=0.0,
+                                                     speed_mps=0.83, yaw_rate_radps=0.0, lat_deg=LAT, lon_deg=LON,
+                                                     covariance=[0.0] * 25, xte_m=0.0123, valid=True))
+                _put(session, "rover/1/steer/cmd", SteerCmd(stamp_ns=now, seq=i, steer_angle_rad=-0.05,
+                                                            speed_mps=0.83, steer_on=True))
+                time.sleep(0.1)
+
+        t = threading.Thread(target=publish, daemon=True)
+        client = None
+        try:
+            client = FoxgloveClient("127.0.0.1", port)
+            wanted = ["/camera/image", "/camera/annotations", "/gnss/fix", "/state", "/steer/cmd"]
+            assert client.pump(lambda c: all(c.topic(w) for w in wanted), timeout_s=10), client.channels
+            assert client.server_info is not None
+            assert client.topic("/camera/image")["schemaName"] == "foxglove.CompressedImage"
+            assert client.topic("/camera/annotations")["schemaName"] == "foxglove.ImageAnnotations"
+            assert client.topic("/gnss/fix")["schemaName"] == "foxglove.LocationFix"
+            state_ch = client.topic("/state")
+            assert state_ch["encoding"] == "json" and state_ch["schemaEncoding"] == "jsonschema"
+            assert "xte_m" in json.loads(state_ch["schema"])["properties"]
+            client.subscribe_all()
+            t.start()
+            assert client.pump(lambda c: all(len(c.received(w)) >= 2 for w in wanted), timeout_s=20), \
+                {w: len(client.received(w)) for w in wanted}
+        finally:
+            stop.set()
+            if client:
+                client.close()
+            frames.close()
+            session.close()
+    state = json.loads(client.received("/state")[-1][1])
+    assert state["xte_m"] == pytest.approx(0.0123) and state["speed_mps"] == pytest.approx(0.83)
+    cmd = json.loads(client.received("/steer/cmd")[-1][1])
+    assert cmd["steer_angle_rad"] == pytest.approx(-0.05)
+    image = client.received("/camera/image")[-1][1]
+    assert b"\xff\xd8\xff" in image and b"jpeg" in image  # a JPEG inside the protobuf, format "jpeg"
+    fix = client.received("/gnss/fix")[-1][1]
+    assert struct.pack("<d", LAT) in fix and struct.pack("<d", LON) in fix
+    ann = client.received("/camera/annotations")[-1][1]
+    # the boll at (40, 60) px, downscaled to 80 px wide (x 0.5): a circle at (20, 30) with its id "7"
+    assert struct.pack("<d", 20.0) in ann and struct.pack("<d", 30.0) in ann and b"7" in ann
