@@ -14,8 +14,9 @@ rows' own end takes the model's place:
 3. §2.3.3 eqs. (1)-(3): the green pixels of the last crop scan lines of each band give the row end's
    3-D point from their depths (each shifted by the ground-plane geometry to the end's scan line,
    so that the window does not pull the point towards the vehicle), in the camera and vehicle frames.
-4. The headland line is perpendicular to the rows (heading from §2.4: strip centroids, line fit,
-   eqs. 7-14); its distance along the vehicle's x axis is the median over the bands that agree.
+4. The headland line is perpendicular to the rows (heading from the green pixels' ground profile, see
+   row_lines, our departure from §2.4); its distance along the vehicle's x axis is the median over
+   the largest group of bands that agree.
 5. Over frames, seed 003 §7.4's start/end-of-crop machine (nodes/edge/states.py, reused) with
    confirmation: `track_step`.
 """
@@ -115,64 +116,52 @@ class RowLines:
 
 def row_lines(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams,
               x_max_m: float | None = None) -> RowLines | None:
-    """§2.4.2-2.4.3: ROI strips (roi_height_px high, every roi_step_px), their overlaps with the
-    mask's contours (eq. 7, area-screened), the centroids (eqs. 8-9) in 3-D from depth, one L2 line
-    per contour (cv2.fitLine, eqs. 10-11), its angle (eq. 14) in the vehicle's ground plane.
+    """The crop rows' heading and the followed row's offset, vehicle frame, from the green pixels.
 
-    Departure: the lines are fitted to the centroids' vehicle-frame ground positions, not in the
-    image, so the angle is the rows' direction relative to the vehicle (what §2.5 needs), not to the
-    image axis. Centroids beyond x_max_m (the row end) are left out. None when no line is found."""
-    H, W = mask.shape
-    n_lab, labels = cv2.connectedComponents(mask, connectivity=8)
+    Departure from §2.4.2-2.4.3 (ROI strips, contour centroids, one cv2.fitLine per contour): at
+    640 px the three rows of a ridge (0.225 m apart) merge into one contour a few metres out, and a
+    line through merged centroids runs between rows. Instead every green pixel with depth goes to
+    the ground plane (eqs. 1-3), and the heading is the angle whose lateral profile
+    y − x·tan θ is sharpest (a projection profile, like seed 004's Hough over a ground feature
+    map); the offset is that profile's peak nearest the vehicle (centroid of ±4 cm around it).
+    Points beyond x_max_m (the row end) are left out. None when too few points are seen."""
     g = geometry(calib)
-    pts: dict[int, list[tuple[float, float]]] = {}
-    for v0 in range(0, H - p.roi_height_px + 1, p.roi_step_px):
-        lab = labels[v0:v0 + p.roi_height_px]
-        flat = lab.ravel()
-        counts = np.bincount(flat, minlength=n_lab)
-        vv, uu = np.nonzero(lab > 0)
-        if vv.size == 0:
-            continue
-        ids = lab[vv, uu]
-        su = np.bincount(ids, weights=uu, minlength=n_lab)
-        sv = np.bincount(ids, weights=vv, minlength=n_lab)
-        for c in np.nonzero(counts[1:] >= p.min_overlap_px)[0] + 1:
-            cu, cv_ = su[c] / counts[c], v0 + sv[c] / counts[c]   # eqs. (8)-(9)
-            iu, iv = int(round(cu)), int(round(cv_))
-            win = depth_mm[max(0, iv - 3):iv + 4, max(0, iu - 3):iu + 4]
-            d = win[win > 0]
-            if d.size == 0:
-                continue
-            Z = float(np.median(d)) * 1e-3
-            ray = g.rays_v[iv, iu].astype(np.float64)
-            q = g.t + Z * ray
-            if x_max_m is not None and q[0] > x_max_m:
-                continue
-            pts.setdefault(int(c), []).append((q[0], q[1]))
-    angles, offsets, weights = [], [], []
-    for c, pl in pts.items():
-        if len(pl) < 3:
-            continue
-        a = np.asarray(pl, np.float32)
-        if np.ptp(a[:, 0]) < 0.5:
-            continue
-        vx, vy, x0, y0 = cv2.fitLine(a, cv2.DIST_L2, 0, 0.01, 0.01).ravel()   # eqs. (10)-(11)
-        if vx < 0:
-            vx, vy = -vx, -vy
-        beta = math.atan2(vy, vx)                                            # eq. (14)
-        if abs(beta) > math.radians(30):
-            continue
-        angles.append(beta)
-        offsets.append(y0 - x0 * math.tan(beta))
-        weights.append(len(pl))
-    if not angles:
+    st = 2
+    m = (mask[::st, ::st] > 0) & (depth_mm[::st, ::st] > 0)
+    if m.sum() < 200:
         return None
-    angles = np.asarray(angles)
-    offsets = np.asarray(offsets)
-    order = np.argsort(angles)
-    cw = np.cumsum(np.asarray(weights)[order])
-    heading = float(angles[order][np.searchsorted(cw, cw[-1] / 2)])          # weighted median
-    return RowLines(heading, float(offsets[np.argmin(np.abs(offsets))]), len(angles))
+    Z = depth_mm[::st, ::st][m].astype(np.float64) * 1e-3
+    rays = g.rays_v[::st, ::st][m].astype(np.float64)
+    q = g.t[None, :] + Z[:, None] * rays
+    keep = np.abs(q[:, 1]) <= p.band_m
+    if x_max_m is not None:
+        keep &= q[:, 0] <= x_max_m
+    x, y = q[keep, 0], q[keep, 1]
+    if x.size < 200 or np.ptp(x) < 0.5:
+        return None
+    bin_m = 0.01
+    edges = np.arange(-p.band_m - 0.5, p.band_m + 0.5 + bin_m, bin_m)
+    best = (-1.0, 0.0)
+    for th in np.radians(np.arange(-8.0, 8.0 + 1e-9, 0.1)):
+        h, _ = np.histogram(y - x * math.tan(th), edges)
+        score = float((h.astype(np.float64) ** 2).sum())
+        if score > best[0]:
+            best = (score, th)
+    th = best[1]
+    yp = y - x * math.tan(th)
+    h, _ = np.histogram(yp, edges)
+    hs = np.convolve(h, np.exp(-0.5 * (np.arange(-6, 7) / 3.0) ** 2), mode="same")
+    peaks = np.nonzero((hs[1:-1] > hs[:-2]) & (hs[1:-1] >= hs[2:]) & (hs[1:-1] > 0.2 * hs.max()))[0] + 1
+    if peaks.size == 0:
+        return None
+    centres = (edges[:-1] + edges[1:]) / 2
+    c0 = centres[peaks[np.argmin(np.abs(centres[peaks]))]]
+    near = np.abs(yp - c0) <= 0.04
+    e = float(np.mean(yp[near])) if near.any() else float(c0)
+    # the rover follows a row (within a few cm); the next row on the ridge is in_ridge_spacing_m away
+    if p.in_ridge_spacing_m > 0:
+        e -= p.in_ridge_spacing_m * round(e / p.in_ridge_spacing_m)
+    return RowLines(float(th), e, int(peaks.size))
 
 
 @dataclass(frozen=True)
@@ -237,9 +226,10 @@ def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
     ok = full & (before >= p.crop_on) & (after <= p.crop_off) & (fs >= p.crop_off)
     if not ok.any():
         return None
-    step = np.where(ok, before - after, -np.inf)
-    j = int(np.argmax(step))
-    return int(idx[j]), float(step[j])
+    # the farthest scan line that qualifies: a gap in the rows qualifies too, but nearer than the
+    # real end, and within one end the last crop line is the end itself
+    j = int(np.nonzero(ok)[0][-1])
+    return int(idx[j]), float(before[j] - after[j])
 
 
 def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams = HeadlandParams()) -> Detection:
@@ -301,8 +291,12 @@ def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParam
     theta = rows.heading_rad if rows is not None else 0.0
     # the headland line is perpendicular to the rows: x cos θ + y sin θ = c; on the x axis x = c / cos θ
     d = E[:, 0] + E[:, 1] * math.tan(theta)
-    med = float(np.median(d))
-    agree = np.abs(d - med) <= p.agree_m
+    # the largest group of bands within agree_m of one of them (the farthest on a tie: gaps in a
+    # band's rows end it early, never late)
+    votes = (np.abs(d[:, None] - d[None, :]) <= p.agree_m).sum(axis=1)
+    best = np.nonzero(votes == votes.max())[0]
+    ref = d[best[np.argmax(d[best])]]
+    agree = np.abs(d - ref) <= p.agree_m
     if agree.sum() < p.min_strips:
         return Detection(False, reason=f"the bands' row ends disagree (spread {np.ptp(d):.2f} m)",
                          rows_seen=rows_seen, rows=rows)

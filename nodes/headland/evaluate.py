@@ -114,8 +114,11 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
     return by_bin, precision, recall
 
 
-def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True) -> float:
-    """Plan once from a frame ~6 m before the row end, drive the path; lateral landing error, cm."""
+def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True, replan_s: float = 0.5) -> float:
+    """From ~6 m before the row end the rover drives on the pilot's pure pursuit (nodes/pilot,
+    in-process) along the §2.5 path, re-planned from a new frame every replan_s while the row end is
+    detected (as the node does) and held after it has left the view; lateral distance (cm) from the
+    next row's centre line where the rover's origin re-enters the rows."""
     from rowpilot.nodes.headland.detect import Calib
     from rowpilot.nodes.headland.path import turn_path
     from rowpilot.nodes.pilot import pilot
@@ -126,31 +129,32 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True) -> float:
     rng = np.random.default_rng([seed, 17])
     calib = Calib.from_info(rig.info(0))
     cam_x = rig.T()[0, 3]
+    run = make_detector(p)
     X, y, yaw = _pose_before(field, 6.0, cam_x, rng)
-    bgr, depth = render(field, (X, y, yaw), rig, seed=7 + seed)
-    det = make_detector(p)(bgr, depth, calib)
-    if not det.detected:
-        if verbose:
-            print(f"turn: no headland detected at the start ({det.reason})")
-        return float("nan")
-    rows = det.rows
-    tp = turn_path((float(det.p_vehicle[0]), float(det.p_vehicle[1])),
-                   rows.heading_rad if rows else 0.0, rows.offset_m if rows else 0.0, p)
-    c, s = math.cos(yaw), math.sin(yaw)
-    P = tp.points
-    path_xy = np.stack([X + c * P[:, 0] - s * P[:, 1], y + s * P[:, 0] + c * P[:, 1]], 1)
-    # the row the rover follows (nearest centre line) and the next one, side * row_spacing away
     y_rows = field.row_y0_m + field.row_shift_m(X)
     k0 = int(np.argmin(np.abs(y_rows - y)))
-    k1 = int(np.argmin(np.abs(field.row_y0_m - (field.row_y0_m[k0] + tp.side * p.row_spacing_m))))
-    pp = PilotParams()
-    vp = VehicleParams()
+    pp, vp = PilotParams(), VehicleParams()
     st = VehicleState(t_s=0.0, x_m=X, y_m=y, yaw_rad=yaw, speed_mps=pp.speed_mps)
     L = field.headland_x_m
-    went_out = False
-    prev = (st.x_m, st.y_m)
-    dt = 0.1
+    path_xy, tp, plans, next_plan_s = None, None, 0, 0.0
+    went_out, prev, dt = False, (st.x_m, st.y_m), 0.1
     for k in range(3000):
+        if not went_out and st.t_s >= next_plan_s and st.x_m < L:
+            next_plan_s = st.t_s + replan_s
+            bgr, depth = render(field, (st.x_m, st.y_m, st.yaw_rad), rig, seed=7 + seed + k)
+            det = run(bgr, depth, calib)
+            if det.detected and (path_xy is None or det.distance_m >= p.commit_m):
+                rows = det.rows
+                tp = turn_path((float(det.p_vehicle[0]), float(det.p_vehicle[1])),
+                               rows.heading_rad if rows else 0.0, rows.offset_m if rows else 0.0, p)
+                c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+                P = tp.points
+                path_xy = np.stack([st.x_m + c * P[:, 0] - s * P[:, 1], st.y_m + s * P[:, 0] + c * P[:, 1]], 1)
+                plans += 1
+        if path_xy is None:
+            if verbose:
+                print("turn: no headland detected at the start")
+            return float("nan")
         now = int(round(st.t_s * 1e9))
         view = pilot.StateView(now, st.x_m, st.y_m, st.yaw_rad, st.speed_mps, True)
         cmd = pilot.command(view, now, pilot.Path(path_xy, now), pp)
@@ -162,12 +166,18 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True) -> float:
         if went_out and prev[0] >= L > st.x_m:
             f = (prev[0] - L) / (prev[0] - st.x_m)
             yc = prev[1] + f * (st.y_m - prev[1])
+            k1 = int(np.argmin(np.abs(field.row_y0_m - (field.row_y0_m[k0] + tp.side * p.row_spacing_m))))
             y_next = float(field.row_y0_m[k1] + field.row_shift_m(L))
             err_cm = abs(yc - y_next) * 100.0
+            # the planned path's own crossing of the headland line on its way back
+            i = int(np.argmax(path_xy[:, 0])) + int(np.argmax(path_xy[int(np.argmax(path_xy[:, 0])):, 0] < L))
+            g = (path_xy[i - 1, 0] - L) / max(path_xy[i - 1, 0] - path_xy[i, 0], 1e-9)
+            path_cm = (path_xy[i - 1, 1] + g * (path_xy[i, 1] - path_xy[i - 1, 1]) - y_next) * 100.0
             if verbose:
+                print(f"turn: the planned path re-enters {path_cm:+.1f} cm from the next row's centre, the rover "
+                      f"{(yc - y_next) * 100:+.1f} cm")
                 print(f"turn: {tp.pattern} to the {'left' if tp.side > 0 else 'right'}, R = {tp.R:.2f} m, "
-                      f"planned at {det.distance_m:.2f} m; re-entered the rows {err_cm:.1f} cm from "
-                      f"row {k1}'s centre after {st.t_s:.1f} s")
+                      f"{plans} plans; re-entered the rows {err_cm:.1f} cm from row {k1}'s centre after {st.t_s:.1f} s")
             return err_cm
         prev = (st.x_m, st.y_m)
     if verbose:

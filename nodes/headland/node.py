@@ -48,8 +48,9 @@ def main(node) -> None:
         calib = Calib.from_info(info)
         det = run(rgb.data, depth.data, calib)
         track, confirmed = track_step(track, det, p)
-        turn = plan(det, p) if confirmed else None
         state = node.latest("state") if has_state else None
+        committed = held is not None and det.detected and det.distance_m < p.commit_m
+        turn = plan(det, p) if confirmed and not (state is not None and committed) else None
         path_xy = None
         if state is not None and turn is not None:
             held, held_turn = _to_enu(turn.points, state), turn

@@ -26,10 +26,7 @@ class HeadlandParams:
     v_min: int = 30  # V_min; ours
     v_max: int = 255  # V_max
     open_kernel_px: int = 3  # erosion then dilation, eq. (6); the paper cycles (6-i, 6-i)/(i, i), ours one pass
-    # --- §2.4.2 ROI strips: 40 px high, every 60 px (§2.4.2)
-    roi_height_px: int = 40  # §2.4.2
-    roi_step_px: int = 60  # §2.4.2
-    min_overlap_px: int = 30  # area screening of strip/contour overlaps, §2.4.2/§3.2.2 (no value given); ours
+    in_ridge_spacing_m: float = 0.225  # §2.2: rows 0.225 m either side of the ridge centre; the followed row is the one within half of it
 
     # --- the geometric detector: rows ending, scan line by scan line (seed 003 §7.2 step idea; ours)
     strips: int = 8  # image column strips over the rows, each finds its own row end; ours
@@ -49,8 +46,9 @@ class HeadlandParams:
     turn: Literal["auto", "left", "right"] = "auto"  # auto: the side of X_W, eqs. (22)-(24)
     row_spacing_m: float = 1.1  # lateral step to the next row: the ridge spacing of §2.2 (1.100 m base)
     entry_m: float = 3.0  # straight into the next row after the turn; ours
-    lead_m: float = 1.5  # bulb turn: straight past the row end before swinging out; ours
+    lead_m: float = 3.0  # bulb turn: straight past the row end before swinging out (and back, before re-entering); ours
     join_min_m: float = 1.0  # shortest cubic-spline join from the vehicle onto the arc (eq. 26); ours
+    commit_m: float = 4.0  # closer than this the path is no longer re-planned but held (rows seen too short for their heading); ours
     path_step_m: float = 0.1  # spacing of the published path points; ours
     project_step_m: float = 0.05  # spacing of the points projected into the image (§2.5.2); ours
     publish_path: bool = True  # the pilot follows the path (issue 9)
@@ -78,7 +76,7 @@ class HeadlandParams:
             bad("crop_off", f"expected 0 <= crop_off < crop_on <= 1, found {self.crop_off}, {self.crop_on}")
         if not (self.r_min_m > 0 and math.isfinite(self.r_min_m)):
             bad("r_min_m", f"expected a positive radius, found {self.r_min_m}")
-        for name in ("strips", "min_strips", "depth_window_px", "confirm_frames", "roi_height_px", "roi_step_px"):
+        for name in ("strips", "min_strips", "depth_window_px", "confirm_frames"):
             if getattr(self, name) < 1:
                 bad(name, f"expected >= 1, found {getattr(self, name)}")
         if self.min_strips > self.strips:
