@@ -263,6 +263,13 @@ class RefusalCounter:
 
     def feed(self, line: str) -> bool:
         """Count one log line; True when it is a Zenoh debug line that should not be shown."""
+        if "interceptor::access_control" in line and " is authorized to " in line:
+            # the common case (every message through the hub logs one): no regex, just the block count
+            i = line.find("ThreadId(")
+            thread = line[i:line.find(")", i) + 1] if i >= 0 else ""
+            if self._skip.get(thread, 0) > 0 and "Using cached result" not in line:
+                self._skip[thread] -= 1
+            return True
         clean = _ANSI.sub("", line)
         if "zenoh::net::routing::interceptor::access_control" in clean:
             m = _THREAD.search(clean)
