@@ -226,6 +226,13 @@ class Renderer:
             cv2.multiply(band.patch.bgr, gain, dst=band.patch.bgr, dtype=cv2.CV_8U)
         band.top = cv2.dilate(band.patch.height_m, np.ones((5, 5), np.uint8))   # top within 2 texels
         band.top3 = cv2.dilate(band.patch.height_m, np.ones((3, 3), np.uint8))  # within 1 texel
+        # how far a surface point lies below the top of its 2-texel neighbourhood, less 1.5 cm (and
+        # less 4.5 cm on a boll: its dome, and below the dome its lower half, is not a wall); a ray's
+        # hit is on the surface, so this, read at the hit, says how deep down a wall it is
+        below = band.top - band.patch.height_m - np.float32(0.015)
+        if band.patch.boll_mask is not None and self.has_bolls:
+            below -= band.patch.boll_mask.astype(np.float32) * np.float32(0.045)
+        band.below = np.clip(below, 0.0, 0.35).astype(np.float32)
         band.r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
         band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
@@ -432,7 +439,7 @@ class Renderer:
             for _ in range(self.SHARPEN_STEPS):
                 dz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                 np.subtract(zb, dz, out=dz)
-                dz[np.abs(dz) > self.SHARPEN_M] = 0
+                np.copyto(dz, np.float32(0.0), where=np.abs(dz) > self.SHARPEN_M)
                 zb -= dz
                 mx += dz * bxy[0]
                 my += dz * bxy[1]
@@ -440,15 +447,7 @@ class Renderer:
             # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
             # the top of its own texel neighbourhood (more than 1.5 cm below it: a wall)
-            below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-            below -= zb
-            below -= np.float32(0.015)
-            if P.boll_mask is not None and self.has_bolls:
-                # a boll (its dome, and below the dome its lower half) is up to its diameter below
-                # its top: not a wall
-                bm = cv2.remap(P.boll_mask, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                below -= bm.astype(np.float32) * np.float32(0.045)
-            np.clip(below, 0.0, 0.35, out=below)
+            below = cv2.remap(band.below, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             if self.wall_texture:
                 amp = np.minimum(below, np.float32(0.02))
                 amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
@@ -459,9 +458,8 @@ class Renderer:
             np.multiply(below, np.float32(-1.3), out=sh)
             sh += np.float32(1.0)
             if not ideal:
-                sh *= self._vignette[sl]
-                sh *= np.float32(gain)
-        cv2.multiply(rgb, cv2.merge([shade, shade, shade]), dst=rgb, dtype=cv2.CV_8U)
+                cv2.multiply(sh, self._vignette[sl], dst=sh, scale=gain)
+        cv2.multiply(rgb, cv2.cvtColor(shade, cv2.COLOR_GRAY2BGR), dst=rgb, dtype=cv2.CV_8U)
         Zm = np.float32(Cz) - z
         Zm *= self.w                                         # optical-frame depth, metres
         inside = self.down & (Zm < self.render_range_m)
