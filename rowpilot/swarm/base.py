@@ -52,8 +52,9 @@ class Rover:
 class BaseStation:
     """Rovers by liveliness, their state, their tracks. Thread-safe; callbacks only record."""
 
-    def __init__(self, session: zenoh.Session, pattern: str = "rover/*"):
+    def __init__(self, session: zenoh.Session, pattern: str = "rover/*", on_state=None):
         self.session = session
+        self.on_state = on_state  # called (rover name, State) from Zenoh's thread, e.g. the Foxglove view
         self.rovers: dict[str, Rover] = {}
         self._lock = threading.Lock()
         self._subs: dict[str, object] = {}
@@ -89,6 +90,8 @@ class BaseStation:
                 r.track.append((st.lat_deg, st.lon_deg))
                 if len(r.track) > TRACK_MAX:
                     del r.track[: TRACK_MAX // 10]
+        if self.on_state is not None:
+            self.on_state(name, st)
 
     def snapshot(self) -> dict[str, Rover]:
         with self._lock:
@@ -193,6 +196,34 @@ def client_config(connect: list[str], users_file: str | None = None, user: str =
     return c
 
 
+def foxglove_view(port: int, host: str = "127.0.0.1"):
+    """A Foxglove WebSocket server with a LocationFix and a State channel per rover; returns on_state."""
+    import foxglove
+    from foxglove.channels import LocationFixChannel
+    from foxglove.messages import LocationFix, Timestamp
+
+    from rowpilot import messages
+
+    foxglove.start_server(name="rowpilot base", host=host, port=port)
+    channels: dict[str, tuple] = {}
+    lock = threading.Lock()
+    schema = messages.json_schema(State)
+
+    def on_state(name: str, st: State) -> None:
+        with lock:
+            if name not in channels:
+                channels[name] = (LocationFixChannel(f"/{name}/fix"),
+                                  foxglove.Channel(f"/{name}/state", schema=schema, message_encoding="json"))
+            fix_ch, state_ch = channels[name]
+        ts = Timestamp(sec=st.stamp_ns // 1_000_000_000, nsec=st.stamp_ns % 1_000_000_000)
+        if st.valid:
+            fix_ch.log(LocationFix(timestamp=ts, frame_id=name, latitude=st.lat_deg, longitude=st.lon_deg,
+                                   altitude=st.datum_alt_m), log_time=st.stamp_ns)
+        state_ch.log(msgspec.json.encode(st), log_time=st.stamp_ns)
+
+    return on_state
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot base", description=__doc__.split("\n\n")[0])
     ap.add_argument("--connect", action="append", default=[], help="the router (default tcp/127.0.0.1:7447)")
@@ -204,6 +235,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--picture", default="out/base.png", help="PNG of the tracks, refreshed (empty: none)")
     ap.add_argument("--every", type=float, default=1.0, help="seconds between status lines and pictures")
     ap.add_argument("--duration", type=float, help="stop after S seconds")
+    ap.add_argument("--foxglove", type=int, metavar="PORT",
+                    help="also serve every rover to Foxglove (Map: /rover/<id>/fix, Plot: /rover/<id>/state)")
     a = ap.parse_args(argv)
     tls = {k: v for k, v in (("ca", a.tls_ca), ("cert", a.tls_cert), ("key", a.tls_key)) if v}
     try:
@@ -211,7 +244,7 @@ def main(argv: list[str]) -> int:
     except (zenoh.ZError, security.ConfigError) as e:
         print(f"rowpilot base: {e}", file=sys.stderr)
         return 1
-    base = BaseStation(session)
+    base = BaseStation(session, on_state=foxglove_view(a.foxglove) if a.foxglove else None)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -134,3 +134,41 @@ def test_swarm_scenario_end_to_end_with_router_outage(tmp_path):
     assert res.worst_xte_rms_cm < 5.0
     assert res.router_outage_xte_max_cm < 10.0
     assert "rover/1 joined" in (tmp_path / "router.log").read_text()
+
+
+def test_base_station_serves_every_rover_to_foxglove(router):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "live"))
+    from wsclient import FoxgloveClient
+
+    from rowpilot.swarm.base import foxglove_view
+
+    ep, users, client = router
+    port = free_port()
+    base = BaseStation(client("base"), on_state=foxglove_view(port))
+    r1 = client("rover-1")
+    token = r1.liveliness().declare_token("rover/1/alive")
+    fox = FoxgloveClient("127.0.0.1", port)
+    try:
+        deadline = time.monotonic() + 5
+        both = lambda c: c.topic("/rover/1/fix") is not None and c.topic("/rover/1/state") is not None  # noqa: E731
+        while not both(fox) and time.monotonic() < deadline:
+            r1.put("rover/1/state", _state(31.4667, -83.5167))
+            fox.pump(both, timeout_s=0.2)
+        assert fox.topic("/rover/1/fix")["schemaName"] == "foxglove.LocationFix"
+        assert fox.topic("/rover/1/state") is not None
+        fox.subscribe_all()
+        ok = False
+        for _ in range(20):
+            r1.put("rover/1/state", _state(31.4667, -83.5167))
+            if fox.pump(lambda c: len(c.received("/rover/1/state")) > 0, timeout_s=0.2):
+                ok = True
+                break
+        assert ok
+        assert json.loads(fox.received("/rover/1/state")[-1][1])["gnss_quality"] == "rtk-fixed"
+    finally:
+        fox.close()
+        token.undeclare()
+        base.close()
