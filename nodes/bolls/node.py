@@ -23,5 +23,7 @@ def main(node) -> None:
         state, res = step(state, rgb.data, depth.data, info, rgb.stamp_ns, params, rgb.encoding, orb)
         if not res.ok:
             node.count(f"bad_frames_{res.bad_reason}")
+        if res.reanchored:
+            node.count("reanchors")
         node.count("new_bolls", len(res.new_ids))
         node.publish("bolls", to_message(res, params))

@@ -56,8 +56,8 @@ class BollsParams:
                                   # last good pair: "jerk"; ours
     max_scale_change: float = 0.15  # |det(A)^(1/2) - 1| of the homography's linear part above this:
                                   # "jerk"; ours
-    max_consecutive_bad: int = 5  # after this many bad frames in a row the motion prior is dropped
-                                  # so a lasting change of motion is accepted; ours
+    max_consecutive_bad: int = 5  # after this many bad frames in a row the tracker starts again from
+                                  # the next one (held bolls retired; 1 s at 5 frames/s); ours
 
     # --- height above ground, §2.4 eqs. (5)-(7) --------------------------------------------------
     tilt_deg: float = 81.9        # camera inclination below the horizontal, mu                §2.4

@@ -27,7 +27,9 @@ Readings and departures:
   keypoints, matches or inliers), "jerk" (inlier ratio below 20 %, a scale change, or image motion
   far from the motion the last good pair predicts). A bad frame changes no boll: the stored
   centroids stay in the last good frame's pixels, and the next frame is matched against that last
-  good frame, so tracks survive a bad frame.
+  good frame, so tracks survive a bad frame. After max_consecutive_bad bad frames in a row the
+  tracker starts again from the next bad one (reanchored): the bolls held are retired, its
+  detections are new bolls.
 """
 from __future__ import annotations
 
@@ -95,6 +97,7 @@ class TrackState:
     consecutive_bad: int
     frames: int
     bad_counts: tuple[tuple[str, int], ...] = tuple((r, 0) for r in BAD_REASONS)
+    reanchors: int = 0             # times the tracker started again after max_consecutive_bad bad frames
 
     @staticmethod
     def empty() -> "TrackState":
@@ -117,6 +120,7 @@ class FrameResult:
     reference_stamp_ns: int        # frame whose pixels the boll centroids are in
     bolls: tuple[Boll, ...]
     positions_vehicle_m: np.ndarray  # (N, 3) vehicle-frame position of each boll in `bolls`, NaN row = unknown
+    reanchored: bool = False       # this frame restarted the tracker (after max_consecutive_bad bad frames)
 
 
 def make_orb(params: BollsParams) -> cv2.ORB:
@@ -178,7 +182,7 @@ def check_frame(feat: Features, state: TrackState, H: np.ndarray | None, matches
     det = float(np.linalg.det(H[:2, :2] / H[2, 2]))
     if det <= 0 or abs(math.sqrt(det) - 1.0) > params.max_scale_change:
         return "jerk"
-    if state.velocity_px_s is not None and state.consecutive_bad < params.max_consecutive_bad:
+    if state.velocity_px_s is not None:
         w, h = image_size
         c = np.array([[w / 2.0, h / 2.0]])
         motion = apply_h(H, c)[0] - c[0]
@@ -254,7 +258,15 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     reason = check_frame(feat, state, H, matches, inliers, stamp_ns, size, params)
     counts = dict(state.bad_counts)
 
-    if reason is not None:
+    reanchored = False
+    if reason is not None and state.consecutive_bad >= params.max_consecutive_bad:
+        # bad for too long to follow the bolls: start again from this frame (its detections become
+        # new bolls, the ones held are retired) rather than match against an ever older frame
+        counts[reason] += 1
+        state = replace(TrackState.empty(), next_id=state.next_id, frames=state.frames,
+                        reanchors=state.reanchors + 1)
+        H, matches, inliers, reason, reanchored = None, 0, 0, None, True
+    elif reason is not None:
         counts[reason] += 1
         new_state = replace(state, consecutive_bad=state.consecutive_bad + 1, frames=state.frames + 1,
                             bad_counts=tuple(counts.items()))
@@ -333,12 +345,15 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     sref = feat.sharpness if state.sharpness_ref is None else (
         (1 - params.sharpness_alpha) * state.sharpness_ref + params.sharpness_alpha * feat.sharpness)
     bolls_t = tuple(bolls)
-    new_state = TrackState(bolls=bolls_t, next_id=next_id, ref=feat, ref_stamp_ns=stamp_ns, velocity_px_s=velocity,
+    # a frame with too few keypoints to match against is no reference: the next frame starts afresh
+    # (its bolls are reported, then retired: there is nothing to follow them by)
+    ref = feat if len(feat.xy) >= params.min_matches else None
+    new_state = TrackState(bolls=bolls_t if ref is not None else (), next_id=next_id, ref=ref, ref_stamp_ns=stamp_ns, velocity_px_s=velocity,
                            sharpness_ref=sref, consecutive_bad=0, frames=state.frames + 1,
-                           bad_counts=tuple(counts.items()))
+                           bad_counts=tuple(counts.items()), reanchors=state.reanchors)
     res = FrameResult(stamp_ns=stamp_ns, ok=True, bad_reason=None, homography=H, matches=inliers,
                       detections=len(det), new_ids=tuple(new_ids), reference_stamp_ns=stamp_ns, bolls=bolls_t,
-                      positions_vehicle_m=_positions(bolls_t, info, params))
+                      positions_vehicle_m=_positions(bolls_t, info, params), reanchored=reanchored)
     return new_state, res
 
 
@@ -374,4 +389,5 @@ def to_message(res: FrameResult, params: BollsParams) -> "BollsMsg":
     return BollsMsg(stamp_ns=res.stamp_ns, bolls=out,
                     homography=[float(x) for x in res.homography.ravel()] if res.homography is not None else None,
                     matches=res.matches, detections=res.detections, frame_ok=res.ok, bad_reason=res.bad_reason,
-                    reference_stamp_ns=res.reference_stamp_ns, new_ids=list(res.new_ids))
+                    reference_stamp_ns=res.reference_stamp_ns, new_ids=list(res.new_ids),
+                    reanchored=res.reanchored)

@@ -46,3 +46,4 @@ class BollsMsg(Message, frozen=True):
     bad_reason: str | None = None
     reference_stamp_ns: int = 0
     new_ids: list[int] = msgspec.field(default_factory=list)
+    reanchored: bool = False  # the tracker started again on this frame after too many bad frames

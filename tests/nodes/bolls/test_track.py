@@ -237,3 +237,17 @@ def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px():
 
     assert len(ids(BollsParams(fragment_px=0.0))) == 2
     assert len(ids(BollsParams())) == 1
+
+
+def test_after_max_consecutive_bad_frames_the_tracker_starts_again():
+    field = S.make_field(2400, 700, 70, seed=7)
+    flat = np.full((H, W, 3), 100, np.uint8)
+    params = BollsParams(max_consecutive_bad=5)
+    st, out = run(field, range(16), params, render=lambda k: flat if 3 <= k < 11 else S.render(field, H_true(k), W, H))
+    flags = [(res.ok, res.bad_reason, res.reanchored) for _, res in out]
+    assert flags[3:8] == [(False, "blur", False)] * 5          # five bad frames: tracks held
+    assert flags[8] == (True, None, True) and out[8][1].bolls == ()  # the sixth: start again
+    assert flags[9:11] == [(True, None, False)] * 2            # no keypoints: nothing to match, not bad
+    assert all(ok for ok, _, _ in flags[11:])                  # texture back: tracking at once
+    assert out[11][1].new_ids and out[12][1].homography is not None
+    assert st.reanchors == 1
