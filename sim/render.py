@@ -91,6 +91,8 @@ class Renderer:
     FINE = 4            # resolution divisor of the per-ray refinement
     SHARPEN_M = 0.05    # largest height change of the full-resolution fixed-point steps
     SHARPEN_STEPS = 1
+    PYRAMID = (2,)       # extra max-pyramid levels: radius r_dil_m * 3**k
+    COARSE_MARCH = True  # False: the refinement starts every ray at the top (the max pyramid jumps)
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
 
@@ -241,7 +243,7 @@ class Renderer:
         rr0 = max(1, int(math.ceil(r0 / band.texel_m)))
         band.dil_levels = [(r0, cv2.dilate(band.patch.height_m, np.ones((2 * rr0 + 1, 2 * rr0 + 1), np.uint8))),
                            (band.r_dil_m, band.dil)]
-        for k in (2,):
+        for k in self.PYRAMID:
             rk = band.r_dil_m * 3 ** k
             rr = max(1, int(math.ceil(rk / band.texel_m)))
             band.dil_levels.append((rk, cv2.dilate(band.patch.height_m, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
@@ -322,11 +324,11 @@ class Renderer:
         amax = float(np.sqrt(lev[0] ** 2 + lev[1] ** 2)[lev[3]].max()) if lev[3].any() else 1.0
         K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.0 * band.r_dil_m)))))
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
-        start = np.full(shape, zmin, np.float32)
+        start = np.full(shape, zmin if self.COARSE_MARCH else zmax, np.float32)
         found = np.zeros(shape, bool)
         buf = (np.empty(shape, np.float32), np.empty(shape, np.float32))
         h = np.empty(shape, np.float32)
-        for k in range(0, K + 1):
+        for k in range(0, K + 1 if self.COARSE_MARCH else 0):
             mx, my = self._maps(bxy, P, Cx, Cy, Cz, float(zs[k]), buf)
             cv2.remap(band.dil, mx, my, cv2.INTER_LINEAR, dst=h, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
             new = h >= zs[k]
