@@ -45,7 +45,9 @@ class EdgeParams:
     mu_ground0: float = 0.04  # first-frame ground mean, m: Table 2, mean over fields A-D (0.042)
     mu_crop0: float = 0.57  # first-frame crop mean, m: Table 2, mean over fields A-D (0.5725)
     sigma0: float = 0.03  # first-frame sigma of both classes, m: Table 2 (0.014-0.054)
-    sigma_min: float = 0.01  # variance floor (sigma, m) so a component cannot collapse: ours
+    sigma_min: float = 0.03  # floor of a class's sigma, m: ours, Table 2's typical class sigma; cell
+    #    medians are far tighter than a class's spread, and a collapsed class (the bare soil before
+    #    the crop's start, a third height beside stubble and crop) would hand the stubble to the crop
     min_separation: float = 0.15  # crop mean - ground mean below this = no crop in view; §4 says the
     #                               method fails without a height difference: ours, a quarter of
     #                               Table 2's smallest difference (0.37 m)

@@ -34,6 +34,7 @@ class EdgeTrack:
     mixture: Mixture  # θ of the previous frame (warm start of EM)
     line: Line | None = None  # Y_{t-1}, the smoothed line
     line_cov: np.ndarray | None = None  # (2, 2) its covariance (smoothing="kalman")
+    line_ok: bool = False  # the last fit behind `line` had quality "ok"
     misses: int = 0  # frames in a row without a fitted line
     machine: Machine = field(default_factory=Machine)
     frames: int = 0
@@ -145,8 +146,11 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
         smoothed = track.line if misses < p.reacquire_frames else None
         line_cov = None if smoothed is None else track.line_cov
         conf = Confidence(0.0, 0.0, 0.0, 0.0)
-        quality = "held" if smoothed is not None else "none"
+        # a held line is as good as the last fit behind it
+        quality = "none" if smoothed is None else ("held" if track.line_ok else "low")
+    line_ok = (quality == "ok") if fitted is not None else (track.line_ok and smoothed is not None)
     new_track = EdgeTrack(buffer=buffer, logodds=logodds, mixture=mixture, line=smoothed, line_cov=line_cov,
+                          line_ok=line_ok,
                           misses=misses, machine=machine, frames=track.frames + 1)
     edge = Edge(state=machine.state, quality=quality, reason=reason, line=smoothed, line_cov=line_cov,
                 mixture=mixture,

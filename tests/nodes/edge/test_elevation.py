@@ -16,7 +16,7 @@ def test_em_recovers_two_known_gaussians_from_a_poor_start():
     crop = rng.random(n) < 0.35
     h = np.where(crop, rng.normal(0.62, 0.027, n), rng.normal(0.037, 0.028, n))  # Table 2, field B
     start = Mixture((0.5, 0.5), (0.2, 0.4), (0.05 ** 2, 0.05 ** 2))
-    mix, _ = em_gmm(h, start, EdgeParams(em_iterations=200, em_tol=1e-10))
+    mix, _ = em_gmm(h, start, EdgeParams(em_iterations=200, em_tol=1e-10, sigma_min=0.005))
     # sampling error of a mean is σ/√n_k ≈ 0.001 m; of a σ, σ/√(2 n_k) ≈ 0.0006 m
     assert mix.crop_seen
     assert mix.pi[1] == pytest.approx(crop.mean(), abs=0.005)
