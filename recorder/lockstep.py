@@ -54,23 +54,9 @@ import zenoh
 
 from rowpilot.errors import RecordingError
 from rowpilot.messages import Message, encode, encoding_for, register
-from rowpilot.messages.common import Clock
+from rowpilot.messages.common import Ack, Clock
 
 LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
-
-
-@register
-class Ack(Message, frozen=True):
-    """A node in lockstep mode has finished with one input, on `node/<name>/ack`.
-
-    key: full key of the input it finished; input_seq: that message's seq; outputs: how many
-    messages (JSON and frames) the node published since its previous Ack.
-    """
-
-    node: str
-    key: str
-    input_seq: int
-    outputs: int
 
 
 class Acker:

@@ -45,6 +45,7 @@ from rowpilot.messages.common import Health, Log
 from rowpilot.params import build_params
 
 SPEC_ENV = "ROWPILOT_NODE"
+LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"  # set by `rowpilot replay --through` (recorder/lockstep.py)
 FRAME_ENCODING = "application/x-rowpilot-frame"
 HEALTH_PERIOD_S = 0.5
 
@@ -149,6 +150,79 @@ class _BusLogHandler(logging.Handler):
             pass
 
 
+class _Lockstep:
+    """The node side of deterministic replay (`ROWPILOT_LOCKSTEP=1`; the protocol is in
+    rowpilot/recorder/lockstep.py): acknowledge each input once the node is done with it.
+
+    An input the node iterates (inputs(), synced()) is done when the node comes back for the next
+    one; an input it only reads as state (latest(), wait_for(): a calibration) is done on arrival.
+    Until the node has shown which kind an input is, its arrivals wait in `pending`.
+    """
+
+    def __init__(self, node: "Node"):
+        from rowpilot.recorder.lockstep import Acker
+
+        self.acker = Acker(node.session, full_key(node.namespace, f"node/{node.name}/ack"), node.name)
+        self.iterated: set[str] = set()
+        self.state: set[str] = set()
+        self.pending: dict[str, list[tuple[str, int, int]]] = collections.defaultdict(list)
+        self.taken: tuple[str, int, int] | None = None
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _id(inp: _Input, msg: Any) -> tuple[str, int, int]:
+        return inp.spec.key, int(getattr(msg, "seq", 0) or 0), int(getattr(msg, "stamp_ns", 0) or 0)
+
+    def arrived(self, inp: _Input, msg: Any) -> None:
+        with self._lock:
+            if inp.name in self.state:
+                self.acker.clock_tick(*self._id(inp, msg))  # an Ack with no outputs, the count kept
+            elif inp.name not in self.iterated:
+                self.pending[inp.name].append(self._id(inp, msg))
+
+    def iterating(self, names) -> None:
+        with self._lock:
+            for n in names:
+                self.iterated.add(n)
+                self.pending.pop(n, None)  # those messages are still queued: acked once taken
+
+    def reading_state(self, name: str) -> None:
+        with self._lock:
+            if name in self.iterated or name in self.state:
+                return
+            self.state.add(name)
+            for ident in self.pending.pop(name, []):
+                self.acker.clock_tick(*ident)
+
+    def took(self, inp: _Input, msg: Any) -> None:
+        self.done()
+        self.taken = self._id(inp, msg)
+
+    def done(self) -> None:
+        if self.taken is not None:
+            key, seq, stamp = self.taken
+            self.taken = None
+            self.acker.finished(key, seq, stamp)
+
+
+class _CountedFrames:
+    """A FramePublisher that tells the lockstep side about every frame it sends."""
+
+    def __init__(self, pub, lockstep: _Lockstep):
+        self._pub, self._lockstep = pub, lockstep
+
+    def __getattr__(self, name):
+        return getattr(self._pub, name)
+
+    def send(self, loan, stamp_ns: int) -> int:
+        self._lockstep.acker.published()
+        return self._pub.send(loan, stamp_ns)
+
+    def publish(self, data, encoding: str, stamp_ns: int) -> int:
+        self._lockstep.acker.published()
+        return self._pub.publish(data, encoding, stamp_ns)
+
+
 # ---------------------------------------------------------------------------------------------
 # The node
 # ---------------------------------------------------------------------------------------------
@@ -157,7 +231,7 @@ class _BusLogHandler(logging.Handler):
 class Node:
     """What `main(node)` receives. See docs/ARCHITECTURE.md for the contract."""
 
-    def __init__(self, spec: NodeSpec, session: zenoh.Session | None = None):
+    def __init__(self, spec: NodeSpec, session: zenoh.Session | None = None, lockstep: bool = False):
         self.spec = spec
         self.name = spec.name
         self.namespace = spec.namespace
@@ -194,6 +268,7 @@ class Node:
             self.log.addHandler(stderr)
             self.log.addHandler(_BusLogHandler(self))
 
+        self._lockstep = _Lockstep(self) if lockstep else None
         if isinstance(self.clock, DrivenClock):
             clock_key = full_key(self.namespace, "clock")
             self._subscribers.append(self.session.declare_subscriber(clock_key, self._on_clock))
@@ -216,19 +291,26 @@ class Node:
         if type_name == "Frame":
             from rowpilot.frames import FrameSubscriber
 
-            sub = FrameSubscriber(self.session, inp.spec.key, inp.push,
+            sub = FrameSubscriber(self.session, inp.spec.key, lambda f, i=inp: self._arrived(i, f),
                                   on_error=lambda e, i=inp: self._decode_failed(i, e))
         else:
             cls = messages.REGISTRY.get(type_name) if type_name else None
 
             def on_sample(sample: zenoh.Sample, inp=inp, cls=cls) -> None:
                 try:
-                    inp.push(self._decode(sample, inp.spec.key, cls))
+                    msg = self._decode(sample, inp.spec.key, cls)
                 except Exception as e:  # noqa: BLE001 -- any bad payload is counted, never raised
                     self._decode_failed(inp, e)
+                else:
+                    self._arrived(inp, msg)
 
             sub = self.session.declare_subscriber(inp.spec.key, on_sample)
         self._subscribers.append(sub)
+
+    def _arrived(self, inp: _Input, msg: Any) -> None:
+        inp.push(msg)
+        if self._lockstep is not None:
+            self._lockstep.arrived(inp, msg)
 
     def _relative(self, key: str) -> str:
         prefix = self.namespace.strip("/") + "/"
@@ -273,10 +355,14 @@ class Node:
             self._check_input(n)
         single = len(names) == 1
         queues = [self._inputs[n] for n in names]
+        if self._lockstep is not None:
+            self._lockstep.iterating(names)
         while True:
             item = self._take(queues, timeout_s)
             if item is None:
                 if self._stop.is_set() or timeout_s is None:
+                    if self._lockstep is not None:
+                        self._lockstep.done()
                     return
                 yield None if single else (None, None)
                 continue
@@ -285,6 +371,8 @@ class Node:
 
     def _take(self, queues: list[_Input], timeout_s: float | None = None) -> tuple[str, Any] | None:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        if self._lockstep is not None:
+            self._lockstep.done()  # the node is back for more: it has finished the last one
         with self._wake:
             self._in_wait = True
             self._waiting_on = tuple(q.name for q in queues if q.received == 0)
@@ -296,6 +384,8 @@ class Node:
                     if ready:
                         q = min(ready, key=lambda q: q.queue[0][0])
                         _, msg = q.queue.popleft()
+                        if self._lockstep is not None:
+                            self._lockstep.took(q, msg)
                         self.processed += 1
                         self._processed_times.append(time.monotonic())
                         return q.name, msg
@@ -333,12 +423,16 @@ class Node:
         """The newest message of an input, or None; never blocks (calibration, state)."""
         self._check_input(name)
         self._mark()
+        if self._lockstep is not None:
+            self._lockstep.reading_state(name)
         return self._inputs[name].latest
 
     def wait_for(self, name: str, timeout_s: float | None = None) -> Any:
         """The first message of an input (health shows `waiting` until it comes); None if stopped."""
         self._check_input(name)
         inp = self._inputs[name]
+        if self._lockstep is not None:
+            self._lockstep.reading_state(name)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._wake:
             self._in_wait = True
@@ -386,6 +480,8 @@ class Node:
             if pub is None:
                 pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 self._publishers[key] = pub
+        if self._lockstep is not None and key not in (self._health_key, self._log_key):
+            self._lockstep.acker.published()
         if isinstance(msg, messages.Message):
             msg = msgspec.structs.replace(msg, seq=seq)
             pub.put(messages.encode(msg), encoding=messages.encoding_for(type(msg)))
@@ -403,6 +499,8 @@ class Node:
             from rowpilot.frames import FramePublisher
 
             pub = FramePublisher(self.session, key)
+            if self._lockstep is not None:
+                pub = _CountedFrames(pub, self._lockstep)
             self._frame_publishers[output] = pub
         return pub
 
@@ -443,6 +541,8 @@ class Node:
             self.count("bad_clock_ticks")
             return
         self.clock.advance(tick.stamp_ns)
+        if self._lockstep is not None:
+            self._lockstep.acker.clock_tick(str(sample.key_expr), tick.seq, tick.stamp_ns)
 
     # -- health --------------------------------------------------------------------------------
 
@@ -561,7 +661,7 @@ def _watch_parent(parent_pid: int, node: Node) -> None:
 
 def run_spec(spec: NodeSpec) -> int:
     module, main, _ = resolve_module(spec.module)
-    node = Node(spec)
+    node = Node(spec, lockstep=os.environ.get(LOCKSTEP_ENV) == "1")
 
     def on_signal(signum, frame):
         node.request_stop()

@@ -125,7 +125,7 @@ class CameraInfo(Message, frozen=True):
     cy: float
     distortion_model: str = "plumb_bob"
     D: list[float] = msgspec.field(default_factory=lambda: [0.0] * 5)
-    T_vehicle_camera: list[float] = msgspec.field(default_factory=lambda: list(np.eye(4).ravel()))
+    T_vehicle_camera: list[float] = msgspec.field(default_factory=lambda: [float(x) for x in np.eye(4).ravel()])
     baseline_m: float | None = None  # stereo baseline, where the camera is a stereo pair
     frame_id: str = "camera"
 

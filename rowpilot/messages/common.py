@@ -60,3 +60,17 @@ class LaunchStatus(Message, frozen=True):
     profile: str | None
     launcher_pid: int
     nodes: list[ProcessStatus]
+
+
+@register
+class Ack(Message, frozen=True):
+    """A node in lockstep mode has finished with one input, on `node/<name>/ack`.
+
+    key: full key of the input it finished; input_seq: that message's seq; outputs: how many
+    messages (JSON and frames) the node published since its previous Ack.
+    """
+
+    node: str
+    key: str
+    input_seq: int
+    outputs: int

@@ -55,3 +55,51 @@ def test_two_deterministic_replays_through_a_three_node_graph_give_identical_fil
     assert stat_times == [T0 + i * 33_333_333 + 1_000_000 for i in range(15)]
     assert all(m.publish_time == m.log_time for m in by_key["rover/1/stat"])
     # and the seeded generator's numbers are in the fused texts, the same in both runs by the hash above
+
+
+REAL_GRAPH = textwrap.dedent("""
+    namespace: rover/1
+    nodes:
+      - name: gnss                        # replaced by the recording
+        run: rowpilot.drivers.gnss
+        outputs: {fix: gnss/fix}
+      - name: fuser                       # the real Kalman fuser, in lockstep through rowpilot.node
+        run: rowpilot.nodes.fuser
+        params: {guidance: first-pass}
+        inputs: {fix: gnss/fix}
+        outputs: [state]
+""")
+
+
+def test_deterministic_replay_drives_a_real_node_through_the_runtime(tmp_path, shared_data):
+    """Real F9P fixes recorded, replayed twice through the fuser node: one state per fix, same bytes."""
+    from rowpilot.messages import encode, encoding_for
+    from rowpilot.messages.gnss import Fix
+    from rowpilot.recorder.testkit import real_fixes
+    from rowpilot.recorder.writer import Recorder, RecorderParams
+
+    fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:40]
+    rec = Recorder(RecorderParams(output=str(tmp_path / "in.mcap"))).start()
+    for i, f in enumerate(fixes):
+        stamp = T0 + i * 500_000_000  # the receiver's 2 Hz
+        msg = msgspec_replace(f, stamp_ns=stamp, seq=i + 1)
+        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(msg), stamp + 2_000_000, block=True)
+    files = rec.stop()
+    graph = tmp_path / "graph.yaml"
+    graph.write_text(REAL_GRAPH)
+    digests, counts = [], []
+    for k in range(2):
+        out = tmp_path / f"out{k}.mcap"
+        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
+        assert r.returncode == 0, r.stderr[-3000:]
+        digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
+        with McapReader(out) as rd:
+            counts.append(sum(1 for m in rd.messages() if m.channel.topic == "rover/1/state"))
+    assert counts == [len(fixes), len(fixes)]
+    assert digests[0] == digests[1]
+
+
+def msgspec_replace(msg, **changes):
+    import msgspec
+
+    return msgspec.structs.replace(msg, **changes)
