@@ -1,4 +1,5 @@
 """The wheel installs nodes/, drivers/, recorder/ and sim/ under rowpilot, nothing else at the top."""
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -8,8 +9,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_wheel_puts_everything_under_rowpilot(tmp_path):
+    # build from a copy: setuptools leaves a build/ folder behind in the tree it builds
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".git", "build", "dist", "out", "node_modules",
+                                                              "*.egg-info", "__pycache__", "*.mcap"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                    str(tmp_path), str(REPO)], check=True, capture_output=True, timeout=240)
+                    str(tmp_path), str(src)], check=True, capture_output=True, timeout=240)
     wheel = next(tmp_path.glob("rowpilot-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names}
