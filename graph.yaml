@@ -100,4 +100,4 @@ profiles:
       secure: {users: secrets/users.txt, viewers: [tools, base]}
     nodes:
       monitor: {inputs: {state: state, fix: gnss/fix, truth: sim/truth, rgb: camera/rgb,
-                         info: camera/info, bolls: bolls, edge: edge}}
+                         info: camera/info, rows: rows, bolls: bolls, edge: edge}}

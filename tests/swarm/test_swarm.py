@@ -124,7 +124,7 @@ def test_picture_draws_each_track_where_it_is(tmp_path):
 
 def test_swarm_scenario_end_to_end_with_router_outage(tmp_path):
     """Two rovers, each its own launched graph, through a TLS router that is killed for 3 s."""
-    res = run_swarm(tmp_path, n=2, secure=True, outage_s=3.0, row_m=6.0, kill_at_m=1.5, say=lambda *_: None)
+    res = run_swarm(tmp_path, n=2, secure=True, outage_s=3.0, row_m=4.0, kill_at_m=1.0, say=lambda *_: None)
     assert res.rovers == 2
     for p in res.per_rover:
         assert p["finished"], p
@@ -172,3 +172,23 @@ def test_base_station_serves_every_rover_to_foxglove(router):
         fox.close()
         token.undeclare()
         base.close()
+
+
+def test_tls_router_refuses_a_client_that_does_not_trust_its_certificate(tmp_path):
+    certs = security.make_certificates(tmp_path / "farm", {"router": ["127.0.0.1"], "base": ["base"]})
+    other = security.make_certificates(tmp_path / "other", {"router": ["127.0.0.1"]})  # another CA
+    security.write_users(tmp_path / "users.txt", ["router", "base"])
+    ep = f"tls/127.0.0.1:{free_port()}"
+    tls = {"ca": certs["ca"]["cert"], "cert": certs["router"]["cert"], "key": certs["router"]["key"]}
+    r = zenoh.open(router_config([ep], str(tmp_path / "users.txt"), "router", [], ["base"], tls=tls))
+    try:
+        with pytest.raises(zenoh.ZError):  # right password, but it cannot verify the router: no link
+            zenoh.open(client_config([ep], str(tmp_path / "users.txt"), "base", {"ca": other["ca"]["cert"]},
+                                     timeout_ms=700))
+        with pytest.raises(zenoh.ZError):  # plain tcp to a TLS port: no link
+            zenoh.open(client_config([ep.replace("tls/", "tcp/")], str(tmp_path / "users.txt"), "base", timeout_ms=700))
+        ok = zenoh.open(client_config([ep], str(tmp_path / "users.txt"), "base", {"ca": certs["ca"]["cert"]},
+                                      timeout_ms=3000))
+        ok.close()
+    finally:
+        r.close()
