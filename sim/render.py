@@ -228,17 +228,12 @@ class Renderer:
             cv2.multiply(band.patch.bgr, gain, dst=band.patch.bgr, dtype=cv2.CV_8U)
         band.top = cv2.dilate(band.patch.height_m, np.ones((5, 5), np.uint8))   # top within 2 texels
         band.top3 = cv2.dilate(band.patch.height_m, np.ones((3, 3), np.uint8))  # within 1 texel
-        # how far a surface point lies below the top of its 2-texel neighbourhood, less 1.5 cm (and
-        # less 4.5 cm on a boll: its dome, and below the dome its lower half, is not a wall); a ray's
-        # hit is on the surface, so this, read at the hit, says how deep down a wall it is
-        below = band.top - band.patch.height_m - np.float32(0.015)
-        if band.patch.boll_mask is not None and self.has_bolls:
-            below -= band.patch.boll_mask.astype(np.float32) * np.float32(0.045)
-        band.below = np.clip(below, 0.0, 0.35).astype(np.float32)
+        band.boll_allow = (band.patch.boll_mask.astype(np.float32) * np.float32(0.045)
+                           if band.patch.boll_mask is not None and self.has_bolls else None)
         band.r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
         band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-        # a max pyramid by dilation radius (r, 3r, 9r, 27r) for long safe jumps of the rays
+        # a max pyramid by dilation radius (2.5 texels, r, 9r) for long safe jumps of the rays
         r0 = 2.5 * band.texel_m
         rr0 = max(1, int(math.ceil(r0 / band.texel_m)))
         band.dil_levels = [(r0, cv2.dilate(band.patch.height_m, np.ones((2 * rr0 + 1, 2 * rr0 + 1), np.uint8))),
@@ -449,7 +444,14 @@ class Renderer:
             # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
             # the top of its own texel neighbourhood (more than 1.5 cm below it: a wall)
-            below = cv2.remap(band.below, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            below -= zb
+            below -= np.float32(0.015)
+            if band.boll_allow is not None:
+                # a boll (its dome, and below the dome its lower half) is up to its diameter below
+                # its top: not a wall
+                below -= cv2.remap(band.boll_allow, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            np.clip(below, 0.0, 0.35, out=below)
             if self.wall_texture:
                 amp = np.minimum(below, np.float32(0.02))
                 amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
