@@ -93,11 +93,13 @@ profiles:
 
   # Nobody else can steer (docs/deploy.md): every Zenoh link logs in, the hub is a router whose access
   # control is generated from this graph (only the pilot may put steer/cmd; each node exactly its keys).
+  # Only the steer driver reads steer/cmd here: the fuser predicts without it, the monitor shows no command.
   #   rowpilot secrets graph.yaml --profile secure      # once: secrets/users.txt (random passwords, 0600)
   #   rowpilot launch graph.yaml --profile secure
   secure:
     bus:
       secure: {users: secrets/users.txt, viewers: [tools, base]}
     nodes:
+      fuser: {inputs: {fix: gnss/fix, rows: rows}}
       monitor: {inputs: {state: state, fix: gnss/fix, truth: sim/truth, rgb: camera/rgb,
                          info: camera/info, rows: rows, bolls: bolls, edge: edge}}

@@ -38,8 +38,12 @@ def ab_line_y_m(field) -> float:
 
 
 def rover_graph(k: int, n: int, folder: str | Path, hub: str, *, seed: int = 0, connect: list[str] | None = None,
-                secure: dict | None = None, rate: float = 1.0, gnss_hz: float = 10.0) -> dict[str, Any]:
-    """The graph.yaml (as a dict) of rover k of n; ptys under folder/rover-<k>/."""
+                secure: dict | None = None, rate: float = 1.0, gnss_hz: float = 10.0,
+                fuser_reads_cmd: bool = False) -> dict[str, Any]:
+    """The graph.yaml (as a dict) of rover k of n; ptys under folder/rover-<k>/.
+
+    fuser_reads_cmd: also feed steer/cmd to the fuser's motion model. Off by default, so that only
+    the steer driver receives the steering commands (issue 11); on RTK the model hardly needs them."""
     from rowpilot.sim.world import field_from
 
     folder = Path(folder) / f"rover-{k}"
@@ -68,7 +72,8 @@ def rover_graph(k: int, n: int, folder: str | Path, hub: str, *, seed: int = 0, 
              "inputs": {"cmd": "steer/cmd"}, "outputs": {"status": "steer/status"}},
             {"name": "fuser", "run": "rowpilot.nodes.fuser",
              "params": {"guidance": "ab", **AB, "row_spacing_m": ROW_SPACING_M},
-             "inputs": {"fix": "gnss/fix", "cmd": "steer/cmd"}, "outputs": ["state"]},
+             "inputs": {"fix": "gnss/fix", **({"cmd": "steer/cmd"} if fuser_reads_cmd else {})},
+             "outputs": ["state"]},
             {"name": "pilot", "run": "rowpilot.nodes.pilot", "inputs": {"state": "state"},
              "outputs": {"cmd": "steer/cmd"}},
         ],

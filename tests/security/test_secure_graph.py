@@ -162,10 +162,11 @@ def test_a_credentialed_node_cannot_steer_or_listen_to_steering(secure_rover):
     assert watch.latest["steer"].errors == 0
 
 
-def test_acl_is_generated_from_the_graph(tmp_path):
+@pytest.mark.parametrize("fuser_reads_cmd, readers", [(False, ["steer"]), (True, ["fuser", "steer"])])
+def test_acl_is_generated_from_the_graph(tmp_path, fuser_reads_cmd, readers):
     from rowpilot.graph import load_graph
 
-    g = rover_graph(1, 1, tmp_path, "tcp/127.0.0.1:7447")
+    g = rover_graph(1, 1, tmp_path, "tcp/127.0.0.1:7447", fuser_reads_cmd=fuser_reads_cmd)
     security.write_users(tmp_path / "u.txt", ["launch", *[n["name"] for n in g["nodes"]], "tools", "base"])
     g["bus"]["secure"] = {"users": "u.txt"}
     (tmp_path / "g.yaml").write_text(yaml.safe_dump(g))
@@ -176,8 +177,8 @@ def test_acl_is_generated_from_the_graph(tmp_path):
     puts = {name: set(rules[f"n-{name}-put"]["key_exprs"]) for name in [d.name for d in graph.nodes]}
     publishers = [n for n, keys in puts.items() if "rover/1/steer/cmd" in keys]
     assert publishers == ["pilot"]
-    readers = [d.name for d in graph.nodes if "rover/1/steer/cmd" in rules.get(f"n-{d.name}-sub", {}).get("key_exprs", [])]
-    assert sorted(readers) == ["fuser", "steer"]  # exactly the nodes whose inputs name it
+    got = [d.name for d in graph.nodes if "rover/1/steer/cmd" in rules.get(f"n-{d.name}-sub", {}).get("key_exprs", [])]
+    assert sorted(got) == readers  # exactly the nodes whose inputs name it
     assert set(rules["n-steer-sub"]["key_exprs"]) == {"rover/1/steer/cmd", "rover/1/clock"}
     assert rules["read-no-sub"]["permission"] == "deny" and rules["read-no-sub"]["key_exprs"] == ["rover/1/steer/cmd"]
     assert acl["default_permission"] == "deny"
