@@ -52,7 +52,7 @@ def overlay(rgb: np.ndarray, t, rig) -> np.ndarray:
 
     zc = 0.0
     for r in t.rows:
-        pts = [[x, y, zc] for x, y in r.points_m]
+        pts = [[x, y, r.ground_z_m] for x, y in r.points_m]
         poly(pts, (60, 255, 60))
     if t.centre_offset_m is not None:
         xs = np.linspace(0.0, 8.0, 40)

@@ -122,7 +122,9 @@ def truth(field: Field, pose, rig: CameraRig | None = None, stamp_ns: int = 0, s
             vx, vy = _to_vehicle(X, Y, psi, fxs, fys)
             keep = (fxs >= 0) & (fxs <= p.row_length_m)
             pts = [[round(float(a), 4), round(float(b), 4)] for a, b in zip(vx[keep], vy[keep])]
-            rows.append(TruthRow(index=int(i), offset_m=float(off[i]), heading_rad=float(head[i]), points_m=pts))
+            gz = float(field.ground_height_m(xc[i], field.row_y0_m[i] + field.row_shift_m(xc[i])))
+            rows.append(TruthRow(index=int(i), offset_m=float(off[i]), heading_rad=float(head[i]), points_m=pts,
+                                 ground_z_m=gz))
         kw["rows"] = sorted(rows, key=lambda r: r.offset_m)
         if inside.any():
             k = int(order[np.nonzero(inside[order])[0][0]])

@@ -19,6 +19,7 @@ class TruthRow(msgspec.Struct, frozen=True, kw_only=True):
     offset_m: float            # lateral position where the row crosses the vehicle's y axis (x = 0)
     heading_rad: float         # row direction there, relative to the vehicle's +x
     points_m: list[list[float]] = msgspec.field(default_factory=list)  # [[x, y], ...] ahead, vehicle frame
+    ground_z_m: float = 0.0    # height of the ground the row grows on (soybean ridge tops: 0.25 m)
 
 
 class TruthBoll(msgspec.Struct, frozen=True, kw_only=True):

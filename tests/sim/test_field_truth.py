@@ -21,6 +21,8 @@ def test_soybean_ridges_follow_seed_002_fig_2b():
     assert 0 < g[2] < 0.25 and g[3] == pytest.approx(0.0, abs=1e-9)
     rows = np.sort(f.row_y0_m[:3])
     assert np.diff(rows) == pytest.approx([0.225, 0.225])
+    # the truth says the rows grow on the ridge tops
+    assert all(r.ground_z_m == pytest.approx(0.25) for r in truth(f, f.start_pose()).rows)
 
 
 def test_cotton_geometry_is_within_the_issue_ranges_for_many_seeds():
