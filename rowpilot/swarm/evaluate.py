@@ -14,6 +14,7 @@ not through the router, so the outage does not hide anything. Scored per rover:
 - xte_rms_cm: RMS of the true cross-track error to its guidance line over the pass
 - outage_xte_max_cm: the largest |xte| while the router was down
 - rejoined: the base station saw the rover again (liveliness) and got fresh state after the router came back
+- new_base_sees: a base station started afresh at the end (the old one closed) finds the rover and its state
 - leaks: messages of another rover's namespace seen on this rover's hub (must be 0)
 
 Last line: `summary: rovers=<n> finished=<n> worst_xte_rms_cm=<x> router_outage_xte_max_cm=<x>`.
@@ -203,6 +204,17 @@ def run_swarm(folder: str | Path, n: int = 3, seed: int = 0, secure: bool = True
         picture = str(folder / "base.png")
         draw(base.snapshot(), picture)
         seen_after = base.snapshot()
+        # the base station goes away and comes back: a new one finds every rover again by liveliness
+        base.close()
+        base_session.close()
+        base_session = zenoh.open(client_config([router_ep], str(users_file) if secure else None, "base", tls))
+        base = BaseStation(base_session)
+        try:
+            _wait(lambda: sum(r.alive and r.states >= 3 for r in base.snapshot().values()) >= n, 20,
+                  "a restarted base station sees every rover")
+        except TimeoutError as e:
+            say(f"swarm: {e}")
+        base_back = base.snapshot()
         per = []
         for t in truths:
             with t.lock:
@@ -217,7 +229,8 @@ def run_swarm(folder: str | Path, n: int = 3, seed: int = 0, secure: bool = True
             per.append({"rover": f"rover/{t.k}", "finished": finished, "xte_rms_cm": rms * 100,
                         "xte_max_cm": max(xte or [float("nan")]) * 100,
                         "outage_xte_max_cm": max(out_xte or [float("nan")]) * 100, "outage_samples": len(out_xte),
-                        "rejoined": rejoined, "base_states": r.states if r else 0, "leaks": t.leaks})
+                        "rejoined": rejoined, "base_states": r.states if r else 0, "leaks": t.leaks,
+                        "new_base_sees": (lambda b: b is not None and b.alive and b.states >= 3)(base_back.get(f"rover/{t.k}"))})
         return SwarmResult(rovers=n, finished=sum(p["finished"] for p in per),
                            worst_xte_rms_cm=max(p["xte_rms_cm"] for p in per),
                            router_outage_xte_max_cm=max(p["outage_xte_max_cm"] for p in per), per_rover=per,
@@ -262,7 +275,7 @@ def main(argv: list[str]) -> int:
         print(f"{p['rover']}: finished={'yes' if p['finished'] else 'no'} xte_rms_cm={p['xte_rms_cm']:.2f} "
               f"xte_max_cm={p['xte_max_cm']:.2f} outage_xte_max_cm={p['outage_xte_max_cm']:.2f} "
               f"({p['outage_samples']} poses in the outage) rejoined={'yes' if p['rejoined'] else 'no'} "
-              f"base_states={p['base_states']} leaks={p['leaks']}")
+              f"base_states={p['base_states']} new_base_sees={'yes' if p['new_base_sees'] else 'no'} leaks={p['leaks']}")
     print(f"picture: {res.picture}")
     if not a.out:
         keep = Path("out") / "swarm-base.png"

@@ -6,10 +6,7 @@ Needs root and iproute2; skips with the reason otherwise.
 """
 from __future__ import annotations
 
-import os
-import shutil
 import socket
-import subprocess
 
 import pytest
 
@@ -17,51 +14,24 @@ from rowpilot.swarm.evaluate import run_swarm
 from rowpilot.testing import free_port
 
 
-def _ip(*args: str, ns: str | None = None) -> None:
-    cmd = (["ip", "netns", "exec", ns, "ip"] if ns else ["ip"]) + list(args)
-    subprocess.run(cmd, check=True, capture_output=True, timeout=10)
-
-
-@pytest.fixture
-def router_namespace():
-    if os.geteuid() != 0:
-        pytest.skip("needs root to make a network namespace (ip netns add)")
-    if shutil.which("ip") is None:
-        pytest.skip("needs iproute2 (the `ip` command)")
-    pid = os.getpid() % 250 + 1
-    ns, host_if, ns_if = f"rp-router-{pid}", f"rph{pid}", f"rpn{pid}"
-    host_ip, router_ip = f"10.213.{pid}.1", f"10.213.{pid}.2"
-    try:
-        subprocess.run(["ip", "netns", "add", ns], check=True, capture_output=True, timeout=10)
-    except subprocess.CalledProcessError as e:
-        pytest.skip(f"cannot make a network namespace here: {e.stderr.decode().strip()}")
-    try:
-        _ip("link", "add", host_if, "type", "veth", "peer", "name", ns_if)
-        _ip("link", "set", ns_if, "netns", ns)
-        _ip("addr", "add", f"{host_ip}/24", "dev", host_if)
-        _ip("link", "set", host_if, "up")
-        _ip("addr", "add", f"{router_ip}/24", "dev", ns_if, ns=ns)
-        _ip("link", "set", ns_if, "up", ns=ns)
-        _ip("link", "set", "lo", "up", ns=ns)
-        yield ns, host_ip, router_ip
-    finally:
-        subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
-        subprocess.run(["ip", "link", "del", host_if], capture_output=True, timeout=10)
-
-
-def test_router_in_another_namespace_links_the_rover(router_namespace, tmp_path):
+def test_swarm_with_the_router_in_another_namespace(router_namespace, tmp_path):
+    """The end-to-end scenario (2 rovers, router killed for 3 s, base station restarted) across the veth."""
     ns, host_ip, router_ip = router_namespace
     # the router's address is not on the host: nothing listens there before the router starts
     with socket.socket() as s:
         with pytest.raises(OSError):
             s.bind((router_ip, 0))
-    res = run_swarm(tmp_path, n=1, secure=True, outage_s=2.0, row_m=4.0, kill_at_m=1.0,
+    res = run_swarm(tmp_path, n=2, secure=True, outage_s=3.0, row_m=4.0, kill_at_m=1.0,
                     router_host=router_ip, router_prefix=["ip", "netns", "exec", ns], router_port=free_port(),
                     say=lambda *_: None)
     log = (tmp_path / "router.log").read_text()
     assert f"listening on tls/{router_ip}:" in log
-    assert "rover/1 joined" in log
+    assert "rover/1 joined" in log and "rover/2 joined" in log
     for p in res.per_rover:
         assert p["finished"], p
         assert p["base_states"] > 0, p  # the base station got their state across the veth link
+        assert p["outage_samples"] > 50, p  # it kept driving while the router was down
         assert p["rejoined"], p
+        assert p["new_base_sees"], p
+        assert p["leaks"] == 0, p
+    assert res.worst_xte_rms_cm < 5.0 and res.router_outage_xte_max_cm < 10.0

@@ -122,14 +122,17 @@ def test_picture_draws_each_track_where_it_is(tmp_path):
     assert y1 - y2 == pytest.approx(2.0 * (400 - 80) / span, abs=4)
 
 
-def test_swarm_scenario_end_to_end_with_router_outage(tmp_path):
-    """Two rovers, each its own launched graph, through a TLS router that is killed for 3 s."""
+def test_swarm_scenario_end_to_end_with_router_outage(tmp_path, netns_missing):
+    """Two rovers, each its own launched graph, through a TLS router that is killed for 3 s (loopback)."""
+    if netns_missing is None:
+        pytest.skip("runs across network namespaces instead: test_netns.py (the same scenario, 2 CPU cores)")
     res = run_swarm(tmp_path, n=2, secure=True, outage_s=3.0, row_m=4.0, kill_at_m=1.0, say=lambda *_: None)
     assert res.rovers == 2
     for p in res.per_rover:
         assert p["finished"], p
         assert p["outage_samples"] > 50, p  # it kept driving (and we kept seeing it) while the router was down
         assert p["rejoined"], p
+        assert p["new_base_sees"], p  # the base station went away and came back
         assert p["leaks"] == 0, p
     assert res.worst_xte_rms_cm < 5.0
     assert res.router_outage_xte_max_cm < 10.0
