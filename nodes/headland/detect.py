@@ -8,9 +8,9 @@ rows' own end takes the model's place:
 2. The ground in front of the vehicle is cut into `strips` lateral bands (vehicle frame, from the
    calibration's ray/ground-plane geometry). In each band, scan line by scan line from near to far,
    the green fraction is a profile; the rows end where a stretch of crop (`before_m`, mean >=
-   crop_on) is followed by a stretch of bare ground (`after_m`, mean <= crop_off). Among the scan
-   lines that qualify, the one with the largest step (before − after mean) wins: the step
-   correlation idea of seed 003 §7.2 applied along the rows instead of across them.
+   crop_on) is followed only by bare ground as far as the view reaches (at least `after_m`, mean
+   <= crop_off: seed 003 §7.4's "only empty rows follow"); the farthest scan line that qualifies
+   is the end (a step along the rows, where seed 003 §7.2 correlates steps across them).
 3. §2.3.3 eqs. (1)-(3): the green pixels of the last crop scan lines of each band give the row end's
    3-D point from their depths (each shifted by the ground-plane geometry to the end's scan line,
    so that the window does not pull the point towards the vehicle), in the camera and vehicle frames.
@@ -141,13 +141,18 @@ def row_lines(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandP
         return None
     bin_m = 0.01
     edges = np.arange(-p.band_m - 0.5, p.band_m + 0.5 + bin_m, bin_m)
-    best = (-1.0, 0.0)
-    for th in np.radians(np.arange(-8.0, 8.0 + 1e-9, 0.1)):
-        h, _ = np.histogram(y - x * math.tan(th), edges)
-        score = float((h.astype(np.float64) ** 2).sum())
-        if score > best[0]:
-            best = (score, th)
-    th = best[1]
+    nb = len(edges) - 1
+
+    def sharpness(th):
+        i = np.floor((y - x * math.tan(th) - edges[0]) / bin_m).astype(np.int64)
+        h = np.bincount(i[(i >= 0) & (i < nb)], minlength=nb).astype(np.float64)
+        return float(h @ h)
+
+    # coarse to fine: 0.5 deg over ±8 deg, then 0.05 deg around the best
+    coarse = np.radians(np.arange(-8.0, 8.0 + 1e-9, 0.5))
+    th0 = coarse[int(np.argmax([sharpness(t) for t in coarse]))]
+    fine = th0 + np.radians(np.arange(-0.5, 0.5 + 1e-9, 0.05))
+    th = float(fine[int(np.argmax([sharpness(t) for t in fine]))])
     yp = y - x * math.tan(th)
     h, _ = np.histogram(yp, edges)
     hs = np.convolve(h, np.exp(-0.5 * (np.arange(-6, 7) / 3.0) ** 2), mode="same")
@@ -214,14 +219,16 @@ def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
     xs, fs = x[idx], f[idx]
     cs = np.concatenate([[0.0], np.cumsum(fs)])
     lo = np.searchsorted(xs, xs - p.before_m, side="left")
-    hi = np.searchsorted(xs, xs + p.after_m, side="right")
+    # seed 003 §7.4: the crop ends where only empty rows follow it, as far as the view reaches (at
+    # least after_m of them): a gap in the rows has crop after it and does not qualify
+    hi = np.full(xs.size, xs.size)
     i = np.arange(idx.size)
     nb = i + 1 - lo
     na = hi - (i + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         before = (cs[i + 1] - cs[lo]) / np.maximum(nb, 1)
         after = (cs[hi] - cs[i + 1]) / np.maximum(na, 1)
-    # both windows must lie inside the view: the near one reaches back before_m, the far one after_m
+    # both windows inside the view: the near one reaches back before_m, the far one at least after_m
     full = (xs - p.before_m >= xs[0] - 1e-9) & (xs + p.after_m <= xs[-1] + 1e-9) & (na > 0) & (nb > 0)
     ok = full & (before >= p.crop_on) & (after <= p.crop_off) & (fs >= p.crop_off)
     if not ok.any():

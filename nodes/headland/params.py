@@ -34,7 +34,7 @@ class HeadlandParams:
     crop_on: float = 0.12  # green fraction of a scan line counted as crop rows; ours
     crop_off: float = 0.03  # ... and as bare headland; ours (weeds: seed 002 has straw and weeds)
     before_m: float = 0.8  # ground length before the row end that must be crop; ours
-    after_m: float = 1.0  # ... and after it that must be bare; ours
+    after_m: float = 1.0  # ... and the least bare ground after it (all of the rest of the view must be bare); ours
     min_strips: int = 3  # strips that must agree for a detection; ours
     agree_m: float = 0.5  # their row ends within this of the median; ours
     depth_window_px: int = 2  # scan lines below the row end whose depths give its range (eq. 1-3); ours

@@ -1,0 +1,76 @@
+"""The geometric detector on rendered soybean frames (rowpilot.sim ground truth), and seed 003's
+machine over frames."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rowpilot.errors import ShapeError
+from rowpilot.nodes.headland.detect import Calib, Detection, HeadlandTrack, detect, track_step
+from rowpilot.nodes.headland.evaluate import eval_rig
+from rowpilot.nodes.headland.params import HeadlandParams
+from rowpilot.sim import make_field, render, truth
+
+
+@pytest.fixture(scope="module")
+def scene():
+    field = make_field("soybean", 2)
+    rig = eval_rig()
+    return field, rig, Calib.from_info(rig.info(0))
+
+
+def frame(field, rig, d_cam_m, dy=0.04, yaw_deg=1.0, seed=3):
+    X = field.headland_x_m - rig.T()[0, 3] - d_cam_m
+    pose = (X, float(field.row_shift_m(X)) + dy, float(np.arctan(field.row_slope(X))) + math.radians(yaw_deg))
+    bgr, depth = render(field, pose, rig, seed=seed)
+    return bgr, depth, truth(field, pose, rig)
+
+
+@pytest.mark.parametrize("d_cam", [6.0])
+def test_row_end_distance_position_and_rows_against_the_simulators_truth(scene, d_cam):
+    field, rig, calib = scene
+    bgr, depth, t = frame(field, rig, d_cam)
+    det = detect(bgr, depth, calib)
+    assert det.detected, det.reason
+    # the crop ends before the headland line (rowpilot.sim: last stems 0.10-0.16 m before it, and
+    # taller plants hide the last ones): within 7 % short, never beyond the line
+    assert t.headland_distance_m * 0.93 < det.distance_m < t.headland_distance_m + 0.05
+    assert det.p_vehicle[0] == pytest.approx(det.distance_m - det.p_vehicle[1] * math.tan(det.rows.heading_rad))
+    assert 0.1 < det.p_vehicle[2] < 0.7                       # on the plants on the ridge
+    # the rows: heading within 0.5 deg, the followed row's offset within 3 cm
+    assert math.degrees(det.rows.heading_rad) == pytest.approx(math.degrees(t.nearest_row_heading_rad), abs=0.5)
+    assert det.rows.offset_m == pytest.approx(t.nearest_row_offset_m, abs=0.03)
+    assert 0.2 < det.confidence <= 1.0
+
+
+def test_no_headland_when_the_rows_run_out_of_view(scene):
+    field, rig, calib = scene
+    bgr, depth, _ = frame(field, rig, 20.0)
+    det = detect(bgr, depth, calib)
+    assert not det.detected and det.reason and det.distance_m is None and det.rows_seen
+
+
+def test_bad_input_raises_with_both_shapes(scene):
+    _, _, calib = scene
+    with pytest.raises(ShapeError, match="uint16"):
+        detect(np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32), calib)
+    with pytest.raises(ShapeError, match="same size"):
+        detect(np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320), np.uint16), calib)
+
+
+def test_confirmation_and_seed_003_states_over_frames():
+    p = HeadlandParams(confirm_frames=2)
+    seen = Detection(True, distance_m=5.0, rows_seen=True)
+    miss = Detection(False, reason="x", rows_seen=True)
+    empty = Detection(False, reason="x", rows_seen=False)
+    tr = HeadlandTrack.empty()
+    tr, ok1 = track_step(tr, seen, p)
+    tr, ok2 = track_step(tr, seen, p)
+    assert (ok1, ok2) == (False, True) and tr.machine.state == "guidance"
+    tr, ok3 = track_step(tr, miss, p)
+    assert not ok3
+    for _ in range(2):
+        tr, _ = track_step(tr, empty, p)
+    assert tr.machine.state == "end"
