@@ -1,6 +1,8 @@
 """Renderer: determinism, and geometry against the ground truth (rows, bolls, depth)."""
+import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -114,3 +116,31 @@ def test_camera_info_carries_the_seed_000_tilt(rig_cotton):
     assert T[2, 3] == pytest.approx(1.9) and info.stamp_ns == 123 and info.width == 640
     # the optical x axis points to the vehicle's right
     assert T[1, 0] == pytest.approx(-1.0, abs=1e-9)
+
+
+def test_the_stereo_pair_has_the_disparity_of_the_depth(beet):
+    """render_pair: a left pixel with depth Z reappears f·b/Z pixels to the left in the right image."""
+    from rowpilot.sim import render_pair
+    rig = dataclasses.replace(rig_preset("seed004", 320, 180), max_range_m=5.0)
+    pose = beet.start_pose()
+    left, right, depth = render_pair(beet, pose, rig, seed=2)
+    gl = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gr = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    rng = np.random.default_rng(0)
+    best_shift_err = []
+    for _ in range(60):
+        v, u = int(rng.integers(100, 170)), int(rng.integers(60, 300))
+        if depth[v, u] == 0:
+            continue
+        d = rig.fx * rig.baseline_m / (depth[v, u] / 1000.0)
+        a = gl[v - 4:v + 5, u - 4:u + 5]
+        scores = []
+        for s in range(0, 40):
+            x = u - s
+            if x - 4 < 0:
+                break
+            b = gr[v - 4:v + 5, x - 4:x + 5]
+            scores.append(-np.abs(a - b).mean())
+        best_shift_err.append(int(np.argmax(scores)) - d)
+    e = np.abs(np.array(best_shift_err))
+    assert len(e) > 30 and np.median(e) <= 1.0, np.percentile(e, [50, 90])
