@@ -4,6 +4,10 @@ At `rate_hz` on the graph's clock it takes the newest `pose` (from sim_steer), r
 (bgr8) and depth (16UC1, mm) straight into loaned shared-memory frames on `rgb` and `depth`
 (no copy on publish), and publishes the calibration on `info` and the ground truth for that pose
 (rows, edge, headland, the bolls this camera sees) on `truth`, all with the pose's stamp.
+
+Pair mode, for host stereo (rowpilot.nodes.stereo): wire outputs `left` and `right` (and
+`left_info`, `right_info`) instead of `rgb`; the right image is rendered from the rig's right
+camera (`rig.right()`, baseline_m along the camera's x). `depth` stays available as the truth.
 """
 from __future__ import annotations
 
@@ -33,7 +37,11 @@ def main(node) -> None:
     field = field_from(p.kind, p.seed, p.difficulty, p.crop)
     rig = rig_preset(p.rig or p.kind, p.width, p.height)
     renderer = Renderer(field, rig)
-    rgb_out, depth_out = node.frame_output("rgb"), node.frame_output("depth")
+    pair = "right" in node.spec.outputs
+    right_rig = rig.right()
+    right_renderer = Renderer(field, right_rig) if pair else None
+    rgb_out = node.frame_output("left" if pair else "rgb")
+    depth_out = node.frame_output("depth") if "depth" in node.spec.outputs else None
     # the first patch of the field takes a few seconds: build it before the frame loop starts
     renderer.ensure_patch(field.start_pose())
     node.wait_for("pose")
@@ -43,11 +51,19 @@ def main(node) -> None:
         stamp = pose_msg.stamp_ns
         pose = Pose(pose_msg.x_m, pose_msg.y_m, pose_msg.yaw_rad)
         rgb = rgb_out.loan("bgr8", rig.width, rig.height)
-        depth = depth_out.loan("16UC1", rig.width, rig.height)
-        renderer.render(pose, seed=k, out_rgb=rgb.data, out_depth=depth.data)
+        depth = depth_out.loan("16UC1", rig.width, rig.height) if depth_out is not None else None
+        renderer.render(pose, seed=k, out_rgb=rgb.data, out_depth=depth.data if depth is not None else None)
         rgb_out.send(rgb, stamp)
-        depth_out.send(depth, stamp)
-        node.publish("info", rig.info(stamp, p.frame_id))
+        if depth is not None:
+            depth_out.send(depth, stamp)
+        if pair:
+            right = node.frame_output("right").loan("bgr8", rig.width, rig.height)
+            right_renderer.render(pose, seed=k + 1_000_003, out_rgb=right.data)
+            node.frame_output("right").send(right, stamp)
+            node.publish("left_info", rig.info(stamp, p.frame_id + "_left"))
+            node.publish("right_info", right_rig.info(stamp, p.frame_id + "_right"))
+        else:
+            node.publish("info", rig.info(stamp, p.frame_id))
         if "truth" in node.spec.outputs:
             node.publish("truth", truth(field, pose, rig, stamp, pose_msg.speed_mps, pose_msg.steer_rad))
         k += 1

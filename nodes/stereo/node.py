@@ -13,7 +13,7 @@ INFO_EVERY = 30  # frames between republished calibrations (for late joiners and
 def main(node) -> None:
     p = node.params(Params)
     left_info = node.wait_for("left_info")
-    right_info = node.latest("right_info") if "right_info" in node.spec.inputs else None
+    right_info = node.wait_for("right_info") if "right_info" in node.spec.inputs else None
     rect = rectification(left_info, right_info, p.rectify)
     sgbm = matcher(p)
     for n, (left, right) in enumerate(node.synced("left", "right")):
