@@ -50,12 +50,15 @@ class VanishingParams:
     refine_steps: int = 31
     refine_passes: int = 2
     fold_bins: int = 40  # phase bins of the per-band fold
-    fold_smooth_bins: float = 1.5  # Gaussian σ of the fold's smoothing, bins
+    fold_smooth_bins: float = 1.5
+    peak_halfwidth_bins: int = 0  # 0: parabola through the fold's maximum; n: centroid over ±n bins  # Gaussian σ of the fold's smoothing, bins
     weight_power: float = 1.0  # band weight = fold peak height ** this
     irls_iterations: int = 0
     huber_k: float = 0.05  # Huber threshold, fraction of the spacing
     deg_c: int = 3  # polynomial degrees of c(v) and d(v) after refinement
     deg_d: int = 2
+    normalise_rows: bool = True  # divide each image row's profile by its standard deviation
+    clip_below_mean: bool = False  # keep only the index above each row's mean (vegetation side)
     binarise: bool = False  # Otsu-threshold the index before profiles
     index: str = "exg"  # vegetation index: "exg" (excess green on chromaticities) | "exgr"
 
@@ -122,7 +125,11 @@ def _profiles(bgr: np.ndarray, params: VanishingParams) -> np.ndarray:
     if params.smooth_px > 0:
         f = cv2.GaussianBlur(f, (0, 0), params.smooth_px)
     f = f - f.mean(axis=1, keepdims=True)
-    f = f / (f.std(axis=1, keepdims=True) + 1e-3)
+    if params.clip_below_mean:
+        f = np.maximum(f, 0)
+        f = f - f.mean(axis=1, keepdims=True)
+    if params.normalise_rows:
+        f = f / (f.std(axis=1, keepdims=True) + 1e-3)
     return f.astype(np.float64)
 
 
@@ -213,9 +220,15 @@ def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
     for n, (v, i) in enumerate(zip(bands, sel)):
         fold = folds[n, i]
         j = int(np.argmax(fold))
-        y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
-        den = y0 - 2 * y1 + y2
-        off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+        if params.peak_halfwidth_bins > 0:
+            # centroid of the fold above its mean within ± peak_halfwidth_bins of the maximum
+            k = np.arange(j - params.peak_halfwidth_bins, j + params.peak_halfwidth_bins + 1)
+            y = np.maximum(fold[k % nb] - fold.mean(), 0)
+            off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
+        else:
+            y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
+            den = y0 - 2 * y1 + y2
+            off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
         psi = ((j + 0.5 + off) / nb + 0.5) % 1.0 - 0.5  # shift of the rows, cycles of d
         vm = v.mean()
         d_m = rhos[i] * float(np.interp(vm, v, d[v]))
