@@ -301,7 +301,8 @@ def main(argv: list[str]) -> int:
         print(f"rowpilot eval edge: --set: {e}", file=sys.stderr)
         return 2
     # the paper's pipeline without our departures, scored on the same frames
-    paper = dataclasses.replace(p, line_method="faithful", end_margin=0.0, smoothing="ewma")
+    paper = dataclasses.replace(p, line_method="faithful", end_margin=0.0, smoothing="ewma",
+                                end_sigmas=0.0)
     ewma_variant = dataclasses.replace(p, smoothing="ewma")
     scores, paper_scores, ewma_scores = [], [], []
     for run in runs:
@@ -318,7 +319,8 @@ def main(argv: list[str]) -> int:
         paper_scores.append(faithful.score(run))
         ewma_scores.append(with_ewma.score(run))
         print(f"run {run}: {_line(scores[-1])}")
-        print(f"run {run}, the paper's pipeline (line_method=faithful end_margin=0 smoothing=ewma): "
+        print(f"run {run}, the paper's pipeline (line_method=faithful end_margin=0 smoothing=ewma "
+              f"end_sigmas=0): "
               f"{_line(paper_scores[-1])}")
         print(f"run {run}, ours with the paper's EWMA (smoothing=ewma): {_line(ewma_scores[-1])}")
         sys.stdout.flush()

@@ -95,6 +95,9 @@ class EdgeParams:
     end_margin: float = 1.5  # candidates in the rows this far (m) before a seen crop end are
     #                          dropped: ours (the end's silhouette smears in depth; §8 saw the line
     #                          curve at the field end); 0 = the paper
+    end_sigmas: float = 2.0  # for a row's emptiness (§7.4) a crop cell must also be within this many
+    #    sigmas below the crop mean: ours (depth smears a crop's far end into a ramp of lower
+    #    heights behind it); 0 = the labels alone, the paper
     confirm_frames: int = 3  # frames a start or an end must be seen before the state changes: ours
 
     @property

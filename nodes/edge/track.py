@@ -103,7 +103,12 @@ def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack,
     mixture, em_iterations = em_gmm(rep[observed], track.mixture, p)
     logodds, _, labels = bayes_update(track.logodds, rep, mixture, p)
     # §7.4 start / end of crop
-    extent = crop_extent(row_status(labels, observed, p), p)
+    crop_like = labels
+    if p.end_sigmas > 0 and mixture.crop_seen:
+        # ours: for the rows' emptiness a crop cell must also stand near the crop class's height
+        tall = rep >= mixture.mu[1] - p.end_sigmas * np.sqrt(mixture.var[1])
+        crop_like = (labels.astype(bool) & tall).astype(np.uint8)
+    extent = crop_extent(row_status(crop_like, observed, p), p)
     machine = advance(track.machine, extent, p)
     # §6 candidates, §7.2 gate against the prediction Y_{t-1}
     cand = scanline_candidates(labels, observed, p)

@@ -132,3 +132,24 @@ def test_refined_candidates_find_an_edge_inside_a_cell_that_the_faithful_ones_ro
     assert out["faithful"] == pytest.approx(4.05, abs=1e-6)  # eq. (7): on the nearest boundary
     # 40 points a cell: the crop share of the boundary cell is 0.3 ± 0.07, averaged over 50 rows
     assert out["refined"] == pytest.approx(4.02, abs=0.005)
+
+
+def test_a_ramp_of_smeared_heights_behind_the_crops_end_does_not_move_the_end():
+    rng = np.random.default_rng(12)
+    scene = StepScene(b=4.0, m=0.0, crop_m=0.9, ground_m=0.1, x_end=12.0)
+    ends = {}
+    for sigmas in (0.0, 2.0):
+        p = EdgeParams(end_sigmas=sigmas)
+        track = EdgeTrack.empty(p)
+        for _ in range(4):
+            pts = step_cloud(scene, 80000, rng, noise_m=0.02)
+            # depth smears the end: heights fall from the crop's to the ground's over 2 m behind it
+            ramp = (pts[:, 0] >= 12.0) & (pts[:, 0] < 14.0) & (pts[:, 1] > 4.0)
+            pts[ramp, 2] = 0.9 - 0.8 * (pts[ramp, 0] - 12.0) / 2.0
+            track, edge = step(track, pts, p)
+        ends[sigmas] = edge.extent.end_x
+    # the ramp's cells widen the crop class (EM fits them too), so the 2σ test still takes the
+    # ramp's top metre; the labels alone take crop down to the classes' midpoint and beyond (the
+    # Bayes filter holds a cell's crop belief for a frame or two)
+    assert 12.0 <= ends[2.0] <= 13.0
+    assert ends[0.0] >= ends[2.0] + 0.5
