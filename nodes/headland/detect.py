@@ -32,7 +32,7 @@ import numpy as np
 from rowpilot.errors import ShapeError
 from rowpilot.nodes.edge.states import CropExtent, Machine, advance
 from rowpilot.nodes.headland.params import HeadlandParams
-from rowpilot.nodes.headland.position import camera_to_vehicle, vehicle_to_camera
+from rowpilot.nodes.headland.position import vehicle_to_camera
 
 
 @dataclass(frozen=True)
