@@ -1,7 +1,6 @@
 """The ONNX path with a tiny YOLO-style model the test builds itself (onnx.helper), on cv2.dnn."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
