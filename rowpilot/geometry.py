@@ -1,6 +1,8 @@
 """Frame conversions shared by nodes and tools (numpy only)."""
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -28,3 +30,19 @@ def project_vehicle_points(info: CameraInfo, p_vehicle: np.ndarray) -> tuple[np.
         uv[in_front] = proj.reshape(-1, 2)
     in_view = in_front & (uv[:, 0] >= 0) & (uv[:, 0] < info.width) & (uv[:, 1] >= 0) & (uv[:, 1] < info.height)
     return uv, in_view
+
+
+def mount_transform(x_m: float, y_m: float, z_m: float, pitch_down_deg: float, yaw_deg: float = 0.0,
+                    roll_deg: float = 0.0) -> np.ndarray:
+    """4x4 T_vehicle_camera for a camera at (x, y, z) looking pitch_down_deg below the horizontal,
+    turned yaw_deg to the left of straight ahead, rolled roll_deg clockwise about its axis."""
+    p, yw, r = math.radians(pitch_down_deg), math.radians(yaw_deg), math.radians(roll_deg)
+    fwd = np.array([math.cos(p) * math.cos(yw), math.cos(p) * math.sin(yw), -math.sin(p)])
+    right0 = np.array([math.sin(yw), -math.cos(yw), 0.0])
+    down0 = np.cross(fwd, right0)
+    right = math.cos(r) * right0 + math.sin(r) * down0
+    down = np.cross(fwd, right)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = right, down, fwd
+    T[:3, 3] = (x_m, y_m, z_m)
+    return T

@@ -27,23 +27,8 @@ import cv2
 import numpy as np
 
 from rowpilot.errors import ConfigError, ShapeError
+from rowpilot.geometry import mount_transform  # noqa: F401 (re-exported: sim.camera.mount_transform)
 from rowpilot.messages.camera import CameraInfo
-
-
-def mount_transform(x_m: float, y_m: float, z_m: float, pitch_down_deg: float, yaw_deg: float = 0.0,
-                    roll_deg: float = 0.0) -> np.ndarray:
-    """4x4 T_vehicle_camera for a camera at (x, y, z) looking pitch_down_deg below the horizontal,
-    turned yaw_deg to the left of straight ahead, rolled roll_deg clockwise about its axis."""
-    p, yw, r = math.radians(pitch_down_deg), math.radians(yaw_deg), math.radians(roll_deg)
-    fwd = np.array([math.cos(p) * math.cos(yw), math.cos(p) * math.sin(yw), -math.sin(p)])
-    right0 = np.array([math.sin(yw), -math.cos(yw), 0.0])
-    down0 = np.cross(fwd, right0)
-    right = math.cos(r) * right0 + math.sin(r) * down0
-    down = np.cross(fwd, right)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2] = right, down, fwd
-    T[:3, 3] = (x_m, y_m, z_m)
-    return T
 
 
 @dataclass(frozen=True)

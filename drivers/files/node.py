@@ -6,7 +6,7 @@ import msgspec
 
 from rowpilot.drivers.files.params import FilesParams as Params
 from rowpilot.drivers.files.source import camera_info, frames
-from rowpilot.sim.camera import mount_transform
+from rowpilot.geometry import mount_transform
 
 
 def main(node) -> None:

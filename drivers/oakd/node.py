@@ -7,7 +7,7 @@ import msgspec
 
 from rowpilot.drivers.oakd import convert, pipeline
 from rowpilot.drivers.oakd.params import OakdParams as Params
-from rowpilot.sim.camera import mount_transform
+from rowpilot.geometry import mount_transform
 
 
 def main(node) -> None:
