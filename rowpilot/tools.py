@@ -47,7 +47,8 @@ def _session(a):
     except ConfigError as e:
         print(e, file=sys.stderr)
         raise SystemExit(1)
-    return open_session(bus), ns
+    # on a secure graph (bus.secure) the tools log in as the read-only `tools` user
+    return open_session(bus, user="tools" if bus.secure else None), ns
 
 
 def describe(sample: zenoh.Sample) -> tuple[str, str]:
