@@ -49,3 +49,17 @@ def test_headland_node_publishes_the_row_end_and_a_turn_path(tmp_path, monkeypat
     assert len(msg.path_u_px) == len(msg.path_v_px) > 10
     assert 0 <= min(msg.path_u_px) and max(msg.path_u_px) <= 639 and max(msg.path_v_px) <= 479
     assert health.errors == 0 and health.processed >= 1
+
+
+def test_held_path_round_trips_through_the_field_frame_and_follows_the_rover():
+    from types import SimpleNamespace
+
+    from rowpilot.nodes.headland.node import _to_enu, _to_vehicle
+
+    P = np.c_[np.linspace(0, 8, 20), np.linspace(0, 1.1, 20) ** 2]
+    s0 = SimpleNamespace(x_east_m=12.0, y_north_m=-3.0, yaw_rad=0.7)
+    held = _to_enu(P, s0)
+    np.testing.assert_allclose(_to_vehicle(held, s0), P, atol=1e-12)
+    # 2 m further along its heading, the same path lies 2 m closer in the vehicle frame
+    s1 = SimpleNamespace(x_east_m=12.0 + 2 * np.cos(0.7), y_north_m=-3.0 + 2 * np.sin(0.7), yaw_rad=0.7)
+    np.testing.assert_allclose(_to_vehicle(held, s1), P - [2.0, 0.0], atol=1e-12)
