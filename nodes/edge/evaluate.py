@@ -129,9 +129,9 @@ def iter_run(field_crop: str = "wheat", seed: int = 0, difficulty: str = "defaul
     _, rig_preset, Pose, render = _sim()
     p = params or EdgeParams()
     field = make_run(field_crop, seed, difficulty, run, length_m)
-    # depth beyond 20 m lies past the grid's far corner (x_max = 18.5 m, 15.3 m ahead of the camera);
-    # the simulator refuses to rasterise the footprint of the rig's full 30 m (Field.patch: window
-    # too large), so the run cuts it here
+    # no point of the grid is farther than 17.1 m from the camera (its far left corner), so depth
+    # beyond 20 m is never used: the run cuts the rig's 30 m there, which keeps the simulator's
+    # rasterised patch (and its start-up time) smaller
     rig0 = rig_preset("seed003")
     rig = dataclasses.replace(rig0, max_range_m=min(rig0.max_range_m, 20.0))
     poses = path(field, speed_kmh / 3.6, rate_hz, seed)
