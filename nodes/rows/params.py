@@ -60,6 +60,7 @@ class RowsParams:
     cell_m: float = 0.01
     theta_range_deg: float = 180.0
     ransac_tolerance_m: float = 0.01
+    min_pattern_cells: int = 30  # feature cells on the pattern for full confidence
     max_feature_points: int = 4000  # pixels per frame projected (strided), for speed
 
     # --- centreline: seed 002 §2.4 -------------------------------------------------------------

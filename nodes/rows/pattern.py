@@ -349,10 +349,15 @@ def detect_pattern(camera: Camera, params: RowsParams = RowsParams(), bgr: np.nd
     pat = DETECTORS[params.pattern_algorithm](fm, params)
     if pat is None:
         return RowsResult.none("no pattern within the spacing range", features=len(fm.weight))
-    conf = pat.contrast
+    # cells on the pattern (within one Hough bin of a line): a handful of weeds on bare soil also make
+    # a high-contrast pattern, so confidence needs `min_pattern_cells` of them (ours)
+    rr = fm.xy_m[:, 0] * np.cos(pat.theta) + fm.xy_m[:, 1] * np.sin(pat.theta)
+    frac = (rr - pat.o) / pat.s
+    on = int((np.abs(frac - np.round(frac)) * pat.s <= params.offset_res_m).sum())
+    conf = pat.contrast * min(1.0, on / max(params.min_pattern_cells, 1))
     quality = "good" if conf >= params.good_confidence else "moderate" if conf >= params.moderate_confidence else "none"
     rows = pattern_rows(pat, fm, camera, params)
-    detail = dict(o_m=pat.o, theta_rad=pat.theta, s_m=pat.s, support=pat.support, features=len(fm.weight))
+    detail = dict(cells_on_pattern=on, o_m=pat.o, theta_rad=pat.theta, s_m=pat.s, support=pat.support, features=len(fm.weight))
     if quality == "none":
-        return RowsResult.none(f"pattern contrast {conf:.2f} < {params.moderate_confidence}", conf, **detail)
+        return RowsResult.none(f"pattern confidence {conf:.2f} < {params.moderate_confidence} ({on} cells on it)", conf, **detail)
     return summarise(rows, quality, conf, spacing_m=pat.s, **detail)
