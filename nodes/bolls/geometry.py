@@ -20,7 +20,8 @@ a pinhole camera and a little off between them.
 Depth. Eq. (7) multiplies the distance along the ray by cos(theta). A stereo camera (the paper's ZED
 as well as ours) reports depth as the distance along the optical axis ("perpendicular distance from
 the left camera lens", §2.4); eq7_depth="z" feeds that as the paper did, "range" converts it to the
-distance along the ray first.
+distance along the ray in the camera's vertical plane first (Figure 9 is a side view: the
+sideways part of a ray through an off-centre column drops nothing, the image x axis being level).
 
 Departure (centre_offset_m, ours): the depth over a contour is that of the boll's visible surface;
 the harvester needs its centre, which lies about 0.71 r further along the ray for the median depth of
@@ -119,7 +120,9 @@ def heights_m(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo, params: Boll
     if params.height_method == "extrinsics":
         return p_vehicle[:, 2].copy(), p_vehicle
     theta = eq5_theta_rad(np.asarray(uv_px, np.float64).reshape(-1, 2)[:, 1], info.height, params)
-    depth = np.linalg.norm(p_cam, axis=1) if params.eq7_depth == "range" else p_cam[:, 2]
+    # Figure 9 is a side view: the distance eq. (7) turns by theta lies in the camera's vertical
+    # (y-z) plane; the image's x axis is horizontal, so the sideways part of the ray drops nothing
+    depth = np.hypot(p_cam[:, 1], p_cam[:, 2]) if params.eq7_depth == "range" else p_cam[:, 2]
     return eq7_height_m(depth, theta, params.camera_height_m), p_vehicle
 
 

@@ -72,7 +72,8 @@ class BollsParams:
                                   # (mu + Phi/2 - 90), so that theta is the ray's angle from the
                                   # vertical (see geometry.py)
     eq7_depth: str = "range"      # depth fed to eq. (7): "z" (the camera's depth, as the paper's ZED
-                                  # gives) or "range" (distance along the ray, what eq. 7 assumes)
+                                  # gives) or "range" (distance along the ray in the camera's
+                                  # vertical plane, what eq. 7's side view assumes)
     depth_percentile: float = 50.0  # depth at a boll: this percentile of the valid depths inside its
                                   # contour (the median); ours
     centre_offset_m: float = 0.014  # the boll's centre lies this far beyond that depth along the ray:

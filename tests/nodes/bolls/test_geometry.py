@@ -147,3 +147,13 @@ def test_camera_info_from_params_encodes_as_a_message():
 
     info = camera_info_from_params(W, H, BollsParams(), camera_height_m=1.9)
     assert decode(encode(info), CameraInfo) == info
+
+
+def test_eq7_range_is_the_same_along_an_image_row_of_a_level_camera():
+    # the image x axis is horizontal: on a level plane every pixel of a row has the same Z and height
+    p = BollsParams(height_method="eq7", eq7_depth="range", camera_height_m=1.1, centre_offset_m=0.0)
+    info = camera_info_from_params(W, H, p, camera_height_m=1.1)
+    Z = plane_depth_mm(info, 0.4, 0.0, float_out=True)
+    uv = np.array([[0.0, 0.0], [info.cx, 0.0], [W - 1.0, 0.0]])
+    h, _ = heights_m(uv, Z[0, [0, int(info.cx), W - 1]], info, p)
+    assert np.ptp(h) < 1e-3 and h[1] == pytest.approx(0.4, abs=2e-3)
