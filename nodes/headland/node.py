@@ -42,7 +42,7 @@ def main(node) -> None:
     if info is None:
         return
     has_state = "state" in node.spec.inputs
-    track, held, held_turn = HeadlandTrack.empty(), None, None
+    track, held, held_turn, held_point = HeadlandTrack.empty(), None, None, None
     for rgb, depth in node.synced("rgb", "depth", slop_ns=5_000_000):
         info = node.latest("info") or info
         calib = Calib.from_info(info)
@@ -50,10 +50,15 @@ def main(node) -> None:
         track, confirmed = track_step(track, det, p)
         state = node.latest("state") if has_state else None
         committed = held is not None and det.detected and det.distance_m < p.commit_m
+        if state is not None and held is not None and det.detected:
+            # during the turn the camera sweeps over row ends; only the same headland may re-plan
+            here = _to_enu(det.p_vehicle[None, :2], state)[0]
+            committed = committed or np.hypot(*(here - held_point)) > p.agree_m * 2
         turn = plan(det, p) if confirmed and not (state is not None and committed) else None
         path_xy = None
         if state is not None and turn is not None:
             held, held_turn = _to_enu(turn.points, state), turn
+            held_point = _to_enu(det.p_vehicle[None, :2], state)[0]
         elif state is not None and held is not None:
             path_xy = _to_vehicle(held, state)
             if np.hypot(*path_xy[-1]) < 2 * p.path_step_m + 0.5:
