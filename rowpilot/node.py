@@ -649,10 +649,16 @@ def _set_parent_death_signal() -> None:
 
 
 def _watch_parent(parent_pid: int, node: Node) -> None:
-    """Belt and braces to PDEATHSIG: exit within 2 s of the launcher going away."""
+    """Belt and braces to PDEATHSIG: exit within 2 s of the launcher going away.
+
+    The node gets a second to stop cleanly (a steer driver sends its stop). The kernel's alarm is
+    the guarantee: SIGALRM's default action ends the process even when a C call holds the GIL and
+    no Python thread can run.
+    """
     while True:
         time.sleep(0.25)
         if os.getppid() != parent_pid:
+            signal.alarm(2)
             node.log.error("launcher (pid %d) is gone: stopping", parent_pid)
             node.request_stop()
             time.sleep(1.0)
