@@ -662,7 +662,8 @@ def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float, bolls: np.nd
     direct = lam * (1 - p.shadow_strength * shadow)
     light = (p.ambient * ao + (1 - p.ambient) * direct * 1.25)
     if bolls is not None and bolls.any():
-        # lint is a diffuse-specular white: bright from every side, greyer in shadow (seed 000 §2.3)
-        light = np.where(bolls > 0, 0.82 + 0.25 * lam - 0.3 * p.shadow_strength * shadow, light)
+        # lint is a diffuse-specular white: in direct sun it saturates the camera (seed 000 §2.3
+        # thresholds at 240 on every channel for that reason), greyer in shadow
+        light = np.where(bolls > 0, 1.0 + 0.3 * lam - 0.35 * p.shadow_strength * shadow, light)
     out = col * light[..., None]
     return np.clip(out, 0, 255).astype(np.uint8)
