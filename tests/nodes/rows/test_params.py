@@ -20,3 +20,12 @@ PAPER = {
 def test_defaults_are_the_papers_values():
     p = RowsParams()
     assert {k: getattr(p, k) for k in PAPER} == PAPER
+
+
+def test_readme_parameter_table_is_the_dataclass():
+    from pathlib import Path
+
+    from rowpilot.nodes.rows.params import markdown_table
+
+    readme = (Path(__file__).resolve().parents[3] / "nodes" / "rows" / "README.md").read_text()
+    assert markdown_table() in readme
