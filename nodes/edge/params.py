@@ -92,10 +92,10 @@ class EdgeParams:
     empty_ratio: float = 0.9  # a grid row is empty when this share of its cells is ground     §7.4
     min_row_coverage: float = 0.5  # share of a row's cells that must hold a height for the row to
     #                                count as seen at all: ours (holes are neither crop nor ground)
-    end_margin: float = 1.5  # candidates in the rows this far (m) before a seen crop end are
+    end_margin: float = 2.5  # candidates in the rows this far (m) before a seen crop end are
     #                          dropped: ours (the end's silhouette smears in depth; §8 saw the line
     #                          curve at the field end); 0 = the paper
-    end_sigmas: float = 2.0  # for a row's emptiness (§7.4) a crop cell must also be within this many
+    end_sigmas: float = 1.0  # for a row's emptiness (§7.4) a crop cell must also be within this many
     #    sigmas below the crop mean: ours (depth smears a crop's far end into a ramp of lower
     #    heights behind it); 0 = the labels alone, the paper
     confirm_frames: int = 3  # frames a start or an end must be seen before the state changes: ours
