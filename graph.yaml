@@ -45,7 +45,9 @@ nodes:
   # -- perception ----------------------------------------------------------------------------
   - name: rows
     run: rowpilot.nodes.rows
-    params: {method: depth-window}     # seed 000's method, for its rover over cotton
+    # seed 000's method for its rover over cotton, with the level reading of its Table 1 (the
+    # vertices as printed skew the bird's-eye view: nodes/rows/README.md has both scores)
+    params: {method: depth-window, dw_src: [[0.65, 0.4], [1, 1], [0, 1], [0.4, 0.4]]}
     inputs: {depth: camera/depth, rgb: camera/rgb, info: camera/info}
     outputs: [rows]
   - name: bolls

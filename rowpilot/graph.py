@@ -418,7 +418,7 @@ def _node_decl(nd: dict, src: dict, namespace: str, err_at, set_src: dict, check
                             ok = False
                         else:
                             psrc = src.get("params", here)
-                            bad("params", problem, (pname,) if psrc != ("--set",) else ())
+                            bad("params", problem, (pname,) if pname and psrc != ("--set",) else ())
                 elif params:
                     bad("params", f"module {run} declares no Params, so it takes no parameters; found {', '.join(params)}")
     else:

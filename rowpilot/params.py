@@ -74,6 +74,8 @@ def coerce(tp: Any, value: Any) -> Any:
         if not isinstance(value, dict):
             raise ParamTypeError(f"expected a mapping, found {value!r}")
         return dict(value)
+    if tp in (tuple, list) and isinstance(value, (list, tuple)):  # a bare `tuple` hint: any items
+        return tp(tuple(v) if isinstance(v, list) and tp is tuple else v for v in value)
     if isinstance(tp, type) and isinstance(value, tp):
         return value
     raise ParamTypeError(f"expected {_type_name(tp)}, found {value!r}")
@@ -98,6 +100,16 @@ def check_params(cls: type, values: dict[str, Any]) -> dict[str, str]:
             coerce(types_[name], value)
         except ParamTypeError as e:
             problems[name] = str(e)
+    if not problems:
+        # the dataclass's own checks (ranges, one-of): a value of the right type can still be wrong
+        try:
+            cls(**{k: coerce(types_[k], v) for k, v in values.items()})
+        except Exception as e:  # noqa: BLE001 -- whatever the dataclass raises is the user's to see
+            text = getattr(e, "problem", None) or str(e)
+            named = getattr(e, "field", None)
+            if named not in values:
+                named = next((k for k in values if k in str(e)), "")
+            problems[named] = text
     return problems
 
 

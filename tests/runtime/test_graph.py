@@ -131,3 +131,19 @@ def test_yaml_anchors_and_merge_keys_share_params_between_nodes(tmp_path):
     text = GOOD.replace("    params: {rate_hz: 5}\n", "    params: {<<: &common {rate_hz: 5}, crash_after: 7}\n")
     g = load_graph(write(tmp_path, text))
     assert g.node("source").params == {"rate_hz": 5, "crash_after": 7}
+
+
+def test_a_param_of_the_right_type_but_out_of_range_is_caught_before_launch(tmp_path):
+    text = GOOD.replace("    run: rowpilot.drivers.demo.sink\n", "    run: rowpilot.nodes.edge\n    params: {beta: 1.5}\n")
+    with pytest.raises(ConfigError, match=r"graph.yaml:10: nodes\[1\]\.params\.beta: expected a number in \(0, 1\], found 1.5"):
+        load_graph(write(tmp_path, text))
+
+
+def test_yaml_lists_fill_tuple_params(tmp_path):
+    text = GOOD.replace("    run: rowpilot.drivers.demo.sink\n",
+                        "    run: rowpilot.nodes.rows\n    params: {dw_src: [[0.65, 0.4], [1, 1], [0, 1], [0.4, 0.4]]}\n")
+    g = load_graph(write(tmp_path, text))
+    from rowpilot.nodes.rows.params import RowsParams
+    from rowpilot.params import build_params
+
+    assert build_params(RowsParams, g.node("sink").params).dw_src[0] == (0.65, 0.4)
