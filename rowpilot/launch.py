@@ -253,6 +253,9 @@ class Launcher:
             alive = [p for p in alive if p.popen.poll() is None]
             if not alive:
                 break
+            if sig == signal.SIGKILL:
+                for p in alive:
+                    self.say("launch", f"{p.decl.name}: did not stop on SIGINT/SIGTERM; killing it")
             for p in alive:
                 try:
                     p.popen.send_signal(sig)
@@ -261,10 +264,6 @@ class Launcher:
             end = time.monotonic() + wait_s
             while time.monotonic() < end and any(p.popen.poll() is None for p in alive):
                 time.sleep(0.02)
-            if sig != signal.SIGKILL:
-                for p in alive:
-                    if p.popen.poll() is None and sig == SHUTDOWN_STEPS[-2][0]:
-                        self.say("launch", f"{p.decl.name}: did not stop on SIGINT/SIGTERM; killing it")
         for p in self.procs.values():
             if p.popen is not None:
                 p.popen.wait()
