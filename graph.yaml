@@ -72,6 +72,12 @@ nodes:
     inputs: {state: state}
     outputs: {cmd: steer/cmd}
 
+  # -- every session recorded: `rowpilot info out/session_000.mcap`, `rowpilot replay ...` -------
+  - name: recorder
+    run: rowpilot.recorder
+    params: {output: out/session.mcap, keys: ["rover/1/**"], frames_exclusive: true,
+             image_format: jpeg, split_s: 600}   # JPEG colour, PNG depth: ~1.5 MB/s at 640x480, 5 Hz
+
   # -- what a person sees ------------------------------------------------------------------------
   - name: monitor
     run: rowpilot.drivers.monitor

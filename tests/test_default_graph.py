@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_default_graph_drives_the_rover_along_its_rows_and_draws_the_picture(tmp_path):
     picture = tmp_path / "view.png"
     sets = [f"sim_steer.link={tmp_path}/steer", f"steer.port={tmp_path}/steer",
-            f"sim_gnss.link={tmp_path}/gnss", f"gnss.port={tmp_path}/gnss", f"monitor.picture={picture}"]
+            f"sim_gnss.link={tmp_path}/gnss", f"gnss.port={tmp_path}/gnss", f"monitor.picture={picture}", f"recorder.output={tmp_path}/session.mcap"]
     args = [a for s in sets for a in ("--set", s)]
     with launch_graph((REPO / "graph.yaml").read_text(), tmp_path, *args) as g, \
             BusProbe(g.hub, g.namespace, ["state", "sim/truth"]) as probe:
@@ -30,3 +30,11 @@ def test_default_graph_drives_the_rover_along_its_rows_and_draws_the_picture(tmp
             time.sleep(0.2)
         assert picture.stat().st_size > 10_000
         assert "speed" in g.output() and "fix rtk-fixed" in g.output()
+    # the session was recorded, and the file reads back (state among its keys)
+    from rowpilot.recorder.reader import McapReader
+
+    files = sorted(tmp_path.glob("session*.mcap"))
+    assert files, g.output()[-2000:]
+    with McapReader(files[0]) as rd:
+        topics = {m.channel.topic for m in rd.messages()}
+    assert {"rover/1/state", "rover/1/camera/rgb", "rover/1/gnss/fix"} <= topics
