@@ -47,18 +47,9 @@ def label(nbytes: int) -> str:
 
 
 def _session(hub: str, is_hub: bool):
-    import zenoh
+    from rowpilot.bus import BusConfig, open_session
 
-    try:
-        from rowpilot.bus import BusConfig, zenoh_config
-    except ImportError:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("listen/endpoints", json.dumps([hub] if is_hub else ["tcp/127.0.0.1:0"]))
-        conf.insert_json5("connect/endpoints", json.dumps([] if is_hub else [hub]))
-        return zenoh.open(conf)
-    return zenoh.open(zenoh_config(BusConfig(hub=hub), hub=is_hub))
+    return open_session(BusConfig(hub=hub), hub=is_hub)
 
 
 def _say(**kw) -> None:

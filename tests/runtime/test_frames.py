@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from rowpilot import bus
 from rowpilot.errors import DecodeError
 from rowpilot.frames import FRAME_ENCODING, FramePublisher, FrameSubscriber, service_name
 from rowpilot.messages.camera import pack_frame_header
@@ -44,17 +45,8 @@ def _free_port() -> int:
 
 
 def open_session(hub: str, *, is_hub: bool) -> zenoh.Session:
-    """Peer session, multicast scouting off, loopback only (rowpilot.bus where it exists)."""
-    try:
-        from rowpilot.bus import BusConfig, zenoh_config
-    except ImportError:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("listen/endpoints", json.dumps([hub] if is_hub else ["tcp/127.0.0.1:0"]))
-        conf.insert_json5("connect/endpoints", json.dumps([] if is_hub else [hub]))
-        return zenoh.open(conf)
-    return zenoh.open(zenoh_config(BusConfig(hub=hub), hub=is_hub))
+    """Peer session, multicast scouting off, loopback only: the runtime's own configuration."""
+    return bus.open_session(bus.BusConfig(hub=hub), hub=is_hub)
 
 
 # ---------------------------------------------------------------------------------------------
