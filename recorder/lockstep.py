@@ -55,6 +55,7 @@ import zenoh
 from rowpilot.errors import RecordingError
 from rowpilot.messages import Message, encode, encoding_for, register
 from rowpilot.messages.common import Ack, Clock
+from rowpilot.recorder.publishers import Publishers
 
 LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
 
@@ -135,7 +136,7 @@ class LockstepDriver:
         self.step_timeout_s = step_timeout_s
         self._events: queue.Queue = queue.Queue()
         self._subs = []
-        self._pubs: dict[tuple[str, str], zenoh.Publisher] = {}
+        self._pubs = Publishers(session)
         self.stats = StepStats()
         self._arrival = 0
         for key in topology.producer:
@@ -156,19 +157,11 @@ class LockstepDriver:
             return
         self._events.put(("ack", ack))
 
-    def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
-        pub = self._pubs.get((key, encoding))
-        if pub is None:
-            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
-                                                 congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[(key, encoding)] = pub
-        return pub
-
     def _tick(self, stamp_ns: int, timeout_s: float, repeat_s: float | None = None) -> None:
         """Publish Clock(stamp_ns) and wait for every node's clock Ack of it (re-sent every repeat_s)."""
         self._tick_seq += 1
         seq = self._tick_seq
-        pub = self._publisher(self._clock_key, encoding_for(Clock))
+        pub = self._pubs.get(self._clock_key, encoding_for(Clock))
         msg = encode(Clock(stamp_ns=stamp_ns, seq=seq))
         pub.put(msg)
         heard: set[str] = set()
@@ -200,7 +193,7 @@ class LockstepDriver:
         """Wait until every node that will run hears our clock (a priming tick, re-sent until each
         node acks it: a node whose route from the driver is not up yet would miss it) and every key
         the driver publishes has a subscriber."""
-        pubs = [self._publisher(k, e) for k, e in keys]
+        pubs = [self._pubs.get(k, e) for k, e in keys]
         self._tick(prime_ns, timeout_s, repeat_s=0.05)
         deadline = time.monotonic() + timeout_s
         while not all(p.matching_status.matching for p in pubs):
@@ -219,7 +212,7 @@ class LockstepDriver:
             raise RecordingError(f"lockstep replay: {len(self._stray)} messages arrived between steps "
                                  f"(first: {self._stray[0][:2]}); a node published without an input")
         readers = self.topo.readers.get(key, ())
-        self._publisher(key, encoding).put(payload)
+        self._pubs.get(key, encoding).put(payload)
         expect: collections.Counter = collections.Counter(readers)
         owed: collections.Counter = collections.Counter()
         got: collections.Counter = collections.Counter()
@@ -265,8 +258,7 @@ class LockstepDriver:
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
-        for p in self._pubs.values():
-            p.undeclare()
+        self._pubs.close()
 
 
 def lockstep_graph(graph, recorded_keys: set[str], hub: str):

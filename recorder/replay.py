@@ -23,6 +23,7 @@ from rowpilot.errors import RecordingError
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import pack_frame
 from rowpilot.messages.common import Clock
+from rowpilot.recorder.publishers import Publishers
 from rowpilot.recorder.reader import McapReader, Msg
 from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_compressed, raw_image_to_frame_bytes
 
@@ -167,22 +168,14 @@ class Replayer:
         self.path = path
         self.session = session
         self.opt = options
-        self._pubs: dict[tuple[str, str], zenoh.Publisher] = {}
+        self._pubs = Publishers(session)
         self.stats = ReplayStats()
 
     def _publish(self, out: Outgoing) -> None:
-        self._publisher(out.key, out.encoding).put(out.payload)
+        self._pubs.get(out.key, out.encoding).put(out.payload)
         self.stats.published += 1
         self.stats.bytes += len(out.payload)
         self.stats.per_key[out.key] = self.stats.per_key.get(out.key, 0) + 1
-
-    def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
-        pub = self._pubs.get((key, encoding))
-        if pub is None:
-            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(encoding),
-                                                 congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[(key, encoding)] = pub
-        return pub
 
     def _wait_for_subscribers(self, s, topics: set[str], timeout_s: float) -> bool:
         pubs = []
@@ -192,7 +185,7 @@ class Replayer:
                 enc = c.metadata.get("zenoh.encoding") or FRAME_ENCODING
                 if c.metadata.get("rowpilot.kind") == "frame" and enc in ("", "zenoh/bytes"):
                     enc = FRAME_ENCODING
-                pubs.append(self._publisher(key, enc))
+                pubs.append(self._pubs.get(key, enc))
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if all(p.matching_status.matching for p in pubs):
@@ -285,6 +278,4 @@ class Replayer:
         sys.stderr.flush()
 
     def close(self) -> None:
-        for p in self._pubs.values():
-            p.undeclare()
-        self._pubs.clear()
+        self._pubs.close()
