@@ -8,8 +8,14 @@ Presets (issue 3):
 - "seed000" (cotton, Fue et al. 2020 §2.1): ZED looking down 81.9° below the horizontal, 96° x 54°
   field of view at 1280x720 (§2.4 Fig. 9); mounted above the canopy (1.9 m, ours: the paper gives
   the rover's 122 cm maximum height and a canopy up to 1.2 m, not the mast height);
-- "seed002" (soybean, Ren et al. 2025 §2.1): OAK-D-S2 2 m above the ground, 60° to the ground,
-  baseline 7.5 cm, 69° horizontal field of view (the OAK-D-S2 colour camera);
+- "seed002" (soybean, Ren et al. 2025 §2.1, as issue 3 words it): OAK-D-S2 2 m above the ground,
+  "60°" read as the optical axis 60° below the horizontal, baseline 7.5 cm, 69° horizontal field of
+  view (the OAK-D-S2 colour camera), 1280x720: it sees the ground only 0.3-2.5 m ahead of the lens;
+- "seed002-headland" (the paper's own geometry, seed 002 §2.5 eqs. (16)-(18)): the same camera
+  rotated 30° about the horizontal axis (R_X(30°), origin 2 m up), i.e. the optical axis 30° below
+  the horizontal ("60° to the ground" is the camera face's angle, Fig. 3), at the colour sensor's
+  full 4:3 (1280x960, 69° x 54.5°): the ground from 1.3 m to about 45 m ahead of the lens, so the
+  headlands the paper located at 1-10 m (Table 4) are in view;
 - "seed004" (sugar beet, Winterhalter et al.): about 1 m high, 25° down;
 - "seed003" (harvest, Kneip et al. 2020 §8): stereo on the cab roof beside the cabin, looking
   ahead and towards the header side, 640x512;
@@ -124,15 +130,15 @@ def _fx_for_hfov(width: int, hfov_deg: float) -> float:
     return (width / 2) / math.tan(math.radians(hfov_deg) / 2)
 
 
-PRESETS = ("seed000", "seed002", "seed003", "seed004", "bonirob")
+PRESETS = ("seed000", "seed002", "seed002-headland", "seed003", "seed004", "bonirob")
 _ALIASES = {"cotton": "seed000", "soybean": "seed002", "harvest": "seed003", "beet": "seed004"}
 
 
 def rig_preset(name: str, width: int | None = None, height: int | None = None) -> CameraRig:
     """A camera rig preset by seed name ("seed000" ...) or field kind ("cotton" ...), any resolution.
 
-    width/height default to the preset's own: 1280x720 for seed000/002/004, 640x512 for seed003
-    (the paper's cameras), 512x424 for bonirob."""
+    width/height default to the preset's own: 1280x720 for seed000/002/004, 1280x960 for
+    seed002-headland, 640x512 for seed003 (the paper's cameras), 512x424 for bonirob."""
     key = _ALIASES.get(name, name)
     if key == "seed000":
         # 96° horizontal FOV at 1280x720 (seed 000 §2.4); square pixels. ZED: baseline 0.12 m.
@@ -147,6 +153,14 @@ def rig_preset(name: str, width: int | None = None, height: int | None = None) -
         rig = CameraRig("seed002", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, (-0.06, 0.03, 0.0, 0.0, 0.0),
                         tuple(mount_transform(0.5, 0.0, 2.0, 60.0).ravel()), baseline_m=0.075,
                         min_range_m=0.35, max_range_m=15.0, disparity_sigma_px=0.2)
+    elif key == "seed002-headland":
+        # seed 002 §2.5 eqs. (16)-(18): the camera frame is the world frame rotated 30° about X_W,
+        # 2 m above the ground; the OAK-D-S2 colour sensor (IMX378) is 4:3, 69° x 54.5°
+        w0, h0 = 1280, 960
+        fx = _fx_for_hfov(w0, 69.0)
+        rig = CameraRig("seed002-headland", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5,
+                        (-0.06, 0.03, 0.0, 0.0, 0.0), tuple(mount_transform(0.5, 0.0, 2.0, 30.0).ravel()),
+                        baseline_m=0.075, min_range_m=0.35, max_range_m=15.0, disparity_sigma_px=0.2)
     elif key == "seed004":
         w0, h0 = 1280, 720
         fx = _fx_for_hfov(w0, 75.0)

@@ -82,3 +82,27 @@ def test_stop_ends_a_node_blocked_on_its_inputs(hub):
     node.request_stop()
     assert done.wait(1.0)
     node.close()
+
+
+def test_rowpilot_run_says_it_waits_for_the_hub_and_then_connects():
+    """A node started by hand before its graph: one clear line, then it runs once the hub is up."""
+    import subprocess
+    import sys
+
+    port = free_port()
+    p = subprocess.Popen([sys.executable, "-m", "rowpilot", "run", "rowpilot.drivers.demo.source",
+                          "--hub", f"tcp/127.0.0.1:{port}", "--output", "count=demo/count"],
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stderr.readline()
+        assert f"waiting for the graph's hub at tcp/127.0.0.1:{port}" in line
+        bus = BusConfig(hub=f"tcp/127.0.0.1:{port}")
+        s = open_session(bus, hub=True)
+        got = threading.Event()
+        sub = s.declare_subscriber("rover/1/demo/count", lambda sample: got.set())
+        assert got.wait(20), "the node did not publish after the hub came up"
+        sub.undeclare()
+        s.close()
+    finally:
+        p.terminate()
+        p.wait(10)

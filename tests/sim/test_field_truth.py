@@ -96,3 +96,31 @@ def test_truth_edge_and_crop_state_on_a_harvest_field():
     t = truth(f, (50.0, -1.0, 0.0))
     assert t.crop_state == "in_crop" and t.edge_offset_m == pytest.approx(3.0) and t.rows == []
     assert t.headland_distance_m == pytest.approx(f.params.crop_end_x_m - 50.0)
+
+
+def _ground_reach_m(rig):
+    """Distance ahead of the lens (vehicle x) where the bottom and top centre pixels meet flat ground."""
+    T, rays = rig.T(), rig.rays()
+    out = []
+    for v in (rig.height - 1, 0):
+        d = T[:3, :3] @ rays[v, rig.width // 2].astype(np.float64)
+        t = -T[2, 3] / d[2]
+        out.append(t * d[0])
+    return out
+
+
+def test_seed002_rigs_the_issue_reading_and_the_papers_eqs_16_18():
+    from rowpilot.sim import rig_preset
+    # the issue's words "2 m high, 60°" read as 60° below the horizontal: rows 0.3-2.5 m ahead
+    near, far = _ground_reach_m(rig_preset("seed002"))
+    assert 0.25 < near < 0.4 and 2.3 < far < 2.7
+    # seed 002 §2.5 eq. (18) rotates the camera by 30° about X_W, 2 m up; the 4:3 colour sensor
+    # (69° x 54.5°) then sees the ground from 1.3 m to ~45 m: Table 4's 1-10 m headlands are in view
+    r = rig_preset("seed002-headland")
+    assert (r.width, r.height) == (1280, 960) and r.T()[2, 3] == pytest.approx(2.0)
+    axis = r.T()[:3, 2]
+    assert math.degrees(math.asin(-axis[2])) == pytest.approx(30.0)
+    near, far = _ground_reach_m(r)
+    assert 1.1 < near < 1.4 and far > 10.0
+    vfov = 2 * math.degrees(math.atan(r.height / 2 / r.fy))
+    assert vfov == pytest.approx(54.5, abs=0.5)
