@@ -205,3 +205,46 @@ def write_detections_recording(path, n=5) -> str:
         rec.put("rover/1/rows", encoding_for(RowsMsg), encode(rows), stamp + 5_000_000, block=True)
         rec.put("rover/1/bolls", encoding_for(BollsMsg), encode(bolls), stamp + 6_000_000, block=True)
     return rec.stop()[0]
+
+
+OVERLAY_CAMERA = dict(width=640, height=480, fx=500.0, fy=500.0, cx=320.0, cy=240.0)
+OVERLAY_MOUNT = dict(x_m=0.5, y_m=0.0, z_m=1.5, pitch_down_deg=30.0)  # looks at the ground 1.5/tan 30° ahead
+
+
+def write_overlays_recording(path, n=3, D=(0.0, 0.0, 0.0, 0.0, 0.0)) -> tuple[str, dict]:
+    """CameraInfo (640x480, mounted OVERLAY_MOUNT, distortion D), EdgeMsg, HeadlandMsg and State on
+    rover/1, n of each, and one EdgeMsg on rover/1/edge before the first CameraInfo.
+
+    Returns (file, {"camera", "edge", "headland", "state": the last message of each}).
+    """
+    from rowpilot.geometry import mount_transform
+    from rowpilot.messages.edge import EdgeMsg
+    from rowpilot.messages.headland import HeadlandMsg
+    from rowpilot.messages.state import State
+
+    T = mount_transform(**OVERLAY_MOUNT)
+    rec = Recorder(RecorderParams(output=str(path))).start()
+    early = EdgeMsg(stamp_ns=T0 - 1_000_000, seq=1, state="detect_start", quality="none", reason="no depth yet")
+    rec.put("rover/1/edge", encoding_for(EdgeMsg), encode(early), T0 - 500_000, block=True)
+    ahead = float(0.5 + 1.5 / np.tan(np.radians(30.0)))  # x of the ground point on the optical axis
+    last = {}
+    for i in range(n):
+        stamp = T0 + i * 200_000_000
+        cam = CameraInfo(stamp_ns=stamp, seq=i + 1, **OVERLAY_CAMERA, D=list(D),
+                         T_vehicle_camera=[float(v) for v in T.ravel()], frame_id="camera")
+        edge = EdgeMsg(stamp_ns=stamp, seq=i + 2, state="guidance", quality="ok", lateral_offset_m=0.6,
+                       heading_rad=0.08, confidence=0.9, candidates_x_m=[2.0, 3.0, 4.0, 5.0],
+                       candidates_y_m=[0.75, 0.85, 0.9, 1.5], candidates_inlier=[True, True, True, False])
+        # rows heading 0.1 rad; the headland point on the vehicle's optical axis line (y = 0)
+        head = HeadlandMsg(stamp_ns=stamp, seq=i + 1, detected=True, state="guidance", confidence=0.8,
+                           distance_m=ahead, x_m=ahead, y_m=0.0, z_m=0.0, row_heading_rad=0.1,
+                           bbox_px=[100.0, 200.0, 540.0, 300.0], turn="left", pattern="u",
+                           path_x_m=[0.0, 1.0, 2.0, 2.5], path_y_m=[0.0, 0.0, 0.3, 0.9],
+                           path_u_px=[320.0, 330.0, 350.0], path_v_px=[470.0, 400.0, 300.0])
+        state = State(stamp_ns=stamp, seq=i + 1, datum_lat_deg=31.4667, datum_lon_deg=-83.5167, datum_alt_m=100.0,
+                      x_east_m=10.0 + i, y_north_m=5.0, yaw_rad=float(np.pi / 2), speed_mps=1.0, yaw_rate_radps=0.0,
+                      lat_deg=31.4667, lon_deg=-83.5167, covariance=[0.0] * 25)
+        for key, m in (("camera/info", cam), ("edge", edge), ("headland", head), ("state", state)):
+            rec.put(f"rover/1/{key}", encoding_for(type(m)), encode(m), stamp + 5_000_000, block=True)
+        last = {"camera": cam, "edge": edge, "headland": head, "state": state}
+    return rec.stop()[0], last

@@ -137,6 +137,7 @@ class Recorder:
         self._frame_keys = set(params.frame_keys)
         self._recent_frames: dict[str, collections.deque] = {}
         self.duplicates = 0  # frames that arrived twice (both transports) and were written once
+        self._cameras: dict[str | None, object] = {}  # namespace -> latest CameraInfo (edge/headland overlays)
         self._broken = False
 
     # -- input ------------------------------------------------------------------------------------
@@ -341,10 +342,13 @@ class Recorder:
             st.last_seq = seq
         w.add_message(plan.channel_id, item.log_time, stamp or item.log_time, seq, *parts)
         if decoded is not None:
+            if plan.type_name == "CameraInfo":
+                self._cameras[plan.namespace] = self._cameras[None] = decoded
+            camera = self._cameras.get(plan.namespace) or self._cameras.get(None)
             for (suffix, dschema, convert), cid in zip(plan.derived, plan.derived_channel_ids):
                 try:
-                    derived = convert(decoded)
-                except (ValueError, TypeError, AttributeError) as e:
+                    derived = convert(decoded, camera)
+                except Exception as e:  # noqa: BLE001 -- a converter's failure costs its derived message only
                     self.errors += 1
                     self.last_error = f"{item.key}: no {dschema[0]} ({e})"
                     continue

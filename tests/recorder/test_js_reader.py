@@ -29,9 +29,10 @@ def test_typescript_reader_validates_crcs_and_decodes_every_channel(check, tmp_p
     r = check(files[0])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["messages"] == len(payloads) + 25  # + CameraCalibration derived from each CameraInfo
+    assert out["messages"] == len(payloads) + 2 * 25  # + CameraCalibration and FrameTransform of each CameraInfo
     assert set(out["decoded"]) == {"rover/1/camera/rgb", "rover/1/camera/depth", "rover/1/camera/info",
-                                   "rover/1/camera/info/foxglove", "rover/1/node/rows/health"}
+                                   "rover/1/camera/info/foxglove", "rover/1/camera/info/transform",
+                                   "rover/1/node/rows/health"}
     assert out["decoded"]["rover/1/camera/rgb"]["schema"] == "foxglove.RawImage"
     assert out["decoded"]["rover/1/camera/info/foxglove"]["schema"] == "foxglove.CameraCalibration"
     assert "stamp_ns" in out["decoded"]["rover/1/node/rows/health"]["fields"]
@@ -92,3 +93,20 @@ def test_typescript_reader_decodes_detection_overlays(check, tmp_path):
     assert decoded["rover/1/bolls/scene"]["schema"] == "foxglove.SceneUpdate"
     assert "entities" in decoded["rover/1/bolls/scene"]["fields"]
     assert decoded["rover/1/rows"]["schema"] == "RowsMsg"
+
+
+def test_typescript_reader_decodes_edge_headland_and_transforms(check, tmp_path):
+    from rowpilot.recorder.testkit import write_overlays_recording
+
+    path, _ = write_overlays_recording(tmp_path / "ov.mcap", n=2)
+    r = check(path)
+    assert r.returncode == 0, r.stderr
+    decoded = json.loads(r.stdout)["decoded"]
+    for key in ("edge", "headland"):
+        assert decoded[f"rover/1/{key}/annotations"]["schema"] == "foxglove.ImageAnnotations"
+        assert {"points", "texts"} <= set(decoded[f"rover/1/{key}/annotations"]["fields"])
+        assert decoded[f"rover/1/{key}/scene"]["schema"] == "foxglove.SceneUpdate"
+    assert "circles" in decoded["rover/1/headland/annotations"]["fields"]
+    for key in ("camera/info", "state"):
+        assert decoded[f"rover/1/{key}/transform"]["schema"] == "foxglove.FrameTransform"
+        assert {"parent_frame_id", "child_frame_id", "translation", "rotation"} <= set(decoded[f"rover/1/{key}/transform"]["fields"])

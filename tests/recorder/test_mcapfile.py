@@ -40,8 +40,8 @@ def test_mcap_package_reads_every_message_with_crcs_in_log_time_order(tmp_path):
         r = make_reader(f, validate_crcs=True)
         msgs = [(ch.topic, m) for _s, ch, m in r.iter_messages(log_time_order=True)]
         assert r.get_summary().statistics.message_count == len(msgs)
-    main = [(t, m) for t, m in msgs if not t.endswith("/foxglove")]
-    assert len(main) == len(payloads) and len(msgs) == len(payloads) + 40
+    main = [(t, m) for t, m in msgs if not t.endswith(("/foxglove", "/transform"))]
+    assert len(main) == len(payloads) and len(msgs) == len(payloads) + 2 * 40  # calibration + transform
     times = [m.log_time for _, m in msgs]
     assert times == sorted(times)
     # several chunk groups (per frame channel, one for JSON) and more than one chunk each
