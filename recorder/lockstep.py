@@ -12,7 +12,9 @@ Driver (this module, `LockstepDriver`), for each recorded message m on a key som
   1. when m.log_time differs from the last tick: publish Clock(stamp_ns = m.log_time, seq = k) and
      wait for a clock Ack (key = the clock key, input_seq = k) from every node. A node receives
      other nodes' outputs over other links than the driver's clock, so without this a node could
-     take an input before the tick that goes with it arrived, and read the previous time;
+     take an input before the tick that goes with it arrived, and read the previous time. A
+     timer-driven node's tick Ack carries the outputs its timer published on that tick (steps 3-5
+     apply to them too; they are written with log_time = the tick's time);
   2. publish m; expect one Ack per node that reads m's key;
   3. on every output sample of a graph node: keep it, and expect one Ack per node that reads it;
   4. on Ack(node, outputs=n): one expected Ack of that node is done; that node owes n outputs;
@@ -36,7 +38,12 @@ Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node
     the input iterator ends;
   - on each Clock tick: advance the DrivenClock, then publish Ack(node, key=<ns>/clock,
     input_seq=tick.seq, outputs=0) at once (from the clock callback; it does not reset the output
-    count); the driver also uses this to wait until every node hears it before the first step;
+    count); the driver also uses this to wait until every node hears it before the first step.
+    Exceptions (rowpilot.node's _Lockstep): ticks are held until the node's main first waits for
+    anything; and a node in an `every()` loop acks a tick that makes its timer due only once the
+    loop has run and sleeps again, with the outputs it published. Timers start on the first tick
+    after the driver's priming tick. A node that iterates inputs and runs a timer on another
+    thread is not supported;
   - read time only from the DrivenClock.
 """
 from __future__ import annotations
@@ -145,7 +152,6 @@ class LockstepDriver:
         self._clock_key = f"{self.ns}/clock"
         self._tick_seq = 0
         self._last_tick: int | None = None
-        self._stray: list = []
 
     def _on_output(self, sample) -> None:
         self._events.put(("out", str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes()))
@@ -157,82 +163,42 @@ class LockstepDriver:
             return
         self._events.put(("ack", ack))
 
-    def _tick(self, stamp_ns: int, timeout_s: float, repeat_s: float | None = None) -> None:
-        """Publish Clock(stamp_ns) and wait for every node's clock Ack of it (re-sent every repeat_s)."""
+    def _tick(self, stamp_ns: int, timeout_s: float) -> int:
+        """Publish Clock(stamp_ns) and settle it: every node acks the tick, and what timer-driven
+        nodes publish on it (their tick Ack says how many) is written at stamp_ns, with what their
+        readers make of it. Returns the number of outputs written."""
         self._tick_seq += 1
-        seq = self._tick_seq
-        pub = self._pubs.get(self._clock_key, encoding_for(Clock))
-        msg = encode(Clock(stamp_ns=stamp_ns, seq=seq))
-        pub.put(msg)
-        heard: set[str] = set()
-        want = set(self.topo.nodes)
-        deadline = time.monotonic() + timeout_s
-        next_send = time.monotonic() + (repeat_s or timeout_s)
-        while not want <= heard:
-            now = time.monotonic()
-            if now > deadline:
-                missing = ", ".join(sorted(want - heard))
-                raise RecordingError(f"lockstep replay: no clock Ack from {missing} for tick {stamp_ns} within "
-                                     f"{timeout_s:g} s (is the graph's clock driven and the node in lockstep mode, "
-                                     f"{LOCKSTEP_ENV}=1?)")
-            if repeat_s and now >= next_send:
-                pub.put(msg)
-                next_send = now + repeat_s
-            try:
-                ev = self._events.get(timeout=max(min(deadline, next_send) - now, 0.001))
-            except queue.Empty:
-                continue
-            if ev[0] == "ack" and ev[1].key == self._clock_key:
-                if ev[1].input_seq == seq:
-                    heard.add(ev[1].node)
-            else:  # nothing else may be in flight between steps
-                self._stray.append(ev)
+        self._pubs.get(self._clock_key, encoding_for(Clock)).put(encode(Clock(stamp_ns=stamp_ns, seq=self._tick_seq)))
         self._last_tick = stamp_ns
+        return self._settle(collections.Counter(), set(self.topo.nodes), stamp_ns, timeout_s, f"clock tick {stamp_ns}")
 
-    def wait_ready(self, keys: list[tuple[str, str]], prime_ns: int, timeout_s: float = 30.0) -> None:
-        """Wait until every node that will run hears our clock (a priming tick, re-sent until each
-        node acks it: a node whose route from the driver is not up yet would miss it) and every key
-        the driver publishes has a subscriber."""
-        pubs = [self._pubs.get(k, e) for k, e in keys]
-        self._tick(prime_ns, timeout_s, repeat_s=0.05)
-        deadline = time.monotonic() + timeout_s
-        while not all(p.matching_status.matching for p in pubs):
-            if time.monotonic() > deadline:
-                raise RecordingError("lockstep replay: the graph's nodes never subscribed to the replayed keys")
-            time.sleep(0.02)
-        self._stray.clear()  # heartbeats of outputs published while starting are not part of any step
-
-    def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
-        """Publish one recorded message and wait until the graph has finished with it; returns the
-        number of outputs written."""
-        t0 = time.monotonic()
-        if log_time_ns != self._last_tick:
-            self._tick(log_time_ns, self.step_timeout_s)
-        if self._stray:
-            raise RecordingError(f"lockstep replay: {len(self._stray)} messages arrived between steps "
-                                 f"(first: {self._stray[0][:2]}); a node published without an input")
-        readers = self.topo.readers.get(key, ())
-        self._pubs.get(key, encoding).put(payload)
-        expect: collections.Counter = collections.Counter(readers)
+    def _settle(self, expect: collections.Counter, tick_from: set[str], log_time_ns: int, timeout_s: float,
+                what: str) -> int:
+        """Wait until no Ack is expected (`expect`: per node; `tick_from`: nodes whose Ack of the
+        current clock tick is due) and every output owed has arrived; then write the outputs in the
+        fixed order (graph order, then each node's publish order) at log_time_ns."""
         owed: collections.Counter = collections.Counter()
         got: collections.Counter = collections.Counter()
         outs: dict[str, list] = collections.defaultdict(list)
-        deadline = time.monotonic() + self.step_timeout_s
-        while any(v != 0 for v in expect.values()) or any(got[n] < owed[n] for n in owed):
+        deadline = time.monotonic() + timeout_s
+        while tick_from or any(v != 0 for v in expect.values()) or any(got[n] < owed[n] for n in owed):
             left = deadline - time.monotonic()
             try:
                 ev = self._events.get(timeout=max(left, 0.0)) if left > 0 else self._events.get_nowait()
             except queue.Empty:
-                waiting = sorted(n for n, v in expect.items() if v > 0)
+                waiting = sorted(tick_from | {n for n, v in expect.items() if v > 0})
                 short = sorted(n for n in owed if got[n] < owed[n])
                 raise RecordingError(
-                    f"lockstep replay: step at log_time {log_time_ns} ({key} seq {seq}): "
+                    f"lockstep replay: {what}: "
                     + (f"no Ack from {', '.join(waiting)}" if waiting else f"outputs of {', '.join(short)} missing")
-                    + f" within {self.step_timeout_s:g} s (is the node running with {LOCKSTEP_ENV}=1?)") from None
+                    + f" within {timeout_s:g} s (is the node running with {LOCKSTEP_ENV}=1?)") from None
             if ev[0] == "ack":
                 ack = ev[1]
                 if ack.key == self._clock_key:
-                    continue  # a late duplicate of a priming tick's Ack
+                    if ack.input_seq == self._tick_seq and ack.node in tick_from:
+                        tick_from.discard(ack.node)
+                        owed[ack.node] += ack.outputs
+                    continue  # else a late duplicate of a priming tick's Ack
                 expect[ack.node] -= 1
                 owed[ack.node] += ack.outputs
                 self.stats.per_node_acks[ack.node] += 1
@@ -246,12 +212,76 @@ class LockstepDriver:
                 for r in self.topo.readers.get(okey, ()):
                     expect[r] += 1
         n = 0
-        for node in self.topo.nodes:  # fixed order: graph order, then the node's own publish order
+        for node in self.topo.nodes:
             for okey, oenc, opayload in outs.get(node, ()):
                 self.write(okey, oenc, opayload, log_time_ns)
                 n += 1
-        self.stats.steps += 1
         self.stats.outputs += n
+        return n
+
+    def wait_ready(self, keys: list[tuple[str, str]], prime_ns: int, timeout_s: float = 30.0) -> None:
+        """Wait until every node that will run hears our clock (a priming tick, re-sent until each
+        node acks it: a node whose route from the driver is not up yet would miss it; nodes ack it
+        once their main waits for input, and timers start on the tick after it) and every key the
+        driver publishes has a subscriber."""
+        pubs = [self._pubs.get(k, e) for k, e in keys]
+        self._tick_seq += 1
+        seq = self._tick_seq
+        clock = self._pubs.get(self._clock_key, encoding_for(Clock))
+        msg = encode(Clock(stamp_ns=prime_ns, seq=seq))
+        heard: set[str] = set()
+        deadline = time.monotonic() + timeout_s
+        while not set(self.topo.nodes) <= heard:
+            if time.monotonic() > deadline:
+                missing = ", ".join(sorted(set(self.topo.nodes) - heard))
+                raise RecordingError(f"lockstep replay: no clock Ack from {missing} within {timeout_s:g} s (is the "
+                                     f"graph's clock driven and the node in lockstep mode, {LOCKSTEP_ENV}=1?)")
+            clock.put(msg)
+            stop = time.monotonic() + 0.05
+            while (left := stop - time.monotonic()) > 0:
+                try:
+                    ev = self._events.get(timeout=left)
+                except queue.Empty:
+                    break
+                if ev[0] == "ack" and ev[1].key == self._clock_key and ev[1].input_seq == seq:
+                    heard.add(ev[1].node)
+        self._last_tick = prime_ns
+        while not all(p.matching_status.matching for p in pubs):
+            if time.monotonic() > deadline:
+                raise RecordingError("lockstep replay: the graph's nodes never subscribed to the replayed keys")
+            time.sleep(0.02)
+        while True:  # heartbeats of outputs published while starting are not part of any step
+            try:
+                self._events.get_nowait()
+            except queue.Empty:
+                break
+
+    def _no_strays(self) -> None:
+        """Nothing may be in flight between steps: a node that publishes on its own (a thread, wall
+        time) would make the outputs depend on timing."""
+        while True:
+            try:
+                ev = self._events.get_nowait()
+            except queue.Empty:
+                return
+            if ev[0] == "ack" and ev[1].key == self._clock_key:
+                continue  # a late duplicate of a priming tick's Ack
+            what = f"an Ack from {ev[1].node}" if ev[0] == "ack" else f"{ev[1]} from {self.topo.producer.get(ev[1], '?')}"
+            raise RecordingError(f"lockstep replay: {what} arrived between steps; a node published without an "
+                                 f"input or a clock tick")
+
+    def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
+        """Publish one recorded message and wait until the graph has finished with it; returns the
+        number of outputs written (with those of the clock tick it needed, if any)."""
+        t0 = time.monotonic()
+        self._no_strays()
+        n = 0
+        if log_time_ns != self._last_tick:
+            n += self._tick(log_time_ns, self.step_timeout_s)
+        self._pubs.get(key, encoding).put(payload)
+        n += self._settle(collections.Counter(self.topo.readers.get(key, ())), set(), log_time_ns,
+                          self.step_timeout_s, f"step at log_time {log_time_ns} ({key} seq {seq})")
+        self.stats.steps += 1
         self.stats.wall_s += time.monotonic() - t0
         return n
 

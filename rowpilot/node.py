@@ -157,17 +157,63 @@ class _Lockstep:
     An input the node iterates (inputs(), synced()) is done when the node comes back for the next
     one; an input it only reads as state (latest(), wait_for(): a calibration) is done on arrival.
     Until the node has shown which kind an input is, its arrivals wait in `pending`.
+
+    A clock tick is done on arrival, except for a node in an every() loop: a tick that makes its
+    timer due is done (and its Ack carries the outputs published meanwhile) once the loop has run
+    every iteration due and sleeps again, so the driver waits for what a timer publishes. Ticks
+    that arrive before the node's main first waits for anything (inputs, wait_for, every) are held
+    until then: a slow-starting node must not let the driver's first tick pass unseen by its timer.
     """
 
     def __init__(self, node: "Node"):
         from rowpilot.recorder.lockstep import Acker
 
+        self.clock = node.clock
         self.acker = Acker(node.session, full_key(node.namespace, f"node/{node.name}/ack"), node.name)
         self.iterated: set[str] = set()
         self.state: set[str] = set()
         self.pending: dict[str, list[tuple[str, int, int]]] = collections.defaultdict(list)
         self.taken: tuple[str, int, int] | None = None
         self._lock = threading.Lock()
+        self.ready = False  # main has waited for something once
+        self.timer_due_ns: int | None = None  # an every() loop sleeps until then
+        self.timer_running = False  # ... or is running the iterations a tick made due
+        self.owed_ticks: list[tuple[str, int, int]] = []
+
+    def tick(self, clock_key: str, seq: int, stamp_ns: int) -> None:
+        """A clock tick arrived: advance the clock, and ack it now or once the timer has run."""
+        with self._lock:
+            self.clock.advance(stamp_ns)
+            if not self.ready or self.timer_running or (self.timer_due_ns is not None and stamp_ns >= self.timer_due_ns):
+                self.timer_running = self.ready and self.timer_due_ns is not None
+                self.owed_ticks.append((clock_key, seq, stamp_ns))
+                return
+        self.acker.clock_tick(clock_key, seq, stamp_ns)
+
+    def waiting(self) -> None:
+        """Main waits for input (or sleeps in every()): the ticks held since startup are done."""
+        with self._lock:
+            if self.ready:
+                return
+            self.ready = True
+            owed, self.owed_ticks = self.owed_ticks, []
+        for t in owed:
+            self.acker.clock_tick(*t)
+
+    def timer_sleeps(self, due_ns: int) -> None:
+        """The every() loop is about to sleep until due_ns: if that is in the future, the ticks
+        that woke it are done, the first one carrying the outputs the iterations published."""
+        with self._lock:
+            self.timer_due_ns = due_ns
+            if self.clock.now_ns() >= due_ns:
+                return  # due already: the loop runs again before it sleeps
+            self.timer_running = False
+            owed, self.owed_ticks = self.owed_ticks, []
+        for i, (key, seq, stamp) in enumerate(owed):
+            if i == 0:
+                self.acker.finished(key, seq, stamp)  # outputs since the last Ack
+            else:
+                self.acker.clock_tick(key, seq, stamp)
 
     @staticmethod
     def _id(inp: _Input, msg: Any) -> tuple[str, int, int]:
@@ -373,6 +419,7 @@ class Node:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         if self._lockstep is not None:
             self._lockstep.done()  # the node is back for more: it has finished the last one
+            self._lockstep.waiting()
         with self._wake:
             self._in_wait = True
             self._waiting_on = tuple(q.name for q in queues if q.received == 0)
@@ -433,6 +480,7 @@ class Node:
         inp = self._inputs[name]
         if self._lockstep is not None:
             self._lockstep.reading_state(name)
+            self._lockstep.waiting()
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._wake:
             self._in_wait = True
@@ -509,10 +557,17 @@ class Node:
     def every(self, period_s: float) -> Iterator[int]:
         """now_ns at a fixed rate on the runtime clock, until the node is asked to stop."""
         period_ns = int(period_s * 1e9)
+        lockstep = self._lockstep
         if isinstance(self.clock, DrivenClock):
             self._in_wait = True  # waiting for the clock's source is waiting, not hanging
             try:
+                if lockstep is not None:
+                    lockstep.waiting()
                 self.clock.sleep_until(1, self._stop)  # the first tick
+                if lockstep is not None:  # the driver's priming tick only says the graph is up
+                    first_ns = self.clock.now_ns() + 1
+                    lockstep.timer_sleeps(first_ns)
+                    self.clock.sleep_until(first_ns, self._stop)
             finally:
                 self._in_wait = False
         next_ns = self.clock.now_ns()
@@ -527,6 +582,8 @@ class Node:
                 self.count("ticks_skipped", (now - next_ns) // period_ns)
                 next_ns = now
             self._in_wait = True
+            if lockstep is not None:
+                lockstep.timer_sleeps(next_ns)
             try:
                 if not self.clock.sleep_until(next_ns, self._stop):
                     return
@@ -540,9 +597,10 @@ class Node:
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.count("bad_clock_ticks")
             return
-        self.clock.advance(tick.stamp_ns)
         if self._lockstep is not None:
-            self._lockstep.acker.clock_tick(str(sample.key_expr), tick.seq, tick.stamp_ns)
+            self._lockstep.tick(str(sample.key_expr), tick.seq, tick.stamp_ns)
+        else:
+            self.clock.advance(tick.stamp_ns)
 
     # -- health --------------------------------------------------------------------------------
 
@@ -717,7 +775,33 @@ def run_main(argv: list[str]) -> int:
     outputs = {k: full_key(a.namespace, v) for k, v in pairs(a.output).items()}
     spec = NodeSpec(name=name, namespace=a.namespace, module=a.module, params=params, inputs=inputs,
                     outputs=outputs, bus=BusConfig(hub=a.hub), clock=a.clock)
+    try:
+        _wait_for_hub(a.hub)
+    except KeyboardInterrupt:
+        return 130
     return run_spec(spec)
+
+
+def _wait_for_hub(hub: str) -> None:
+    """Block until a TCP hub accepts connections, saying so once on stderr: zenoh.open would wait
+    without a word (and without letting Ctrl-C through)."""
+    import socket
+
+    proto, _, addr = hub.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto != "tcp" or not port.isdigit():
+        return
+    told = False
+    while True:
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=1.0).close()
+            return
+        except OSError:
+            if not told:
+                print(f"rowpilot run: waiting for the graph's hub at {hub} (start the graph with "
+                      f"`rowpilot launch`, or point --hub at it)", file=sys.stderr, flush=True)
+                told = True
+            time.sleep(0.5)
 
 
 def main() -> int:

@@ -1,0 +1,65 @@
+"""Deterministic replay covers timer-driven nodes: the pilot commands from `every()`, not per input."""
+from __future__ import annotations
+
+import hashlib
+import textwrap
+
+import msgspec
+
+from rowpilot.messages import decode, encode, encoding_for
+from rowpilot.messages.gnss import Fix
+from rowpilot.messages.steer import SteerCmd
+from rowpilot.recorder.reader import McapReader
+from rowpilot.recorder.testkit import T0, real_fixes, run_rowpilot
+from rowpilot.recorder.writer import Recorder, RecorderParams
+
+GRAPH = textwrap.dedent("""
+    namespace: rover/1
+    nodes:
+      - name: gnss                        # replaced by the recording
+        run: rowpilot.drivers.gnss
+        outputs: {fix: gnss/fix}
+      - name: fuser
+        run: rowpilot.nodes.fuser
+        params: {guidance: first-pass}
+        inputs: {fix: gnss/fix}
+        outputs: [state]
+      - name: pilot                       # a timer loop (every 1/poll_hz) that reads latest("state")
+        run: rowpilot.nodes.pilot
+        inputs: {state: state}
+        outputs: {cmd: steer/cmd}
+""")
+
+
+def test_two_replays_through_fuser_and_timer_driven_pilot_are_identical(tmp_path, shared_data):
+    fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:20]
+    rec = Recorder(RecorderParams(output=str(tmp_path / "in.mcap"))).start()
+    for i, f in enumerate(fixes):
+        stamp = T0 + i * 500_000_000
+        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(msgspec.structs.replace(f, stamp_ns=stamp, seq=i + 1)),
+                stamp + 2_000_000, block=True)
+    files = rec.stop()
+    graph = tmp_path / "graph.yaml"
+    graph.write_text(GRAPH)
+    digests, cmds = [], []
+    for k in range(2):
+        out = tmp_path / f"out{k}.mcap"
+        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
+        assert r.returncode == 0, r.stderr[-3000:]
+        digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
+        with McapReader(out) as rd:
+            cmds.append([(m.log_time, decode(m.data, SteerCmd))
+                         for m in rd.messages() if m.channel.topic == "rover/1/steer/cmd"])
+    assert digests[0] == digests[1]
+    got = cmds[0]
+    # the first fix's tick wakes the pilot before any state exists; every later tick finds the state of
+    # the fix before it: one command per tick from the second on, at that tick's time
+    ticks = [T0 + i * 500_000_000 + 2_000_000 for i in range(len(fixes))]
+    assert [t for t, _ in got] == sorted(t for t, _ in got)
+    assert set(t for t, _ in got) <= set(ticks)
+    assert {t for t, _ in got} >= set(ticks[1:])
+    with_state = [c for _, c in got if c.reason not in ("no-state", "stale")]
+    assert with_state, [c.reason for _, c in got]
+    # a command computed from a state carries that state's stamp: a fix recorded earlier
+    fix_stamps = {T0 + i * 500_000_000 for i in range(len(fixes))}
+    assert {c.stamp_ns for c in with_state} <= fix_stamps
