@@ -11,6 +11,18 @@ single 1-3 m). Scripted degradations (e.g. RTK lost for 30 s under trees) switch
 one ends the receiver re-converges through float for `reconverge_s` before it is fixed again.
 Receiver faults (garbled characters, truncated lines without CR/LF, dropped sentences) are injected
 at given probabilities, each counted.
+
+Velocity (RMC/VTG speed and course over ground) is Doppler-derived, with its own Gauss-Markov error
+per axis: σ by fix quality from real receivers at standstill (../shared/data/nmea:
+f9p-rtk-fixed.log, an F9P in RTK fixed, speed median 0.0072 m/s -> σ 0.006 m/s per axis; gpsd's
+ublox-zed-f9p-nmea.log, an F9P without corrections, median 0.021 m/s -> 0.018 m/s), plus a little
+in proportion to speed. Speed over ground is the norm of the measured velocity (biased up at
+standstill, as real receivers' is) and the course its direction, so the course's error is about
+σ_v / speed: a fraction of a degree at working speed, garbage at standstill. Like a u-blox, the
+receiver leaves the course empty below `cog_min_speed_mps` (neither the F9P logs nor gpsd's
+u-blox 8 log print a course at standstill, up to 0.13 m/s); 0 prints it always, as SiRF, MTK and
+Quectel receivers do (gpsd's logs: courses at 0.000 kn). HDT (dual antenna) is independent of
+speed; its σ grows in float and it is empty without a carrier solution.
 """
 from __future__ import annotations
 
@@ -55,7 +67,15 @@ class GnssParams:
     vertical_factor: float = 1.8                   # vertical σ / horizontal σ
     reconverge_s: float = 15.0                     # float after an outage before RTK fixes again
     script: tuple[Degradation, ...] = ()
-    heading_sigma_deg: float = 0.15                # dual-antenna heading (HDT)
+    velocity_sigma_mps: dict = dc_field(default_factory=lambda: {   # Doppler velocity 1σ per axis
+        "fixed": 0.006, "float": 0.007, "dgps": 0.008, "single": 0.018, "none": 0.0})  # (module doc)
+    velocity_sigma_per_mps: float = 0.001          # + this × speed (ours: the F9P data sheet's
+    #                                                0.05 m/s is quoted at 30 m/s)
+    velocity_tau_s: float = 1.0                    # velocity error correlation time (ours; the F9P
+    #                                                log's static speeds wander over ~1 s)
+    cog_min_speed_mps: float = 0.15                # course empty below this measured speed (u-blox)
+    heading_sigma_deg: float = 0.15                # dual-antenna heading (HDT) with RTK fixed
+    heading_float_factor: float = 8.0              # HDT σ × this in float (ours); none without RTK
     garble_probability: float = 0.0                # per sentence: one character replaced
     truncate_probability: float = 0.0              # per sentence: cut short, no CR/LF
     drop_probability: float = 0.0                  # per sentence: not sent
@@ -81,6 +101,7 @@ class GnssState:
     start_ns: int | None = None
     last_ns: int | None = None
     err_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    verr_mps: tuple[float, float] = (0.0, 0.0)   # velocity error (e, n)
     quality: str = "fixed"
     bad_until_s: float = -1e9        # end of the last degraded period (for re-convergence)
     epochs: int = 0
@@ -102,6 +123,8 @@ class GnssEpoch:
     err_enu_m: tuple[float, float, float]
     sigma_m: float
     sentences: tuple[bytes, ...]
+    speed_mps: float | None = None       # speed over ground as sent (None without a fix)
+    course_deg: float | None = None      # course over ground as sent (None: the field was empty)
 
 
 def checksum(body: str) -> str:
@@ -177,21 +200,33 @@ def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad:
     hms = f"{utc:%H%M%S}.{cs:02d}"
     date = f"{utc:%d%m%y}"
     ve, vn = float(velocity_enu_mps[0]), float(velocity_enu_mps[1])
-    speed = math.hypot(ve, vn) + (abs(rng.normal(0, 0.005 * (1 + sig))) if q != "none" else 0.0)
-    cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if speed > 0.1 else None
+    # Doppler velocity: its own Gauss-Markov error per axis (e, n); speed and course from it
+    true_speed = math.hypot(ve, vn)
+    sv_q = (params.velocity_sigma_mps[q] + params.velocity_sigma_per_mps * true_speed) * params.noise_scale
+    av = math.exp(-dt / params.velocity_tau_s)
+    ev = np.asarray(state.verr_mps, np.float64)
+    if state.epochs == 0 or q != state.quality:
+        ev = rng.normal(0, 1, 2) * sv_q          # a new solution: its own statistics at once
+    else:
+        ev = av * ev + math.sqrt(max(0.0, 1 - av * av)) * sv_q * rng.normal(0, 1, 2)
+    fix = q != "none"
+    vme, vmn = ve + ev[0], vn + ev[1]
+    speed = math.hypot(vme, vmn)
+    cog = (math.degrees(math.atan2(vme, vmn)) % 360.0) if fix and speed >= params.cog_min_speed_mps else None
     knots, kmh = speed / 0.514444, speed * 3.6
     T = params.talker
-    fix = q != "none"
     sats = {"none": 0, "single": 9, "dgps": 11, "float": 14, "fixed": 18}[q] + int(rng.integers(0, 4)) if fix else 0
     hdop = {"none": 99.99, "single": 0.95, "dgps": 0.8, "float": 0.62, "fixed": 0.52}[q] + float(rng.uniform(0, 0.1))
     out: list[bytes] = []
     la, ns_, lo, ew = _latlon_fields(lat, lon) if fix else ("", "", "", "")
     for s in params.sentences:
         if s == "RMC":
-            body = (f"{T}RMC,{hms},{'A' if fix else 'V'},{la},{ns_},{lo},{ew},{knots:.3f},"
-                    f"{'' if cog is None else f'{cog:.2f}'},{date},,,{RMC_MODE[q]},{'V' if fix else 'V'}")
+            kn_f = f"{knots:.3f}" if fix else ""
+            body = (f"{T}RMC,{hms},{'A' if fix else 'V'},{la},{ns_},{lo},{ew},{kn_f},"
+                    f"{'' if cog is None else f'{cog:.2f}'},{date},,,{RMC_MODE[q]},V")
         elif s == "VTG":
-            body = (f"{T}VTG,{'' if cog is None else f'{cog:.2f}'},T,,M,{knots:.3f},N,{kmh:.3f},K,"
+            kn_f, km_f = (f"{knots:.3f}", f"{kmh:.3f}") if fix else ("", "")
+            body = (f"{T}VTG,{'' if cog is None else f'{cog:.2f}'},T,,M,{kn_f},N,{km_f},K,"
                     f"{'A' if q == 'single' else 'D' if fix else 'N'}")
         elif s == "GGA":
             age = "" if q in ("single", "none") else f"{float(rng.uniform(0.2, 1.5)):.1f}"
@@ -208,7 +243,8 @@ def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad:
                 body = f"{T}GST,{hms},,,,,,,"
         else:  # HDT: dual-antenna true heading, valid with any carrier solution
             if q in ("fixed", "float"):
-                hd = (yaw_to_heading_deg(yaw_rad) + rng.normal(0, params.heading_sigma_deg)) % 360.0
+                hs = params.heading_sigma_deg * params.noise_scale * (params.heading_float_factor if q == "float" else 1.0)
+                hd = (yaw_to_heading_deg(yaw_rad) + rng.normal(0, hs)) % 360.0
                 body = f"{T}HDT,{hd:.2f},T"
             else:
                 body = f"{T}HDT,,T"
@@ -237,12 +273,13 @@ def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad:
             bad = True
         faulty += bad
         wire.append(b)
-    new_state = replace(state, start_ns=start, last_ns=int(t_ns), err_m=tuple(float(v) for v in e), quality=q,
+    new_state = replace(state, start_ns=start, last_ns=int(t_ns), err_m=tuple(float(v) for v in e),
+                        verr_mps=(float(ev[0]), float(ev[1])), quality=q,
                         bad_until_s=bad_until, epochs=state.epochs + 1, garbled=state.garbled + garbled,
                         truncated=state.truncated + truncated, dropped=state.dropped + dropped,
                         faulty=state.faulty + faulty)
     rep = GnssEpoch(int(t_ns), q, lat if fix else None, lon if fix else None, alt if fix else None,
-                    tuple(float(v) for v in e), sig, tuple(out))
+                    tuple(float(v) for v in e), sig, tuple(out), speed if fix else None, cog)
     return new_state, b"".join(wire), rep
 
 

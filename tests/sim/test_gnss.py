@@ -2,6 +2,7 @@
 by fix quality, scripted outages, receiver faults, and a real pty read by pyserial."""
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pynmea2
@@ -83,7 +84,78 @@ def test_hdt_is_the_true_heading_and_rmc_speed_the_true_speed():
     assert np.allclose(hdt, (90 - yaw_deg) % 360, atol=0.6)
     rmc = [m for m in lines if m.sentence_type == "RMC"]
     assert np.allclose([m.spd_over_grnd * 0.514444 for m in rmc], 1.5, atol=0.03)
-    assert np.allclose([m.true_course for m in rmc], 0.0, atol=1e-6)     # due north
+    # due north; Doppler noise of ~0.0075 m/s across the track at 1.5 m/s: ~0.3° (5σ bound)
+    cog = np.array([(m.true_course + 180) % 360 - 180 for m in rmc])
+    assert np.abs(cog).max() < 1.5 and np.abs(cog).max() > 0.01
+
+
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nmea"
+
+
+def _real_static_speeds(path, mode):
+    """Speeds (m/s) and courses of a real receiver's RMC sentences in one mode, standing still."""
+    speeds, courses = [], []
+    for line in path.read_text(errors="replace").splitlines():
+        i = line.find("$")
+        if i < 0 or line[i + 3:i + 6] != "RMC":
+            continue
+        try:
+            m = pynmea2.parse(line[i:])
+        except pynmea2.ParseError:
+            continue
+        if m.status == "A" and m.mode_indicator == mode:
+            speeds.append(float(m.spd_over_grnd) * 0.514444)
+            courses.append(m.true_course)
+    return np.array(speeds), courses
+
+
+@pytest.mark.parametrize("quality,log,mode", [
+    ("fixed", "nmea_navsat_driver/f9p-rtk-fixed.log", "R"),   # an F9P in RTK fixed
+    ("single", "gpsd/ublox-zed-f9p-nmea.log", "A"),           # an F9P without corrections
+])
+def test_speed_at_standstill_matches_a_real_f9p_and_its_course_is_empty(quality, log, mode):
+    path = DATA / log
+    if not path.exists():
+        pytest.skip(f"real NMEA log not found in {DATA} (../shared/data/nmea)")
+    real, real_courses = _real_static_speeds(path, mode)
+    assert real.size >= 9 and all(c is None for c in real_courses)   # u-blox: no course at standstill
+    params = GnssParams(rate_hz=2, quality=quality)
+    speeds, courses = [], []
+    for seed in range(6):
+        _, data, _ = _stream(params, 120, seed=seed, v=(0.0, 0.0))
+        for m in (pynmea2.parse(l.decode()) for l in data.split(b"\r\n")[:-1] if b"RMC" in l):
+            speeds.append(float(m.spd_over_grnd) * 0.514444)
+            courses.append(m.true_course)
+    med, real_med = np.median(speeds), np.median(real)
+    assert 0.7 * real_med < med < 1.4 * real_med, (med, real_med)
+    assert all(c is None for c in courses)
+
+
+def test_course_error_scales_with_fix_quality_and_one_over_speed_and_is_garbage_at_standstill():
+    def course_errors(quality, speed, cog_min=0.15, n=600):
+        params = GnssParams(rate_hz=10, quality=quality, cog_min_speed_mps=cog_min)
+        v = (speed * math.sin(0.3), speed * math.cos(0.3))        # course 0.3 rad east of north
+        _, data, reps = _stream(params, n, seed=2, v=v)
+        c = np.array([r.course_deg for r, _ in reps], dtype=float)
+        return (c - math.degrees(0.3) + 180) % 360 - 180
+    rms = {(q, v): float(np.sqrt(np.mean(course_errors(q, v) ** 2))) for q in ("fixed", "single") for v in (0.5, 2.0)}
+    # σ_course ≈ σ_v / speed: fixed 0.006 m/s -> 0.7° at 0.5 m/s, 0.2° at 2 m/s; single three times worse
+    assert 0.4 < rms[("fixed", 0.5)] < 1.1 and 0.12 < rms[("fixed", 2.0)] < 0.35
+    assert 2.8 < rms[("fixed", 0.5)] / rms[("fixed", 2.0)] < 4.5
+    assert 2.0 < rms[("single", 0.5)] / rms[("fixed", 0.5)] < 4.0
+    # a receiver that always prints the course (cog_min_speed_mps=0): at standstill it points anywhere
+    e = course_errors("fixed", 0.0, cog_min=0.0)
+    assert np.isfinite(e).all() and np.abs(e).mean() > 45.0
+
+
+def test_hdt_degrades_in_float_and_is_empty_without_a_carrier_solution():
+    def hdt(quality):
+        _, data, _ = _stream(GnssParams(rate_hz=10, quality=quality), 300, v=(0.0, 1.0))
+        return [pynmea2.parse(l.decode()).heading for l in data.split(b"\r\n")[:-1] if b"HDT" in l]
+    true = (90 - math.degrees(0.2)) % 360
+    fixed, flt = (np.array(hdt(q), float) - true for q in ("fixed", "float"))
+    assert 0.1 < fixed.std() < 0.2 and 0.8 < flt.std() < 1.6
+    assert all(h is None for h in hdt("single"))
 
 
 def test_faults_garble_and_truncate_lines_at_the_set_rates_and_are_counted():
