@@ -57,14 +57,31 @@ def describe(sample: zenoh.Sample) -> tuple[str, str]:
     payload = sample.payload.to_bytes()
     if enc.startswith(FRAME_ENCODING):
         try:
-            f = unpack_frame(payload, str(sample.key_expr))
-            return "Frame", f"Frame stamp_ns={f.stamp_ns} seq={f.seq} {f.encoding} {f.width}x{f.height}"
+            return "Frame", frame_text(unpack_frame(payload, str(sample.key_expr)))
         except Exception as e:  # noqa: BLE001
             return "Frame", f"<bad frame: {e}>"
     cls = messages.type_from_encoding(enc)
     if cls is not None or enc.startswith("application/json"):
         return (cls.__name__ if cls else "json"), payload.decode(errors="replace")
     return enc or "bytes", f"<{len(payload)} bytes>"
+
+
+def frame_text(f) -> str:
+    return f"Frame stamp_ns={f.stamp_ns} seq={f.seq} {f.encoding} {f.width}x{f.height}"
+
+
+def subscribe(s: zenoh.Session, ns: str, key: str, on_text):
+    """Subscribe to one key (or a wildcard), calling on_text(key, text) per message; returns the
+    function that ends the subscription. A camera key
+    (KEY_TYPES says Frame) is read through shared memory like a node reads it, so that watching it
+    does not make its publisher put a Zenoh copy of every frame."""
+    relative = key[len(ns) + 1:] if ns and key.startswith(ns + "/") else key
+    if messages.KEY_TYPES.get(relative) == "Frame":
+        from rowpilot.frames import FrameSubscriber
+
+        return FrameSubscriber(s, key, lambda f: on_text(key, frame_text(f)),
+                               on_error=lambda e: on_text(key, f"<bad frame: {e}>")).close
+    return s.declare_subscriber(key, lambda sample: on_text(str(sample.key_expr), describe(sample)[1])).undeclare
 
 
 def nodes_main(argv: list[str]) -> int:
@@ -160,16 +177,15 @@ def echo_main(argv: list[str]) -> int:
     lock = threading.Lock()
     n = [0]
 
-    def on_sample(sample):
-        _, text = describe(sample)
+    def on_text(k, text):
         with lock:
             if a.count and n[0] >= a.count:
                 return
             n[0] += 1
-            print(f"{sample.key_expr}: {text}", flush=True)
+            print(f"{k}: {text}", flush=True)
         got.release()
 
-    sub = s.declare_subscriber(key, on_sample)
+    unsubscribe = subscribe(s, ns, key, on_text)
     deadline = time.monotonic() + a.timeout if a.timeout else None
     try:
         while not a.count or n[0] < a.count:
@@ -180,7 +196,7 @@ def echo_main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        sub.undeclare()
+        unsubscribe()
         s.close()
     return 0
 
@@ -197,11 +213,11 @@ def hz_main(argv: list[str]) -> int:
     times: collections.deque = collections.deque(maxlen=a.window + 1)
     lock = threading.Lock()
 
-    def on_sample(sample):
+    def on_text(k, text):
         with lock:
             times.append(time.monotonic())
 
-    sub = s.declare_subscriber(key, on_sample)
+    unsubscribe = subscribe(s, ns, key, on_text)
     end = time.monotonic() + a.duration if a.duration else None
     printed = False
     try:
@@ -221,6 +237,6 @@ def hz_main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        sub.undeclare()
+        unsubscribe()
         s.close()
     return 0 if printed else 1

@@ -515,3 +515,32 @@ def test_a_launched_graph_moves_frames_from_frame_output_to_inputs_through_share
 
 if __name__ == "__main__":
     _child(sys.argv[1:])
+
+
+def test_rowpilot_echo_on_a_camera_key_reads_shared_memory_and_stops_the_zenoh_copies(hub):
+    """Watching a camera key by hand must not make the camera put a Zenoh copy of every frame."""
+    hub_ep, ns, _, session = hub
+    pub = FramePublisher(session, f"{ns}/camera/rgb", max_bytes=64 * 48 * 3)
+    echo = subprocess.Popen([sys.executable, "-m", "rowpilot", "echo", "camera/rgb", "-n", "200", "--timeout", "30",
+                             "--hub", hub_ep, "--namespace", ns], stdout=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(echo.stdout.readline, "")), daemon=True)
+    reader.start()
+    try:
+        seq = 0
+        while len(lines) < 20 and echo.poll() is None and seq < 1500:
+            seq += 1
+            pub.publish(np.full((48, 64, 3), seq % 255, np.uint8), "bgr8", seq)
+            time.sleep(0.02)
+        assert len(lines) >= 20 and all("Frame" in ln and "bgr8 64x48" in ln for ln in lines), lines[:3]
+        copies = pub.counters["sent_zenoh"]
+        for _ in range(50):  # echo is still listening: these go by shared memory only
+            seq += 1
+            pub.publish(np.full((48, 64, 3), seq % 255, np.uint8), "bgr8", seq)
+            time.sleep(0.02)
+        assert echo.poll() is None and len(lines) >= 60
+        assert pub.counters["sent_zenoh"] == copies, "watching the key made the publisher copy frames to Zenoh"
+    finally:
+        echo.kill()
+        echo.wait(10)
+        pub.close()
