@@ -111,3 +111,17 @@ profiles:
       fuser: {inputs: {fix: gnss/fix, rows: rows}}
       monitor: {inputs: {state: state, fix: gnss/fix, truth: sim/truth, rgb: camera/rgb,
                          info: camera/info, rows: rows, bolls: bolls, edge: edge}}
+
+  # Host stereo instead of the camera's own depth (a camera without on-device depth): the simulator
+  # renders a left/right pair and the stereo node (OpenCV SGBM) makes the depth the other nodes read.
+  #   rowpilot launch graph.yaml --profile stereo
+  stereo:
+    nodes:
+      camera: {outputs: {left: camera/left, right: camera/right, left_info: camera/left_info,
+                         right_info: camera/right_info, truth: sim/truth}}
+      stereo:
+        run: rowpilot.nodes.stereo
+        params: {rectify: false}   # the simulator's pair is ideal, already rectified
+        inputs: {left: camera/left, right: camera/right, left_info: camera/left_info,
+                 right_info: camera/right_info}
+        outputs: {depth: camera/depth, rgb: camera/rgb, info: camera/info}

@@ -24,3 +24,19 @@ def test_wheel_puts_everything_under_rowpilot(tmp_path):
     assert "rowpilot/drivers/demo/source.py" in names
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "rowpilot = rowpilot.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+def test_every_profile_of_the_default_graph_loads_and_checks_its_nodes_params():
+    """`rowpilot launch graph.yaml --profile P` must get past validation for each profile it documents."""
+    import yaml
+
+    from rowpilot.graph import load_graph  # validates every node's params against its Params dataclass
+
+    path = Path(__file__).resolve().parents[1] / "graph.yaml"
+    profiles = yaml.safe_load(path.read_text())["profiles"]
+    assert {"vehicle", "secure", "stereo"} <= set(profiles)
+    for name in profiles:
+        load_graph(path, profile=name)
+    stereo = {d.name: d for d in load_graph(path, profile="stereo").nodes}
+    assert set(stereo["camera"].outputs) >= {"left", "right"} and "rgb" not in stereo["camera"].outputs
+    assert stereo["stereo"].outputs["depth"] == "rover/1/camera/depth"
