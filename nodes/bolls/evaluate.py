@@ -15,8 +15,16 @@ plants. Truth: each boll's centre from the simulator. Scores per speed and M:
   one to one, in the frames where the simulator says the boll is in view and not hidden, and
   with the detection's depth within 10 cm of the boll's: where two bolls overlap in the image, the
   nearer one is seen; `depth_refused` counts the candidate pairs this refused);
-  "visible" bolls are those the camera sees unoccluded in at least one frame;
-- id_switches: CLEAR-MOT identity switches (a boll's matched track id changing between frames);
+  "visible" bolls are those the camera sees unoccluded in at least one frame; "detectable" ones are
+  visible bolls whose projected disc holds at least M pixels passing §2.3's threshold in a frame
+  they are visible in (a boll that never saturates, or only under M pixels, cannot be found by
+  the paper's detector); detected is reported over all bolls and over the detectable ones;
+- id_switches: CLEAR-MOT identity switches (Bernardin & Stiefelhagen 2008): a boll's matched track
+  differs from the track it was last matched to (across gaps too); a correspondence of the last
+  frame that still passes the gates is kept before the nearest-first matching of the rest.
+  `id_switches_nearest` is the count without that first step (every frame matched nearest first,
+  so a boll split into two contours with two tracks could count a switch each time the nearer
+  one changed; this evaluation's count before 15 Dec);
 - height error of each detected boll: its longest track's averaged height minus the true centre
   height; RMSE, mean error, and R^2 as the paper's regression (squared correlation) and against
   the identity line (1 - SS_res / SS_tot).
@@ -141,12 +149,16 @@ DEPTH_GATE_M = 0.10  # a detection whose depth is this far from a boll's is anot
 
 
 def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | None = None,
-                         refused: list | None = None) -> list[tuple[int, int]]:
+                         refused: list | None = None, keep: dict[int, int] | None = None) -> list[tuple[int, int]]:
     """(truth index, detection index) pairs: a detection's centroid within max(8 px, the boll's
     projected diameter) of the boll's projected centre and, where det_depth_m (the tracker's depth
     at each detection, NaN = none) is given, its depth within DEPTH_GATE_M of the boll's (two bolls
     can overlap in the image at different depths); nearest first, one to one. Pairs refused by the
-    depth gate alone are appended to `refused`."""
+    depth gate alone are appended to `refused`.
+
+    keep: {truth index: detection index} of last frame's correspondences (the detection its track
+    made in this frame); each that still passes the gates is made first, before the nearest-first
+    pass (CLEAR-MOT's first step, Bernardin & Stiefelhagen 2008 §2.1.2)."""
     if not truth or len(det) == 0:
         return []
     tuv = np.array([[t.u_px, t.v_px] for t in truth])
@@ -161,6 +173,11 @@ def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | Non
             refused.extend(zip(*np.nonzero(far)))
         ok &= ~far
     pairs, used_t, used_d = [], set(), set()
+    for i, j in sorted((keep or {}).items()):
+        if ok[i, j] and i not in used_t and j not in used_d:
+            used_t.add(i)
+            used_d.add(j)
+            pairs.append((int(i), int(j)))
     for flat in np.argsort(np.where(ok, d, np.inf), axis=None)[:int(ok.sum())]:
         i, j = np.unravel_index(flat, d.shape)
         if i in used_t or j in used_d:
@@ -169,6 +186,27 @@ def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | Non
         used_d.add(j)
         pairs.append((int(i), int(j)))
     return pairs
+
+
+def _mark_detectable(truth, rgb: np.ndarray, fx_px: float, params: BollsParams, index: dict[int, int],
+                     detectable: np.ndarray) -> None:
+    """Set detectable[i] for each boll in view (truth) whose projected disc holds at least M pixels
+    that pass the white threshold (§2.3) in this frame: a boll the detector can find here."""
+    from rowpilot.nodes.bolls.detect import white_mask
+
+    todo = [t for t in truth if not detectable[index[t.id]]]
+    if not todo:
+        return
+    mask = white_mask(rgb, params)
+    h, w = mask.shape
+    for t in todo:
+        r = 0.5 * t.diameter_m * fx_px / max(t.depth_m, 1e-3)
+        u0, u1 = max(int(t.u_px - r), 0), min(int(t.u_px + r) + 1, w)
+        v0, v1 = max(int(t.v_px - r), 0), min(int(t.v_px + r) + 1, h)
+        vv, uu = np.mgrid[v0:v1, u0:u1]
+        disc = (uu - t.u_px) ** 2 + (vv - t.v_px) ** 2 <= r * r
+        if np.count_nonzero(mask[v0:v1, u0:u1][disc]) >= params.M:
+            detectable[index[t.id]] = True
 
 
 def score(frames, results, last, rig, field, params: BollsParams) -> dict:
@@ -183,9 +221,11 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     index = {int(b): k for k, b in enumerate(B.ids)}
     seen_by: list[dict[int, int]] = [dict() for _ in range(n)]   # boll -> track id -> matched frames
     visible = np.zeros(n, bool)
+    detectable = np.zeros(n, bool)
     true_h = np.array(B.xyz_m[:, 2], np.float64)
-    prev_id: list[int | None] = [None] * n
-    switches = 0
+    prev_id: list[int | None] = [None] * n        # CLEAR-MOT: the track last matched to each boll
+    prev_nn: list[int | None] = [None] * n        # the same with nearest-first matching alone
+    switches = switches_nn = 0
     refused: list = []
     refused_frames = 0
     for f, res in zip(frames, results):
@@ -195,16 +235,21 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
             true_h[index[t.id]] = t.height_above_ground_m
         if not res.ok:
             continue
+        det = detect(f.rgb, params, "bgr8")
+        _mark_detectable(truth, f.rgb, rig.fx, params, index, detectable)
         track_at = {(round(b.uv_px[0], 6), round(b.uv_px[1], 6)): b.id
                     for b in res.bolls if b.observed and b.missed == 0}
-        det = detect(f.rgb, params, "bgr8")
+        det_track = [track_at.get((round(float(u), 6), round(float(v), 6))) for u, v in det.centroid_px]
+        det_of_track = {tid: j for j, tid in enumerate(det_track) if tid is not None}
         z, zok = boll_depth_m(f.depth_mm, det, params.depth_percentile)
+        zd = np.where(zok, z, np.nan)
+        keep = {ti: det_of_track[prev_id[index[t.id]]] for ti, t in enumerate(truth)
+                if prev_id[index[t.id]] in det_of_track}
         before = len(refused)
-        pairs = _truth_to_detections(truth, det, rig.fx, np.where(zok, z, np.nan), refused)
+        pairs = _truth_to_detections(truth, det, rig.fx, zd, refused, keep)
         refused_frames += len(refused) > before
         for ti, dj in pairs:
-            key = (round(float(det.centroid_px[dj, 0]), 6), round(float(det.centroid_px[dj, 1]), 6))
-            tid = track_at.get(key)
+            tid = det_track[dj]
             if tid is None:
                 continue
             i = index[truth[ti].id]
@@ -212,6 +257,13 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
             if prev_id[i] is not None and prev_id[i] != tid:
                 switches += 1
             prev_id[i] = tid
+        for ti, dj in _truth_to_detections(truth, det, rig.fx, zd):
+            tid = det_track[dj]
+            if tid is None:
+                continue
+            i = index[truth[ti].id]
+            switches_nn += prev_nn[i] is not None and prev_nn[i] != tid
+            prev_nn[i] = tid
     detected = np.array([bool(s) for s in seen_by])
     est, true = [], []
     for i in np.flatnonzero(detected):
@@ -226,7 +278,10 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     out = {"bolls": n, "visible": int(visible.sum()), "detected": int(detected.sum()),
            "detected_fraction": float(detected.mean()) if n else float("nan"),
            "detected_of_visible": float(detected[visible].mean()) if visible.any() else float("nan"),
-           "id_switches": switches, "tracks": len(last), "measured": int(len(est)),
+           "detectable": int(detectable.sum()),
+           "detected_of_detectable": float(detected[detectable].mean()) if detectable.any() else float("nan"),
+           "undetected_ids": [int(B.ids[i]) for i in np.flatnonzero(~detected)],
+           "id_switches": switches, "id_switches_nearest": switches_nn, "tracks": len(last), "measured": int(len(est)),
            "bad_frames": sum(1 for r in results if not r.ok),
            "injected": sum(1 for f in frames if f.injected),
            "injected_flagged": sum(1 for f, r in zip(frames, results) if f.injected and not r.ok),
@@ -287,16 +342,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"seed 000 §2.6 plot, sim seed {a.seed}, difficulty {a.difficulty}, {a.fps:g} frames/s, "
           f"height_method {base.height_method}" + (f", params {' '.join(a.param)}" if a.param else ""))
     print("bad: frames the tracker flagged; inj: injected bad frames it flagged / injected (hard only)")
-    print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'inj':>5} {'bolls':>5} {'visible':>7} {'detected':>9} "
-          f"{'id_sw':>5} {'tracks':>6} {'rmse_mm':>7} {'mean_mm':>7} {'sd_mm':>6} {'r2':>5} {'r2_id':>6}  paper")
+    print("visible: bolls the simulator shows unoccluded in some frame; dtbl: of those, bolls with >= M "
+          "pixels over the threshold inside their disc in such a frame (detectable); detected: of all bolls, "
+          "det/dtbl: of the detectable; id_sw: CLEAR-MOT identity switches (nn: with nearest-first matching "
+          "alone, this evaluation's count before 15 Dec)")
+    print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'inj':>5} {'bolls':>5} {'visible':>7} {'dtbl':>4} {'detected':>9} "
+          f"{'det/dtbl':>8} {'id_sw':>5} {'nn':>4} {'tracks':>6} {'rmse_mm':>7} {'mean_mm':>7} {'sd_mm':>6} {'r2':>5} {'r2_id':>6}  paper")
     table = {}
     for v in speeds:
         rendered = _render(v, a.seed, a.difficulty, a.fps, None, None)
         for m in ms:
             s = evaluate(v, m, a.seed, a.difficulty, a.fps, base, rendered)
             table[(v, m)] = s
-            print(f"{v:>5.2f} {m:>3d} {len(rendered[0]):>6d} {s['bad_frames']:>4d} {str(s['injected_flagged']) + '/' + str(s['injected']):>5} {s['bolls']:>5d} {s['visible']:>7d} "
-                  f"{_fmt(s['detected_fraction'], 3):>9} {s['id_switches']:>5d} {s['tracks']:>6d} "
+            print(f"{v:>5.2f} {m:>3d} {len(rendered[0]):>6d} {s['bad_frames']:>4d} {str(s['injected_flagged']) + '/' + str(s['injected']):>5} {s['bolls']:>5d} {s['visible']:>7d} {s['detectable']:>4d} "
+                  f"{_fmt(s['detected_fraction'], 3):>9} {_fmt(s['detected_of_detectable'], 3):>8} "
+                  f"{s['id_switches']:>5d} {s['id_switches_nearest']:>4d} {s['tracks']:>6d} "
                   f"{_fmt(s.get('rmse_mm')):>7} {_fmt(s.get('mean_error_mm')):>7} {_fmt(s.get('sd_mm')):>6} "
                   f"{_fmt(s.get('r2'), 3):>5} {_fmt(s.get('r2_identity'), 3):>6}  {PAPER.get((v, m), '')}")
             sys.stdout.flush()
@@ -304,7 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     s = table[key]
     tag = f"{key[0]:.2f}kmh"
     print(f"summary: rmse_mm_{tag}={_fmt(s.get('rmse_mm'))} r2_{tag}={_fmt(s.get('r2'), 3)} "
-          f"detected={_fmt(s['detected_fraction'], 3)} id_switches={s['id_switches']}")
+          f"detected={_fmt(s['detected_fraction'], 3)} id_switches={s['id_switches']} "
+          f"detected_of_detectable={_fmt(s['detected_of_detectable'], 3)} detectable={s['detectable']}/{s['bolls']}")
     return 0
 
 

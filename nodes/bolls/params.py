@@ -37,12 +37,20 @@ class BollsParams:
                                   # plane the homography fits moves faster), smoothed by this EWMA
                                   # weight and added to its prediction; 0 = the paper (H alone);
                                   # 0.5 keeps ids through occlusions in tests, not yet on the sim
+    predict: str = "motion"       # where a stored boll is looked for in the next frame: "homography"
+                                  # = the paper (H p, plus parallax_alpha's offset); "motion" = its
+                                  # 3-D centre carried by the camera motion (PnP on the matched ORB
+                                  # keypoints placed by the depth), H p where it has no depth; ours
     height_gate_m: float = 0.05   # a detection whose height differs from a boll's average by more than
                                   # this cannot be that boll (bolls stand still); 0 = the paper; ours
                                   # (single heights are within 1-2 cm on the simulator)
     fragment_px: float = 10.0     # an unpaired detection this close to a boll already held is a second
                                   # contour of it (M = 5 splits bolls, §4), not a new boll; 0 = the
                                   # paper (every unpaired detection is new); ours
+    merge_m: float = 0.02         # two held bolls whose 3-D centres are closer than this are one boll
+                                  # tracked twice and are merged, and an unpaired detection this close
+                                  # to a held boll is a second contour of it: boll centres lie at least
+                                  # a diameter apart (3-5 cm, §2.6); 0 = the paper; ours
     max_missed: int = 30          # frames an undetected boll is remembered (1 s at 30 frames/s); ours
     border_px: float = 10.0       # a remembered boll propagated this far outside the image is
                                   # retired; ours
@@ -105,8 +113,12 @@ class BollsParams:
             bad("eq7_depth", f"expected 'z' or 'range', found {self.eq7_depth!r}")
         if not (0.0 <= self.depth_percentile <= 100.0):
             bad("depth_percentile", f"expected 0..100, found {self.depth_percentile}")
+        if self.predict not in ("homography", "motion"):
+            bad("predict", f"expected 'homography' or 'motion', found {self.predict!r}")
         if self.height_gate_m < 0:
             bad("height_gate_m", f"expected >= 0 m, found {self.height_gate_m}")
+        if self.merge_m < 0:
+            bad("merge_m", f"expected >= 0 m, found {self.merge_m}")
         if self.fragment_px < 0:
             bad("fragment_px", f"expected >= 0 px, found {self.fragment_px}")
         if not (0.0 <= self.parallax_alpha <= 1.0):

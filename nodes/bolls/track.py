@@ -43,7 +43,7 @@ from scipy.optimize import linear_sum_assignment
 from rowpilot.errors import ShapeError
 from rowpilot.messages.camera import CameraInfo
 from rowpilot.nodes.bolls.detect import Detections, detect
-from rowpilot.nodes.bolls.geometry import boll_depth_m, heights_m, ray_at_height
+from rowpilot.nodes.bolls.geometry import boll_depth_m, camera_points, heights_m, normalized_rays, ray_at_height
 from rowpilot.nodes.bolls.params import BollsParams
 
 BAD_REASONS = ("blur", "few_features", "jerk")
@@ -56,6 +56,7 @@ class Features:
     xy: np.ndarray
     desc: np.ndarray | None
     sharpness: float
+    xyz: np.ndarray | None = None  # (K, 3) camera-frame point of each keypoint from the depth, m; NaN rows = no depth
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,8 @@ class Boll:
     p_vehicle_m: tuple[float, float, float] | None  # at its last detection, None if it had no depth
     observed: bool                 # detected in the reference frame
     parallax_px_s: tuple[float, float] = (0.0, 0.0)  # smoothed image motion beyond the homography's
+    p_cam_m: tuple[float, float, float] | None = None  # centre in the reference frame's camera frame, m
+                                   # (measured, or carried by the camera motion while undetected)
 
     def height_m(self, window: int = 0) -> float | None:
         """Moving average of the heights: all of them (window 0) or the last `window`."""
@@ -121,6 +124,9 @@ class FrameResult:
     bolls: tuple[Boll, ...]
     positions_vehicle_m: np.ndarray  # (N, 3) vehicle-frame position of each boll in `bolls`, NaN row = unknown
     reanchored: bool = False       # this frame restarted the tracker (after max_consecutive_bad bad frames)
+    motion: tuple[np.ndarray, np.ndarray] | None = None  # (R (3, 3), t (3,)) camera motion from the
+                                   # reference frame: X_this = R X_ref + t, or None (predict="homography")
+    reidentified: tuple[int, ...] = ()  # ids carried over a restart by re-identification
 
 
 def make_orb(params: BollsParams) -> cv2.ORB:
@@ -143,21 +149,74 @@ def orb_features(grey: np.ndarray, params: BollsParams, orb: cv2.ORB | None = No
     return Features(xy=xy, desc=desc, sharpness=sharp)
 
 
-def match_homography(a: Features, b: Features, params: BollsParams) -> tuple[np.ndarray | None, int, int]:
-    """Homography from frame a's pixels to frame b's (§2.4). Returns (H or None, matches, inliers)."""
-    if a.desc is None or b.desc is None or len(a.xy) < 4 or len(b.xy) < 4:
-        return None, 0, 0
-    matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
-    m = matcher.match(a.desc, b.desc)
-    if len(m) < 4:
-        return None, len(m), 0
-    src = a.xy[[x.queryIdx for x in m]]
-    dst = b.xy[[x.trainIdx for x in m]]
-    H, inl = cv2.findHomography(src, dst, cv2.RANSAC, params.ransac_threshold_px,
+def keypoint_points(feat: Features, depth_mm: np.ndarray, info: CameraInfo) -> Features:
+    """feat with xyz: each keypoint back-projected with the depth at its pixel (NaN where none)."""
+    h, w = depth_mm.shape
+    if len(feat.xy) == 0:
+        return replace(feat, xyz=np.zeros((0, 3)))
+    u = np.clip(np.rint(feat.xy[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.rint(feat.xy[:, 1]).astype(int), 0, h - 1)
+    z = depth_mm[v, u].astype(np.float64) / 1000.0
+    xyz = camera_points(feat.xy, z, info)
+    xyz[z <= 0] = np.nan
+    return replace(feat, xyz=xyz)
+
+
+def match_features(a: Features, b: Features) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-checked brute-force Hamming matches: (query indices into a, train indices into b)."""
+    if a.desc is None or b.desc is None or len(a.xy) == 0 or len(b.xy) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    m = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(a.desc, b.desc)
+    return np.array([x.queryIdx for x in m], int), np.array([x.trainIdx for x in m], int)
+
+
+def match_homography(a: Features, b: Features, params: BollsParams,
+                     pairs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray | None, int, int]:
+    """Homography from frame a's pixels to frame b's (§2.4). Returns (H or None, matches, inliers).
+    pairs: match_features(a, b) when already computed."""
+    qi, ti = pairs if pairs is not None else match_features(a, b)
+    if len(qi) < 4:
+        return None, len(qi), 0
+    H, inl = cv2.findHomography(a.xy[qi], b.xy[ti], cv2.RANSAC, params.ransac_threshold_px,
                                 maxIters=params.ransac_max_iters, confidence=0.995)
     if H is None:
-        return None, len(m), 0
-    return H, len(m), int(inl.sum())
+        return None, len(qi), 0
+    return H, len(qi), int(inl.sum())
+
+
+def estimate_motion(a: Features, b: Features, pairs: tuple[np.ndarray, np.ndarray], info: CameraInfo,
+                    params: BollsParams) -> tuple[np.ndarray, np.ndarray] | None:
+    """Camera motion from frame a to frame b, (R (3, 3), t (3,)) with X_b = R X_a + t, from a's
+    keypoints placed in 3-D by its depth and their matches in b (PnP in RANSAC, OpenCV; ours).
+    None with fewer than min_matches inliers."""
+    qi, ti = pairs
+    if a.xyz is None or len(qi) < params.min_matches:
+        return None
+    obj = a.xyz[qi]
+    ok = np.isfinite(obj).all(axis=1)
+    if ok.sum() < params.min_matches:
+        return None
+    obj, img = obj[ok].astype(np.float64), b.xy[ti][ok].astype(np.float64)
+    K, D = info.K(), info.dist()
+    found, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, K, D, iterationsCount=100,
+                                                reprojectionError=params.ransac_threshold_px,
+                                                confidence=0.995, flags=cv2.SOLVEPNP_EPNP)
+    if not found or inl is None or len(inl) < params.min_matches:
+        return None
+    inl = inl.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, D, rvec, tvec)
+    R, _ = cv2.Rodrigues(rvec)
+    return R, tvec.ravel()
+
+
+def project(p_cam: np.ndarray, info: CameraInfo) -> np.ndarray:
+    """(N, 3) camera-frame points -> (N, 2) pixels (with the distortion); points behind get NaN."""
+    p = np.asarray(p_cam, np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros((0, 2))
+    uv = cv2.projectPoints(p, np.zeros(3), np.zeros(3), info.K(), info.dist())[0].reshape(-1, 2)
+    uv[p[:, 2] <= 1e-3] = np.nan
+    return uv
 
 
 def apply_h(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -214,8 +273,20 @@ def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: f
         return []
     bi, dj = np.nonzero(near)
     back = apply_h(np.linalg.inv(H), det_uv[dj] - off[bi])
-    ok = np.zeros_like(near)
-    ok[bi, dj] = np.linalg.norm(back - prev_uv[bi], axis=1) < gate_px
+    d_back = np.full(near.shape, np.inf)
+    d_back[bi, dj] = np.linalg.norm(back - prev_uv[bi], axis=1)
+    return assign(np.where(near, d_fwd, np.inf), d_back, gate_px)
+
+
+def assign(d_fwd: np.ndarray, d_back: np.ndarray, gate_px: float, allowed: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """Pairs (boll, detection) with both the forward distance (prediction to detection) and the
+    backward one (detection mapped into the reference frame, to the stored boll) under gate_px;
+    one to one, least total forward distance (Hungarian). d_fwd, d_back, allowed: (N, M)."""
+    if d_fwd.size == 0:
+        return []
+    ok = (d_fwd < gate_px) & (d_back < gate_px)
+    if allowed is not None:
+        ok &= allowed
     if not ok.any():
         return []
     rows = np.flatnonzero(ok.any(axis=1))
@@ -226,7 +297,7 @@ def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: f
 
 
 def _observe(b: Boll, uv: tuple[float, float], h: float | None, p: np.ndarray | None, stamp_ns: int,
-             params: BollsParams) -> Boll:
+             params: BollsParams, p_cam: np.ndarray | None = None) -> Boll:
     heights, hs, hc = b.heights_m, b.height_sum_m, b.height_count
     if h is not None:
         if params.height_window:  # only a window needs the history; the full mean needs the sum
@@ -234,7 +305,8 @@ def _observe(b: Boll, uv: tuple[float, float], h: float | None, p: np.ndarray | 
         hs, hc = hs + h, hc + 1
     return replace(b, uv_px=uv, observations=b.observations + 1, missed=0, last_seen_ns=stamp_ns, heights_m=heights,
                    height_sum_m=hs, height_count=hc,
-                   p_vehicle_m=tuple(float(x) for x in p) if p is not None else None, observed=True)
+                   p_vehicle_m=tuple(float(x) for x in p) if p is not None else None, observed=True,
+                   p_cam_m=tuple(float(x) for x in p_cam) if p_cam is not None else None)
 
 
 def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraInfo, stamp_ns: int,
@@ -250,10 +322,14 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         raise ShapeError(f"camera info is for {info.width}x{info.height}, frame is {rgb.shape[1]}x{rgb.shape[0]}")
     det = detect(rgb, params, encoding)
     feat = orb_features(det.grey, params, orb)
+    if params.predict == "motion":
+        feat = keypoint_points(feat, depth_mm, info)
     H = None
     matches = inliers = 0
+    pairs_f = None
     if state.ref is not None:
-        H, matches, inliers = match_homography(state.ref, feat, params)
+        pairs_f = match_features(state.ref, feat)
+        H, matches, inliers = match_homography(state.ref, feat, params, pairs_f)
     size = (rgb.shape[1], rgb.shape[0])
     reason = check_frame(feat, state, H, matches, inliers, stamp_ns, size, params)
     counts = dict(state.bad_counts)
@@ -266,6 +342,7 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         state = replace(TrackState.empty(), next_id=state.next_id, frames=state.frames,
                         reanchors=state.reanchors + 1)
         H, matches, inliers, reason, reanchored = None, 0, 0, None, True
+        pairs_f = None
     elif reason is not None:
         counts[reason] += 1
         new_state = replace(state, consecutive_bad=state.consecutive_bad + 1, frames=state.frames + 1,
@@ -278,6 +355,10 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     # depth, height and vehicle-frame position of every detection
     z, zvalid = boll_depth_m(depth_mm, det, params.depth_percentile)
     hgt, p_veh = heights_m(det.centroid_px, np.where(zvalid, z, 1.0), info, params)
+    p_cam_det = _centres_camera(det.centroid_px, np.where(zvalid, z, 1.0), info, params)
+    motion = None
+    if params.predict == "motion" and H is not None:
+        motion = estimate_motion(state.ref, feat, pairs_f, info, params)
 
     prev_uv = np.array([b.uv_px for b in state.bolls], np.float64).reshape(-1, 2)
     dt = (stamp_ns - state.ref_stamp_ns) * 1e-9 if state.ref_stamp_ns is not None else 0.0
@@ -290,8 +371,30 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         hb = np.array([b.height_m(params.height_window) if b.height_count else np.nan for b in state.bolls])
         hd = np.where(zvalid, hgt, np.nan)
         allowed = ~(np.abs(hb[:, None] - hd[None, :]) > params.height_gate_m)
-    pairs = associate(prev_uv, det.centroid_px, H, params.gate_px, offset, allowed) if H is not None else []
     prop = apply_h(H, prev_uv) + offset if H is not None else prev_uv
+    p_cam_prev = np.array([b.p_cam_m if b.p_cam_m is not None else (np.nan,) * 3 for b in state.bolls],
+                          np.float64).reshape(-1, 3)
+    p_cam_pred = np.full_like(p_cam_prev, np.nan)
+    if motion is not None:
+        # ours: a boll stands still, so it moves in the image as the camera motion carries its own
+        # 3-D point, not as the homography of the ground (which a boll 1 m above it outruns)
+        R, t = motion
+        p_cam_pred = p_cam_prev @ R.T + t
+        has = np.isfinite(p_cam_pred).all(axis=1)
+        if has.any():
+            prop[has] = project(p_cam_pred[has], info)
+        prop = np.where(np.isfinite(prop), prop, apply_h(H, prev_uv) + offset)
+        d_fwd = np.linalg.norm(prop[:, None, :] - det.centroid_px[None, :, :], axis=2)
+        # the inverse check: each detection carried back to the reference frame by the inverse
+        # motion (its own depth), or by H^-1 where it has none
+        back = apply_h(np.linalg.inv(H), det.centroid_px)
+        if zvalid.any():
+            back[zvalid] = project((p_cam_det[zvalid] - t) @ R, info)
+        back = np.where(np.isfinite(back), back, apply_h(np.linalg.inv(H), det.centroid_px))
+        d_back = np.linalg.norm(back[None, :, :] - prev_uv[:, None, :], axis=2)
+        pairs = assign(d_fwd, d_back, params.gate_px, allowed) if len(prev_uv) and len(det) else []
+    else:
+        pairs = associate(prev_uv, det.centroid_px, H, params.gate_px, offset, allowed) if H is not None else []
     matched_b = {i: j for i, j in pairs}
     matched_d = {j for _, j in pairs}
 
@@ -306,16 +409,21 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
                 b = replace(b, parallax_px_s=tuple(float(x) for x in (1 - a) * np.asarray(b.parallax_px_s) + a * extra))
             bolls.append(_observe(b, (float(det.centroid_px[j, 0]), float(det.centroid_px[j, 1])),
                                   float(hgt[j]) if zvalid[j] else None, p_veh[j] if zvalid[j] else None,
-                                  stamp_ns, params))
+                                  stamp_ns, params, p_cam_det[j] if zvalid[j] else
+                                  (p_cam_pred[i] if np.isfinite(p_cam_pred[i]).all() else None)))
             continue
         u, v = prop[i]
         inside = -params.border_px <= u < w + params.border_px and -params.border_px <= v < h + params.border_px
         if b.missed + 1 > params.max_missed or not inside:
             continue  # retired
-        bolls.append(replace(b, uv_px=(float(u), float(v)), missed=b.missed + 1, observed=False))
+        pc = tuple(float(x) for x in p_cam_pred[i]) if np.isfinite(p_cam_pred[i]).all() else None
+        bolls.append(replace(b, uv_px=(float(u), float(v)), missed=b.missed + 1, observed=False, p_cam_m=pc))
+    if params.merge_m > 0:
+        bolls = merge_duplicates(bolls, params)
     next_id = state.next_id
     new_ids = []
     kept_uv = np.array([b.uv_px for b in bolls], np.float64).reshape(-1, 2)
+    kept_p = np.array([b.p_cam_m if b.p_cam_m is not None else (np.nan,) * 3 for b in bolls], np.float64).reshape(-1, 3)
     kept_h = np.array([b.height_m(params.height_window) if b.height_count else np.nan for b in bolls])
     for j in range(len(det)):
         if j in matched_d:
@@ -328,11 +436,15 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
                 close &= ~(np.abs(kept_h - hgt[j]) > params.height_gate_m)
             if close.any():
                 continue
+        if params.merge_m > 0 and zvalid[j] and len(kept_p):
+            # its centre within merge_m of a held boll's: a second contour of that boll (ours)
+            if (np.linalg.norm(kept_p - p_cam_det[j], axis=1) < params.merge_m).any():
+                continue
         b = Boll(id=next_id, uv_px=(float(det.centroid_px[j, 0]), float(det.centroid_px[j, 1])), observations=0,
                  missed=0, last_seen_ns=stamp_ns, heights_m=(), height_sum_m=0.0, height_count=0,
                  p_vehicle_m=None, observed=False)
         bolls.append(_observe(b, b.uv_px, float(hgt[j]) if zvalid[j] else None, p_veh[j] if zvalid[j] else None,
-                              stamp_ns, params))
+                              stamp_ns, params, p_cam_det[j] if zvalid[j] else None))
         new_ids.append(next_id)
         next_id += 1
 
@@ -353,8 +465,50 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
                            bad_counts=tuple(counts.items()), reanchors=state.reanchors)
     res = FrameResult(stamp_ns=stamp_ns, ok=True, bad_reason=None, homography=H, matches=inliers,
                       detections=len(det), new_ids=tuple(new_ids), reference_stamp_ns=stamp_ns, bolls=bolls_t,
-                      positions_vehicle_m=_positions(bolls_t, info, params), reanchored=reanchored)
+                      positions_vehicle_m=_positions(bolls_t, info, params), reanchored=reanchored,
+                      motion=motion)
     return new_state, res
+
+
+def merge_duplicates(bolls: list[Boll], params: BollsParams) -> list[Boll]:
+    """Two held bolls whose centres (p_cam_m) are within merge_m are one boll tracked twice (a
+    fragment that got its own id, or a new id while the old one was still remembered): the one
+    seen more often keeps its id and takes the other's observations and heights (ours)."""
+    p = np.array([b.p_cam_m if b.p_cam_m is not None else (np.nan,) * 3 for b in bolls], np.float64).reshape(-1, 3)
+    if len(p) < 2:
+        return bolls
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    close = np.triu(d < params.merge_m, 1)
+    if not close.any():
+        return bolls
+    out = list(bolls)
+    gone: set[int] = set()
+    for i, j in zip(*np.nonzero(close)):
+        if i in gone or j in gone:
+            continue
+        a, b = out[i], out[j]
+        if params.height_gate_m > 0 and a.height_count and b.height_count and \
+                abs(a.height_m(params.height_window) - b.height_m(params.height_window)) > params.height_gate_m:
+            continue
+        keep, drop, k = (a, b, i) if (a.observations, -a.id) >= (b.observations, -b.id) else (b, a, j)
+        heights = (keep.heights_m + drop.heights_m)[-params.height_window:] if params.height_window else ()
+        seen = keep if keep.observed or not drop.observed else drop  # where it is now
+        out[k] = replace(keep, uv_px=seen.uv_px, p_cam_m=seen.p_cam_m, p_vehicle_m=seen.p_vehicle_m,
+                         observed=seen.observed, missed=min(keep.missed, drop.missed),
+                         observations=keep.observations + drop.observations,
+                         last_seen_ns=max(keep.last_seen_ns, drop.last_seen_ns), heights_m=heights,
+                         height_sum_m=keep.height_sum_m + drop.height_sum_m,
+                         height_count=keep.height_count + drop.height_count)
+        gone.add(j if k == i else i)
+    return [b for n, b in enumerate(out) if n not in gone]
+
+
+def _centres_camera(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo, params: BollsParams) -> np.ndarray:
+    """Camera-frame boll centres: the back-projected surface point moved centre_offset_m along the
+    ray (as geometry.heights_m does). (N, 2), (N,) -> (N, 3), m."""
+    rays = normalized_rays(uv_px, info)
+    unit = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    return rays * np.asarray(z_m, np.float64).reshape(-1, 1) + params.centre_offset_m * unit
 
 
 def _positions(bolls: tuple[Boll, ...], info: CameraInfo, params: BollsParams) -> np.ndarray:

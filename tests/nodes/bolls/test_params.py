@@ -29,6 +29,8 @@ DEPARTURES = {
     "height_gate_m": (0.0, "§2.4 associates by the homography alone; ours also by height"),
     "fragment_px": (0.0, "§2.4: every unmatched detection is a new boll; ours merges split contours"),
     "orb_scale": (1.0, "the paper runs ORB on the whole frame; ours is resized for 30 frames/s on one core"),
+    "predict": ("homography", "§2.4 propagates every boll by the homography; ours by the camera motion and its 3-D centre"),
+    "merge_m": (0.0, "§2.4: every unmatched detection is a new boll; ours merges bolls tracked twice"),
 }
 
 
@@ -64,6 +66,8 @@ def test_params_are_frozen():
     ({"eq7_depth": "x"}, r"eq7_depth: expected 'z' or 'range'"),
     ({"orb_scale": 2.0}, r"orb_scale: expected 0.05..1.0, found 2.0"),
     ({"parallax_alpha": 1.5}, r"parallax_alpha: expected 0..1, found 1.5"),
+    ({"predict": "kalman"}, r"predict: expected 'homography' or 'motion', found 'kalman'"),
+    ({"merge_m": -0.01}, r"merge_m: expected >= 0 m, found -0.01"),
 ])
 def test_bad_params_are_refused_naming_the_field(kwargs, match):
     with pytest.raises(ConfigError, match=match):
