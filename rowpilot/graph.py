@@ -505,22 +505,36 @@ def _restart(raw: Any, bad) -> RestartPolicy:
     return RestartPolicy(policy=policy, **values)
 
 
+def add_graph_arguments(ap) -> None:
+    """The graph, --profile and --set arguments of every command that loads a graph."""
+    ap.add_argument("graph", nargs="?", default="graph.yaml")
+    ap.add_argument("--profile", help="a profile of the graph (e.g. vehicle)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override a parameter (or namespace=..., bus.FIELD=...)")
+
+
+def graph_from_arguments(a) -> Graph | None:
+    """The graph those arguments name, its warnings on stderr; None (the errors said) if it is invalid."""
+    try:
+        g = load_graph(a.graph, a.profile, a.set)
+    except ConfigError as e:
+        print(e, file=sys.stderr)
+        return None
+    for w in g.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return g
+
+
 def check_main(argv: list[str]) -> int:
     """`rowpilot check graph.yaml [--profile P] [--set ...]`: validate without launching."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="rowpilot check", description="validate a graph.yaml without launching it")
-    ap.add_argument("graph", nargs="?", default="graph.yaml")
-    ap.add_argument("--profile")
-    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    add_graph_arguments(ap)
     a = ap.parse_args(argv)
-    try:
-        g = load_graph(a.graph, a.profile, a.set)
-    except ConfigError as e:
-        print(e, file=sys.stderr)
+    g = graph_from_arguments(a)
+    if g is None:
         return 1
-    for w in g.warnings:
-        print(f"warning: {w}", file=sys.stderr)
     print(f"{a.graph}: ok: {len(g.nodes)} nodes under {g.namespace}"
           + (f" (profile {g.profile})" if g.profile else ""))
     for d in g.nodes:

@@ -28,8 +28,7 @@ import msgspec
 
 from rowpilot import messages
 from rowpilot.bus import full_key, open_session
-from rowpilot.errors import ConfigError
-from rowpilot.graph import Graph, NodeDecl, load_graph
+from rowpilot.graph import Graph, NodeDecl, add_graph_arguments, graph_from_arguments
 from rowpilot.messages.common import Health, LaunchStatus, ProcessStatus
 from rowpilot.node import SPEC_ENV
 
@@ -273,19 +272,12 @@ class Launcher:
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot launch", description="launch a graph: every node its own process")
-    ap.add_argument("graph", nargs="?", default="graph.yaml")
-    ap.add_argument("--profile", help="a profile of the graph (e.g. vehicle)")
-    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                    help="override a parameter (or namespace=..., bus.FIELD=...)")
+    add_graph_arguments(ap)
     ap.add_argument("--duration", type=float, metavar="S", help="stop cleanly after S seconds")
     a = ap.parse_args(argv)
-    try:
-        graph = load_graph(a.graph, a.profile, a.set)
-    except ConfigError as e:
-        print(e, file=sys.stderr)
+    graph = graph_from_arguments(a)
+    if graph is None:
         return 1
-    for w in graph.warnings:
-        print(f"warning: {w}", file=sys.stderr)
     launcher = Launcher(graph)
     signal.signal(signal.SIGINT, launcher.request_stop)
     signal.signal(signal.SIGTERM, launcher.request_stop)

@@ -103,7 +103,9 @@ def check_params(cls: type, values: dict[str, Any]) -> dict[str, str]:
     if not problems:
         # the dataclass's own checks (ranges, one-of): a value of the right type can still be wrong
         try:
-            cls(**{k: coerce(types_[k], v) for k, v in values.items()})
+            instance = cls(**{k: coerce(types_[k], v) for k, v in values.items()})
+            if callable(getattr(instance, "validate", None)):  # the convention of some nodes' Params
+                instance.validate()
         except Exception as e:  # noqa: BLE001 -- whatever the dataclass raises is the user's to see
             text = getattr(e, "problem", None) or str(e)
             named = getattr(e, "field", None)

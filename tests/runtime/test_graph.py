@@ -139,6 +139,13 @@ def test_a_param_of_the_right_type_but_out_of_range_is_caught_before_launch(tmp_
         load_graph(write(tmp_path, text))
 
 
+def test_a_params_validate_method_runs_before_launch(tmp_path):
+    """Some nodes' Params check themselves in validate() rather than __post_init__: `check` runs it too."""
+    text = GOOD.replace("    run: rowpilot.drivers.demo.sink\n", "    run: rowpilot.nodes.rows\n    params: {method: hough}\n")
+    with pytest.raises(ConfigError, match=r"nodes\[1\]\.params\.method: expected one of .*found 'hough'"):
+        load_graph(write(tmp_path, text))
+
+
 def test_yaml_lists_fill_tuple_params(tmp_path):
     text = GOOD.replace("    run: rowpilot.drivers.demo.sink\n",
                         "    run: rowpilot.nodes.rows\n    params: {dw_src: [[0.65, 0.4], [1, 1], [0, 1], [0.4, 0.4]]}\n")
