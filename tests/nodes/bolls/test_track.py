@@ -1,6 +1,8 @@
 """§2.4 tracking on closed-form scenes: a textured plane with white discs warped by known homographies."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -195,8 +197,38 @@ def test_a_boll_above_the_ground_keeps_its_id_through_an_occlusion_by_its_parall
         st, out = run(field, range(14), params, render=render)
         return {b.id for _, res in out for b in res.bolls if b.observed}
 
-    assert ids(BollsParams(parallax_alpha=0.0)) == {1, 2}
-    assert ids(BollsParams(parallax_alpha=0.5)) == {1}
+    assert ids(BollsParams(predict="homography", parallax_alpha=0.0)) == {1, 2}
+    assert ids(BollsParams(predict="homography", parallax_alpha=0.5)) == {1}
+
+
+def test_a_boll_nearer_the_camera_keeps_its_id_through_an_occlusion_by_the_camera_motion():
+    """The same scene with depths that explain it: the field at 0.8 m moves 12 px/frame, the boll at
+    0.32 m moves 12 x 0.8 / 0.32 = 30 px/frame. Hidden for 3 frames, the homography loses it; its 3-D
+    centre carried by the camera motion (PnP on the field's keypoints) finds it under its id, from
+    its first frame on (no parallax to learn)."""
+    field = S.make_field(2400, 700, 0, seed=5)
+
+    def frame(k):
+        img = S.render(field, H_true(k), W, H)
+        depth = np.full((H, W), 800, np.uint16)
+        if not 6 <= k < 9:
+            u = 600 - 30 * k
+            cv2.circle(img, (int(u), 180), 6, (250, 250, 250), -1)
+            cv2.circle(depth, (int(u), 180), 8, 320 - 4, -1)   # the surface, 4 mm before the centre
+        return img, depth
+
+    def ids(params):
+        info = camera_info_from_params(W, H, params, camera_height_m=1.0)
+        st, seen = TrackState.empty(), set()
+        for k in range(14):
+            img, depth = frame(k)
+            st, res = step(st, img, depth, info, k * DT_NS, replace(params, centre_offset_m=0.004))
+            assert res.ok
+            seen |= {b.id for b in res.bolls if b.observed}
+        return seen
+
+    assert ids(BollsParams(predict="homography")) == {1, 2}
+    assert ids(BollsParams(predict="motion")) == {1}
 
 
 def test_height_gate_refuses_a_detection_at_another_height(field):
@@ -219,7 +251,7 @@ def test_height_gate_refuses_a_detection_at_another_height(field):
     assert len(gated[6].new_ids) <= 2   # the new bolls at the new height are then tracked
 
 
-def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px():
+def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px_or_merge_m():
     """From frame 3 a dark twig cuts one boll in two halves 7 px apart (M = 5 keeps both, §4)."""
     field = S.make_field(2400, 700, 0, seed=5)
 
@@ -235,8 +267,9 @@ def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px():
         st, out = run(field, range(6), params, render=render)
         return {b.id for _, res in out for b in res.bolls}
 
-    assert len(ids(BollsParams(fragment_px=0.0))) == 2
-    assert len(ids(BollsParams())) == 1
+    assert len(ids(BollsParams(fragment_px=0.0, merge_m=0.0))) == 2   # the paper: a new boll
+    assert len(ids(BollsParams(merge_m=0.0))) == 1                    # by the pixel distance
+    assert len(ids(BollsParams(fragment_px=0.0))) == 1                # by the 3-D distance (7 px at 0.8 m)
 
 
 def test_after_max_consecutive_bad_frames_the_tracker_starts_again():
