@@ -248,3 +248,94 @@ def write_overlays_recording(path, n=3, D=(0.0, 0.0, 0.0, 0.0, 0.0)) -> tuple[st
             rec.put(f"rover/1/{key}", encoding_for(type(m)), encode(m), stamp + 5_000_000, block=True)
         last = {"camera": cam, "edge": edge, "headland": head, "state": state}
     return rec.stop()[0], last
+
+
+# -- traffic at simulated times (the memory benchmark and test) ---------------------------------------
+class Stream:
+    """One key's traffic: template payloads cycled at `rate_hz`, each re-stamped (stamp_ns, seq).
+
+    templates: frames as rowpilot Frames, JSON messages as msgspec Structs, anything else as bytes.
+    """
+
+    def __init__(self, key: str, encoding: str, rate_hz: float, templates: list):
+        if rate_hz <= 0 or not templates:
+            raise ValueError(f"{key}: a stream needs a positive rate and at least one template")
+        self.key, self.encoding, self.rate_hz, self.templates = key, encoding, float(rate_hz), list(templates)
+        self.sent = 0
+        self.sent_bytes = 0
+
+    def payload(self, i: int, stamp_ns: int) -> bytes:
+        import msgspec
+
+        from rowpilot.messages.camera import pack_frame_header
+
+        t = self.templates[i % len(self.templates)]
+        if isinstance(t, Frame):
+            head = pack_frame_header(stamp_ns, i + 1, t.encoding, t.data.shape[1], t.data.shape[0], t.data.strides[0])
+            return b"".join((head, t.data.data))  # one copy, as the recorder's frame callback makes
+        if isinstance(t, msgspec.Struct):
+            return encode(msgspec.structs.replace(t, stamp_ns=stamp_ns, seq=i + 1))
+        return bytes(t)
+
+
+def push_traffic(rec: Recorder, streams: list[Stream], t0_ns: int, seconds: int, *, start_s: int = 0,
+                 latency_ns: int = 1_000_000, on_second=None) -> int:
+    """Put `seconds` simulated seconds of every stream into `rec` (log_time = stamp + latency_ns), in
+    time order, as fast as the writer takes them: after each simulated second, wait until the
+    writer has written it (so the queue holds about one second, as it does live), then call
+    on_second(simulated seconds done). Returns the number of samples put."""
+    n = 0
+    for s in range(start_s, start_s + seconds):
+        events = []
+        for j, st in enumerate(streams):
+            k0, k1 = int(np.floor(s * st.rate_hz)), int(np.floor((s + 1) * st.rate_hz))
+            for k in range(k0, k1):
+                events.append((t0_ns + int(round(k * 1e9 / st.rate_hz)), j, k))
+        events.sort()
+        for stamp, j, k in events:
+            st = streams[j]
+            payload = st.payload(k, stamp)
+            rec.put(st.key, st.encoding, payload, stamp + latency_ns, block=True)
+            st.sent += 1
+            st.sent_bytes += len(payload)
+        n += len(events)
+        if not rec.drain(60.0):
+            raise TimeoutError(f"the recorder did not write simulated second {s} within 60 s")
+        if on_second is not None:
+            on_second(s + 1)
+    return n
+
+
+def synthetic_streams(ns: str = "rover/1", width: int = 64, height: int = 48, camera_hz: float = 5.0) -> list[Stream]:
+    """A small stand-in for the default graph's traffic (no recording needed): rgb + depth frames,
+    CameraInfo, rows, edge and Health at the camera rate, Fix and State at 10 Hz, the clock at 100 Hz."""
+    from rowpilot.messages.common import Clock
+    from rowpilot.messages.edge import EdgeMsg
+    from rowpilot.messages.rows import RowLine, RowsMsg
+    from rowpilot.messages.state import State
+
+    rng = np.random.default_rng(3)
+    rgb = [Frame(0, 0, "bgr8", rng.integers(0, 256, (height, width, 3), dtype=np.uint8)) for _ in range(4)]
+    depth = [Frame(0, 0, "16UC1", rng.integers(300, 5000, (height, width), dtype=np.uint16)) for _ in range(4)]
+    info = CameraInfo(stamp_ns=0, seq=0, width=width, height=height, fx=50.0, fy=50.0, cx=width / 2, cy=height / 2,
+                      T_vehicle_camera=EYE)
+    rows = RowsMsg(stamp_ns=0, seq=0, method="depth-window", quality="good", confidence=0.9,
+                   rows=[RowLine(offset_m=o, heading_rad=0.02, polyline_px=[[10.0, 40.0], [30.0, 5.0]]) for o in (-0.45, 0.45)])
+    edge = EdgeMsg(stamp_ns=0, seq=0, state="guidance", quality="ok", lateral_offset_m=0.5, heading_rad=0.0,
+                   candidates_x_m=[2.0, 3.0], candidates_y_m=[0.5, 0.5], candidates_inlier=[True, True])
+    state = State(stamp_ns=0, seq=0, datum_lat_deg=31.4667, datum_lon_deg=-83.5167, datum_alt_m=0.0, x_east_m=1.0,
+                  y_north_m=2.0, yaw_rad=0.1, speed_mps=0.8, yaw_rate_radps=0.0, lat_deg=31.4667, lon_deg=-83.5167,
+                  covariance=[0.0] * 25)
+    health = Health(stamp_ns=0, seq=0, node="rows", state="running", pid=1, rate_hz=5.0, received=1, processed=1,
+                    dropped=0, errors=0)
+    js = lambda m: encoding_for(type(m))  # noqa: E731
+    return [
+        Stream(f"{ns}/camera/rgb", FRAME_ENCODING, camera_hz, rgb),
+        Stream(f"{ns}/camera/depth", FRAME_ENCODING, camera_hz, depth),
+        Stream(f"{ns}/camera/info", js(info), camera_hz, [info]),
+        Stream(f"{ns}/rows", js(rows), camera_hz, [rows]),
+        Stream(f"{ns}/edge", js(edge), camera_hz, [edge]),
+        Stream(f"{ns}/state", js(state), 10.0, [state]),
+        Stream(f"{ns}/clock", encoding_for(Clock), 100.0, [Clock(stamp_ns=0, seq=0)]),
+        Stream(f"{ns}/node/rows/health", js(health), 2.0, [health]),
+    ]

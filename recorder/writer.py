@@ -42,7 +42,7 @@ class RecorderParams:
     chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
     flush_s: float = 0.5  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
     split_bytes: int = 0  # start a new file past this size (0 = never)
-    split_s: float = 0.0  # start a new file past this duration (0 = never)
+    split_s: float = 0.0  # start a new file past this duration of log time (0 = never)
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
     json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
@@ -132,7 +132,6 @@ class Recorder:
         self._subs: list = []
         self._plans: dict[str, Plan] = {}
         self._writer: McapWriter | None = None
-        self._file_start_wall = 0.0
         self._lock = threading.Lock()  # guards stats updated from both threads
         self._frame_keys = set(params.frame_keys)
         self._recent_frames: dict[str, collections.deque] = {}
@@ -298,8 +297,6 @@ class Recorder:
                        min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic,
                        pressure=lambda: self.queued_bytes / self.params.queue_bytes)
         self.files.append(path)
-        self._file_start_wall = time.monotonic()
-        self._file_keys: set[str] = set()
         for plan in self._plans.values():  # a split file repeats every channel seen so far
             self._register(w, plan)
         self._writer = w
@@ -317,7 +314,12 @@ class Recorder:
                                                           codec=plan.codec))
 
     def _write(self, item: _Item) -> None:
-        w = self._writer or self._open_file()
+        w = self._writer
+        if w is not None and self.params.split_s and w.message_count and \
+                item.log_time - w.start_time >= self.params.split_s * 1e9:
+            self._close_file()  # split by the recorded time: a file holds [start, start + split_s)
+            w = None
+        w = w or self._open_file()
         plan = self._plans.get(item.key)
         if plan is None:
             p = self.params
@@ -361,9 +363,8 @@ class Recorder:
         p, w = self.params, self._writer
         if w is None:
             return
-        if (p.split_bytes and w.bytes_written >= p.split_bytes) or \
-           (p.split_s and time.monotonic() - self._file_start_wall >= p.split_s):
-            self._close_file()
+        if p.split_bytes and w.bytes_written >= p.split_bytes:
+            self._close_file()  # (split_s is checked on each message's log time, in _write)
 
     def notes(self) -> dict:
         """What goes into a file's `rowpilot.recorder` metadata."""

@@ -1,0 +1,70 @@
+"""Memory stays bounded while recording: what the recorder holds does not grow with the messages it
+has written, once a split has reset the per-file indexes (bench/record_hour.py measures the RSS
+over a simulated hour of the default graph's traffic)."""
+from __future__ import annotations
+
+import gc
+import os
+import tracemalloc
+
+from rowpilot.recorder.reader import McapReader
+from rowpilot.recorder.testkit import T0, push_traffic, synthetic_streams
+from rowpilot.recorder.writer import Recorder, RecorderParams
+
+STEP_S = 30  # simulated seconds between two measurements
+STEPS = 4
+
+
+def traced(tmp_path, split_s: float):
+    """Python's traced memory (bytes) after each STEP_S simulated seconds of the synthetic
+    default-graph-like traffic (~137 messages/s, frames and JSON), relative to a first 10 s of
+    warm-up; and the messages of each step, the recorder, the closed files' message counts."""
+    rec = Recorder(RecorderParams(output=str(tmp_path / "m.mcap"), split_s=split_s)).start()
+    streams = synthetic_streams()
+    push_traffic(rec, streams, T0, 10)
+    closed: dict[str, int] = {}
+
+    def check_and_delete(_done):  # as a long recording would be archived: each closed file goes
+        for f in rec.files[:-1]:
+            if f not in closed:
+                with McapReader(f) as rd:
+                    s = rd.require_summary()
+                    closed[f] = s.statistics.message_count
+                    assert s.statistics.message_end_time - s.statistics.message_start_time < split_s * 1e9
+                os.remove(f)
+
+    gc.collect()
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        mem, counts = [], []
+        for k in range(STEPS):
+            n = push_traffic(rec, streams, T0, STEP_S, start_s=10 + STEP_S * k,
+                             on_second=check_and_delete if split_s else None)
+            gc.collect()
+            mem.append(tracemalloc.get_traced_memory()[0] - base)
+            counts.append(n)
+    finally:
+        tracemalloc.stop()
+    rec.stop()
+    return mem, counts, rec, closed
+
+
+def test_recorder_memory_does_not_grow_with_messages_across_splits(tmp_path):
+    mem, counts, rec, closed = traced(tmp_path, split_s=10.0)
+    assert sum(counts) > 15_000 and rec.dropped == 0 and not rec.errors, rec.last_error
+    # split by log time: 130 simulated s in 10 s files, each closed one complete and readable
+    assert len(rec.files) == 13 and len(closed) == 12
+    # measured: +206 kB after the first step (the open file's indexes, a chunk, warm caches), then
+    # flat (+2 kB, +4 kB, -70 kB) over 12 000 more messages; a leak of 5 bytes a message is 60 kB
+    later = max(mem[1:]) - mem[0]
+    assert later < 50_000, f"Python memory grew {later / 1e3:.0f} kB over {sum(counts[1:])} messages: {mem}"
+    assert max(mem) < 1_000_000, mem
+
+
+def test_without_splits_the_per_file_indexes_grow_and_the_bound_sees_it(tmp_path):
+    # the control: the same traffic into one file, whose chunk and message indexes live until it
+    # closes (+150 kB every 30 s here); per-file indexes are fine only because a split resets them
+    mem, _, rec, _ = traced(tmp_path, split_s=0.0)
+    assert len(rec.files) == 1
+    assert max(mem[1:]) - mem[0] > 200_000, mem
