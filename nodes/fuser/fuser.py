@@ -22,6 +22,13 @@ Readings of issue #8 and departures:
 * A GNSS fix the gate refuses `gnss_reset_after` times in a row re-initialises the position (the
   filter had diverged, or the receiver jumped to a new fix): a long RTK outage must not lock out
   the return of RTK.
+* Headland turns (issue 9): the pilot counts the turns it has finished in its commands
+  (`SteerCmd.turns`). When that count goes up the fuser follows the row nearest to its estimate
+  (after a turn into the next row: the adjacent row, +-row_spacing_m on the side the path ended
+  on, which the sticky `row_switch_m` would otherwise refuse) in the vehicle's direction of travel:
+  a rover that came back the other way gets the line reversed (`direction` -1), so xte (+ = left of
+  the line as driven) and the heading error are its own again, and the vision offsets, measured to
+  the left of the line, change sign with it (`end_turn`).
 """
 from __future__ import annotations
 
@@ -71,6 +78,7 @@ class CommandObs:
     stamp_ns: int
     speed_mps: float
     curvature_1pm: float  # + = turning left
+    turns: int | None = None  # headland turns the pilot has finished (SteerCmd.turns); None: not counted
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,8 @@ class FuserState:
     gnss_quality: str = "none"
     gnss_error: tuple = (0.0, math.inf)  # (sigma_m, tau_s) of the GNSS error process in force
     row: int | None = None  # the row being followed (sticky; see _follow_row)
+    direction: int = 1  # +1: along the guidance line's direction; -1: the other way (after a headland turn)
+    turns_seen: int | None = None  # the pilot's turn count last seen (None: no counted command yet)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
     counters: dict = field(default_factory=dict)
 
@@ -174,9 +184,40 @@ def at(st: FuserState, stamp_ns: int, params: FuserParams) -> FuserState:
 
 
 def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserState:
-    """A steering command: predict up to it with the old one, then use it as the model's input."""
+    """A steering command: predict up to it with the old one, then use it as the model's input.
+    A command whose turn count has gone up since the last one ends a headland turn (`end_turn`)."""
     st = at(st, cmd.stamp_ns, params)
+    if cmd.turns is not None:
+        if st.turns_seen is not None and cmd.turns > st.turns_seen:
+            st = end_turn(st, params)
+        st = replace(st, turns_seen=cmd.turns)
     return replace(st, command=cmd)
+
+
+def end_turn(st: FuserState, params: FuserParams) -> FuserState:
+    """A headland turn is done: follow the row nearest to the estimate, in the direction the vehicle
+    now drives. When the direction flips, the vision offsets (left of the line as driven) flip sign
+    with it. Counted as `turns` (and `direction_flips`)."""
+    if st.line is None or st.est is None:
+        return replace(st, counters=_count(st, "turns"))
+    x = st.est.x
+    _, yaw0 = st.line.tangent(x[:2])
+    direction = 1 if math.cos(float(x[model.PSI]) - yaw0) >= 0.0 else -1
+    counters = _count(st, "turns")
+    est = st.est
+    if direction != st.direction:
+        J = np.ones(model.NX)
+        J[[model.B_ROWS, model.B_EDGE]] = -1.0
+        est = replace(est, x=est.x * J, P=est.P * np.outer(J, J))
+        st = replace(st, counters=counters)
+        counters = _count(st, "direction_flips")
+    return replace(st, est=est, row=st.line.nearest_row(x[:2]), direction=direction, counters=counters)
+
+
+def _row_line(st: FuserState, k: int, p_xy) -> tuple[np.ndarray, float]:
+    """Row k near p as a straight line (a point on it, its direction as driven)."""
+    origin, yaw = st.line.row_line(k, p_xy)
+    return origin, (float(yaw) if st.direction > 0 else float(model.wrap(yaw + math.pi)))
 
 
 def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserState, list]:
@@ -341,12 +382,13 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     x = st.est.x
     k = 0
     if line.spacing_m > 0.0:
-        # the row (rows) or pass (edge) whose predicted line is nearest to the one observed
-        _, yaw0 = line.tangent(x[:2])
+        # the row (rows) or pass (edge) whose predicted line is nearest to the one observed; offsets
+        # as driven (direction -1: the line's left is the vehicle's right), rows counted as mapped
+        _, yaw0 = _row_line(st, 0, x[:2])
         phi = model.wrap(yaw0 - x[model.PSI])
-        d0 = line.offset_of(x[:2]) - x[bias_index]
-        k = int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
-    origin, yaw = line.row_line(k, x[:2])
+        d0 = st.direction * line.offset_of(x[:2]) - x[bias_index]
+        k = st.direction * int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
+    origin, yaw = _row_line(st, k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,
                                params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale,
@@ -388,6 +430,7 @@ class Output:
     line_xy: tuple | None
     line_yaw_rad: float | None
     line_index: int
+    line_direction: int
     xte_m: float | None
     xte_sigma_m: float | None
     heading_error_rad: float | None
@@ -410,7 +453,7 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     k = 0
     if st.line is not None:
         k = st.row if st.row is not None else st.line.nearest_row(x[:2])
-        origin, yaw = st.line.row_line(k, x[:2])
+        origin, yaw = _row_line(st, k, x[:2])
         line_xy, line_yaw = (float(origin[0]), float(origin[1])), float(yaw)
         xte = float(model.cross_track(x, origin, line_yaw))
         g = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
@@ -424,7 +467,8 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     return Output(
         stamp_ns=int(stamp_ns), datum=st.datum, x=x[:model.NV].copy(), P=P[:model.NV, :model.NV].copy(),
         lat_deg=float(lat), lon_deg=float(lon), guidance=st.line.kind if st.line else "none",
-        line_xy=line_xy, line_yaw_rad=line_yaw, line_index=k, xte_m=xte, xte_sigma_m=sxte,
+        line_xy=line_xy, line_yaw_rad=line_yaw, line_index=k, line_direction=st.direction, xte_m=xte,
+        xte_sigma_m=sxte,
         heading_error_rad=herr, sources=sources, gnss_quality=st.gnss_quality,
         valid=bool(st.yaw_known and sigma_pos <= params.max_position_sigma_m),
         vision_offsets_m=(float(x[model.B_ROWS]), float(x[model.B_EDGE])))

@@ -72,7 +72,7 @@ def to_message(out: fuser.Output) -> State:
         line_north_m=None if out.line_xy is None else out.line_xy[1], line_yaw_rad=out.line_yaw_rad,
         line_index=out.line_index, xte_m=out.xte_m, xte_sigma_m=out.xte_sigma_m,
         heading_error_rad=out.heading_error_rad, sources=out.sources, gnss_quality=out.gnss_quality,
-        valid=out.valid)
+        valid=out.valid, line_direction=out.line_direction)
 
 
 def main(node) -> None:
@@ -90,7 +90,8 @@ def main(node) -> None:
         stream = ((names[0], m) for m in stream)
     for name, msg in stream:
         if name == "cmd":
-            st = fuser.on_command(st, fuser.CommandObs(msg.stamp_ns, msg.speed_mps, msg.curvature_1pm or 0.0), params)
+            st = fuser.on_command(st, fuser.CommandObs(msg.stamp_ns, msg.speed_mps, msg.curvature_1pm or 0.0,
+                                                       getattr(msg, "turns", None)), params)
             continue
         if name == "fix":
             st, results = fuser.on_gnss(st, gnss_obs(msg), params)

@@ -1,4 +1,5 @@
-"""`rowpilot eval guidance [--seed N]`: the closed loop in the simulator, scored against truth.
+"""`rowpilot eval guidance [--seed N] [--difficulty hard] [--vision model|detector] [--turn]`: the
+closed loop in the simulator, scored against truth.
 
 Issue #8: 200 m of rows at 3 km/h; cross-track error (XTE) RMS and maximum with RTK fixed
 (target RMS <= 2.5 cm), with RTK dropped to single-point fixes for 30 s in the middle (target RMS
@@ -18,7 +19,20 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   this was written); the measurement is sim truth plus noise modelled on a real detector: the
   centre line's offset and angle in the vehicle frame with white noise (2 cm, 1 deg), a slowly
   varying error (1.5 cm, 1 s correlation), 100 ms latency, 5 % dropped frames and 3 % outliers
-  (a neighbouring feature, 20-45 cm off). `--vision detector` is reserved for the real detector.
+  (a neighbouring feature, 20-45 cm off).
+* `--vision detector`: the real rows detector instead (rowpilot.nodes.rows `detect`, the method
+  `--rows-method`, the field's row spacing as `expected_spacing_m`) on frames rendered by
+  rowpilot.sim (`Renderer`, `rig_preset("seed000", 640, 360)`, seed 000's camera) at the vehicle's
+  true pose, at `--vision-hz`, from `detector_lead_s` before the outage (so the fuser learns the
+  detector's offset while RTK holds) to its end; its RowsMsg (rows node `to_message`) goes through
+  the fuser node's own `line_obs` into the filter, 100 ms after the frame's stamp. Outside that
+  window the run has no vision (rendering is the cost: ~0.3 s CPU a frame).
+* `--difficulty hard`: the simulator's hard field (`make_field(..., difficulty="hard")`: 2.5x the
+  row curvature, more gaps and weeds, harsher light, twice the depth noise), the receiver's noise
+  doubled (`GnssParams.noise_scale` 2, as drivers/sim_gnss does for "hard") with 1 % garbled, 1 %
+  truncated and 2 % dropped sentences, twice the Doppler velocity error (0.1 m/s), and the vision
+  model's noise, misses and outliers doubled.
+* `--turn`: a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py).
 * Vehicle and receiver are the simulator's: `rowpilot.sim.vehicle` (the articulated rover of seed
   000 with a steering actuator: 0.1 s dead time, 20 deg/s slew, 35 deg limit) and
   `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
@@ -93,7 +107,14 @@ class Scenario:
     speed_kmh: float = 3.0
     outage_s: float = 30.0  # 0 = RTK fixed throughout
     vision: bool = True
-    velocity_noise_mps: float = 0.05  # receiver velocity error per axis (see the module docstring)
+    velocity_noise_mps: float | None = None  # receiver velocity error per axis; None: 0.05 (hard 0.1), see above
+    difficulty: str = "default"  # "default" | "hard" (module docstring)
+    vision_source: str = "model"  # "model" (truth + modelled noise) | "detector" (rows detector on rendered frames)
+    rows_method: str = "depth-window"  # --vision detector: RowsParams.method
+    rows_feature: str = "colour"  # --vision detector, method pattern: RowsParams.feature
+    vision_hz: float = 10.0
+    detector_lead_s: float = 10.0  # --vision detector: frames from this long before the outage
+    image_size: tuple = (640, 360)
 
 
 @dataclass(frozen=True)
@@ -105,6 +126,54 @@ class Result:
     row_half_width_cm: float
     duration_s: float
     gated: dict
+    detector: dict | None = None  # --vision detector: frames and RowsMsg qualities
+
+
+def gnss_params_for(difficulty: str, outage):
+    """The receiver of a run: RTK fixed, single-point over `outage` (start_s, end_s) or None;
+    "hard": noise doubled and receiver faults (module docstring)."""
+    from rowpilot.sim import gnss as simgnss
+
+    script = (simgnss.Degradation(outage[0], outage[1], "single"),) if outage else ()
+    if difficulty == "hard":
+        return simgnss.GnssParams(script=script, noise_scale=2.0, garble_probability=0.01,
+                                  truncate_probability=0.01, drop_probability=0.02)
+    if difficulty != "default":
+        raise ValueError(f"difficulty: expected 'default' or 'hard', found {difficulty!r}")
+    return simgnss.GnssParams(script=script)
+
+
+class RowsDetectorVision:
+    """The rows detector on frames rendered at the vehicle's true pose (module docstring)."""
+
+    def __init__(self, fld, sc: Scenario):
+        from rowpilot.nodes.rows.geometry import Camera
+        from rowpilot.nodes.rows.params import RowsParams
+        from rowpilot.sim import Renderer, rig_preset
+
+        self.rig = rig_preset("seed000", *sc.image_size)
+        self.renderer = Renderer(fld, self.rig)
+        self.camera = Camera.from_info(self.rig.info(0))
+        self.params = RowsParams(method=sc.rows_method, feature=sc.rows_feature,
+                                 expected_spacing_m=float(fld.row_spacing_m))
+        self.params.validate()
+        self.frames = 0
+        self.counts: dict = {}
+
+    def measure(self, pose, stamp_ns: int, seed: int):
+        from rowpilot.nodes.fuser.node import line_obs
+        from rowpilot.nodes.rows.detect import detect
+        from rowpilot.nodes.rows.node import to_message
+
+        bgr, depth = self.renderer.render(pose, seed=seed)
+        self.frames += 1
+        uses_depth = self.params.method == "depth-window" or (
+            self.params.method == "pattern" and self.params.feature == "depth")
+        result, elapsed = detect(self.camera, self.params, bgr=None if uses_depth else bgr,
+                                 depth_mm=depth if uses_depth else None)
+        msg = to_message(result, self.params, stamp_ns, elapsed, self.rig.width, self.rig.height)
+        self.counts[msg.quality] = self.counts.get(msg.quality, 0) + 1
+        return line_obs(msg, "rows")
 
 
 def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: PilotParams | None = None,
@@ -114,7 +183,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     from rowpilot.sim.field import make_field
     from rowpilot.sim.geo import enu_to_geodetic
 
-    fld = field or make_field("cotton", sc.seed, row_length_m=sc.length_m + 20.0)
+    fld = field or make_field("cotton", sc.seed, difficulty=sc.difficulty, row_length_m=sc.length_m + 20.0)
     spacing = float(fld.row_spacing_m)
     datum_t = (fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
     datum = Datum(*datum_t)
@@ -138,10 +207,22 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     duration = sc.length_m / (sc.speed_kmh / 3.6) + 3.0
     t_mid = 0.5 * duration
     outage = (t_mid - 0.5 * sc.outage_s, t_mid + 0.5 * sc.outage_s) if sc.outage_s > 0 else None
-    gp = simgnss.GnssParams(script=(simgnss.Degradation(outage[0], outage[1], "single"),) if outage else ())
+    gp = gnss_params_for(sc.difficulty, outage)
     gstate = simgnss.GnssState(seed=sc.seed)
     veh = simveh.VehicleState(x_m=x0, y_m=y0, yaw_rad=yaw0)
+    hard = sc.difficulty == "hard"
     vis = VisionModel(np.random.default_rng([sc.seed, 10]))
+    if hard:
+        vis = replace(vis, sigma_white_m=2 * vis.sigma_white_m, sigma_white_rad=2 * vis.sigma_white_rad,
+                      sigma_slow_m=2 * vis.sigma_slow_m, p_drop=2 * vis.p_drop, p_outlier=2 * vis.p_outlier)
+    vel_noise = sc.velocity_noise_mps if sc.velocity_noise_mps is not None else (0.1 if hard else 0.05)
+    detector = None
+    if sc.vision and sc.vision_source == "detector":
+        detector = RowsDetectorVision(fld, sc)
+        det_window = (outage[0] - sc.detector_lead_s, outage[1]) if outage else (0.0, duration)
+    elif sc.vision_source not in ("model", "detector"):
+        raise ValueError(f"vision: expected 'model' or 'detector', found {sc.vision_source!r}")
+    vision_every = max(1, int(round(PHYSICS_HZ / sc.vision_hz)))
     vel_rng = np.random.default_rng([sc.seed, 11])
     decoder = nmea.Decoder()
     nparams = nmea.NmeaParams()
@@ -164,17 +245,21 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             if outage and outage[0] <= t <= outage[1]:
                 xte_out.append(d_true)
         if i % (PHYSICS_HZ // GNSS_HZ) == 0:
-            vel = np.asarray(simveh.antenna_velocity(veh, vp)) + vel_rng.normal(0.0, sc.velocity_noise_mps, 2)
+            vel = np.asarray(simveh.antenna_velocity(veh, vp)) + vel_rng.normal(0.0, vel_noise, 2)
             gstate, data, _ = simgnss.epoch(gstate, now_ns, simveh.antenna_position(veh, vp), vel,
                                             veh.yaw_rad, datum_t, gp)
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
                 st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
-        if sc.vision and i % (PHYSICS_HZ // VISION_HZ) == 0:
+        if sc.vision and detector is None and i % vision_every == 0:
             phi = math.atan(float(fld.row_slope(veh.x_m))) - veh.yaw_rad
-            m = vis.measure(d_true, phi, 1.0 / VISION_HZ)
+            m = vis.measure(d_true, phi, vision_every / PHYSICS_HZ)
             if m is not None:
                 pending_vision.append((t + 0.1, fuser.LineObs(now_ns, "rows", m[0], m[1], m[2])))
+        if detector is not None and i % vision_every == 0 and det_window[0] <= t <= det_window[1]:
+            obs = detector.measure((veh.x_m, veh.y_m, veh.yaw_rad), now_ns, seed=1000 * sc.seed + i)
+            if obs is not None:
+                pending_vision.append((t + 0.1, obs))
         while pending_vision and pending_vision[0][0] <= t + 1e-9:
             st, _ = fuser.on_line(st, pending_vision.pop(0)[1], fp)
         if i % (PHYSICS_HZ // PILOT_HZ) == 0:
@@ -195,7 +280,8 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
         xte_rms_cm=float(100 * np.sqrt(np.mean(xa**2))), xte_max_cm=float(100 * np.max(np.abs(xa))),
         xte_rms_outage_cm=None if xo is None else float(100 * np.sqrt(np.mean(xo**2))),
         xte_max_outage_cm=None if xo is None else float(100 * np.max(np.abs(xo))),
-        row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters))
+        row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters),
+        detector=None if detector is None else dict(detector.counts, frames=detector.frames))
 
 
 def _distance_to_centre(fld, x, y, y_mid0) -> float:
@@ -218,24 +304,54 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--length-m", type=float, default=200.0, help="length of row driven and scored (default 200)")
     ap.add_argument("--method", choices=("pure-pursuit", "stanley"), default="pure-pursuit",
                     help="the pilot's path-following law")
+    ap.add_argument("--difficulty", choices=("default", "hard"), default="default",
+                    help="hard: the simulator's hard field, twice the receiver and vision noise, receiver faults")
+    ap.add_argument("--vision", choices=("model", "detector"), default="model",
+                    help="model: truth + modelled detector noise; detector: the rows detector on rendered frames")
+    ap.add_argument("--rows-method", choices=("depth-window", "pattern", "centreline"), default="depth-window",
+                    help="--vision detector: the rows node's method (default depth-window, seed 000's)")
+    ap.add_argument("--rows-feature", choices=("colour", "depth"), default="colour",
+                    help="--vision detector with --rows-method pattern: its feature map")
+    ap.add_argument("--vision-hz", type=float, default=None,
+                    help="vision rate (default 10; --vision detector 5, rendering is the cost)")
+    ap.add_argument("--turn", action="store_true",
+                    help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py)")
+    ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
+    if args.turn:
+        from rowpilot.nodes.pilot.turn_eval import main_turn
+
+        return main_turn(args.seed, args.difficulty, pp, args.quiet)
+    hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
+    common = dict(difficulty=args.difficulty, vision_hz=hz)
+    det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature)
     runs = {
-        "rtk": Scenario(args.seed, args.length_m, outage_s=0.0),
-        "outage": Scenario(args.seed, args.length_m, outage_s=30.0),
-        "outage_novision": Scenario(args.seed, args.length_m, outage_s=30.0, vision=False),
+        "rtk": Scenario(args.seed, args.length_m, outage_s=0.0, **common),
+        "outage": Scenario(args.seed, args.length_m, outage_s=30.0, **common, **det),
+        "outage_novision": Scenario(args.seed, args.length_m, outage_s=30.0, vision=False, **common),
     }
+    if args.vision == "detector":  # the same outage with the modelled vision, for comparison
+        runs["outage_model"] = Scenario(args.seed, args.length_m, outage_s=30.0, **common)
+    what = "modelled vision" if args.vision == "model" else \
+        f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} at {hz:g} Hz"
+    print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}")
     res = {}
     for name, sc in runs.items():
         r = run(sc, pilot_params=pp)
         res[name] = r
         extra = "" if r.xte_rms_outage_cm is None else \
             f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"
+        dets = "" if r.detector is None else f"; detector {r.detector}"
         print(f"{name:16s} xte rms {r.xte_rms_cm:.2f} cm max {r.xte_max_cm:.2f} cm{extra} "
-              f"(half row {r.row_half_width_cm:.1f} cm; counters {r.gated})")
+              f"(half row {r.row_half_width_cm:.1f} cm; counters {r.gated}{dets})")
     o = res["outage"]
     left_row = o.xte_max_outage_cm >= o.row_half_width_cm
     print(f"left the row during the outage: {'yes' if left_row else 'no'}")
+    if args.vision == "detector":
+        m = res["outage_model"]
+        print(f"outage with the modelled vision instead: xte rms {m.xte_rms_outage_cm:.2f} cm max "
+              f"{m.xte_max_outage_cm:.2f} cm")
     print(f"summary: xte_rms_cm_rtk={res['rtk'].xte_rms_cm:.2f} xte_rms_cm_outage={o.xte_rms_outage_cm:.2f} "
           f"xte_max_cm_outage={o.xte_max_outage_cm:.2f} "
           f"xte_rms_cm_outage_novision={res['outage_novision'].xte_rms_outage_cm:.2f}")

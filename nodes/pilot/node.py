@@ -1,6 +1,8 @@
 """The pilot node: `state` (and `headland`) in, `steer/cmd` out at rate_hz (see README.md).
 
-A command goes out on every new state (polled at poll_hz) and at least every 1/rate_hz whether or
+A headland path is handed to pilot.offer and the turn is held between steps (pilot.step: follow
+the row until the path leaves it, then the path to its end; `turns` on the command tells the fuser
+when it is done). A command goes out on every new state (polled at poll_hz) and at least every 1/rate_hz whether or
 not a state came, so a stale state turns into stop commands (and the steer driver's own watchdog covers a dead pilot). A command carries the stamp of
 the state it was computed from (bench/guidance.py follows a camera frame to the steering bytes by it).
 """
@@ -35,13 +37,13 @@ def to_message(cmd: pilot.Command, stamp_ns: int) -> SteerCmd:
     the world, the project's time convention), or the pilot's time for a stop without a state."""
     return SteerCmd(stamp_ns=stamp_ns, steer_angle_rad=cmd.steer_angle_rad, speed_mps=cmd.speed_mps,
                     steer_on=cmd.steer_on, xte_m=cmd.xte_m, curvature_1pm=cmd.curvature_1pm, mode=cmd.mode,
-                    reason=cmd.reason)
+                    reason=cmd.reason, turns=cmd.turns)
 
 
 def main(node) -> None:
     params = node.params(Params)
     has_headland = "headland" in node.spec.inputs
-    path, path_seq = None, None
+    turn, path_seq = pilot.Turn(), None
     period_ns = int(1e9 / params.rate_hz)
     last_pub_ns, last_state = None, None
     # poll fast, publish on a new state (low latency) and at least every 1/rate_hz (stale -> stop)
@@ -53,11 +55,15 @@ def main(node) -> None:
             continue
         if msg is not None:
             last_state = (msg.stamp_ns, msg.seq)
+        view = None if msg is None else state_view(msg)
         if has_headland:
             h = node.latest("headland")
             if h is not None and h.seq != path_seq:
-                path, path_seq = headland_path(h, msg), h.seq
-        cmd = pilot.command(None if msg is None else state_view(msg), now_ns, path, params)
+                turn, path_seq = pilot.offer(turn, headland_path(h, msg), view, params), h.seq
+        phase = turn.phase
+        turn, cmd = pilot.step(turn, view, now_ns, params)
+        if turn.phase != phase:
+            node.count(f"turn_{turn.phase}")
         fresh_state = msg is not None and cmd.reason not in ("stale", "no-state")
         node.publish("cmd", to_message(cmd, msg.stamp_ns if fresh_state else now_ns))
         last_pub_ns = now_ns

@@ -43,8 +43,12 @@ class PilotParams:
     slow_sigma_m: float = 0.10  # cross-track sigma above which the pilot slows down, ours
     stop_sigma_m: float = 0.30  # ... and at which it stops (well inside half a 76 cm row), ours
     min_speed_fraction: float = 0.3  # slowest fraction of speed_mps while still moving, ours
-    headland_stale_s: float = 2.0  # a headland path older than this is dropped, ours
-    path_end_stop_m: float = 0.3  # stop this close to the end of a headland path, ours
+    headland_stale_s: float = 2.0  # a pending headland path older than this is dropped (a turn under way is held), ours
+    path_end_stop_m: float = 0.3  # stop this close to the end of a headland path (no line, or no line after the turn), ours
+    headland_hold_m: float = 8.0  # ... except within this of the turn's start (the row end is out of view by then), ours
+    headland_depart_m: float = 0.10  # the turn starts where the path leaves the followed line by this much, ours
+    turn_end_m: float = 1.0  # the turn is done this far before its path's end (the last entry_m run in the next row), ours
+    turn_extend_m: float = 10.0  # the path is extended along its last heading until the fuser has moved its line, ours
     rate_hz: float = 10.0  # least command rate; the AgOpenGPS module expects 10 Hz (#8)
     react_to_state: bool = True  # also command at once on each new state (bench/guidance.py: -60 ms p50)
     poll_hz: float = 100.0  # how often the node looks for a new state when react_to_state

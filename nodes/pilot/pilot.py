@@ -1,7 +1,29 @@
 """One pilot step: the fused state (and a headland path, when one is published) -> a command.
 
-`command(view, now_ns, path, params)` is a pure function; node.py calls it at `rate_hz` with the
-latest `state`, and the guidance evaluation calls it in-process.
+`command(view, now_ns, path, params)` is a pure function. `step(turn, view, now_ns, params)` is
+the same with the headland turn's state handed in and back (`offer(turn, path, view, params)` hands
+it a newly published path); node.py calls those at `rate_hz` with the latest `state`, and the
+evaluations call them in-process.
+
+Headland turns (issue 9), `step`:
+  pending   a published path is held (ENU, extended `turn_extend_m` along its last heading) while
+            the rover follows its row; the turn starts where the path first leaves the followed
+            line by more than `headland_depart_m`, and the pilot switches to the path when that
+            point is within the look-ahead. A pending path older than `headland_stale_s` is dropped
+            (the headland is no longer seen) unless its turn starts within `headland_hold_m`: the
+            camera loses a row end that near (the seed002 rig within ~1.5 m) well before a bulb
+            turn starts (lead_m past it). A new path replaces the pending one.
+  active    the path is followed to its end whatever its age (the row end has left the camera's
+            view long before the turn ends, and a headland node without `state` then publishes
+            nothing); paths published meanwhile are ignored (the camera sweeps over row ends).
+  ending    `turn_end_m` before the path's end the turn is done: `turns` goes up by one (it rides on
+            every command, SteerCmd.turns), the fuser moves its line to the row the rover is in and
+            turns it round; the pilot keeps to the (extended) path until a state says the line is
+            ahead again (|heading error| < 90 deg), then follows the row. Without that state it
+            stops at the end of the extension ("path-end") and stays stopped.
+  A path whose turn already lies behind the rover (a held path re-published after the turn) is
+  not taken. With no guidance line at all (xte None) a path is followed at once and the rover
+  stops at its end, as before.
 
 Safety (#8: "slows and stops when the state is stale or too uncertain"):
   age = now - state stamp:  speed x 1 up to slow_age_s, falling linearly to 0 at stale_s; past
@@ -13,7 +35,7 @@ Safety (#8: "slows and stops when the state is stale or too uncertain"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -55,13 +77,33 @@ class Command:
     mode: str  # "pure-pursuit" | "stanley" | "headland" | "stop"
     reason: str  # "ok" | "slow:age" | "slow:sigma" | "stale" | "no-state" | "invalid" | "uncertain" | "no-line" | "path-end"
     lookahead_m: float | None = None
+    turns: int = 0  # headland turns finished (step() counts them)
+
+
+@dataclass(frozen=True)
+class Turn:
+    """The headland turn between pilot steps (see the module docstring). path: ENU, extended along
+    its last heading; start_m / end_m: arc lengths on it where it leaves the followed line and where
+    the published path ended; turns: turns finished so far."""
+
+    path: Path | None = None
+    start_m: float = 0.0
+    end_m: float = 0.0
+    active: bool = False
+    ending: bool = False
+    turns: int = 0
+
+    @property
+    def phase(self) -> str:
+        return "none" if self.path is None else ("ending" if self.ending else ("active" if self.active else "pending"))
 
 
 def _stop(now_ns, reason, xte=None) -> Command:
     return Command(int(now_ns), 0.0, 0.0, False, 0.0, xte, "stop", reason)
 
 
-def command(view: StateView | None, now_ns: int, path: Path | None, params: PilotParams) -> Command:
+def _safety(view: StateView | None, now_ns: int, params: PilotParams):
+    """A stop Command, or (speed m/s, reason) to drive at."""
     if params.method not in ("pure-pursuit", "stanley"):
         raise ValueError(f"pilot method: expected 'pure-pursuit' or 'stanley', found {params.method!r}")
     if view is None:
@@ -84,19 +126,28 @@ def command(view: StateView | None, now_ns: int, path: Path | None, params: Pilo
             params.stop_sigma_m - params.slow_sigma_m)
         if f < factor:
             factor, reason = f, "slow:sigma"
-    speed = params.speed_mps * max(factor, 0.0)
+    return params.speed_mps * max(factor, 0.0), reason
+
+
+def _has_line(view: StateView) -> bool:
+    return view.xte_m is not None and view.heading_error_rad is not None
+
+
+def _on_path(view: StateView, now_ns: int, xy: np.ndarray, speed: float, reason: str, params: PilotParams):
+    """Pure pursuit on a path: (Command, distance left to the path's end, m)."""
     v = max(abs(view.speed_mps), 1e-3)
-    if path is not None and (now_ns - path.stamp_ns) * 1e-9 <= params.headland_stale_s:
-        L = control.lookahead_m(v, 0.0, params)
-        goal, remaining, _ = control.goal_on_path(path.xy, (view.x_m, view.y_m, view.yaw_rad), L)
-        if remaining <= params.path_end_stop_m and view.xte_m is None:
-            return _stop(now_ns, "path-end")
-        kappa = control.pure_pursuit_curvature(goal)
-        delta = _clip(control.steer_for_curvature(kappa, params), params)
-        return Command(int(now_ns), delta, speed, True, control.curvature_for_steer(delta, params),
-                       view.xte_m, "headland", reason, L)
-    if view.xte_m is None or view.heading_error_rad is None:
+    L = control.lookahead_m(v, 0.0, params)
+    goal, remaining, _ = control.goal_on_path(xy, (view.x_m, view.y_m, view.yaw_rad), L)
+    kappa = control.pure_pursuit_curvature(goal)
+    delta = _clip(control.steer_for_curvature(kappa, params), params)
+    return Command(int(now_ns), delta, speed, True, control.curvature_for_steer(delta, params),
+                   view.xte_m, "headland", reason, L), remaining
+
+
+def _on_line(view: StateView, now_ns: int, speed: float, reason: str, params: PilotParams) -> Command:
+    if not _has_line(view):
         return _stop(now_ns, "no-line")
+    v = max(abs(view.speed_mps), 1e-3)
     if params.method == "pure-pursuit":
         L = control.lookahead_m(v, view.xte_m, params)
         goal = control.goal_on_line(view.xte_m, view.heading_error_rad, L)
@@ -106,6 +157,104 @@ def command(view: StateView | None, now_ns: int, path: Path | None, params: Pilo
         delta = _clip(control.stanley_angle(view.xte_m, view.heading_error_rad, v, params), params)
     return Command(int(now_ns), delta, speed, True, control.curvature_for_steer(delta, params),
                    view.xte_m, params.method, reason, L)
+
+
+def arc_lengths(xy: np.ndarray) -> np.ndarray:
+    """Cumulative arc length (N,) of a polyline (N, 2)."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
+def departure_m(xy: np.ndarray, view: StateView, depart_m: float) -> float:
+    """Arc length along the path (N, 2, ENU) where it first lies more than depart_m from the line
+    the state is followed along (rebuilt from its pose, xte and heading error); 0 without a line,
+    the path's length when it never leaves it."""
+    s = arc_lengths(xy)
+    if not _has_line(view):
+        return 0.0
+    yl = view.yaw_rad - view.heading_error_rad
+    n = np.array([-math.sin(yl), math.cos(yl)])
+    p0 = np.array([view.x_m, view.y_m]) - view.xte_m * n
+    off = np.abs((xy - p0) @ n)
+    out = np.nonzero(off > depart_m)[0]
+    return float(s[out[0]]) if len(out) else float(s[-1])
+
+
+def _progress_m(xy: np.ndarray, view: StateView) -> float:
+    """Arc length of the path point nearest to the vehicle (its foot on the nearest segment)."""
+    p = np.array([view.x_m, view.y_m])
+    a, ab = xy[:-1], np.diff(xy, axis=0)
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
+    foot = a + t[:, None] * ab
+    i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
+    return float(arc_lengths(xy)[i] + t[i] * math.sqrt(L2[i]))
+
+
+def command(view: StateView | None, now_ns: int, path: Path | None, params: PilotParams) -> Command:
+    """One command from the latest state and a headland path (or None), no memory: a path fresher
+    than headland_stale_s is followed from where it leaves the followed line (within the
+    look-ahead; at once when there is no line), and with no line the rover stops at its end.
+    The node and the turn evaluation use `step`, which also holds the path through the turn."""
+    safe = _safety(view, now_ns, params)
+    if isinstance(safe, Command):
+        return safe
+    speed, reason = safe
+    if path is not None and (now_ns - path.stamp_ns) * 1e-9 <= params.headland_stale_s:
+        start = departure_m(path.xy, view, params.headland_depart_m)
+        L = control.lookahead_m(max(abs(view.speed_mps), 1e-3), 0.0, params)
+        if not _has_line(view) or _progress_m(path.xy, view) + L >= start:
+            cmd, remaining = _on_path(view, now_ns, path.xy, speed, reason, params)
+            if remaining <= params.path_end_stop_m and not _has_line(view):
+                return _stop(now_ns, "path-end")
+            return cmd
+    return _on_line(view, now_ns, speed, reason, params)
+
+
+def offer(turn: Turn, path: Path | None, view: StateView | None, params: PilotParams) -> Turn:
+    """A newly published headland path: held as the pending turn (replacing an older pending one),
+    unless a turn is under way or this one's turn lies behind the vehicle already."""
+    if path is None or turn.active or turn.ending or len(path.xy) < 2:
+        return turn
+    xy = np.asarray(path.xy, float)
+    d = xy[-1] - xy[-2]
+    d = d / max(float(np.hypot(*d)), 1e-9)
+    ext = np.vstack([xy, xy[-1] + params.turn_extend_m * d])
+    end = float(arc_lengths(xy)[-1])
+    start = 0.0 if view is None else departure_m(xy, view, params.headland_depart_m)
+    if view is not None and _has_line(view) and _progress_m(xy, view) > start:
+        return turn  # a held path re-published after its turn: the turn is behind us
+    return Turn(Path(ext, path.stamp_ns), start, end, False, False, turn.turns)
+
+
+def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams) -> tuple[Turn, Command]:
+    """One command with the headland turn's state handed in and back (module docstring)."""
+    safe = _safety(view, now_ns, params)
+    if isinstance(safe, Command):
+        return turn, replace(safe, turns=turn.turns)
+    speed, reason = safe
+    if turn.path is not None and not (turn.active or turn.ending):
+        ahead = turn.start_m - _progress_m(turn.path.xy, view)
+        if (now_ns - turn.path.stamp_ns) * 1e-9 > params.headland_stale_s and ahead > params.headland_hold_m:
+            turn = Turn(turns=turn.turns)  # the headland went out of sight while still far ahead
+        else:
+            L = control.lookahead_m(max(abs(view.speed_mps), 1e-3), 0.0, params)
+            if not _has_line(view) or ahead <= L:
+                turn = replace(turn, active=True)
+    if turn.path is None or not (turn.active or turn.ending):
+        return turn, replace(_on_line(view, now_ns, speed, reason, params), turns=turn.turns)
+    if turn.ending and _has_line(view) and abs(view.heading_error_rad) < 0.5 * math.pi:
+        # the fuser has moved its line to the row the rover is in: follow it
+        turn = Turn(turns=turn.turns)
+        return turn, replace(_on_line(view, now_ns, speed, reason, params), turns=turn.turns)
+    cmd, remaining = _on_path(view, now_ns, turn.path.xy, speed, reason, params)
+    done_at = params.path_end_stop_m if not _has_line(view) else params.turn_end_m
+    left_of_own = remaining - params.turn_extend_m  # distance to the published path's end
+    if not turn.ending and left_of_own <= done_at:
+        turn = replace(turn, active=False, ending=True, turns=turn.turns + 1)
+    if (turn.ending and not _has_line(view)) or remaining <= params.path_end_stop_m:
+        # held (ending): it stays stopped until a state shows the line ahead again
+        return replace(turn, active=False, ending=True), replace(_stop(now_ns, "path-end", view.xte_m), turns=turn.turns)
+    return turn, replace(cmd, turns=turn.turns)
 
 
 def _clip(delta: float, params: PilotParams) -> float:

@@ -34,8 +34,8 @@ class State(Message, frozen=True):
     guidance: str = "none"  # "ab" (from params) | "first-pass" (learned on the first RTK pass) | "none"
     line_east_m: float | None = None  # a point on the followed line (row `line_index`)
     line_north_m: float | None = None
-    line_yaw_rad: float | None = None  # the line's direction, ENU, from east, counter-clockwise
-    line_index: int = 0  # which row: 0 = the AB line, k = shifted k row spacings to the left
+    line_yaw_rad: float | None = None  # the line's direction as driven, ENU, from east, counter-clockwise
+    line_index: int = 0  # which row: 0 = the AB line, k = shifted k row spacings to the left (of the line as mapped)
     xte_m: float | None = None  # cross-track error: signed distance of the vehicle from the line, + = left
     xte_sigma_m: float | None = None  # its 1-sigma from the covariance
     heading_error_rad: float | None = None  # yaw_rad - line_yaw_rad, wrapped to (-pi, pi]
@@ -44,3 +44,4 @@ class State(Message, frozen=True):
     sources: list[str] = msgspec.field(default_factory=list)
     gnss_quality: str = "none"  # quality of the latest fix used: none|single|dgps|rtk-float|rtk-fixed|dead-reckoning
     valid: bool = False  # False until the filter is initialised, or once it has diverged (position sigma too large)
+    line_direction: int = 1  # +1: the line is driven along its mapped / AB direction; -1: the other way (after a headland turn)

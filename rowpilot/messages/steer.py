@@ -20,6 +20,7 @@ class SteerCmd(Message, frozen=True):
     curvature_1pm: float | None = None  # the path curvature the angle was computed for, + = left
     mode: str = ""  # the pilot's mode ("pure-pursuit", "stanley", "headland", "stop")
     reason: str = ""  # why it is slowing or stopping ("ok", "stale", ...)
+    turns: int = 0  # headland turns the pilot has finished since it started; the fuser moves its line when it goes up
 
 
 @register

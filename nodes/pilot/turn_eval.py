@@ -1,0 +1,255 @@
+"""`rowpilot eval guidance --turn [--seed N] [--difficulty hard]`: a whole headland turn in closed loop.
+
+Issue 9 (pilot side): the rover follows its row on RTK towards the headland of rowpilot.sim's
+soybean field, the headland node's algorithm (nodes/headland: `detect`, `track_step`, `plan`,
+`to_message`, on frames rendered at the rover's true pose; or, `headland="truth"`, the same §2.5
+`turn_path` planned from the simulator's row end, for the fast test) publishes its HeadlandMsg, the pilot
+holds the path through the turn (pilot.offer / pilot.step), counts the turn when it is done, the
+fuser moves its guidance line to the row the rover came into and turns it round, and the pilot
+follows that row. Scored against truth, `after_m` after the rover re-entered the rows:
+
+* `turn_end_xte_cm`: the rover's distance from the next row's centre line at the end (the row the
+  path was planned into: the middle row of the adjacent ridge, +-row_spacing_m of the headland
+  node, the side the path ends on), and its RMS over the last 5 m (`turn_end_rms_cm`);
+* `turn_end_heading_deg`: the rover's heading against that row's, driven the other way;
+* `turn_landing_cm`: where the rover re-entered the rows (crossed the headland line), as
+  `rowpilot eval headland` scores it;
+* `line_index`, `direction`: the fuser's followed row after the turn (+-1 on a 1.1 m spacing) and
+  its direction (-1: the way back).
+
+The loop is `evaluate.run`'s (vehicle, receiver, NMEA parser, fuser, pilot, PGN 254 bytes, 200 ms
+watchdog, 50 Hz physics); vision off (RTK only: issue 9's subject is the turn). The camera is the
+headland evaluation's (seed002 lens, 640x480, pitched 37 deg); a frame every `frame_period_s`
+while the headland line is 0.5-12 m ahead and no turn is under way (the node runs on every frame;
+frames outside that window would find nothing, so they are skipped to save the render time).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rowpilot.drivers.gnss import nmea
+from rowpilot.drivers.gnss.source import to_message as fix_to_message
+from rowpilot.drivers.steer import protocol
+from rowpilot.nodes.fuser import fuser
+from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.nodes.fuser.guidance import GuidanceLine
+from rowpilot.nodes.fuser.node import to_message as state_message
+from rowpilot.nodes.fuser.params import FuserParams
+from rowpilot.nodes.pilot import pilot
+from rowpilot.nodes.pilot.evaluate import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, _obs, gnss_params_for
+from rowpilot.nodes.pilot.node import headland_path
+from rowpilot.nodes.pilot.params import PilotParams
+
+
+@dataclass(frozen=True)
+class TurnScenario:
+    seed: int = 0
+    difficulty: str = "default"
+    start_before_m: float = 16.0  # the rover starts this far before the headland line, in the row
+    after_m: float = 10.0  # scored this far after re-entering the rows
+    frame_period_s: float = 0.5
+    speed_kmh: float = 3.0
+    max_s: float = 200.0
+    velocity_noise_mps: float = 0.05
+    headland: str = "detector"  # "detector": rendered frames through nodes/headland; "truth": the sim's row end, planned by nodes/headland/path.py
+    count_turns: bool = True  # False: the fuser is not told the turn is done (commands without SteerCmd.turns), as before
+
+
+@dataclass(frozen=True)
+class TurnResult:
+    end_xte_cm: float  # signed, + = left of the next row's centre line as driven
+    end_rms_cm: float  # over the last 5 m
+    end_heading_deg: float
+    landing_cm: float
+    line_index: int
+    direction: int
+    turns: int
+    frames: int
+    plans: int
+    duration_s: float
+    pattern: str
+    log: tuple
+
+
+def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
+             pilot_params: PilotParams | None = None) -> TurnResult:
+    from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, detect, track_step
+    from rowpilot.nodes.headland.evaluate import eval_rig
+    from rowpilot.nodes.headland.params import HeadlandParams
+    from rowpilot.nodes.headland.report import plan, to_message as headland_message
+    from rowpilot.sim import gnss as simgnss
+    from rowpilot.sim import render
+    from rowpilot.sim import vehicle as simveh
+    from rowpilot.sim.field import make_field
+    from rowpilot.sim.geo import enu_to_geodetic
+
+    fld = make_field("soybean", sc.seed, difficulty=sc.difficulty)
+    hp = HeadlandParams()
+    rig = eval_rig()
+    calib = Calib.from_info(rig.info(0))
+    L_end = float(fld.headland_x_m)
+    datum_t = (fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
+    datum = Datum(*datum_t)
+    # the followed row: the centre ridge's middle row (start_pose's), mapped in WGS84; its
+    # parallels every headland row_spacing_m (the ridge spacing): the rows a turn goes into
+    y_rows0 = np.asarray(fld.row_y0_m)
+    k0 = int(np.argmin(np.abs(y_rows0)))
+    xs = np.arange(-20.0, L_end + 20.0, 0.5)
+    lat, lon, _ = enu_to_geodetic(xs, y_rows0[k0] + fld.row_shift_m(xs), 0.0, *datum_t)
+    e, n, _ = datum.to_enu(lat, lon)
+    spacing = float(hp.row_spacing_m)
+    fp = replace(fuser_params or FuserParams(), guidance="map", row_spacing_m=spacing,
+                 datum_lat_deg=datum.lat_deg, datum_lon_deg=datum.lon_deg, datum_alt_m=datum.alt_m,
+                 use_rows=False, use_edge=False)
+    vp = simveh.VehicleParams()
+    fp = replace(fp, antenna_x_m=vp.antenna_xyz_m[0], antenna_y_m=vp.antenna_xyz_m[1])
+    pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
+    st = fuser.with_line(fuser.empty(fp), GuidanceLine.from_path(np.stack([e, n], axis=1), spacing))
+
+    x0 = L_end - sc.start_before_m
+    veh = simveh.VehicleState(x_m=x0, y_m=float(y_rows0[k0] + fld.row_shift_m(x0)),
+                              yaw_rad=float(np.arctan(fld.row_slope(x0))))
+    gp = gnss_params_for(sc.difficulty, None)
+    gstate = simgnss.GnssState(seed=sc.seed)
+    vel_rng = np.random.default_rng([sc.seed, 21])
+    decoder, nparams, parser = nmea.Decoder(), nmea.NmeaParams(), protocol.ParserState()
+    track, turn = HeadlandTrack.empty(), pilot.Turn()
+    wheel_cmd = (0.0, 0.0, -1.0)
+    dt = 1.0 / PHYSICS_HZ
+    t0_ns = 1_780_315_200 * NS
+    frames = plans = seq = 0
+    next_frame = 0.0
+    went_out, landing, pattern, side = False, math.nan, "", 0
+    reentry_x, tail = None, []
+    log = []
+    last_turns = 0
+    for i in range(1, int(sc.max_s * PHYSICS_HZ) + 1):
+        t = i * dt
+        now_ns = t0_ns + int(round(t * NS))
+        fresh = t - wheel_cmd[2] <= 0.2
+        prev = (veh.x_m, veh.y_m)
+        veh = simveh.step(veh, wheel_cmd[0] if fresh else veh.target_rad, wheel_cmd[1] if fresh else 0.0, dt, vp)
+        if veh.x_m > L_end + 1.0:
+            went_out = True
+        if went_out and reentry_x is None and prev[0] >= L_end > veh.x_m:
+            f = (prev[0] - L_end) / (prev[0] - veh.x_m)
+            y_next = float(y_rows0[_next_row(y_rows0, k0, side, spacing)] + fld.row_shift_m(L_end))
+            landing = (prev[1] + f * (veh.y_m - prev[1]) - y_next) * 100.0
+            reentry_x = veh.x_m
+        if i % (PHYSICS_HZ // GNSS_HZ) == 0:
+            vel = np.asarray(simveh.antenna_velocity(veh, vp)) + vel_rng.normal(0.0, sc.velocity_noise_mps, 2)
+            gstate, data, _ = simgnss.epoch(gstate, now_ns, simveh.antenna_position(veh, vp), vel,
+                                            veh.yaw_rad, datum_t, gp)
+            decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
+            for fx in fixes:
+                st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
+        ahead = L_end - veh.x_m
+        if t >= next_frame and turn.phase in ("none", "pending") and 0.5 <= ahead <= 12.0 \
+                and math.cos(veh.yaw_rad) > 0.5:
+            next_frame = t + sc.frame_period_s
+            frames += 1
+            if sc.headland == "truth":
+                msg = _truth_headland(fld, veh, rig, hp, now_ns)
+            else:
+                bgr, depth = render(fld, (veh.x_m, veh.y_m, veh.yaw_rad), rig, seed=1000 * sc.seed + frames)
+                det = detect(bgr, depth, calib, hp)
+                track, confirmed = track_step(track, det, hp)
+                tp = plan(det, hp) if confirmed else None
+                msg = headland_message(now_ns, det, confirmed, track.machine.state, calib, hp, tp)
+            out = fuser.output(st, now_ns, fp)
+            if out is not None and msg is not None and msg.path_x_m:
+                plans += 1
+                pattern, side = msg.pattern, (1 if msg.turn == "left" else -1)
+                before = turn.phase
+                turn = pilot.offer(turn, headland_path(msg, state_message(out)), _view(out), pp)
+                if turn.phase != before:
+                    log.append(f"t={t:6.2f} s: headland {msg.distance_m:.2f} m ahead, path offered ({msg.pattern}, "
+                               f"{msg.turn}): {before} -> {turn.phase}")
+        if i % (PHYSICS_HZ // PILOT_HZ) == 0:
+            out = fuser.output(st, now_ns, fp)
+            before = turn.phase
+            turn, cmd = pilot.step(turn, None if out is None else _view(out), now_ns, pp)
+            if turn.phase != before:
+                log.append(f"t={t:6.2f} s: x={veh.x_m:6.2f} m: turn {before} -> {turn.phase} (turns {cmd.turns})")
+            st = fuser.on_command(st, fuser.CommandObs(now_ns, cmd.speed_mps, cmd.curvature_1pm,
+                                                       cmd.turns if sc.count_turns else None), fp)
+            if cmd.turns != last_turns:
+                last_turns = cmd.turns
+                o = fuser.output(st, now_ns, fp)
+                log.append(f"t={t:6.2f} s: fuser follows row {o.line_index} direction {o.line_direction:+d}")
+            wire = protocol.encode_cmd(cmd.steer_angle_rad, cmd.speed_mps, cmd.steer_on, cmd.xte_m)
+            parser, frs, _ = protocol.parse(parser, wire)
+            for fr in frs:
+                if isinstance(fr, protocol.SteerData):
+                    wheel_cmd = (fr.steer_angle_rad if fr.steer_on else veh.target_rad, fr.speed_mps, t)
+            if cmd.speed_mps <= 0.0 and t > 2.0 and wheel_cmd[1] <= 0.0 and abs(veh.speed_mps) < 1e-3:
+                log.append(f"t={t:6.2f} s: stopped ({cmd.reason})")
+                break
+        if reentry_x is not None:
+            k1 = _next_row(y_rows0, k0, side, spacing)
+            y_row = float(y_rows0[k1] + fld.row_shift_m(veh.x_m))
+            slope = float(fld.row_slope(veh.x_m))
+            # signed, left of the row as driven back (-x): the row frame's right
+            d = -(veh.y_m - y_row) / math.sqrt(1.0 + slope * slope)
+            head = float(np.rad2deg(math.remainder(veh.yaw_rad - (math.atan(slope) + math.pi), 2 * math.pi)))
+            tail.append((reentry_x - veh.x_m, d, head))
+            if reentry_x - veh.x_m >= sc.after_m:
+                break
+    out = fuser.output(st, t0_ns + int(round(t * NS)), fp)
+    if not tail:
+        return TurnResult(math.nan, math.nan, math.nan, landing, out.line_index, out.line_direction, last_turns,
+                          frames, plans, t, pattern, tuple(log + ["the rover did not come back into the rows"]))
+    arr = np.asarray(tail)
+    last5 = arr[arr[:, 0] >= arr[-1, 0] - 5.0]
+    return TurnResult(float(100 * arr[-1, 1]), float(100 * np.sqrt(np.mean(last5[:, 1] ** 2))), float(arr[-1, 2]),
+                      float(landing), out.line_index, out.line_direction, last_turns, frames, plans, t, pattern,
+                      tuple(log))
+
+
+def _truth_headland(fld, veh, rig, hp, now_ns):
+    """HeadlandMsg of a perfect detector: the row end (the headland line on the vehicle's x axis)
+    and the rows' heading and offset from the simulator's truth, in the camera's 1.5-10 m, turned
+    into the §2.5 path by nodes/headland/path.py."""
+    from rowpilot.messages.headland import HeadlandMsg
+    from rowpilot.nodes.headland.path import turn_path
+    from rowpilot.sim import truth
+
+    t = truth(fld, (veh.x_m, veh.y_m, veh.yaw_rad), rig)
+    d = t.headland_distance_m
+    cam_x = rig.T()[0, 3]
+    if d is None or not (1.5 <= d - cam_x <= 10.0):
+        return None
+    heading = t.rows[0].heading_rad if t.rows else 0.0
+    near = min(t.rows, key=lambda r: abs(r.offset_m)) if t.rows else None
+    tp = turn_path((float(d), 0.0), float(heading), float(near.offset_m if near else 0.0), hp)
+    return HeadlandMsg(stamp_ns=int(now_ns), detected=True, state="guidance", distance_m=float(d), x_m=float(d),
+                       y_m=0.0, turn="left" if tp.side > 0 else "right", pattern=tp.pattern, radius_m=tp.R,
+                       path_x_m=[float(v) for v in tp.points[:, 0]], path_y_m=[float(v) for v in tp.points[:, 1]])
+
+
+def _next_row(y_rows0, k0, side, spacing) -> int:
+    """The row the turn goes into: the one nearest to the followed row +- spacing (side +1 left)."""
+    return int(np.argmin(np.abs(y_rows0 - (y_rows0[k0] + side * spacing))))
+
+
+def _view(out) -> pilot.StateView:
+    return pilot.StateView(out.stamp_ns, float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]),
+                           out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m)
+
+
+def main_turn(seed: int, difficulty: str, pilot_params: PilotParams, quiet: bool = False) -> int:
+    r = run_turn(TurnScenario(seed=seed, difficulty=difficulty), pilot_params=pilot_params)
+    if not quiet:
+        for line in r.log:
+            print(line)
+    print(f"turn: soybean seed {seed} ({difficulty}), {r.pattern} turn, {r.frames} frames, {r.plans} paths offered, "
+          f"{r.duration_s:.1f} s; fuser row {r.line_index} direction {r.direction:+d} after {r.turns} turn(s)")
+    print(f"turn: re-entered the rows {r.landing_cm:+.1f} cm from the next row's centre; 10 m later "
+          f"{r.end_xte_cm:+.1f} cm (RMS over the last 5 m {r.end_rms_cm:.1f} cm), heading {r.end_heading_deg:+.2f} deg")
+    print(f"summary: turn_end_xte_cm={abs(r.end_xte_cm):.1f} turn_end_rms_cm={r.end_rms_cm:.1f} "
+          f"turn_end_heading_deg={abs(r.end_heading_deg):.2f} turn_landing_cm={abs(r.landing_cm):.1f} "
+          f"line_index={r.line_index} direction={r.direction}")
+    return 0
