@@ -290,18 +290,13 @@ class McapWriter:
             for part in g.parts:
                 crc = crc32(part, crc)
             packed_parts = g.parts
-        elif codec == "zstd":
-            c = zstandard.ZstdCompressor(level=self.zstd_level).compressobj(size=size)
-            packed_parts = []
-            for part in g.parts:
-                crc = crc32(part, crc)
-                out = c.compress(part)
-                if out:
-                    packed_parts.append(out)
-            packed_parts.append(c.flush())
         else:
-            c = lz4.frame.LZ4FrameCompressor()
-            packed_parts = [c.begin(size)]
+            if codec == "zstd":
+                c = zstandard.ZstdCompressor(level=self.zstd_level).compressobj(size=size)
+                packed_parts = []
+            else:
+                c = lz4.frame.LZ4FrameCompressor()
+                packed_parts = [c.begin(size)]
             for part in g.parts:
                 crc = crc32(part, crc)
                 out = c.compress(part)
