@@ -1,6 +1,12 @@
 """Render rate of the field simulator per core, at 640x480 and 1280x720, and its world streaming cost.
 
     python bench/sim.py [--frames N] [--repeats R] [--kind cotton|soybean|beet|harvest|all]
+    python bench/sim.py --graph 60 [--graph-file graph.yaml]
+
+`--graph S`: launch the default graph (every node, its own hub port, ptys and outputs in a temporary
+folder) and for S wall seconds after the first camera frame print the camera's delivered rate
+(camera/info per wall second and per sim second) and its worst gap, then the line
+`graph: camera_fps=<x> worst_gap_s=<x> frames=<n> sim_rate=<x>`.
 
 One thread (cv2.setNumThreads(1)). Render rate: frames / CPU seconds of this process (per core)
 while the vehicle creeps along the row inside the cached field patch (1 cm per frame), median over
@@ -12,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -62,13 +70,75 @@ def streaming_cost(kind: str, width: int, height: int, metres: float = 12.0) -> 
     return spent / metres
 
 
+def graph_rate(seconds: float, graph_file: Path) -> None:
+    """The camera's delivered frame rate while the whole graph runs (wall clock, shared machine)."""
+    from rowpilot.testing import BusProbe, launch_graph
+
+    with tempfile.TemporaryDirectory(prefix="bench-sim-") as tmp:
+        t = Path(tmp)
+        sets = [f"sim_steer.link={t}/steer", f"steer.port={t}/steer", f"sim_gnss.link={t}/gnss",
+                f"gnss.port={t}/gnss", f"monitor.picture={t}/view.png", f"recorder.output={t}/session.mcap"]
+        args = [a for s in sets for a in ("--set", s)]
+        with launch_graph(graph_file.read_text(), t, *args) as g, \
+                BusProbe(g.hub, g.namespace, []) as probe:
+            arrivals: list[tuple[float, int]] = []
+            import threading
+            lock = threading.Lock()
+            sub_key = "camera/info"
+            from rowpilot.bus import full_key
+            import rowpilot.node as rn
+
+            def on(sample):
+                m = rn.Node._decode(sample, str(sample.key_expr), None)
+                with lock:
+                    arrivals.append((time.perf_counter(), int(m.stamp_ns)))
+            sub = probe.session.declare_subscriber(full_key(g.namespace, sub_key), on)
+            deadline = time.monotonic() + 180
+            while not arrivals and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if not arrivals:
+                raise SystemExit(f"no camera frame within 180 s:\n{g.output()[-3000:]}")
+            t_first = arrivals[0][0]
+            end = t_first + seconds
+            last_print = t_first
+            while time.perf_counter() < end:
+                time.sleep(0.2)
+                now = time.perf_counter()
+                if now - last_print >= 10:
+                    with lock:
+                        n = len(arrivals)
+                    print(f"  {now - t_first:5.1f} s: {n} frames", flush=True)
+                    last_print = now
+            sub.undeclare()
+            with lock:
+                a = [x for x in arrivals if x[0] <= end]
+            wall = np.array([x[0] for x in a])
+            stamps = np.array([x[1] for x in a], np.float64) * 1e-9
+            gaps = np.diff(wall) if wall.size > 1 else np.array([seconds])
+            # the gap before the window ends counts too (a stall at the end)
+            worst = max(float(gaps.max()), end - float(wall[-1]))
+            fps = (len(a) - 1) / seconds
+            sim_s = float(stamps[-1] - stamps[0]) if stamps.size > 1 else 0.0
+            per_sim = (len(a) - 1) / sim_s if sim_s > 0 else float("nan")
+            print(f"camera/info: {len(a)} frames in {seconds:.0f} s wall: {fps:.2f} frames/s wall, "
+                  f"{per_sim:.2f} per sim second, gaps median {np.median(gaps):.3f} s, p99 "
+                  f"{np.percentile(gaps, 99):.3f} s, worst {worst:.3f} s (sim ran at {sim_s / seconds:.2f}x wall)")
+            print(f"graph: camera_fps={fps:.2f} worst_gap_s={worst:.2f} frames={len(a)} sim_rate={sim_s / seconds:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--kind", default="cotton", help="field kind (its rig preset is used), or all")
     ap.add_argument("--no-streaming", action="store_true")
+    ap.add_argument("--graph", type=float, default=0.0, metavar="S",
+                    help="instead: run the default graph and measure the camera's delivered rate for S s")
+    ap.add_argument("--graph-file", type=Path, default=Path(__file__).resolve().parents[1] / "graph.yaml")
     a = ap.parse_args()
+    if a.graph > 0:
+        graph_rate(a.graph, a.graph_file)
+        return
     cv2.setNumThreads(1)
     kinds = ["cotton", "soybean", "beet", "harvest"] if a.kind == "all" else [a.kind]
     out = {}

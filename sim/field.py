@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from dataclasses import dataclass, field as dc_field
 
 import cv2
@@ -283,19 +284,29 @@ class Field:
         return (x, y, float(np.arctan(self.row_slope(x))))
 
     # ---------- rasterising ----------
-    def patch(self, x0_m: float, y0_m: float, x1_m: float, y1_m: float, texel_m: float | None = None) -> Patch:
+    def patch(self, x0_m: float, y0_m: float, x1_m: float, y1_m: float, texel_m: float | None = None,
+              *, pad_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)) -> Patch:
         """Rasterise the window [x0, x1) × [y0, y1) of the field (orthographic, top-down).
 
         The window is snapped to the texel grid, so a patch's content does not depend on where the
-        window starts. Cost grows with the area; the renderer caches patches.
+        window starts (but for the lighting near its sides: a shadow cast from outside the window
+        is missing). pad_m (x0, y0, x1, y1 sides, metres): rasterise that much further beyond each
+        side and crop it off again, so the lighting there sees beyond it (`seam_margin_m` says how
+        much is enough). Cost grows with the area; the renderer caches patches.
         """
         t = float(texel_m or self.params.texel_m)
         ix0, iy0 = math.floor(x0_m / t), math.floor(y0_m / t)
         ix1, iy1 = math.ceil(x1_m / t), math.ceil(y1_m / t)
         w, h = max(1, ix1 - ix0), max(1, iy1 - iy0)
-        if w * h > 40_000_000:
+        px0, py0, px1, py1 = (max(0, math.ceil(v / t - 1e-9)) for v in pad_m)
+        if (w + px0 + px1) * (h + py0 + py1) > 40_000_000:
             raise ConfigError("Field.patch", None, "window", f"{w}x{h} texels is too large; use a smaller window or a coarser texel")
-        return _rasterise(self, ix0 * t, iy0 * t, t, (h, w))
+        if not (px0 or py0 or px1 or py1):
+            return _rasterise(self, ix0 * t, iy0 * t, t, (h, w))
+        P = _rasterise(self, (ix0 - px0) * t, (iy0 - py0) * t, t, (h + py0 + py1, w + px0 + px1))
+        sl = (slice(py0, py0 + h), slice(px0, px0 + w))
+        return Patch(ix0 * t, iy0 * t, t, P.height_m[sl], P.bgr[sl], P.ground_m[sl],
+                     None if P.boll_mask is None else P.boll_mask[sl])
 
 
 def make_field(kind: str, seed: int = 0, difficulty: str = "default", crop: str | None = None,
@@ -484,13 +495,23 @@ def _soil(f: Field, x0, y0, t, shape):
     return col, relief.astype(np.float32)
 
 
+EXITING = threading.Event()   # set at interpreter exit: a rasterisation in a background thread stops
+
+
+def _check_exit() -> None:
+    if EXITING.is_set():
+        raise RuntimeError("rasterisation stopped: the interpreter is exiting")
+
+
 def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int]) -> Patch:
     p = f.params
     h, w = shape
     xs = x0 + (np.arange(w) + 0.5) * t
     ys = y0 + (np.arange(h) + 0.5) * t
     ground = f.ground_height_m(xs[None, :], ys[:, None]).astype(np.float32)
+    _check_exit()
     col, relief = _soil(f, x0, y0, t, shape)
+    _check_exit()
     height = ground + relief
     if p.kind == "soybean":
         # ridge flanks catch light differently; the furrow bottoms are darker and damper
@@ -528,6 +549,7 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
                 cv2.ellipse(col, ctr, axes, ang, 0, 360, (float(cc[0]), float(cc[1]), float(cc[2])), -1, cv2.LINE_8, 4)
                 cv2.ellipse(bump, ctr, axes, ang, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
         height = height + cv2.GaussianBlur(bump, (0, 0), 1.0)
+    _check_exit()
     # plants: leaves and bolls in painter's order (low first)
     ident = np.zeros((h, w), np.uint8)     # what is on top: 0 soil, 1 leaf, 2 boll
     if f.prim_z_m.size:
@@ -538,48 +560,83 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
             gz = f.ground_height_m(f.prim_xy_m[idx, 0], f.prim_xy_m[idx, 1])
             _draw_prims(f, idx, gz, x0, y0, t, height, col, ident)
     bolls = (ident == 2).astype(np.uint8)
+    _check_exit()
     bgr = _light(f, height, col, t, bolls)
     return Patch(x0, y0, t, height.astype(np.float32), bgr, ground, bolls)
 
 
 def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident):
+    """Paint the primitives `idx` (painter's order, low first) into height, colour and identity.
+
+    Each primitive (and each of a boll's four rings) is painted once, as its label, into one
+    int32 label image; height, colour and identity are then looked up per texel from the label of
+    the primitive on top (the same texels as painting all three images primitive by primitive)."""
     sh = 4  # fixed-point bits for sub-texel drawing
     one = 1 << sh
+    h, w = height.shape
+    n = idx.size
+    cx = (f.prim_xy_m[idx, 0] - x0) / t
+    cy = (f.prim_xy_m[idx, 1] - y0) / t
+    ab = f.prim_size_m[idx] / t
+    zt = (f.prim_z_m[idx] + gz).astype(np.float64)
+    kind = f.prim_shape[idx]
+    th = f.prim_angle_rad[idx]
+    # label = 4·j + ring + 1 (ring 0 for leaves), 0 = nothing drawn
+    label = np.zeros((h, w), np.int32)
+    # per-label height: leaves their top; boll rings their spherical dome height
+    ring_q = np.array([1.0, 0.75, 0.5, 0.25])
+    zlab = np.empty((n, 4), np.float64)
+    zlab[:] = zt[:, None]
+    bol = kind == 2
+    if bol.any():
+        zlab[bol] = zt[bol, None] - f.prim_size_m[idx[bol], 0][:, None] * (1 - np.sqrt(1 - ring_q * ring_q))[None, :]
+    ci = (cx * one).astype(np.int64)     # int() truncation, as before
+    cj = (cy * one).astype(np.int64)
     lobed = _lobed_template()
-    for j, i in enumerate(idx):
-        cx = (f.prim_xy_m[i, 0] - x0) / t
-        cy = (f.prim_xy_m[i, 1] - y0) / t
-        a, b = f.prim_size_m[i] / t
-        zt = float(f.prim_z_m[i] + gz[j])
-        c = tuple(int(v) for v in f.prim_bgr[i])
-        kind = f.prim_shape[i]
-        if kind == 2:   # boll: a white dome, drawn as rings so its height is spherical
-            r = max(a, 0.6)
-            for q in (1.0, 0.75, 0.5, 0.25):
-                rr = r * q
-                cv2.circle(col, (int(cx * one), int(cy * one)), max(1, int(rr * one)), c, -1, cv2.LINE_8, sh)
-                cv2.circle(ident, (int(cx * one), int(cy * one)), max(1, int(rr * one)), 2, -1, cv2.LINE_8, sh)
-                cv2.circle(height, (int(cx * one), int(cy * one)), max(1, int(rr * one)),
-                           zt - (f.prim_size_m[i, 0]) * (1 - math.sqrt(1 - q * q)), -1, cv2.LINE_8, sh)
-            continue
-        if a < 0.5 and b < 0.5:
-            continue
-        th = f.prim_angle_rad[i]
-        if kind == 1:
-            ca, sa = math.cos(th), math.sin(th)
-            pts = lobed * np.array([a, b])
-            pts = np.stack([cx + pts[:, 0] * ca - pts[:, 1] * sa, cy + pts[:, 0] * sa + pts[:, 1] * ca], 1)
-            pts = (pts * one).astype(np.int32)
-            cv2.fillPoly(col, [pts], c, cv2.LINE_8, sh)
-            cv2.fillPoly(height, [pts], zt, cv2.LINE_8, sh)
-            cv2.fillPoly(ident, [pts], 1, cv2.LINE_8, sh)
-        else:
-            ctr = (int(cx * one), int(cy * one))
-            axes = (max(1, int(a * one)), max(1, int(b * one)))
-            deg = math.degrees(th)
-            cv2.ellipse(col, ctr, axes, deg, 0, 360, c, -1, cv2.LINE_8, sh)
-            cv2.ellipse(height, ctr, axes, deg, 0, 360, zt, -1, cv2.LINE_8, sh)
-            cv2.ellipse(ident, ctr, axes, deg, 0, 360, 1, -1, cv2.LINE_8, sh)
+    lob = np.nonzero((kind == 1) & ~((ab[:, 0] < 0.5) & (ab[:, 1] < 0.5)))[0]
+    polys = None
+    if lob.size:
+        ca, sa = np.cos(th[lob]), np.sin(th[lob])
+        px = lobed[None, :, 0] * ab[lob, 0:1]
+        py = lobed[None, :, 1] * ab[lob, 1:2]
+        X = cx[lob, None] + px * ca[:, None] - py * sa[:, None]
+        Y = cy[lob, None] + px * sa[:, None] + py * ca[:, None]
+        polys = (np.stack([X, Y], 2) * one).astype(np.int32)
+    pslot = np.full(n, -1, np.int64)
+    pslot[lob] = np.arange(lob.size)
+    rr1 = np.maximum(ab[:, 0], 0.6)
+    axes_a = np.maximum(1, (ab[:, 0] * one).astype(np.int64))
+    axes_b = np.maximum(1, (ab[:, 1] * one).astype(np.int64))
+    deg = np.degrees(th)
+    fill, ellipse, circle = cv2.fillPoly, cv2.ellipse, cv2.circle
+    L8 = cv2.LINE_8
+    for j in range(n):
+        if not j & 1023:
+            _check_exit()
+        k = kind[j]
+        if k == 2:
+            c = (int(ci[j]), int(cj[j]))
+            r = rr1[j]
+            b = 4 * j + 1
+            circle(label, c, max(1, int(r * one)), b, -1, L8, sh)
+            circle(label, c, max(1, int(r * 0.75 * one)), b + 1, -1, L8, sh)
+            circle(label, c, max(1, int(r * 0.5 * one)), b + 2, -1, L8, sh)
+            circle(label, c, max(1, int(r * 0.25 * one)), b + 3, -1, L8, sh)
+        elif k == 1:
+            q = pslot[j]
+            if q >= 0:
+                fill(label, [polys[q]], 4 * j + 1, L8, sh)
+        elif not (ab[j, 0] < 0.5 and ab[j, 1] < 0.5):
+            ellipse(label, (int(ci[j]), int(cj[j])), (int(axes_a[j]), int(axes_b[j])), float(deg[j]), 0, 360,
+                    4 * j + 1, -1, L8, sh)
+    m = label > 0
+    if not m.any():
+        return
+    lab = label[m] - 1
+    j = lab >> 2
+    height[m] = zlab.ravel()[lab].astype(np.float32)
+    col[m] = f.prim_bgr[idx[j]].astype(np.float32)
+    ident[m] = np.where(kind[j] == 2, 2, 1).astype(np.uint8)
 
 
 def _harvest_surface(f, xs, ys, t, height, col):
@@ -617,6 +674,25 @@ def _harvest_surface(f, xs, ys, t, height, col):
     sc = sc * 0.7 + col * 0.3
     out = np.where((standing & ~tram)[..., None], cc, np.where(harvested[..., None], sc, col))
     return top, out.astype(np.float32)
+
+
+def seam_margin_m(f: Field, nx: float, ny: float, zmax_m: float = 0.0) -> float:
+    """How far beyond a side of a window (outward normal (nx, ny)) the lighting of texels near it
+    looks: ambient occlusion and blurs (0.2 m) plus, where the sun lies beyond that side, the
+    longest cast shadow (surfaces up to zmax_m, or the kind's tallest, above the lowest ground).
+
+    A patch assembled from pieces rasterised with this much padding on every inner side shades
+    like one rasterised whole."""
+    p = f.params
+    el, az = math.radians(p.sun_elevation_deg), math.radians(p.sun_azimuth_deg)
+    if el <= 0.05 or p.shadow_strength <= 0:
+        return 0.2
+    tall = p.plant_height_m[1] + p.ridge_height_m * (p.ridge_spacing_m > 0) + p.soil_relief_m
+    if p.kind == "harvest":
+        tall = max(tall, p.crop_height_m * 1.6 + p.stubble_height_m)
+    reach = min((max(tall, zmax_m) + 0.1) / math.tan(el), 200 * max(0.02, p.texel_m))
+    toward = math.sin(az) * nx + math.cos(az) * ny
+    return 0.2 + reach * max(0.0, toward)
 
 
 def _light(f: Field, height: np.ndarray, col: np.ndarray, t: float, bolls: np.ndarray | None = None) -> np.ndarray:

@@ -14,7 +14,10 @@ camera cannot see the point (occlusion), on untextured or saturated surfaces, at
 """
 from __future__ import annotations
 
+import atexit
 import math
+import threading
+import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -22,7 +25,8 @@ import numpy as np
 
 from rowpilot.errors import ShapeError
 from rowpilot.sim.camera import CameraRig
-from rowpilot.sim.field import Field, Patch
+from rowpilot.sim import field as field_mod
+from rowpilot.sim.field import Field, Patch, seam_margin_m
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,20 @@ class _Band:
                                 np.ascontiguousarray(w[sl]), np.ascontiguousarray(down[sl])))
         self.patch: Patch | None = None
         self.top: np.ndarray | None = None       # local maximum of the patch height (wall detection)
+        self.hull: np.ndarray | None = None      # footprint hull, vehicle frame (pose-independent)
+        self.job: _Job | None = None             # the patch being built ahead of the vehicle
+        self.last_pose: Pose | None = None
+        self.back = False                        # the vehicle last moved backwards
+
+
+class _Job:
+    """A patch being built in a background thread for the window `win`."""
+
+    def __init__(self, win):
+        self.win = win
+        self.thread: threading.Thread | None = None
+        self.result: dict | None = None
+        self.error: BaseException | None = None
 
 
 class Renderer:
@@ -96,8 +114,11 @@ class Renderer:
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
 
-    def __init__(self, field: Field, rig: CameraRig):
+    def __init__(self, field: Field, rig: CameraRig, *, prefetch: bool = False):
         self.field, self.rig = field, rig
+        self.prefetch = prefetch
+        self.prefetch_hits = 0     # patches that were ready (or being built) when the view needed them
+        self.sync_builds = 0       # patches built inside a frame
         H, W = rig.height, rig.width
         rays = rig.rays()                                   # optical frame, z = 1
         Tvc = rig.T()
@@ -188,62 +209,204 @@ class Renderer:
         zhi = 1.7 if p.kind == "harvest" else max(p.plant_height_m[1] * 1.25, 0.06) + p.ridge_height_m * (p.ridge_spacing_m > 0)
         return -0.05, zhi
 
-    def _footprint(self, band: _Band, pose: Pose):
-        Cx, Cy, Cz, c, s = self._camera_in_field(pose)
-        ax, ay, w, down = band.levels[0]
-        a, b, ww = ax[down], ay[down], w[down]
-        pts = [np.array([[Cx, Cy]])]
-        zlo, zhi = self._zrange()
-        for z in (zlo, min(zhi, Cz - 0.05)):
-            desc = Cz - z
-            if desc <= 0 or a.size == 0:
-                continue
-            t = desc * ww
-            scale = np.where(t > band.range_m, band.range_m / t, 1.0) * desc
-            px = Cx + (c * a - s * b) * scale
-            py = Cy + (s * a + c * b) * scale
-            pts.append(np.stack([px, py], 1))
-        P = np.concatenate(pts)
-        return P[:, 0].min(), P[:, 1].min(), P[:, 0].max(), P[:, 1].max()
+    def _footprint_hull(self, band: _Band) -> np.ndarray:
+        """Vehicle-frame points (K, 2) whose bounding box under any yaw is the band's footprint.
 
-    def ensure_patch(self, pose, band: _Band | None = None) -> Patch:
-        """The cached patch of a band (default: the nearest) around the camera's footprint,
-        rasterised again when the view leaves it."""
-        pose = as_pose(pose)
-        if band is None:
-            band = min(self.bands, key=lambda b: b.texel_m)
+        The rays' ground points (clipped at the band's range) for the lowest and highest surface
+        height, and the camera itself, do not depend on the pose (the vehicle only yaws in the
+        plane); their convex hull has the same bounding box as all of them under any rotation."""
+        if band.hull is None:
+            ax, ay, w, down = band.levels[0]
+            a, b, ww = ax[down].astype(np.float64), ay[down].astype(np.float64), w[down].astype(np.float64)
+            Cz = float(self.cam_v[2])
+            pts = [np.zeros((1, 2))]
+            zlo, zhi = self._zrange()
+            for z in (zlo, min(zhi, Cz - 0.05)):
+                desc = Cz - z
+                if desc <= 0 or a.size == 0:
+                    continue
+                t = desc * ww
+                scale = np.where(t > band.range_m, band.range_m / t, 1.0) * desc
+                pts.append(np.stack([a * scale, b * scale], 1))
+            P = np.concatenate(pts)
+            hull = cv2.convexHull(P.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+            # the hull in float32 may miss an extreme by rounding: keep the exact extremes too
+            ext = P[[P[:, 0].argmin(), P[:, 0].argmax(), P[:, 1].argmin(), P[:, 1].argmax()]]
+            band.hull = np.concatenate([hull, ext, P[:1]]) + self.cam_v[None, :2]
+        return band.hull
+
+    def _footprint(self, band: _Band, pose: Pose):
+        """Field-frame bounding box (x0, y0, x1, y1) of what the band's rays can hit from `pose`."""
+        H = self._footprint_hull(band)
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        px = pose.x_m + c * H[:, 0] - s * H[:, 1]
+        py = pose.y_m + s * H[:, 0] + c * H[:, 1]
+        return px.min(), py.min(), px.max(), py.max()
+
+    def _window(self, band: _Band, pose: Pose):
+        """The field window rasterised for a band at `pose`: the footprint with margins, longer
+        ahead of the vehicle (it drives forward) than behind."""
         x0, y0, x1, y1 = self._footprint(band, pose)
-        P = band.patch
-        if P is not None and P.x0_m <= x0 and P.y0_m <= y0 and P.x1_m >= x1 and P.y1_m >= y1:
-            return P
         mx = max(0.5, 0.25 * (x1 - x0))
         my = max(0.5, 0.25 * (y1 - y0))
-        # extend the window ahead of the vehicle (it drives forward) more than behind
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         ex, ey = 3.0 * mx * c, 3.0 * my * s
-        band.patch = self.field.patch(x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0),
-                                      y1 + my + max(ey, 0), band.texel_m)
-        gain = self._lod_gain(band.texel_m)
+        return (x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0), y1 + my + max(ey, 0))
+
+    def _rasterise(self, win, texel_m, pad_m=(0.0, 0.0, 0.0, 0.0)) -> Patch:
+        P = self.field.patch(*win, texel_m, pad_m=pad_m)
+        gain = self._lod_gain(texel_m)
         if gain is not None:
-            cv2.multiply(band.patch.bgr, gain, dst=band.patch.bgr, dtype=cv2.CV_8U)
-        band.top = cv2.dilate(band.patch.height_m, np.ones((5, 5), np.uint8))   # top within 2 texels
-        band.top3 = cv2.dilate(band.patch.height_m, np.ones((3, 3), np.uint8))  # within 1 texel
-        band.boll_allow = (band.patch.boll_mask.astype(np.float32) * np.float32(0.045)
-                           if band.patch.boll_mask is not None and self.has_bolls else None)
-        band.r_dil_m = max(0.03, 3 * band.texel_m)
-        r = max(1, int(math.ceil(band.r_dil_m / band.texel_m)))
-        band.dil = cv2.dilate(band.patch.height_m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+            cv2.multiply(P.bgr, gain, dst=P.bgr, dtype=cv2.CV_8U)
+        return P
+
+    def _assemble(self, win, t: float, old: Patch | None) -> Patch:
+        """The patch of window `win`: what it shares with the `old` patch is copied, only the rest
+        is rasterised (each piece padded on its inner sides by `seam_margin_m`, and the copied part
+        shrunk by it where the old patch ended, so the lighting is that of a whole patch)."""
+        ix0, iy0 = math.floor(win[0] / t), math.floor(win[1] / t)
+        ix1, iy1 = max(ix0 + 1, math.ceil(win[2] / t)), max(iy0 + 1, math.ceil(win[3] / t))
+        if old is None or abs(old.texel_m - t) > 1e-12:
+            return self._rasterise(win, t)
+        oh, ow = old.height_m.shape
+        ox0, oy0 = int(round(old.x0_m / t)), int(round(old.y0_m / t))
+        ox1, oy1 = ox0 + ow, oy0 + oh
+        f = self.field
+        zmax = float(old.height_m.max()) - min(0.0, float(old.height_m.min()))
+        m = lambda nx, ny: math.ceil(seam_margin_m(f, nx, ny, zmax) / t)   # noqa: E731
+        # the trusted part of the old patch: inside the new window, shrunk where the old one ended
+        tx0 = max(ix0, ox0 + (m(-1, 0) if ox0 > ix0 else 0))
+        ty0 = max(iy0, oy0 + (m(0, -1) if oy0 > iy0 else 0))
+        tx1 = min(ix1, ox1 - (m(1, 0) if ox1 < ix1 else 0))
+        ty1 = min(iy1, oy1 - (m(0, 1) if oy1 < iy1 else 0))
+        W, H = ix1 - ix0, iy1 - iy0
+        if tx1 - tx0 <= 0 or ty1 - ty0 <= 0 or (tx1 - tx0) * (ty1 - ty0) < 0.2 * W * H:
+            return self._rasterise(win, t)
+        height = np.empty((H, W), np.float32)
+        bgr = np.empty((H, W, 3), np.uint8)
+        ground = np.empty((H, W), np.float32)
+        boll = np.zeros((H, W), np.uint8)
+        dst = (slice(ty0 - iy0, ty1 - iy0), slice(tx0 - ix0, tx1 - ix0))
+        src = (slice(ty0 - oy0, ty1 - oy0), slice(tx0 - ox0, tx1 - ox0))
+        height[dst], bgr[dst], ground[dst] = old.height_m[src], old.bgr[src], old.ground_m[src]
+        if old.boll_mask is not None:
+            boll[dst] = old.boll_mask[src]
+        # the rest: full-height strips left and right of the trusted part, then below and above it
+        pieces = [(ix0, iy0, tx0, iy1, (0, 0, 1, 0)), (tx1, iy0, ix1, iy1, (1, 0, 0, 0)),
+                  (tx0, iy0, tx1, ty0, (1, 0, 1, 1)), (tx0, ty1, tx1, iy1, (1, 1, 1, 0))]
+        normals = ((-1, 0), (0, -1), (1, 0), (0, 1))
+        for a0, b0, a1, b1, inner in pieces:
+            if a1 <= a0 or b1 <= b0:
+                continue
+            # pad the sides inside the new window (not its outer sides: a whole patch has none there)
+            edge = (a0 > ix0, b0 > iy0, a1 < ix1, b1 < iy1)
+            pad = tuple(m(*n) * t if (k and e) else 0.0 for k, e, n in zip(inner, edge, normals))
+            # (a quarter texel inside: Field.patch snaps outwards to the same texels)
+            P = self._rasterise(((a0 + 0.25) * t, (b0 + 0.25) * t, (a1 - 0.25) * t, (b1 - 0.25) * t), t, pad)
+            d = (slice(b0 - iy0, b1 - iy0), slice(a0 - ix0, a1 - ix0))
+            height[d], bgr[d], ground[d] = P.height_m, P.bgr, P.ground_m
+            if P.boll_mask is not None:
+                boll[d] = P.boll_mask
+        return Patch(ix0 * t, iy0 * t, t, height, bgr, ground, boll)
+
+    def _build(self, band: _Band, win, old: Patch | None = None) -> dict:
+        """Rasterise a window for a band (reusing what it shares with `old`) and everything the
+        ray-caster derives from it (pure: no state is touched, so a background thread may run it)."""
+        patch = self._assemble(win, band.texel_m, old)
+        hm = patch.height_m
+        d = {"patch": patch}
+        d["top"] = cv2.dilate(hm, np.ones((5, 5), np.uint8))   # top within 2 texels
+        d["top3"] = cv2.dilate(hm, np.ones((3, 3), np.uint8))  # within 1 texel
+        d["boll_allow"] = (patch.boll_mask.astype(np.float32) * np.float32(0.045)
+                           if patch.boll_mask is not None and self.has_bolls else None)
+        r_dil_m = max(0.03, 3 * band.texel_m)
+        r = max(1, int(math.ceil(r_dil_m / band.texel_m)))
+        d["r_dil_m"] = r_dil_m
+        d["dil"] = dil = cv2.dilate(hm, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
         # a max pyramid by dilation radius (2.5 texels, r, 9r) for long safe jumps of the rays
         r0 = 2.5 * band.texel_m
         rr0 = max(1, int(math.ceil(r0 / band.texel_m)))
-        band.dil_levels = [(r0, cv2.dilate(band.patch.height_m, np.ones((2 * rr0 + 1, 2 * rr0 + 1), np.uint8))),
-                           (band.r_dil_m, band.dil)]
+        levels = [(r0, cv2.dilate(hm, np.ones((2 * rr0 + 1, 2 * rr0 + 1), np.uint8))), (r_dil_m, dil)]
         for k in self.PYRAMID:
-            rk = band.r_dil_m * 3 ** k
+            rk = r_dil_m * 3 ** k
             rr = max(1, int(math.ceil(rk / band.texel_m)))
-            band.dil_levels.append((rk, cv2.dilate(band.patch.height_m, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
-        band.zmin, band.zmax = float(band.patch.height_m.min()), float(band.patch.height_m.max())
+            levels.append((rk, cv2.dilate(hm, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
+        d["dil_levels"] = levels
+        d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
+        return d
+
+    @staticmethod
+    def _install(band: _Band, built: dict) -> None:
+        for k, v in built.items():
+            setattr(band, k, v)
+
+    @staticmethod
+    def _covers(win, fp) -> bool:
+        return win[0] <= fp[0] and win[1] <= fp[1] and win[2] >= fp[2] and win[3] >= fp[3]
+
+    def ensure_patch(self, pose, band: _Band | None = None) -> Patch:
+        """The cached patch of a band (default: the nearest) around the camera's footprint,
+        rasterised again when the view leaves it.
+
+        With `prefetch`, the next patch ahead of the vehicle is built by a background thread
+        while the current one still covers the view (numpy and OpenCV release the GIL for most of
+        it); a frame waits only when the view outruns it or leaves the predicted path."""
+        pose = as_pose(pose)
+        if band is None:
+            band = min(self.bands, key=lambda b: b.texel_m)
+        fp = self._footprint(band, pose)
+        P = band.patch
+        if P is None or not self._covers((P.x0_m, P.y0_m, P.x1_m, P.y1_m), fp):
+            job = band.job
+            band.job = None
+            if job is not None and self._covers(job.win, fp):
+                job.thread.join()
+                if job.error is not None:
+                    raise job.error
+                self._install(band, job.result)
+                self.prefetch_hits += 1
+            else:
+                self._install(band, self._build(band, self._window(band, pose), band.patch))
+                self.sync_builds += 1
+        if self.prefetch:
+            self._prefetch(band, pose, fp)
         return band.patch
+
+    def _prefetch(self, band: _Band, pose: Pose, fp) -> None:
+        """Start building the patch for where the view will leave the current one."""
+        last = band.last_pose
+        band.last_pose = pose
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        if last is not None:
+            dx, dy = pose.x_m - last.x_m, pose.y_m - last.y_m
+            if dx * dx + dy * dy > 1e-6:
+                band.back = dx * c + dy * s < 0
+        if band.job is not None:
+            return
+        ux, uy = (-c, -s) if band.back else (c, s)
+        P = band.patch
+        # distance along (ux, uy) before the footprint leaves the patch
+        d = math.inf
+        for lo, hi, u, plo, phi in ((fp[0], fp[2], ux, P.x0_m, P.x1_m), (fp[1], fp[3], uy, P.y0_m, P.y1_m)):
+            if u > 1e-9:
+                d = min(d, (phi - hi) / u)
+            elif u < -1e-9:
+                d = min(d, (lo - plo) / -u)
+        d = max(0.0, d)
+        ahead = Pose(pose.x_m + ux * d, pose.y_m + uy * d, pose.yaw_rad)
+        win = self._window(band, ahead)
+        job = _Job(win)
+        old = band.patch
+
+        def run():
+            try:
+                job.result = self._build(band, win, old)
+            except BaseException as e:  # noqa: BLE001 -- handed to the frame that needs the patch
+                job.error = e
+        job.thread = threading.Thread(target=run, name="sim-patch-prefetch", daemon=True)
+        band.job = job
+        _JOBS.add(job)
+        job.thread.start()
 
     def _lod_gain(self, texel_m: float):
         """Colour gain (B, G, R) that makes a coarser level of detail as bright as the finest one.
@@ -523,6 +686,19 @@ class Renderer:
         t += sp
         holes |= t > np.float32(2.6)
         return holes
+
+
+_JOBS: "weakref.WeakSet[_Job]" = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_jobs() -> None:
+    # a daemon thread still inside OpenCV when the interpreter finalises aborts the process: stop
+    # the rasterisations in flight (they check at every stage) and wait for them
+    field_mod.EXITING.set()
+    for job in list(_JOBS):
+        if job.thread is not None:
+            job.thread.join(5.0)
 
 
 _CACHE: dict = {}

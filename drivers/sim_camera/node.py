@@ -36,10 +36,10 @@ def main(node) -> None:
     p = node.params(Params)
     field = field_from(p.kind, p.seed, p.difficulty, p.crop)
     rig = rig_preset(p.rig or p.kind, p.width, p.height)
-    renderer = Renderer(field, rig)
+    renderer = Renderer(field, rig, prefetch=True)
     pair = "right" in node.spec.outputs
     right_rig = rig.right()
-    right_renderer = Renderer(field, right_rig) if pair else None
+    right_renderer = Renderer(field, right_rig, prefetch=True) if pair else None
     rgb_out = node.frame_output("left" if pair else "rgb")
     depth_out = node.frame_output("depth") if "depth" in node.spec.outputs else None
     # the first patch of the field takes a few seconds: build it before the frame loop starts
