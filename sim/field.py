@@ -70,6 +70,8 @@ class FieldParams:
     leaf_senescent: float = 0.25          # fraction of yellow / brown leaves (undefoliated cotton)
     # harvest
     crop_height_m: float = 0.9
+    crop_height_variation: float = 0.15   # standing crop height ± this share (smooth, ~2 m patches)
+    crop_thin_per_ha: float = 0.0         # thin, short patches of crop per hectare (hard: 6)
     stubble_height_m: float = 0.15
     edge_y_m: float = 0.0                 # standing crop where y > edge(x)
     edge_curve_amplitude_m: float = 0.0
@@ -134,15 +136,29 @@ def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
 
 
 def _hard(p: FieldParams) -> FieldParams:
-    """difficulty="hard": more curvature, gaps, weeds, harsher light, twice the sensor noise."""
+    """difficulty="hard": every kind of variation scaled up, and the sensor noise.
+
+    Rows: more curvature and stem jitter. Plants: wider spread of sizes (height and width; for
+    harvest the standing crop's height), more gaps (harvest: thin, short patches and more
+    flattened ones), four times the weeds, more senescent leaves. Soil: darker, wetter, higher
+    contrast. Light: a low sun (25°), darker shadows, less sky light. Sensors: exposure changes
+    ×2.5, colour noise ×2, depth error ×2 (the GNSS noise is doubled by drivers/sim_gnss).
+    """
     lo, hi = p.plant_height_m
+    wlo, whi = p.plant_width_m
     return dataclasses.replace(
         p, difficulty="hard", curve_amplitude_m=p.curve_amplitude_m * 2.5,
         curve_wavelength_m=p.curve_wavelength_m * 0.7, row_jitter_m=p.row_jitter_m * 1.8,
         gap_probability=min(0.5, p.gap_probability * 2.5), gap_length_plants=p.gap_length_plants * 1.5,
         weeds_per_m2=p.weeds_per_m2 * 4.0, plant_height_m=(lo * 0.8, hi * 1.1),
+        plant_width_m=(wlo * 0.75, whi * 1.15),
+        crop_height_variation=min(0.4, p.crop_height_variation * 2.0),
+        crop_thin_per_ha=max(p.crop_thin_per_ha, 6.0) if p.kind == "harvest" else p.crop_thin_per_ha,
         edge_curve_amplitude_m=p.edge_curve_amplitude_m * 2.0, flattened_patches=p.flattened_patches * 3,
-        sun_elevation_deg=25.0, shadow_strength=0.75, exposure_sigma=p.exposure_sigma * 2.5,
+        soil_bgr=tuple(int(round(c * k)) for c, k in zip(p.soil_bgr, (0.84, 0.82, 0.80))),
+        soil_contrast=p.soil_contrast * 1.4,
+        sun_elevation_deg=25.0, shadow_strength=0.75, ambient=p.ambient * 0.8,
+        exposure_sigma=p.exposure_sigma * 2.5,
         color_noise_sigma=p.color_noise_sigma * 2.0, depth_noise_scale=p.depth_noise_scale * 2.0,
         leaf_senescent=min(0.6, p.leaf_senescent * 1.6))
 
@@ -640,31 +656,80 @@ def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident):
 
 
 def _harvest_surface(f, xs, ys, t, height, col):
-    """Standing crop (y > edge), stubble elsewhere, tramlines, flattened patches, crop start/end."""
+    """Standing crop (y > edge), stubble elsewhere, tramlines, flattened patches, crop start/end.
+
+    The crop's start and end are walls, as a standing crop is where the headland was cut first:
+    every drill row (0.15 m apart, along x) stops within a few cm of the line (1σ 5 cm; one row in
+    ten a plant or two short), and a few stray stems and nodding ears stand up to ~0.6 m beyond
+    it. The headlands before the start and after the end (headland_m) are stubble.
+    """
     p = f.params
     X = xs[None, :]
     Y = ys[:, None]
     h, w = height.shape
     x0, y0 = xs[0] - t / 2, ys[0] - t / 2
     s = f.seed * 7919 + 99
-    inside_x = (X >= p.crop_start_x_m) & (X <= p.crop_end_x_m)
-    standing = (Y > f.edge_y_m(X)) & inside_x
+    # ragged ends: each drill row's own offset (hashed by row index, so windows agree), plus a
+    # little per-plant wobble along the row
+    rows = np.floor(Y / 0.15).astype(np.int64)
+    zero = np.zeros_like(rows)
+
+    def row_offset(k):
+        g = (noise.hash01(rows, zero, s + k) + noise.hash01(rows, zero + 1, s + k)
+             + noise.hash01(rows, zero + 2, s + k) - 1.5) * 0.1          # ~N(0, 0.05 m)
+        short = noise.hash01(rows, zero + 3, s + k) < 0.1
+        return g - np.where(short, 0.05 + 0.3 * noise.hash01(rows, zero + 4, s + k), 0.0)
+
+    wobble = (noise.value_noise(x0, y0, t, (h, w), 0.06, s + 7) - 0.5) * 0.06
+    x_end = p.crop_end_x_m + row_offset(11) + wobble
+    x_start = p.crop_start_x_m - row_offset(13) - wobble
+    inside_x = (X >= x_start) & (X <= x_end)
+    crop_side = Y > f.edge_y_m(X)
+    standing = crop_side & inside_x
     # tramlines: pairs of 0.5 m wheel tracks, 1.8 m apart, every tramline_spacing_m
     d = (Y - (p.edge_y_m + p.tramline_offset_m)) % p.tramline_spacing_m
     tram = (np.abs(d - 0.9) < 0.25) | (np.abs(d + 0.9 - p.tramline_spacing_m) < 0.25) | (np.abs(d - p.tramline_spacing_m + 0.9) < 0.25)
     tram = tram & np.ones_like(X, bool)
     ear = noise.value_noise(x0, y0, t, (h, w), 0.05, s + 1)
     lump = noise.fbm(x0, y0, t, (h, w), 2.0, s + 2, octaves=3)
-    crop_h = p.crop_height_m * (0.85 + 0.3 * lump) + 0.06 * (ear - 0.5)
+    var = p.crop_height_variation
+    crop_h = p.crop_height_m * (1.0 + 2 * var * (lump - 0.5)) + 0.06 * (ear - 0.5)
+    if p.crop_thin_per_ha > 0:
+        # thin, short patches (poor establishment, waterlogging): hashed on a 10 m lattice
+        cell = 10.0
+        gx = np.floor(X / cell).astype(np.int64) + zero
+        gy = np.floor(Y / cell).astype(np.int64) + np.zeros_like(X, np.int64)
+        thin = np.zeros((h, w), bool)
+        for k in range(2):
+            gxk, gyk = gx + k * 7919, gy
+            on = noise.hash01(gxk, gyk, s + 20) < p.crop_thin_per_ha * cell * cell / 1e4
+            cxm = (gx + noise.hash01(gxk, gyk, s + 21)) * cell
+            cym = (gy + noise.hash01(gxk, gyk, s + 22)) * cell
+            rad = 0.8 + 2.2 * noise.hash01(gxk, gyk, s + 23)
+            thin |= on & ((X - cxm) ** 2 + (Y - cym) ** 2 < rad * rad)
+        crop_h = np.where(thin, crop_h * (0.55 + 0.3 * ear), crop_h)
     flat = np.zeros((h, w), bool)
     for fx, fy, fr in f.flattened_xyr_m:
         flat |= (X - fx) ** 2 + ((Y - fy) * 1.4) ** 2 < fr * fr
     crop_h = np.where(flat, 0.25 + 0.1 * ear, crop_h)
-    # stubble: drilled rows 0.15 m apart along x, straw lying between
+    # stray stems and nodding ears beyond the ends: single texels of crop, thinning out with the
+    # distance from the wall (too small to draw at the coarse levels of detail)
+    beyond = np.where(X > x_end, X - x_end, np.where(X < x_start, x_start - X, 0.0))
+    stem = np.zeros((h, w), bool)
+    if t <= 0.1:
+        ix = np.round(X / t).astype(np.int64) + zero
+        iy = np.round(Y / t).astype(np.int64) + np.zeros_like(X, np.int64)
+        u = noise.hash01(ix, iy, s + 9)
+        stem = crop_side & (beyond > 0) & (beyond < 0.6) & (u < 0.18 * np.exp(-beyond / 0.15))
+        stem_h = crop_h * (0.5 + 0.45 * noise.hash01(ix, iy, s + 10))
+    # stubble: drilled rows 0.15 m apart along x, straw lying between; the headlands are stubble too
     rowsig = 0.5 + 0.5 * np.cos(2 * np.pi * Y / 0.15)
     stub_h = p.stubble_height_m * (0.75 + 0.25 * rowsig) * (0.7 + 0.6 * ear)
-    harvested = (~standing) & (X >= p.crop_start_x_m - 0.0) & (X <= p.crop_end_x_m) & (Y > f.edge_y_m(X) - 60)
+    harvested = ((~standing) & (X >= p.crop_start_x_m - p.headland_m) & (X <= p.crop_end_x_m + p.headland_m)
+                 & (Y > f.edge_y_m(X) - 60))
     top = np.where(standing & ~tram, crop_h, np.where(harvested, stub_h, 0.0))
+    if stem.any():
+        top = np.where(stem, np.maximum(top, stem_h), top)
     top = (height + top).astype(np.float32)
     straw = np.array([150, 190, 215], np.float32)
     crop_c = np.asarray(p.leaf_bgr, np.float32)
@@ -672,7 +737,7 @@ def _harvest_surface(f, xs, ys, t, height, col):
     cc = np.where(flat[..., None], cc * 0.85, cc)
     sc = straw[None, None, :] * (0.78 + 0.25 * ear[..., None] + 0.08 * rowsig[..., None])
     sc = sc * 0.7 + col * 0.3
-    out = np.where((standing & ~tram)[..., None], cc, np.where(harvested[..., None], sc, col))
+    out = np.where(((standing & ~tram) | stem)[..., None], cc, np.where(harvested[..., None], sc, col))
     return top, out.astype(np.float32)
 
 

@@ -74,13 +74,13 @@ def test_truth_rows_offsets_and_headland_in_the_vehicle_frame():
     t = truth(f, (10.0, 0.0, 0.0))
     assert t.centre_offset_m == pytest.approx(0.0, abs=1e-9)
     assert abs(t.nearest_row_offset_m) == pytest.approx(s / 2)
-    assert t.headland_distance_m == pytest.approx(f.params.row_length_m - 10.0)
+    assert t.headland_distance_m == pytest.approx(f.headland_x_m - 10.0)
     # 0.1 m to the left and turned 5° left: rows appear 0.1 m further right, heading -5°
     psi = math.radians(5)
     t = truth(f, (10.0, 0.1, psi))
     assert t.centre_offset_m == pytest.approx(-0.1 / math.cos(psi), abs=1e-9)
     assert t.centre_heading_rad == pytest.approx(-psi)
-    assert t.headland_distance_m == pytest.approx((f.params.row_length_m - 10.0) / math.cos(psi))
+    assert t.headland_distance_m == pytest.approx((f.headland_x_m - 10.0) / math.cos(psi))
     offs = [r.offset_m for r in t.rows]
     assert np.allclose(np.diff(offs), s / math.cos(psi))
     # a row's sampled points ahead lie on the line with that heading
@@ -124,3 +124,67 @@ def test_seed002_rigs_the_issue_reading_and_the_papers_eqs_16_18():
     assert 1.1 < near < 1.4 and far > 10.0
     vfov = 2 * math.degrees(math.atan(r.height / 2 / r.fy))
     assert vfov == pytest.approx(54.5, abs=0.5)
+
+
+def test_harvest_crop_ends_in_a_ragged_wall_and_the_headland_is_stubble():
+    """The standing crop stops within a few cm (a wall of crop height), a few stems stand beyond."""
+    f = make_field("harvest", seed=2, crop_end_x_m=40.0, edge_curve_amplitude_m=0.0, edge_y_m=0.0)
+    p = f.params
+    P = f.patch(38.0, 0.5, 42.0, 4.5)   # inside the crop lane, across the end (no tramline here)
+    x = P.x0_m + (np.arange(P.height_m.shape[1]) + 0.5) * P.texel_m
+    tall = P.height_m > 0.5 * p.crop_height_m
+    share = tall.mean(axis=0)
+    assert share[x < 39.6].min() > 0.97                        # standing crop up to the end
+    assert share[(x > 40.45) & (x < 40.6)].max() < 0.05        # stray stems only, half a metre on
+    assert share[x > 40.7].max() == 0.0
+    # the wall: from 90 % to 10 % of the rows standing within 0.3 m (ragged rows), not a 2 m ramp
+    x90, x10 = x[np.argmax(share < 0.9)], x[np.argmax(share < 0.1)]
+    assert 39.7 < x90 < x10 < 40.4 and x10 - x90 < 0.3
+    # the top of the wall has the crop's height; beyond it, stubble of stubble_height_m
+    top = np.median(P.height_m[:, (x > 39.0) & (x < 39.6)])
+    stub = np.median(P.height_m[:, x > 41.0])
+    assert top == pytest.approx(p.crop_height_m, rel=0.15)
+    assert stub == pytest.approx(p.stubble_height_m * 0.875, rel=0.25)
+    # the crop start is a wall too, with stubble in the headland before it
+    Q = f.patch(-2.0, 0.5, 2.0, 4.5)
+    xq = Q.x0_m + (np.arange(Q.height_m.shape[1]) + 0.5) * Q.texel_m
+    sq = (Q.height_m > 0.5 * p.crop_height_m).mean(axis=0)
+    assert sq[xq > 0.4].min() > 0.97 and sq[xq < -0.6].max() < 0.02
+    assert np.median(Q.height_m[:, xq < -1.0]) > 0.5 * p.stubble_height_m
+
+
+def test_hard_scales_every_variation_and_the_sensor_noise_for_every_kind():
+    for kind in ("cotton", "soybean", "beet", "harvest"):
+        d, h = make_field(kind, 0, row_length_m=4.0).params, make_field(kind, 0, "hard", row_length_m=4.0).params
+        assert h.difficulty == "hard"
+        # plant size variation: the ranges widen (harvest: the standing crop's height)
+        if kind == "harvest":
+            assert h.crop_height_variation > d.crop_height_variation
+        else:
+            assert np.ptp(h.plant_height_m) > np.ptp(d.plant_height_m)
+            assert np.ptp(h.plant_width_m) > np.ptp(d.plant_width_m)
+        # gaps (harvest: thin and flattened patches), weeds
+        if kind == "harvest":
+            assert h.crop_thin_per_ha > d.crop_thin_per_ha and h.flattened_patches > d.flattened_patches
+        else:
+            assert h.gap_probability > d.gap_probability
+        assert h.weeds_per_m2 > d.weeds_per_m2
+        # soil colour: darker and more varied; light: a lower sun, darker shadows
+        assert sum(h.soil_bgr) < sum(d.soil_bgr) and h.soil_contrast > d.soil_contrast
+        assert h.sun_elevation_deg < d.sun_elevation_deg and h.shadow_strength > d.shadow_strength
+        # sensor noise
+        assert h.exposure_sigma > d.exposure_sigma and h.color_noise_sigma > d.color_noise_sigma
+        assert h.depth_noise_scale > d.depth_noise_scale
+
+
+def test_hard_harvest_crop_height_varies_more_and_has_thin_patches():
+    def heights(difficulty):
+        f = make_field("harvest", 0, difficulty)
+        y = float(f.edge_y_m(60.0))
+        P = f.patch(20.0, y + 2.0, 120.0, y + 5.0, 0.08)    # a lane inside the crop (no tramline)
+        return P.height_m[P.height_m > 0.3]
+    d, h = heights("default"), heights("hard")
+    assert np.std(h) > 1.4 * np.std(d)
+    # thin patches stand 0.5-0.77 m (wheat); flattened ones lie at 0.25-0.35 m in both
+    thin = lambda z: np.mean((z > 0.4) & (z < 0.65))  # noqa: E731
+    assert thin(h) > 0.01 > 0.001 > thin(d)
