@@ -27,6 +27,7 @@ class Params:
     garble_probability: float = 0.0
     truncate_probability: float = 0.0
     drop_probability: float = 0.0
+    cog_min_speed_mps: float = 0.15   # course empty below this speed (u-blox); 0: always printed
     antenna_x_m: float = 0.0      # lever arm in the vehicle frame
     antenna_y_m: float = 0.0
     antenna_z_m: float = 1.6
@@ -41,7 +42,7 @@ def main(node) -> None:
     gp = GnssParams(rate_hz=p.rate_hz, quality=p.quality, script=parse_script(p.script),
                     reconverge_s=p.reconverge_s, garble_probability=p.garble_probability,
                     truncate_probability=p.truncate_probability, drop_probability=p.drop_probability,
-                    noise_scale=2.0 if p.difficulty == "hard" else 1.0)
+                    cog_min_speed_mps=p.cog_min_speed_mps, noise_scale=2.0 if p.difficulty == "hard" else 1.0)
     vp = VehicleParams(antenna_xyz_m=(p.antenna_x_m, p.antenna_y_m, p.antenna_z_m))
     datum = (fp.lat0_deg, fp.lon0_deg, fp.alt0_m)
     port = open_linked_pty(p.link)
