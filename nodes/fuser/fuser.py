@@ -431,6 +431,7 @@ class Output:
     line_yaw_rad: float | None
     line_index: int
     line_direction: int
+    line_curvature_1pm: float | None
     xte_m: float | None
     xte_sigma_m: float | None
     heading_error_rad: float | None
@@ -448,7 +449,7 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         return None
     x, P = st.est.x, st.est.P
     lat, lon, _ = st.datum.to_geodetic(x[0], x[1])
-    xte = sxte = herr = None
+    xte = sxte = herr = kappa = None
     line_xy = line_yaw = None
     k = 0
     if st.line is not None:
@@ -459,6 +460,7 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         g = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
         sxte = float(math.sqrt(max(g @ P[:2, :2] @ g, 0.0)))
         herr = float(model.wrap(x[model.PSI] - line_yaw))
+        kappa = st.direction * st.line.curvature(x[:2])  # as driven: + = the line bends left
     window_ns = int(params.sources_window_s * 1e9)
     sources = [name for name, t in st.used if stamp_ns - t <= window_ns]
     if st.command is not None and (stamp_ns - st.command.stamp_ns) * 1e-9 <= params.command_timeout_s:
@@ -467,7 +469,8 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     return Output(
         stamp_ns=int(stamp_ns), datum=st.datum, x=x[:model.NV].copy(), P=P[:model.NV, :model.NV].copy(),
         lat_deg=float(lat), lon_deg=float(lon), guidance=st.line.kind if st.line else "none",
-        line_xy=line_xy, line_yaw_rad=line_yaw, line_index=k, line_direction=st.direction, xte_m=xte,
+        line_xy=line_xy, line_yaw_rad=line_yaw, line_index=k, line_direction=st.direction,
+        line_curvature_1pm=kappa, xte_m=xte,
         xte_sigma_m=sxte,
         heading_error_rad=herr, sources=sources, gnss_quality=st.gnss_quality,
         valid=bool(st.yaw_known and sigma_pos <= params.max_position_sigma_m),

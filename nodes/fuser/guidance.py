@@ -40,6 +40,28 @@ class GuidanceLine:
         i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
         return foot[i], float(np.arctan2(ab[i, 1], ab[i, 0]))
 
+    def curvature(self, p_xy) -> float:
+        """Curvature (1/m, + = turning left along the line's direction) of row 0 near p: the heading
+        change between the segments either side of the nearest one over their distance; 0 for a
+        straight line. The parallels of a gently curving row have the same curvature to within
+        spacing x curvature^2."""
+        if self.path_xy is None or len(self.path_xy) < 3:
+            return 0.0
+        path = self.path_xy
+        p = np.asarray(p_xy, float)
+        a, ab = path[:-1], np.diff(path, axis=0)
+        L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
+        foot = a + t[:, None] * ab
+        i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
+        i0, i1 = max(i - 1, 0), min(i + 1, len(ab) - 1)
+        if i1 == i0:
+            return 0.0
+        h = np.arctan2(ab[[i0, i1], 1], ab[[i0, i1], 0])
+        dh = float(np.angle(np.exp(1j * (h[1] - h[0]))))
+        ds = 0.5 * float(np.sqrt(L2[i0]) + np.sqrt(L2[i1])) + float(np.sum(np.sqrt(L2[i0 + 1:i1])))
+        return dh / ds
+
     def offset_of(self, p_xy) -> float:
         """Signed distance (m, + = left) of a point from row 0."""
         o, yaw = self.tangent(p_xy)

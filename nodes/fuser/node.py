@@ -72,7 +72,7 @@ def to_message(out: fuser.Output) -> State:
         line_north_m=None if out.line_xy is None else out.line_xy[1], line_yaw_rad=out.line_yaw_rad,
         line_index=out.line_index, xte_m=out.xte_m, xte_sigma_m=out.xte_sigma_m,
         heading_error_rad=out.heading_error_rad, sources=out.sources, gnss_quality=out.gnss_quality,
-        valid=out.valid, line_direction=out.line_direction)
+        valid=out.valid, line_direction=out.line_direction, line_curvature_1pm=out.line_curvature_1pm)
 
 
 def main(node) -> None:

@@ -45,6 +45,24 @@ def goal_on_line(xte_m: float, heading_error_rad: float, L_m: float) -> tuple[fl
     return s * c - d * sn, -s * sn - d * c
 
 
+def goal_on_arc(xte_m: float, heading_error_rad: float, curvature_1pm: float, L_m: float) -> tuple[float, float]:
+    """Goal point (x, y) in the vehicle frame at distance L on a line that bends with curvature
+    kappa (+ = left) from the foot of the perpendicular: the line near the vehicle as the circle
+    tangent to it there (y = kappa s^2 / 2 to second order, solved for |goal - vehicle| = L by
+    fixed-point iteration). kappa = 0 is goal_on_line."""
+    d, e, k = xte_m, heading_error_rad, curvature_1pm
+    if k == 0.0:
+        return goal_on_line(d, e, L_m)
+    s = math.sqrt(max(L_m * L_m - d * d, 0.0))
+    for _ in range(4):
+        y = 0.5 * k * s * s
+        s = math.sqrt(max(L_m * L_m - (y - d) ** 2, 0.0))
+    y = 0.5 * k * s * s
+    c, sn = math.cos(e), math.sin(e)
+    # line frame: vehicle at (0, d) heading e, goal at (s, y); rotate (s, y - d) by -e
+    return s * c + (y - d) * sn, -s * sn + (y - d) * c
+
+
 def goal_on_path(path_xy: np.ndarray, pose, L_m: float) -> tuple[tuple[float, float], float, int]:
     """Goal point on a polyline at distance L ahead of the vehicle.
 

@@ -38,10 +38,12 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
   fixed 1.2 cm / 5 s, single 1.6 m / 60 s; HDT only with a carrier solution; float for 15 s after
   the outage before RTK fixes again). The outage is a scripted `Degradation(..., "single")`.
-* The simulator's receiver reports the true velocity (course over ground without error); a real
-  one's Doppler velocity is good to 0.05 m/s (ZED-F9P data sheet), 3.4 deg of course at 3 km/h.
-  We add that error to the velocity handed to the receiver model (`velocity_noise_mps`), or dead
-  reckoning on a perfect course would hold the row through any outage, vision or not.
+* The simulator's receiver now gives its velocity a Doppler error of its own (sim/gnss.py: 6 mm/s
+  RTK fixed, 18 mm/s single-point, from real F9P logs at standstill, correlated over 1 s). The
+  evaluation adds, as before, white noise of the ZED-F9P data sheet's 0.05 m/s per axis to the
+  velocity handed to the receiver model (`velocity_noise_mps`; 3.4 deg of course at 3 km/h): a
+  margin for the error in motion, or dead reckoning on a near-exact course would hold the row
+  through any outage, vision or not.
 * A 200 ms command watchdog on the vehicle side stops it when commands stop (as drivers/steer).
 """
 from __future__ import annotations
@@ -110,8 +112,8 @@ class Scenario:
     velocity_noise_mps: float | None = None  # receiver velocity error per axis; None: 0.05 (hard 0.1), see above
     difficulty: str = "default"  # "default" | "hard" (module docstring)
     vision_source: str = "model"  # "model" (truth + modelled noise) | "detector" (rows detector on rendered frames)
-    rows_method: str = "depth-window"  # --vision detector: RowsParams.method
-    rows_feature: str = "colour"  # --vision detector, method pattern: RowsParams.feature
+    rows_method: str = "pattern"  # --vision detector: RowsParams.method (best on sim cotton at the time: eval rows pattern/depth)
+    rows_feature: str = "depth"  # --vision detector, method pattern: RowsParams.feature
     vision_hz: float = 10.0
     detector_lead_s: float = 10.0  # --vision detector: frames from this long before the outage
     image_size: tuple = (640, 360)
@@ -266,7 +268,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             out = fuser.output(st, now_ns, fp)
             view = None if out is None else pilot.StateView(
                 now_ns, float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]), out.valid,
-                out.xte_m, out.heading_error_rad, out.xte_sigma_m)
+                out.xte_m, out.heading_error_rad, out.xte_sigma_m, out.line_curvature_1pm)
             cmd = pilot.command(view, now_ns, None, pp)
             st = fuser.on_command(st, fuser.CommandObs(now_ns, cmd.speed_mps, cmd.curvature_1pm), fp)
             wire = protocol.encode_cmd(cmd.steer_angle_rad, cmd.speed_mps, cmd.steer_on, cmd.xte_m)
@@ -308,10 +310,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="hard: the simulator's hard field, twice the receiver and vision noise, receiver faults")
     ap.add_argument("--vision", choices=("model", "detector"), default="model",
                     help="model: truth + modelled detector noise; detector: the rows detector on rendered frames")
-    ap.add_argument("--rows-method", choices=("depth-window", "pattern", "centreline"), default="depth-window",
-                    help="--vision detector: the rows node's method (default depth-window, seed 000's)")
-    ap.add_argument("--rows-feature", choices=("colour", "depth"), default="colour",
-                    help="--vision detector with --rows-method pattern: its feature map")
+    ap.add_argument("--rows-method", choices=("depth-window", "pattern", "centreline"), default="pattern",
+                    help="--vision detector: the rows node's method (default pattern: the best on simulated "
+                         "cotton at the time, `rowpilot eval rows --field cotton --method pattern --feature depth`)")
+    ap.add_argument("--rows-feature", choices=("colour", "depth"), default="depth",
+                    help="--vision detector with --rows-method pattern: its feature map (default depth)")
     ap.add_argument("--vision-hz", type=float, default=None,
                     help="vision rate (default 10; --vision detector 5, rendering is the cost)")
     ap.add_argument("--turn", action="store_true",
@@ -324,14 +327,15 @@ def main(argv: list[str] | None = None) -> int:
 
         return main_turn(args.seed, args.difficulty, pp, args.quiet)
     hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
-    common = dict(difficulty=args.difficulty, vision_hz=hz)
-    det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature)
+    common = dict(difficulty=args.difficulty)
+    det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature, vision_hz=hz)
+    # the RTK run keeps the modelled vision at 10 Hz (--vision detector renders only around the outage)
     runs = {
         "rtk": Scenario(args.seed, args.length_m, outage_s=0.0, **common),
         "outage": Scenario(args.seed, args.length_m, outage_s=30.0, **common, **det),
         "outage_novision": Scenario(args.seed, args.length_m, outage_s=30.0, vision=False, **common),
     }
-    if args.vision == "detector":  # the same outage with the modelled vision, for comparison
+    if args.vision == "detector":  # the same outage with the modelled vision (10 Hz), for comparison
         runs["outage_model"] = Scenario(args.seed, args.length_m, outage_s=30.0, **common)
     what = "modelled vision" if args.vision == "model" else \
         f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} at {hz:g} Hz"

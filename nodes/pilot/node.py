@@ -17,7 +17,7 @@ from rowpilot.nodes.pilot.params import PilotParams as Params
 
 def state_view(msg) -> pilot.StateView:
     return pilot.StateView(msg.stamp_ns, msg.x_east_m, msg.y_north_m, msg.yaw_rad, msg.speed_mps, msg.valid,
-                           msg.xte_m, msg.heading_error_rad, msg.xte_sigma_m)
+                           msg.xte_m, msg.heading_error_rad, msg.xte_sigma_m, getattr(msg, "line_curvature_1pm", None))
 
 
 def headland_path(msg, state) -> pilot.Path | None:

@@ -56,6 +56,7 @@ class StateView:
     xte_m: float | None = None
     heading_error_rad: float | None = None
     xte_sigma_m: float | None = None
+    line_curvature_1pm: float | None = None  # of the followed line, as driven (+ = left); None = straight
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,7 @@ def _on_line(view: StateView, now_ns: int, speed: float, reason: str, params: Pi
     v = max(abs(view.speed_mps), 1e-3)
     if params.method == "pure-pursuit":
         L = control.lookahead_m(v, view.xte_m, params)
-        goal = control.goal_on_line(view.xte_m, view.heading_error_rad, L)
+        goal = control.goal_on_arc(view.xte_m, view.heading_error_rad, view.line_curvature_1pm or 0.0, L)
         delta = _clip(control.steer_for_curvature(control.pure_pursuit_curvature(goal), params), params)
     else:
         L = None

@@ -237,7 +237,7 @@ def _next_row(y_rows0, k0, side, spacing) -> int:
 
 def _view(out) -> pilot.StateView:
     return pilot.StateView(out.stamp_ns, float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]),
-                           out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m)
+                           out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m, out.line_curvature_1pm)
 
 
 def main_turn(seed: int, difficulty: str, pilot_params: PilotParams, quiet: bool = False) -> int:

@@ -45,3 +45,4 @@ class State(Message, frozen=True):
     gnss_quality: str = "none"  # quality of the latest fix used: none|single|dgps|rtk-float|rtk-fixed|dead-reckoning
     valid: bool = False  # False until the filter is initialised, or once it has diverged (position sigma too large)
     line_direction: int = 1  # +1: the line is driven along its mapped / AB direction; -1: the other way (after a headland turn)
+    line_curvature_1pm: float | None = None  # curvature of the followed line where the vehicle is, as driven (+ = bends left); 0 for an AB line

@@ -137,3 +137,28 @@ def test_headland_path_is_followed_when_published():
     # an old path is dropped: no line either, so stop
     late = command(replace(view, stamp_ns=13 * NS), 13 * NS, path, p)
     assert late.mode == "stop" and late.reason == "no-line"
+
+
+@pytest.mark.parametrize("kappa", [0.05, -0.02, 0.0])
+def test_pure_pursuit_on_a_curved_line_asks_for_the_line_curvature(kappa):
+    """On the line, along it, the goal on the bending line gives the line's own curvature (the
+    circle tangent to the vehicle through a point of the circle: kappa exactly; y = kappa s^2/2 is
+    its second-order form, so within 1 % at kappa L = 0.2)."""
+    from rowpilot.nodes.pilot.control import goal_on_arc
+
+    L = 3.8
+    gx, gy = goal_on_arc(0.0, 0.0, kappa, L)
+    assert math.hypot(gx, gy) == pytest.approx(L, rel=1e-6)
+    assert control.pure_pursuit_curvature((gx, gy)) == pytest.approx(kappa, rel=0.01, abs=1e-9)
+    # kappa 0 is the straight line's goal
+    assert goal_on_arc(0.1, 0.05, 0.0, L) == pytest.approx(control.goal_on_line(0.1, 0.05, L))
+
+
+def test_mapped_row_curvature_is_the_circle_it_samples():
+    from rowpilot.nodes.fuser.guidance import GuidanceLine
+
+    R = 40.0
+    a = np.linspace(0.0, 1.0, 200)
+    line = GuidanceLine.from_path(np.stack([R * np.sin(a), R - R * np.cos(a)], 1), 0.9)
+    assert line.curvature((R * math.sin(0.5), R - R * math.cos(0.5))) == pytest.approx(1.0 / R, rel=1e-3)
+    assert GuidanceLine((0.0, 0.0), 0.3, 0.9, "ab").curvature((1.0, 2.0)) == 0.0
