@@ -112,6 +112,7 @@ class RowLines:
     heading_rad: float
     offset_m: float
     n: int
+    centres_m: tuple[float, ...] = ()  # every row's lateral position y − x·tan θ (m), for the row ends
 
 
 def row_lines(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams,
@@ -166,7 +167,78 @@ def row_lines(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandP
     # the rover follows a row (within a few cm); the next row on the ridge is in_ridge_spacing_m away
     if p.in_ridge_spacing_m > 0:
         e -= p.in_ridge_spacing_m * round(e / p.in_ridge_spacing_m)
-    return RowLines(float(th), e, int(peaks.size))
+    return RowLines(float(th), e, int(peaks.size), tuple(float(c) for c in centres[peaks]))
+
+
+def row_lines_contours(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams,
+                       x_max_m: float | None = None) -> RowLines | None:
+    """§2.4.2-2.4.3 as printed (rows_method="contours", the faithful variant of row_lines).
+
+    cv2.findContours on the mask (contours under contour_min_area_px dropped, §2.4.1); ROIs the
+    width of the image, roi_height_px high every roi_step_px (§2.4.2); in each, the intersection
+    with each contour (eq. 7) and its centroid (eqs. 8-9), intersections under overlap_min_px
+    dropped; per contour cv2.fitLine over its centroids, L2 (eqs. 10-11). The paper reads the angle
+    β of each line in the image (eq. 14); the rows' heading relative to the vehicle needs the line on
+    the ground, so each line's end points (eqs. 12-13, at the first and last centroid's scan line)
+    go to the ground plane at the crop's height (the median height of the green pixels, eqs. 1-3).
+    Heading: the median over the contours' lines; offset: the line nearest the vehicle's x axis at
+    x = 0. At 640 px the three rows of a ridge merge into one contour a few metres out, so the lines
+    run between rows (what rows_method="profile" avoids). Lines beyond x_max_m are left out."""
+    g = geometry(calib)
+    H, W = mask.shape
+    m = (mask > 0) & (depth_mm > 0)
+    if m.sum() < 200:
+        return None
+    vv, uu = np.nonzero(m[::2, ::2])
+    Z = depth_mm[::2, ::2][vv, uu].astype(np.float64) * 1e-3
+    z_crop = float(np.median((g.t[None, :] + Z[:, None] * g.rays_v[::2, ::2][vv, uu].astype(np.float64))[:, 2]))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    lines = []
+    for c in contours:
+        if cv2.contourArea(c) < p.contour_min_area_px:
+            continue
+        blob = np.zeros((H, W), np.uint8)
+        cv2.drawContours(blob, [c], -1, 255, thickness=cv2.FILLED)
+        blob &= mask
+        pts = []
+        for v0 in range(0, H, p.roi_step_px):
+            roi = blob[v0:v0 + p.roi_height_px]                     # eq. (7): ROI & contour
+            ys, xs = np.nonzero(roi)
+            if xs.size < p.overlap_min_px:
+                continue
+            pts.append((xs.mean(), v0 + ys.mean()))                 # eqs. (8)-(9)
+        if len(pts) < 2:
+            continue
+        P = np.asarray(pts, np.float32)
+        vx, vy, x0, y0 = cv2.fitLine(P, cv2.DIST_L2, 0, 0.01, 0.01).ravel()   # eqs. (10)-(11)
+        ends = []
+        for v in (P[:, 1].min(), P[:, 1].max()):
+            u = x0 + (v - y0) * vx / vy if abs(vy) > 1e-6 else x0
+            ui, vi = int(np.clip(round(u), 0, W - 1)), int(np.clip(round(v), 0, H - 1))
+            r = g.rays_v[vi, ui].astype(np.float64)
+            if r[2] >= -1e-6:
+                break
+            s = (z_crop - g.t[2]) / r[2]
+            ends.append(g.t[:2] + s * r[:2])
+        if len(ends) != 2:
+            continue
+        (xa, ya), (xb, yb) = ends
+        if xa > xb:
+            xa, ya, xb, yb = xb, yb, xa, ya
+        if xb - xa < 0.3 or (x_max_m is not None and xa > x_max_m):
+            continue
+        th = math.atan2(yb - ya, xb - xa)
+        if abs(th) > math.radians(30):
+            continue
+        lines.append((th, ya - xa * math.tan(th), xb - xa))
+    if not lines:
+        return None
+    L = np.asarray(lines)
+    th = float(np.median(L[:, 0]))
+    e = float(L[np.argmin(np.abs(L[:, 1])), 1])
+    if p.in_ridge_spacing_m > 0:
+        e -= p.in_ridge_spacing_m * round(e / p.in_ridge_spacing_m)
+    return RowLines(th, e, len(lines), tuple(float(c) for c in sorted(L[:, 1])))
 
 
 @dataclass(frozen=True)
@@ -229,7 +301,8 @@ def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
         before = (cs[i + 1] - cs[lo]) / np.maximum(nb, 1)
         after = (cs[hi] - cs[i + 1]) / np.maximum(na, 1)
     # both windows inside the view: the near one reaches back before_m, the far one at least after_m
-    full = (xs - p.before_m >= xs[0] - 1e-9) & (xs + p.after_m <= xs[-1] + 1e-9) & (na > 0) & (nb > 0)
+    # (near the vehicle the view's lower edge may cut the crop stretch, to no less than before_min_m)
+    full = (xs - min(p.before_m, p.before_min_m) >= xs[0] - 1e-9) & (xs + p.after_m <= xs[-1] + 1e-9) & (na > 0) & (nb > 0)
     ok = full & (before >= p.crop_on) & (after <= p.crop_off) & (fs >= p.crop_off)
     if not ok.any():
         return None
@@ -237,6 +310,60 @@ def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
     # real end, and within one end the last crop line is the end itself
     j = int(np.nonzero(ok)[0][-1])
     return int(idx[j]), float(before[j] - after[j])
+
+
+def row_ends(mask: np.ndarray, depth_mm: np.ndarray, calib: Calib, rows: RowLines, d0_m: float,
+             p: HeadlandParams) -> np.ndarray:
+    """Each crop row's own end near the headland line d0_m (vehicle x, from the bands): (K, 2) x, y.
+
+    The truth is where the rows end as seen (rowpilot.sim `Field.headland_x_m`: the far edge of
+    each row's last canopy, median over the rows), so a row's end is the farthest 3-D point
+    (eqs. 1-3) of its own green pixels: those within row_halfwidth_m of one of the rows' lateral
+    positions (`rows.centres_m`, the peaks of the ground profile), in the run of them from
+    d0 − 0.8 m on, cut at the first stretch of `gap` along the row without any (a weed beyond the
+    end is not the row); gap = max(end_gap_m, end_gap_lines scan lines' worth of ground at d0).
+    Rows with fewer than row_min_points pixels there are left out. (Tried and dropped, sim seed 0:
+    depths averaged along the scan line, and the median of the last scan lines' points: both
+    land 2-6 % short, the farthest canopy edge is low and seen only by a few pixels.)"""
+    if not rows.centres_m:
+        return np.zeros((0, 2))
+    g = geometry(calib)
+    near = (mask > 0) & (depth_mm > 0) & (np.abs(g.gy) <= p.band_m) & (g.gx > d0_m - 1.2) & (g.gx < d0_m + 3.0)
+    vv, uu = np.nonzero(near)
+    if vv.size == 0:
+        return np.zeros((0, 2))
+    Z = depth_mm[vv, uu].astype(np.float64) * 1e-3
+    q = g.t[None, :] + Z[:, None] * g.rays_v[vv, uu].astype(np.float64)
+    tan = math.tan(rows.heading_rad)
+    x, yp = q[:, 0], q[:, 1] - q[:, 0] * tan
+    keep = (x > d0_m - 0.8) & (x < d0_m + 0.8)
+    x, yp = x[keep], yp[keep]
+    # profile peaks closer than a row's width are one row
+    cs = sorted(rows.centres_m)
+    merged = [cs[0]]
+    for c in cs[1:]:
+        if c - merged[-1] >= 2 * p.row_halfwidth_m:
+            merged.append(c)
+    # far away one scan line spans several cm of ground (the image's middle column at d0)
+    col = g.gx[:, g.gx.shape[1] // 2]
+    vok = np.nonzero(np.isfinite(col))[0]
+    gap_m = p.end_gap_m
+    if vok.size > 2:
+        i = int(np.argmin(np.abs(col[vok] - d0_m)))
+        if 0 < i < vok.size - 1:
+            gap_m = max(gap_m, p.end_gap_lines * abs(col[vok[i - 1]] - col[vok[i + 1]]) / 2)
+    ends = []
+    for c in merged:
+        xs = np.sort(x[np.abs(yp - c) <= p.row_halfwidth_m])
+        if xs.size < p.row_min_points:
+            continue
+        # the run from d0 − 0.8 m on, cut at the first gap past d0 − 0.3 m
+        cut = np.nonzero((np.diff(xs) > gap_m) & (xs[:-1] > d0_m - 0.3))[0]
+        xe = float(xs[cut[0]]) if cut.size else float(xs[-1])
+        if xe < d0_m - 0.5:
+            continue
+        ends.append((xe, c + xe * tan))
+    return np.asarray(ends, np.float64).reshape(-1, 2)
 
 
 def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParams = HeadlandParams()) -> Detection:
@@ -294,7 +421,7 @@ def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParam
                          rows_seen=rows_seen)
     E = np.asarray(ends)
     x_end_max = float(np.max(E[:, 0])) + 0.5
-    rows = row_lines(mask, depth_mm, calib, p, x_max_m=x_end_max)
+    rows = (row_lines_contours if p.rows_method == "contours" else row_lines)(mask, depth_mm, calib, p, x_max_m=x_end_max)
     theta = rows.heading_rad if rows is not None else 0.0
     # the headland line is perpendicular to the rows: x cos θ + y sin θ = c; on the x axis x = c / cos θ
     d = E[:, 0] + E[:, 1] * math.tan(theta)
@@ -308,6 +435,11 @@ def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParam
         return Detection(False, reason=f"the bands' row ends disagree (spread {np.ptp(d):.2f} m)",
                          rows_seen=rows_seen, rows=rows)
     dist = float(np.median(d[agree]))
+    if p.end_method == "rows" and rows is not None and dist <= p.rows_max_m:
+        # the rows' own ends (row_ends): where the depth resolves them, the headland line is their median
+        R = row_ends(mask, depth_mm, calib, rows, dist, p)
+        if len(R) >= p.min_strips:
+            dist = float(np.median(R[:, 0] + R[:, 1] * math.tan(theta)))
     Ea = E[agree]
     near = Ea[np.argmin(np.abs(Ea[:, 1]))]
     p_vehicle = np.array([dist - near[1] * math.tan(theta), near[1], near[2]])

@@ -11,11 +11,17 @@ Scores (issue 9):
   and the lateral distance from the next row's centre line where the rover's origin re-enters the
   rows (crosses the headland line) is turn_landing_cm.
 
-The camera: rowpilot.sim's "seed002" rig (OAK-D-S2 lens, 2 m up, 0.5 m ahead of the rear axle) at
-640×480, the OAK-D-S2 colour sensor's 4:3 (VFOV 54.5°), pitched 37° below the horizontal.
-Departure (ours): the preset's 60° down sees the ground only 0.3-2.5 m ahead of the camera, so no
-headland at 3-10 m is ever in view; the paper's own eqs. (17)-(18) rotate the camera by 30°; 37°
-is the tilt that keeps 1-10 m in view with this lens (0.96-11.6 m).
+The truth: rowpilot.sim's `Field.headland_x_m`, the boundary of crop and headland as seed 002
+measures it (the "crop row ridge head", §2.1 Fig. 1, positioned from the depth of what is seen,
+§2.3.3): each row's far canopy edge of its last plants, median over the rows.
+
+The camera: rowpilot.sim's "seed002-headland" rig (seed 002 eqs. 16-18: the OAK-D-S2 colour lens
+2 m up, 30° below the horizontal, 0.5 m ahead of the rear axle) at 640×480 (the 4:3 sensor; the
+paper's YOLO input is 640 px). It sees the ground 1.29-45 m ahead of the camera: a headland nearer
+than the view's lower edge is out of view and is left out of recall (printed). `--pitch-deg 37`
+runs the seed002 lens pitched 37° instead (0.96-11.6 m, the previous eval camera).
+Frames without the headland: the same kind of field with 100 m rows, the headland 50-90 m ahead,
+beyond the view.
 """
 from __future__ import annotations
 
@@ -26,18 +32,30 @@ import sys
 
 import numpy as np
 
-EVAL_PITCH_DEG = 37.0
 EVAL_SIZE = (640, 480)
 BINS = ((0.0, 3.0), (3.0, 7.0), (7.0, 10.0))
 
 
-def eval_rig():
+def eval_rig(pitch_deg: float | None = None):
+    """The eval camera: rig preset "seed002-headland" at 640×480, or (pitch_deg given) the seed002
+    lens pitched pitch_deg below the horizontal."""
     from rowpilot.sim.camera import mount_transform, rig_preset
 
+    if pitch_deg is None:
+        return rig_preset("seed002-headland").resized(*EVAL_SIZE)
     rig = rig_preset("seed002", *EVAL_SIZE)
     T = rig.T()
     return dataclasses.replace(rig, T_vehicle_camera=tuple(
-        mount_transform(T[0, 3], T[1, 3], T[2, 3], EVAL_PITCH_DEG).ravel()))
+        mount_transform(T[0, 3], T[1, 3], T[2, 3], pitch_deg).ravel()))
+
+
+def view_near_m(rig) -> float:
+    """Where the view's lower edge meets the ground ahead of the camera, the image's middle column."""
+    from rowpilot.nodes.headland.detect import Calib, geometry
+
+    g = geometry(Calib.from_info(rig.info(0)))
+    col = g.gx[:, rig.width // 2]
+    return float(np.nanmin(col)) - rig.T()[0, 3]
 
 
 def _pose_before(field, d_cam_m: float, cam_x_m: float, rng) -> tuple[float, float, float]:
@@ -68,29 +86,36 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
     calib = Calib.from_info(rig.info(0))
     cam_x = rig.T()[0, 3]
     run = make_detector(p)
+    from rowpilot.sim import make_field
+
     d_pos = np.linspace(1.0, 10.0, n_pos) + rng.uniform(-0.1, 0.1, n_pos)
     d_pos = np.clip(d_pos, 1.0, 10.0)
-    d_neg = rng.uniform(16.0, 30.0, n_neg)
+    d_neg = rng.uniform(50.0, 90.0, n_neg)
+    near_m = view_near_m(rig)
+    long_field = make_field(field.kind, field.seed, difficulty=field.params.difficulty, row_length_m=100.0) \
+        if n_neg else None
     errs: list[tuple[float, float]] = []
-    crop_end_err_m: list[float] = []
-    plants = np.asarray(field.plants_xyz_m)
-    tp = fp = fn = tn = 0
+    err_m: list[float] = []
+    tp = fp = fn = tn = out_of_view = 0
     for i, (d, positive) in enumerate([(d, True) for d in d_pos] + [(d, False) for d in d_neg]):
-        pose = _pose_before(field, float(d), cam_x, rng)
-        bgr, depth = render(field, pose, rig, seed=1000 * seed + i)
-        t = truth(field, pose, rig)
+        fld = field if positive else long_field
+        pose = _pose_before(fld, float(d), cam_x, rng)
+        bgr, depth = render(fld, pose, rig, seed=1000 * seed + i)
+        t = truth(fld, pose, rig)
         d_true = t.headland_distance_m - cam_x
+        if positive and d_true < near_m:
+            out_of_view += 1
+            if verbose:
+                print(f"frame {i:2d} with headland: camera distance {d_true:6.3f} m, below the view's lower edge "
+                      f"({near_m:.2f} m): not scored")
+            continue
         det = run(bgr, depth, calib)
         if positive:
             if det.detected:
                 tp += 1
                 e = (det.distance_m - cam_x - d_true) / d_true * 100.0
                 errs.append((d_true, e))
-                # the crop's own end: the last plant stem of the rows in the band, field frame
-                band = np.abs(plants[:, 1] - pose[1]) <= p.band_m
-                x_last = float(plants[band, 0].max())
-                d_crop = (x_last - pose[0]) / math.cos(pose[2]) - cam_x
-                crop_end_err_m.append(det.distance_m - cam_x - d_crop)
+                err_m.append(det.distance_m - cam_x - d_true)
             else:
                 fn += 1
         else:
@@ -108,9 +133,10 @@ def score_detection(field, rig, p, n_pos: int, n_neg: int, seed: int, verbose: b
         s = [x for dd, x in errs if lo <= dd < hi or (hi == 10.0 and dd == 10.0)]
         by_bin.append((float(np.mean(e)) if e else float("nan"), float(np.max(e)) if e else float("nan"),
                        float(np.mean(s)) if s else float("nan"), len(e)))
-    if crop_end_err_m and verbose:
-        print(f"the last plant stem lies {np.mean([d for d in crop_end_err_m]):+.3f} m (mean) from the detected "
-              f"row end; rowpilot.sim plants the last stem 0.10-0.16 m before headland_x_m")
+    if err_m and verbose:
+        print(f"detected - true (headland_x_m: the rows' far canopy edge, median over rows): mean "
+              f"{np.mean(err_m) * 100:+.1f} cm, median |.| {np.median(np.abs(err_m)) * 100:.1f} cm; "
+              f"{out_of_view} frames below the view's lower edge not scored")
     return by_bin, precision, recall
 
 
@@ -193,16 +219,28 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--negatives", type=int, default=8, help="frames without it")
     ap.add_argument("--detector", default="geometric", choices=("geometric", "onnx"))
     ap.add_argument("--model", default="", help="the .onnx file for --detector onnx")
+    ap.add_argument("--pitch-deg", type=float, default=None,
+                    help="the seed002 lens pitched this far down instead of the seed002-headland preset (30°)")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                    help="a HeadlandParams value, e.g. --set end_method=bands (repeatable)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     from rowpilot.nodes.headland.params import HeadlandParams
     from rowpilot.sim import make_field
 
-    p = HeadlandParams(detector=a.detector, model_path=a.model)
+    import yaml
+
+    over = {}
+    for s in a.set:
+        k, _, v = s.partition("=")
+        over[k.strip()] = yaml.safe_load(v)
+    p = HeadlandParams(**{"detector": a.detector, "model_path": a.model, **over})
     field = make_field("soybean", a.seed, difficulty=a.difficulty)
-    rig = eval_rig()
-    print(f"headland eval: soybean seed {a.seed} ({a.difficulty}), camera seed002 {rig.width}x{rig.height} "
-          f"pitched {EVAL_PITCH_DEG:.0f} deg down, detector {a.detector}")
+    rig = eval_rig(a.pitch_deg)
+    pitch = a.pitch_deg if a.pitch_deg is not None else 30.0
+    print(f"headland eval: soybean seed {a.seed} ({a.difficulty}), camera {rig.name} {rig.width}x{rig.height} "
+          f"pitched {pitch:.0f} deg down (ground from {view_near_m(rig):.2f} m), detector {a.detector}"
+          + (f", {over}" if over else ""))
     by_bin, precision, recall = score_detection(field, rig, p, a.frames, a.negatives, a.seed, not a.quiet)
     for (lo, hi), (mean, mx, bias, n) in zip(BINS, by_bin):
         print(f"distance {lo:.0f}-{hi:.0f} m: mean |error| {mean:.2f} %, max {mx:.2f} %, mean signed "

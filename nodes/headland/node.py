@@ -13,7 +13,7 @@ import numpy as np
 
 from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, detect, track_step
 from rowpilot.nodes.headland.params import HeadlandParams as Params
-from rowpilot.nodes.headland.report import plan, to_message
+from rowpilot.nodes.headland.report import plan, to_message, turn_start_m
 
 __all__ = ["Params", "main"]
 
@@ -42,7 +42,7 @@ def main(node) -> None:
     if info is None:
         return
     has_state = "state" in node.spec.inputs
-    track, held, held_turn, held_point = HeadlandTrack.empty(), None, None, None
+    track, held, held_turn, held_point, held_next, held_start = HeadlandTrack.empty(), None, None, None, None, None
     for rgb, depth in node.synced("rgb", "depth", slop_ns=5_000_000):
         info = node.latest("info") or info
         calib = Calib.from_info(info)
@@ -55,16 +55,24 @@ def main(node) -> None:
             here = _to_enu(det.p_vehicle[None, :2], state)[0]
             committed = committed or np.hypot(*(here - held_point)) > p.agree_m * 2
         turn = plan(det, p) if confirmed and not (state is not None and committed) else None
-        path_xy = None
+        path_xy, next_row, start_m = None, None, None
         if state is not None and turn is not None:
             held, held_turn = _to_enu(turn.points, state), turn
             held_point = _to_enu(det.p_vehicle[None, :2], state)[0]
+            held_next = (_to_enu(np.array([turn.next_row_point]), state)[0], turn.next_row_heading + state.yaw_rad)
+            rl = det.rows
+            held_start = turn_start_m(turn.points, rl.heading_rad if rl else 0.0, rl.offset_m if rl else 0.0)
         elif state is not None and held is not None:
             path_xy = _to_vehicle(held, state)
             if np.hypot(*path_xy[-1]) < 2 * p.path_step_m + 0.5:
                 held, held_turn, path_xy = None, None, None   # the turn is done
             else:
                 turn = held_turn
+                nxt = _to_vehicle(held_next[0][None, :], state)[0]
+                next_row = (float(nxt[0]), float(nxt[1]), math.remainder(held_next[1] - state.yaw_rad, math.tau))
+                start_m = held_start
         node.count("detected" if det.detected else "not_detected")
+        if path_xy is not None:
+            node.count("held")
         node.publish("headland", to_message(rgb.stamp_ns, det, confirmed, track.machine.state, calib, p,
-                                            turn, path_xy))
+                                            turn, path_xy, next_row, start_m))

@@ -26,6 +26,11 @@ class HeadlandParams:
     v_min: int = 30  # V_min; ours
     v_max: int = 255  # V_max
     open_kernel_px: int = 3  # erosion then dilation, eq. (6); the paper cycles (6-i, 6-i)/(i, i), ours one pass
+    rows_method: Literal["profile", "contours"] = "profile"  # the rows' heading and offset: profile (ours, row_lines) or contours (§2.4.2-2.4.3 as printed: per-contour fitLine)
+    contour_min_area_px: int = 150  # §2.4.1 "a minimum area threshold" for contours; the paper gives none, ours
+    roi_height_px: int = 40  # §2.4.2: ROI strips the image's width, 40 px high
+    roi_step_px: int = 60  # §2.4.2: ... every 60 px
+    overlap_min_px: int = 20  # §2.4.2 "overlaps that were too small were removed"; the paper gives none, ours
     in_ridge_spacing_m: float = 0.225  # §2.2: rows 0.225 m either side of the ridge centre; the followed row is the one within half of it
 
     # --- the geometric detector: rows ending, scan line by scan line (seed 003 §7.2 step idea; ours)
@@ -34,11 +39,18 @@ class HeadlandParams:
     crop_on: float = 0.12  # green fraction of a scan line counted as crop rows; ours
     crop_off: float = 0.03  # ... and as bare headland; ours (weeds: seed 002 has straw and weeds)
     before_m: float = 0.8  # ground length before the row end that must be crop; ours
+    before_min_m: float = 0.1  # ... or as little as this where the view's lower edge cuts it (headlands 1.3-2 m ahead); ours
     after_m: float = 1.0  # ... and the least bare ground after it (all of the rest of the view must be bare); ours
     min_strips: int = 3  # strips that must agree for a detection; ours
     agree_m: float = 0.5  # their row ends within this of the median; ours
     depth_window_px: int = 2  # scan lines below the row end whose depths give its range (eq. 1-3); ours
     end_percentile: float = 90.0  # percentile (along x) of the end pixels' 3-D points taken as the row end: taller plants in front hide the last ones, ours (sim: 50 -> -7 %, 90 -> -4 %)
+    end_method: Literal["rows", "bands"] = "rows"  # rows: each row's farthest 3-D point (row_ends) within rows_max_m; bands: the bands' end_percentile only; ours
+    rows_max_m: float = 12.0  # the rows' own ends up to this vehicle-x distance, the bands' beyond; ours (sim seed 0: rows are better to 10 m)
+    row_halfwidth_m: float = 0.09  # a row's pixels: within this of its lateral position (rows 0.225 m apart, §2.2; canopies <= 0.22 m wide); ours
+    end_gap_m: float = 0.12  # a row ends at the first stretch this long without its pixels; ours
+    end_gap_lines: float = 5.0  # ... and at least this many scan lines' worth of ground at the row end; ours
+    row_min_points: int = 10  # pixels a row needs near the end to count; ours
     confirm_frames: int = 2  # seed 003 §7.4 machine (nodes/edge): frames agreeing before a change; ours
 
     # --- §2.5 turn path
@@ -68,6 +80,10 @@ class HeadlandParams:
             bad("detector", f"expected 'geometric' or 'onnx', found {self.detector!r}")
         if self.detector == "onnx" and not self.model_path:
             bad("model_path", "detector 'onnx' needs model_path (a .onnx file), found ''")
+        if self.rows_method not in ("profile", "contours"):
+            bad("rows_method", f"expected 'profile' or 'contours', found {self.rows_method!r}")
+        if self.end_method not in ("rows", "bands"):
+            bad("end_method", f"expected 'rows' or 'bands', found {self.end_method!r}")
         if self.turn not in ("auto", "left", "right"):
             bad("turn", f"expected 'auto', 'left' or 'right', found {self.turn!r}")
         if not (0 <= self.h_min <= self.h_max <= 180):

@@ -48,3 +48,18 @@ class HeadlandMsg(Message, frozen=True):
     path_y_m: list[float] = msgspec.field(default_factory=list)
     path_u_px: list[float] = msgspec.field(default_factory=list)
     path_v_px: list[float] = msgspec.field(default_factory=list)
+    # Added for the pilot and the fuser (issue 9), all vehicle frame at stamp_ns like the path:
+    # held: the path is a plan from an earlier frame re-expressed at this frame's pose through
+    # `state` (the row end has left the view, or is within commit_m), not re-planned from this frame.
+    held: bool = False
+    # turn_start_m: arc length along path_x_m/path_y_m where the path leaves the followed row's
+    # centre line by more than 0.10 m (where the turn starts; the pilot may compute its own).
+    turn_start_m: float | None = None
+    # next_row_x_m, next_row_y_m: where the next row's centre line meets the headland line;
+    # next_row_heading_rad: the direction the rover drives in it (about pi: back the other way);
+    # next_row_offset_m: the lateral step from the followed row to the next one, + left (turn side
+    # times row_spacing_m), what the fuser shifts its guidance line by after the turn.
+    next_row_x_m: float | None = None
+    next_row_y_m: float | None = None
+    next_row_heading_rad: float | None = None
+    next_row_offset_m: float | None = None

@@ -13,33 +13,37 @@ from rowpilot.testing import BusProbe, launch_graph
 HERE = Path(__file__).resolve().parent
 
 
-def test_headland_node_publishes_the_row_end_and_a_turn_path(tmp_path, monkeypatch):
+def test_headland_node_publishes_the_row_end_and_holds_its_turn_path_through_state(tmp_path, monkeypatch):
+    """The default-graph wiring (state: state): the row end 5 m ahead is detected and a turn planned;
+    once the rover is past the line (no rows in view) the node re-publishes the same path, moved
+    into the new vehicle frame through `state`, marked held, with the next row moved with it."""
     monkeypatch.setenv("PYTHONPATH", f"{HERE}")
     graph = textwrap.dedent("""
         namespace: rover/1
         nodes:
           - name: camera
             run: headland_scene_source
-            params: {camera_distance_m: 5.0, rate_hz: 5.0}
-            outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
+            params: {camera_distance_m: 5.0, then_distance_m: -1.0, frames_before: 20, rate_hz: 5.0, state: true}
+            outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}
           - name: headland
             run: rowpilot.nodes.headland
-            inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}
+            inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}
             outputs: [headland]
     """)
     with launch_graph(graph, tmp_path) as g:
         probe = BusProbe(g.hub, g.namespace, ["headland", "node/headland/health"])
         try:
-            msg = probe.wait("headland", timeout_s=90, where=lambda m: isinstance(m, HeadlandMsg) and m.detected)
+            msg = probe.wait("headland", timeout_s=120, where=lambda m: isinstance(m, HeadlandMsg) and m.detected)
+            held = probe.wait("headland", timeout_s=60, where=lambda m: isinstance(m, HeadlandMsg) and m.held)
         except TimeoutError as e:
             raise AssertionError(f"{e}; launcher output:\n{g.output()[-3000:]}") from None
-        health = probe.wait("node/headland/health", timeout_s=30, where=lambda h: h.counters.get("detected", 0) >= 1)
+        health = probe.wait("node/headland/health", timeout_s=30, where=lambda h: h.counters.get("held", 0) >= 1)
         probe.close()
         assert g.stop() == 0, g.output()[-3000:]
-    # the camera is 5.0 m before the headland line, 0.5 m ahead of the rear axle: 5.5 m; the
-    # detector's row end lies up to 6 % short (the last plants stand 0.1-0.16 m before the line)
-    assert msg.distance_m == pytest.approx(5.5, rel=0.07)
-    assert msg.state == "guidance" and msg.method == "geometric" and 0 < msg.confidence <= 1
+    # the camera is 5.0 m before the headland line, 0.5 m ahead of the rear axle: 5.5 m; seed 002
+    # §3.1.5 bounds the error at 3-7 m by 4 % of the camera's distance
+    assert abs(msg.distance_m - 5.5) <= 0.04 * 5.0
+    assert msg.state == "guidance" and msg.method == "geometric" and 0 < msg.confidence <= 1 and not msg.held
     assert msg.camera_z_m is not None and msg.camera_z_m > 3.0
     # the path the pilot follows: from the vehicle's origin, R >= R_min, back into a row 1.1 m over
     x, y = np.asarray(msg.path_x_m), np.asarray(msg.path_y_m)
@@ -48,7 +52,20 @@ def test_headland_node_publishes_the_row_end_and_a_turn_path(tmp_path, monkeypat
     assert abs(abs(y[-1]) - 1.1) < 0.15 and x[-1] < msg.distance_m
     assert len(msg.path_u_px) == len(msg.path_v_px) > 10
     assert 0 <= min(msg.path_u_px) and max(msg.path_u_px) <= 639 and max(msg.path_v_px) <= 479
-    assert health.errors == 0 and health.processed >= 1
+    # the fields for the pilot and the fuser: the turn starts past the row end (bulb: lead_m on),
+    # the next row one ridge over on the turn's side, driven the other way
+    assert msg.next_row_offset_m == pytest.approx(1.1 if msg.turn == "left" else -1.1)
+    assert msg.next_row_y_m == pytest.approx(msg.next_row_offset_m + (msg.row_offset_m or 0.0), abs=0.15)
+    assert abs(abs(msg.next_row_heading_rad) - np.pi) < 0.1
+    # (lead_m = 3 m past the row end, then 0.10 m off the line on an arc of R = 5 m: within ~1 m)
+    assert msg.distance_m + 3.0 < msg.turn_start_m < msg.distance_m + 3.0 + 1.5
+    # held: the rover moved 6 m along x (yaw 0): the same path, 6 m nearer, not detected this frame
+    assert not held.detected and held.pattern == msg.pattern and held.turn_start_m == pytest.approx(msg.turn_start_m)
+    np.testing.assert_allclose(np.asarray(held.path_x_m), x - 6.0, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(held.path_y_m), y, atol=2e-3)
+    assert held.next_row_x_m == pytest.approx(msg.next_row_x_m - 6.0, abs=2e-3)
+    assert held.next_row_heading_rad == pytest.approx(msg.next_row_heading_rad, abs=1e-6)
+    assert health.errors == 0 and health.processed >= 2
 
 
 def test_held_path_round_trips_through_the_field_frame_and_follows_the_rover():
