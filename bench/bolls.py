@@ -22,7 +22,7 @@ import numpy as np
 
 from rowpilot.nodes.bolls import synthetic
 from rowpilot.nodes.bolls.geometry import camera_info_from_params
-from rowpilot.nodes.bolls.params import BollsParams
+from rowpilot.nodes.bolls.params import BollsParams, paper_params
 from rowpilot.nodes.bolls.track import TrackState, make_orb, step
 
 W, H = 1280, 720
@@ -77,14 +77,15 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0]
     print(f"frames: {len(frames)} x {W}x{H} from {source}; one core; load average {load:.2f} on "
           f"{os.cpu_count()} cores (shared machine: medians of {a.repeats} repeats)")
-    variants = [("default (orb_scale=0.5)", BollsParams()), ("paper (orb_scale=1.0)", BollsParams(orb_scale=1.0))]
+    variants = [("default (orb_scale=0.5)", BollsParams()), ("default, orb_scale=1.0", BollsParams(orb_scale=1.0)),
+                ("paper tracker (--paper)", paper_params())]
     med = {}
     for name, params in variants:
         runs = [run_once(frames, info, params) for _ in range(a.repeats)]
         wall = statistics.median(r[0] for r in runs)
         cpu = statistics.median(r[1] for r in runs)
         med[name] = cpu
-        print(f"{name:<26} wall fps per repeat: {' '.join(f'{r[0]:.1f}' for r in runs)} (median {wall:.1f}); "
+        print(f"{name:<24} wall fps per repeat: {' '.join(f'{r[0]:.1f}' for r in runs)} (median {wall:.1f}); "
               f"CPU-time fps: {' '.join(f'{r[1]:.1f}' for r in runs)} (median {cpu:.1f})")
     print(f"summary: fps_720p={med[variants[0][0]]:.1f}")
     return 0

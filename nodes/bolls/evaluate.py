@@ -146,6 +146,7 @@ def track_pass(frames, info, params: BollsParams):
 
 
 DEPTH_GATE_M = 0.10  # a detection whose depth is this far from a boll's is another boll behind or before it
+MATCH_DIAMETERS = 0.5  # a detection matches a boll when its centroid lies within the boll's projected disc (radius = 0.5 diameters, at least 8 px)
 
 
 def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | None = None,
@@ -164,7 +165,7 @@ def _truth_to_detections(truth, det, fx_px: float, det_depth_m: np.ndarray | Non
     tuv = np.array([[t.u_px, t.v_px] for t in truth])
     diam = np.array([t.diameter_m for t in truth]) * fx_px / np.maximum([t.depth_m for t in truth], 1e-3)
     d = np.linalg.norm(tuv[:, None, :] - det.centroid_px[None, :, :], axis=2)
-    ok = d < np.maximum(8.0, diam)[:, None]
+    ok = d < np.maximum(8.0, MATCH_DIAMETERS * diam)[:, None]
     if det_depth_m is not None:
         tz = np.array([t.depth_m for t in truth])
         dz = np.abs(tz[:, None] - np.asarray(det_depth_m)[None, :])
@@ -335,9 +336,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fps", type=float, default=FPS, help=f"camera frame rate (default {FPS:g}, seed 000 §2.1)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="override a BollsParams field (repeatable), e.g. --param height_method=eq7")
+    ap.add_argument("--paper", action="store_true",
+                    help="the paper-style tracker (params.PAPER_OVERRIDES: every departure of ours off); "
+                         "--param still overrides")
     a = ap.parse_args(argv)
     speeds = tuple(a.speed) if a.speed else SPEEDS_KMH
     ms = tuple(a.m) if a.m else MS
+    if a.paper:
+        from rowpilot.nodes.bolls.params import PAPER_OVERRIDES
+        a.param = [f"{k}={v}" for k, v in PAPER_OVERRIDES.items()] + a.param
     base = params_with(a.param)
     print(f"seed 000 §2.6 plot, sim seed {a.seed}, difficulty {a.difficulty}, {a.fps:g} frames/s, "
           f"height_method {base.height_method}" + (f", params {' '.join(a.param)}" if a.param else ""))

@@ -127,6 +127,19 @@ class BollsParams:
             bad("height_window", f"expected 0 (all) or a positive count, found {self.height_window}")
 
 
+# The tracker as seed 000 describes it (§2.3-2.4): every departure of ours switched off, ORB on the
+# whole frame with OpenCV's FAST threshold. RANSAC stays OpenCV's (the issue asks for it).
+PAPER_OVERRIDES: dict[str, object] = {
+    "predict": "homography", "parallax_alpha": 0.0, "height_gate_m": 0.0, "fragment_px": 0.0, "merge_m": 0.0,
+    "centre_offset_m": 0.0, "orb_scale": 1.0, "orb_fast_threshold": 20,
+}
+
+
+def paper_params(**overrides) -> BollsParams:
+    """BollsParams of the paper-style tracker (PAPER_OVERRIDES), with further overrides."""
+    return BollsParams(**{**PAPER_OVERRIDES, **overrides})
+
+
 def markdown_table() -> str:
     """The README's parameter table, from the dataclass and the comments beside its fields."""
     import dataclasses

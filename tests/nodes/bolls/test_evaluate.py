@@ -19,8 +19,8 @@ def dets(*uv):
                       tuple(np.ones((1, 1), bool) for _ in range(n)), np.zeros((4, 4), np.uint8))
 
 
-def test_truth_matching_is_nearest_first_one_to_one_within_the_projected_diameter():
-    # diameter 0.04 m at 1 m with fx 576 px: 23 px
+def test_truth_matching_is_nearest_first_one_to_one_within_the_projected_disc():
+    # diameter 0.04 m at 1 m with fx 576 px: radius 11.5 px
     truth = [T(100, 100, 1.0), T(110, 100, 1.0), T(300, 300, 1.0)]
     pairs = E._truth_to_detections(truth, dets((108, 100), (101, 100), (330, 300)), 576.0)
     assert sorted(pairs) == [(0, 1), (1, 0)]   # (300, 300) is 30 px from its detection: unmatched
@@ -77,3 +77,38 @@ def test_heights_of_simulated_bolls_match_the_truth_frame_by_frame():
     errs = np.abs(errs)
     assert len(errs) >= 5
     assert np.median(errs) < 0.02   # seed 000 §3.2: 11-17 mm RMSE standing
+
+
+def test_clear_mot_keeps_last_frames_correspondence_while_it_passes_the_gate():
+    """A boll split into two contours: the nearer one changes, the kept pair does not (no switch)."""
+    truth = [T(100, 100, 1.0)]
+    d = dets((104, 100), (100, 101))
+    assert E._truth_to_detections(truth, d, 576.0) == [(0, 1)]                 # nearest first
+    assert E._truth_to_detections(truth, d, 576.0, keep={0: 0}) == [(0, 0)]    # CLEAR-MOT step 1
+    far = dets((130, 100), (100, 101))                                           # kept one out of the disc
+    assert E._truth_to_detections(truth, far, 576.0, keep={0: 0}) == [(0, 1)]
+
+
+def test_a_detection_matches_a_boll_only_inside_its_projected_disc():
+    # diameter 0.04 m at 1 m, fx 576 px: radius 11.5 px
+    truth = [T(100, 100, 1.0)]
+    assert E._truth_to_detections(truth, dets((111, 100)), 576.0) == [(0, 0)]
+    assert E._truth_to_detections(truth, dets((113, 100)), 576.0) == []
+
+
+def test_detectable_needs_M_pixels_over_the_threshold_inside_the_disc():
+    from rowpilot.nodes.bolls.params import BollsParams
+
+    import cv2
+
+    img = np.full((60, 120, 3), 90, np.uint8)
+    cv2.circle(img, (30, 30), 3, (250, 250, 250), -1)     # 29 saturated pixels
+    cv2.circle(img, (90, 30), 8, (230, 230, 230), -1)     # lint in shade: under 240
+    truth = [T(30, 30, 1.0), T(90, 30, 1.0)]
+    truth[0].id, truth[1].id = 1, 2
+    flags = np.zeros(2, bool)
+    E._mark_detectable(truth, img, 576.0, BollsParams(M=5), {1: 0, 2: 1}, flags)
+    assert flags.tolist() == [True, False]
+    flags[:] = False
+    E._mark_detectable(truth, img, 576.0, BollsParams(M=40), {1: 0, 2: 1}, flags)
+    assert flags.tolist() == [False, False]
