@@ -161,8 +161,9 @@ class RowsDetectorVision:
         self.params.validate()
         self.frames = 0
         self.counts: dict = {}
+        self.errors: list = []
 
-    def measure(self, pose, stamp_ns: int, seed: int):
+    def measure(self, pose, stamp_ns: int, seed: int, truth_line=None):
         from rowpilot.nodes.fuser.node import line_obs
         from rowpilot.nodes.rows.detect import detect
         from rowpilot.nodes.rows.node import to_message
@@ -175,7 +176,21 @@ class RowsDetectorVision:
                                  depth_mm=depth if uses_depth else None)
         msg = to_message(result, self.params, stamp_ns, elapsed, self.rig.width, self.rig.height)
         self.counts[msg.quality] = self.counts.get(msg.quality, 0) + 1
-        return line_obs(msg, "rows")
+        obs = line_obs(msg, "rows")
+        if obs is not None and truth_line is not None:
+            self.errors.append((obs.lateral_offset_m - truth_line[0], obs.heading_rad - truth_line[1]))
+        return obs
+
+    def error_summary(self) -> dict:
+        """The detector's line against the truth centre line: median / RMS lateral error (cm) and
+        RMS angle error (deg) over the frames with a line."""
+        if not self.errors:
+            return {}
+        e = np.asarray(self.errors)
+        return dict(lateral_median_cm=round(float(100 * np.median(e[:, 0])), 1),
+                    lateral_rms_cm=round(float(100 * np.sqrt(np.mean(e[:, 0] ** 2))), 1),
+                    lateral_within_5cm=round(float(np.mean(np.abs(e[:, 0]) < 0.05)), 2),
+                    angle_rms_deg=round(float(np.degrees(np.sqrt(np.mean(e[:, 1] ** 2)))), 1))
 
 
 def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: PilotParams | None = None,
@@ -259,7 +274,9 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             if m is not None:
                 pending_vision.append((t + 0.1, fuser.LineObs(now_ns, "rows", m[0], m[1], m[2])))
         if detector is not None and i % vision_every == 0 and det_window[0] <= t <= det_window[1]:
-            obs = detector.measure((veh.x_m, veh.y_m, veh.yaw_rad), now_ns, seed=1000 * sc.seed + i)
+            phi = math.atan(float(fld.row_slope(veh.x_m))) - veh.yaw_rad
+            obs = detector.measure((veh.x_m, veh.y_m, veh.yaw_rad), now_ns, seed=1000 * sc.seed + i,
+                                   truth_line=(-d_true / math.cos(phi), phi))
             if obs is not None:
                 pending_vision.append((t + 0.1, obs))
         while pending_vision and pending_vision[0][0] <= t + 1e-9:
@@ -283,7 +300,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
         xte_rms_outage_cm=None if xo is None else float(100 * np.sqrt(np.mean(xo**2))),
         xte_max_outage_cm=None if xo is None else float(100 * np.max(np.abs(xo))),
         row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters),
-        detector=None if detector is None else dict(detector.counts, frames=detector.frames))
+        detector=None if detector is None else dict(detector.counts, frames=detector.frames, **detector.error_summary()))
 
 
 def _distance_to_centre(fld, x, y, y_mid0) -> float:
