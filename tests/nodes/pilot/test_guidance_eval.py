@@ -23,3 +23,22 @@ def test_stanley_also_holds_the_row_with_rtk():
     r = evaluate.run(evaluate.Scenario(seed=2, length_m=40.0, outage_s=0.0),
                      pilot_params=evaluate.PilotParams(method="stanley"))
     assert r.xte_rms_cm < 5.0 and r.xte_max_cm < r.row_half_width_cm
+
+
+def test_hard_field_holds_the_row_with_rtk():
+    """--difficulty hard: 2.5x the row curvature, twice the receiver noise, receiver faults; pure
+    pursuit on the map's curvature keeps the commercial figure."""
+    r = evaluate.run(evaluate.Scenario(seed=2, length_m=40.0, outage_s=0.0, difficulty="hard"))
+    assert r.xte_rms_cm <= 2.5 and r.xte_max_cm < r.row_half_width_cm
+
+
+def test_rows_detector_on_rendered_frames_feeds_the_fuser():
+    """--vision detector: the rows node's detect() on frames rendered at the true pose, its RowsMsg
+    through the fuser node's line_obs; errors against the truth line are measured."""
+    sc = evaluate.Scenario(seed=0, length_m=12.0, outage_s=2.0, vision_source="detector", vision_hz=2.0,
+                           detector_lead_s=1.0)
+    r = evaluate.run(sc)
+    assert r.detector["frames"] >= 5
+    assert sum(v for k, v in r.detector.items() if k in ("good", "moderate", "none")) == r.detector["frames"]
+    assert "angle_rms_deg" in r.detector or r.detector.get("none", 0) == r.detector["frames"]
+    assert r.xte_max_cm < r.row_half_width_cm
