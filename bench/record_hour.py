@@ -147,16 +147,21 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     params = RecorderParams(output=str(out_dir / "hour.mcap"), image_format=a.image_format, split_s=a.split_s)
     rec = Recorder(params).start()
-    samples: list[tuple[float, int]] = []  # (simulated s, rss)
+    total_s = int(round(a.minutes * 60))
+    # the largest RSS seen during each simulated second, allocated up front: a list appended to
+    # every 50 ms would itself grow by ~4 MB over the hour's 25 minutes of wall time
+    per_second = np.zeros(total_s + 1, dtype=np.int64)
     peak = [0]
     stop = threading.Event()
-    sim_now = [0.0]
+    sim_now = [0]
 
     def sampler():
         while not stop.is_set():
             r = proc.memory_info().rss
             peak[0] = max(peak[0], r)
-            samples.append((sim_now[0], r))
+            i = sim_now[0]
+            if r > per_second[i]:
+                per_second[i] = r
             stop.wait(0.05)
 
     checked: dict[str, int] = {}
@@ -177,7 +182,7 @@ def main(argv=None) -> int:
     last_print = [wall0]
 
     def on_second(done_s: int):
-        sim_now[0] = float(done_s)
+        sim_now[0] = done_s
         check_closed()
         if done_s % 600 == 0 or time.monotonic() - last_print[0] > 30:
             last_print[0] = time.monotonic()
@@ -188,7 +193,6 @@ def main(argv=None) -> int:
     rss_start = proc.memory_info().rss
     th = threading.Thread(target=sampler, daemon=True)
     th.start()
-    total_s = int(round(a.minutes * 60))
     n = push_traffic(rec, streams, T0, total_s, on_second=on_second)
     rss_end = proc.memory_info().rss
     stop.set()
@@ -205,15 +209,17 @@ def main(argv=None) -> int:
           f"(+{written - main_written} derived Foxglove messages), dropped {rec.dropped}, errors {rec.errors}"
           f"{' (' + str(rec.last_error) + ')' if rec.last_error else ''}; {len(rec.files)} files, "
           f"{disk[0] / 1e9:.2f} GB on disk ({'kept in ' + str(out_dir) if a.keep else 'each deleted once checked'})")
-    # growth: slope of RSS over simulated time, after the first file (the first split is the warm-up)
-    warm = min(a.split_s, total_s / 2)
-    xs = np.array([t for t, _ in samples if t >= warm])
-    ys = np.array([r for t, r in samples if t >= warm], dtype=np.float64)
-    slope = float(np.polyfit(xs, ys, 1)[0]) if len(xs) > 10 and np.ptp(xs) > 0 else float("nan")
+    # growth: slope of RSS over simulated time, after the first file (the first split is the warm-up);
+    # within a file the chunk index builds up and a split frees it: whole files average that out
+    warm = int(min(a.split_s, total_s / 2))
+    xs = np.arange(total_s + 1)[warm:]
+    ys = per_second[warm:].astype(np.float64)
+    keep = ys > 0
+    slope = float(np.polyfit(xs[keep], ys[keep], 1)[0]) if keep.sum() > 10 else float("nan")
     growth = mb(slope * 600)
-    print("RSS by simulated 10 minutes: " + ", ".join(
-        f"{int(t // 60)} min {mb(max(r for tt, r in samples if t - 60 < tt <= t)):.0f} MB"
-        for t in range(600, total_s + 1, 600) if any(t - 60 < tt <= t for tt, _ in samples)))
+    print("largest RSS in each simulated 10 minutes: " + ", ".join(
+        f"{t // 60}-{min(t + 600, total_s) // 60} min {mb(per_second[t:t + 600].max()):.1f} MB"
+        for t in range(0, total_s, 600)))
     print(f"RSS start {mb(rss_start):.1f} MB, max {mb(peak[0]):.1f} MB, end {mb(rss_end):.1f} MB, after stop "
           f"{mb(rss_after_stop):.1f} MB; growth {growth:+.2f} MB per simulated 10 min (after the first {warm:.0f} s)")
     if not a.keep:
