@@ -11,8 +11,8 @@ Here: rowpilot.sim's cotton field with those numbers (defoliated: few, dry leave
 the camera's 5 frames/s (§2.1). The static test is 10 frames from a standstill over the middle
 plants. Truth: each boll's centre from the simulator. Scores per speed and M:
 - detected: fraction of the field's bolls that some track was matched to (a track observation
-  within max(8 px, the boll's projected diameter) of the boll's projected centre, nearest first,
-  one to one, in the frames where the simulator says the boll is in view and not hidden, and
+  inside the boll's projected disc, radius at least 8 px, around its projected centre, nearest
+  first, one to one, in the frames where the simulator says the boll is in view and not hidden, and
   with the detection's depth within 10 cm of the boll's: where two bolls overlap in the image, the
   nearer one is seen; `depth_refused` counts the candidate pairs this refused);
   "visible" bolls are those the camera sees unoccluded in at least one frame; "detectable" ones are
@@ -25,9 +25,10 @@ plants. Truth: each boll's centre from the simulator. Scores per speed and M:
   `id_switches_nearest` is the count without that first step (every frame matched nearest first,
   so a boll split into two contours with two tracks could count a switch each time the nearer
   one changed; this evaluation's count before 15 Dec);
-- height error of each detected boll: its longest track's averaged height minus the true centre
-  height; RMSE, mean error, and R^2 as the paper's regression (squared correlation) and against
-  the identity line (1 - SS_res / SS_tot).
+- height error of each detected boll: the averaged height of the track matched to it in most
+  frames (on a tie, the one whose detections lay nearest its centre) minus the true centre height;
+  RMSE, mean error, and R^2 as the paper's regression (squared correlation) and against the
+  identity line (1 - SS_res / SS_tot).
 """
 from __future__ import annotations
 
@@ -221,6 +222,7 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
     n = len(B.ids)
     index = {int(b): k for k, b in enumerate(B.ids)}
     seen_by: list[dict[int, int]] = [dict() for _ in range(n)]   # boll -> track id -> matched frames
+    dist_by: list[dict[int, float]] = [dict() for _ in range(n)]  # boll -> track id -> summed match distance, px
     visible = np.zeros(n, bool)
     detectable = np.zeros(n, bool)
     true_h = np.array(B.xyz_m[:, 2], np.float64)
@@ -255,6 +257,8 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
                 continue
             i = index[truth[ti].id]
             seen_by[i][tid] = seen_by[i].get(tid, 0) + 1
+            dist_by[i][tid] = dist_by[i].get(tid, 0.0) + float(np.hypot(truth[ti].u_px - det.centroid_px[dj, 0],
+                                                                        truth[ti].v_px - det.centroid_px[dj, 1]))
             if prev_id[i] is not None and prev_id[i] != tid:
                 switches += 1
             prev_id[i] = tid
@@ -271,7 +275,8 @@ def score(frames, results, last, rig, field, params: BollsParams) -> dict:
         tracks = [t for t in seen_by[i] if last[t].height_count > 0]
         if not tracks:
             continue
-        best = max(tracks, key=lambda t: (seen_by[i][t], last[t].height_count))
+        # the track matched in most frames; on a tie, the one whose detections lay nearest the centre
+        best = max(tracks, key=lambda t: (seen_by[i][t], -dist_by[i][t] / seen_by[i][t]))
         est.append(last[best].height_m())
         true.append(true_h[i])
     est, true = np.asarray(est), np.asarray(true)

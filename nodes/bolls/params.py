@@ -44,9 +44,10 @@ class BollsParams:
     height_gate_m: float = 0.05   # a detection whose height differs from a boll's average by more than
                                   # this cannot be that boll (bolls stand still); 0 = the paper; ours
                                   # (single heights are within 1-2 cm on the simulator)
-    fragment_px: float = 10.0     # an unpaired detection this close to a boll already held is a second
+    fragment_px: float = 15.0     # an unpaired detection this close to a boll already held is a second
                                   # contour of it (M = 5 splits bolls, §4), not a new boll; 0 = the
-                                  # paper (every unpaired detection is new); ours
+                                  # paper (every unpaired detection is new); ours (15: id switches
+                                  # 13 -> 8 at 1.04 km/h, 21 -> 18 at 0.64 against 10 px)
     merge_m: float = 0.02         # two held bolls whose 3-D centres are closer than this are one boll
                                   # tracked twice and are merged, and an unpaired detection this close
                                   # to a held boll is a second contour of it: boll centres lie at least
