@@ -109,7 +109,7 @@ def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
             plant_spacing_m=0.06, plant_height_m=(0.12, 0.30), plant_width_m=(0.10, 0.22),
             leaf_size_m=(0.035, 0.07), leaves_per_plant=9, gap_probability=0.03,
             weeds_per_m2=1.0, weed_size_m=(0.02, 0.08), bolls_per_plant=0.0, ridge_spacing_m=1.1,
-            soil_bgr=(60, 74, 92), leaf_bgr=(40, 128, 72), leaf_senescent=0.02,
+            soil_bgr=(60, 74, 92), leaf_bgr=(70, 146, 100), leaf_senescent=0.02,
             lat0_deg=48.8714, lon0_deg=125.4193, alt0_m=180.0, texel_m=0.004, stones_per_m2=0.5)
     if kind == "beet":
         # seed 004 / BoniRob Sugar Beets 2016 (Bonn): seedlings on bare, cloddy soil
@@ -120,7 +120,7 @@ def kind_defaults(kind: str, crop: str | None = None) -> FieldParams:
             leaf_size_m=(0.008, 0.025), leaves_per_plant=4, gap_probability=0.08,
             gap_length_plants=1.5, weeds_per_m2=4.0, weed_size_m=(0.005, 0.03),
             bolls_per_plant=0.0, soil_bgr=(184, 189, 190), soil_relief_m=0.012, soil_contrast=1.9,
-            stones_per_m2=1400.0, leaf_bgr=(40, 140, 90), leaf_senescent=0.0,
+            stones_per_m2=1400.0, leaf_bgr=(140, 205, 160), leaf_senescent=0.0,
             lat0_deg=50.6203, lon0_deg=6.9848, alt0_m=70.0, texel_m=0.0025)
     crop = crop or "wheat"
     if crop not in ("wheat", "rapeseed"):
@@ -409,10 +409,18 @@ def _populate(f: Field, rng: np.random.Generator) -> None:
                 rr = r / (pw / 2 + 1e-9)
                 lz = ph * np.sqrt(np.clip(1 - rr ** 2, 0.02, 1)) * rng.uniform(0.5, 1.0, n) ** 0.35
                 ls = rng.uniform(*p.leaf_size_m, n)
+                ratio = rng.uniform(0.6, 0.95, n)
+                spin = rng.uniform(0, np.pi, n)
+                if p.kind == "beet":
+                    # seedlings: cotyledons and first leaves, narrow, radiating from the stem (the
+                    # BoniRob frames), not round blobs scattered over the plant's disc
+                    rad = ls / 2 * (0.75 + 0.25 * rr)
+                    lx, ly = px + rad * np.cos(th), py + rad * np.sin(th)
+                    ratio = ratio * 0.7
                 xy.append(np.stack([lx, ly], 1))
                 z.append(lz)
-                size.append(np.stack([ls / 2, ls / 2 * rng.uniform(0.6, 0.95, n)], 1))
-                ang.append(np.where(p.kind == "soybean", th, rng.uniform(0, np.pi, n)))
+                size.append(np.stack([ls / 2, ls / 2 * ratio], 1))
+                ang.append(th if p.kind in ("soybean", "beet") else spin)
                 shape.append(np.full(n, 1 if p.kind == "cotton" else 0, np.int8))
                 bgr.append(_leaf_colours(rng, n, p.leaf_bgr, p.leaf_senescent))
                 if p.bolls_per_plant > 0:
@@ -445,7 +453,7 @@ def _populate(f: Field, rng: np.random.Generator) -> None:
             size.append(np.stack([ls, ls * rng.uniform(0.2, 0.6, n)], 1))
             ang.append(rng.uniform(0, np.pi, n))
             shape.append(np.zeros(n, np.int8))
-            bgr.append(_leaf_colours(rng, n, (50, 150, 95), 0.05))
+            bgr.append(_leaf_colours(rng, n, (80, 165, 115), 0.05))
     if boll_xyz:
         bxyz = np.concatenate(boll_xyz)
         bd = np.concatenate(boll_d)

@@ -32,3 +32,22 @@ def test_beet_soil_and_depth_match_the_bonirob_kinect_frames():
     # median range 1.13 m as the real frames' (within 3 cm) and a few per cent holes like them
     assert abs(np.median(sim_d[sim_d > 0]) - np.median(real_d[real_d > 0])) < 30
     assert 0.001 < np.mean(sim_d == 0) < 0.1
+
+
+@pytest.mark.skipif(not KINECT.is_dir(), reason=f"{KINECT} (BoniRob Kinect frames) is absent")
+def test_beet_seedlings_colour_and_cover_match_the_bonirob_kinect_frames():
+    """Plant pixels (excess green 2G - R - B > 40) in the real frames and in sim frames of the
+    bonirob rig: their median colour within 30 counts per channel, their share of the image within
+    a factor of 2 (the real seedlings are light, washed-out green, ~0.6 % of the centre crop)."""
+    def plants(ims):
+        c = np.concatenate([i[40:330, 60:480].reshape(-1, 3) for i in ims]).astype(int)
+        g = c[2 * c[:, 1] - c[:, 0] - c[:, 2] > 40]
+        return np.median(g, 0), len(g) / len(c)
+    real_med, real_share = plants([cv2.imread(str(p)) for p in sorted((KINECT / "color").glob("*.png"))])
+    f = make_field("beet", seed=0)
+    rig = rig_preset("bonirob")
+    x, y, yaw = f.start_pose()
+    sims = [render(f, (x + dx, y + 0.2, yaw), rig, seed=4 + k)[0] for k, dx in enumerate((2.0, 5.0))]
+    sim_med, sim_share = plants(sims)
+    assert np.all(np.abs(sim_med - real_med) < 30), (sim_med, real_med)
+    assert 0.5 < sim_share / real_share < 2.0, (sim_share, real_share)
