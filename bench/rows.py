@@ -4,6 +4,9 @@ Sizes: depth-window on the seed 000 depth map (960×540, ZED at 81.9°, cotton);
 RANSAC 5000 on the seed 004 beet rig (feature map from colour, 1280×720 rendered, the Kinect-size
 BoniRob rig is seed 004's "tiny sugar beet" case at 512×424); centreline at seed 002's 1280×720.
 Frames come from the simulator (rowpilot.sim). Medians over repeats; the machine may be shared.
+Pattern Hough is timed with its default search (branch and bound) and, in the same run, with the
+exhaustive search it replaced (the baseline: the same maximum, pattern.py).
+Wall-clock medians; each line also gives the median process CPU time of the same calls.
 Last line: `summary: depth_window_ms=<x> pattern_hough_ms=<x> pattern_ransac_5000_ms=<x> centreline_ms=<x>`.
 """
 from __future__ import annotations
@@ -16,6 +19,7 @@ import numpy as np
 from rowpilot.nodes.rows.detect import detect
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
+from rowpilot.nodes.rows.pattern import feature_map_colour, pattern_hough, pattern_hough_exhaustive
 from rowpilot.sim import make_field, render, rig_preset, truth
 
 
@@ -28,14 +32,24 @@ def frame(kind: str, rig_name: str, w: int, h: int):
     return Camera.from_info(rig.info(0)), rgb, depth, truth(field, pose, rig, 0).row_spacing_m
 
 
+CPU_MS = {}  # the same calls' median process CPU time: less inflated than wall time on a shared machine
+
+
 def time_ms(fn, repeats: int) -> float:
+    """Median wall ms over `repeats` calls (after one warm-up); the CPU median goes to CPU_MS[last]."""
     fn()  # warm-up
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    CPU_MS["last"] = 1000 * float(np.median(cs))
     return 1000 * float(np.median(ts))
+
+
+def cpu() -> str:
+    return f" (CPU {CPU_MS['last']:.1f} ms)"
 
 
 def main() -> None:
@@ -46,7 +60,7 @@ def main() -> None:
     cam, rgb, depth, sp = frame("cotton", "seed000", 960, 540)
     p = RowsParams(method="depth-window")
     out["depth_window_ms"] = time_ms(lambda: detect(cam, p, depth_mm=depth), args.repeats)
-    print(f"depth-window 960x540 cotton: {out['depth_window_ms']:.1f} ms")
+    print(f"depth-window 960x540 cotton: {out['depth_window_ms']:.1f} ms" + cpu())
 
     for label, (w, h) in (("1280x720", (1280, 720)),):
         cam, rgb, depth, sp = frame("beet", "seed004", w, h)
@@ -54,17 +68,31 @@ def main() -> None:
                           ("line-hough", None), ("dual-line-hough", None)):
             p = RowsParams(method="pattern", pattern_algorithm=algo, expected_spacing_m=sp)
             ms = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
-            print(f"pattern {algo} {label} beet: {ms:.1f} ms")
+            print(f"pattern {algo} {label} beet: {ms:.1f} ms" + cpu())
             if key:
                 out[key] = ms
+        # the baseline in the same run: the exhaustive search over every (θ, s) (what pattern_hough did
+        # before the branch and bound; same feature map, same maximum)
+        p = RowsParams(method="pattern", expected_spacing_m=sp, hough_search="exhaustive")
+        ms = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
+        print(f"pattern pattern-hough exhaustive search (baseline) {label} beet: {ms:.1f} ms" + cpu())
+        p = RowsParams(method="pattern", expected_spacing_m=sp)
+        fm = feature_map_colour(rgb, cam, p)
+        stats = {}
+        pattern_hough(fm, p, stats)
+        t_fm = time_ms(lambda: feature_map_colour(rgb, cam, p), args.repeats)
+        t_bb = time_ms(lambda: pattern_hough(fm, p), args.repeats)
+        t_ex = time_ms(lambda: pattern_hough_exhaustive(fm, p), args.repeats)
+        print(f"  of which: feature map {t_fm:.1f} ms ({len(fm.weight)} cells); search: branch and bound {t_bb:.1f} ms "
+              f"({stats['exact_folds']} of {stats['block_pairs']} (θ block, s) pairs folded exactly), exhaustive {t_ex:.1f} ms")
         p = RowsParams(method="pattern", expected_spacing_m=sp, theta_range_deg=45.0)
         ms = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
-        print(f"pattern pattern-hough theta ±45° (ours) {label} beet: {ms:.1f} ms")
+        print(f"pattern pattern-hough theta ±45° (ours) {label} beet: {ms:.1f} ms" + cpu())
 
     cam, rgb, depth, sp = frame("soybean", "seed002", 1280, 720)
     p = RowsParams(method="centreline")
     out["centreline_ms"] = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
-    print(f"centreline 1280x720 soybean: {out['centreline_ms']:.1f} ms")
+    print(f"centreline 1280x720 soybean: {out['centreline_ms']:.1f} ms" + cpu())
     print("node at 720p (method time only, pattern-hough): "
           f"{1000 / out['pattern_hough_ms']:.1f} frames/s")
     print("summary: " + " ".join(f"{k}={out[k]:.1f}" for k in

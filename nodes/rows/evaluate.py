@@ -48,17 +48,16 @@ def score_frame(result, t) -> tuple[float, float] | None:
     return abs(_wrap_half_pi(near.heading_rad - t.rows[k].heading_rad)), float(abs(y_true[k] - y_est))
 
 
-def evaluate_kind(kind: str, seed: int, difficulty: str, params: RowsParams, n_rows: int, n_empty: int,
-                  width: int, height: int):
+def eval_frames(kind: str, seed: int, difficulty: str, n_rows: int, n_empty: int, width: int, height: int):
+    """The evaluation's frames of one field kind: yields (has_rows, camera, bgr, depth_mm, truth, field).
+    The first `n_rows` are inside the field, the next `n_empty` on bare soil (module docstring)."""
     from rowpilot.sim import make_field, render, rig_preset, truth
 
     field = make_field(kind, seed=seed, difficulty=difficulty)
     rig = rig_preset(RIGS[kind], width, height)
     camera = Camera.from_info(rig.info(0))
-    params = dataclasses.replace(params, expected_spacing_m=float(field.row_spacing_m))
     rng = np.random.default_rng(seed)
     y0 = np.asarray(field.row_y0_m)
-    out = dict(ok=0, n=0, ang=[], lat=[], tp=0, fp=0, tn=0, fn=0, ms=[])
     length = float(field.params.row_length_m)
     for i in range(n_rows + n_empty):
         has_rows = i < n_rows
@@ -70,23 +69,39 @@ def evaluate_kind(kind: str, seed: int, difficulty: str, params: RowsParams, n_r
         else:
             # bare soil before the field start, or the field end past the headland
             x = -12.0 if i % 2 else length + 12.0
-            y, yaw = rng.uniform(-1, 1), (0.0 if i % 2 else 0.0) + np.deg2rad(rng.uniform(-8, 8))
+            y, yaw = rng.uniform(-1, 1), np.deg2rad(rng.uniform(-8, 8))
         pose = (float(x), float(y), float(yaw))
         rgb, depth = render(field, pose, rig, seed=int(rng.integers(1 << 30)))
-        t = truth(field, pose, rig, 0)
-        result, elapsed = detect(camera, params, bgr=rgb, depth_mm=depth)
-        out["ms"].append(1000 * elapsed)
-        detected = result.quality != "none"
-        if has_rows:
-            out["n"] += 1
-            out["tp" if detected else "fn"] += 1
-            s = score_frame(result, t)
-            if s is not None:
-                out["ang"].append(s[0])
-                out["lat"].append(s[1])
-                out["ok"] += int(np.rad2deg(s[0]) < 10 and s[1] < 0.10)
-        else:
-            out["fp" if detected else "tn"] += 1
+        yield has_rows, camera, rgb, depth, truth(field, pose, rig, 0), field
+
+
+def new_tally() -> dict:
+    return dict(ok=0, n=0, ang=[], lat=[], tp=0, fp=0, tn=0, fn=0, ms=[])
+
+
+def score_into(out: dict, has_rows: bool, result, t, elapsed_s: float) -> None:
+    """Add one frame's detection to the tally `out` (new_tally())."""
+    out["ms"].append(1000 * elapsed_s)
+    detected = result.quality != "none"
+    if has_rows:
+        out["n"] += 1
+        out["tp" if detected else "fn"] += 1
+        s = score_frame(result, t)
+        if s is not None:
+            out["ang"].append(s[0])
+            out["lat"].append(s[1])
+            out["ok"] += int(np.rad2deg(s[0]) < 10 and s[1] < 0.10)
+    else:
+        out["fp" if detected else "tn"] += 1
+
+
+def evaluate_kind(kind: str, seed: int, difficulty: str, params: RowsParams, n_rows: int, n_empty: int,
+                  width: int, height: int):
+    out = new_tally()
+    for has_rows, camera, rgb, depth, t, field in eval_frames(kind, seed, difficulty, n_rows, n_empty, width, height):
+        p = dataclasses.replace(params, expected_spacing_m=float(field.row_spacing_m))
+        result, elapsed = detect(camera, p, bgr=rgb, depth_mm=depth)
+        score_into(out, has_rows, result, t, elapsed)
     return out
 
 
@@ -132,7 +147,7 @@ def main(argv: list[str]) -> int:
     except ValueError:
         print(f"rowpilot eval rows: --size {args.size!r}: expected WxH, e.g. 640x360", file=sys.stderr)
         return 2
-    pooled = dict(ok=0, n=0, ang=[], lat=[], tp=0, fp=0, tn=0, fn=0, ms=[])
+    pooled = new_tally()
     for kind in args.field or KINDS:
         method = METHOD_DEFAULT[kind] if args.method == "auto" else args.method
         params = RowsParams(method=method, pattern_algorithm=args.pattern_algorithm, feature=args.feature, **overrides)

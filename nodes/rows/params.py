@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 METHODS = ("depth-window", "pattern", "centreline")
 PATTERN_ALGORITHMS = ("pattern-hough", "line-hough", "dual-line-hough", "ransac")
+HOUGH_SEARCHES = ("branch-and-bound", "exhaustive")
 FEATURES = ("colour", "depth")
 
 
@@ -62,6 +63,10 @@ class RowsParams:
     ransac_tolerance_m: float = 0.01
     min_pattern_cells: int = 30  # feature cells on the pattern for full confidence
     max_feature_points: int = 4000  # pixels per frame projected (strided), for speed
+    # How the Pattern Hough maximum is searched (ours; both return the same (θ, o, s), pattern.py):
+    # "branch-and-bound" over blocks of `hough_theta_block` angles, or "exhaustive" (every θ and s).
+    hough_search: str = "branch-and-bound"
+    hough_theta_block: int = 16
 
     # --- centreline: seed 002 §2.4 -------------------------------------------------------------
     cl_roi_height_px: int = 40  # ROI strips 40 px high                                       §2.4.2
@@ -89,6 +94,10 @@ class RowsParams:
                               f"expected one of {PATTERN_ALGORITHMS}, found {self.pattern_algorithm!r}")
         if self.feature not in FEATURES:
             raise ConfigError("params", None, "feature", f"expected one of {FEATURES}, found {self.feature!r}")
+        if self.hough_search not in HOUGH_SEARCHES:
+            raise ConfigError("params", None, "hough_search", f"expected one of {HOUGH_SEARCHES}, found {self.hough_search!r}")
+        if self.hough_theta_block < 1:
+            raise ConfigError("params", None, "hough_theta_block", f"must be ≥ 1, found {self.hough_theta_block}")
         if self.expected_spacing_m <= self.spacing_tolerance_m:
             raise ConfigError("params", None, "expected_spacing_m",
                               f"must exceed spacing_tolerance_m ({self.spacing_tolerance_m}), found {self.expected_spacing_m}")

@@ -17,6 +17,8 @@ Readings and departures:
   points (ours), then the highest 10 % are kept with their height as weight.
 * The Pattern Hough histogram is computed per θ by binning r at the 1 cm resolution, then folding the
   1-D histogram at each spacing s (bin index mod s): the same bins as mapping each cell onto H_P(c).
+  Its maximum is searched coarse to fine (ours, `hough_search`): a bound per block of θ prunes the
+  (θ, s) folds that cannot hold it, and the result is the exhaustive search's (`pattern_hough`).
 * Pattern RANSAC counts an iteration per candidate evaluated (samples whose spacing falls outside
   [s−, s+] are redrawn, at most 20× the iterations); a cell lies on a pattern when its distance to the
   nearest line is within `ransac_tolerance_m` (the paper gives no value).
@@ -70,15 +72,18 @@ def tgi(bgr: np.ndarray) -> np.ndarray:
 
 
 def _grid(xy: np.ndarray, w: np.ndarray, params: RowsParams) -> FeatureMap:
+    """Sum the weights (N,) of ground points xy (N, 2) m into `cell_m` cells; cells in row-major order."""
     c = params.cell_m
     nx = int(np.ceil((params.map_x_max_m - params.map_x_min_m) / c))
     ny = int(np.ceil(2 * params.map_y_half_m / c))
     ix = np.floor((xy[:, 0] - params.map_x_min_m) / c).astype(np.int64)
     iy = np.floor((xy[:, 1] + params.map_y_half_m) / c).astype(np.int64)
     ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    dense = np.bincount(ix[ok] * ny + iy[ok], w[ok], nx * ny)
-    cells = np.flatnonzero(dense)
-    weight = dense[cells]
+    # the occupied cells only (sorted, as a dense nx·ny bincount would list them, without its 300 k bins)
+    cells, inv = np.unique(ix[ok] * ny + iy[ok], return_inverse=True)
+    weight = np.bincount(inv.ravel(), w[ok], len(cells))
+    nz = weight != 0
+    cells, weight = cells[nz], weight[nz]
     xy_c = np.column_stack([params.map_x_min_m + (cells // ny + 0.5) * c, -params.map_y_half_m + (cells % ny + 0.5) * c])
     return FeatureMap(xy_c, weight, c)
 
@@ -97,10 +102,10 @@ def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = Row
     if bgr.shape[:2] != (camera.height, camera.width):
         raise ShapeError(f"colour image {bgr.shape[:2]} does not match the calibration ({camera.height}, {camera.width})")
     g = tgi(bgr)
-    vv, uu = np.nonzero(g > params.tgi_threshold)
-    if len(vv) > params.max_feature_points:
-        pick = np.linspace(0, len(vv) - 1, params.max_feature_points).astype(np.int64)
-        vv, uu = vv[pick], uu[pick]
+    idx = np.flatnonzero(g.ravel() > params.tgi_threshold)  # row-major, as np.nonzero, ~10× faster
+    if len(idx) > params.max_feature_points:
+        idx = idx[np.linspace(0, len(idx) - 1, params.max_feature_points).astype(np.int64)]
+    vv, uu = np.divmod(idx, g.shape[1])
     if len(vv) == 0:
         return FeatureMap(np.zeros((0, 2)), np.zeros(0), params.cell_m)
     xy, ok = camera.pixels_to_ground(np.column_stack([uu, vv]).astype(np.float64))
@@ -155,51 +160,106 @@ def _spacings(params: RowsParams) -> np.ndarray:
     return np.arange(np.round(lo / res), np.round(hi / res) + 1).astype(np.int64)  # in bins
 
 
-def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern | None:
-    """§IV-C: the maximum of H_P over θ, s ∈ [s−, s+] and o ∈ [0, s), jointly."""
-    if fm.empty:
-        return None
-    res = params.offset_res_m
-    thetas = _thetas(params)
+def _line_histogram(fm: FeatureMap, thetas: np.ndarray, res: float) -> tuple[np.ndarray, float]:
+    """H_L: weight of the cells at r = x cos θ + y sin θ, binned at `res` from r0 (a multiple of res)
+    common to all θ. Returns h (Θ, L) and r0 m."""
     T = len(thetas)
-    # r of every cell at every θ, in 1 cm bins from r0
     r = fm.xy_m[:, 0][None, :] * np.cos(thetas)[:, None] + fm.xy_m[:, 1][None, :] * np.sin(thetas)[:, None]
     r0 = float(np.floor(r.min() / res) * res)
     rb = np.floor((r - r0) / res).astype(np.int64)  # (Θ, N)
     L = int(rb.max()) + 1
-    sparse = fm.weight.size < L
-    if sparse:
-        wt = np.broadcast_to(fm.weight, rb.shape).ravel()
-        tbase = (np.arange(T, dtype=np.int64))[:, None]
-    else:
-        h = np.zeros((T, L))
-        np.add.at(h, (np.repeat(np.arange(T), rb.shape[1]), rb.ravel()), np.broadcast_to(fm.weight, rb.shape).ravel())
-    best = (-1.0, 0, 0, 0, 0.0)
-    base = int(round(r0 / res))
-    for s in _spacings(params):
-        # a cell at r = r0 + b·res belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
-        shift = base % s
-        if sparse:
-            flat = (tbase * s + (rb + shift) % s).ravel()
-            H = np.bincount(flat, wt, T * s).reshape(T, s)
-        else:
-            H = _fold(h, (np.arange(L) + shift) % s, s)
-        t, o = np.unravel_index(int(np.argmax(H)), H.shape)
-        if H[t, o] > best[0]:
-            best = (float(H[t, o]), t, o, int(s), float(H[t].mean()))
+    rb += (np.arange(T, dtype=np.int64) * L)[:, None]
+    h = np.bincount(rb.ravel(), np.broadcast_to(fm.weight, r.shape).ravel(), T * L)
+    return h.reshape(T, L), r0
+
+
+def _fold(h: np.ndarray, s: int, shift: int) -> np.ndarray:
+    """(Θ, L) line histogram folded into (Θ, s) offset bins: bin b → offset bin (b + shift) mod s.
+
+    Each output is a sum over the comb b ≡ o − shift (mod s) taken in increasing b, whatever Θ is:
+    folding a subset of rows gives bit for bit the rows of folding all of them."""
+    T, L = h.shape
+    n = -(-(L + shift) // s)
+    padded = np.zeros((T, n * s))
+    padded[:, shift:shift + L] = h
+    return np.add.reduce(padded.reshape(T, n, s), axis=1)
+
+
+def _pattern(best: tuple, thetas: np.ndarray, res: float, fm: FeatureMap) -> Pattern:
     support, t, o, s, mean = best
     return Pattern(o=(o + 0.5) * res, theta=float(thetas[t]), s=s * res, support=support,
                    total=float(fm.weight.sum()), contrast=max(0.0, (support - mean) / max(support, 1e-12)))
 
 
-def _fold(h: np.ndarray, ob: np.ndarray, s: int) -> np.ndarray:
-    """(Θ, L) histogram folded into (Θ, s) offset bins; ob (L,) = (arange(L) + shift) mod s."""
-    T, L = h.shape
-    shift = int(ob[0])
-    n = -(-(L + shift) // s)
-    padded = np.zeros((T, n * s))
-    padded[:, shift:shift + L] = h  # bin b lands in column (b + shift), i.e. offset bin (b + shift) mod s
-    return padded.reshape(T, n, s).sum(axis=1)
+def pattern_hough_exhaustive(fm: FeatureMap, params: RowsParams = RowsParams()) -> Pattern | None:
+    """§IV-C as written: H_P over every θ, s ∈ [s−, s+] and o ∈ [0, s); its maximum. The reference
+    for `pattern_hough` (same (θ, o, s), same ties: the smallest s, then θ, then o)."""
+    if fm.empty:
+        return None
+    res = params.offset_res_m
+    thetas = _thetas(params)
+    h, r0 = _line_histogram(fm, thetas, res)
+    base = int(round(r0 / res))
+    best = (-1.0, 0, 0, 0, 0.0)
+    for s in _spacings(params):
+        s = int(s)
+        # a cell at r = r0 + b·res belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
+        H = _fold(h, s, base % s)
+        t, o = np.unravel_index(int(np.argmax(H)), H.shape)
+        if H[t, o] > best[0]:
+            best = (float(H[t, o]), int(t), int(o), s, float(H[t].mean()))
+    return _pattern(best, thetas, res, fm)
+
+
+def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams(), stats: dict | None = None) -> Pattern | None:
+    """§IV-C: the maximum of H_P over θ, s ∈ [s−, s+] and o ∈ [0, s), jointly, found coarse to fine.
+
+    `hough_search="exhaustive"` runs `pattern_hough_exhaustive`. Otherwise (branch and bound, ours):
+    the θ axis is cut into blocks of `hough_theta_block` angles; the fold of the block's bin-wise
+    maximum of H_L bounds every H_P entry of the block from above (each comb sum of maxima ≥ the comb
+    sum at any one θ of the block; the fold adds in the same order, and float addition is monotone).
+    (block, s) pairs are then folded exactly in decreasing order of their bound until the bound falls
+    below the best entry found: the result is the exhaustive search's maximum, ties broken the same way.
+    `stats`, if given, receives the number of exact (block, s) folds and of (block, s) pairs."""
+    if params.hough_search == "exhaustive":
+        return pattern_hough_exhaustive(fm, params)
+    if fm.empty:
+        return None
+    res = params.offset_res_m
+    thetas = _thetas(params)
+    T = len(thetas)
+    h, r0 = _line_histogram(fm, thetas, res)
+    base = int(round(r0 / res))
+    B = max(1, int(params.hough_theta_block))
+    starts = np.arange(0, T, B)
+    full = (T // B) * B
+    hmax = h[:full].reshape(T // B, B, -1).max(axis=1)  # (Θ/B, L) bin-wise maximum over each block
+    if full < T:
+        hmax = np.vstack([hmax, h[full:].max(axis=0)])
+    spacings = [int(s) for s in _spacings(params)]
+    bound = np.empty((len(starts), len(spacings)))
+    for j, s in enumerate(spacings):
+        bound[:, j] = _fold(hmax, s, base % s).max(axis=1)
+    # relative slack for the rounding of sums of positive weights (< 1e-13 at these sizes)
+    bound *= 1 + 1e-9
+    best_v, key, mean = -1.0, (0, 0, 0), 0.0
+    folds = 0
+    for idx in np.argsort(-bound, axis=None, kind="stable"):
+        bi, j = divmod(int(idx), len(spacings))
+        if bound[bi, j] < best_v:
+            break
+        s, t0 = spacings[j], int(starts[bi])
+        H = _fold(h[t0:t0 + B], s, base % s)
+        folds += 1
+        t, o = np.unravel_index(int(np.argmax(H)), H.shape)
+        v, k = float(H[t, o]), (s, t0 + int(t), int(o))
+        if v > best_v or (v == best_v and k < key):
+            best_v, key, mean = v, k, float(H[t].mean())
+    if stats is not None:
+        stats["exact_folds"] = folds
+        stats["block_pairs"] = len(starts) * len(spacings)
+    s, t, o = key
+    return _pattern((best_v, t, o, s, mean), thetas, res, fm)
 
 
 def line_hough(fm: FeatureMap, params: RowsParams = RowsParams()):
@@ -308,29 +368,34 @@ DETECTORS = {
 
 
 def pattern_rows(pat: Pattern, fm: FeatureMap, camera: Camera | None, params: RowsParams) -> list[Row]:
-    """The pattern's lines that carry features, as Rows (vehicle frame + image polylines)."""
+    """The pattern's lines that carry features (≥ 5 % of the support within max(2 bins, s/10) of the
+    line), as Rows (vehicle frame + image polylines)."""
     c, s_ = np.cos(pat.theta), np.sin(pat.theta)
+    if abs(s_) < 1e-6:  # lines along the y axis have no offset at x = 0
+        return []
     r_f = fm.xy_m[:, 0] * c + fm.xy_m[:, 1] * s_
     n_lo, n_hi = int(np.floor((r_f.min() - pat.o) / pat.s)), int(np.ceil((r_f.max() - pat.o) / pat.s))
-    rows = []
-    for n in range(n_lo, n_hi + 1):
-        r = n * pat.s + pat.o
-        on = np.abs(r_f - r) <= max(2 * params.offset_res_m, 0.1 * pat.s)
-        if fm.weight[on].sum() < 0.05 * pat.support:
-            continue
-        if abs(s_) < 1e-6:
-            continue
-        # line r = x cos θ + y sin θ → y = r/sin θ − x·cos θ/sin θ
-        offset = r / s_
-        heading = np.arctan2(-c, s_)
-        poly = np.zeros((0, 2))
-        if camera is not None:
-            xs = np.linspace(max(params.map_x_min_m, 0.05), params.map_x_max_m, 12)
-            uv, ok = camera.ground_to_pixels(np.column_stack([xs, offset + np.tan(heading) * xs]))
-            inside = ok & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
-            poly = uv[inside]
-        rows.append(Row(float(offset), float(heading), poly))
-    return rows
+    tol = max(2 * params.offset_res_m, 0.1 * pat.s)
+    ns = np.arange(n_lo, n_hi + 1)
+    if tol < 0.5 * pat.s:  # each cell is near one line at most: one pass over the cells
+        n_c = np.round((r_f - pat.o) / pat.s).astype(np.int64)
+        on = np.abs(r_f - (n_c * pat.s + pat.o)) <= tol
+        line_w = np.bincount(n_c[on] - n_lo, fm.weight[on], len(ns))
+    else:
+        line_w = np.array([fm.weight[np.abs(r_f - (n * pat.s + pat.o)) <= tol].sum() for n in ns])
+    ns = ns[line_w >= 0.05 * pat.support]
+    # line r = x cos θ + y sin θ → y = r/sin θ − x·cos θ/sin θ
+    offsets = (ns * pat.s + pat.o) / s_
+    heading = float(np.arctan2(-c, s_))
+    polys = [np.zeros((0, 2))] * len(ns)
+    if camera is not None and len(ns):
+        xs = np.linspace(max(params.map_x_min_m, 0.05), params.map_x_max_m, 12)
+        ground = np.stack([np.broadcast_to(xs, (len(ns), len(xs))), offsets[:, None] + np.tan(heading) * xs], axis=-1)
+        uv, ok = camera.ground_to_pixels(ground.reshape(-1, 2))
+        inside = ok & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+        uv, inside = uv.reshape(len(ns), len(xs), 2), inside.reshape(len(ns), len(xs))
+        polys = [uv[i][inside[i]] for i in range(len(ns))]
+    return [Row(float(off), heading, poly) for off, poly in zip(offsets, polys)]
 
 
 def detect_pattern(camera: Camera, params: RowsParams = RowsParams(), bgr: np.ndarray | None = None,
@@ -356,8 +421,7 @@ def detect_pattern(camera: Camera, params: RowsParams = RowsParams(), bgr: np.nd
     on = int((np.abs(frac - np.round(frac)) * pat.s <= params.offset_res_m).sum())
     conf = pat.contrast * min(1.0, on / max(params.min_pattern_cells, 1))
     quality = "good" if conf >= params.good_confidence else "moderate" if conf >= params.moderate_confidence else "none"
-    rows = pattern_rows(pat, fm, camera, params)
     detail = dict(cells_on_pattern=on, o_m=pat.o, theta_rad=pat.theta, s_m=pat.s, support=pat.support, features=len(fm.weight))
     if quality == "none":
         return RowsResult.none(f"pattern confidence {conf:.2f} < {params.moderate_confidence} ({on} cells on it)", conf, **detail)
-    return summarise(rows, quality, conf, spacing_m=pat.s, **detail)
+    return summarise(pattern_rows(pat, fm, camera, params), quality, conf, spacing_m=pat.s, **detail)
