@@ -334,6 +334,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="--vision detector with --rows-method pattern: its feature map (default depth)")
     ap.add_argument("--vision-hz", type=float, default=None,
                     help="vision rate (default 10; --vision detector 5, rendering is the cost)")
+    ap.add_argument("--vision-sigma-m", type=float, default=None,
+                    help="the fuser's sigma_vision_lateral_m for the vision run (default: the fuser's 0.02; "
+                         "--vision detector: 0.10, the detector's errors are far above the modelled 2 cm)")
+    ap.add_argument("--vision-sigma-rad", type=float, default=None,
+                    help="the fuser's sigma_vision_heading_rad likewise (default 0.02; --vision detector 0.10)")
     ap.add_argument("--turn", action="store_true",
                     help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py)")
     ap.add_argument("--quiet", action="store_true")
@@ -357,9 +362,19 @@ def main(argv: list[str] | None = None) -> int:
     what = "modelled vision" if args.vision == "model" else \
         f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} at {hz:g} Hz"
     print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}")
+    sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
+    sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
+    fp_vision = FuserParams()
+    if sig_m is not None:
+        fp_vision = replace(fp_vision, sigma_vision_lateral_m=sig_m)
+    if sig_r is not None:
+        fp_vision = replace(fp_vision, sigma_vision_heading_rad=sig_r)
+    if sig_m is not None or sig_r is not None:
+        print(f"fuser for the outage run: sigma_vision_lateral_m={fp_vision.sigma_vision_lateral_m:g} "
+              f"sigma_vision_heading_rad={fp_vision.sigma_vision_heading_rad:g}")
     res = {}
     for name, sc in runs.items():
-        r = run(sc, pilot_params=pp)
+        r = run(sc, fuser_params=fp_vision if name == "outage" else None, pilot_params=pp)
         res[name] = r
         extra = "" if r.xte_rms_outage_cm is None else \
             f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"

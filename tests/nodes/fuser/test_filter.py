@@ -250,3 +250,19 @@ def test_map_guidance_follows_a_curved_row():
         assert line.offset_of((x, y_row + 0.05)) == pytest.approx(0.05, abs=2e-3)
         k1 = line.nearest_row((x, y_row + 0.9 + 0.1))
         assert k1 == 1
+
+
+def test_state_carries_the_mapped_row_curvature_as_driven():
+    """The same sinusoidal row: kappa = y'' / (1 + y'^2)^1.5 of y = A sin(2 pi x / lambda), and the
+    sign flips when the line is driven the other way (after a headland turn)."""
+    A, lam = 0.15, 60.0
+    xs = np.arange(0.0, 60.5, 0.5)
+    line = GuidanceLine.from_path(np.stack([xs, A * np.sin(2 * np.pi * xs / lam)], axis=1), 0.9)
+    x = 15.0  # the crest: y' = 0, y'' = -A (2 pi / lambda)^2
+    params = FuserParams(guidance="map")
+    est = ekf.Estimate(np.array([x, A, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0]), np.eye(model.NX) * 1e-4, 0)
+    st = replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
+    kappa = -A * (2 * np.pi / lam) ** 2
+    assert fuser.output(st, 0, params).line_curvature_1pm == pytest.approx(kappa, rel=0.02)
+    back = replace(st, direction=-1)
+    assert fuser.output(back, 0, params).line_curvature_1pm == pytest.approx(-kappa, rel=0.02)
