@@ -319,6 +319,7 @@ class Renderer:
         d["top3"] = cv2.dilate(hm, np.ones((3, 3), np.uint8))  # within 1 texel
         d["boll_allow"] = (patch.boll_mask.astype(np.float32) * np.float32(0.045)
                            if patch.boll_mask is not None and self.has_bolls else None)
+        d["top_wall"] = d["top"] - d["boll_allow"] if d["boll_allow"] is not None else d["top"]
         r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(r_dil_m / band.texel_m)))
         d["r_dil_m"] = r_dil_m
@@ -332,6 +333,7 @@ class Renderer:
             rr = max(1, int(math.ceil(rk / band.texel_m)))
             levels.append((rk, cv2.dilate(hm, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
         d["dil_levels"] = levels
+        d["dil_stack"] = np.ascontiguousarray(np.dstack([Hk for _, Hk in levels])) if len(levels) > 1 else levels[0][1]
         d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
         return d
 
@@ -483,18 +485,31 @@ class Renderer:
         K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.0 * band.r_dil_m)))))
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
         start = np.full(shape, zmin if self.COARSE_MARCH else zmax, np.float32)
-        found = np.zeros(shape, bool)
-        buf = (np.empty(shape, np.float32), np.empty(shape, np.float32))
-        h = np.empty(shape, np.float32)
-        for k in range(0, K + 1 if self.COARSE_MARCH else 0):
-            mx, my = self._maps(bxy, P, Cx, Cy, Cz, float(zs[k]), buf)
-            cv2.remap(band.dil, mx, my, cv2.INTER_LINEAR, dst=h, borderMode=cv2.BORDER_CONSTANT, borderValue=BV)
-            new = h >= zs[k]
-            new &= ~found
-            np.copyto(start, zs[max(0, k - 1)], where=new)
-            found |= new
-            if found.all():
-                break
+        if self.COARSE_MARCH:
+            # every level in one remap: the maps of all K + 1 levels stacked (rows under 32767)
+            n_lev = K + 1
+            per = max(1, 32000 // shape[0])
+            first = np.full(shape, -1, np.int32)
+            kx0 = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
+            ky0 = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
+            desc_all = (Cz - zs.astype(np.float64)).astype(np.float32)
+            for k0 in range(0, n_lev, per):
+                k1 = min(n_lev, k0 + per)
+                d = desc_all[k0:k1, None, None]
+                mx = bxy[0][None] * d
+                mx += kx0
+                my = bxy[1][None] * d
+                my += ky0
+                h = cv2.remap(band.dil, mx.reshape(-1, shape[1]), my.reshape(-1, shape[1]), cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(k1 - k0, *shape)
+                hit = h >= zs[k0:k1, None, None]
+                anyhit = hit.any(axis=0)
+                kf = np.argmax(hit, axis=0).astype(np.int32) + k0
+                np.copyto(first, kf, where=anyhit & (first < 0))
+                if (first >= 0).all():
+                    break
+            ok = first >= 0
+            start[ok] = zs[np.maximum(0, first[ok] - 1)]
         # level 1: half resolution, active rays only
         lev = band.levels[1]
         h1, w1 = lev[3].shape
@@ -509,6 +524,7 @@ class Renderer:
         Czf = np.float32(Cz)
 
         mbuf = np.empty((2, -(-z.size // 1024) * 1024), np.float32)
+        BV4 = (BV, BV, BV, BV)
 
         def sample(img, zv, bxv, byv):
             # remap wants 2-D maps under 32767 rows: lay the active rays out 1024 to a row
@@ -522,8 +538,9 @@ class Renderer:
             myv[:n] += ky
             mxv[n:] = -10
             myv[n:] = -10
-            return cv2.remap(img, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=BV).ravel()[:n]
+            r = cv2.remap(img, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=BV4)
+            return r.reshape(m, -1)[:n] if r.ndim == 3 else r.ravel()[:n]
 
         out = np.full(z.size, zmin, np.float32)
         idx = np.arange(z.size)
@@ -531,32 +548,39 @@ class Renderer:
         hit0 = fz <= 0
         out[idx[hit0]] = z[hit0]
         keep = ~hit0
-        idx, z, fz, bx, by, step, safe = (v[keep] for v in (idx, z, fz, bx, by, step, safe))
+        # the per-ray constants travel together (one gather per iteration)
+        C = np.stack([bx, by, step, safe])[:, keep]
+        idx, z, fz = idx[keep], z[keep], fz[keep]
+        # the dilated surfaces (radius r_k) in one 3-channel image, and their jump factors
+        jump = [np.float32(rk / band.r_dil_m) for rk, _ in band.dil_levels]
         self._active = []
         for it in range(400):
             self._active.append(idx.size)
             if idx.size == 0:
                 break
+            bx, by, step, safe = C
             # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing 20 % an
-            # iteration for the few
-            # rays that graze a wall for long; and where a dilated surface (radius r_k) is below the
-            # ray, no surface lies above it within r_k sideways, so the ray may jump down to it as
-            # far as r_k sideways allows: take the longest of these
+            # iteration for the few rays that graze a wall for long; and where a dilated surface
+            # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
+            # ray may jump down to it as far as r_k sideways allows: take the longest of these
             zn = z - step * np.float32(1.2 ** it)
-            for rk, Hk in band.dil_levels:
-                hd = sample(Hk, z, bx, by)
-                cand = np.maximum(hd, z - safe * np.float32(rk / band.r_dil_m))
-                np.copyto(zn, np.minimum(zn, cand), where=hd < z)
+            hd = sample(band.dil_stack, z, bx, by)                       # (n, levels)
+            hd = hd.T.copy() if hd.ndim == 2 else hd[None]
+            for k in range(hd.shape[0]):
+                hk = hd[k]
+                cand = np.maximum(hk, z - safe * jump[k])
+                np.copyto(zn, np.minimum(zn, cand), where=hk < z)
             np.maximum(zn, np.float32(zmin), out=zn)
             fn = zn - sample(Hm, zn, bx, by)
             cross = fn <= 0
             if cross.any():
                 # secant between (z, f > 0) and (zn, fn <= 0)
-                zc = z[cross] - fz[cross] * (z[cross] - zn[cross]) / np.maximum(fz[cross] - fn[cross], 1e-6)
-                out[idx[cross]] = zc
+                zc = z - fz * (z - zn) / np.maximum(fz - fn, 1e-6)
+                out[idx[cross]] = zc[cross]
             fin = cross | (zn <= zmin)
             keep = ~fin
-            idx, z, fz, bx, by, step, safe = (v[keep] for v in (idx, zn, fn, bx, by, step, safe))
+            C = C[:, keep]
+            idx, z, fz = idx[keep], zn[keep], fn[keep]
         zz = out.reshape(h1, w1)
         return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
 
@@ -607,13 +631,11 @@ class Renderer:
             # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
             # the top of its own texel neighbourhood (more than 1.5 cm below it: a wall)
-            below = cv2.remap(band.top, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            # (a boll, its dome and below the dome its lower half, is up to its diameter below its
+            # top: not a wall; `top_wall` is the top less that allowance)
+            below = cv2.remap(band.top_wall, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             below -= zb
             below -= np.float32(0.015)
-            if band.boll_allow is not None:
-                # a boll (its dome, and below the dome its lower half) is up to its diameter below
-                # its top: not a wall
-                below -= cv2.remap(band.boll_allow, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             np.clip(below, 0.0, 0.35, out=below)
             if self.wall_texture:
                 amp = np.minimum(below, np.float32(0.02))
@@ -704,14 +726,18 @@ def _stop_jobs() -> None:
 _CACHE: dict = {}
 
 
-def renderer_for(field: Field, rig: CameraRig) -> Renderer:
-    """A cached Renderer per (field, rig) (the patch and noise buffers are reused)."""
+def renderer_for(field: Field, rig: CameraRig, *, prefetch: bool = False) -> Renderer:
+    """A cached Renderer per (field, rig) (the patch and noise buffers are reused; `truth` finds
+    the camera's bolls in the same patch). prefetch=True: it builds patches ahead (see
+    `Renderer.ensure_patch`)."""
     key = (id(field), rig)
     r = _CACHE.get(key)
     if r is None or r.field is not field:
         if len(_CACHE) > 8:
             _CACHE.clear()
         r = _CACHE[key] = Renderer(field, rig)
+    if prefetch:
+        r.prefetch = True
     return r
 
 

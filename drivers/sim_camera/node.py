@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rowpilot.sim.camera import rig_preset
-from rowpilot.sim.render import Pose, Renderer
+from rowpilot.sim.render import Pose, renderer_for
 from rowpilot.sim.truth import truth
 from rowpilot.sim.world import field_from
 
@@ -36,13 +36,15 @@ def main(node) -> None:
     p = node.params(Params)
     field = field_from(p.kind, p.seed, p.difficulty, p.crop)
     rig = rig_preset(p.rig or p.kind, p.width, p.height)
-    renderer = Renderer(field, rig, prefetch=True)
+    # the renderer truth() uses too (it finds the visible bolls in the same patch), building patches
+    # ahead of the vehicle in a background thread
+    renderer = renderer_for(field, rig, prefetch=True)
     pair = "right" in node.spec.outputs
     right_rig = rig.right()
-    right_renderer = Renderer(field, right_rig, prefetch=True) if pair else None
+    right_renderer = renderer_for(field, right_rig, prefetch=True) if pair else None
     rgb_out = node.frame_output("left" if pair else "rgb")
     depth_out = node.frame_output("depth") if "depth" in node.spec.outputs else None
-    # the first patch of the field takes a few seconds: build it before the frame loop starts
+    # the first patch of the field takes a second or more: build it before the frame loop starts
     renderer.ensure_patch(field.start_pose())
     node.wait_for("pose")
     k = 0
