@@ -63,10 +63,17 @@ class BollsParams:
     sharpness_alpha: float = 0.1  # EWMA weight of the sharpness reference; ours
     jerk_px: float = 40.0         # image-centre motion this far from the motion predicted by the
                                   # last good pair: "jerk"; ours
+    jerk_deg: float = 2.0         # predict="motion": a camera turn over this between two frames: "jerk";
+                                  # ours (the rover turns well under 1 deg a frame at 5 frames/s)
+    jerk_m: float = 0.04          # predict="motion": camera motion this far from what its running
+                                  # velocity predicts: "jerk"; ours (6 cm a frame at 1.04 km/h)
     max_scale_change: float = 0.15  # |det(A)^(1/2) - 1| of the homography's linear part above this:
                                   # "jerk"; ours
     max_consecutive_bad: int = 5  # after this many bad frames in a row the tracker starts again from
-                                  # the next one (held bolls retired; 1 s at 5 frames/s); ours
+                                  # the next one (1 s at 5 frames/s); ours
+    reidentify: bool = True       # on that restart, carry the held bolls to the new frame by the last
+                                  # camera velocity and match them like any frame (predict="motion"
+                                  # only); False retires them (their bolls get new ids); ours
 
     # --- height above ground, §2.4 eqs. (5)-(7) --------------------------------------------------
     tilt_deg: float = 81.9        # camera inclination below the horizontal, mu                §2.4

@@ -101,6 +101,8 @@ class TrackState:
     frames: int
     bad_counts: tuple[tuple[str, int], ...] = tuple((r, 0) for r in BAD_REASONS)
     reanchors: int = 0             # times the tracker started again after max_consecutive_bad bad frames
+    motion_rate_m_s: tuple[float, float, float] | None = None  # camera translation per second, camera
+                                   # frame, of the last good pair with a motion estimate (re-identification)
 
     @staticmethod
     def empty() -> "TrackState":
@@ -252,6 +254,27 @@ def check_frame(feat: Features, state: TrackState, H: np.ndarray | None, matches
     return None
 
 
+def check_frame_motion(feat: Features, state: TrackState, motion: tuple[np.ndarray, np.ndarray] | None,
+                       stamp_ns: int, params: BollsParams) -> str | None:
+    """check_frame for predict="motion": the same blur test; "few_features" when the camera motion
+    has no estimate (under min_matches PnP inliers); "jerk" when it turns by more than jerk_deg or
+    moves more than jerk_m away from the motion its running velocity predicts (ours)."""
+    if state.sharpness_ref is not None and feat.sharpness < params.blur_ratio * state.sharpness_ref:
+        return "blur"
+    if state.ref is None:
+        return None
+    if motion is None:
+        return "few_features"
+    R, t = motion
+    if math.degrees(float(np.linalg.norm(cv2.Rodrigues(R)[0]))) > params.jerk_deg:
+        return "jerk"
+    if state.motion_rate_m_s is not None and state.ref_stamp_ns is not None:
+        expected = np.asarray(state.motion_rate_m_s) * (stamp_ns - state.ref_stamp_ns) * 1e-9
+        if float(np.linalg.norm(t - expected)) > params.jerk_m:
+            return "jerk"
+    return None
+
+
 def associate(prev_uv: np.ndarray, det_uv: np.ndarray, H: np.ndarray, gate_px: float,
               offset_px: np.ndarray | None = None, allowed: np.ndarray | None = None) -> list[tuple[int, int]]:
     """Pairs (boll index, detection index): H p (+ its offset) within gate of d, and H^-1 d (less the
@@ -331,7 +354,12 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         pairs_f = match_features(state.ref, feat)
         H, matches, inliers = match_homography(state.ref, feat, params, pairs_f)
     size = (rgb.shape[1], rgb.shape[0])
-    reason = check_frame(feat, state, H, matches, inliers, stamp_ns, size, params)
+    motion_pre = None
+    if params.predict == "motion" and state.ref is not None:
+        motion_pre = estimate_motion(state.ref, feat, pairs_f, info, params)
+        reason = check_frame_motion(feat, state, motion_pre, stamp_ns, params)
+    else:
+        reason = check_frame(feat, state, H, matches, inliers, stamp_ns, size, params)
     counts = dict(state.bad_counts)
 
     reanchored = False
@@ -339,8 +367,17 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         # bad for too long to follow the bolls: start again from this frame (its detections become
         # new bolls, the ones held are retired) rather than match against an ever older frame
         counts[reason] += 1
+        carried, extrap = (), None
+        if params.reidentify and params.predict == "motion" and state.motion_rate_m_s is not None \
+                and state.ref_stamp_ns is not None:
+            # ours: the held bolls are carried to this frame by the last camera velocity (the rover
+            # drives on at a steady speed) and matched to its detections like any other frame
+            carried = tuple(b for b in state.bolls if b.p_cam_m is not None)
+            extrap = (np.eye(3), np.asarray(state.motion_rate_m_s) * (stamp_ns - state.ref_stamp_ns) * 1e-9)
         state = replace(TrackState.empty(), next_id=state.next_id, frames=state.frames,
-                        reanchors=state.reanchors + 1)
+                        reanchors=state.reanchors + 1, bolls=carried,
+                        ref_stamp_ns=state.ref_stamp_ns if carried else None,
+                        motion_rate_m_s=state.motion_rate_m_s)
         H, matches, inliers, reason, reanchored = None, 0, 0, None, True
         pairs_f = None
     elif reason is not None:
@@ -357,8 +394,10 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     hgt, p_veh = heights_m(det.centroid_px, np.where(zvalid, z, 1.0), info, params)
     p_cam_det = _centres_camera(det.centroid_px, np.where(zvalid, z, 1.0), info, params)
     motion = None
-    if params.predict == "motion" and H is not None:
-        motion = estimate_motion(state.ref, feat, pairs_f, info, params)
+    if params.predict == "motion" and not reanchored:
+        motion = motion_pre
+    elif reanchored and extrap is not None:
+        motion = extrap
 
     prev_uv = np.array([b.uv_px for b in state.bolls], np.float64).reshape(-1, 2)
     dt = (stamp_ns - state.ref_stamp_ns) * 1e-9 if state.ref_stamp_ns is not None else 0.0
@@ -383,14 +422,15 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         has = np.isfinite(p_cam_pred).all(axis=1)
         if has.any():
             prop[has] = project(p_cam_pred[has], info)
-        prop = np.where(np.isfinite(prop), prop, apply_h(H, prev_uv) + offset)
+        prop = np.where(np.isfinite(prop), prop, apply_h(H, prev_uv) + offset if H is not None else np.inf)
         d_fwd = np.linalg.norm(prop[:, None, :] - det.centroid_px[None, :, :], axis=2)
         # the inverse check: each detection carried back to the reference frame by the inverse
         # motion (its own depth), or by H^-1 where it has none
-        back = apply_h(np.linalg.inv(H), det.centroid_px)
+        back_h = apply_h(np.linalg.inv(H), det.centroid_px) if H is not None else np.full((len(det), 2), np.inf)
+        back = back_h.copy()
         if zvalid.any():
             back[zvalid] = project((p_cam_det[zvalid] - t) @ R, info)
-        back = np.where(np.isfinite(back), back, apply_h(np.linalg.inv(H), det.centroid_px))
+        back = np.where(np.isfinite(back), back, back_h)
         d_back = np.linalg.norm(back[None, :, :] - prev_uv[:, None, :], axis=2)
         pairs = assign(d_fwd, d_back, params.gate_px, allowed) if len(prev_uv) and len(det) else []
     else:
@@ -448,6 +488,11 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
         new_ids.append(next_id)
         next_id += 1
 
+    rate = state.motion_rate_m_s
+    if motion is not None and not reanchored and state.ref_stamp_ns is not None and stamp_ns > state.ref_stamp_ns:
+        now = motion[1] / ((stamp_ns - state.ref_stamp_ns) * 1e-9)
+        rate = tuple(float(x) for x in (now if rate is None else 0.5 * np.asarray(rate) + 0.5 * now))
+    reidentified = tuple(b.id for i, b in enumerate(state.bolls) if reanchored and i in matched_b)
     velocity = state.velocity_px_s
     if H is not None:
         c = np.array([[w / 2.0, h / 2.0]])
@@ -462,11 +507,11 @@ def step(state: TrackState, rgb: np.ndarray, depth_mm: np.ndarray, info: CameraI
     ref = feat if len(feat.xy) >= params.min_matches else None
     new_state = TrackState(bolls=bolls_t if ref is not None else (), next_id=next_id, ref=ref, ref_stamp_ns=stamp_ns, velocity_px_s=velocity,
                            sharpness_ref=sref, consecutive_bad=0, frames=state.frames + 1,
-                           bad_counts=tuple(counts.items()), reanchors=state.reanchors)
+                           bad_counts=tuple(counts.items()), reanchors=state.reanchors, motion_rate_m_s=rate)
     res = FrameResult(stamp_ns=stamp_ns, ok=True, bad_reason=None, homography=H, matches=inliers,
                       detections=len(det), new_ids=tuple(new_ids), reference_stamp_ns=stamp_ns, bolls=bolls_t,
                       positions_vehicle_m=_positions(bolls_t, info, params), reanchored=reanchored,
-                      motion=motion)
+                      motion=motion, reidentified=reidentified)
     return new_state, res
 
 

@@ -47,7 +47,7 @@ def test_departures_are_the_only_fields_with_paper_values_not_kept():
 
 def test_every_field_is_paper_departure_or_ours():
     ours = {"orb_features", "orb_fast_threshold", "gate_px", "max_missed", "border_px", "min_matches", "blur_ratio", "sharpness_alpha",
-            "jerk_px", "max_scale_change", "max_consecutive_bad", "camera_height_m", "height_method", "eq5_reading",
+            "jerk_px", "jerk_deg", "jerk_m", "reidentify", "max_scale_change", "max_consecutive_bad", "camera_height_m", "height_method", "eq5_reading",
             "eq7_depth", "depth_percentile", "seed"}
     fields = {f.name for f in dataclasses.fields(BollsParams)}
     assert fields == {f for f, _, _ in PAPER} | set(DEPARTURES) | ours

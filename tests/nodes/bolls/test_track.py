@@ -275,7 +275,7 @@ def test_a_boll_split_in_two_contours_is_one_boll_with_fragment_px_or_merge_m():
 def test_after_max_consecutive_bad_frames_the_tracker_starts_again():
     field = S.make_field(2400, 700, 70, seed=7)
     flat = np.full((H, W, 3), 100, np.uint8)
-    params = BollsParams(max_consecutive_bad=5)
+    params = BollsParams(max_consecutive_bad=5, reidentify=False)   # the held bolls retired on the restart
     st, out = run(field, range(16), params, render=lambda k: flat if 3 <= k < 11 else S.render(field, H_true(k), W, H))
     flags = [(res.ok, res.bad_reason, res.reanchored) for _, res in out]
     assert flags[3:8] == [(False, "blur", False)] * 5          # five bad frames: tracks held
