@@ -11,6 +11,8 @@ camera (`rig.right()`, baseline_m along the camera's x). `depth` stays available
 """
 from __future__ import annotations
 
+import collections
+import time
 from dataclasses import dataclass
 
 from rowpilot.sim.camera import rig_preset
@@ -30,6 +32,7 @@ class Params:
     height: int = 720
     rate_hz: float = 5.0          # seed 000's ZED ran at 5 frames/s
     frame_id: str = "camera"
+    pose_wait_s: float = 1.0      # longest wall wait at a frame's tick for the pose of that tick
 
 
 def main(node) -> None:
@@ -48,8 +51,28 @@ def main(node) -> None:
     renderer.ensure_patch(field.start_pose())
     node.wait_for("pose")
     k = 0
-    for _ in node.every(1.0 / p.rate_hz):
-        pose_msg = node.latest("pose")
+    poses: collections.deque = collections.deque(maxlen=4096)
+    last = None
+    for now_ns in node.every(1.0 / p.rate_hz):
+        # the first pose at or after this tick (the newest could be later: in lockstep with an
+        # unpaced sim_steer the sim runs on to its hold point while a frame renders)
+        pose_msg = None
+        deadline = time.monotonic() + p.pose_wait_s
+        while not node.stopping:
+            for m in node.inputs("pose", timeout_s=0.0):
+                if m is None:
+                    break
+                poses.append(m)
+            while poses and poses[0].stamp_ns < now_ns:
+                last = poses.popleft()
+            if poses:
+                pose_msg = poses[0]
+                break
+            if time.monotonic() >= deadline:
+                break
+            time.sleep(0.0005)
+        if pose_msg is None:
+            pose_msg = last if last is not None else node.latest("pose")
         stamp = pose_msg.stamp_ns
         pose = Pose(pose_msg.x_m, pose_msg.y_m, pose_msg.yaw_rad)
         rgb = rgb_out.loan("bgr8", rig.width, rig.height)
