@@ -589,4 +589,6 @@ def to_message(res: FrameResult, params: BollsParams) -> "BollsMsg":
                     homography=[float(x) for x in res.homography.ravel()] if res.homography is not None else None,
                     matches=res.matches, detections=res.detections, frame_ok=res.ok, bad_reason=res.bad_reason,
                     reference_stamp_ns=res.reference_stamp_ns, new_ids=list(res.new_ids),
-                    reanchored=res.reanchored)
+                    reanchored=res.reanchored, reidentified=list(res.reidentified),
+                    camera_motion=([float(x) for x in res.motion[0].ravel()] + [float(x) for x in res.motion[1]])
+                    if res.motion is not None else None)

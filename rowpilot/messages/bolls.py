@@ -47,3 +47,7 @@ class BollsMsg(Message, frozen=True):
     reference_stamp_ns: int = 0
     new_ids: list[int] = msgspec.field(default_factory=list)
     reanchored: bool = False  # the tracker started again on this frame after too many bad frames
+    reidentified: list[int] = msgspec.field(default_factory=list)  # on that restart, ids of held bolls
+    # carried over it and matched again (the rest are still held, or retired)
+    camera_motion: list[float] | None = None  # predict="motion": [R (9, row-major), t (3, m)] with
+    # X_this = R X_previous_good + t in the camera frame; None when there is no estimate

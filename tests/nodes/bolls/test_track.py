@@ -108,7 +108,8 @@ def test_bolls_entering_the_view_get_new_ids_in_order(field):
     assert len(new) == len(ids_of_field_bolls(field, out))
 
 
-def test_bad_frames_are_reported_and_tracks_survive_them(field):
+@pytest.mark.parametrize("predict", ["motion", "homography"])
+def test_bad_frames_are_reported_and_tracks_survive_them(field, predict):
     def render(k):
         img = S.render(field, H_true(k), W, H)
         if k == 10:   # motion blur
@@ -119,7 +120,7 @@ def test_bad_frames_are_reported_and_tracks_survive_them(field):
             return S.render(S.make_field(1200, 800, 10, seed=99), np.eye(3), W, H)
         return img
 
-    st, out = run(field, range(25), BollsParams(), render=render)
+    st, out = run(field, range(25), BollsParams(predict=predict), render=render)
     reasons = {k: res.bad_reason for k, res in out if not res.ok}
     assert reasons == {10: "blur", 13: "jerk", 16: "few_features"}
     for k in (10, 13, 16):
@@ -130,6 +131,13 @@ def test_bad_frames_are_reported_and_tracks_survive_them(field):
     assert {i: s for i, s in seen.items() if len(s) > 1} == {}, "a bad frame broke a track"
     msg = to_message(out[13][1], BollsParams())
     assert msg.frame_ok is False and msg.bad_reason == "jerk" and msg.homography is None
+    assert msg.camera_motion is None
+    good = to_message(out[12][1], BollsParams())
+    if predict == "motion":
+        R = np.array(good.camera_motion[:9]).reshape(3, 3)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and len(good.camera_motion) == 12
+    else:
+        assert good.camera_motion is None
 
 
 def test_a_featureless_frame_is_few_features():
