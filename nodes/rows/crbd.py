@@ -4,11 +4,13 @@ Runs `vanishing.detect_image_pattern` over every image in DIR/Images (or those o
 DIR/split.tsv), writes RESULTS/<stem>.tmg in the dataset's result format (240 lines of the three
 adjacent rows around the centre) and, where DIR/GT data/<stem>.crp exists, prints the image's CRDA
 (our port of CRDA.m, `crda.py`). Last line: `summary: images=<n> mean_crda=<x>`.
-`--baseline` scores the shipped TMGEM results instead of running the detector.
+`--baseline` scores the shipped TMGEM results instead of running the detector; `--variant session1`
+runs the first session's detector (test 0.7598, train 0.7965).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -20,6 +22,18 @@ from rowpilot.nodes.rows.crda import crda, load_matrix, write_tmg
 from rowpilot.nodes.rows.vanishing import VanishingParams, detect_image_pattern
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+# CRBD's pixel convention: createGTImage.m marks ground-truth position u at the 1-based pixel
+# floor(u) + 1, i.e. the 0-based pixel j covers [j, j + 1) and its centre is j + 0.5. Our detector
+# works in pixel-centre coordinates (pixel j at u = j), so a result is shifted by +0.5 px for the .tmg.
+CRBD_PIXEL_ORIGIN_PX = 0.5
+
+# selectable detectors: name -> (parameters, pixel origin added to the .tmg)
+VARIANTS = {
+    "default": (VanishingParams(), CRBD_PIXEL_ORIGIN_PX),
+    # session 1's detector exactly as scored then (no pixel-origin correction, global polynomial)
+    "session1": (VanishingParams(coarse_fft=False, refine="poly", track_passes=0, follow_passes=0), 0.0),
+}
 
 
 def read_split(directory: Path) -> dict[str, str]:
@@ -57,6 +71,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for the <stem>.tmg results")
     ap.add_argument("--split", choices=("train", "test"), help="only the images of this split of split.tsv")
     ap.add_argument("--baseline", action="store_true", help="score DIR/TMGEM results instead of detecting")
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="default",
+                    help="detector variant (session1: the first session's detector and figures)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a VanishingParams field (e.g. --set band_px=8)")
     args = ap.parse_args(argv)
@@ -71,7 +87,8 @@ def main(argv: list[str]) -> int:
             return 2
         kind = type(getattr(VanishingParams(), name))
         overrides[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
-    params = VanishingParams(**overrides)
+    base, origin_px = VARIANTS[args.variant]
+    params = dataclasses.replace(base, **overrides)
 
     try:
         paths = images(args.dir, args.split)
@@ -91,7 +108,7 @@ def main(argv: list[str]) -> int:
             t0 = time.perf_counter()
             pattern = detect_image_pattern(bgr, params)
             times.append(time.perf_counter() - t0)
-            U = pattern.central_rows(bgr.shape[1])
+            U = pattern.central_rows(bgr.shape[1]) + origin_px
         write_tmg(args.out / f"{path.stem}.tmg", U)
         gt = args.dir / "GT data" / f"{path.stem}.crp"
         if gt.exists():

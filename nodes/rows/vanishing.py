@@ -61,6 +61,17 @@ class VanishingParams:
     clip_below_mean: bool = False  # keep only the index above each row's mean (vegetation side)
     binarise: bool = False  # Otsu-threshold the index before profiles
     index: str = "exg"  # vegetation index: "exg" (excess green on chromaticities) | "exgr"
+    coarse_fft: bool = True  # coarse search's Fourier sums by FFT (False: the direct sums of session 1)
+    refine: str = "track"  # "poly": global cubic c(v) / quadratic d(v); "track": per-band, smoothed
+    track_passes: int = 0  # "track" passes after the `refine_passes`
+    track_residual: bool = False  # "track": smooth the change against the current pattern (cycles)
+    track_ridge: float = 0.0  # "track", residual: pull of every image row towards no change
+    track_rho_penalty: float = 0.001  # "track": penalty per squared ρ grid step between bands
+    track_lambda_c: float = 1e3  # "track": Whittaker smoothing of c(v) (per image row, px²)
+    track_lambda_d: float = 1e5  # "track": same for d(v)
+    follow_passes: int = 0  # curvature-following passes (`_band_follow`) after the refinement
+    follow_fit_bands: int = 3  # bands below a band whose straight continuation predicts it
+    follow_min_peak: float = 0.3  # bands with a fold peak below this × the median keep the prediction
 
 
 @dataclass(frozen=True)
@@ -142,10 +153,19 @@ def _coarse(f: np.ndarray, params: VanishingParams) -> tuple[float, float, float
     H, W = f.shape
     u_ref = W / 2
     rows = np.arange(H - 1, -1, -params.row_step, dtype=np.float64)[::-1]
-    step = 1.2e-4  # 1/d grid: moves the phase of a pixel ≤ 160 px from the centre by ≤ 0.02 cycles
-    inv_d = np.arange(1 / 400, 1 / params.spacing_top_min_px + step, step)
-    u = np.arange(W, dtype=np.float64) - u_ref
-    Z = f[rows.astype(int)] @ np.exp(-2j * np.pi * u[:, None] * inv_d[None, :])  # (R, J)
+    if params.coarse_fft:
+        # the same sums on the grid 1/d = k/8192 (step 1.22e-4) by one zero-padded FFT per image row
+        n_fft = 8192
+        step = 1.0 / n_fft
+        k = np.arange(int(np.ceil(n_fft / 400)), int(n_fft / params.spacing_top_min_px) + 2)
+        inv_d = k * step
+        F = np.fft.rfft(f[rows.astype(int)], n=n_fft, axis=1)[:, k]
+        Z = F * np.exp(2j * np.pi * u_ref * inv_d)[None, :]  # (R, J)
+    else:
+        step = 1.2e-4  # 1/d grid: moves the phase of a pixel ≤ 160 px from the centre by ≤ 0.02 cycles
+        inv_d = np.arange(1 / 400, 1 / params.spacing_top_min_px + step, step)
+        u = np.arange(W, dtype=np.float64) - u_ref
+        Z = f[rows.astype(int)] @ np.exp(-2j * np.pi * u[:, None] * inv_d[None, :])  # (R, J)
     vb = H - 1.0
     v_vps = vb - 1.0 / np.linspace(1 / (vb - params.vp_min_px), 1 / (vb - params.vp_max_px), params.vp_steps)
     d_bottom = np.geomspace(params.spacing_min_px, params.spacing_max_px, params.spacing_steps)
@@ -172,14 +192,11 @@ def _coarse(f: np.ndarray, params: VanishingParams) -> tuple[float, float, float
     return best
 
 
-def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
-    """One pass of refinement of c(v) (row 0's position) and d(v) (spacing), pixels, (H,) each.
+def _band_folds(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
+    """Per band of `band_px` image rows, the profile folded over the phase of the pattern scaled by ρ.
 
-    The image is cut into bands of `band_px` rows. In each band the profile is folded over the phase
-    of the pattern scaled by ρ about the image centre (a 1-D Pattern Hough per band, seed 004 §IV-C),
-    for a grid of ρ. The spacing scale is one smooth function ρ(v) = ρ_a + ρ_b·t for the whole image,
-    chosen to maximise the sum of the bands' fold peaks; each band's peak then gives a sample of c,
-    and c(v) is a polynomial of degree `deg_c` fitted to the samples, weighted by peak height.
+    Returns (bands, folds, rhos): bands a list of image-row index arrays (top to bottom), folds
+    (Bn, P, fold_bins) the smoothed mean profile per phase bin for each of the P spacing scales ρ.
     """
     H, W = f.shape
     u_ref = W / 2
@@ -203,9 +220,40 @@ def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
         fold = np.fft.irfft(np.fft.rfft(fold / np.maximum(cnt, 1), axis=1) * K, nb, axis=1)
         bands.append(v)
         folds.append(fold)
+    return bands, (np.asarray(folds) if folds else np.zeros((0, P, nb))), rhos
+
+
+def _fold_peak(fold: np.ndarray, params: VanishingParams) -> float:
+    """Phase of a fold's maximum, cycles in [−0.5, 0.5) (parabola or centroid, sub-bin)."""
+    nb = fold.shape[0]
+    j = int(np.argmax(fold))
+    if params.peak_halfwidth_bins > 0:
+        # centroid of the fold above its mean within ± peak_halfwidth_bins of the maximum
+        k = np.arange(j - params.peak_halfwidth_bins, j + params.peak_halfwidth_bins + 1)
+        y = np.maximum(fold[k % nb] - fold.mean(), 0)
+        off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
+    else:
+        y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
+        den = y0 - 2 * y1 + y2
+        off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    return ((j + 0.5 + off) / nb + 0.5) % 1.0 - 0.5
+
+
+def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
+    """One pass of refinement of c(v) (row 0's position) and d(v) (spacing), pixels, (H,) each.
+
+    The image is cut into bands of `band_px` rows. In each band the profile is folded over the phase
+    of the pattern scaled by ρ about the image centre (a 1-D Pattern Hough per band, seed 004 §IV-C),
+    for a grid of ρ. The spacing scale is one smooth function ρ(v) = ρ_a + ρ_b·t for the whole image,
+    chosen to maximise the sum of the bands' fold peaks; each band's peak then gives a sample of c,
+    and c(v) is a polynomial of degree `deg_c` fitted to the samples, weighted by peak height.
+    """
+    H, W = f.shape
+    u_ref = W / 2
+    bands, folds, rhos = _band_folds(f, c, d, v_top, params)
+    P = len(rhos)
     if len(bands) <= params.deg_c + 1:
         return c, d
-    folds = np.asarray(folds)  # (Bn, P, nb)
     peak = folds.max(axis=2) - folds.mean(axis=2)  # (Bn, P)
     vs = np.array([v.mean() for v in bands])
     t = (vs - (H - 1)) / H  # (Bn,) in (−1, 0]
@@ -218,18 +266,7 @@ def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
     sel = idx[ia, ib]  # (Bn,)
     cs, ws = np.empty(len(bands)), np.empty(len(bands))
     for n, (v, i) in enumerate(zip(bands, sel)):
-        fold = folds[n, i]
-        j = int(np.argmax(fold))
-        if params.peak_halfwidth_bins > 0:
-            # centroid of the fold above its mean within ± peak_halfwidth_bins of the maximum
-            k = np.arange(j - params.peak_halfwidth_bins, j + params.peak_halfwidth_bins + 1)
-            y = np.maximum(fold[k % nb] - fold.mean(), 0)
-            off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
-        else:
-            y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
-            den = y0 - 2 * y1 + y2
-            off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-        psi = ((j + 0.5 + off) / nb + 0.5) % 1.0 - 0.5  # shift of the rows, cycles of d
+        psi = _fold_peak(folds[n, i], params)  # shift of the rows, cycles of d
         vm = v.mean()
         d_m = rhos[i] * float(np.interp(vm, v, d[v]))
         cs[n] = u_ref + rhos[i] * (float(np.interp(vm, v, c[v])) - u_ref) + psi * d_m
@@ -248,14 +285,168 @@ def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
     return np.polyval(pc, tt), rho_v * d
 
 
+def _whittaker(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
+    """Whittaker smoother: argmin_z Σ w·(y − z)² + lam·Σ (Δ²z)². y, w: (N,). Returns (N,).
+
+    Where w = 0 the result is the smooth (linear at the ends) interpolation of its neighbours.
+    """
+    n = len(y)
+    D = np.diff(np.eye(n), 2, axis=0)
+    A = np.diag(w) + lam * D.T @ D
+    return np.linalg.solve(A + 1e-9 * np.eye(n), w * y)
+
+
+def _band_track(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
+    """One pass of curvature-following refinement of c(v) and d(v), pixels, (H,) each.
+
+    Same per-band folds as `_band_refine`, but the spacing scale ρ is chosen per band (a Viterbi path
+    over the bands with a penalty `track_rho_penalty` per squared grid step between neighbouring bands,
+    in units of the median band peak), the band's shift is unwrapped from the bottom band upwards (so
+    a row that curves by more than half a spacing stays the same row), and c(v), d(v) are Whittaker-
+    smoothed per image row (`track_lambda_c`, `track_lambda_d`, weights = fold peak heights) instead of
+    a global polynomial. Rows above the first band are the smoother's linear continuation.
+    """
+    H, W = f.shape
+    u_ref = W / 2
+    bands, folds, rhos = _band_folds(f, c, d, v_top, params)
+    Bn, P = folds.shape[:2]
+    if Bn < 3:
+        return c, d
+    peak = np.maximum(folds.max(axis=2) - folds.mean(axis=2), 0.0)  # (Bn, P)
+    scale = max(float(np.median(peak.max(axis=1))), 1e-9)
+    steps = np.arange(P)
+    trans = params.track_rho_penalty * scale * (steps[:, None] - steps[None, :]) ** 2  # (to, from)
+    # Viterbi over bands, bottom to top
+    acc = peak[-1].copy()
+    back = np.zeros((Bn, P), dtype=np.int64)
+    for n in range(Bn - 2, -1, -1):
+        m = acc[None, :] - trans
+        back[n] = np.argmax(m, axis=1)
+        acc = m[steps, back[n]] + peak[n]
+    sel = np.empty(Bn, dtype=np.int64)
+    sel[0] = int(np.argmax(acc))
+    for n in range(1, Bn):
+        sel[n] = back[n - 1][sel[n - 1]]
+    cs, ds, ws, vs = np.empty(Bn), np.empty(Bn), np.empty(Bn), np.empty(Bn)
+    prev = None
+    for n in range(Bn - 1, -1, -1):
+        v, i = bands[n], sel[n]
+        psi = _fold_peak(folds[n, i], params)
+        if prev is not None:
+            psi += np.round(prev - psi)  # unwrap: the same row as the band below
+        prev = psi
+        vm = v.mean()
+        ds[n] = rhos[i] * float(np.interp(vm, v, d[v]))
+        cs[n] = u_ref + rhos[i] * (float(np.interp(vm, v, c[v])) - u_ref) + psi * ds[n]
+        ws[n] = float(peak[n, i]) / scale
+        vs[n] = vm
+    # per image row, band samples at their centre rows, the rest interpolated by the smoother
+    y_c, y_d, w = np.zeros(H), np.zeros(H), np.zeros(H)
+    rows = np.clip(np.rint(vs).astype(int), 0, H - 1)
+    w[rows] = np.maximum(ws, 1e-6) ** params.weight_power
+    if params.track_residual:
+        # smooth the change against the current pattern, in cycles of its spacing and log spacing
+        dm = np.maximum(d, 1e-6)
+        y_c[rows] = (cs - c[rows]) / dm[rows]
+        y_d[rows] = np.log(np.maximum(ds, 1e-6) / dm[rows])
+        w_ridge = params.track_ridge * np.ones(H)
+        r_c = _whittaker(y_c, w + w_ridge, params.track_lambda_c)
+        r_d = _whittaker(y_d, w + w_ridge, params.track_lambda_d)
+        return c + r_c * dm, dm * np.exp(r_d)
+    y_c[rows], y_d[rows] = cs, ds
+    c_new = _whittaker(y_c, w, params.track_lambda_c)
+    d_new = _whittaker(y_d, w, params.track_lambda_d)
+    # spacing stays positive (rows converge towards the horizon, they do not cross)
+    d_new = np.maximum(d_new, 0.5 * params.spacing_top_min_px)
+    return c_new, d_new
+
+
+def _band_follow(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
+    """Curvature-following pass: bands tracked from the bottom of the image upwards, pixels, (H,) each.
+
+    The first (bottom) band is predicted by the current c(v), d(v); every band above by the straight
+    continuation of the `follow_fit_bands` bands tracked below it (weighted least-squares lines in v
+    through their c and d). Each band's profile is folded over the predicted pattern scaled by ρ
+    (`refine_spacing`, `refine_steps`) about the predicted central row; the best fold's peak gives the
+    band's c and d. A band whose peak is below `follow_min_peak` × the median peak keeps the prediction.
+    The samples are then Whittaker-smoothed per image row (`track_lambda_c`, `track_lambda_d`).
+    """
+    H, W = f.shape
+    u = np.arange(W, dtype=np.float64)
+    rhos = np.linspace(1 - params.refine_spacing, 1 + params.refine_spacing, params.refine_steps)
+    nb = params.fold_bins
+    kernel = np.exp(-0.5 * (np.arange(-nb // 2, nb // 2) / params.fold_smooth_bins) ** 2)
+    K = np.fft.rfft(np.fft.ifftshift(kernel / kernel.sum()))
+    P = len(rhos)
+    starts = list(range(v_top, H, params.band_px))[::-1]  # bottom band first
+    if len(starts) < 3:
+        return c, d
+    # the pattern's central row at the bottom: ρ-scaling is about it, so it is the row followed
+    k0 = float(np.round((W / 2 - c[-1]) / d[-1]))
+    vs, cs, ds, ws = [], [], [], []
+    for v0 in starts:
+        v = np.arange(v0, min(v0 + params.band_px, H)).astype(np.float64)
+        if len(vs) == 0:
+            c_p, d_p = c[v.astype(int)] + k0 * d[v.astype(int)], d[v.astype(int)]
+        else:
+            n = min(params.follow_fit_bands, len(vs))
+            vv, ww = np.array(vs[-n:]), np.maximum(np.array(ws[-n:]), 1e-6)
+            if n >= 2:
+                pc = np.polyfit(vv, cs[-n:], 1, w=np.sqrt(ww))
+                pd = np.polyfit(vv, ds[-n:], 1, w=np.sqrt(ww))
+                c_p, d_p = np.polyval(pc, v), np.polyval(pd, v)
+            else:
+                # one band tracked: its offset against the model, carried up
+                c_p = c[v.astype(int)] + k0 * d[v.astype(int)] + (cs[-1] - np.interp(vs[-1], np.arange(H), c + k0 * d))
+                d_p = d[v.astype(int)] * ds[-1] / np.interp(vs[-1], np.arange(H), d)
+            d_p = np.maximum(d_p, 0.5 * params.spacing_top_min_px)
+        # fold over the phase of the scaled pattern about the central row c_p
+        d_r = rhos[:, None] * d_p[None, :]  # (P, B)
+        ph = (u[None, None, :] - c_p[None, :, None]) / d_r[..., None]  # (P, B, W)
+        bi = (np.floor((ph % 1.0) * nb).astype(np.int64) % nb) + (np.arange(P) * nb)[:, None, None]
+        fw = np.broadcast_to(f[v.astype(int)][None], ph.shape)
+        fold = np.bincount(bi.ravel(), fw.ravel(), P * nb).reshape(P, nb)
+        cnt = np.bincount(bi.ravel(), None, P * nb).reshape(P, nb)
+        fold = np.fft.irfft(np.fft.rfft(fold / np.maximum(cnt, 1), axis=1) * K, nb, axis=1)
+        peak = fold.max(axis=1) - fold.mean(axis=1)  # (P,)
+        i = int(np.argmax(peak))
+        psi = _fold_peak(fold[i], params)
+        vm = float(v.mean())
+        cp_m, dp_m = float(np.interp(vm, v, c_p)), float(np.interp(vm, v, d_p))
+        vs.append(vm)
+        ws.append(max(float(peak[i]), 0.0))
+        med = float(np.median(ws))
+        if len(ws) > 1 and ws[-1] < params.follow_min_peak * med:
+            cs.append(cp_m)
+            ds.append(dp_m)
+            ws[-1] = 0.0
+        else:
+            cs.append(cp_m + psi * rhos[i] * dp_m)
+            ds.append(rhos[i] * dp_m)
+    vs, cs, ds, ws = (np.array(x) for x in (vs, cs, ds, ws))
+    scale = max(float(np.median(ws[ws > 0])) if (ws > 0).any() else 1.0, 1e-9)
+    y_c, y_d, w = np.zeros(H), np.zeros(H), np.zeros(H)
+    rows = np.clip(np.rint(vs).astype(int), 0, H - 1)
+    y_c[rows], y_d[rows] = cs, ds
+    w[rows] = np.maximum(ws / scale, 1e-6) ** params.weight_power
+    c_new = _whittaker(y_c, w, params.track_lambda_c)
+    d_new = np.maximum(_whittaker(y_d, w, params.track_lambda_d), 0.5 * params.spacing_top_min_px)
+    return c_new - k0 * d_new, d_new
+
+
 def detect_image_pattern(bgr: np.ndarray, params: VanishingParams = VanishingParams()) -> ImagePattern:
     """Best image-space row pattern of a colour image.
 
     bgr: (H, W, 3) uint8. Returns the ImagePattern (pixels).
     """
     f = _profiles(bgr, params)
+    return _refined(f, _coarse(f, params), params)
+
+
+def _refined(f: np.ndarray, coarse: tuple[float, float, float, float], params: VanishingParams) -> ImagePattern:
+    """The ImagePattern refined from the coarse straight pattern (S, u_vp, v_vp, τ) of `_coarse`."""
     H, W = f.shape
-    s, u_vp, v_vp, tau = _coarse(f, params)
+    s, u_vp, v_vp, tau = coarse
     v = np.arange(H, dtype=np.float64)
     d = tau * (v - v_vp)
     # phase of the straight pattern, closed form over all rows where it is scored
@@ -266,8 +457,15 @@ def detect_image_pattern(bgr: np.ndarray, params: VanishingParams = VanishingPar
     psi = -np.angle(z) / (2 * np.pi)
     c = u_vp + d * psi
     v_top = int(np.argmax(ok)) if ok.any() else H - 1
+    if params.refine not in ("poly", "track"):
+        raise ValueError(f"refine must be 'poly' or 'track', found {params.refine!r}")
+    step = _band_refine if params.refine == "poly" else _band_track
     for _ in range(params.refine_passes):
-        c, d = _band_refine(f, c, d, v_top, params)
+        c, d = step(f, c, d, v_top, params)
+    for _ in range(params.track_passes):
+        c, d = _band_track(f, c, d, v_top, params)
+    for _ in range(params.follow_passes):
+        c, d = _band_follow(f, c, d, v_top, params)
     # final score of the pattern: template correlation per scored row
     ph = (u[None, :] - c[v_top:, None]) / np.maximum(d[v_top:], 1e-6)[:, None]
     score = float(np.real((f[v_top:] * np.exp(-2j * np.pi * ph)).sum())) / max(H - v_top, 1) / W
