@@ -486,30 +486,35 @@ class Renderer:
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
         start = np.full(shape, zmin if self.COARSE_MARCH else zmax, np.float32)
         if self.COARSE_MARCH:
-            # every level in one remap: the maps of all K + 1 levels stacked (rows under 32767)
+            # a batch of levels per remap, for the rays not found yet (laid out 1024 to a row)
             n_lev = K + 1
-            per = max(1, 32000 // shape[0])
-            first = np.full(shape, -1, np.int32)
+            per = 12
             kx0 = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
             ky0 = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
             desc_all = (Cz - zs.astype(np.float64)).astype(np.float32)
+            act = np.arange(shape[0] * shape[1])
+            bx0, by0 = bxy[0].ravel(), bxy[1].ravel()
+            sflat = start.ravel()
             for k0 in range(0, n_lev, per):
-                k1 = min(n_lev, k0 + per)
-                d = desc_all[k0:k1, None, None]
-                mx = bxy[0][None] * d
-                mx += kx0
-                my = bxy[1][None] * d
-                my += ky0
-                h = cv2.remap(band.dil, mx.reshape(-1, shape[1]), my.reshape(-1, shape[1]), cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(k1 - k0, *shape)
-                hit = h >= zs[k0:k1, None, None]
-                anyhit = hit.any(axis=0)
-                kf = np.argmax(hit, axis=0).astype(np.int32) + k0
-                np.copyto(first, kf, where=anyhit & (first < 0))
-                if (first >= 0).all():
+                if act.size == 0:
                     break
-            ok = first >= 0
-            start[ok] = zs[np.maximum(0, first[ok] - 1)]
+                k1 = min(n_lev, k0 + per)
+                d = desc_all[k0:k1, None]
+                n = act.size
+                m = -(-n // 1024) * 1024
+                mx = np.full((k1 - k0, m), -10, np.float32)
+                my = np.full((k1 - k0, m), -10, np.float32)
+                np.multiply(bx0[act][None], d, out=mx[:, :n])
+                mx[:, :n] += kx0
+                np.multiply(by0[act][None], d, out=my[:, :n])
+                my[:, :n] += ky0
+                h = cv2.remap(band.dil, mx.reshape(-1, 1024), my.reshape(-1, 1024), cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(k1 - k0, m)[:, :n]
+                hit = h >= zs[k0:k1, None]
+                anyhit = hit.any(axis=0)
+                kf = np.argmax(hit, axis=0) + k0
+                sflat[act[anyhit]] = zs[np.maximum(0, kf[anyhit] - 1)]
+                act = act[~anyhit]
         # level 1: half resolution, active rays only
         lev = band.levels[1]
         h1, w1 = lev[3].shape
