@@ -72,6 +72,7 @@ class FieldParams:
     crop_height_m: float = 0.9
     crop_height_variation: float = 0.15   # standing crop height ± this share (smooth, ~2 m patches)
     crop_thin_per_ha: float = 0.0         # thin, short patches of crop per hectare (hard: 6)
+    headland_stubble: bool = True         # harvest: headlands cut first (stubble); False: bare soil
     stubble_height_m: float = 0.15
     edge_y_m: float = 0.0                 # standing crop where y > edge(x)
     edge_curve_amplitude_m: float = 0.0
@@ -733,7 +734,8 @@ def _harvest_surface(f, xs, ys, t, height, col):
     # stubble: drilled rows 0.15 m apart along x, straw lying between; the headlands are stubble too
     rowsig = 0.5 + 0.5 * np.cos(2 * np.pi * Y / 0.15)
     stub_h = p.stubble_height_m * (0.75 + 0.25 * rowsig) * (0.7 + 0.6 * ear)
-    harvested = ((~standing) & (X >= p.crop_start_x_m - p.headland_m) & (X <= p.crop_end_x_m + p.headland_m)
+    hl = p.headland_m if p.headland_stubble else 0.0
+    harvested = ((~standing) & (X >= p.crop_start_x_m - hl) & (X <= p.crop_end_x_m + hl)
                  & (Y > f.edge_y_m(X) - 60))
     top = np.where(standing & ~tram, crop_h, np.where(harvested, stub_h, 0.0))
     if stem.any():
