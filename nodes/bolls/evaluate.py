@@ -24,7 +24,7 @@ plants. Truth: each boll's centre from the simulator. Scores per speed and M:
   frame that still passes the gates is kept before the nearest-first matching of the rest.
   `id_switches_nearest` is the count without that first step (every frame matched nearest first,
   so a boll split into two contours with two tracks could count a switch each time the nearer
-  one changed; this evaluation's count before 15 Dec);
+  one changed; the count printed as id_sw before this change);
 - height error of each detected boll: the averaged height of the track matched to it in most
   frames (on a tie, the one whose detections lay nearest its centre) minus the true centre height;
   RMSE, mean error, and R^2 as the paper's regression (squared correlation) and against the
@@ -357,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     print("visible: bolls the simulator shows unoccluded in some frame; dtbl: of those, bolls with >= M "
           "pixels over the threshold inside their disc in such a frame (detectable); detected: of all bolls, "
           "det/dtbl: of the detectable; id_sw: CLEAR-MOT identity switches (nn: with nearest-first matching "
-          "alone, this evaluation's count before 15 Dec)")
+          "alone, the count printed as id_sw before this change)")
     print(f"{'km/h':>5} {'M':>3} {'frames':>6} {'bad':>4} {'inj':>5} {'bolls':>5} {'visible':>7} {'dtbl':>4} {'detected':>9} "
           f"{'det/dtbl':>8} {'id_sw':>5} {'nn':>4} {'tracks':>6} {'rmse_mm':>7} {'mean_mm':>7} {'sd_mm':>6} {'r2':>5} {'r2_id':>6}  paper")
     table = {}

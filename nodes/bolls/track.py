@@ -22,6 +22,15 @@ Readings and departures:
   homography, added to its prediction), height_gate_m (a detection whose height disagrees with a
   boll's average by more than this is not that boll: bolls stand still), fragment_px (an unpaired
   detection this close to a held boll is a second contour of it, not a new boll).
+- predict="motion" (ours, the default; "homography" is the paper): the camera motion between the
+  frames (R, t) by PnP in RANSAC on the same matches, each reference keypoint placed in 3-D by its
+  depth; every boll keeps its centre in the reference camera frame and is looked for where
+  R p + t projects (a boll 1 m above the ground outruns the ground's homography by up to 50 %);
+  the inverse check carries each detection back with its own depth. merge_m (ours) merges two
+  held bolls whose centres come that close, and makes an unpaired detection that close to a held
+  boll a second contour of it. With predict="motion" the bad-frame tests read the motion (too few
+  PnP inliers; a turn over jerk_deg; a step jerk_m off the running velocity), and a restart carries
+  the held bolls by that velocity (reidentify) instead of retiring them.
 - Bad frames (§2.4 names the rover's "jerk" and "bad rectified image frames"; detecting them is
   ours): "blur" (sharpness below blur_ratio of its running reference), "few_features" (too few
   keypoints, matches or inliers), "jerk" (inlier ratio below 20 %, a scale change, or image motion
