@@ -300,6 +300,14 @@ def _row_end(f: np.ndarray, x: np.ndarray, p: HeadlandParams):
     with np.errstate(invalid="ignore", divide="ignore"):
         before = (cs[i + 1] - cs[lo]) / np.maximum(nb, 1)
         after = (cs[hi] - cs[i + 1]) / np.maximum(na, 1)
+        if p.after_rule == "every":
+            # every after_m stretch beyond must be bare, not only their mean (a view reaching 35 m
+            # past the line averages a gap's crop away); after: the greenest of them
+            w_hi = np.searchsorted(xs, xs + p.after_m, side="right")
+            win = (cs[w_hi] - cs[i + 1]) / np.maximum(w_hi - (i + 1), 1)
+            win = np.where(w_hi > i + 1, win, 0.0)
+            after = np.maximum.accumulate(win[::-1])[::-1]
+            after = np.concatenate([after[1:], [0.0]])
     # both windows inside the view: the near one reaches back before_m, the far one at least after_m
     # (near the vehicle the view's lower edge may cut the crop stretch, to no less than before_min_m)
     full = (xs - min(p.before_m, p.before_min_m) >= xs[0] - 1e-9) & (xs + p.after_m <= xs[-1] + 1e-9) & (na > 0) & (nb > 0)

@@ -41,6 +41,7 @@ class HeadlandParams:
     before_m: float = 0.8  # ground length before the row end that must be crop; ours
     before_min_m: float = 0.1  # ... or as little as this where the view's lower edge cuts it (headlands 1.3-2 m ahead); ours
     after_m: float = 1.0  # ... and the least bare ground after it (all of the rest of the view must be bare); ours
+    after_rule: Literal["mean", "every"] = "mean"  # mean: the after window is the rest of the view, on average bare; every: each after_m stretch of it bare (fewer wrong far ends, more misses on hard); ours
     min_strips: int = 3  # strips that must agree for a detection; ours
     agree_m: float = 0.5  # their row ends within this of the median; ours
     depth_window_px: int = 2  # scan lines below the row end whose depths give its range (eq. 1-3); ours
@@ -82,6 +83,8 @@ class HeadlandParams:
             bad("model_path", "detector 'onnx' needs model_path (a .onnx file), found ''")
         if self.rows_method not in ("profile", "contours"):
             bad("rows_method", f"expected 'profile' or 'contours', found {self.rows_method!r}")
+        if self.after_rule not in ("every", "mean"):
+            bad("after_rule", f"expected 'every' or 'mean', found {self.after_rule!r}")
         if self.end_method not in ("rows", "bands"):
             bad("end_method", f"expected 'rows' or 'bands', found {self.end_method!r}")
         if self.turn not in ("auto", "left", "right"):

@@ -26,7 +26,7 @@ class Params:
 
 
 def state_msg(pose, now_ns: int) -> State:
-    x, y, yaw = pose
+    x, y, yaw = (float(v) for v in pose)
     return State(stamp_ns=now_ns, seq=0, datum_lat_deg=48.8714, datum_lon_deg=125.4193, datum_alt_m=180.0,
                  x_east_m=x, y_north_m=y, yaw_rad=yaw, speed_mps=1.0, yaw_rate_radps=0.0, lat_deg=48.8714,
                  lon_deg=125.4193, covariance=[0.0] * 25, valid=True)

@@ -25,6 +25,7 @@ def test_headland_node_publishes_the_row_end_and_holds_its_turn_path_through_sta
             run: headland_scene_source
             params: {camera_distance_m: 5.0, then_distance_m: -1.0, frames_before: 20, rate_hz: 5.0, state: true}
             outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}
+            hang_timeout_s: 300          # it renders both scenes before its first frame
           - name: headland
             run: rowpilot.nodes.headland
             inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}
