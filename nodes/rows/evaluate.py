@@ -29,7 +29,20 @@ from rowpilot.nodes.rows.params import METHODS, PATTERN_ALGORITHMS, RowsParams
 
 KINDS = ("cotton", "soybean", "beet")
 RIGS = {"cotton": "seed000", "soybean": "seed002", "beet": "seed004"}
-METHOD_DEFAULT = {"cotton": "depth-window", "soybean": "centreline", "beet": "pattern"}
+METHOD_DEFAULT = {"cotton": "depth-window", "soybean": "centreline", "beet": "pattern"}  # each kind's seed
+# `--method auto` (the default): per kind, the method and parameters that score best here (ours, from
+# these evaluations at seed 1; nodes/rows/README.md has the scores), and the field parameter that gives
+# the expected spacing. Soybean rows come in threes 0.225 m apart on ridges 1.1 m apart: the pattern
+# there is the ridges' (its lines are the middle rows). `--method seed` runs the seeds' own methods
+# with the papers' values (cotton depth-window, soybean centreline, beet pattern).
+# Depth features: bare soil's noise makes patterns of 10–25 cells, rows 200–700: min_pattern_cells 100.
+AUTO = {
+    "cotton": (dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
+                    theta_range_deg=20.0), "row_spacing_m"),
+    "soybean": (dict(method="pattern", feature="depth", min_height_m=0.20, min_pattern_cells=100,
+                     theta_range_deg=20.0), "ridge_spacing_m"),
+    "beet": (dict(method="pattern", theta_range_deg=20.0), "row_spacing_m"),
+}
 
 
 def _wrap_half_pi(a: float) -> float:
@@ -96,10 +109,13 @@ def score_into(out: dict, has_rows: bool, result, t, elapsed_s: float) -> None:
 
 
 def evaluate_kind(kind: str, seed: int, difficulty: str, params: RowsParams, n_rows: int, n_empty: int,
-                  width: int, height: int):
+                  width: int, height: int, spacing_from: str | None = "row_spacing_m"):
+    """Tally of `params` over the kind's frames; expected_spacing_m = the field's `spacing_from`
+    (FieldParams name; None keeps params.expected_spacing_m)."""
     out = new_tally()
     for has_rows, camera, rgb, depth, t, field in eval_frames(kind, seed, difficulty, n_rows, n_empty, width, height):
-        p = dataclasses.replace(params, expected_spacing_m=float(field.row_spacing_m))
+        p = params if spacing_from is None else dataclasses.replace(
+            params, expected_spacing_m=float(getattr(field.params, spacing_from)))
         result, elapsed = detect(camera, p, bgr=rgb, depth_mm=depth)
         score_into(out, has_rows, result, t, elapsed)
     return out
@@ -122,10 +138,11 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--field", choices=KINDS, action="append", help="field kind (repeatable; default all)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--difficulty", choices=("default", "hard"), default="default")
-    ap.add_argument("--method", choices=METHODS + ("auto",), default="auto",
-                    help="auto: each kind's own seed method (cotton depth-window, soybean centreline, beet pattern)")
-    ap.add_argument("--pattern-algorithm", choices=PATTERN_ALGORITHMS, default="pattern-hough")
-    ap.add_argument("--feature", choices=("colour", "depth"), default="colour")
+    ap.add_argument("--method", choices=METHODS + ("auto", "seed"), default="auto",
+                    help="auto: each kind's best method and parameters (AUTO in evaluate.py); seed: each kind's own "
+                         "seed method with the papers' values (cotton depth-window, soybean centreline, beet pattern)")
+    ap.add_argument("--pattern-algorithm", choices=PATTERN_ALGORITHMS, default=None)
+    ap.add_argument("--feature", choices=("colour", "depth"), default=None)
     ap.add_argument("--frames", type=int, default=30, help="frames with rows per kind")
     ap.add_argument("--empty-frames", type=int, default=10, help="frames without rows per kind")
     ap.add_argument("--size", default="640x360", help="render size WxH")
@@ -149,11 +166,21 @@ def main(argv: list[str]) -> int:
         return 2
     pooled = new_tally()
     for kind in args.field or KINDS:
-        method = METHOD_DEFAULT[kind] if args.method == "auto" else args.method
-        params = RowsParams(method=method, pattern_algorithm=args.pattern_algorithm, feature=args.feature, **overrides)
-        o = evaluate_kind(kind, args.seed, args.difficulty, params, args.frames, args.empty_frames, w, h)
+        chosen, spacing_from = ({}, "row_spacing_m")
+        if args.method == "auto":
+            chosen, spacing_from = AUTO[kind]
+        chosen = dict(chosen, method=METHOD_DEFAULT[kind] if args.method == "seed" else chosen.get("method", args.method))
+        for name in ("pattern_algorithm", "feature"):
+            if getattr(args, name) is not None:
+                chosen[name] = getattr(args, name)
+        chosen.update(overrides)
+        if "expected_spacing_m" in overrides:
+            spacing_from = None
+        params = RowsParams(**chosen)
+        o = evaluate_kind(kind, args.seed, args.difficulty, params, args.frames, args.empty_frames, w, h, spacing_from)
         m = _metrics(o)
-        print(f"{kind} method={method}: success_rate={m['success_rate']:.3f} angle_rmse_deg={m['angle_rmse_deg']:.2f} "
+        shown = " ".join(f"{k}={v}" for k, v in chosen.items() if k != "method")
+        print(f"{kind} method={chosen['method']}{' ' + shown if shown else ''}: success_rate={m['success_rate']:.3f} angle_rmse_deg={m['angle_rmse_deg']:.2f} "
               f"lateral_rmse_m={m['lateral_rmse_m']:.3f} | TP={m['tp']} FP={m['fp']} TN={m['tn']} FN={m['fn']} "
               f"precision={m['precision']:.3f} recall={m['recall']:.3f} f1={m['f1']:.3f} accuracy={m['accuracy']:.3f} "
               f"| {m['ms']:.0f} ms/frame")

@@ -130,7 +130,9 @@ def feature_map_depth(depth_mm: np.ndarray, camera: Camera, params: RowsParams =
     coef, *_ = np.linalg.lstsq(A, low[:, 2], rcond=None)
     h = p[:, 2] - (coef[0] * p[:, 0] + coef[1] * p[:, 1] + coef[2])
     thr = np.quantile(h, 1 - params.keep_depth)
-    keep = (h >= thr) & (h > 0)
+    # the paper keeps the highest 10 % whatever they are; on bare soil those are clods, so heights
+    # under `min_height_m` can be dropped too (ours, 0 = off)
+    keep = (h >= thr) & (h > max(params.min_height_m, 0.0))
     return _grid(p[keep, :2], h[keep], params)
 
 

@@ -12,6 +12,7 @@ PAPER = {
     "tgi_threshold": 0.06, "keep_colour": 0.25, "keep_depth": 0.10,
     "theta_res_deg": 0.57, "offset_res_m": 0.01, "spacing_tolerance_m": 0.15,
     "ransac_iterations": 5000, "pattern_algorithm": "pattern-hough", "theta_range_deg": 180.0,
+    "min_height_m": 0.0,  # §III-b keeps the highest 10 % whatever their height
     # seed 002 §2.4
     "cl_roi_height_px": 40, "cl_roi_step_px": 60, "cl_open_sizes": (1, 3, 5),
 }

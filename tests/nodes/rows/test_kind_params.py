@@ -1,0 +1,32 @@
+"""Each field kind's `rowpilot eval rows --method auto` parameters (evaluate.AUTO) on simulated frames:
+the rows where the simulator put them (seed 004's success bounds), and nothing on bare soil."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rowpilot.nodes.rows.detect import detect
+from rowpilot.nodes.rows.evaluate import AUTO, RIGS, score_frame
+from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.nodes.rows.params import RowsParams
+
+sim = pytest.importorskip("rowpilot.sim")
+
+
+@pytest.mark.parametrize("kind", sorted(AUTO))
+def test_auto_parameters_find_the_rows_and_nothing_on_bare_soil(kind):
+    chosen, spacing_from = AUTO[kind]
+    field = sim.make_field(kind, seed=2)
+    rig = sim.rig_preset(RIGS[kind], 320, 240)
+    cam = Camera.from_info(rig.info(0))
+    params = dataclasses.replace(RowsParams(**chosen), expected_spacing_m=float(getattr(field.params, spacing_from)))
+    x = 15.0
+    pose = (x, float(field.row_y0_m[3] + field.row_shift_m(x) + 0.05), np.deg2rad(5.0))
+    bgr, depth = sim.render(field, pose, rig, seed=5)
+    r, _ = detect(cam, params, bgr=bgr, depth_mm=depth)
+    assert r.quality != "none", r.reason
+    ang, lat = score_frame(r, sim.truth(field, pose, rig, 0))
+    assert np.rad2deg(ang) < 10 and lat < 0.10
+    bgr, depth = sim.render(field, (-12.0, 0.0, 0.0), rig, seed=6)  # before the field: bare soil
+    r, _ = detect(cam, params, bgr=bgr, depth_mm=depth)
+    assert r.quality == "none", r.detail
