@@ -27,7 +27,7 @@ from rowpilot.nodes.fuser.model import NX
 
 @dataclass(frozen=True)
 class Estimate:
-    """x: (9,) state (see model.py), P: (9, 9) covariance, stamp_ns: the time they refer to."""
+    """x: (11,) state (see model.py), P: (11, 11) covariance, stamp_ns: the time they refer to."""
 
     x: np.ndarray
     P: np.ndarray
@@ -35,13 +35,15 @@ class Estimate:
 
     @staticmethod
     def initial(px, py, psi, stamp_ns, sigma_pos_m, sigma_psi_rad=np.pi, v=0.0, sigma_v=1.0,
-                sigma_w=0.2, b_rows=0.0, b_edge=0.0, sigma_b=1.0, sigma_g=0.0) -> "Estimate":
+                sigma_w=0.2, b_rows=0.0, b_edge=0.0, sigma_b=1.0, sigma_g=0.0, sigma_wr=0.1,
+                sigma_ar=0.01) -> "Estimate":
         """From a first fix z = p + g + white: p = z with variance sigma_pos_m^2 (the white part)
-        + sigma_g^2, the GNSS error g = 0 with variance sigma_g^2, and cov(p, g) = -sigma_g^2."""
-        x = np.array([px, py, model.wrap(psi), v, 0.0, b_rows, b_edge, 0.0, 0.0], float)
+        + sigma_g^2, the GNSS error g = 0 with variance sigma_g^2, and cov(p, g) = -sigma_g^2; the
+        rows' wander and angle 0 with their priors sigma_wr, sigma_ar."""
+        x = np.array([px, py, model.wrap(psi), v, 0.0, b_rows, b_edge, 0.0, 0.0, 0.0, 0.0], float)
         sp2 = sigma_pos_m**2 + sigma_g**2
         P = np.diag([sp2, sp2, sigma_psi_rad**2, sigma_v**2, sigma_w**2, sigma_b**2, sigma_b**2,
-                     sigma_g**2, sigma_g**2])
+                     sigma_g**2, sigma_g**2, sigma_wr**2, sigma_ar**2])
         P[model.PX, model.G_E] = P[model.G_E, model.PX] = -sigma_g**2
         P[model.PY, model.G_N] = P[model.G_N, model.PY] = -sigma_g**2
         return Estimate(x, P, int(stamp_ns))
@@ -68,6 +70,20 @@ def chi2_gate(prob: float, dof: int) -> float:
     return _gate_cache[key]
 
 
+def rows_model(params):
+    """(L_w m, L_a m, sigma_a rad) of the rows' wander and angle with follow "rows", else None."""
+    if getattr(params, "follow", "line") != "rows":
+        return None
+    return (params.rows_wander_length_m, params.rows_angle_length_m, params.rows_angle_sigma_rad)
+
+
+def wander_sigma_m(params) -> float:
+    """Stationary 1-sigma of the rows' wander w_rows: an OU angle (sigma_a, L_a) integrated with
+    the leak L_w, sigma_a L_w sqrt(L_a / (L_a + L_w))."""
+    la, lw = params.rows_angle_length_m, params.rows_wander_length_m
+    return float(params.rows_angle_sigma_rad * lw * np.sqrt(la / (la + lw)))
+
+
 def predict(est: Estimate, stamp_ns: int, u, params, sigma_g: float = 0.0, tau_g: float = np.inf) -> Estimate:
     """Propagate to stamp_ns (never backwards: an older stamp returns est unchanged).
 
@@ -80,11 +96,14 @@ def predict(est: Estimate, stamp_ns: int, u, params, sigma_g: float = 0.0, tau_g
     n = max(1, int(np.ceil(dt_total / params.max_step_s)))
     dt = dt_total / n
     x, P = est.x, est.P
+    rows = rows_model(params)
     Q = model.Q_matrix(dt, params.q_position_m2ps, params.q_yaw_rad2ps, params.q_accel_m2ps3,
-                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps, sigma_g, tau_g)
+                       params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps, sigma_g, tau_g,
+                       rows, float(x[model.V]))
+    rows_f = None if rows is None else rows[:2]
     for _ in range(n):
-        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g)
-        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g)
+        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f)
+        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f)
         _, P = kf_predict(x, P, Fm, Q)
         x = x_new
     x = x.copy()
@@ -93,7 +112,7 @@ def predict(est: Estimate, stamp_ns: int, u, params, sigma_g: float = 0.0, tau_g
 
 
 def update(est: Estimate, z, h, H, R, angle_rows=(), gate_prob: float = 1.0) -> tuple[Estimate, UpdateResult]:
-    """Generic EKF update. z: (m,), h: (m,) = h(x), H: (m, 5), R: (m, m); angle_rows: indices of z
+    """Generic EKF update. z: (m,), h: (m,) = h(x), H: (m, 11), R: (m, m); angle_rows: indices of z
     that are angles (their innovation is wrapped). Returns (new estimate, UpdateResult)."""
     z = np.atleast_1d(np.asarray(z, float))
     h = np.atleast_1d(np.asarray(h, float))
@@ -136,10 +155,11 @@ def update_speed(est: Estimate, speed_mps, sigma_mps, gate_prob=1.0):
 
 
 def update_line(est: Estimate, y0_m, phi_rad, sigma_y_m, sigma_phi_rad, line_xy, line_yaw, bias_index,
-                gate_prob):
+                gate_prob, rows=False):
     """A line seen by the camera, [y0_m, phi_rad] in the vehicle frame (see model.h_line), against
-    the guidance line (line_xy (2,), line_yaw) in ENU shifted by the offset state x[bias_index]."""
+    the guidance line (line_xy (2,), line_yaw) in ENU shifted by the offset state x[bias_index]
+    (rows=True: and by the rows' wander and angle, follow "rows")."""
     R = np.diag([sigma_y_m**2, sigma_phi_rad**2])
-    return update(est, [y0_m, phi_rad], model.h_line(est.x, line_xy, line_yaw, bias_index),
-                  model.H_line(est.x, line_xy, line_yaw, bias_index), R, angle_rows=(1,),
+    return update(est, [y0_m, phi_rad], model.h_line(est.x, line_xy, line_yaw, bias_index, rows),
+                  model.H_line(est.x, line_xy, line_yaw, bias_index, rows), R, angle_rows=(1,),
                   gate_prob=gate_prob)

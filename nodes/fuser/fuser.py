@@ -96,6 +96,9 @@ class FuserState:
     row: int | None = None  # the row being followed (sticky; see _follow_row)
     direction: int = 1  # +1: along the guidance line's direction; -1: the other way (after a headland turn)
     turns_seen: int | None = None  # the pilot's turn count last seen (None: no counted command yet)
+    rows_seen: bool = False  # follow "rows": a rows line has been fused (until then the guidance line is followed)
+    follow_offset_m: float = 0.0  # follow "rows": the offset of the followed line from the guidance line, as published
+    follow_stamp_ns: int | None = None  # ... and when it was last moved (towards b_rows + w_rows, follow_max_slope)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
     counters: dict = field(default_factory=dict)
 
@@ -191,7 +194,7 @@ def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserSta
         if st.turns_seen is not None and cmd.turns > st.turns_seen:
             st = end_turn(st, params)
         st = replace(st, turns_seen=cmd.turns)
-    return replace(st, command=cmd)
+    return _advance_follow(replace(st, command=cmd), params)
 
 
 def end_turn(st: FuserState, params: FuserParams) -> FuserState:
@@ -207,9 +210,9 @@ def end_turn(st: FuserState, params: FuserParams) -> FuserState:
     est = st.est
     if direction != st.direction:
         J = np.ones(model.NX)
-        J[[model.B_ROWS, model.B_EDGE]] = -1.0
+        J[[model.B_ROWS, model.B_EDGE, model.W_ROWS]] = -1.0  # the rows' angle to the line: unchanged
         est = replace(est, x=est.x * J, P=est.P * np.outer(J, J))
-        st = replace(st, counters=counters)
+        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m)
         counters = _count(st, "direction_flips")
     return replace(st, est=est, row=st.line.nearest_row(x[:2]), direction=direction, counters=counters)
 
@@ -257,7 +260,8 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             spsi, known = params.sigma_initial_yaw_rad, True
         est = ekf.Estimate.initial(z[0], z[1], psi0, obs.stamp_ns, float(sigma.max()), spsi,
                                    v=obs.speed_mps or 0.0, sigma_b=params.sigma_vision_offset_m,
-                                   b_edge=params.edge_offset_m, sigma_g=sigma_g)
+                                   b_edge=params.edge_offset_m, sigma_g=sigma_g,
+                                   sigma_wr=ekf.wander_sigma_m(params), sigma_ar=params.rows_angle_sigma_rad)
         est = replace(est, x=_lever_corrected(est.x, z, lever))
         st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=known,
                      used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
@@ -328,7 +332,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 st = replace(st, line=line)
                 track = ()
         st = replace(st, first_pass=track)
-    return st, results
+    return _advance_follow(st, params), results
 
 
 def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
@@ -379,6 +383,7 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     obs = _shift_to(obs, st.est)
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
+    follow_rows = params.follow == "rows"
     x = st.est.x
     k = 0
     if line.spacing_m > 0.0:
@@ -386,15 +391,17 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         # as driven (direction -1: the line's left is the vehicle's right), rows counted as mapped
         _, yaw0 = _row_line(st, 0, x[:2])
         phi = model.wrap(yaw0 - x[model.PSI])
-        d0 = st.direction * line.offset_of(x[:2]) - x[bias_index]
+        d0 = st.direction * line.offset_of(x[:2]) - model._row_offset(x, bias_index, follow_rows)[0]
         k = st.direction * int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
     origin, yaw = _row_line(st, k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,
                                params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale,
-                               origin, yaw, bias_index, params.vision_gate_prob)
+                               origin, yaw, bias_index, params.vision_gate_prob, follow_rows)
     if res.accepted:
-        return replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns)), res
+        st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
+                     rows_seen=st.rows_seen or (follow_rows and obs.source == "rows"))
+        return _advance_follow(st, params), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
 
 
@@ -414,6 +421,39 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
     # where it crosses the new x = 0: q + l (cos phi, sin phi) with qx + l cos phi = 0
     y0 = qy - qx * math.tan(phi)
     return replace(obs, stamp_ns=est.stamp_ns, lateral_offset_m=y0, heading_rad=phi)
+
+
+def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
+    """(offset m, angle rad) of the crop row centre from the guidance line, as driven, by the
+    filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0)."""
+    if params.follow != "rows" or not st.rows_seen or st.est is None:
+        return 0.0, 0.0
+    x = st.est.x
+    return float(x[model.B_ROWS] + x[model.W_ROWS]), float(x[model.A_ROWS])
+
+
+def _follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:
+    """The followed line's offset at stamp_ns: the published one moved towards the filter's row
+    offset by at most follow_max_slope x the distance driven since (at least 0.2 m/s), so the
+    xte the pilot steers by never jumps when vision comes back or first locks on."""
+    target, _ = _follow_target(st, params)
+    if st.follow_stamp_ns is None or st.est is None:
+        return st.follow_offset_m
+    dt = max(0.0, (stamp_ns - st.follow_stamp_ns) * 1e-9)
+    step = params.follow_max_slope * max(abs(float(st.est.x[model.V])), 0.2) * dt
+    return float(st.follow_offset_m + np.clip(target - st.follow_offset_m, -step, step))
+
+
+def _advance_follow(st: FuserState, params: FuserParams) -> FuserState:
+    """Move the published offset towards the filter's (see _follow_offset) up to the estimate's time."""
+    if params.follow != "rows" or st.est is None:
+        return st
+    t = st.est.stamp_ns
+    if st.follow_stamp_ns is None:
+        return replace(st, follow_stamp_ns=t)
+    if t <= st.follow_stamp_ns:
+        return st
+    return replace(st, follow_offset_m=_follow_offset(st, t, params), follow_stamp_ns=t)
 
 
 @dataclass(frozen=True)
@@ -439,6 +479,11 @@ class Output:
     gnss_quality: str
     valid: bool
     vision_offsets_m: tuple  # (b_rows, b_edge)
+    follow: str = "line"  # what xte_m and heading_error_rad are measured from: "line" | "rows"
+    line_xte_m: float | None = None  # cross-track error to the guidance line itself (= xte_m with follow "line")
+    row_offset_m: float | None = None  # follow "rows": the followed row centre's offset from the guidance line (+ = left, as driven)
+    row_offset_sigma_m: float | None = None  # its 1-sigma by the filter (b_rows + w_rows)
+    row_angle_rad: float | None = None  # the row centre's angle to the guidance line (counter-clockwise, as driven)
 
 
 def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
@@ -449,18 +494,40 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         return None
     x, P = st.est.x, st.est.P
     lat, lon, _ = st.datum.to_geodetic(x[0], x[1])
-    xte = sxte = herr = kappa = None
+    xte = sxte = herr = kappa = line_xte = None
+    row_off = row_sig = row_ang = None
     line_xy = line_yaw = None
     k = 0
     if st.line is not None:
         k = st.row if st.row is not None else st.line.nearest_row(x[:2])
         origin, yaw = _row_line(st, k, x[:2])
         line_xy, line_yaw = (float(origin[0]), float(origin[1])), float(yaw)
-        xte = float(model.cross_track(x, origin, line_yaw))
-        g = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
-        sxte = float(math.sqrt(max(g @ P[:2, :2] @ g, 0.0)))
+        xte = line_xte = float(model.cross_track(x, origin, line_yaw))
+        n = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
+        sxte = float(math.sqrt(max(n @ P[:2, :2] @ n, 0.0)))
         herr = float(model.wrap(x[model.PSI] - line_yaw))
         kappa = st.direction * st.line.curvature(x[:2])  # as driven: + = the line bends left
+        if params.follow == "rows":
+            # the crop row centre: the guidance row shifted by the (rate-limited) row offset and
+            # turned by the rows' angle, where the vehicle is
+            off = _follow_offset(st, stamp_ns, params) if st.rows_seen else 0.0
+            ang = _follow_target(st, params)[1]
+            ca = math.cos(ang)
+            xte = (line_xte - off) * ca
+            if st.rows_seen:
+                g = np.zeros(model.NX)
+                g[:2] = n * ca
+                g[model.B_ROWS] = g[model.W_ROWS] = -ca
+                g[model.A_ROWS] = -(line_xte - off) * math.sin(ang)
+                sxte = float(math.sqrt(max(g @ P @ g, 0.0)))
+                iw = [model.B_ROWS, model.W_ROWS]
+                row_sig = float(math.sqrt(max(P[np.ix_(iw, iw)].sum(), 0.0)))
+            p_foot = x[:2] - line_xte * n  # the vehicle's foot on the guidance row
+            foot = p_foot + off * n
+            line_xy = (float(foot[0]), float(foot[1]))
+            line_yaw = float(model.wrap(yaw + ang))
+            herr = float(model.wrap(x[model.PSI] - line_yaw))
+            row_off, row_ang = float(off), float(ang)
     window_ns = int(params.sources_window_s * 1e9)
     sources = [name for name, t in st.used if stamp_ns - t <= window_ns]
     if st.command is not None and (stamp_ns - st.command.stamp_ns) * 1e-9 <= params.command_timeout_s:
@@ -474,4 +541,5 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         xte_sigma_m=sxte,
         heading_error_rad=herr, sources=sources, gnss_quality=st.gnss_quality,
         valid=bool(st.yaw_known and sigma_pos <= params.max_position_sigma_m),
-        vision_offsets_m=(float(x[model.B_ROWS]), float(x[model.B_EDGE])))
+        vision_offsets_m=(float(x[model.B_ROWS]), float(x[model.B_EDGE])), follow=params.follow,
+        line_xte_m=line_xte, row_offset_m=row_off, row_offset_sigma_m=row_sig, row_angle_rad=row_ang)

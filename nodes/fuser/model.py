@@ -1,6 +1,7 @@
 """Process and measurement models of the fuser's EKF, each with its analytic Jacobian.
 
-State x (9,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m, g_east_m, g_north_m]:
+State x (11,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m, g_east_m, g_north_m,
+w_rows_m, a_rows_rad]:
 * the pose, speed and yaw rate of the vehicle-frame origin in the local tangent plane (ENU, psi
   from east counter-clockwise);
 * per vision source, the lateral offset (m, + = left) of the line that source sees from the
@@ -10,7 +11,15 @@ State x (9,): [px_m, py_m, psi_rad, v_mps, omega_radps, b_rows_m, b_edge_m, g_ea
 * the GNSS position error (m, east and north): a first-order Gauss-Markov process whose sigma and
   time constant depend on the fix quality (receiver errors are correlated over seconds in RTK and
   over minutes single-point; treating them as white makes the filter believe an average of biased
-  fixes). Re-initialised whenever the fix quality changes, since a new solution has a new error. Input u (2,): [v_cmd_mps, kappa_cmd_1pm],
+  fixes). Re-initialised whenever the fix quality changes, since a new solution has a new error;
+* follow "rows" only (FuserParams.follow): the crop rows' wander about their constant offset b_rows,
+  w_rows (m, + = left), and their angle to the guidance line, a_rows (rad, counter-clockwise, both
+  as driven): the row centre is the guidance line shifted by b_rows + w_rows and turned by a_rows.
+  a_rows is a first-order Gauss-Markov process in distance driven (sigma `rows_angle_sigma_rad`,
+  correlation length `rows_angle_length_m`), w_rows its leaky integral (it fades back to 0 over
+  `rows_wander_length_m` driven without vision: the rows then blend into the guidance line with the
+  constant offset b_rows, carried on). With follow "line" both stay 0 and nothing depends on them
+  (their variance is an inert prior). Input u (2,): [v_cmd_mps, kappa_cmd_1pm],
 the commanded speed and path curvature (from the pilot's steering command), or None.
 
 Process (one step of dt seconds; midpoint rule for the pose, exact first-order lags for v and omega):
@@ -22,6 +31,8 @@ Process (one step of dt seconds; midpoint rule for the pose, exact first-order l
     omega' = omega + (1 - a_w) (v kappa_cmd - omega),  a_w = exp(-dt / tau_w)
     b'     = b
     g'     = a_g g,                                    a_g = exp(-dt / tau_g)
+    w'     = a_wr w + v dt a,  a' = a_a a              a_wr = exp(-|v| dt / L_w), a_a = exp(-|v| dt / L_a)
+                                                       (follow "rows"; otherwise w' = w, a' = a)
 Without an input v' = v and omega' = omega (constant speed and yaw rate).
 
 Every Jacobian here is checked against central finite differences in tests/nodes/fuser/test_model.py.
@@ -30,8 +41,9 @@ from __future__ import annotations
 
 import numpy as np
 
-NX = 9
-PX, PY, PSI, V, OMEGA, B_ROWS, B_EDGE, G_E, G_N = range(NX)
+NX = 11
+PX, PY, PSI, V, OMEGA, B_ROWS, B_EDGE, G_E, G_N, W_ROWS, A_ROWS = range(NX)
+NX_LINE = 9  # the states follow "line" uses (W_ROWS, A_ROWS are inert there)
 NV = 5  # the vehicle part: x[:NV]
 
 
@@ -40,13 +52,18 @@ def wrap(a):
     return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
-def f(x, u, dt, tau_v, tau_w, tau_g=np.inf):
-    """Process model: x (9,), u (2,) or None, dt s -> x' (9,)."""
+def f(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
+    """Process model: x (11,), u (2,) or None, dt s, rows: (L_w m, L_a m) with follow "rows", else
+    None -> x' (11,)."""
     px, py, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
     a_g = np.exp(-dt / tau_g)
     out = np.array([px + v * dt * np.cos(psi_m), py + v * dt * np.sin(psi_m), psi + w * dt, v, w,
-                    x[B_ROWS], x[B_EDGE], a_g * x[G_E], a_g * x[G_N]])
+                    x[B_ROWS], x[B_EDGE], a_g * x[G_E], a_g * x[G_N], x[W_ROWS], x[A_ROWS]])
+    if rows is not None:
+        a_wr, a_a = np.exp(-abs(v) * dt / rows[0]), np.exp(-abs(v) * dt / rows[1])
+        out[W_ROWS] = a_wr * x[W_ROWS] + v * dt * x[A_ROWS]
+        out[A_ROWS] = a_a * x[A_ROWS]
     if u is not None:
         v_cmd, kappa = u
         gv = 1.0 - np.exp(-dt / tau_v)
@@ -56,8 +73,8 @@ def f(x, u, dt, tau_v, tau_w, tau_g=np.inf):
     return out
 
 
-def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf):
-    """d f / d x, (9, 9)."""
+def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
+    """d f / d x, (11, 11)."""
     _, _, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
     c, s = np.cos(psi_m), np.sin(psi_m)
@@ -70,6 +87,14 @@ def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf):
     J[PY, V] = dt * s
     J[PY, OMEGA] = v * dt * c * 0.5 * dt
     J[PSI, OMEGA] = dt
+    if rows is not None:
+        sv = np.sign(v)
+        a_wr, a_a = np.exp(-abs(v) * dt / rows[0]), np.exp(-abs(v) * dt / rows[1])
+        J[W_ROWS, W_ROWS] = a_wr
+        J[W_ROWS, A_ROWS] = v * dt
+        J[W_ROWS, V] = -sv * dt / rows[0] * a_wr * x[W_ROWS] + dt * x[A_ROWS]
+        J[A_ROWS, A_ROWS] = a_a
+        J[A_ROWS, V] = -sv * dt / rows[1] * a_a * x[A_ROWS]
     if u is not None:
         _, kappa = u
         gv = 1.0 - np.exp(-dt / tau_v)
@@ -80,12 +105,15 @@ def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf):
     return J
 
 
-def Q_matrix(dt, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias, sigma_g=0.0, tau_g=np.inf):
-    """Process noise of one step, (9, 9): random walks (variances per second x dt) on the vehicle
-    and the vision offsets; for the Gauss-Markov GNSS error, sigma_g^2 (1 - a_g^2)."""
+def Q_matrix(dt, q_pos, q_yaw, q_acc, q_yaw_acc, q_bias, sigma_g=0.0, tau_g=np.inf, rows=None, speed_mps=0.0):
+    """Process noise of one step, (11, 11): random walks (variances per second x dt) on the vehicle
+    and the vision offsets; for the Gauss-Markov GNSS error, sigma_g^2 (1 - a_g^2); with follow
+    "rows" (rows = (L_w m, L_a m, sigma_a rad)), the row angle's sigma_a^2 (1 - a_a^2) over the
+    distance |speed_mps| dt."""
     g = sigma_g**2 * (1.0 - np.exp(-2.0 * dt / tau_g))
+    qa = 0.0 if rows is None else rows[2] ** 2 * (1.0 - np.exp(-2.0 * abs(speed_mps) * dt / rows[1]))
     return np.diag([q_pos * dt, q_pos * dt, q_yaw * dt, q_acc * dt, q_yaw_acc * dt, q_bias * dt,
-                    q_bias * dt, g, g])
+                    q_bias * dt, g, g, 0.0, qa])
 
 
 # --- measurements -------------------------------------------------------------------------------
@@ -100,7 +128,7 @@ def h_gnss(x, lever_xy):
 
 
 def H_gnss(x, lever_xy):
-    """d h_gnss / d x, (2, 9)."""
+    """d h_gnss / d x, (2, 11)."""
     c, s = np.cos(x[PSI]), np.sin(x[PSI])
     ax, ay = lever_xy
     J = np.zeros((2, NX))
@@ -140,28 +168,44 @@ def cross_track(x, line_xy, line_yaw):
     return -(x[PX] - line_xy[0]) * st + (x[PY] - line_xy[1]) * ct
 
 
-def h_line(x, line_xy, line_yaw, bias_index):
-    """A line parallel to the guidance line, offset from it by x[bias_index] to the left, as the
-    camera sees it in the vehicle frame, (2,): [y0_m, phi_rad] = the lateral position (y left) where
-    the line crosses the vehicle's x axis, and its direction relative to the vehicle's x axis.
-        d   = cross_track(x) - b        phi = line_yaw - psi        y0 = -d / cos(phi)
-    """
-    d = cross_track(x, line_xy, line_yaw) - x[bias_index]
-    phi = wrap(line_yaw - x[PSI])
-    return np.array([-d / np.cos(phi), phi])
+def _row_offset(x, bias_index, rows):
+    """(offset m, angle rad) of the line a source sees from the guidance line: (b, 0), or with
+    follow "rows" for the rows source (b_rows + w_rows, a_rows)."""
+    if rows and bias_index == B_ROWS:
+        return x[B_ROWS] + x[W_ROWS], x[A_ROWS]
+    return x[bias_index], 0.0
 
 
-def H_line(x, line_xy, line_yaw, bias_index):
-    """d h_line / d x, (2, 9)."""
+def h_line(x, line_xy, line_yaw, bias_index, rows=False):
+    """The line a camera sees in the vehicle frame, (2,): [y0_m, phi_rad] = the lateral position (y
+    left) where the line crosses the vehicle's x axis, and its direction relative to the vehicle's x
+    axis. The line is the guidance line shifted by x[bias_index] to the left (and, rows=True for the
+    rows source, by w_rows more and turned by a_rows, where the vehicle is):
+        d   = cross_track(x) - b        phi = line_yaw + a - psi        y0 = -d cos(a) / cos(phi)
+    (a = 0: the line parallel to the guidance line)."""
+    b, a = _row_offset(x, bias_index, rows)
+    d = cross_track(x, line_xy, line_yaw) - b
+    phi = wrap(line_yaw + a - x[PSI])
+    return np.array([-d * np.cos(a) / np.cos(phi), phi])
+
+
+def H_line(x, line_xy, line_yaw, bias_index, rows=False):
+    """d h_line / d x, (2, 11)."""
     ct, st = np.cos(line_yaw), np.sin(line_yaw)
-    d = cross_track(x, line_xy, line_yaw) - x[bias_index]
-    phi = line_yaw - x[PSI]
+    b, a = _row_offset(x, bias_index, rows)
+    d = cross_track(x, line_xy, line_yaw) - b
+    phi = line_yaw + a - x[PSI]
     cp, sp = np.cos(phi), np.sin(phi)
+    ca, sa = np.cos(a), np.sin(a)
     J = np.zeros((2, NX))
-    # y0 = -d / cos(phi);  dd/dpx = -st, dd/dpy = ct, dd/db = -1;  dphi/dpsi = -1
-    J[0, PX] = st / cp
-    J[0, PY] = -ct / cp
-    J[0, bias_index] = 1.0 / cp
-    J[0, PSI] = d * sp / (cp * cp)  # d/dpsi of -d / cos(phi) = -d sin(phi)/cos^2(phi) * dphi/dpsi
+    # y0 = -d cos(a) / cos(phi);  dd/dpx = -st, dd/dpy = ct, dd/db = -1;  dphi/dpsi = -1, dphi/da = 1
+    J[0, PX] = st * ca / cp
+    J[0, PY] = -ct * ca / cp
+    J[0, bias_index] = ca / cp
+    J[0, PSI] = d * ca * sp / (cp * cp)  # d/dpsi of -d ca / cos(phi) = -d ca sin(phi)/cos^2(phi) * dphi/dpsi
     J[1, PSI] = -1.0
+    if rows and bias_index == B_ROWS:
+        J[0, W_ROWS] = ca / cp
+        J[0, A_ROWS] = d * sa / cp - d * ca * sp / (cp * cp)
+        J[1, A_ROWS] = 1.0
     return J

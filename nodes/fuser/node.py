@@ -72,7 +72,9 @@ def to_message(out: fuser.Output) -> State:
         line_north_m=None if out.line_xy is None else out.line_xy[1], line_yaw_rad=out.line_yaw_rad,
         line_index=out.line_index, xte_m=out.xte_m, xte_sigma_m=out.xte_sigma_m,
         heading_error_rad=out.heading_error_rad, sources=out.sources, gnss_quality=out.gnss_quality,
-        valid=out.valid, line_direction=out.line_direction, line_curvature_1pm=out.line_curvature_1pm)
+        valid=out.valid, line_direction=out.line_direction, line_curvature_1pm=out.line_curvature_1pm,
+        follow=out.follow, line_xte_m=out.line_xte_m, row_offset_m=out.row_offset_m,
+        row_offset_sigma_m=out.row_offset_sigma_m, row_angle_rad=out.row_angle_rad)
 
 
 def main(node) -> None:

@@ -71,6 +71,17 @@ class FuserParams:
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
     vision_gate_prob: float = 0.99  # chi-square (2 dof) Mahalanobis gate, ours
     use_rows: bool = True  # fuse the rows node's centre line
+    # --- what xte_m / heading_error_rad are measured from. "line": the guidance line (rows planted
+    # along it; the rows' offset is learned as a near-constant bias, as in the first session).
+    # "rows": the crop row centre as vision sees it (rows hand-planted, drilled without RTK, or a
+    # curved field given as a straight AB line): the row's wander and angle are filter states (model.py)
+    # and the followed line blends back into the guidance line, with the constant offset carried,
+    # when vision is absent. Default by `rowpilot eval guidance --rows-off-line` (nodes/pilot/README.md).
+    follow: Literal["line", "rows"] = "rows"  # see above and README
+    rows_angle_sigma_rad: float = 0.01  # rows' angle to the guidance line, 1-sigma; sim cotton 15 cm / 60 m: 0.011, ours
+    rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
+    rows_wander_length_m: float = 15.0  # the wander fades into the constant offset over this distance without vision, ours
+    follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 
     # --- process model: constant speed and yaw rate, pulled towards the commanded ones when known

@@ -117,6 +117,8 @@ class Scenario:
     vision_hz: float = 10.0
     detector_lead_s: float = 10.0  # --vision detector: frames from this long before the outage
     image_size: tuple = (640, 360)
+    guidance: str = "map"  # "map": the fuser gets the rows' own centre line; "ab": a straight AB line the rows wander off (--rows-off-line)
+    ab_offset_m: float = 0.0  # guidance "ab": the AB line this far left of the rows' mean centre line
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,8 @@ class Result:
     duration_s: float
     gated: dict
     detector: dict | None = None  # --vision detector: frames and RowsMsg qualities
+    xte_step_max_cm: float = 0.0  # largest change of the fuser's published xte between two pilot steps (10 Hz)
+    fuser_xte_rms_cm: float = 0.0  # RMS of the xte the fuser published (what the pilot steered by)
 
 
 def gnss_params_for(difficulty: str, outage):
@@ -219,7 +223,19 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
     vp = simveh.VehicleParams()
     fp = replace(fp, antenna_x_m=vp.antenna_xyz_m[0], antenna_y_m=vp.antenna_xyz_m[1])
-    st = fuser.with_line(fuser.empty(fp), GuidanceLine.from_path(centre, spacing))
+    if sc.guidance == "ab":
+        # a straight AB line along the rows' mean direction (the rows curve off it by the field's
+        # curve_amplitude_m), as a person would set A and B at the two ends of a row
+        a_xy, b_xy = centre[0].copy(), centre[-1].copy()
+        a_xy[1] = b_xy[1] = y_mid0 + sc.ab_offset_m
+        lat, lon, _ = enu_to_geodetic(np.array([a_xy[0], b_xy[0]]), np.array([a_xy[1], b_xy[1]]), 0.0, *datum_t)
+        e, n, _ = datum.to_enu(lat, lon)
+        guide = GuidanceLine.from_points((e[0], n[0]), (e[1], n[1]), spacing, "ab")
+    elif sc.guidance == "map":
+        guide = GuidanceLine.from_path(centre, spacing)
+    else:
+        raise ValueError(f"guidance: expected 'map' or 'ab', found {sc.guidance!r}")
+    st = fuser.with_line(fuser.empty(fp), guide)
 
     duration = sc.length_m / (sc.speed_kmh / 3.6) + 3.0
     t_mid = 0.5 * duration
@@ -250,7 +266,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     dt = 1.0 / PHYSICS_HZ
     t0_ns = 1_780_315_200 * NS  # 2026-06-01T12:00:00Z, the receiver's clock
     n_steps = int(duration * PHYSICS_HZ)
-    xte_all, xte_out = [], []
+    xte_all, xte_out, pub = [], [], []
     for i in range(1, n_steps + 1):
         t = i * dt
         now_ns = t0_ns + int(round(t * NS))
@@ -283,6 +299,8 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             st, _ = fuser.on_line(st, pending_vision.pop(0)[1], fp)
         if i % (PHYSICS_HZ // PILOT_HZ) == 0:
             out = fuser.output(st, now_ns, fp)
+            if out is not None and out.xte_m is not None and t > 5.0 and veh.x_m <= x0 + sc.length_m:
+                pub.append(out.xte_m)
             view = None if out is None else pilot.StateView(
                 now_ns, float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]), out.valid,
                 out.xte_m, out.heading_error_rad, out.xte_sigma_m, out.line_curvature_1pm)
@@ -295,12 +313,15 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
                     wheel_cmd = (fr.steer_angle_rad if fr.steer_on else veh.target_rad, fr.speed_mps, t)
     xa = np.asarray(xte_all)
     xo = np.asarray(xte_out) if xte_out else None
+    pa = np.asarray(pub) if pub else np.zeros(1)
     return Result(
         xte_rms_cm=float(100 * np.sqrt(np.mean(xa**2))), xte_max_cm=float(100 * np.max(np.abs(xa))),
         xte_rms_outage_cm=None if xo is None else float(100 * np.sqrt(np.mean(xo**2))),
         xte_max_outage_cm=None if xo is None else float(100 * np.max(np.abs(xo))),
         row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters),
-        detector=None if detector is None else dict(detector.counts, frames=detector.frames, **detector.error_summary()))
+        detector=None if detector is None else dict(detector.counts, frames=detector.frames, **detector.error_summary()),
+        xte_step_max_cm=float(100 * np.max(np.abs(np.diff(pa)))) if len(pa) > 1 else 0.0,
+        fuser_xte_rms_cm=float(100 * np.sqrt(np.mean(pa**2))))
 
 
 def _distance_to_centre(fld, x, y, y_mid0) -> float:
@@ -341,6 +362,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="the fuser's sigma_vision_heading_rad likewise (default 0.02; --vision detector 0.10)")
     ap.add_argument("--turn", action="store_true",
                     help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py)")
+    ap.add_argument("--rows-off-line", action="store_true",
+                    help="the fuser gets a straight AB line the field's rows curve off (instead of the rows' "
+                         "own centre line): true xte to the row centre with fuser follow 'line' vs 'rows'")
+    ap.add_argument("--ab-offset-m", type=float, default=0.0,
+                    help="--rows-off-line: the AB line this far left of the rows' mean centre line (default 0)")
+    ap.add_argument("--outage-s", type=float, default=0.0,
+                    help="--rows-off-line: RTK dropped to single-point this long in the middle (default 0)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
@@ -348,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         from rowpilot.nodes.pilot.turn_eval import main_turn
 
         return main_turn(args.seed, args.difficulty, pp, args.quiet)
+    if args.rows_off_line:
+        return _main_rows_off_line(args, pp)
     hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
     common = dict(difficulty=args.difficulty)
     det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature, vision_hz=hz)
@@ -391,6 +421,47 @@ def main(argv: list[str] | None = None) -> int:
     print(f"summary: xte_rms_cm_rtk={res['rtk'].xte_rms_cm:.2f} xte_rms_cm_outage={o.xte_rms_outage_cm:.2f} "
           f"xte_max_cm_outage={o.xte_max_outage_cm:.2f} "
           f"xte_rms_cm_outage_novision={res['outage_novision'].xte_rms_outage_cm:.2f}")
+    return 0
+
+
+def _main_rows_off_line(args, pp: PilotParams) -> int:
+    """--rows-off-line: the same run with fuser follow "line" and "rows" (and no vision), scored
+    by the true distance to the row centre. Last line `summary: rows_off_line ...`."""
+    hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
+    sc = Scenario(args.seed, args.length_m, outage_s=args.outage_s, difficulty=args.difficulty,
+                  vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature,
+                  vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m)
+    sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
+    sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
+    fp = FuserParams()
+    if sig_m is not None:
+        fp = replace(fp, sigma_vision_lateral_m=sig_m)
+    if sig_r is not None:
+        fp = replace(fp, sigma_vision_heading_rad=sig_r)
+    from rowpilot.sim.field import make_field
+
+    fld = make_field("cotton", args.seed, difficulty=args.difficulty, row_length_m=args.length_m + 20.0)
+    what = "modelled vision" if args.vision == "model" else f"rows detector {args.rows_method} at {hz:g} Hz"
+    print(f"guidance eval, rows off the AB line: cotton seed {args.seed} ({args.difficulty}), rows curve "
+          f"{100 * fld.params.curve_amplitude_m:g} cm / {fld.params.curve_wavelength_m:g} m off a straight AB line"
+          f"{f' offset {100 * args.ab_offset_m:+g} cm' if args.ab_offset_m else ''}, {args.length_m:g} m, "
+          f"{'RTK fixed' if not args.outage_s else f'{args.outage_s:g} s RTK outage'}, {args.method}, {what}")
+    print(f"fuser vision sigma {fp.sigma_vision_lateral_m:g} m / {fp.sigma_vision_heading_rad:g} rad")
+    res = {}
+    runs = {"line": (sc, replace(fp, follow="line")), "rows": (sc, replace(fp, follow="rows")),
+            "novision": (replace(sc, vision=False), replace(fp, follow="rows"))}
+    for name, (s_, f_) in runs.items():
+        r = run(s_, fuser_params=f_, pilot_params=pp, field=fld)
+        res[name] = r
+        extra = "" if r.xte_rms_outage_cm is None else \
+            f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"
+        dets = "" if r.detector is None else f"; detector {r.detector}"
+        print(f"follow {name:9s} true xte to the row centre rms {r.xte_rms_cm:.2f} cm max {r.xte_max_cm:.2f} cm{extra}; "
+              f"published xte rms {r.fuser_xte_rms_cm:.2f} cm, largest step {r.xte_step_max_cm:.2f} cm "
+              f"(half row {r.row_half_width_cm:.1f} cm; counters {r.gated}{dets})")
+    print(f"summary: rows_off_line xte_rms_cm_line={res['line'].xte_rms_cm:.2f} xte_rms_cm_rows={res['rows'].xte_rms_cm:.2f} "
+          f"xte_max_cm_line={res['line'].xte_max_cm:.2f} xte_max_cm_rows={res['rows'].xte_max_cm:.2f} "
+          f"xte_rms_cm_novision={res['novision'].xte_rms_cm:.2f} xte_step_max_cm_rows={res['rows'].xte_step_max_cm:.2f}")
     return 0
 
 

@@ -46,3 +46,11 @@ class State(Message, frozen=True):
     valid: bool = False  # False until the filter is initialised, or once it has diverged (position sigma too large)
     line_direction: int = 1  # +1: the line is driven along its mapped / AB direction; -1: the other way (after a headland turn)
     line_curvature_1pm: float | None = None  # curvature of the followed line where the vehicle is, as driven (+ = bends left); 0 for an AB line
+    # What xte_m / heading_error_rad / line_* are measured from (fuser param `follow`): "line" the guidance
+    # line (row line_index); "rows" the crop row centre as vision sees it, blended into the guidance line
+    # shifted by the last learned offset when vision is absent (line_* is then that row centre line).
+    follow: str = "line"
+    line_xte_m: float | None = None  # cross-track error to the guidance line itself (= xte_m with follow "line")
+    row_offset_m: float | None = None  # follow "rows": the followed row centre's offset from the guidance line, + = left as driven
+    row_offset_sigma_m: float | None = None  # its 1-sigma (the fuser's estimate of the row's offset)
+    row_angle_rad: float | None = None  # follow "rows": the row centre's angle to the guidance line, counter-clockwise as driven

@@ -25,7 +25,8 @@ def _truth_run(rng, params, steps, dt=0.05, sigma_gnss=0.01):
     sigma_g = math.sqrt(1 - w * w) * sigma_gnss
     tau_g = params.tau_rtk_fixed_s
     x = np.array([0.0, 0.0, 0.3, 0.83, 0.0, rng.normal(0, params.sigma_vision_offset_m),
-                  rng.normal(0, params.sigma_vision_offset_m), rng.normal(0, sigma_g), rng.normal(0, sigma_g)])
+                  rng.normal(0, params.sigma_vision_offset_m), rng.normal(0, sigma_g), rng.normal(0, sigma_g),
+                  0.0, 0.0])  # follow "line": the rows' wander and angle are inert
     Q = model.Q_matrix(dt, params.q_position_m2ps, params.q_yaw_rad2ps, params.q_accel_m2ps3,
                        params.q_yaw_accel_rad2ps3, params.q_vision_offset_m2ps, sigma_g, tau_g)
     out = []
@@ -42,7 +43,7 @@ def _nees_run(seed, params, steps=400, sigma_gnss=0.01):
     truth, sigma_g = _truth_run(rng, params, steps, sigma_gnss=sigma_gnss)
     line = GuidanceLine((0.0, 0.0), 0.3, params.row_spacing_m, "ab")
     sb = params.sigma_vision_offset_m
-    P0 = np.diag([0.02, 0.02, 0.01, 0.05, 0.01, sb, sb, sigma_g, sigma_g]) ** 2
+    P0 = np.diag([0.02, 0.02, 0.01, 0.05, 0.01, sb, sb, sigma_g, sigma_g, 0.0, 0.0]) ** 2
     est = ekf.Estimate(truth[0][0] + rng.multivariate_normal(np.zeros(model.NX), P0), P0, 0)
     est.x[[model.G_E, model.G_N]] = 0.0  # the prior mean of the GNSS error ...
     est.x[:2] = truth[0][0][:2] + rng.normal(0, 0.02, 2)
@@ -69,21 +70,22 @@ def _nees_run(seed, params, steps=400, sigma_gnss=0.01):
             st = fuser.at(st, t, params)
             err = st.est.x - x
             err[model.PSI] = model.wrap(err[model.PSI])
-            nees.append(float(err @ np.linalg.solve(st.est.P, err)))
+            n = model.NX_LINE  # the states follow "line" uses (the other two stay exactly 0)
+            nees.append(float(err[:n] @ np.linalg.solve(st.est.P[:n, :n], err[:n])))
     return np.array(nees)
 
 
 def test_filter_is_consistent_on_simulated_runs_nees():
     """Average NEES over 20 runs x 200 epochs lies in the two-sided 99% interval of chi2(9 N)/N."""
-    params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0)
+    params = FuserParams(gnss_gate_prob=1.0, vision_gate_prob=1.0, follow="line")
     runs = np.stack([_nees_run(seed, params) for seed in range(20)])
     burn = 20
     per_epoch = runs[:, burn:].mean(axis=0)  # average over runs, per epoch
     n_runs = runs.shape[0]
-    lo, hi = chi2.ppf([0.005, 0.995], model.NX * n_runs) / n_runs
+    lo, hi = chi2.ppf([0.005, 0.995], model.NX_LINE * n_runs) / n_runs
     inside = np.mean((per_epoch > lo) & (per_epoch < hi))
     assert inside >= 0.9, f"only {inside:.0%} of epochs consistent; mean NEES {per_epoch.mean():.2f}, interval [{lo:.2f}, {hi:.2f}]"
-    assert 0.85 * model.NX < per_epoch.mean() < 1.15 * model.NX
+    assert 0.85 * model.NX_LINE < per_epoch.mean() < 1.15 * model.NX_LINE
 
 
 def test_nees_detects_an_overconfident_filter():
@@ -92,7 +94,7 @@ def test_nees_detects_an_overconfident_filter():
     rng = np.random.default_rng(0)
     truth, _ = _truth_run(rng, params, 200)
     st = replace(fuser.empty(params), datum=DATUM, yaw_known=True, gnss_quality="rtk-fixed",
-                 est=ekf.Estimate(truth[0][0] * np.r_[np.ones(7), 0, 0], np.diag([1e-4] * model.NX), 0))
+                 est=ekf.Estimate(truth[0][0] * np.r_[np.ones(7), 0, 0, 0, 0], np.diag([1e-4] * model.NX), 0))
     nees = []
     for k, (x, u) in enumerate(truth[1:], start=1):
         if k % 2:
@@ -110,8 +112,8 @@ def test_nees_detects_an_overconfident_filter():
 def _fuser_on_line(params, y_true=0.05):
     """A fuser sitting at y = y_true on an east-west AB line, well converged on RTK."""
     line = GuidanceLine((0.0, 0.0), 0.0, params.row_spacing_m, "ab")
-    P = np.diag([0.01, 0.01, 0.005, 0.05, 0.01, 0.01, 0.01, 0.01, 0.01]) ** 2
-    est = ekf.Estimate(np.array([10.0, y_true, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0]), P, 0)
+    P = np.diag([0.01, 0.01, 0.005, 0.05, 0.01, 0.01, 0.01, 0.01, 0.01, 0.0, 0.0]) ** 2
+    est = ekf.Estimate(np.array([10.0, y_true, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), P, 0)
     return replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
 
 
@@ -184,7 +186,7 @@ def test_fuser_defaults_match_their_sources():
 def test_camera_latency_is_undone_along_the_motion():
     """A line seen 0.1 s ago: straight driving at v moves its crossing by v dt tan(phi); turning by
     omega dt turns it by -omega dt. Closed form against an independent construction."""
-    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     est = ekf.Estimate(x, np.eye(model.NX), int(0.1 * NS))
     obs = fuser.LineObs(0, "rows", -0.2, 0.05, 1.0)
     moved = fuser._shift_to(obs, est)
@@ -260,7 +262,7 @@ def test_state_carries_the_mapped_row_curvature_as_driven():
     line = GuidanceLine.from_path(np.stack([xs, A * np.sin(2 * np.pi * xs / lam)], axis=1), 0.9)
     x = 15.0  # the crest: y' = 0, y'' = -A (2 pi / lambda)^2
     params = FuserParams(guidance="map")
-    est = ekf.Estimate(np.array([x, A, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0]), np.eye(model.NX) * 1e-4, 0)
+    est = ekf.Estimate(np.array([x, A, 0.0, 0.83, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), np.eye(model.NX) * 1e-4, 0)
     st = replace(fuser.empty(params), datum=DATUM, est=est, line=line, yaw_known=True)
     kappa = -A * (2 * np.pi / lam) ** 2
     assert fuser.output(st, 0, params).line_curvature_1pm == pytest.approx(kappa, rel=0.02)

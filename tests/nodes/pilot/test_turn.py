@@ -84,9 +84,9 @@ def test_far_pending_path_goes_stale_and_without_the_fuser_the_rover_stops_at_th
 def test_fuser_moves_its_line_to_the_next_row_and_turns_it_round_when_the_turn_count_goes_up():
     fp = FuserParams(guidance="map", row_spacing_m=D)
     line = GuidanceLine((0.0, 0.0), 0.0, D, "ab")
-    P = np.diag([1e-4, 1e-4, 1e-4, 1e-2, 1e-2, 1e-4, 1e-2, 1e-4, 1e-4])
+    P = np.diag([1e-4, 1e-4, 1e-4, 1e-2, 1e-2, 1e-4, 1e-2, 1e-4, 1e-4, 0.0, 0.0])
     # 2 cm right of row 1 driven west (left of it as mapped), rows offset learned at +3 cm
-    x = np.array([5.0, D - 0.02, math.pi, 0.83, 0.0, 0.03, 0.0, 0.0, 0.0])
+    x = np.array([5.0, D - 0.02, math.pi, 0.83, 0.0, 0.03, 0.0, 0.0, 0.0, 0.0, 0.0])
     from rowpilot.nodes.fuser import ekf
 
     st = replace(fuser.empty(fp), datum=Datum(31.4667, -83.5167, 0.0), est=ekf.Estimate(x, P, 0), line=line,
