@@ -1,0 +1,96 @@
+"""follow "rows" vs "line": rows that wander off a straight AB line, seen by the camera, with RTK.
+
+Truth: the vehicle drives exactly on a crop row y_r(x) = 0.10 + 0.05 sin(2 pi x / 40) at 0.83 m/s
+(heading along the row), an AB line along y = 0. The camera sees the row under the vehicle (y0 =
+0, phi = 0, with 1 cm noise); the GNSS fixes are RTK with 1 cm noise and HDT. So the true
+distance to the row centre is 0 and the distance to the AB line is y_r(x): follow "rows" must
+publish the first, follow "line" the second (today's behaviour), without jumps when vision drops
+out and comes back.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from rowpilot.nodes.fuser import fuser
+from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.nodes.fuser.params import FuserParams
+
+DATUM = Datum(31.4667, -83.5167, 110.0)
+NS = 1_000_000_000
+V = 0.83
+
+
+def row_y(x):
+    return 0.10 + 0.05 * np.sin(2 * np.pi * x / 40.0)
+
+
+def row_slope(x):
+    return 0.05 * 2 * np.pi / 40.0 * np.cos(2 * np.pi * x / 40.0)
+
+
+def drive(params, seconds=40.0, vision=lambda t: True, seed=0):
+    """10 Hz GNSS and vision, a command every step; returns [(t, Output, true row offset m)]."""
+    rng = np.random.default_rng(seed)
+    p = replace(params, guidance="ab", datum_lat_deg=DATUM.lat_deg, datum_lon_deg=DATUM.lon_deg,
+                datum_alt_m=DATUM.alt_m, ab_a_lat_deg=DATUM.lat_deg, ab_a_lon_deg=DATUM.lon_deg,
+                ab_b_lat_deg=DATUM.lat_deg, ab_b_lon_deg=DATUM.lon_deg + 0.01, row_spacing_m=0.9)
+    st = fuser.empty(p)
+    out = []
+    for k in range(int(seconds * 10)):
+        t = k * 0.1
+        ns = int(round(t * NS))
+        x = 1.0 + V * t
+        y = float(row_y(x))
+        yaw = math.atan(float(row_slope(x)))
+        st = fuser.on_command(st, fuser.CommandObs(ns, V, 0.0), p)
+        lat, lon, _ = DATUM.to_geodetic(x + rng.normal(0, 0.01), y + rng.normal(0, 0.01), 0.0)
+        st, _ = fuser.on_gnss(st, fuser.GnssObs(ns, float(lat), float(lon), "rtk-fixed", sigma_east_m=0.01,
+                                                sigma_north_m=0.01, speed_mps=V,
+                                                course_rad=0.5 * math.pi - yaw, heading_rad=0.5 * math.pi - yaw), p)
+        if vision(t):
+            st, _ = fuser.on_line(st, fuser.LineObs(ns, "rows", rng.normal(0, 0.01), rng.normal(0, 0.005), 0.9), p)
+        out.append((t, fuser.output(st, ns, p), y))
+    return out
+
+
+def test_follow_rows_publishes_the_distance_to_the_row_and_line_the_distance_to_the_ab_line():
+    rows = drive(FuserParams(follow="rows"))
+    line = drive(FuserParams(follow="line"))
+    late = [i for i, (t, _, _) in enumerate(rows) if t > 15.0]
+    xte_rows = np.array([rows[i][1].xte_m for i in late])
+    xte_line = np.array([line[i][1].xte_m for i in late])
+    y_true = np.array([rows[i][2] for i in late])
+    assert np.sqrt(np.mean(xte_rows**2)) < 0.02  # on the row: 0
+    assert np.sqrt(np.mean((xte_line - y_true) ** 2)) < 0.04  # off the AB line by y_r (vision pulls it a little)
+    assert np.min(np.abs(xte_line)) > 0.04
+    o = rows[late[-1]][1]
+    assert o.follow == "rows" and abs(o.row_offset_m - y_true[-1]) < 0.02
+    assert abs(o.line_xte_m - y_true[-1]) < 0.02
+    assert abs(o.heading_error_rad) < 0.01  # the vehicle runs along the row, not the AB line
+    assert line[late[-1]][1].row_offset_m is None and line[late[-1]][1].line_xte_m == line[late[-1]][1].xte_m
+
+
+def test_follow_rows_has_no_jump_when_vision_goes_and_comes_back_and_holds_the_offset():
+    """Vision on until 15 s, off until 25 s, on again: the published xte moves by no more than
+    follow_max_slope x the distance driven (+ noise) between outputs, and through the dropout the
+    followed line keeps the learned offset (the vehicle, on the row, stays within a few cm)."""
+    p = FuserParams(follow="rows")
+    res = drive(p, vision=lambda t: t < 15.0 or t > 25.0)
+    xte = np.array([o.xte_m for _, o, _ in res])
+    steps = np.abs(np.diff(xte))[20:]
+    assert steps.max() < p.follow_max_slope * V * 0.1 + 0.01
+    gap = np.array([abs(o.xte_m) for t, o, _ in res if 15.0 < t < 25.0])
+    assert gap.max() < 0.05  # the row wanders 5 cm; the offset is carried, the wander fades
+    back = np.array([abs(o.xte_m) for t, o, _ in res if t > 32.0])
+    assert back.max() < 0.03
+
+
+def test_follow_rows_without_vision_is_the_guidance_line():
+    res = drive(FuserParams(follow="rows"), vision=lambda t: False, seconds=10.0)
+    ref = drive(FuserParams(follow="line"), vision=lambda t: False, seconds=10.0)
+    for (_, o, _), (_, r, _) in zip(res, ref):
+        if r is not None and r.xte_m is not None:
+            assert o.xte_m == r.xte_m and o.xte_sigma_m == r.xte_sigma_m
