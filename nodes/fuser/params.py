@@ -76,11 +76,13 @@ class FuserParams:
     # "rows": the crop row centre as vision sees it (rows hand-planted, drilled without RTK, or a
     # curved field given as a straight AB line): the row's wander and angle are filter states (model.py)
     # and the followed line blends back into the guidance line, with the constant offset carried,
-    # when vision is absent. Default by `rowpilot eval guidance --rows-off-line` (nodes/pilot/README.md).
-    follow: Literal["line", "rows"] = "rows"  # see above and README
-    rows_angle_sigma_rad: float = 0.01  # rows' angle to the guidance line, 1-sigma; sim cotton 15 cm / 60 m: 0.011, ours
+    # when vision is absent. Default "line" by measurement (nodes/pilot/README.md, "Rows off the AB line"):
+    # with a guidance line on the rows, "rows" follows the vision noise too (eval guidance RTK 1.81 vs
+    # 0.70 cm); with rows 15 cm off a straight AB line "rows" wins (2.14 vs 6.61 cm), given a good detector.
+    follow: Literal["line", "rows"] = "line"  # what xte_m is measured from: the guidance line or the rows (see above)
+    rows_angle_sigma_rad: float = 0.02  # rows' angle to the guidance line, 1-sigma; ours (sim cotton 15 cm / 60 m: 0.011 RMS; eval --rows-off-line 2.14 / 2.47 cm at 0.02 / 0.01)
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
-    rows_wander_length_m: float = 15.0  # the wander fades into the constant offset over this distance without vision, ours
+    rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 

@@ -369,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="--rows-off-line: the AB line this far left of the rows' mean centre line (default 0)")
     ap.add_argument("--outage-s", type=float, default=0.0,
                     help="--rows-off-line: RTK dropped to single-point this long in the middle (default 0)")
+    ap.add_argument("--follow", choices=("line", "rows"), default=None,
+                    help="the fuser's follow param for every run (default: the fuser's default)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
@@ -391,10 +393,12 @@ def main(argv: list[str] | None = None) -> int:
         runs["outage_model"] = Scenario(args.seed, args.length_m, outage_s=30.0, **common)
     what = "modelled vision" if args.vision == "model" else \
         f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} at {hz:g} Hz"
-    print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}")
+    print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}, "
+          f"fuser follow {args.follow or FuserParams().follow}")
     sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
     sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
-    fp_vision = FuserParams()
+    fp_base = FuserParams() if args.follow is None else FuserParams(follow=args.follow)
+    fp_vision = fp_base
     if sig_m is not None:
         fp_vision = replace(fp_vision, sigma_vision_lateral_m=sig_m)
     if sig_r is not None:
@@ -404,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
               f"sigma_vision_heading_rad={fp_vision.sigma_vision_heading_rad:g}")
     res = {}
     for name, sc in runs.items():
-        r = run(sc, fuser_params=fp_vision if name == "outage" else None, pilot_params=pp)
+        r = run(sc, fuser_params=fp_vision if name == "outage" else fp_base, pilot_params=pp)
         res[name] = r
         extra = "" if r.xte_rms_outage_cm is None else \
             f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"
@@ -435,7 +439,7 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
     sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
     fp = FuserParams()
     if sig_m is not None:
-        fp = replace(fp, sigma_vision_lateral_m=sig_m)
+        fp = replace(fp, sigma_vision_lateral_m=sig_m)  # noqa: E501
     if sig_r is not None:
         fp = replace(fp, sigma_vision_heading_rad=sig_r)
     from rowpilot.sim.field import make_field

@@ -42,3 +42,19 @@ def test_rows_detector_on_rendered_frames_feeds_the_fuser():
     assert sum(v for k, v in r.detector.items() if k in ("good", "moderate", "none")) == r.detector["frames"]
     assert "angle_rms_deg" in r.detector or r.detector.get("none", 0) == r.detector["frames"]
     assert r.xte_max_cm < r.row_half_width_cm
+
+
+def test_rows_off_the_ab_line_are_followed_with_follow_rows_not_with_line():
+    """--rows-off-line, shortened: a straight AB line 10 cm left of rows that also curve 15 cm /
+    60 m; follow "line" keeps to the AB line, follow "rows" to the rows (true distance to the row
+    centre, RTK fixed, modelled vision)."""
+    from dataclasses import replace
+
+    from rowpilot.nodes.fuser.params import FuserParams
+
+    sc = evaluate.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10)
+    line = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="line"))
+    rows = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
+    assert line.xte_rms_cm > 6.0  # the AB line's 10 cm and more
+    assert rows.xte_rms_cm < 3.5 and rows.xte_rms_cm < 0.5 * line.xte_rms_cm
+    assert rows.xte_step_max_cm < 2.0  # no jump in the published xte when vision locks on
