@@ -268,9 +268,48 @@ class Field:
 
     @property
     def headland_x_m(self) -> float:
-        """The headland line is x = headland_x_m (end of the rows / end of the crop)."""
+        """The headland line is x = headland_x_m: the boundary of crop and headland.
+
+        Harvest fields: the end of the standing crop, crop_end_x_m. Row crops: where the rows end
+        as a camera sees them, seed 002's "crop row ridge head" (§2.1, Fig. 1; §2.3.3 takes the
+        headland's position from the depth of what is seen): for each row the far edge of its
+        last plants' canopy (the farthest x any of its leaves reaches: leaf centre plus the
+        leaf's extent along x), and the median over the rows (a row whose last plants are missing
+        ends early; the line is where the rows end, perpendicular to them). Plants stand up to
+        row_length_m − 0.1 (their stems 0.10-0.16 m before it), so on soybean the line lies about
+        0.06 m before row_length_m, on cotton (wider plants) past it. row_length_m where no
+        plants are planted. Computed once per field."""
         p = self.params
-        return p.crop_end_x_m if p.kind == "harvest" else p.row_length_m
+        if p.kind == "harvest":
+            return p.crop_end_x_m
+        cached = self.__dict__.get("_headland_x_cache")
+        if cached is not None:
+            return cached
+        x_line = float(p.row_length_m)
+        P = self.plants_xyz_m
+        if P is not None and len(P) and self.prim_xy_m is not None and len(self.prim_xy_m) and self.row_y0_m.size:
+            rows = np.argmin(np.abs(P[:, 1:2] - (self.row_y0_m[None, :] + self.row_shift_m(P[:, 0])[:, None])), 1)
+            r_max = p.plant_width_m[1] / 2 + 1e-6
+            a, b, th = self.prim_size_m[:, 0], self.prim_size_m[:, 1], self.prim_angle_rad
+            reach = self.prim_xy_m[:, 0] + np.sqrt((a * np.cos(th)) ** 2 + (b * np.sin(th)) ** 2)
+            ends = []
+            for k in range(self.row_y0_m.size):
+                stems = P[rows == k]
+                if not len(stems):
+                    continue
+                # the last stems whose canopies can reach past the last one's
+                last = stems[stems[:, 0] >= stems[:, 0].max() - 2 * r_max]
+                near = np.nonzero((self.prim_xy_m[:, 0] >= last[:, 0].min() - r_max)
+                                  & (np.abs(self.prim_xy_m[:, 1] - last[:, 1].mean()) <= 3 * r_max))[0]
+                d = np.hypot(self.prim_xy_m[near, None, 0] - last[None, :, 0],
+                             self.prim_xy_m[near, None, 1] - last[None, :, 1])
+                mine = near[(d <= r_max).any(axis=1)]
+                if mine.size:
+                    ends.append(float(reach[mine].max()))
+            if ends:
+                x_line = float(np.median(ends))
+        self.__dict__["_headland_x_cache"] = x_line
+        return x_line
 
     def ground_height_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Bare-ground height (ridges, no micro-relief), float64, broadcast shape of x, y."""
