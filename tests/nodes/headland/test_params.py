@@ -15,6 +15,8 @@ PAPER = [
     ("input_size_px", 640, "§3.1.1: 640 x 640 input"),
     ("class_id", 0, "§2.3.1: one category, headland"),
     ("detector", "geometric", "issue 9: no trained weights by default"),
+    ("roi_height_px", 40, "§2.4.2: each ROI a strip the image's width, 40 px high"),
+    ("roi_step_px", 60, "§2.4.2: ROIs shifted at 60-pixel intervals"),
 ]
 
 
@@ -25,7 +27,9 @@ def test_defaults_are_the_papers(name, value, where):
 
 @pytest.mark.parametrize("kw,field", [({"detector": "yolo"}, "detector"), ({"turn": "up"}, "turn"),
                                       ({"r_min_m": 0.0}, "r_min_m"), ({"crop_off": 0.5}, "crop_off"),
-                                      ({"min_strips": 20}, "min_strips"), ({"detector": "onnx"}, "model_path")])
+                                      ({"min_strips": 20}, "min_strips"), ({"detector": "onnx"}, "model_path"),
+                                      ({"rows_method": "hough"}, "rows_method"), ({"end_method": "x"}, "end_method"),
+                                      ({"after_rule": "x"}, "after_rule")])
 def test_bad_values_name_the_field(kw, field):
     with pytest.raises(ConfigError, match=field):
         HeadlandParams(**kw)
