@@ -7,15 +7,16 @@ import gc
 import os
 import tracemalloc
 
+import numpy as np
+
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.testkit import T0, push_traffic, synthetic_streams
 from rowpilot.recorder.writer import Recorder, RecorderParams
 
-STEP_S = 30  # simulated seconds between two measurements
-STEPS = 4
+STEP_S = 10  # simulated seconds between two measurements (one split of the main test)
 
 
-def traced(tmp_path, split_s: float):
+def traced(tmp_path, split_s: float, steps: int = 4):
     """Python's traced memory (bytes) after each STEP_S simulated seconds of the synthetic
     default-graph-like traffic (~137 messages/s, frames and JSON), relative to a first 10 s of
     warm-up; and the messages of each step, the recorder, the closed files' message counts."""
@@ -38,7 +39,7 @@ def traced(tmp_path, split_s: float):
     try:
         base = tracemalloc.get_traced_memory()[0]
         mem, counts = [], []
-        for k in range(STEPS):
+        for k in range(steps):
             n = push_traffic(rec, streams, T0, STEP_S, start_s=10 + STEP_S * k,
                              on_second=check_and_delete if split_s else None)
             gc.collect()
@@ -51,20 +52,21 @@ def traced(tmp_path, split_s: float):
 
 
 def test_recorder_memory_does_not_grow_with_messages_across_splits(tmp_path):
-    mem, counts, rec, closed = traced(tmp_path, split_s=10.0)
-    assert sum(counts) > 15_000 and rec.dropped == 0 and not rec.errors, rec.last_error
-    # split by log time: 130 simulated s in 10 s files, each closed one complete and readable
-    assert len(rec.files) == 13 and len(closed) == 12
-    # measured: +206 kB after the first step (the open file's indexes, a chunk, warm caches), then
-    # flat (+2 kB, +4 kB, -70 kB) over 12 000 more messages; a leak of 5 bytes a message is 60 kB
-    later = max(mem[1:]) - mem[0]
-    assert later < 50_000, f"Python memory grew {later / 1e3:.0f} kB over {sum(counts[1:])} messages: {mem}"
-    assert max(mem) < 1_000_000, mem
+    mem, counts, rec, closed = traced(tmp_path, split_s=10.0, steps=9)
+    assert sum(counts) > 12_000 and rec.dropped == 0 and not rec.errors, rec.last_error
+    # split by log time: 100 simulated s in 10 s files, each closed one complete and readable
+    assert len(rec.files) == 10 and len(closed) == 9
+    # each step is ~1 370 messages and one split. Measured: +1 to +2 kB a step (a file name and
+    # its summary's leftovers: ~1 kB a split), with a rare dip of -80 kB (a chunk freed early);
+    # the median step is robust to that. A leak of 4 bytes a message would be +5.5 kB a step.
+    steps = np.diff(mem)
+    assert np.median(steps) < 4_000, f"Python memory grew a median {np.median(steps) / 1e3:.1f} kB per {STEP_S} s: {mem}"
+    assert max(mem) - mem[0] < 100_000, mem
 
 
 def test_without_splits_the_per_file_indexes_grow_and_the_bound_sees_it(tmp_path):
-    # the control: the same traffic into one file, whose chunk and message indexes live until it
-    # closes (+150 kB every 30 s here); per-file indexes are fine only because a split resets them
-    mem, _, rec, _ = traced(tmp_path, split_s=0.0)
+    # the control: the same traffic into one file, whose chunk index lives until the file closes
+    # (measured +50 kB a step); per-file indexes are fine only because a split resets them
+    mem, _, rec, _ = traced(tmp_path, split_s=0.0, steps=4)
     assert len(rec.files) == 1
-    assert max(mem[1:]) - mem[0] > 200_000, mem
+    assert np.median(np.diff(mem)) > 25_000, mem
