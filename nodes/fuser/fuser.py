@@ -425,11 +425,13 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
 
 def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
     """(offset m, angle rad) of the crop row centre from the guidance line, as driven, by the
-    filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0)."""
+    filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0);
+    the offset within +-follow_max_offset_m."""
     if params.follow != "rows" or not st.rows_seen or st.est is None:
         return 0.0, 0.0
     x = st.est.x
-    return float(x[model.B_ROWS] + x[model.W_ROWS]), float(x[model.A_ROWS])
+    m = params.follow_max_offset_m
+    return float(np.clip(x[model.B_ROWS] + x[model.W_ROWS], -m, m)), float(x[model.A_ROWS])
 
 
 def _follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:

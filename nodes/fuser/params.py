@@ -84,6 +84,7 @@ class FuserParams:
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
+    follow_max_offset_m: float = 0.25  # ... and stays within this of the guidance line (a wrong detector cannot take the rover out of the row), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 
     # --- process model: constant speed and yaw rate, pulled towards the commanded ones when known
