@@ -68,13 +68,28 @@ class Camera:
         """depth_mm: (H, W) uint16 optical z, 0 = no return → (N, 3) vehicle-frame points m, (N, 2) pixels."""
         if depth_mm.ndim != 2 or depth_mm.shape != (self.height, self.width):
             raise ShapeError(f"depth must be ({self.height}, {self.width}) to match the calibration, found {depth_mm.shape}")
-        vv, uu = np.mgrid[0:self.height:stride, 0:self.width:stride]
-        z = depth_mm[::stride, ::stride].astype(np.float64) / 1000.0
+        uv_all, d_all = self._strided_rays(stride)
+        z = depth_mm[::stride, ::stride].astype(np.float64).ravel() / 1000.0
         ok = z > 0
-        uv = np.column_stack([uu[ok], vv[ok]]).astype(np.float64)
-        p_cam = self.rays(uv) * z[ok][:, None]
-        p = p_cam @ self.T_vehicle_camera[:3, :3].T + self.T_vehicle_camera[:3, 3]
-        return p, uv
+        p = z[ok][:, None] * d_all[ok] + self.T_vehicle_camera[:3, 3]
+        return p, uv_all[ok]
+
+    def _strided_rays(self, stride: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (M, 2) of the stride grid and their rays (M, 3) rotated into the vehicle frame; the
+        undistortion is the costly part and depends on the calibration only, so it is kept (4 entries)."""
+        key = (self.K.tobytes(), np.asarray(self.D).tobytes(), self.T_vehicle_camera.tobytes(), self.width, self.height, stride)
+        hit = _RAYS.get(key)
+        if hit is None:
+            vv, uu = np.mgrid[0:self.height:stride, 0:self.width:stride]
+            uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+            hit = (uv, self.rays(uv) @ self.T_vehicle_camera[:3, :3].T)
+            if len(_RAYS) >= 4:
+                _RAYS.pop(next(iter(_RAYS)))
+            _RAYS[key] = hit
+        return hit
+
+
+_RAYS: dict = {}
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,7 @@ class RowsParams:
     min_pattern_cells: int = 30  # feature cells on the pattern for full confidence
     max_feature_points: int = 4000  # pixels per frame projected (strided), for speed
     min_height_m: float = 0.0  # height features lower than this dropped (ours; 0 = the paper's best 10 % only)
+    depth_stride: int = 2  # every n-th depth pixel (each way) becomes a 3-D point (ours), for speed
     # How the Pattern Hough maximum is searched (ours; both return the same (θ, o, s), pattern.py):
     # "branch-and-bound" over blocks of `hough_theta_block` angles, or "exhaustive" (every θ and s).
     hough_search: str = "branch-and-bound"

@@ -116,10 +116,10 @@ def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = Row
     return _keep_best(_grid(xy, w * dist2, params), params.keep_colour)
 
 
-def feature_map_depth(depth_mm: np.ndarray, camera: Camera, params: RowsParams = RowsParams(),
-                      stride: int = 2) -> FeatureMap:
-    """§III-b: 3-D points, height above the ground plane, the highest `keep_depth` kept, weight = height."""
-    p, _ = camera.points_from_depth(depth_mm, stride)
+def feature_map_depth(depth_mm: np.ndarray, camera: Camera, params: RowsParams = RowsParams()) -> FeatureMap:
+    """§III-b: 3-D points (every `depth_stride`-th pixel), height above the ground plane, the highest
+    `keep_depth` kept, weight = height."""
+    p, _ = camera.points_from_depth(depth_mm, params.depth_stride)
     inside = (p[:, 0] >= params.map_x_min_m) & (p[:, 0] < params.map_x_max_m) & (np.abs(p[:, 1]) < params.map_y_half_m)
     p = p[inside]
     if len(p) < 10:
