@@ -31,6 +31,11 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+# A namespace of this run's own: frames travel by iceoryx2 shared memory, whose services are
+# machine-wide, so another graph under rover/1 on this machine (the default graph, someone's test)
+# would put its camera frames into the recording and into the lockstep graph's nodes. The publisher
+# subprocess inherits it through the environment.
+NS = os.environ.setdefault("ROWPILOT_BENCH_RECORD_NS", f"bench-record-{os.getpid()}")
 DATA = REPO.parent / "shared" / "data"
 W, H = 1280, 720
 
@@ -69,15 +74,15 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float, transport: str
     rgb, depth, _ = frames(30)
     s = open_session(BusConfig(hub=endpoint))
     block = zenoh.CongestionControl.BLOCK
-    p_info = s.declare_publisher("rover/1/camera/info", encoding=zenoh.Encoding(encoding_for(CameraInfo)))
+    p_info = s.declare_publisher(f"{NS}/camera/info", encoding=zenoh.Encoding(encoding_for(CameraInfo)))
     if transport == "shm":  # the runtime's frame path: iceoryx2 shared memory (rowpilot.frames)
         from rowpilot.frames import FramePublisher
 
-        f_rgb, f_depth = FramePublisher(s, "rover/1/camera/rgb"), FramePublisher(s, "rover/1/camera/depth")
+        f_rgb, f_depth = FramePublisher(s, f"{NS}/camera/rgb"), FramePublisher(s, f"{NS}/camera/depth")
         time.sleep(2.0)  # the recorder's FrameSubscribers look for the iceoryx2 service every 0.2 s
     else:
-        p_rgb = s.declare_publisher("rover/1/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
-        p_depth = s.declare_publisher("rover/1/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+        p_rgb = s.declare_publisher(f"{NS}/camera/rgb", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
+        p_depth = s.declare_publisher(f"{NS}/camera/depth", encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=block)
         deadline = time.monotonic() + 30
         while not (p_rgb.matching_status.matching and p_depth.matching_status.matching) and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -129,10 +134,10 @@ def one_record(endpoint: str, session, out: str, seconds: float, transport: str,
 
     from rowpilot.recorder.testkit import wait_recorder_ready
 
-    extra = ["--namespace", "rover/1"] if transport == "shm" else []
+    extra = ["--namespace", NS] if transport == "shm" else []
     extra += ["--frames-exclusive"] if exclusive else []
     rec = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "record", "-o", out, "--connect", endpoint,
-                            *extra, "rover/1/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            *extra, f"{NS}/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_recorder_ready(session)
         pub = subprocess.run([sys.executable, __file__, "--publisher", endpoint, "--seconds", str(seconds),
@@ -152,7 +157,7 @@ def one_record(endpoint: str, session, out: str, seconds: float, transport: str,
 
     info = recording_info(out)
     keys = {k.topic: k for k in info.keys}
-    rgb, depth = keys["rover/1/camera/rgb"], keys["rover/1/camera/depth"]
+    rgb, depth = keys[f"{NS}/camera/rgb"], keys[f"{NS}/camera/depth"]
     pairs = min(rgb.count, depth.count)
     # per stream: what the recorder counted (its queue, sequence gaps) or, if more, what never arrived
     drops = sum(max((k.dropped or 0) + k.seq_gaps, p["published"] - k.count) for k in (rgb, depth))
@@ -179,7 +184,7 @@ def one_replay(endpoint: str, session, path: str, expected: int) -> dict:
         if got[0] >= expected:
             done.set()
 
-    sub = session.declare_subscriber("rover/1/**", on)
+    sub = session.declare_subscriber(f"{NS}/**", on)
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "replay", path, "--rate", "0", "--connect", endpoint,
                         "--wait-subscribers", "20", "--no-progress"], capture_output=True, text=True, timeout=600)
@@ -194,7 +199,7 @@ def one_replay(endpoint: str, session, path: str, expected: int) -> dict:
 
 
 DET_GRAPH = """
-namespace: rover/1
+namespace: {ns}
 nodes:
   - name: rgbstat
     run: rowpilot.recorder.lockstep_demo
@@ -224,7 +229,7 @@ def deterministic_fps(recording: str, frames_n: int) -> float:
     tmp = tempfile.mkdtemp(prefix="rowpilot-bench-det-")
     graph = os.path.join(tmp, "graph.yaml")
     with open(graph, "w") as f:
-        f.write(DET_GRAPH)
+        f.write(DET_GRAPH.replace("{ns}", NS))
     rates, digests = [], []
     for k in range(3):
         out = os.path.join(tmp, f"out{k}.mcap")
