@@ -32,7 +32,8 @@ CRBD_PIXEL_ORIGIN_PX = 0.5
 VARIANTS = {
     "default": (VanishingParams(), CRBD_PIXEL_ORIGIN_PX),
     # session 1's detector exactly as scored then (no pixel-origin correction, global polynomial)
-    "session1": (VanishingParams(coarse_fft=False, refine="poly", track_passes=0, follow_passes=0), 0.0),
+    "session1": (VanishingParams(coarse_fft=False, refine="poly", track_passes=0,
+                                             follow_passes=0, refine_index=""), 0.0),
 }
 
 

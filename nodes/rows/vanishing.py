@@ -22,6 +22,7 @@ The second harmonic (a sharper template) is added with weight `harmonic2` in the
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -52,6 +53,7 @@ class VanishingParams:
     fold_bins: int = 40  # phase bins of the per-band fold
     fold_smooth_bins: float = 1.5
     peak_halfwidth_bins: int = 0  # 0: parabola through the fold's maximum; n: centroid over ±n bins  # Gaussian σ of the fold's smoothing, bins
+    peak_level: float = 0.0  # > 0: fold peak = centroid of the run above mean + this·(max − mean)
     weight_power: float = 1.0  # band weight = fold peak height ** this
     irls_iterations: int = 0
     huber_k: float = 0.05  # Huber threshold, fraction of the spacing
@@ -60,7 +62,8 @@ class VanishingParams:
     normalise_rows: bool = True  # divide each image row's profile by its standard deviation
     clip_below_mean: bool = False  # keep only the index above each row's mean (vegetation side)
     binarise: bool = False  # Otsu-threshold the index before profiles
-    index: str = "exg"  # vegetation index: "exg" (excess green on chromaticities) | "exgr"
+    index: str = "exg"  # vegetation index: "exg" (excess green on chromaticities) | "exgr" | "cive"
+    refine_index: str = "cive"  # index of the refinement stage ("" = `index`)
     coarse_fft: bool = True  # coarse search's Fourier sums by FFT (False: the direct sums of session 1)
     refine: str = "track"  # "poly": global cubic c(v) / quadratic d(v); "track": per-band, smoothed
     track_passes: int = 0  # "track" passes after the `refine_passes`
@@ -123,7 +126,10 @@ def vegetation_index(bgr: np.ndarray, index: str = "exg") -> np.ndarray:
         return exg
     if index == "exgr":
         return exg - (1.4 * r - g)
-    raise ValueError(f"vegetation index must be 'exg' or 'exgr', found {index!r}")
+    if index == "cive":
+        # colour index of vegetation extraction (Kataoka et al. 2003), sign flipped: vegetation high
+        return -(0.441 * f[..., 2] - 0.811 * f[..., 1] + 0.385 * f[..., 0] + 18.78745) / 255.0
+    raise ValueError(f"vegetation index must be 'exg', 'exgr' or 'cive', found {index!r}")
 
 
 def _profiles(bgr: np.ndarray, params: VanishingParams) -> np.ndarray:
@@ -227,7 +233,19 @@ def _fold_peak(fold: np.ndarray, params: VanishingParams) -> float:
     """Phase of a fold's maximum, cycles in [−0.5, 0.5) (parabola or centroid, sub-bin)."""
     nb = fold.shape[0]
     j = int(np.argmax(fold))
-    if params.peak_halfwidth_bins > 0:
+    if params.peak_level > 0:
+        # centroid of the contiguous run around the maximum above mean + peak_level·(max − mean)
+        lvl = fold.mean() + params.peak_level * (fold[j] - fold.mean())
+        lo = 0
+        while lo < nb // 2 and fold[(j - lo - 1) % nb] > lvl:
+            lo += 1
+        hi = 0
+        while hi < nb // 2 and fold[(j + hi + 1) % nb] > lvl:
+            hi += 1
+        k = np.arange(j - lo, j + hi + 1)
+        y = fold[k % nb] - lvl
+        off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
+    elif params.peak_halfwidth_bins > 0:
         # centroid of the fold above its mean within ± peak_halfwidth_bins of the maximum
         k = np.arange(j - params.peak_halfwidth_bins, j + params.peak_halfwidth_bins + 1)
         y = np.maximum(fold[k % nb] - fold.mean(), 0)
@@ -440,7 +458,10 @@ def detect_image_pattern(bgr: np.ndarray, params: VanishingParams = VanishingPar
     bgr: (H, W, 3) uint8. Returns the ImagePattern (pixels).
     """
     f = _profiles(bgr, params)
-    return _refined(f, _coarse(f, params), params)
+    coarse = _coarse(f, params)
+    if params.refine_index and params.refine_index != params.index:
+        f = _profiles(bgr, dataclasses.replace(params, index=params.refine_index))
+    return _refined(f, coarse, params)
 
 
 def _refined(f: np.ndarray, coarse: tuple[float, float, float, float], params: VanishingParams) -> ImagePattern:
