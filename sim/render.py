@@ -333,7 +333,9 @@ class Renderer:
             rr = max(1, int(math.ceil(rk / band.texel_m)))
             levels.append((rk, cv2.dilate(hm, np.ones((2 * rr + 1, 2 * rr + 1), np.uint8))))
         d["dil_levels"] = levels
-        d["dil_stack"] = np.ascontiguousarray(np.dstack([Hk for _, Hk in levels])) if len(levels) > 1 else levels[0][1]
+        # the surface and its dilations in one image (remap takes up to 4 channels)
+        assert len(levels) <= 3, "Renderer.PYRAMID: at most one extra level"
+        d["surf4"] = np.ascontiguousarray(np.dstack([hm] + [Hk for _, Hk in levels]))
         d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
         return d
 
@@ -549,43 +551,51 @@ class Renderer:
 
         out = np.full(z.size, zmin, np.float32)
         idx = np.arange(z.size)
-        fz = z - sample(Hm, z, bx, by)
+        # the true surface and the dilated ones (radius r_k) in one 4-channel image: a ray is
+        # sampled once per step, where it lands, for its test against the surface and, if it goes
+        # on, for its next jump
+        s4 = sample(band.surf4, z, bx, by)                                # (n, 1 + levels)
+        fz = z - s4[:, 0]
         hit0 = fz <= 0
         out[idx[hit0]] = z[hit0]
         keep = ~hit0
-        # the per-ray constants travel together (one gather per iteration)
-        C = np.stack([bx, by, step, safe])[:, keep]
-        idx, z, fz = idx[keep], z[keep], fz[keep]
-        # the dilated surfaces (radius r_k) in one 3-channel image, and their jump factors
+        # everything per ray travels in one array (one gather per iteration): z, f(z), the index
+        # (exact in float32 below 2**24), bx, by, step, safe, the dilated surfaces at z
+        nl = s4.shape[1] - 1
+        A = np.empty((7 + nl, int(keep.sum())), np.float32)
+        A[0], A[1], A[2] = z[keep], fz[keep], idx[keep]
+        A[3], A[4], A[5], A[6] = bx[keep], by[keep], step[keep], safe[keep]
+        A[7:] = s4[keep, 1:].T
         jump = [np.float32(rk / band.r_dil_m) for rk, _ in band.dil_levels]
         self._active = []
         for it in range(400):
-            self._active.append(idx.size)
-            if idx.size == 0:
+            n_act = A.shape[1]
+            self._active.append(n_act)
+            if n_act == 0:
                 break
-            bx, by, step, safe = C
+            z, fz, fidx, bx, by, step, safe = A[:7]
             # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing 20 % an
             # iteration for the few rays that graze a wall for long; and where a dilated surface
             # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
             # ray may jump down to it as far as r_k sideways allows: take the longest of these
             zn = z - step * np.float32(1.2 ** it)
-            hd = sample(band.dil_stack, z, bx, by)                       # (n, levels)
-            hd = hd.T.copy() if hd.ndim == 2 else hd[None]
-            for k in range(hd.shape[0]):
-                hk = hd[k]
+            for k in range(nl):
+                hk = A[7 + k]
                 cand = np.maximum(hk, z - safe * jump[k])
                 np.copyto(zn, np.minimum(zn, cand), where=hk < z)
             np.maximum(zn, np.float32(zmin), out=zn)
-            fn = zn - sample(Hm, zn, bx, by)
+            s4 = sample(band.surf4, zn, bx, by)
+            fn = zn - s4[:, 0]
             cross = fn <= 0
             if cross.any():
                 # secant between (z, f > 0) and (zn, fn <= 0)
                 zc = z - fz * (z - zn) / np.maximum(fz - fn, 1e-6)
-                out[idx[cross]] = zc[cross]
+                out[fidx[cross].astype(np.int64)] = zc[cross]
             fin = cross | (zn <= zmin)
             keep = ~fin
-            C = C[:, keep]
-            idx, z, fz = idx[keep], zn[keep], fn[keep]
+            A[0], A[1] = zn, fn
+            A[7:] = s4[:, 1:].T
+            A = A[:, keep]
         zz = out.reshape(h1, w1)
         return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
 
@@ -691,7 +701,9 @@ class Renderer:
         H, W = rig.height, rig.width
         k = 4
         h, w = H // k, W // k
-        Zs = cv2.resize(np.where(inside, Zm, 1e3).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        # (nearest: the same pixels of both, so the masking can follow the resize)
+        Zs = cv2.resize(Zm, (w, h), interpolation=cv2.INTER_NEAREST)
+        Zs[cv2.resize(inside.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) == 0] = 1e3
         holes_s = np.zeros((h, w), bool)
         if rig.baseline_m > 0:
             # a left pixel is hidden from the right camera when a pixel to its right is nearer by
