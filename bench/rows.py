@@ -81,10 +81,13 @@ def main() -> None:
         stats = {}
         pattern_hough(fm, p, stats)
         t_fm = time_ms(lambda: feature_map_colour(rgb, cam, p), args.repeats)
+        c_fm = cpu()
         t_bb = time_ms(lambda: pattern_hough(fm, p), args.repeats)
+        c_bb = cpu()
         t_ex = time_ms(lambda: pattern_hough_exhaustive(fm, p), args.repeats)
-        print(f"  of which: feature map {t_fm:.1f} ms ({len(fm.weight)} cells); search: branch and bound {t_bb:.1f} ms "
-              f"({stats['exact_folds']} of {stats['block_pairs']} (θ block, s) pairs folded exactly), exhaustive {t_ex:.1f} ms")
+        print(f"  of which: feature map {t_fm:.1f} ms{c_fm} ({len(fm.weight)} cells); search: branch and bound "
+              f"{t_bb:.1f} ms{c_bb} ({stats['exact_folds']} of {stats['block_pairs']} (θ block, s) pairs folded "
+              f"exactly), exhaustive {t_ex:.1f} ms{cpu()}")
         p = RowsParams(method="pattern", expected_spacing_m=sp, theta_range_deg=45.0)
         ms = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
         print(f"pattern pattern-hough theta ±45° (ours) {label} beet: {ms:.1f} ms" + cpu())
