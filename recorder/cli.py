@@ -14,8 +14,8 @@ from rowpilot.errors import RecordingError, RowpilotError
 MB = 1 << 20
 
 
-def _session(connect: list[str] | None, listen: list[str] | None = None):
-    from rowpilot.bus import BusConfig, open_session
+def _bus(connect: list[str] | None, listen: list[str] | None = None):
+    from rowpilot.bus import BusConfig
 
     kw = {}
     if connect:
@@ -23,7 +23,13 @@ def _session(connect: list[str] | None, listen: list[str] | None = None):
         kw["connect"] = tuple(connect[1:])
     if listen:
         kw["listen"] = tuple(listen)
-    return open_session(BusConfig(**kw))
+    return BusConfig(**kw)
+
+
+def _session(connect: list[str] | None, listen: list[str] | None = None):
+    from rowpilot.bus import open_session
+
+    return open_session(_bus(connect, listen))
 
 
 def _fail(prog: str, e: Exception) -> int:
@@ -68,6 +74,7 @@ def record_main(argv: list[str]) -> int:
 
     frame_keys = shm_frame_keys(a.namespace, keys) if a.namespace and not a.no_shm else ()
     params = RecorderParams(frame_keys=frame_keys, namespace=a.namespace, frames_exclusive=a.frames_exclusive,
+        frames_domain=_bus(a.connect).frames_domain,
         output=a.output, keys=keys, queue_bytes=int(a.queue_mb * MB), flush_s=a.flush_s,
         split_bytes=int(a.split_size_mb * MB), split_s=a.split_duration,
         frame_codec=codec.get(a.frame_codec, a.frame_codec), json_codec=codec.get(a.json_codec, a.json_codec),

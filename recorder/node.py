@@ -47,6 +47,7 @@ def main(node) -> None:
     if not params.frame_keys:  # the graph's camera streams through shared memory, not Zenoh copies
         params = dataclasses.replace(params, frame_keys=shm_frame_keys(node.namespace, params.keys),
                                      namespace=node.namespace)
+    params = dataclasses.replace(params, frames_domain=node.spec.bus.frames_domain)
     rec = Recorder(params).start(_session_of(node))
     reported = {"dropped": 0, "seq_gaps": 0, "written": 0}
     try:

@@ -37,6 +37,7 @@ class RecorderParams:
     keys: tuple[str, ...] = ("**",)  # Zenoh key expressions to record
     frame_keys: tuple[str, ...] = ()  # full keys of frame streams to take from shared memory (rowpilot.frames)
     namespace: str = ""  # the graph's namespace (for frames_exclusive)
+    frames_domain: str = ""  # the graph's BusConfig.frames_domain (where its shared-memory frames are)
     frames_exclusive: bool = False  # keep Zenoh patterns off frame_keys (see zenoh_patterns): cheaper, may miss keys
     queue_bytes: int = 256 << 20  # bound on samples waiting for the writer; beyond it samples drop
     chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
@@ -163,7 +164,7 @@ class Recorder:
 
             for k in self.params.frame_keys:
                 self._subs.append(FrameSubscriber(session, k, lambda f, k=k: self._on_frame(k, f),
-                                                  on_error=self._on_frame_error))
+                                                  on_error=self._on_frame_error, domain=self.params.frames_domain))
 
     def _on_sample(self, sample) -> None:
         t = time.time_ns()

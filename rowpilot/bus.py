@@ -29,6 +29,14 @@ class BusConfig:
     zenoh: dict = field(default_factory=dict)  # raw zenoh config entries, "path/to/key": value
     secure: dict = field(default_factory=dict)  # credentials, TLS, access control: see rowpilot.security
 
+    @property
+    def frames_domain(self) -> str:
+        """What keeps two graphs on one host apart in shared memory (iceoryx2 services are host-wide,
+        named by key, and two graphs may share a namespace): the hub's port, which no two running
+        graphs on a host can share. Every process of one graph derives the same."""
+        port = self.hub.rpartition(":")[2]
+        return f"hub{port}" if port.isdigit() else "".join(c if c.isalnum() else "_" for c in self.hub)
+
     def to_json(self) -> dict:
         return {"mode": self.mode, "hub": self.hub, "connect": list(self.connect), "listen": list(self.listen),
                 "multicast_scouting": self.multicast_scouting, "shared_memory": self.shared_memory,

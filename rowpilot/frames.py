@@ -94,11 +94,12 @@ except ImportError:  # pragma: no cover - exercised only on hosts without the wh
     iox = None
 
 
-def service_name(key: str) -> str:
-    """The iceoryx2 service of a full Zenoh key: `rover/1/camera/rgb` -> `rowpilot/frames/rover/1/camera/rgb`."""
+def service_name(key: str, domain: str = "") -> str:
+    """The iceoryx2 service of a full Zenoh key in a graph's frames domain (BusConfig.frames_domain):
+    `rover/1/camera/rgb` in `hub7447` -> `rowpilot/frames/hub7447/rover/1/camera/rgb`."""
     if not key or "*" in key or "$" in key:
         raise RowpilotError(f"frame key must be a concrete Zenoh key, found {key!r}")
-    return SERVICE_PREFIX + key.strip("/")
+    return SERVICE_PREFIX + (f"{domain}/" if domain else "") + key.strip("/")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -177,15 +178,16 @@ class FramePublisher:
     borrowed_max: frames one subscriber process may hold at once without copies.
     shared_memory: False runs Zenoh-only (every frame is put on Zenoh while anyone matches).
     zenoh_copy: "auto" (when Zenoh's matching status is true), "always" or "never".
+    domain: the graph's BusConfig.frames_domain; publishers and subscribers meet only within one.
     """
 
     def __init__(self, session: "zenoh.Session", key: str, *, max_bytes: int = 1280 * 720 * 3 * 2,
                  subscribers_max: int = 8, buffer_size: int = 3, borrowed_max: int = 4,
-                 shared_memory: bool = True, zenoh_copy: str = "auto"):
+                 shared_memory: bool = True, zenoh_copy: str = "auto", domain: str = ""):
         if zenoh_copy not in ("auto", "always", "never"):
             raise RowpilotError(f"zenoh_copy must be 'auto', 'always' or 'never', found {zenoh_copy!r}")
         self.key = key
-        self.service = service_name(key)
+        self.service = service_name(key, domain)
         self._zenoh_copy = zenoh_copy
         self._seq = 0
         self._closed = False
@@ -349,13 +351,14 @@ class FrameSubscriber:
     shared_memory: False never opens iceoryx2 (frames come over Zenoh only, as on another host).
     retry_s: how often to look for the iceoryx2 service while it is missing.
     maintenance_s: how often to check that the service still has a live publisher.
+    domain: the graph's BusConfig.frames_domain (the publisher's).
     """
 
     def __init__(self, session: "zenoh.Session", key: str, deliver: Callable[[Frame], None], *,
                  on_error: Callable[[Exception], None] | None = None, shared_memory: bool = True,
-                 retry_s: float = 0.2, maintenance_s: float = 0.5):
+                 retry_s: float = 0.2, maintenance_s: float = 0.5, domain: str = ""):
         self.key = key
-        self.service = service_name(key)
+        self.service = service_name(key, domain)
         self._session = session
         self._deliver = deliver
         self._on_error = on_error

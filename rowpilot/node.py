@@ -338,7 +338,8 @@ class Node:
             from rowpilot.frames import FrameSubscriber
 
             sub = FrameSubscriber(self.session, inp.spec.key, lambda f, i=inp: self._arrived(i, f),
-                                  on_error=lambda e, i=inp: self._decode_failed(i, e))
+                                  on_error=lambda e, i=inp: self._decode_failed(i, e),
+                                  domain=self.spec.bus.frames_domain)
         else:
             cls = messages.REGISTRY.get(type_name) if type_name else None
 
@@ -546,7 +547,7 @@ class Node:
         if pub is None:
             from rowpilot.frames import FramePublisher
 
-            pub = FramePublisher(self.session, key)
+            pub = FramePublisher(self.session, key, domain=self.spec.bus.frames_domain)
             if self._lockstep is not None:
                 pub = _CountedFrames(pub, self._lockstep)
             self._frame_publishers[output] = pub

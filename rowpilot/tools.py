@@ -70,7 +70,7 @@ def frame_text(f) -> str:
     return f"Frame stamp_ns={f.stamp_ns} seq={f.seq} {f.encoding} {f.width}x{f.height}"
 
 
-def subscribe(s: zenoh.Session, ns: str, key: str, on_text):
+def subscribe(s: zenoh.Session, ns: str, key: str, on_text, domain: str = ""):
     """Subscribe to one key (or a wildcard), calling on_text(key, text) per message; returns the
     function that ends the subscription. A camera key
     (KEY_TYPES says Frame) is read through shared memory like a node reads it, so that watching it
@@ -80,7 +80,7 @@ def subscribe(s: zenoh.Session, ns: str, key: str, on_text):
         from rowpilot.frames import FrameSubscriber
 
         return FrameSubscriber(s, key, lambda f: on_text(key, frame_text(f)),
-                               on_error=lambda e: on_text(key, f"<bad frame: {e}>")).close
+                               on_error=lambda e: on_text(key, f"<bad frame: {e}>"), domain=domain).close
     return s.declare_subscriber(key, lambda sample: on_text(str(sample.key_expr), describe(sample)[1])).undeclare
 
 
@@ -185,7 +185,7 @@ def echo_main(argv: list[str]) -> int:
             print(f"{k}: {text}", flush=True)
         got.release()
 
-    unsubscribe = subscribe(s, ns, key, on_text)
+    unsubscribe = subscribe(s, ns, key, on_text, _bus(a)[0].frames_domain)
     deadline = time.monotonic() + a.timeout if a.timeout else None
     try:
         while not a.count or n[0] < a.count:
@@ -217,7 +217,7 @@ def hz_main(argv: list[str]) -> int:
         with lock:
             times.append(time.monotonic())
 
-    unsubscribe = subscribe(s, ns, key, on_text)
+    unsubscribe = subscribe(s, ns, key, on_text, _bus(a)[0].frames_domain)
     end = time.monotonic() + a.duration if a.duration else None
     printed = False
     try:

@@ -520,7 +520,8 @@ if __name__ == "__main__":
 def test_rowpilot_echo_on_a_camera_key_reads_shared_memory_and_stops_the_zenoh_copies(hub):
     """Watching a camera key by hand must not make the camera put a Zenoh copy of every frame."""
     hub_ep, ns, _, session = hub
-    pub = FramePublisher(session, f"{ns}/camera/rgb", max_bytes=64 * 48 * 3)
+    pub = FramePublisher(session, f"{ns}/camera/rgb", max_bytes=64 * 48 * 3,
+                         domain=bus.BusConfig(hub=hub_ep).frames_domain)
     echo = subprocess.Popen([sys.executable, "-m", "rowpilot", "echo", "camera/rgb", "-n", "200", "--timeout", "30",
                              "--hub", hub_ep, "--namespace", ns], stdout=subprocess.PIPE, text=True)
     lines: list[str] = []
@@ -544,3 +545,36 @@ def test_rowpilot_echo_on_a_camera_key_reads_shared_memory_and_stops_the_zenoh_c
         echo.kill()
         echo.wait(10)
         pub.close()
+
+
+def test_two_graphs_with_the_same_namespace_on_one_host_do_not_see_each_others_frames(hub):
+    """iceoryx2 services are host-wide and named by key: the frames domain (the hub's port) keeps a
+    second graph's camera/rgb out of the first graph's nodes."""
+    _, ns, _, session = hub
+    key = f"{ns}/camera/rgb"
+    mine, other = (bus.BusConfig(hub=f"tcp/127.0.0.1:{p}").frames_domain for p in (7447, 7448))
+    assert mine != other
+    got = queue.Queue()
+    pub_mine = FramePublisher(session, key, max_bytes=64 * 64, domain=mine, zenoh_copy="never")
+    pub_other = FramePublisher(session, key, max_bytes=64 * 64, domain=other, zenoh_copy="never")
+    sub = FrameSubscriber(session, key, got.put, domain=mine)
+    try:
+        deadline = time.monotonic() + 20
+        while not sub.shared_memory:
+            assert time.monotonic() < deadline, "subscriber never connected to its domain's service"
+            time.sleep(0.01)
+        for i in range(20):
+            pub_other.publish(np.full((64, 64), 200, np.uint8), "mono8", i)
+            pub_mine.publish(np.full((64, 64), 7, np.uint8), "mono8", i)
+            time.sleep(0.01)
+        values = []
+        while len(values) < 20:
+            values.append(int(got.get(timeout=10).data[0, 0]))
+        time.sleep(0.2)
+        while not got.empty():
+            values.append(int(got.get().data[0, 0]))
+        assert set(values) == {7}
+    finally:
+        sub.close()
+        pub_mine.close()
+        pub_other.close()
