@@ -25,8 +25,9 @@ per subscriber out, and needs locked memory), dora-rs 3.4 ms tuned. iceoryx2 can
 host; Zenoh can.
 
 Local vs remote is decided by each subscriber, not configured: a FrameSubscriber listens on Zenoh
-from the start and tries to open the iceoryx2 service (its name derives from the full key,
-`rowpilot/frames/<key>`) every `retry_s`. Once iceoryx2 has delivered a frame it drops its Zenoh
+from the start and tries to open the iceoryx2 service (its name derives from the graph's frames
+domain, the hub's port, and the full key: `rowpilot/frames/hub7447/rover/1/camera/rgb`, which keeps
+two graphs on one host apart even when they share a namespace) every `retry_s`. Once iceoryx2 has delivered a frame it drops its Zenoh
 subscriber; while iceoryx2 is delivering, frames that still come over Zenoh (the switch-over) are
 ignored, and exact duplicates (same seq and stamp) are dropped. When the service loses its
 publisher (it closed, or was killed and its node cleaned up) the subscriber closes its iceoryx2

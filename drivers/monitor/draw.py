@@ -44,7 +44,7 @@ def overlay(rgb: np.ndarray, info=None, truth=None, rows=None, bolls=None, edge=
             if good:
                 cv2.drawMarker(img, (int(u), int(v)), EDGE, cv2.MARKER_CROSS, 8, 1)
     if headland is not None:
-        _polyline(img, np.asarray(getattr(headland, "path_px", None) or []).reshape(-1, 2), PATH, 3)
+        _polyline(img, np.stack([headland.path_u_px, headland.path_v_px], axis=1).reshape(-1, 2), PATH, 3)
     return img
 
 
