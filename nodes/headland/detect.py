@@ -15,8 +15,11 @@ rows' own end takes the model's place:
    3-D point from their depths (each shifted by the ground-plane geometry to the end's scan line,
    so that the window does not pull the point towards the vehicle), in the camera and vehicle frames.
 4. The headland line is perpendicular to the rows (heading from the green pixels' ground profile, see
-   row_lines, our departure from §2.4); its distance along the vehicle's x axis is the median over
-   the largest group of bands that agree.
+   row_lines, our departure from §2.4; row_lines_contours is §2.4 as printed, rows_method
+   "contours"); a first distance along the vehicle's x axis is the median over the largest group
+   of bands that agree; then (end_method "rows") each row's own end, its farthest 3-D point
+   (row_ends), and the line is their median: the truth (rowpilot.sim Field.headland_x_m) is the
+   rows' far canopy edge, median over the rows.
 5. Over frames, seed 003 §7.4's start/end-of-crop machine (nodes/edge/states.py, reused) with
    confirmation: `track_step`.
 """
