@@ -172,13 +172,18 @@ def real_fixes(log) -> list:
                                                      ("stamp_ns", "seq")}) for i, d in enumerate(rows)]
 
 
-def record_fixes(path, fixes) -> str:
-    """Record Fix messages on rover/1/gnss/fix, received 20 ms after their stamp."""
+def record_fixes(path, fixes, *, period_ns: int | None = None, latency_ns: int = 20_000_000) -> str:
+    """Record Fix messages on rover/1/gnss/fix, received latency_ns after their stamp; with period_ns
+    they are restamped T0, T0 + period_ns, ... (seq 1, 2, ...) first."""
+    import msgspec
+
     from rowpilot.messages.gnss import Fix
 
+    if period_ns is not None:
+        fixes = [msgspec.structs.replace(f, stamp_ns=T0 + i * period_ns, seq=i + 1) for i, f in enumerate(fixes)]
     rec = Recorder(RecorderParams(output=str(path))).start()
     for f in fixes:
-        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + 20_000_000, block=True)
+        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(f), f.stamp_ns + latency_ns, block=True)
     return rec.stop()[0]
 
 

@@ -73,24 +73,16 @@ REAL_GRAPH = textwrap.dedent("""
 
 def test_deterministic_replay_drives_a_real_node_through_the_runtime(tmp_path, shared_data):
     """Real F9P fixes recorded, replayed twice through the fuser node: one state per fix, same bytes."""
-    from rowpilot.messages import encode, encoding_for
-    from rowpilot.messages.gnss import Fix
-    from rowpilot.recorder.testkit import real_fixes
-    from rowpilot.recorder.writer import Recorder, RecorderParams
+    from rowpilot.recorder.testkit import real_fixes, record_fixes
 
     fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:40]
-    rec = Recorder(RecorderParams(output=str(tmp_path / "in.mcap"))).start()
-    for i, f in enumerate(fixes):
-        stamp = T0 + i * 500_000_000  # the receiver's 2 Hz
-        msg = msgspec_replace(f, stamp_ns=stamp, seq=i + 1)
-        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(msg), stamp + 2_000_000, block=True)
-    files = rec.stop()
+    recording = record_fixes(tmp_path / "in.mcap", fixes, period_ns=500_000_000, latency_ns=2_000_000)  # 2 Hz
     graph = tmp_path / "graph.yaml"
     graph.write_text(REAL_GRAPH)
     digests, counts = [], []
     for k in range(2):
         out = tmp_path / f"out{k}.mcap"
-        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
+        r = run_rowpilot("replay", recording, "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
         assert r.returncode == 0, r.stderr[-3000:]
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
         with McapReader(out) as rd:
@@ -98,8 +90,3 @@ def test_deterministic_replay_drives_a_real_node_through_the_runtime(tmp_path, s
     assert counts == [len(fixes), len(fixes)]
     assert digests[0] == digests[1]
 
-
-def msgspec_replace(msg, **changes):
-    import msgspec
-
-    return msgspec.structs.replace(msg, **changes)

@@ -4,14 +4,10 @@ from __future__ import annotations
 import hashlib
 import textwrap
 
-import msgspec
-
-from rowpilot.messages import decode, encode, encoding_for
-from rowpilot.messages.gnss import Fix
+from rowpilot.messages import decode
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.recorder.reader import McapReader
-from rowpilot.recorder.testkit import T0, real_fixes, run_rowpilot
-from rowpilot.recorder.writer import Recorder, RecorderParams
+from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, run_rowpilot
 
 GRAPH = textwrap.dedent("""
     namespace: rover/1
@@ -33,18 +29,13 @@ GRAPH = textwrap.dedent("""
 
 def test_two_replays_through_fuser_and_timer_driven_pilot_are_identical(tmp_path, shared_data):
     fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:20]
-    rec = Recorder(RecorderParams(output=str(tmp_path / "in.mcap"))).start()
-    for i, f in enumerate(fixes):
-        stamp = T0 + i * 500_000_000
-        rec.put("rover/1/gnss/fix", encoding_for(Fix), encode(msgspec.structs.replace(f, stamp_ns=stamp, seq=i + 1)),
-                stamp + 2_000_000, block=True)
-    files = rec.stop()
+    recording = record_fixes(tmp_path / "in.mcap", fixes, period_ns=500_000_000, latency_ns=2_000_000)
     graph = tmp_path / "graph.yaml"
     graph.write_text(GRAPH)
     digests, cmds = [], []
     for k in range(2):
         out = tmp_path / f"out{k}.mcap"
-        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
+        r = run_rowpilot("replay", recording, "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
         assert r.returncode == 0, r.stderr[-3000:]
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
         with McapReader(out) as rd:
