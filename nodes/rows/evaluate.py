@@ -12,6 +12,9 @@ outside it (no rows: bare soil before the field start, and past the field end be
 * seed 000 §3.1, Table 2: positive = rows detected (quality good or moderate); TP/FP/TN/FN over frames
   with and without rows; precision, recall, F1, accuracy.
 
+`--method auto` (default) runs each kind's preset (AUTO below, ours), `--method seed` each kind's seed
+method with the papers' values, a method name that method with the papers' values; `--set` on top.
+
 Last line: `summary: success_rate=<x> angle_rmse_deg=<x> lateral_rmse_m=<x> f1=<x> accuracy=<x>`
 (all kinds pooled).
 """
