@@ -18,7 +18,11 @@ with a curvature term by Nelder–Mead:
     S(v_vp, τ, u_vp) = | Σ_v Z_v(d(v)) · exp(2πi·(u_vp − u_ref)/d(v)) |,
     Z_v(d) = Σ_u f_v(u)·exp(−2πi·(u − u_ref)/d)
 
-The second harmonic (a sharper template) is added with weight `harmonic2` in the refinement.
+Refinement (`refine`): "poly" (session 1) folds each 12-row band over the pattern's phase for a grid
+of spacing scales ρ, takes one line ρ(v) for the image and fits a cubic c(v) to the bands' peaks;
+"track" (default) picks ρ per band on a Viterbi path, unwraps the bands' shifts from the bottom up
+and Whittaker-smooths c(v), d(v), so curved rows are followed. The refinement reads CIVE
+(`refine_index`), the coarse search ExG. Tuned on CRBD `train`: see the package README.
 """
 from __future__ import annotations
 
