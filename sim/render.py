@@ -28,6 +28,8 @@ from rowpilot.sim.camera import CameraRig
 from rowpilot.sim import field as field_mod
 from rowpilot.sim.field import Field, Patch, seam_margin_m
 
+SILHOUETTE_JUMP_M = 0.15  # hit heights this far apart in a 3x3 neighbourhood: an occluding edge
+
 
 @dataclass(frozen=True)
 class Pose:
@@ -597,7 +599,15 @@ class Renderer:
             A[7:] = s4[:, 1:].T
             A = A[:, keep]
         zz = out.reshape(h1, w1)
-        return cv2.resize(zz, (band.levels[2][0].shape[1], band.levels[2][0].shape[0]), interpolation=cv2.INTER_LINEAR)
+        size = (band.levels[2][0].shape[1], band.levels[2][0].shape[0])
+        smooth = cv2.resize(zz, size, interpolation=cv2.INTER_LINEAR)
+        # across a silhouette (a crop wall's top against the ground behind it) interpolated heights
+        # would fill what the wall hides with a ramp: keep the nearest sample where heights jump
+        k = np.ones((3, 3), np.uint8)
+        jump = cv2.resize(cv2.dilate(zz, k) - cv2.erode(zz, k), size, interpolation=cv2.INTER_NEAREST) > SILHOUETTE_JUMP_M
+        if jump.any():
+            np.copyto(smooth, cv2.resize(zz, size, interpolation=cv2.INTER_NEAREST), where=jump)
+        return smooth
 
     def hit_height(self, pose) -> np.ndarray:
         """Per-pixel height (H, W) float32 of the first surface each ray meets."""
