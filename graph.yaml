@@ -30,6 +30,12 @@ nodes:
     inputs: {pose: sim/pose}
     outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}
     hang_timeout_s: 15         # it builds the field's first patch before its first frame
+  - name: front_camera         # looking ahead from the cab roof, 30° down: the row end for the headland node
+    run: rowpilot.drivers.sim_camera
+    params: {<<: *field, rig: seed002-headland, width: 320, height: 240, rate_hz: 2, frame_id: front}
+    inputs: {pose: sim/pose}
+    outputs: {rgb: front/rgb, depth: front/depth, info: front/info}
+    hang_timeout_s: 15
 
   # -- the real drivers, reading the simulator's ptys exactly as they read a receiver and a controller
   - name: gnss
@@ -45,9 +51,10 @@ nodes:
   # -- perception ----------------------------------------------------------------------------
   - name: rows
     run: rowpilot.nodes.rows
-    # seed 000's method for its rover over cotton, with the level reading of its Table 1 (the
-    # vertices as printed skew the bird's-eye view: nodes/rows/README.md has both scores)
-    params: {method: depth-window, dw_src: [[0.65, 0.4], [1, 1], [0, 1], [0.4, 0.4]]}
+    # seed 004's Pattern Hough on canopy heights, the cotton preset of `rowpilot eval rows`
+    # (nodes/rows/README.md: success 1.000, 0.04 m on this camera; seed 000's depth windows: 0.633)
+    params: {method: pattern, feature: depth, keep_depth: 0.5, min_height_m: 0.15, min_pattern_cells: 100,
+             theta_range_deg: 20, depth_stride: 4, expected_spacing_m: 0.914}
     inputs: {depth: camera/depth, rgb: camera/rgb, info: camera/info}
     outputs: [rows]
   - name: bolls
@@ -59,16 +66,25 @@ nodes:
     run: rowpilot.nodes.edge
     inputs: {depth: camera/depth, info: camera/info}
     outputs: [edge]
+  - name: headland             # the end of the rows ahead, and the turn into the next pass two rows over
+    run: rowpilot.nodes.headland
+    params: {row_spacing_m: 1.828}
+    inputs: {rgb: front/rgb, depth: front/depth, info: front/info, state: state}
+    outputs: [headland]
 
   # -- guidance --------------------------------------------------------------------------------
   - name: fuser
     run: rowpilot.nodes.fuser
+    # follow the rows the camera sees (they wander off the AB line), trusting them 0.10 m / 0.10 rad
     params: {guidance: ab, ab_a_lat_deg: 31.4667, ab_a_lon_deg: -83.5167,
-             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914}
+             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914,
+             follow: rows, sigma_vision_lateral_m: 0.10, sigma_vision_heading_rad: 0.10}
     inputs: {fix: gnss/fix, rows: rows, cmd: steer/cmd}
     outputs: [state]
   - name: pilot
     run: rowpilot.nodes.pilot
+    # `headland: headland` here makes it turn into the next pass at the row end; not yet in this
+    # graph: on cotton the headland node still takes gaps between plants for row ends mid-field
     inputs: {state: state}
     outputs: {cmd: steer/cmd}
 
@@ -83,7 +99,7 @@ nodes:
     run: rowpilot.drivers.monitor
     params: {picture: out/view.png}
     inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
-             info: camera/info, rows: rows, bolls: bolls, edge: edge}
+             info: camera/info, rows: rows, bolls: bolls, edge: edge, headland: headland, front: front/rgb}
 
 profiles:
   # On the rover: the simulator's drivers give way to the hardware ones.
@@ -92,6 +108,8 @@ profiles:
     nodes:
       sim_steer: null
       sim_gnss: null
+      front_camera: null       # one OAK-D; a second camera's keys here bring the headland turns back
+      headland: null
       camera: {run: rowpilot.drivers.oakd, params: {width: 1280, height: 720, fps: 30},
                    outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}, inputs: {}}
       gnss: {params: {port: /dev/ttyACM0, baud: 115200}}

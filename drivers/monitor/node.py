@@ -1,8 +1,9 @@
 """The monitor: a live status line (speed, fix quality, cross-track error, what each node sees) and
 a picture of the camera view with the detections drawn on it, refreshed in a file you can open.
 
-Every input is optional; wire the ones the graph has. The picture is replaced atomically, so a viewer
-never reads half a file.
+Every input is optional; wire the ones the graph has. With a second, forward camera wired as `front`,
+the headland and its turn path are drawn on that view (their pixels are its), shown to the right of
+the main one. The picture is replaced atomically, so a viewer never reads half a file.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from rowpilot.drivers.monitor.draw import overlay, status_line
 
@@ -28,6 +30,7 @@ class Params:
 def main(node) -> None:
     p = node.params(Params)
     wired = [n for n in OPTIONAL if n in node.spec.inputs]
+    wired_images = [n for n in ("rgb", "front") if n in node.spec.inputs]
     out = Path(p.picture) if p.picture else None
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -38,8 +41,15 @@ def main(node) -> None:
         start_ns = start_ns or now_ns
         node.log.info("%s", status_line(now_ns, start_ns, **{k: v for k, v in latest.items() if k != "info"}))
         rgb = node.latest("rgb") if "rgb" in node.spec.inputs else None
+        front = node.latest("front") if "front" in node.spec.inputs else None
         if out is not None and rgb is not None:
-            img = overlay(rgb.data, **{k: v for k, v in latest.items() if k in DRAWN})
+            drawn = {k: v for k, v in latest.items() if k in DRAWN and not (k == "headland" and "front" in wired_images)}
+            img = overlay(rgb.data, **drawn)
+            if front is not None:
+                view = overlay(front.data, headland=latest.get("headland"))
+                h = img.shape[0]
+                view = cv2.resize(view, (int(view.shape[1] * h / view.shape[0]), h), interpolation=cv2.INTER_AREA)
+                img = np.hstack([img, view])
             if img.shape[1] > p.max_width_px:
                 scale = p.max_width_px / img.shape[1]
                 img = cv2.resize(img, (p.max_width_px, int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)

@@ -33,6 +33,9 @@ KEY_TYPES: dict[str, str] = {
     "camera/left": "Frame",
     "camera/right": "Frame",
     "camera/info": "CameraInfo",
+    "front/rgb": "Frame",  # a second, forward-looking camera (the headland node's)
+    "front/depth": "Frame",
+    "front/info": "CameraInfo",
     "gnss/fix": "Fix",
     "rows": "RowsMsg",
     "bolls": "BollsMsg",
