@@ -43,6 +43,7 @@ class Params:
     start_ns: int = DEFAULT_START_NS   # sim epoch (ns since the Unix epoch)
     lockstep_period_s: float = 0.2     # with camera_truth wired: its frame period
     lockstep_timeout_s: float = 1.0
+    lockstep_first_timeout_s: float = 30.0  # the camera builds its first patch before its first frame
 
 
 def main(node) -> None:
@@ -95,18 +96,23 @@ def main(node) -> None:
                 if ahead > 0:
                     time.sleep(ahead)
             if lockstep:
-                _wait_camera(node, now_ns, p)
+                _wait_camera(node, now_ns, p, tick_ns * pose_every)
     finally:
         port.close()
 
 
-def _wait_camera(node, now_ns: int, p: Params) -> None:
-    """Hold the clock until the camera's latest truth is within one frame period of now."""
-    deadline = time.monotonic() + p.lockstep_timeout_s
-    period_ns = int(p.lockstep_period_s * 1e9)
+def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int) -> None:
+    """Hold the clock until the camera's latest truth is within one frame period of now (and, before
+    its first frame, until that comes: unheld, the sim would run minutes ahead while it starts).
+
+    The camera renders at its first pose at or after a tick, so its truth can lag the tick by a pose
+    interval; with exactly one period of slack both sides would wait for each other."""
+    t = node.latest("camera_truth")
+    deadline = time.monotonic() + (p.lockstep_first_timeout_s if t is None else p.lockstep_timeout_s)
+    slack_ns = int(p.lockstep_period_s * 1e9) + 2 * pose_interval_ns
     while not node.stopping:
         t = node.latest("camera_truth")
-        if t is None or t.stamp_ns >= now_ns - period_ns:
+        if t is not None and t.stamp_ns >= now_ns - slack_ns:
             return
         if time.monotonic() > deadline:
             node.count("lockstep_timeouts")

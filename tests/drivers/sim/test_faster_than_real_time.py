@@ -4,10 +4,8 @@ sim_steer holds its clock until the camera's truth for the frame that is due has
 sim runs as fast as the slowest of them: here the sim clock must advance faster than the wall
 clock while the camera still delivers every frame of its rate on the sim clock (none skipped).
 
-lockstep_period_s is the camera's period plus a little (a pose interval and a tick): a frame
-carries the stamp of the newest pose the camera had, up to one pose interval before its tick, and
-sim_steer must be allowed to reach the camera's next tick from there, or both wait for each other
-until lockstep_timeout_s.
+lockstep_period_s is the camera's period (sim_steer adds the slack of a pose interval itself: a
+frame carries the stamp of the pose the camera rendered, which may lag its tick).
 """
 import math
 import time
@@ -40,7 +38,7 @@ nodes:
 
 @pytest.mark.slow
 def test_unpaced_sim_runs_faster_than_the_wall_and_the_camera_keeps_every_frame(tmp_path):
-    yaml_text = GRAPH.format(tmp=tmp_path, hold=PERIOD_S + 0.05, rate=1.0 / PERIOD_S)
+    yaml_text = GRAPH.format(tmp=tmp_path, hold=PERIOD_S, rate=1.0 / PERIOD_S)
     with launch_graph(yaml_text, tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["camera/info", "sim/truth"]) as probe:
         # until the camera's first truth arrives sim_steer runs unpaced: measure from the 4th frame
