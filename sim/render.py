@@ -645,13 +645,18 @@ class Renderer:
             # the hit height comes upsampled from 1/4 resolution: one fixed-point step on the full
             # resolution height field sharpens small things (bolls, leaf tips, gaps) where it
             # stays near the same surface (within SHARPEN_M), and the depth follows
+            tmp = np.empty_like(zb)
             for _ in range(self.SHARPEN_STEPS):
                 dz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                 np.subtract(zb, dz, out=dz)
-                np.copyto(dz, np.float32(0.0), where=np.abs(dz) > self.SHARPEN_M)
+                # steps beyond SHARPEN_M left another surface: zeroed (|dz| <= M keeps 1, else 0)
+                cv2.threshold(cv2.absdiff(dz, 0.0), self.SHARPEN_M, 1.0, cv2.THRESH_BINARY_INV, dst=tmp)
+                np.multiply(dz, tmp, out=dz)
                 zb -= dz
-                mx += dz * bxy[0]
-                my += dz * bxy[1]
+                np.multiply(dz, bxy[0], out=tmp)
+                mx += tmp
+                np.multiply(dz, bxy[1], out=tmp)
+                my += tmp
             # walls of the height field (the sides of leaves and plants): a height field would smear
             # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
@@ -691,18 +696,16 @@ class Renderer:
         # ---- depth: stereo error ∝ Z², holes
         oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
         noise = self._dnoise[oy2:oy2 + H, ox2:ox2 + W]
-        Zn = np.multiply(Zm, Zm)
-        Zn *= noise
-        Zn *= np.float32(self.depth_k * 1000.0)
-        Zn += Zm * np.float32(1000.0)
-        Zn += np.float32(0.5)
+        # mm = 1000 Z + k Z² noise, in OpenCV's fused calls; the cast to 16 bits rounds and saturates
+        Zn = cv2.multiply(Zm, Zm)
+        cv2.multiply(Zn, noise, dst=Zn, scale=self.depth_k * 1000.0)
+        cv2.scaleAdd(Zm, 1000.0, Zn, dst=Zn)
         holes = (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
         if not self.all_near:
             holes |= ~inside
         holes |= self._holes(rgb, Zm, inside, rng)
         np.copyto(Zn, np.float32(0.0), where=holes)
-        np.clip(Zn, 0, 65535, out=Zn)
-        np.copyto(depth, Zn, casting="unsafe")
+        cv2.add(Zn, 0.0, dst=depth, dtype=cv2.CV_16U)
         return rgb, depth
 
     def _holes(self, rgb, Zm, inside, rng):
