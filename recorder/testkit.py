@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -170,6 +171,20 @@ def real_fixes(log) -> list:
     fields = set(Fix.__struct_fields__)
     return [Fix(stamp_ns=d["time_ns"], seq=i + 1, **{k: v for k, v in d.items() if k in fields and k not in
                                                      ("stamp_ns", "seq")}) for i, d in enumerate(rows)]
+
+
+def replay_through_twice(recording, graph_text: str, tmp_path, timeout: float = 180) -> list:
+    """`rowpilot replay RECORDING --through graph -o OUT` twice; the two OUT paths (each run must succeed)."""
+    graph = Path(tmp_path) / "graph.yaml"
+    graph.write_text(graph_text)
+    outs = []
+    for k in range(2):
+        out = Path(tmp_path) / f"out{k}.mcap"
+        r = run_rowpilot("replay", str(recording), "--through", str(graph), "-o", str(out), "--no-progress",
+                         timeout=timeout)
+        assert r.returncode == 0, r.stderr[-3000:]
+        outs.append(out)
+    return outs
 
 
 def record_fixes(path, fixes, *, period_ns: int | None = None, latency_ns: int = 20_000_000) -> str:

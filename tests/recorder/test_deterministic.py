@@ -5,7 +5,7 @@ import hashlib
 import textwrap
 
 from rowpilot.recorder.reader import McapReader
-from rowpilot.recorder.testkit import T0, run_rowpilot, write_sample_recording
+from rowpilot.recorder.testkit import T0, replay_through_twice, write_sample_recording
 
 GRAPH = textwrap.dedent("""
     namespace: rover/1
@@ -33,14 +33,7 @@ GRAPH = textwrap.dedent("""
 
 def test_two_deterministic_replays_through_a_three_node_graph_give_identical_files(tmp_path):
     files, _ = write_sample_recording(tmp_path / "in.mcap", n=15)
-    graph = tmp_path / "graph.yaml"
-    graph.write_text(GRAPH)
-    outs = []
-    for k in range(2):
-        out = tmp_path / f"out{k}.mcap"
-        r = run_rowpilot("replay", files[0], "--through", str(graph), "-o", str(out), "--no-progress", timeout=120)
-        assert r.returncode == 0, r.stderr[-3000:]
-        outs.append(out)
+    outs = replay_through_twice(files[0], GRAPH, tmp_path, timeout=120)
     a, b = (o.read_bytes() for o in outs)
     assert hashlib.sha256(a).hexdigest() == hashlib.sha256(b).hexdigest()
     with McapReader(outs[0]) as rd:
@@ -77,13 +70,8 @@ def test_deterministic_replay_drives_a_real_node_through_the_runtime(tmp_path, s
 
     fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:40]
     recording = record_fixes(tmp_path / "in.mcap", fixes, period_ns=500_000_000, latency_ns=2_000_000)  # 2 Hz
-    graph = tmp_path / "graph.yaml"
-    graph.write_text(REAL_GRAPH)
     digests, counts = [], []
-    for k in range(2):
-        out = tmp_path / f"out{k}.mcap"
-        r = run_rowpilot("replay", recording, "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
-        assert r.returncode == 0, r.stderr[-3000:]
+    for out in replay_through_twice(recording, REAL_GRAPH, tmp_path):
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
         with McapReader(out) as rd:
             counts.append(sum(1 for m in rd.messages() if m.channel.topic == "rover/1/state"))

@@ -7,7 +7,7 @@ import textwrap
 from rowpilot.messages import decode
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.recorder.reader import McapReader
-from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, run_rowpilot
+from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, replay_through_twice
 
 GRAPH = textwrap.dedent("""
     namespace: rover/1
@@ -30,13 +30,8 @@ GRAPH = textwrap.dedent("""
 def test_two_replays_through_fuser_and_timer_driven_pilot_are_identical(tmp_path, shared_data):
     fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:20]
     recording = record_fixes(tmp_path / "in.mcap", fixes, period_ns=500_000_000, latency_ns=2_000_000)
-    graph = tmp_path / "graph.yaml"
-    graph.write_text(GRAPH)
     digests, cmds = [], []
-    for k in range(2):
-        out = tmp_path / f"out{k}.mcap"
-        r = run_rowpilot("replay", recording, "--through", str(graph), "-o", str(out), "--no-progress", timeout=180)
-        assert r.returncode == 0, r.stderr[-3000:]
+    for out in replay_through_twice(recording, GRAPH, tmp_path):
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
         with McapReader(out) as rd:
             cmds.append([(m.log_time, decode(m.data, SteerCmd))
