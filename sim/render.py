@@ -466,6 +466,22 @@ class Renderer:
         my += ky
         return mx, my
 
+    @staticmethod
+    def _march_constants(band: _Band):
+        """(steepest ray slope of level 0, level 1's step and safe descent per ray): they depend on
+        the rays' slope magnitudes, which the vehicle's yaw does not change, so once per band."""
+        cached = getattr(band, "_march", None)
+        if cached is not None and cached[0] == band.r_dil_m:
+            return cached[1:]
+        lev0, lev1 = band.levels[0], band.levels[1]
+        amax = float(np.sqrt(lev0[0] ** 2 + lev0[1] ** 2)[lev0[3]].max()) if lev0[3].any() else 1.0
+        amag = np.sqrt(lev1[0] ** 2 + lev1[1] ** 2).ravel()
+        step = np.clip(np.float32(0.015) / np.maximum(amag, 1e-3), 0.004, 0.05).astype(np.float32)
+        # descent that keeps the ray within the dilation radius sideways
+        safe = (np.float32(band.r_dil_m * 0.9) / np.maximum(amag, 1e-4)).astype(np.float32)
+        band._march = (band.r_dil_m, amax, step, safe)
+        return amax, step, safe
+
     def _band_height(self, band: _Band, pose: Pose) -> np.ndarray:
         """First-hit heights of a band's rays.
 
@@ -478,14 +494,13 @@ class Renderer:
         """
         P = self.ensure_patch(pose, band)
         Cx, Cy, Cz, c, s = self._camera_in_field(pose)
-        Hm = P.height_m
         zmin = float(band.zmin) - 0.005
         zmax = min(float(band.zmax) + 0.005, Cz - 0.05)
         BV = -1e3
         lev = band.levels[0]
         shape = lev[3].shape
         bxy = self._slopes(lev, P, c, s)
-        amax = float(np.sqrt(lev[0] ** 2 + lev[1] ** 2)[lev[3]].max()) if lev[3].any() else 1.0
+        amax, step, safe = self._march_constants(band)
         K = int(min(400, max(8, math.ceil((zmax - zmin) * amax / (1.0 * band.r_dil_m)))))
         zs = np.linspace(zmax, zmin, K + 1, dtype=np.float32)
         start = np.full(shape, zmin if self.COARSE_MARCH else zmax, np.float32)
@@ -524,10 +539,6 @@ class Renderer:
         h1, w1 = lev[3].shape
         z = cv2.resize(start, (w1, h1), interpolation=cv2.INTER_NEAREST).ravel()
         bx, by = (a.ravel() for a in self._slopes(lev, P, c, s))
-        amag = np.sqrt(lev[0] ** 2 + lev[1] ** 2).ravel()
-        step = np.clip(np.float32(0.015) / np.maximum(amag, 1e-3), 0.004, 0.05).astype(np.float32)
-        # descent that keeps the ray within the dilation radius sideways
-        safe = (np.float32(band.r_dil_m * 0.9) / np.maximum(amag, 1e-4)).astype(np.float32)
         kx = np.float32((Cx - P.x0_m) / P.texel_m - 0.5)
         ky = np.float32((Cy - P.y0_m) / P.texel_m - 0.5)
         Czf = np.float32(Cz)
