@@ -56,12 +56,13 @@ def test_recorder_memory_does_not_grow_with_messages_across_splits(tmp_path):
     assert sum(counts) > 12_000 and rec.dropped == 0 and not rec.errors, rec.last_error
     # split by log time: 100 simulated s in 10 s files, each closed one complete and readable
     assert len(rec.files) == 10 and len(closed) == 9
-    # each step is ~1 370 messages and one split. Measured: +1 to +2 kB a step (a file name and
-    # its summary's leftovers: ~1 kB a split), with a rare dip of -80 kB (a chunk freed early);
-    # the median step is robust to that. A leak of 4 bytes a message would be +5.5 kB a step.
-    steps = np.diff(mem)
-    assert np.median(steps) < 4_000, f"Python memory grew a median {np.median(steps) / 1e3:.1f} kB per {STEP_S} s: {mem}"
-    assert max(mem) - mem[0] < 100_000, mem
+    # each step is ~1 370 messages and one split. Measured: the floor grows +1 to +2 kB a step (a
+    # file name and its summary's leftovers: ~1 kB a split), and any measurement may catch one
+    # chunk in flight (+80 kB), so the samples are bimodal: compare the floors of the first and
+    # the last three. A leak of 4 bytes a message would raise the floor +5.5 kB a step, 33 kB here.
+    floor_growth = min(mem[-3:]) - min(mem[:3])
+    assert floor_growth < 18_000, f"Python memory's floor grew {floor_growth / 1e3:.1f} kB over {len(mem) - 3} steps of {STEP_S} s: {mem}"
+    assert max(mem) - mem[0] < 120_000, mem
 
 
 def test_without_splits_the_per_file_indexes_grow_and_the_bound_sees_it(tmp_path):
