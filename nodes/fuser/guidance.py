@@ -27,10 +27,8 @@ class GuidanceLine:
     kind: str  # "ab" | "first-pass" | "map"
     path_xy: np.ndarray | None = None  # (N, 2) row 0 as a polyline (kind "map"); None = straight
 
-    def tangent(self, p_xy) -> tuple[np.ndarray, float]:
-        """Row 0 near p: (a point on it (2,), its direction rad). For a straight line, (origin, yaw)."""
-        if self.path_xy is None:
-            return np.asarray(self.origin_xy, float), self.yaw_rad
+    def _nearest_segment(self, p_xy) -> tuple[int, np.ndarray, np.ndarray]:
+        """(index of the path segment nearest p, the foot of p on it (2,), every segment's vector (N-1, 2))."""
         path = self.path_xy
         p = np.asarray(p_xy, float)
         a, ab = path[:-1], np.diff(path, axis=0)
@@ -38,7 +36,14 @@ class GuidanceLine:
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
         foot = a + t[:, None] * ab
         i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
-        return foot[i], float(np.arctan2(ab[i, 1], ab[i, 0]))
+        return i, foot[i], ab
+
+    def tangent(self, p_xy) -> tuple[np.ndarray, float]:
+        """Row 0 near p: (a point on it (2,), its direction rad). For a straight line, (origin, yaw)."""
+        if self.path_xy is None:
+            return np.asarray(self.origin_xy, float), self.yaw_rad
+        i, foot, ab = self._nearest_segment(p_xy)
+        return foot, float(np.arctan2(ab[i, 1], ab[i, 0]))
 
     def curvature(self, p_xy) -> float:
         """Curvature (1/m, + = turning left along the line's direction) of row 0 near p: the heading
@@ -47,19 +52,14 @@ class GuidanceLine:
         spacing x curvature^2."""
         if self.path_xy is None or len(self.path_xy) < 3:
             return 0.0
-        path = self.path_xy
-        p = np.asarray(p_xy, float)
-        a, ab = path[:-1], np.diff(path, axis=0)
-        L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
-        foot = a + t[:, None] * ab
-        i = int(np.argmin(np.einsum("ij,ij->i", foot - p, foot - p)))
+        i, _, ab = self._nearest_segment(p_xy)
         i0, i1 = max(i - 1, 0), min(i + 1, len(ab) - 1)
         if i1 == i0:
             return 0.0
         h = np.arctan2(ab[[i0, i1], 1], ab[[i0, i1], 0])
         dh = float(np.angle(np.exp(1j * (h[1] - h[0]))))
-        ds = 0.5 * float(np.sqrt(L2[i0]) + np.sqrt(L2[i1])) + float(np.sum(np.sqrt(L2[i0 + 1:i1])))
+        L = np.hypot(ab[:, 0], ab[:, 1])
+        ds = 0.5 * float(L[i0] + L[i1]) + float(np.sum(L[i0 + 1:i1]))
         return dh / ds
 
     def offset_of(self, p_xy) -> float:

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import minimize
 
 from rowpilot.errors import ShapeError
 
@@ -202,6 +201,14 @@ def _coarse(f: np.ndarray, params: VanishingParams) -> tuple[float, float, float
     return best
 
 
+def _fold_setup(params):
+    """(the spacing scales ρ tried about the prediction, the FFT of the fold's Gaussian smoothing kernel)."""
+    rhos = np.linspace(1 - params.refine_spacing, 1 + params.refine_spacing, params.refine_steps)
+    nb = params.fold_bins
+    kernel = np.exp(-0.5 * (np.arange(-nb // 2, nb // 2) / params.fold_smooth_bins) ** 2)
+    return rhos, np.fft.rfft(np.fft.ifftshift(kernel / kernel.sum()))
+
+
 def _band_folds(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
     """Per band of `band_px` image rows, the profile folded over the phase of the pattern scaled by ρ.
 
@@ -211,10 +218,8 @@ def _band_folds(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params:
     H, W = f.shape
     u_ref = W / 2
     u = np.arange(W, dtype=np.float64)
-    rhos = np.linspace(1 - params.refine_spacing, 1 + params.refine_spacing, params.refine_steps)
+    rhos, K = _fold_setup(params)
     nb = params.fold_bins
-    kernel = np.exp(-0.5 * (np.arange(-nb // 2, nb // 2) / params.fold_smooth_bins) ** 2)
-    K = np.fft.rfft(np.fft.ifftshift(kernel / kernel.sum()))
     P = len(rhos)
     bands, folds = [], []
     for v0 in range(v_top, H, params.band_px):
@@ -395,10 +400,8 @@ def _band_follow(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
     """
     H, W = f.shape
     u = np.arange(W, dtype=np.float64)
-    rhos = np.linspace(1 - params.refine_spacing, 1 + params.refine_spacing, params.refine_steps)
+    rhos, K = _fold_setup(params)
     nb = params.fold_bins
-    kernel = np.exp(-0.5 * (np.arange(-nb // 2, nb // 2) / params.fold_smooth_bins) ** 2)
-    K = np.fft.rfft(np.fft.ifftshift(kernel / kernel.sum()))
     P = len(rhos)
     starts = list(range(v_top, H, params.band_px))[::-1]  # bottom band first
     if len(starts) < 3:
