@@ -6,6 +6,7 @@ the command) and returning an exit code. To add a command, add a line here.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
@@ -81,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(func(rest) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # `rowpilot info f.mcap | head`: the reader left; say nothing more (Python would print a
+        # traceback, and another one when it flushes stdout at exit)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -87,7 +87,8 @@ class Launcher:
         env.update(d.env)
         env[SPEC_ENV] = self.graph.spec(d, parent_pid=os.getpid()).to_json()
         env["PYTHONUNBUFFERED"] = "1"
-        argv = [sys.executable, "-m", "rowpilot.node"] if d.run else list(d.cmd)
+        # the node's name and module ride along unused, so that `ps` and `pgrep -f` tell nodes apart
+        argv = [sys.executable, "-m", "rowpilot.node", d.name, d.run] if d.run else list(d.cmd)
         try:
             p.popen = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_child_setup)

@@ -806,6 +806,7 @@ def _wait_for_hub(hub: str) -> None:
 
 
 def main() -> int:
+    # the spec comes from the environment; argv (node name, module) is there only for `ps`
     text = os.environ.get(SPEC_ENV)
     if not text:
         print(f"python -m rowpilot.node is started by `rowpilot launch`; {SPEC_ENV} is not set "

@@ -46,6 +46,8 @@ def test_message_passes_end_to_end_and_sink_counts_it(tmp_path):
         h = health_of(probe, "sink", where=lambda h: h.processed >= 5)
         assert h.state == "running" and h.errors == 0 and h.last_input_stamp_ns > 0
         assert 10 <= h.rate_hz <= 30
+        # `ps` tells the nodes apart: each command line names its node and module
+        assert psutil.Process(h.pid).cmdline()[-2:] == ["sink", "rowpilot.drivers.demo.sink"]
 
 
 def test_node_killed_with_sigkill_is_restarted(tmp_path):
