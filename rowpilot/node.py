@@ -123,10 +123,15 @@ class _Input:
         self.received = 0
         self.dropped = 0
         self.last_stamp_ns: int | None = None
+        self.iterated = False  # taken from by inputs()/synced(); else only read through latest()
+        self.last_read: Any = None  # what latest() returned last
 
     def push(self, msg: Any) -> None:
         with self._wake:
-            if len(self.queue) == self.queue.maxlen:
+            if not self.iterated and self.last_read is not None:
+                # read only through latest(): a newer message supersedes the older, nothing is lost
+                self.queue.clear()
+            elif len(self.queue) == self.queue.maxlen:
                 # latest-only replaces by design; a full fifo loses its oldest: both are drops
                 self.dropped += 1
             self.queue.append((next(self._arrivals), msg))  # arrival number: order across inputs
@@ -292,6 +297,7 @@ class Node:
         self._subscribers: list[Any] = []
         self._lock = threading.Lock()
         self.processed = 0
+        self._looping = False  # in inputs()/every(): they count what is processed
         self.errors = 0
         self.last_error: str | None = None
         self.counters: dict[str, int] = collections.defaultdict(int)
@@ -402,6 +408,9 @@ class Node:
             self._check_input(n)
         single = len(names) == 1
         queues = [self._inputs[n] for n in names]
+        self._looping = True
+        for q in queues:
+            q.iterated = True
         if self._lockstep is not None:
             self._lockstep.iterating(names)
         while True:
@@ -473,7 +482,18 @@ class Node:
         self._mark()
         if self._lockstep is not None:
             self._lockstep.reading_state(name)
-        return self._inputs[name].latest
+        inp = self._inputs[name]
+        with self._wake:
+            msg = inp.latest
+            if not inp.iterated:
+                inp.queue.clear()
+                if msg is not None and msg is not inp.last_read and not self._looping:
+                    # a node with a loop of its own (the steer driver): each new message it reads
+                    # is one processed; inputs()/every() count for the others
+                    self.processed += 1
+                    self._processed_times.append(time.monotonic())
+            inp.last_read = msg
+        return msg
 
     def wait_for(self, name: str, timeout_s: float | None = None) -> Any:
         """The first message of an input (health shows `waiting` until it comes); None if stopped."""
@@ -557,6 +577,7 @@ class Node:
 
     def every(self, period_s: float) -> Iterator[int]:
         """now_ns at a fixed rate on the runtime clock, until the node is asked to stop."""
+        self._looping = True
         period_ns = int(period_s * 1e9)
         lockstep = self._lockstep
         if isinstance(self.clock, DrivenClock):

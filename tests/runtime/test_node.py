@@ -58,6 +58,30 @@ def test_a_full_fifo_drops_its_oldest_and_counts_it(hub):
         sink.close()
 
 
+def test_an_input_read_only_through_latest_drops_nothing_and_counts_what_it_read(hub):
+    # the steer driver reads its commands with latest() from a loop of its own: a superseded command
+    # is not a drop, and each new one it reads is one processed (health showed 408/0/308)
+    sink = make(hub, "sink", inputs={"x": "x"}, depth=3)
+    src = make(hub, "src", outputs={"x": "x"})
+    try:
+        deadline = time.monotonic() + 10
+        while sink.latest("x") is None and time.monotonic() < deadline:  # until the route exists
+            src.publish("x", Log(stamp_ns=0, node="src", level="info", text="hello"))
+            time.sleep(0.05)
+        before = sink.health()
+        for i in range(10):
+            src.publish("x", Log(stamp_ns=i + 1, node="src", level="info", text=str(i)))
+        while sink.health().received < before.received + 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert sink.latest("x").text == "9" and sink.latest("x").text == "9"
+        h = sink.health()
+        assert h.dropped == 0
+        assert h.processed == before.processed + 1  # the newest, read twice, counts once
+    finally:
+        src.close()
+        sink.close()
+
+
 def test_publishing_an_undeclared_output_is_refused_and_counted(hub):
     node = make(hub, "a", outputs={"ok": "ok"})
     try:
