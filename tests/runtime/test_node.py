@@ -37,18 +37,26 @@ def test_inputs_with_a_timeout_yield_none_when_nothing_comes(hub):
         node.close()
 
 
+def publish_ten_once_routed(src, sink, routed):
+    """Publish "hello" until routed(sink) says the route exists, then ten numbered messages; waits
+    until the sink has received all ten."""
+    deadline = time.monotonic() + 10
+    while not routed(sink) and time.monotonic() < deadline:
+        src.publish("x", Log(stamp_ns=0, node="src", level="info", text="hello"))
+        time.sleep(0.05)
+    before = sink.health()
+    for i in range(10):
+        src.publish("x", Log(stamp_ns=i + 1, node="src", level="info", text=str(i)))
+    while sink.health().received < before.received + 10 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return before
+
+
 def test_a_full_fifo_drops_its_oldest_and_counts_it(hub):
     sink = make(hub, "sink", inputs={"x": "x"}, depth=3)
     src = make(hub, "src", outputs={"x": "x"})
     try:
-        deadline = time.monotonic() + 10
-        while sink.health().received == 0 and time.monotonic() < deadline:  # until the route exists
-            src.publish("x", Log(stamp_ns=0, node="src", level="info", text="hello"))
-            time.sleep(0.05)
-        for i in range(10):
-            src.publish("x", Log(stamp_ns=i + 1, node="src", level="info", text=str(i)))
-        while sink.health().received < 10 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        publish_ten_once_routed(src, sink, lambda n: n.health().received > 0)
         h = sink.health()
         assert h.dropped >= 7  # 3 kept of everything that came
         kept = [m.text for m in (next(sink.inputs("x")) for _ in range(3))]
@@ -64,15 +72,7 @@ def test_an_input_read_only_through_latest_drops_nothing_and_counts_what_it_read
     sink = make(hub, "sink", inputs={"x": "x"}, depth=3)
     src = make(hub, "src", outputs={"x": "x"})
     try:
-        deadline = time.monotonic() + 10
-        while sink.latest("x") is None and time.monotonic() < deadline:  # until the route exists
-            src.publish("x", Log(stamp_ns=0, node="src", level="info", text="hello"))
-            time.sleep(0.05)
-        before = sink.health()
-        for i in range(10):
-            src.publish("x", Log(stamp_ns=i + 1, node="src", level="info", text=str(i)))
-        while sink.health().received < before.received + 10 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        before = publish_ten_once_routed(src, sink, lambda n: n.latest("x") is not None)
         assert sink.latest("x").text == "9" and sink.latest("x").text == "9"
         h = sink.health()
         assert h.dropped == 0
