@@ -381,12 +381,17 @@ def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParam
     """The headland in one colour + aligned depth frame.
 
     bgr: (H, W, 3) uint8; depth_mm: (H, W) uint16, optical z in mm, 0 = no return, aligned to bgr;
-    calib: the frame's calibration. Returns a Detection (detected False with a reason when none)."""
+    calib: the frame's calibration. Returns a Detection (detected False with a reason when none).
+    crop_feature "height" runs canopy.detect_canopy (tall crops: cotton) instead."""
     if depth_mm.ndim != 2 or depth_mm.dtype != np.uint16:
         raise ShapeError(f"depth_mm must be (H, W) uint16, found {depth_mm.shape} {depth_mm.dtype}")
     if bgr.shape[:2] != depth_mm.shape or bgr.shape[:2] != (calib.height, calib.width):
         raise ShapeError(f"bgr {bgr.shape[:2]}, depth {depth_mm.shape} and calibration "
                          f"{(calib.height, calib.width)} must have the same size")
+    if p.crop_feature == "height":
+        from rowpilot.nodes.headland.canopy import detect_canopy
+
+        return detect_canopy(bgr, depth_mm, calib, p)
     mask = green_mask(bgr, p)
     g = geometry(calib)
     f, n, bidx = _band_profiles(mask, g, p)

@@ -52,6 +52,20 @@ class HeadlandParams:
     end_gap_m: float = 0.12  # a row ends at the first stretch this long without its pixels; ours
     end_gap_lines: float = 5.0  # ... and at least this many scan lines' worth of ground at the row end; ours
     row_min_points: int = 10  # pixels a row needs near the end to count; ours
+    # --- crop_feature "height" (canopy.py): tall crops (cotton) from canopy height; ours, after seed 003 §7.4's height grid
+    crop_feature: Literal["green", "height"] = "green"  # green: the §2.4.1 colour mask (as printed); height: canopy height from depth, per-row cells (canopy.py, ours: the cotton graph)
+    crop_min_height_m: float = 0.45  # height: a point this high above the ground is canopy (cotton 0.6-1.2 m; stubble 0.15 m); ours
+    bare_max_height_m: float = 0.25  # height: ... below this it is ground or stubble (a hole is neither, seed 003 §7.4); ours
+    cell_m: float = 0.25  # height: cell length along a row; ours
+    cell_min_points: int = 5  # height: points a cell needs to be seen; ours
+    cell_fill_frac: float = 0.5  # height: share of canopy points that makes a cell crop (FILLED): 0.5, the median height (depth noise grows with Z²); ours
+    canopy_halfwidth_m: float = 0.2  # height: a row's corridor, either side of its centre (cotton canopies 0.45-0.75 m wide); ours
+    canopy_reach_m: float = 13.0  # height: farthest vehicle x used (the sim's depth ends at 15 m; ±0.3 m height noise at 12 m, 320 px); ours
+    gap_max_m: float = 3.5  # height: no crop for this long after a row's end: longer than the field's longest gap in a row (cotton seed 0: 4.1 m stem to stem, 3.5 m between canopies); ours
+    rest_max_frac: float = 0.1  # height: share of crop cells allowed beyond that, to the depth's reach (noise); ours
+    min_rows: int = 3  # height: rows that must end together; ours
+    rows_agree_frac: float = 0.6  # height: ... and this share of the rows seen (a headland ends every row, a gap one); ours
+    confirm_m: float = 1.0  # with state: a row end confirms the previous frame's only within this in the field frame (ours; 0: any distance, as before)
     confirm_frames: int = 2  # seed 003 §7.4 machine (nodes/edge): frames agreeing before a change; ours
 
     # --- §2.5 turn path
@@ -85,6 +99,13 @@ class HeadlandParams:
             bad("rows_method", f"expected 'profile' or 'contours', found {self.rows_method!r}")
         if self.after_rule not in ("every", "mean"):
             bad("after_rule", f"expected 'every' or 'mean', found {self.after_rule!r}")
+        if self.crop_feature not in ("green", "height"):
+            bad("crop_feature", f"expected 'green' or 'height', found {self.crop_feature!r}")
+        if not (0.0 <= self.bare_max_height_m <= self.crop_min_height_m):
+            bad("bare_max_height_m", f"expected 0 <= bare_max_height_m <= crop_min_height_m, found "
+                                     f"{self.bare_max_height_m}, {self.crop_min_height_m}")
+        if not (0.0 < self.rows_agree_frac <= 1.0):
+            bad("rows_agree_frac", f"expected in (0, 1], found {self.rows_agree_frac}")
         if self.end_method not in ("rows", "bands"):
             bad("end_method", f"expected 'rows' or 'bands', found {self.end_method!r}")
         if self.turn not in ("auto", "left", "right"):
@@ -95,12 +116,13 @@ class HeadlandParams:
             bad("crop_off", f"expected 0 <= crop_off < crop_on <= 1, found {self.crop_off}, {self.crop_on}")
         if not (self.r_min_m > 0 and math.isfinite(self.r_min_m)):
             bad("r_min_m", f"expected a positive radius, found {self.r_min_m}")
-        for name in ("strips", "min_strips", "depth_window_px", "confirm_frames"):
+        for name in ("strips", "min_strips", "depth_window_px", "confirm_frames", "min_rows", "cell_min_points"):
             if getattr(self, name) < 1:
                 bad(name, f"expected >= 1, found {getattr(self, name)}")
         if self.min_strips > self.strips:
             bad("min_strips", f"expected <= strips = {self.strips}, found {self.min_strips}")
-        for name in ("row_spacing_m", "path_step_m", "project_step_m", "before_m", "after_m", "band_m"):
+        for name in ("row_spacing_m", "path_step_m", "project_step_m", "before_m", "after_m", "band_m",
+                     "cell_m", "gap_max_m", "canopy_reach_m", "canopy_halfwidth_m"):
             if not getattr(self, name) > 0:
                 bad(name, f"expected > 0, found {getattr(self, name)}")
 
