@@ -27,6 +27,10 @@ class RowsMsg(Message, frozen=True):
     centre_heading_rad: float | None = None
     heading_rad: float | None = None  # of the rows relative to the vehicle, + = left
     row_spacing_m: float | None = None
+    # where ahead (vehicle x) the rows were seen: the median ground x of their overlays. The offsets
+    # above are extrapolated from there to x = 0 along the heading, so their error grows with this
+    # lever arm times the heading's error; the line is best known here.
+    seen_x_m: float | None = None
     rows: list[RowLine] = msgspec.field(default_factory=list)
     image_width_px: int = 0
     image_height_px: int = 0
