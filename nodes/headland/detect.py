@@ -470,24 +470,36 @@ def detect(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: HeadlandParam
 
 @dataclass(frozen=True)
 class HeadlandTrack:
-    """State between frames: seed 003 §7.4's machine and the run of frames with a row end."""
+    """State between frames: seed 003 §7.4's machine, the run of frames with a row end, and where
+    the last one lay in the field frame (end_xy, ENU m; None without a pose)."""
 
     machine: Machine = Machine()
     hits: int = 0
+    end_xy: tuple[float, float] | None = None
 
     @staticmethod
     def empty() -> "HeadlandTrack":
         return HeadlandTrack()
 
 
-def track_step(track: HeadlandTrack, det: Detection, p: HeadlandParams) -> tuple[HeadlandTrack, bool]:
+def track_step(track: HeadlandTrack, det: Detection, p: HeadlandParams,
+               end_xy: np.ndarray | None = None) -> tuple[HeadlandTrack, bool]:
     """One frame of the §7.4 machine (detect_start -> guidance -> end) plus confirmation.
 
     Returns the new track and whether the headland counts as detected this frame: a row end in
-    confirm_frames consecutive frames."""
+    confirm_frames consecutive frames. end_xy: this frame's row end in the field frame (2,) (the
+    node's `state` moves det.p_vehicle there): then the run counts only frames whose ends lie
+    within confirm_m of the previous one's (a headland stays where it is while the rover drives;
+    ends at plant gaps or in the noise jump about); without it, or confirm_m 0, any distance."""
     extent = CropExtent(start_found=det.rows_seen, start_x=None,
                         end_x=det.distance_m if det.detected else None,
                         no_crop=not det.rows_seen)
     machine = advance(track.machine, extent, p)
     hits = track.hits + 1 if det.detected else 0
-    return replace(track, machine=machine, hits=hits), hits >= p.confirm_frames
+    xy = None
+    if det.detected and end_xy is not None:
+        xy = (float(end_xy[0]), float(end_xy[1]))
+        if p.confirm_m > 0 and hits > 1 and (
+                track.end_xy is None or math.hypot(xy[0] - track.end_xy[0], xy[1] - track.end_xy[1]) > p.confirm_m):
+            hits = 1
+    return replace(track, machine=machine, hits=hits, end_xy=xy), hits >= p.confirm_frames

@@ -47,8 +47,11 @@ def main(node) -> None:
         info = node.latest("info") or info
         calib = Calib.from_info(info)
         det = run(rgb.data, depth.data, calib)
-        track, confirmed = track_step(track, det, p)
         state = node.latest("state") if has_state else None
+        # where the headland line crosses the vehicle's axis, in the field frame: confirmed only
+        # where it stays put over frames (confirm_m)
+        end_xy = _to_enu(np.array([[det.distance_m, 0.0]]), state)[0] if state is not None and det.detected else None
+        track, confirmed = track_step(track, det, p, end_xy)
         committed = held is not None and det.detected and det.distance_m < p.commit_m
         if state is not None and held is not None and det.detected:
             # during the turn the camera sweeps over row ends; only the same headland may re-plan
