@@ -112,13 +112,8 @@ def session_entries(bus, user: str | None, hub: bool) -> dict[str, Any]:
         raise ConfigError("graph", None, "bus.secure.users", "a secure bus needs a credentials file (user:password lines)")
     # the hub logs in to a swarm router as the rover (`uplink_user`, e.g. rover-1), else as `launch`
     user = user or ((sec.get("uplink_user") or LAUNCH_USER) if hub else sec.get("user") or TOOLS_USER)
-    users = read_users(users_file)
-    if user not in users:
-        raise ConfigError(str(users_file), None, "bus.secure.users", f"no password for user {user!r}")
-    out: dict[str, Any] = {}
-    auth = {"user": user, "password": users[user]}
+    out: dict[str, Any] = login_entries(users_file, user, checks_others=hub, field="bus.secure.users")
     if hub:
-        auth["dictionary_file"] = str(users_file)
         out["mode"] = "router"
         out["listen/endpoints"] = [bus.hub]
         out["connect/endpoints"] = list(bus.connect)
@@ -129,11 +124,23 @@ def session_entries(bus, user: str | None, hub: bool) -> dict[str, Any]:
         out["listen/endpoints"] = []
         out["connect/endpoints"] = [bus.hub]
         out["scouting/gossip/enabled"] = False
-    out["transport/auth/usrpwd"] = auth
     tls = sec.get("tls") or {}
     if tls:
         out.update(tls_entries(tls, listen=hub))
     return out
+
+
+def login_entries(users_file, user: str, checks_others: bool, field: str) -> dict[str, Any]:
+    """The Zenoh usrpwd entry for logging in as `user` with its password from users_file; a router
+    that checks who connects to it (checks_others) also gets the dictionary. field names the setting
+    in an error (a missing user)."""
+    users = read_users(users_file)
+    if user not in users:
+        raise ConfigError(str(users_file), None, field, f"no password for user {user!r}")
+    auth = {"user": user, "password": users[user]}
+    if checks_others:
+        auth["dictionary_file"] = str(users_file)
+    return {"transport/auth/usrpwd": auth}
 
 
 def tls_entries(tls: dict, listen: bool) -> dict[str, Any]:

@@ -185,14 +185,10 @@ def client_config(connect: list[str], users_file: str | None = None, user: str =
     c.insert_json5("connect/exit_on_failure", "false")
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("transport/shared_memory/enabled", "false")
-    if users_file:
-        users = security.read_users(users_file)
-        if user not in users:
-            raise security.ConfigError(users_file, None, "--user", f"no password for user {user!r}")
-        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": users[user]}))
-    if tls:
-        for path, value in security.tls_entries(tls, listen=False).items():
-            c.insert_json5(path, json.dumps(value))
+    entries = security.login_entries(users_file, user, checks_others=False, field="--user") if users_file else {}
+    entries.update(security.tls_entries(tls, listen=False) if tls else {})
+    for path, value in entries.items():
+        c.insert_json5(path, json.dumps(value))
     return c
 
 

@@ -73,14 +73,12 @@ def router_config(listen: list[str], users_file: str | None = None, user: str = 
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false")
     c.insert_json5("transport/shared_memory/enabled", "false")
+    entries = {}
     if users_file:
-        users = security.read_users(users_file)
-        if user not in users:
-            raise security.ConfigError(users_file, None, "--user", f"no password for user {user!r}")
-        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": users[user],
-                                                             "dictionary_file": str(users_file)}))
-        c.insert_json5("access_control", json.dumps(router_acl(list(rovers), list(base_users))))
-    for path, value in security.tls_entries(tls or {}, listen=True).items() if tls else ():
+        entries.update(security.login_entries(users_file, user, checks_others=True, field="--user"))
+        entries["access_control"] = router_acl(list(rovers), list(base_users))
+    entries.update(security.tls_entries(tls, listen=True) if tls else {})
+    for path, value in entries.items():
         c.insert_json5(path, json.dumps(value))
     return c
 
