@@ -20,6 +20,9 @@ def parse_main(argv: list[str]) -> int:
     ap.add_argument("--position", choices=("precise", "last"), default=nmea.NmeaParams.position,
                     help="which position of an epoch to keep when its sentences disagree: the one "
                          "with most decimals (default) or the last one (as gpsd)")
+    ap.add_argument("--epoch", choices=("time", "gpsd"), default=nmea.NmeaParams.epoch,
+                    help="an epoch's fix from every sentence stating its time (default) or as of "
+                         "gpsd's last report in it (gpsd's cycle-ender rule, to compare with gpsd)")
     ap.add_argument("--rollover-pivot", metavar="DATE", default=None,
                     help="ISO date: receiver dates before it are moved on by 1024 GPS weeks")
     ap.add_argument("--allow-no-checksum", action="store_true",
@@ -27,7 +30,7 @@ def parse_main(argv: list[str]) -> int:
     ap.add_argument("--quiet", action="store_true", help="no counts on stderr")
     a = ap.parse_args(argv)
     try:
-        params = nmea.NmeaParams(position=a.position, rollover_pivot=a.rollover_pivot,
+        params = nmea.NmeaParams(position=a.position, epoch=a.epoch, rollover_pivot=a.rollover_pivot,
                                  require_checksum=not a.allow_no_checksum)
     except ValueError as e:
         print(f"rowpilot gnss parse: {e}", file=sys.stderr)

@@ -1,9 +1,19 @@
 """Compare our decoder with gpsd on gpsd's regression logs (`<log>` + `<log>.chk`).
 
     python -m rowpilot.drivers.gnss.gpsd ../shared/data/nmea/gpsd [--position last|precise]
+                                                                 [--epoch gpsd|time]
 
 prints one line per log and, last, `summary: logs=<n> gpsd_fixes=<n> matched=<n> differ=<n>`.
 tests/drivers/gnss/test_gnss_gpsd.py asserts the same comparison and explains every difference.
+
+The defaults are gpsd's choices, so that the comparison checks the decoding and not two policies:
+`--position last` (gpsd keeps the latest position of a cycle) and `--epoch gpsd` (an epoch's fix is
+what it held at gpsd's last report of that epoch, by gpsd's cycle-ender rule: nmea.GpsdCycle).
+Our rover default (`--epoch time`: every sentence that states the epoch's time counts) differs
+from gpsd in 38 epochs, all in bundg_zeus_9.log, 09:48:17-09:48:54: there the chartplotter sends
+its GLL and RMC stamped T in the burst before the GGA stamped T, with the position of GGA T-1
+(within 0.4 m), and gpsd, having learned GLL as its cycle ender, reports T at that GLL and never
+sees GGA T. We keep GGA T, the position the receiver stamped T, 2.8 m (one second at 5.7 kn) on.
 
 The oracle: gpsd prints a TPV report after some sentences, several per epoch as the epoch's
 sentences merge in; the last TPV carrying a given `time` is gpsd's final word for that epoch.
@@ -58,15 +68,15 @@ def gpsd_epochs(chk: Path) -> dict[str, dict]:
     return out
 
 
-def our_epochs(log: Path, position: str) -> dict[str, Fix]:
-    params = NmeaParams(position=position, rollover_pivot=ROLLED_BY_GPSD.get(Path(log).name))
+def our_epochs(log: Path, position: str, epoch: str = "gpsd") -> dict[str, Fix]:
+    params = NmeaParams(position=position, epoch=epoch, rollover_pivot=ROLLED_BY_GPSD.get(Path(log).name))
     fixes, _ = decode_bytes(gpsfake_bytes(log), params)
     return {f.time: f for f in fixes if f.time is not None}
 
 
-def compare(log: Path, position: str = "last") -> tuple[int, list[tuple]]:
+def compare(log: Path, position: str = "last", epoch: str = "gpsd") -> tuple[int, list[tuple]]:
     """(number of gpsd fixes, [(time, what, gpsd's value, our Fix or None)] where they differ)."""
-    mine = our_epochs(log, position)
+    mine = our_epochs(log, position, epoch)
     theirs = gpsd_epochs(Path(str(log) + ".chk"))
     problems = []
     for t, tpv in theirs.items():
@@ -83,7 +93,12 @@ def compare(log: Path, position: str = "last") -> tuple[int, list[tuple]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rowpilot.drivers.gnss.gpsd", description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", help="gpsd's test/daemon folder (*.log with *.log.chk)")
-    ap.add_argument("--position", choices=("last", "precise"), default="last")
+    ap.add_argument("--position", choices=("last", "precise"), default="last",
+                    help="which position of an epoch we keep: the latest (gpsd's, default) or the "
+                         "one with most decimals (our rover default)")
+    ap.add_argument("--epoch", choices=("gpsd", "time"), default="gpsd",
+                    help="an epoch's fix as of gpsd's last report in it (gpsd's cycle-ender rule, "
+                         "default) or from every sentence stating its time (our rover default)")
     a = ap.parse_args(argv)
     logs = sorted(Path(a.folder).glob("*.log"))
     if not logs:
@@ -91,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     total = differ = 0
     for log in logs:
-        n, problems = compare(log, a.position)
+        n, problems = compare(log, a.position, a.epoch)
         total += n
         differ += len(problems)
         first = f"  first: {problems[0][0]} {problems[0][1]}" if problems else ""

@@ -4,7 +4,7 @@ References: NMEA 0183 v4.11 (sentence layouts of GGA, GNS, RMC, GLL, VTG, GST, H
 checksum is the XOR of the bytes between `$` and `*`, two hex digits); the u-blox and Trimble
 receiver manuals for the high-precision (longer than 82 bytes) variants; gpsd's
 `driver_nmea0183.c` for what receivers do in practice. gpsd's regression logs and its decoded
-`.chk` output are the oracle the tests check against (tests/drivers/gnss/test_gpsd_logs.py).
+`.chk` output are the oracle the tests check against (tests/drivers/gnss/test_gnss_gpsd.py).
 
 Three stages, each a pure function over a state value that is handed back:
 
@@ -19,6 +19,13 @@ Readings and departures, each a place where the standard leaves room:
   that carry a time of day (GGA, GNS, RMC, GLL, GST, ZDA) by that time; VTG, HDT and THS carry no
   time and join the epoch open when they arrive. An epoch ends when a timed sentence with another
   time arrives, at the end of the input, or when the caller says the line went idle (`flush`).
+  `epoch="time"` (the default) makes the fix from every sentence of the epoch. `epoch="gpsd"`
+  makes it from the sentences up to gpsd's last report in the epoch, by gpsd's cycle-ender rule
+  (`GpsdCycle`), for comparing with gpsd. The two differ where a receiver sends some sentences
+  stamped T before others: B&G's Zeus chartplotter (gpsd's bundg_zeus_9.log) for a minute sends
+  GLL and RMC stamped T in the burst before the GGA stamped T, with the position of GGA T-1;
+  gpsd, having learned GLL as its cycle ender, reports T at that GLL. A rover wants the position
+  the receiver stamped T, one second further on, so "time" is the default.
 - Position. Within an epoch several sentences carry a position, sometimes with different numbers
   of decimals (an RMC with 4 decimals of minutes after a GGA with 5). `position="precise"` (the
   default) keeps the one with the most decimals, the latest on a tie; `position="last"` keeps the
@@ -71,12 +78,15 @@ class NmeaParams:
     max_sentence_bytes: int = 256  # NMEA allows 82; u-blox HP and Trimble send 131, proprietary 203
     require_checksum: bool = True  # the issue: sentences without a checksum are counted and dropped
     position: str = "precise"  # "precise" (most decimals) or "last" (gpsd's choice); see above
+    epoch: str = "time"  # "time" (every sentence stating it) or "gpsd" (as of gpsd's report); see above
     rollover_pivot: str | None = None  # ISO date; receiver dates before it move on 1024 weeks
     max_binary_frame_bytes: int = 4096  # longest UBX/RTCM3 frame waited for before giving up on it
 
     def __post_init__(self):
         if self.position not in ("precise", "last"):
             raise ValueError(f"NmeaParams.position: expected 'precise' or 'last', found {self.position!r}")
+        if self.epoch not in ("time", "gpsd"):
+            raise ValueError(f"NmeaParams.epoch: expected 'time' or 'gpsd', found {self.epoch!r}")
         if self.max_sentence_bytes < 82:
             raise ValueError(f"NmeaParams.max_sentence_bytes: expected >= 82 (NMEA's own limit), "
                              f"found {self.max_sentence_bytes}")
@@ -383,6 +393,8 @@ class Report:
     course_deg: float | None = None
     heading_deg: float | None = None
     sigma: tuple[float | None, float | None, float | None] | None = None
+    gpsd_clock: bool = False  # gpsd's cycle detector takes this sentence's time (see GpsdCycle)
+    gpsd_void: bool = False  # a void GGA/RMC without time: gpsd reports at once and stops trusting its enders
 
 
 def _position(f, k) -> tuple[float | None, float | None, int]:
@@ -406,20 +418,23 @@ def decode(s: Sentence) -> Report | None:
         lat, lon, dec = _position(f, 1)
         q = _i(_field(f, 5))
         quality = GGA_QUALITY.get(q, "none") if q is not None else None
-        return Report("GGA", _tod_us(_field(f, 0)), None, lat, lon, dec,
+        tod = _tod_us(_field(f, 0))
+        return Report("GGA", tod, None, lat, lon, dec,
                       valid=quality not in (None, "none") and lat is not None, quality=quality,
                       satellites=_i(_field(f, 6)), hdop=_f(_field(f, 7)), alt_m=_f(_field(f, 8)),
-                      geoid_sep_m=_f(_field(f, 10)), dgps_age_s=_f(_field(f, 12)))
+                      geoid_sep_m=_f(_field(f, 10)), dgps_age_s=_f(_field(f, 12)),
+                      gpsd_clock=tod is not None, gpsd_void=tod is None and q == 0)
     if t == "GNS":
         lat, lon, dec = _position(f, 1)
         modes = _field(f, 5)
         quality = None
         if modes:
             quality = max((MODE_QUALITY.get(c, "none") for c in modes), key=_RANK.__getitem__)
-        return Report("GNS", _tod_us(_field(f, 0)), None, lat, lon, dec,
+        tod = _tod_us(_field(f, 0))
+        return Report("GNS", tod, None, lat, lon, dec,
                       valid=quality not in (None, "none") and lat is not None, quality=quality,
                       satellites=_i(_field(f, 6)), hdop=_f(_field(f, 7)), alt_m=_f(_field(f, 8)),
-                      geoid_sep_m=_f(_field(f, 9)), dgps_age_s=_f(_field(f, 10)))
+                      geoid_sep_m=_f(_field(f, 9)), dgps_age_s=_f(_field(f, 10)), gpsd_clock=tod is not None)
     if t == "RMC":
         lat, lon, dec = _position(f, 2)
         status = _field(f, 1)
@@ -432,16 +447,21 @@ def decode(s: Sentence) -> Report | None:
                 raise ValueError(f"date {d!r} is not ddmmyy")
             date = _dt.date(_yy(int(d[4:6])), int(d[2:4]), int(d[0:2]))
         speed = _f(_field(f, 6))
-        return Report("RMC", _tod_us(_field(f, 0)), date, lat, lon, dec,
+        tod = _tod_us(_field(f, 0))
+        return Report("RMC", tod, date, lat, lon, dec,
                       valid=status == "A" and lat is not None and quality != "none", quality=quality,
-                      speed_mps=None if speed is None else speed * KNOT_MPS, course_deg=_f(_field(f, 7)))
+                      speed_mps=None if speed is None else speed * KNOT_MPS, course_deg=_f(_field(f, 7)),
+                      gpsd_clock=status in ("A", "D") and tod is not None and date is not None,
+                      gpsd_void=status not in ("A", "D") and (tod is None or date is None))
     if t == "GLL":
         lat, lon, dec = _position(f, 0)
         status = _field(f, 5)
         mode = _field(f, 6)
         quality = "none" if status != "A" else MODE_QUALITY.get(mode[:1], "single") if mode else "single"
-        return Report("GLL", _tod_us(_field(f, 4)), None, lat, lon, dec,
-                      valid=status == "A" and lat is not None and quality != "none", quality=quality)
+        tod = _tod_us(_field(f, 4))
+        return Report("GLL", tod, None, lat, lon, dec,
+                      valid=status == "A" and lat is not None and quality != "none", quality=quality,
+                      gpsd_clock=tod is not None)
     if t == "VTG":
         if _field(f, 1) in ("T", "M", "N", "K"):  # NMEA 2.x+: value, unit pairs
             course, kn, kmh = _f(_field(f, 0)), _f(_field(f, 4)), _f(_field(f, 6))
@@ -466,7 +486,8 @@ def decode(s: Sentence) -> Report | None:
         date = None
         if day is not None and month is not None and year is not None:
             date = _dt.date(year, month, day)
-        return Report("ZDA", _tod_us(_field(f, 0)), date)
+        tod = _tod_us(_field(f, 0))
+        return Report("ZDA", tod, date, gpsd_clock=tod is not None and date is not None)
     return None
 
 
@@ -504,6 +525,53 @@ class Fix:
     sentences: tuple[str, ...]
 
 
+# driver_nmea0183.c, nmea_phrase[]: the sentence types whose `cycle_continue` is true (of those we
+# decode): a cycle that such a sentence starts does not make the sentence before it a cycle ender.
+GPSD_CONTINUES = frozenset({"GLL"})
+
+
+@dataclass(frozen=True)
+class GpsdCycle:
+    """gpsd's end-of-cycle detector (driver_nmea0183.c, end of nmea_parse(); gpsd.c, all_reports()).
+
+    gpsd does not group sentences by the time they state. It keeps one fix and reports it (a TPV)
+    at chosen sentences. A sentence whose time gpsd registers (`register_fractional_time`: GGA, GLL,
+    GNS with a time; RMC with status A/D, time and date; ZDA with time and date; not GST) and whose
+    time differs from the previous such sentence's starts a cycle: the fix is cleared
+    (CLEAR_IS), and the type of the previous timed sentence is tagged a cycle ender, unless the new
+    sentence is a cycle continuer (GLL). A timed sentence of an ender type triggers a report
+    (REPORT_IS) with the fix as it stands. A GLL without time moves the ender to GLL. Until an ender
+    is tagged, and after a void GGA/RMC without time, gpsd has no reliable cycle end and reports at
+    every sentence that sets a position or mode. What comes after a cycle's last report and before
+    the next cycle starts is never reported: the next cycle clears it.
+    """
+
+    enders: frozenset[str] = frozenset()  # types tagged as cycle enders
+    last_tag: str | None = None  # type of the last sentence whose time was registered
+    last_tod_us: int | None = None  # ... and that time
+    reliable: bool = False  # session->cycle_end_reliable
+    cut: int = 0  # sentences of the open epoch up to gpsd's last report in it; 0: none yet
+
+
+def _gpsd_step(g: GpsdCycle, report: Report) -> tuple[GpsdCycle, bool]:
+    """One decoded sentence through gpsd's cycle detector: (new state, whether gpsd reports now)."""
+    enders, reliable, now = g.enders, g.reliable, False
+    last_tag, last_tod = g.last_tag, g.last_tod_us
+    if report.gpsd_clock:
+        if report.tod_us != last_tod:  # gpsd: |this_frac_time - last_frac_time| > 0.01 s
+            if last_tag is not None and last_tag not in enders and report.type not in GPSD_CONTINUES:
+                enders, reliable = enders | {last_tag}, True
+        now = report.type in enders
+        last_tag, last_tod = report.type, report.tod_us
+    elif report.type in GPSD_CONTINUES:  # untimed continuer: "extends the reporting cycle"
+        enders, reliable, now = (enders - {last_tag}) | {report.type}, True, True
+    if report.gpsd_void:  # "No time available. That breaks cycle end detector"
+        reliable, now = False, True
+    if not reliable and report.type in POSITION:  # LATLON_SET or MODE_SET without a reliable end
+        now = True
+    return GpsdCycle(enders, last_tag, last_tod, reliable, g.cut), now
+
+
 @dataclass(frozen=True)
 class EpochState:
     """The epoch being gathered and what is carried from one epoch to the next."""
@@ -513,6 +581,7 @@ class EpochState:
     ref_date: _dt.date | None = None  # last known date ...
     ref_tod_us: int | None = None  # ... and the time of day it belongs to
     last_tod_us: int | None = None  # time of the last epoch handed out
+    gpsd: GpsdCycle = GpsdCycle()  # gpsd's cycle detector, followed when params.epoch == "gpsd"
 
 
 _DAY_US = 86_400_000_000
@@ -567,11 +636,14 @@ def _merge(state: EpochState, params: NmeaParams) -> tuple[EpochState, Fix | Non
         return state, None
     own_date = next((r.date for r in reversed(reports) if r.date is not None), None)
     date = _date_for(state, tod, own_date)
-    new_state = EpochState(None, (), state.ref_date, state.ref_tod_us, tod)
+    new_state = EpochState(None, (), state.ref_date, state.ref_tod_us, tod, replace(state.gpsd, cut=0))
     if date is not None:
         new_state = replace(new_state, ref_date=date, ref_tod_us=tod)
     if not any(r.type in POSITION for r in reports):
         return new_state, None  # a ZDA or GST alone is not a fix epoch
+    if params.epoch == "gpsd" and state.gpsd.cut:
+        # what gpsd's last report of this epoch held (the same epochs, only their contents differ)
+        reports = reports[:state.gpsd.cut]
     time_text = time_ns = None
     if date is not None:
         time_text, time_ns = _iso(_unroll(date, params), tod)
@@ -597,6 +669,8 @@ def _merge(state: EpochState, params: NmeaParams) -> tuple[EpochState, Fix | Non
         else:
             best = max(r.decimals for r in candidates)
             pos = [r for r in candidates if r.decimals == best][-1]
+    if pos is None:
+        quality = "none"  # e.g. GGA quality 1 with empty coordinates: no usable position
     sigma = last("sigma")
     fix = Fix(
         tod_us=tod, time=time_text, time_ns=time_ns, quality=quality,
@@ -618,6 +692,10 @@ def add(state: EpochState, report: Report, params: NmeaParams,
         counts: dict[str, int]) -> tuple[EpochState, list[Fix]]:
     """Add one decoded sentence; hand out the fix of the epoch it closes, if any."""
     out: list[Fix] = []
+    gpsd_reports = False
+    if params.epoch == "gpsd":
+        g, gpsd_reports = _gpsd_step(state.gpsd, report)
+        state = replace(state, gpsd=g)
     if report.type in TIMED and report.tod_us is not None:
         if state.tod_us is not None and report.tod_us != state.tod_us:
             state, fix = _merge(state, params)
@@ -629,13 +707,20 @@ def add(state: EpochState, report: Report, params: NmeaParams,
                 counts["late"] += 1  # its epoch was flushed already (the line went idle mid-epoch)
                 return state, out
             state = replace(state, tod_us=report.tod_us, reports=())
-        return replace(state, reports=state.reports + (report,)), out
+        return _append(state, report, gpsd_reports), out
     if state.tod_us is None or report.type in TIMED:
         # a GGA/RMC/... with an empty time cannot be placed in time: after a fix is lost some
         # receivers send `$GPGGA,,,,,,0,...`; it must not spoil the epoch before it
         counts["orphan"] += 1
         return state, out
-    return replace(state, reports=state.reports + (report,)), out
+    return _append(state, report, gpsd_reports), out
+
+
+def _append(state: EpochState, report: Report, gpsd_reports: bool) -> EpochState:
+    reports = state.reports + (report,)
+    if gpsd_reports:
+        return replace(state, reports=reports, gpsd=replace(state.gpsd, cut=len(reports)))
+    return replace(state, reports=reports)
 
 
 def flush(state: EpochState, params: NmeaParams, counts: dict[str, int]) -> tuple[EpochState, list[Fix]]:

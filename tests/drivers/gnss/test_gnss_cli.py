@@ -55,3 +55,24 @@ def test_errors_name_the_file_or_the_option(tmp_path, capsys):
     assert f"{missing}: No such file or directory" in capsys.readouterr().err
     assert parse_main([str(missing), "--rollover-pivot", "2019-13-40"]) == 2
     assert "rollover_pivot: expected an ISO date (YYYY-MM-DD), found '2019-13-40'" in capsys.readouterr().err
+
+
+ZEUS = DATA / "nmea" / "gpsd" / "bundg_zeus_9.log"
+
+
+@pytest.mark.skipif(not ZEUS.is_file(), reason=f"no {ZEUS} (../shared/data/nmea/gpsd)")
+def test_epoch_gpsd_prints_gpsds_fix_where_the_default_keeps_the_gga_stamped_t(capsys):
+    rows = {}
+    for mode in ("time", "gpsd"):
+        assert parse_main([str(ZEUS), "--position", "last", "--epoch", mode, "--quiet"]) == 0
+        rows[mode] = {r["time"]: r for r in map(json.loads, capsys.readouterr().out.splitlines())}
+    assert rows["time"].keys() == rows["gpsd"].keys()
+    t = "2018-08-20T09:48:30.000Z"
+    # gpsd's last TPV for 09:48:30 (the .chk): 52.849303333, 5.311750000, from the GLL stamped
+    # 09:48:30 ($GPGLL,5250.9582,N,00518.7050,E,094830,A,A), sent before GGA 09:48:30
+    assert rows["gpsd"][t]["lat_deg"] == pytest.approx(52.849303333, abs=1e-9)
+    assert rows["gpsd"][t]["lon_deg"] == pytest.approx(5.311750000, abs=1e-9)
+    assert rows["gpsd"][t]["sentences"] == ["GLL"]
+    assert rows["time"][t]["sentences"][-1] == "GGA"  # $GPGGA,094830,5250.9573,N,00518.7030,E,...
+    assert rows["time"][t]["lat_deg"] == pytest.approx(52 + 50.9573 / 60, abs=1e-12)
+    assert rows["time"][t]["lon_deg"] == pytest.approx(5 + 18.7030 / 60, abs=1e-12)

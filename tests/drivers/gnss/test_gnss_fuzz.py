@@ -7,7 +7,9 @@ Properties, all of which a bug can break:
 - the counters account for every framed sentence;
 - cutting the stream into arbitrary chunks gives the same fixes as decoding it at once;
 - edits to a real log never invent a position: every fix's position is one that a checksum-valid
-  sentence carries.
+  sentence carries;
+- both epoch modes (ours, "time", and gpsd's cycle-ender rule, "gpsd") hold all of these, and
+  hand out the same epochs.
 Example counts are bounded so the file runs in a few seconds.
 """
 from __future__ import annotations
@@ -33,6 +35,8 @@ needs_logs = pytest.mark.skipif(not have_logs, reason=f"no NMEA logs in {DATA / 
 SETTINGS = dict(max_examples=60, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
+MODES = (NmeaParams(), NmeaParams(epoch="gpsd"))  # our epochs, and gpsd's cycle-ender rule
+
 # bytes that matter to the framer, so random data hits its branches often
 ALPHABET = list(b"$!*,.\r\n0123456789ABCDEFNSEWGPRMCGAV\xb5\x62\xd3\x00\xff")
 special_bytes = st.lists(st.sampled_from(ALPHABET), max_size=600).map(bytes)
@@ -57,20 +61,21 @@ def sane(fixes, counts):
 @settings(**SETTINGS)
 @given(st.one_of(st.binary(max_size=600), special_bytes))
 def test_random_bytes_never_raise_and_give_sane_fixes(data):
-    fixes, counts = decode_bytes(data)
-    sane(fixes, counts)
+    for params in MODES:
+        fixes, counts = decode_bytes(data, params)
+        sane(fixes, counts)
 
 
 @settings(**SETTINGS)
-@given(data=special_bytes, cuts=st.lists(st.integers(0, 600), max_size=8))
-def test_chunking_does_not_change_the_result(data, cuts):
-    whole, counts = decode_bytes(data)
+@given(data=special_bytes, cuts=st.lists(st.integers(0, 600), max_size=8), mode=st.sampled_from(MODES))
+def test_chunking_does_not_change_the_result(data, cuts, mode):
+    whole, counts = decode_bytes(data, mode)
     dec, fixes = nmea.Decoder(), []
     bounds = sorted({0, len(data), *[c for c in cuts if c < len(data)]})
     for a, b in zip(bounds, bounds[1:]):
-        dec, out = nmea.feed(dec, data[a:b], NmeaParams())
+        dec, out = nmea.feed(dec, data[a:b], mode)
         fixes += out
-    dec, out = nmea.feed(dec, b"", NmeaParams(), final=True)
+    dec, out = nmea.feed(dec, b"", mode, final=True)
     assert fixes + out == whole and dec.counts == counts
 
 
@@ -103,9 +108,10 @@ valid_sentence = st.builds(
 def test_checksum_valid_sentences_with_random_fields_never_raise(sentences):
     # past the checksum, every field decoder meets garbage: numbers out of range, dates that do
     # not exist, years 0 and 9999, seconds 60, half coordinates
-    fixes, counts = decode_bytes(b"".join(sentences))
-    sane(fixes, counts)
-    assert counts["bad_checksum"] == 0 and counts["accepted"] + counts["bad_field"] == len(sentences)
+    for params in MODES:
+        fixes, counts = decode_bytes(b"".join(sentences), params)
+        sane(fixes, counts)
+        assert counts["bad_checksum"] == 0 and counts["accepted"] + counts["bad_field"] == len(sentences)
 
 
 mutation = st.tuples(st.integers(0, 10**9), st.sampled_from(["insert", "delete", "flip", "dup"]),
@@ -130,11 +136,15 @@ def test_mutated_real_logs_never_raise_and_never_invent_a_position(which, edits)
             data[i:i] = data[i:i + 80]
     fixes, counts = decode_bytes(bytes(data))
     sane(fixes, counts)
+    gpsd_fixes, gpsd_counts = decode_bytes(bytes(data), MODES[1])
+    sane(gpsd_fixes, gpsd_counts)
+    # the same epochs either way, only their contents can differ
+    assert [f.tod_us for f in gpsd_fixes] == [f.tod_us for f in fixes]
     # An edit can make a new valid sentence (inserting "11" leaves the XOR checksum unchanged:
     # NMEA's own blind spot), so the positions allowed are those of every checksum-valid sentence
     # an independent regex finds in the mutated bytes, plus the original log's.
     known = _positions(original) | _positions(bytes(data))
-    for f in fixes:
+    for f in fixes + gpsd_fixes:
         if f.lat_deg is not None:
             assert (f.lat_deg, f.lon_deg) in known
 

@@ -191,6 +191,12 @@ def test_nmea15_vtg_without_unit_letters():
     assert fix.course_deg == 54.7 and fix.speed_mps == pytest.approx(10.2 / 3.6)
 
 
+def test_a_fix_quality_without_coordinates_is_no_position():
+    # a GGA claiming a fix with empty coordinates: quality "none", never "single" without a position
+    (fix,), _ = decode_bytes(s("GPGGA,123519.00,,,,,1,08,0.9,545.4,M,46.9,M,,"))
+    assert fix.quality == "none" and fix.lat_deg is None and fix.alt_m is None and fix.satellites == 8
+
+
 def test_gga_without_time_after_fix_loss_does_not_spoil_the_epoch_before():
     fixes, counts = decode_bytes(s(GGA.format(q=1)) + s("GPGGA,,,,,,0,,,,,,,,"))
     assert fixes[0].quality == "single" and counts["orphan"] == 1
@@ -203,6 +209,74 @@ def test_precise_position_prefers_more_decimals_last_prefers_later():
     (last,), _ = decode_bytes(gga + rmc, NmeaParams(position="last"))
     assert p.lat_deg == pytest.approx(48 + 7.03812 / 60, abs=1e-12)
     assert last.lat_deg == pytest.approx(48 + 7.0381 / 60, abs=1e-12)
+
+
+def _deg(minutes: str) -> float:
+    return 52 + float(minutes) / 60
+
+
+def _zeus_like() -> bytes:
+    """Like gpsd's bundg_zeus_9.log: GGA/GLL of T, RMC/ZDA of T+1 first; then GLL T sent before GGA T."""
+    def gga(t, m):
+        return s(f"GPGGA,{t},52{m},N,00518.8172,E,1,12,0.60,-4,M,46.8,M,,")
+
+    def gll(t, m):
+        return s(f"GPGLL,52{m},N,00518.8172,E,{t},A,A")
+
+    def rmc(t, m):
+        return s(f"GPRMC,{t},A,52{m},N,00518.8172,E,5.6,230.5,200818,1.4,E,A")
+
+    def zda(t):
+        return s(f"GPZDA,{t},20,08,2018,-01,00")
+
+    return b"".join([
+        gga("100001", "01.0001"), gll("100001", "01.0001"),
+        rmc("100002", "01.0001"), zda("100002"), gga("100002", "01.0002"), gll("100002", "01.0002"),
+        # from here the GLL stamped T comes right after GGA T-1, with its position
+        gll("100003", "01.0002"), rmc("100003", "01.0002"), zda("100003"), gga("100003", "01.0003"),
+        gll("100004", "01.0003"), rmc("100004", "01.0003"), zda("100004"), gga("100004", "01.0004"),
+        # a ZDA (no cycle continuer) starts 100005: GGA, the sentence before it, becomes an ender too
+        zda("100005"), gga("100005", "01.0005"), rmc("100005", "01.0006"),
+    ])
+
+
+def test_gpsd_epochs_end_at_gpsds_last_report_time_epochs_take_every_sentence():
+    time_mode, _ = decode_bytes(_zeus_like(), NmeaParams(position="last"))
+    gpsd_mode, _ = decode_bytes(_zeus_like(), NmeaParams(position="last", epoch="gpsd"))
+    seconds = [36001, 36002, 36003, 36004, 36005]
+    assert [f.tod_us // 10**6 for f in time_mode] == [f.tod_us // 10**6 for f in gpsd_mode] == seconds
+    # ours: the last position stamped T (GGA T; RMC after it at 10:00:05)
+    assert [f.lat_deg for f in time_mode] == pytest.approx(
+        [_deg("01.0001"), _deg("01.0002"), _deg("01.0003"), _deg("01.0004"), _deg("01.0006")], abs=1e-12)
+    # gpsd: tagged GLL as cycle ender at RMC 10:00:02, reports at each GLL; GLL is a cycle
+    # continuer, so starting 10:00:04 it does not make GGA an ender; the ZDA at 10:00:05 does
+    assert [f.lat_deg for f in gpsd_mode] == pytest.approx(
+        [_deg("01.0001"), _deg("01.0002"), _deg("01.0002"), _deg("01.0003"), _deg("01.0005")], abs=1e-12)
+    assert [f.sentences for f in gpsd_mode][2:] == [("GLL",), ("GLL",), ("ZDA", "GGA")]
+
+
+def test_gpsd_epoch_reported_before_its_position_is_an_epoch_without_position():
+    rmc = "GPRMC,{},A,5201.0001,N,00518.8172,E,5.6,230.5,200818,1.4,E,A"
+    data = b"".join([s("GPZDA,100001,20,08,2018,-01,00"), s(rmc.format("100002")),  # ZDA: ender
+                     s("GPZDA,100003,20,08,2018,-01,00"),  # reported at once, ...
+                     s("GPGLL,5201.0003,N,00518.8172,E,100003,A,A")])  # ... before its position
+    time_mode, _ = decode_bytes(data, NmeaParams(position="last"))
+    gpsd_mode, _ = decode_bytes(data, NmeaParams(position="last", epoch="gpsd"))
+    assert [f.time for f in gpsd_mode] == [f.time for f in time_mode]  # the same epochs
+    assert time_mode[-1].lat_deg == pytest.approx(_deg("01.0003"), abs=1e-12)
+    assert gpsd_mode[-1].quality == "none" and gpsd_mode[-1].lat_deg is None
+    assert gpsd_mode[-1].sentences == ("ZDA",)
+
+
+def test_gpsd_epochs_after_a_void_rmc_report_every_position_like_time_epochs():
+    tail = s("GPGLL,5201.0007,N,00518.8172,E,100006,A,A") + s(
+        "GPRMC,100006,A,5201.0008,N,00518.8172,E,5.6,230.5,200818,1.4,E,A")
+    reliable, _ = decode_bytes(_zeus_like() + tail, NmeaParams(position="last", epoch="gpsd"))
+    assert reliable[-1].lat_deg == pytest.approx(_deg("01.0007"), abs=1e-12)  # reported at GLL only
+    # "No time available. That breaks cycle end detector": gpsd then reports at every position
+    void, _ = decode_bytes(_zeus_like() + s("GPRMC,,V,,,,,,,,,,N") + tail,
+                           NmeaParams(position="last", epoch="gpsd"))
+    assert void[-1].lat_deg == pytest.approx(_deg("01.0008"), abs=1e-12)
 
 
 @pytest.mark.skipif(not F9P.is_file(), reason=f"no {F9P} (../shared/data/nmea/nmea_navsat_driver)")
@@ -231,6 +305,8 @@ def test_idle_flush_hands_out_the_epoch_at_once_and_counts_late_sentences():
 def test_params_reject_bad_values_with_the_field_name():
     with pytest.raises(ValueError, match="position"):
         NmeaParams(position="best")
+    with pytest.raises(ValueError, match="epoch: expected 'time' or 'gpsd', found 'cycle'"):
+        NmeaParams(epoch="cycle")
     with pytest.raises(ValueError, match="max_sentence_bytes"):
         NmeaParams(max_sentence_bytes=40)
     with pytest.raises(ValueError, match=r"rollover_pivot: expected an ISO date \(YYYY-MM-DD\), found '2019-13-01'"):
