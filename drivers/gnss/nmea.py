@@ -712,6 +712,9 @@ def add(state: EpochState, report: Report, params: NmeaParams,
         # a GGA/RMC/... with an empty time cannot be placed in time: after a fix is lost some
         # receivers send `$GPGGA,,,,,,0,...`; it must not spoil the epoch before it
         counts["orphan"] += 1
+        if gpsd_reports and state.tod_us is not None and not report.gpsd_void:
+            # a GLL without time: gpsd reports the fix as it stands (a void one has no position)
+            state = replace(state, gpsd=replace(state.gpsd, cut=len(state.reports)))
         return state, out
     return _append(state, report, gpsd_reports), out
 
