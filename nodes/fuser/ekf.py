@@ -58,6 +58,7 @@ class UpdateResult:
     mahalanobis2: float
     gate: float
     reason: str = ""
+    S: np.ndarray | None = None  # (m, m) innovation covariance H P H' + R the gate used
 
 
 _gate_cache: dict[tuple[float, int], float] = {}
@@ -127,12 +128,12 @@ def update(est: Estimate, z, h, H, R, angle_rows=(), gate_prob: float = 1.0) -> 
     d2 = float(r @ np.linalg.solve(S, r))
     gate = chi2_gate(gate_prob, m)
     if not np.isfinite(d2) or d2 > gate:
-        return est, UpdateResult(False, r, d2, gate, "mahalanobis")
+        return est, UpdateResult(False, r, d2, gate, "mahalanobis", S)
     z_lin = H @ est.x + r
     x, P = kf_update(est.x, est.P, z_lin, R, H)
     x = np.asarray(x, float).reshape(NX).copy()
     x[model.PSI] = model.wrap(x[model.PSI])
-    return replace(est, x=x, P=0.5 * (P + P.T)), UpdateResult(True, r, d2, gate)
+    return replace(est, x=x, P=0.5 * (P + P.T)), UpdateResult(True, r, d2, gate, S=S)
 
 
 def update_gnss(est: Estimate, p_antenna_xy, sigma_xy, lever_xy, gate_prob=1.0):

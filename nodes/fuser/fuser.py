@@ -38,12 +38,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from rowpilot.errors import ConfigError
-from rowpilot.nodes.fuser import ekf, model
+from rowpilot.nodes.fuser import adaptive, ekf, model
 from rowpilot.nodes.fuser.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
 from rowpilot.nodes.fuser.params import FuserParams
 
 QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
+AIDS = ("hdt", "cog", "sog")  # the receiver's 1-D measurements with adapted noise (gnss_aid_noise)
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,8 @@ class FuserState:
     follow_offset_m: float = 0.0  # follow "rows": the offset of the followed line from the guidance line, as published
     follow_stamp_ns: int | None = None  # ... and when it was last moved (towards b_rows + w_rows, follow_max_slope)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
+    noise_windows: dict = field(default_factory=dict)  # adaptive noise: "rows" / "edge" / "hdt" / "cog" / "sog" -> innovation window (adaptive.py)
+    vision_refused: dict = field(default_factory=dict)  # vision source -> (n, 10) its current run of refused lines
     counters: dict = field(default_factory=dict)
 
 
@@ -244,8 +247,11 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             P[g, :] = 0.0
             P[:, g] = 0.0
             P[g, g] = sigma_g**2
-            st = replace(st, est=replace(st.est, x=x, P=P), counters=_count(st, "gnss_quality_changes"))
+            windows = {k: v for k, v in st.noise_windows.items() if k not in AIDS}  # a new solution, new noise
+            st = replace(st, est=replace(st.est, x=x, P=P), noise_windows=windows,
+                         counters=_count(st, "gnss_quality_changes"))
     st = replace(st, datum=datum, gnss_quality=obs.quality, gnss_error=(sigma_g, tau_g))
+    target0 = _follow_target(st, params)[0]  # follow "rows": carried through this epoch's corrections
     e, n, _ = datum.to_enu(obs.lat_deg, obs.lon_deg)
     z = np.array([float(e), float(n)])
     lever = (params.antenna_x_m, params.antenna_y_m)
@@ -297,7 +303,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             P[model.PSI, model.PSI] = yaw_obs[1] ** 2
             st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True, used=_used(st, name, obs.stamp_ns))
         else:
-            est, res = ekf.update_yaw(st.est, yaw_obs[0], yaw_obs[1], params.gnss_gate_prob)
+            st, est, res = _aid_update(st, name, ekf.update_yaw, yaw_obs[0], yaw_obs[1], params)
             results.append((name, res))
             if res.accepted:
                 st = replace(st, est=est, used=_used(st, name, obs.stamp_ns))
@@ -314,7 +320,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     if not st.yaw_known and st.last_fix_xy is None:
         st = replace(st, last_fix_xy=(z[0], z[1]))
     if obs.speed_mps is not None and math.isfinite(obs.speed_mps):
-        est, res = ekf.update_speed(st.est, obs.speed_mps, params.sigma_sog_mps, params.gnss_gate_prob)
+        st, est, res = _aid_update(st, "sog", ekf.update_speed, obs.speed_mps, params.sigma_sog_mps, params)
         results.append(("sog", res))
         if res.accepted:
             st = replace(st, est=est)
@@ -332,7 +338,22 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 st = replace(st, line=line)
                 track = ()
         st = replace(st, first_pass=track)
-    return _advance_follow(st, params), results
+    return _advance_follow(_carry_follow(st, target0, params), params), results
+
+
+def _carry_follow(st: FuserState, target0: float, params: FuserParams) -> FuserState:
+    """follow "rows": GNSS sees the vehicle, never the rows, so what a fix does to the rows' offset
+    from the guidance line (b_rows + w_rows, through their correlation with the position that vision
+    built) is the same row re-expressed in corrected coordinates: the published offset moves with
+    it at once. Rate-limiting it (follow_max_slope, meant for vision locking on) made the published
+    xte step by the position's correction when RTK came back after an outage."""
+    if params.follow_carry != "gnss" or params.follow != "rows" or not st.rows_seen:
+        return st
+    delta = _follow_target(st, params)[0] - target0
+    if delta == 0.0:
+        return st
+    m = params.follow_max_offset_m
+    return replace(st, follow_offset_m=float(np.clip(st.follow_offset_m + delta, -m, m)))
 
 
 def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
@@ -346,6 +367,26 @@ def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
     if abs(st.line.offset_of(st.est.x[:2]) - st.row * st.line.spacing_m) > params.row_switch_m:
         return replace(st, row=k_near, counters=_count(st, "row_switches"))
     return st
+
+
+def _aid_update(st: FuserState, name: str, update, value: float, sigma: float, params: FuserParams):
+    """HDT, COG or SOG (`name` in AIDS) through `update` (ekf.update_yaw / update_speed) with its
+    nominal sigma, scaled by covariance matching (adaptive.py) with gnss_aid_noise "adaptive";
+    the innovation goes into the kind's window, accepted or not. Returns (state, estimate, result)."""
+    if params.gnss_aid_noise == "fixed":
+        est, res = update(st.est, value, sigma, params.gnss_gate_prob)
+        return st, est, res
+    if params.gnss_aid_noise != "adaptive":
+        raise ConfigError("graph", None, "fuser.params.gnss_aid_noise",
+                          f"expected 'adaptive' or 'fixed', found {params.gnss_aid_noise!r}")
+    (lam,) = adaptive.noise_factors(st.noise_windows.get(name), params.gnss_aid_max_scale, params.noise_min_samples) \
+        if name in st.noise_windows else (1.0,)
+    s2 = sigma * sigma * lam
+    est, res = update(st.est, value, math.sqrt(s2), params.gnss_gate_prob)
+    windows = dict(st.noise_windows)
+    windows[name] = adaptive.push(windows.get(name), [res.innovation[0], res.S[0, 0] - s2, sigma * sigma],
+                                  params.noise_window)
+    return replace(st, noise_windows=windows), est, res
 
 
 def _yaw_observation(obs: GnssObs, params: FuserParams):
@@ -395,14 +436,62 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         k = st.direction * int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
     origin, yaw = _row_line(st, k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
-    est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad,
-                               params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale,
-                               origin, yaw, bias_index, params.vision_gate_prob, follow_rows)
+    sy, sphi = params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale
+    if params.vision_noise == "adaptive":
+        st, est, res = _adaptive_line_update(st, obs, sy, sphi, origin, yaw, bias_index, params)
+    elif params.vision_noise == "fixed":
+        est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad, sy, sphi,
+                                   origin, yaw, bias_index, params.vision_gate_prob, follow_rows)
+    else:
+        raise ConfigError("graph", None, "fuser.params.vision_noise",
+                          f"expected 'adaptive' or 'fixed', found {params.vision_noise!r}")
     if res.accepted:
         st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
                      rows_seen=st.rows_seen or (follow_rows and obs.source == "rows"))
         return _advance_follow(st, params), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
+
+
+def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, origin, yaw, bias_index,
+                          params: FuserParams):
+    """vision_noise "adaptive" (adaptive.py): the line's update with the nominal sigmas (sy, sphi)
+    scaled by the source's covariance-matched factors; its innovation goes into the source's window
+    whether it is accepted or not; a run of `vision_reacquire_after` refused lines that agree with
+    each other inflates the covariance of the states the line sees, and the line is tried again.
+    Returns (state with the windows, estimate, UpdateResult)."""
+    src = obs.source
+    follow_rows = params.follow == "rows"
+    ly, lphi = adaptive.noise_factors(st.noise_windows.get(src), params.vision_noise_max_scale,
+                                      params.noise_min_samples)
+    sy2, sphi2 = sy * sy * ly, sphi * sphi * lphi
+    args = (obs.lateral_offset_m, obs.heading_rad, math.sqrt(sy2), math.sqrt(sphi2), origin, yaw, bias_index,
+            params.vision_gate_prob, follow_rows)
+    est, res = ekf.update_line(st.est, *args)
+    R = np.diag([sy2, sphi2])
+    noise = dict(st.noise_windows)
+    noise[src] = adaptive.push(noise.get(src), [res.innovation[0], res.innovation[1], res.S[0, 0] - sy2,
+                                                res.S[1, 1] - sphi2, sy * sy, sphi * sphi], params.noise_window)
+    refused = dict(st.vision_refused)
+    n_re = params.vision_reacquire_after
+    if res.accepted or n_re <= 0:
+        refused.pop(src, None)
+        return replace(st, noise_windows=noise, vision_refused=refused), est, res
+    run = adaptive.push(refused.get(src), adaptive.refused_row(res.innovation, res.S, R), n_re)
+    refused[src] = run
+    st = replace(st, noise_windows=noise, vision_refused=refused)
+    if len(run) < n_re:
+        return st, est, res
+    alpha = adaptive.reacquire_factor(run)
+    if alpha is None:
+        return st, est, res
+    idx = [model.PX, model.PY, model.PSI, bias_index]
+    if follow_rows and bias_index == model.B_ROWS:
+        idx += [model.W_ROWS, model.A_ROWS]
+    opened = replace(st.est, P=adaptive.inflate(st.est.P, idx, alpha))
+    refused.pop(src, None)
+    st = replace(st, est=opened, vision_refused=refused, counters=_count(st, f"{src}_reacquired"))
+    est, res = ekf.update_line(opened, *args)
+    return st, est, res
 
 
 def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:

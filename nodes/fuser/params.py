@@ -70,6 +70,20 @@ class FuserParams:
     sigma_vision_heading_rad: float = 0.02  # ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
     vision_gate_prob: float = 0.99  # chi-square (2 dof) Mahalanobis gate, ours
+    # How the vision noise is known (adaptive.py). "fixed": sigma_vision_* (over confidence) and the
+    # hard gate, as in the first sessions; "adaptive": those sigmas are the floor, scaled up online by
+    # robust covariance matching on the last noise_window innovations of the source (refused ones
+    # included), and a run of vision_reacquire_after refused lines that agree with each other
+    # inflates the filter's covariance (the filter is off, not vision). README "Adaptive noise".
+    vision_noise: Literal["adaptive", "fixed"] = "adaptive"  # vision R: adapted online, or fixed (the first sessions')
+    vision_noise_max_scale: float = 5.0  # the adapted vision sigma is at most this x the nominal, ours
+    vision_reacquire_after: int = 10  # consecutive refused, mutually consistent lines before the filter is re-opened; 0 = never, ours
+    # The receiver's heading, course and speed: NMEA gives no sigma for them (the data sheet's are
+    # the floor); "adaptive" matches them like vision, restarting when the fix quality changes.
+    gnss_aid_noise: Literal["adaptive", "fixed"] = "adaptive"  # HDT / COG / SOG sigma: adapted online, or fixed (the first sessions')
+    gnss_aid_max_scale: float = 10.0  # ... at most this x the nominal, ours
+    noise_window: int = 40  # innovations per measurement kind the noise is matched on (4 s at 10 Hz), ours
+    noise_min_samples: int = 10  # ... the nominal sigma until this many, ours
     use_rows: bool = True  # fuse the rows node's centre line
     # --- what xte_m / heading_error_rad are measured from. "line": the guidance line (rows planted
     # along it; the rows' offset is learned as a near-constant bias, as in the first session).
@@ -84,6 +98,7 @@ class FuserParams:
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
+    follow_carry: Literal["gnss", "none"] = "gnss"  # "gnss": a fix's correction of the rows' offset is published at once (no xte step when RTK returns); "none": rate-limited like vision (the second session's)
     follow_max_offset_m: float = 0.25  # ... and stays within this of the guidance line (a wrong detector cannot take the rover out of the row), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 

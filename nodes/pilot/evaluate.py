@@ -112,11 +112,12 @@ class Scenario:
     velocity_noise_mps: float | None = None  # receiver velocity error per axis; None: 0.05 (hard 0.1), see above
     difficulty: str = "default"  # "default" | "hard" (module docstring)
     vision_source: str = "model"  # "model" (truth + modelled noise) | "detector" (rows detector on rendered frames)
-    rows_method: str = "pattern"  # --vision detector: RowsParams.method (best on sim cotton at the time: eval rows pattern/depth)
+    rows_method: str = "pattern"  # --vision detector: RowsParams.method (the default graph's)
     rows_feature: str = "depth"  # --vision detector, method pattern: RowsParams.feature
+    rows_preset: str = "graph"  # --vision detector: "graph": the default graph's rows params (GRAPH_ROWS); "none": RowsParams' defaults (before)
     vision_hz: float = 10.0
     detector_lead_s: float = 10.0  # --vision detector: frames from this long before the outage
-    image_size: tuple = (640, 360)
+    image_size: tuple = (640, 480)  # the default graph's camera (sim_camera 640 x 480, the cotton rig); (640, 360) before
     guidance: str = "map"  # "map": the fuser gets the rows' own centre line; "ab": a straight AB line the rows wander off (--rows-off-line)
     ab_offset_m: float = 0.0  # guidance "ab": the AB line this far left of the rows' mean centre line
 
@@ -149,20 +150,40 @@ def gnss_params_for(difficulty: str, outage):
     return simgnss.GnssParams(script=script)
 
 
+# The default graph's rows node (graph.yaml): the cotton preset of `rowpilot eval rows` (nodes/rows
+# evaluate.py AUTO["cotton"]: seed 004's Pattern Hough on canopy heights) with depth_stride 4; its
+# expected_spacing_m there is cotton seed 0's 0.914 m, here the field's own spacing.
+GRAPH_ROWS = dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
+                  theta_range_deg=20.0, depth_stride=4)
+
+
+def rows_params_for(fld, sc: "Scenario"):
+    """The rows detector's RowsParams for a run: the default graph's (GRAPH_ROWS) with the run's
+    method and feature, or with rows_preset "none" RowsParams' defaults; the field's row spacing."""
+    from rowpilot.nodes.rows.params import RowsParams
+
+    if sc.rows_preset == "graph":
+        base = dict(GRAPH_ROWS, method=sc.rows_method, feature=sc.rows_feature)
+    elif sc.rows_preset == "none":
+        base = dict(method=sc.rows_method, feature=sc.rows_feature)
+    else:
+        raise ValueError(f"rows_preset: expected 'graph' or 'none', found {sc.rows_preset!r}")
+    p = RowsParams(**base, expected_spacing_m=float(fld.row_spacing_m))
+    p.validate()
+    return p
+
+
 class RowsDetectorVision:
     """The rows detector on frames rendered at the vehicle's true pose (module docstring)."""
 
     def __init__(self, fld, sc: Scenario):
         from rowpilot.nodes.rows.geometry import Camera
-        from rowpilot.nodes.rows.params import RowsParams
         from rowpilot.sim import Renderer, rig_preset
 
         self.rig = rig_preset("seed000", *sc.image_size)
         self.renderer = Renderer(fld, self.rig)
         self.camera = Camera.from_info(self.rig.info(0))
-        self.params = RowsParams(method=sc.rows_method, feature=sc.rows_feature,
-                                 expected_spacing_m=float(fld.row_spacing_m))
-        self.params.validate()
+        self.params = rows_params_for(fld, sc)
         self.frames = 0
         self.counts: dict = {}
         self.errors: list = []
@@ -353,6 +374,11 @@ def main(argv: list[str] | None = None) -> int:
                          "cotton at the time, `rowpilot eval rows --field cotton --method pattern --feature depth`)")
     ap.add_argument("--rows-feature", choices=("colour", "depth"), default="depth",
                     help="--vision detector with --rows-method pattern: its feature map (default depth)")
+    ap.add_argument("--rows-preset", choices=("graph", "none"), default="graph",
+                    help="--vision detector: the default graph's rows params (graph: keep_depth 0.5, min_height_m "
+                         "0.15, min_pattern_cells 100, theta_range_deg 20, depth_stride 4) or RowsParams' defaults")
+    ap.add_argument("--image-size", default="640x480",
+                    help="--vision detector: rendered frame size (default 640x480, the default graph's camera)")
     ap.add_argument("--vision-hz", type=float, default=None,
                     help="vision rate (default 10; --vision detector 5, rendering is the cost)")
     ap.add_argument("--vision-sigma-m", type=float, default=None,
@@ -382,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
         return _main_rows_off_line(args, pp)
     hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
     common = dict(difficulty=args.difficulty)
-    det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature, vision_hz=hz)
+    det = dict(vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature, vision_hz=hz,
+               rows_preset=args.rows_preset, image_size=_size(args.image_size))
     # the RTK run keeps the modelled vision at 10 Hz (--vision detector renders only around the outage)
     runs = {
         "rtk": Scenario(args.seed, args.length_m, outage_s=0.0, **common),
@@ -391,8 +418,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.vision == "detector":  # the same outage with the modelled vision (10 Hz), for comparison
         runs["outage_model"] = Scenario(args.seed, args.length_m, outage_s=30.0, **common)
+    preset = "the default graph's rows params" if args.rows_preset == "graph" else "RowsParams defaults"
     what = "modelled vision" if args.vision == "model" else \
-        f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} at {hz:g} Hz"
+        (f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} "
+         f"({preset}, {args.image_size}) at {hz:g} Hz")
     print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}, "
           f"fuser follow {args.follow or FuserParams().follow}")
     sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
@@ -428,12 +457,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"--image-size: expected WIDTHxHEIGHT, found {text!r}") from None
+    return w, h
+
+
 def _main_rows_off_line(args, pp: PilotParams) -> int:
     """--rows-off-line: the same run with fuser follow "line" and "rows" (and no vision), scored
     by the true distance to the row centre. Last line `summary: rows_off_line ...`."""
     hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)
     sc = Scenario(args.seed, args.length_m, outage_s=args.outage_s, difficulty=args.difficulty,
                   vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature,
+                  rows_preset=args.rows_preset, image_size=_size(args.image_size),
                   vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m)
     sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
     sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
