@@ -46,6 +46,14 @@ from rowpilot.params import build_params
 
 SPEC_ENV = "ROWPILOT_NODE"
 LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"  # set by `rowpilot replay --through` (recorder/lockstep.py)
+
+
+class Stopped(BaseException):
+    """Raised out of a blocking runtime call (wait_for) or a long computation (a second stop signal)
+    once the node is asked to stop; Node.run ends main there as a normal stop. A BaseException, so
+    that a node's `except Exception` does not swallow it."""
+
+
 FRAME_ENCODING = "application/x-rowpilot-frame"
 HEALTH_PERIOD_S = 0.5
 
@@ -496,7 +504,8 @@ class Node:
         return msg
 
     def wait_for(self, name: str, timeout_s: float | None = None) -> Any:
-        """The first message of an input (health shows `waiting` until it comes); None if stopped."""
+        """The first message of an input (health shows `waiting` until it comes); None after timeout_s.
+        Asked to stop meanwhile, it raises Stopped, which ends main as a normal stop."""
         self._check_input(name)
         inp = self._inputs[name]
         if self._lockstep is not None:
@@ -511,6 +520,8 @@ class Node:
                     if deadline is not None and time.monotonic() >= deadline:
                         return None
                     self._wake.wait(0.1)
+                if inp.latest is None:
+                    raise Stopped(f"stopped while waiting for {name}")
                 return inp.latest
             finally:
                 self._in_wait = False
@@ -693,6 +704,8 @@ class Node:
         try:
             main(self)
             return 0
+        except Stopped:
+            return 0
         finally:
             self._state = "stopping"
 
@@ -750,6 +763,9 @@ def run_spec(spec: NodeSpec) -> int:
     node = Node(spec, lockstep=os.environ.get(LOCKSTEP_ENV) == "1")
 
     def on_signal(signum, frame):
+        if node.stopping:
+            # a second signal: main was too busy to notice the first (a long computation)
+            raise Stopped("a second stop signal")
         node.request_stop()
 
     signal.signal(signal.SIGINT, on_signal)
@@ -760,6 +776,8 @@ def run_spec(spec: NodeSpec) -> int:
         threading.Thread(target=_watch_parent, args=(spec.parent_pid, node), daemon=True).start()
     try:
         return node.run(main)
+    except Stopped:
+        return 0
     except RowpilotError as e:  # a problem the node explained (no device, bad file): its message, no traceback
         node.log.error("%s: %s", type(e).__name__, e)
         return 1

@@ -107,6 +107,20 @@ def test_hung_loop_shows_unhealthy_within_2_s(tmp_path):
         assert psutil.pid_exists(h.pid)
 
 
+def test_a_node_busy_in_a_long_computation_stops_on_the_second_signal(tmp_path):
+    # the simulated camera building a field patch for seconds did not see the launcher's SIGINT and
+    # was SIGKILLed; the SIGTERM that follows now breaks out of main, and the node closes cleanly
+    graph = DEMO.replace("params: {rate_hz: 20}", "params: {rate_hz: 20, hang_after: 10}")
+    with launch_graph(graph, tmp_path) as g, BusProbe(g.hub, g.namespace, ["node/source/health"]) as probe:
+        g.wait_output("hang_after=10 reached: hanging", timeout_s=20)
+        pid = health_of(probe, "source").pid
+        t0 = time.monotonic()
+        assert g.stop(signal.SIGINT) == 0
+        assert time.monotonic() - t0 < 4.5
+        assert "did not stop on SIGINT/SIGTERM; killing it" not in g.output()
+        assert not psutil.pid_exists(pid)
+
+
 def test_restart_policy_gives_up_after_max_restarts(tmp_path):
     graph = DEMO.replace("params: {rate_hz: 20}", "params: {rate_hz: 50, crash_after: 3}\n    restart: "
                          "{policy: on-failure, max_restarts: 2, window_s: 60, backoff_s: 0.1}")

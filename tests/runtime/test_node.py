@@ -82,6 +82,24 @@ def test_an_input_read_only_through_latest_drops_nothing_and_counts_what_it_read
         sink.close()
 
 
+def test_stopped_while_waiting_for_a_calibration_ends_main_as_a_normal_stop(hub):
+    # `Camera.from_info(node.wait_for("info"))` got None when a graph stopped before the camera
+    # came up, and the rows node died with an AttributeError traceback
+    node = make(hub, "a", inputs={"info": "info"})
+    assert node.wait_for("info", timeout_s=0.1) is None  # a timeout still returns None
+    seen = []
+
+    def main(n):
+        seen.append(n.wait_for("info"))  # never returns: the stop ends main here
+
+    threading.Timer(0.3, node.request_stop).start()
+    try:
+        assert node.run(main) == 0
+        assert seen == []
+    finally:
+        node.close()
+
+
 def test_publishing_an_undeclared_output_is_refused_and_counted(hub):
     node = make(hub, "a", outputs={"ok": "ok"})
     try:
