@@ -9,6 +9,8 @@ import importlib
 import os
 import sys
 
+from rowpilot.errors import RowpilotError
+
 COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     # runtime
     ("launch",): ("rowpilot.launch:main", "launch a graph: every node as its own process, supervised"),
@@ -82,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(func(rest) or 0)
     except KeyboardInterrupt:
         return 130
+    except RowpilotError as e:  # a problem we explain (bad config, missing file): the message, no traceback
+        print(f"rowpilot {' '.join(words)}: {e}", file=sys.stderr)
+        return 2
     except BrokenPipeError:
         # `rowpilot info f.mcap | head`: the reader left; say nothing more (Python would print a
         # traceback, and another one when it flushes stdout at exit)

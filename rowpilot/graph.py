@@ -540,4 +540,8 @@ def check_main(argv: list[str]) -> int:
     for d in g.nodes:
         what = d.run or " ".join(d.cmd or [])
         print(f"  {d.name:<14} {what}")
+    users = (g.bus.secure or {}).get("users")
+    if users and not Path(users).exists():
+        print(f"  note: the credentials file {users} does not exist yet; launching needs it "
+              f"(`rowpilot secrets {a.graph}{' --profile ' + g.profile if g.profile else ''}` makes one)")
     return 0

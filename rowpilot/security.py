@@ -64,7 +64,9 @@ def read_users(path: str | os.PathLike) -> dict[str, str]:
     try:
         text = Path(path).read_text()
     except OSError as e:
-        raise ConfigError(str(path), None, "bus.secure.users", f"cannot read the credentials file: {e.strerror}") from None
+        raise ConfigError(str(path), None, "bus.secure.users",
+                          f"cannot read the credentials file: {e.strerror} (make one with "
+                          f"`rowpilot secrets graph.yaml --profile secure`)") from None
     users = {}
     for i, line in enumerate(text.splitlines(), 1):
         line = line.strip()

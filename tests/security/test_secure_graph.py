@@ -211,3 +211,20 @@ def test_certificates_verify_against_their_ca(tmp_path):
     san = leaf.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "router.farm" in san.get_values_for_type(x509.DNSName)
     assert oct(os.stat(paths["router"]["key"]).st_mode & 0o777) == "0o600"
+
+
+def test_launching_without_the_credentials_file_says_how_to_make_it(tmp_path):
+    # a secure profile before `rowpilot secrets`: one line naming the file and the command, no traceback
+    import subprocess
+    import sys
+
+    graph = tmp_path / "graph.yaml"
+    graph.write_text("namespace: rover/1\nbus: {hub: tcp/127.0.0.1:%d, secure: {users: %s}}\nnodes:\n"
+                     "  - {name: source, run: rowpilot.drivers.demo.source, outputs: [count]}\n"
+                     % (free_port(), tmp_path / "secrets" / "users.txt"))
+    r = subprocess.run([sys.executable, "-m", "rowpilot", "launch", str(graph), "--duration", "1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert f"{tmp_path / 'secrets' / 'users.txt'}: bus.secure.users: cannot read the credentials file" in r.stderr
+    assert "rowpilot secrets graph.yaml --profile secure" in r.stderr
