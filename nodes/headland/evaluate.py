@@ -159,6 +159,7 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True, replan_s: f
     X, y, yaw = _pose_before(field, 6.0, cam_x, rng)
     y_rows = field.row_y0_m + field.row_shift_m(X)
     k0 = int(np.argmin(np.abs(y_rows - y)))
+    y_lane0 = y - field.row_shift_m(X)
     pp, vp = PilotParams(), VehicleParams()
     st = VehicleState(t_s=0.0, x_m=X, y_m=y, yaw_rad=yaw, speed_mps=pp.speed_mps)
     L = field.headland_x_m
@@ -192,8 +193,14 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True, replan_s: f
         if went_out and prev[0] >= L > st.x_m:
             f = (prev[0] - L) / (prev[0] - st.x_m)
             yc = prev[1] + f * (st.y_m - prev[1])
-            k1 = int(np.argmin(np.abs(field.row_y0_m - (field.row_y0_m[k0] + tp.side * p.row_spacing_m))))
-            y_next = float(field.row_y0_m[k1] + field.row_shift_m(L))
+            if field.kind == "cotton":
+                # the rover drives between two rows: the next pass is row_spacing_m over from its own
+                lanes = (field.row_y0_m[1:] + field.row_y0_m[:-1]) / 2
+                k1 = int(np.argmin(np.abs(lanes - (lanes[np.argmin(np.abs(lanes - y_lane0))] + tp.side * p.row_spacing_m))))
+                y_next = float(lanes[k1] + field.row_shift_m(L))
+            else:
+                k1 = int(np.argmin(np.abs(field.row_y0_m - (field.row_y0_m[k0] + tp.side * p.row_spacing_m))))
+                y_next = float(field.row_y0_m[k1] + field.row_shift_m(L))
             err_cm = abs(yc - y_next) * 100.0
             # the planned path's own crossing of the headland line on its way back
             i = int(np.argmax(path_xy[:, 0])) + int(np.argmax(path_xy[int(np.argmax(path_xy[:, 0])):, 0] < L))
@@ -202,13 +209,45 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True, replan_s: f
             if verbose:
                 print(f"turn: the planned path re-enters {path_cm:+.1f} cm from the next row's centre, the rover "
                       f"{(yc - y_next) * 100:+.1f} cm")
+                what = f"pass {k1} (between rows {k1} and {k1 + 1})" if field.kind == "cotton" else f"row {k1}"
                 print(f"turn: {tp.pattern} to the {'left' if tp.side > 0 else 'right'}, R = {tp.R:.2f} m, "
-                      f"{plans} plans; re-entered the rows {err_cm:.1f} cm from row {k1}'s centre after {st.t_s:.1f} s")
+                      f"{plans} plans; re-entered the rows {err_cm:.1f} cm from {what}'s centre after {st.t_s:.1f} s")
             return err_cm
         prev = (st.x_m, st.y_m)
     if verbose:
         print("turn: the rover did not come back into the rows")
     return float("nan")
+
+
+def false_ends_along_row(field, rig, p, seed: int, step_m: float = 1.5, x0_m: float = 3.0,
+                         x1_m: float = 50.0, verbose: bool = True) -> tuple[int, int]:
+    """Frames every step_m from x0_m to x1_m into the row, the rover on its pass (cotton: between
+    the two middle rows), the true row end 10 m or more ahead (beyond what the detector may
+    report): every row end reported there is false (plant gaps, noise). Returns (false, frames)."""
+    from rowpilot.nodes.headland.detect import Calib
+    from rowpilot.sim import render
+
+    calib = Calib.from_info(rig.info(0))
+    run = make_detector(p)
+    false = n = 0
+    for i, X in enumerate(np.arange(x0_m, min(x1_m, field.headland_x_m - 10.0) + 1e-9, step_m)):
+        pose = (float(X), float(field.row_shift_m(X)), float(np.arctan(field.row_slope(X))))
+        bgr, depth = render(field, pose, rig, seed=1000 * seed + 500 + i)
+        det = run(bgr, depth, calib)
+        n += 1
+        if det.detected:
+            false += 1
+            if verbose:
+                print(f"row x {X:5.1f} m: false row end {det.distance_m:.2f} m ahead "
+                      f"({field.headland_x_m - X:.1f} m before the true end)")
+    if verbose:
+        print(f"false row ends along the row: {false} of {n} frames ({x0_m:.0f}-{x1_m:.0f} m, every {step_m} m)")
+    return false, n
+
+
+# --field cotton: the default graph's field and front camera, and its headland node's parameters
+COTTON_SIZE = (320, 240)
+COTTON_PARAMS = {"row_spacing_m": 1.828, "crop_feature": "height"}
 
 
 def main(argv: list[str]) -> int:
@@ -223,6 +262,10 @@ def main(argv: list[str]) -> int:
                     help="the seed002 lens pitched this far down instead of the seed002-headland preset (30°)")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                     help="a HeadlandParams value, e.g. --set end_method=bands (repeatable)")
+    ap.add_argument("--field", default="soybean", choices=("soybean", "cotton"),
+                    help="cotton: the default graph's field, front camera (seed002-headland at 320x240) and "
+                         "headland parameters (crop_feature height, row_spacing_m 1.828), plus false row ends "
+                         "along the row")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     from rowpilot.nodes.headland.params import HeadlandParams
@@ -234,11 +277,14 @@ def main(argv: list[str]) -> int:
     for s in a.set:
         k, _, v = s.partition("=")
         over[k.strip()] = yaml.safe_load(v)
-    p = HeadlandParams(**{"detector": a.detector, "model_path": a.model, **over})
-    field = make_field("soybean", a.seed, difficulty=a.difficulty)
+    base = COTTON_PARAMS if a.field == "cotton" else {}
+    p = HeadlandParams(**{"detector": a.detector, "model_path": a.model, **base, **over})
+    field = make_field(a.field, a.seed, difficulty=a.difficulty)
     rig = eval_rig(a.pitch_deg)
+    if a.field == "cotton":
+        rig = rig.resized(*COTTON_SIZE)
     pitch = a.pitch_deg if a.pitch_deg is not None else 30.0
-    print(f"headland eval: soybean seed {a.seed} ({a.difficulty}), camera {rig.name} {rig.width}x{rig.height} "
+    print(f"headland eval: {a.field} seed {a.seed} ({a.difficulty}), camera {rig.name} {rig.width}x{rig.height} "
           f"pitched {pitch:.0f} deg down (ground from {view_near_m(rig):.2f} m), detector {a.detector}"
           + (f", {over}" if over else ""))
     by_bin, precision, recall = score_detection(field, rig, p, a.frames, a.negatives, a.seed, not a.quiet)
@@ -246,8 +292,12 @@ def main(argv: list[str]) -> int:
         print(f"distance {lo:.0f}-{hi:.0f} m: mean |error| {mean:.2f} %, max {mx:.2f} %, mean signed "
               f"{bias:+.2f} % over {n} frames")
     landing = closed_loop_turn(field, rig, p, a.seed, not a.quiet)
+    extra = ""
+    if a.field == "cotton":
+        false, n = false_ends_along_row(field, rig, p, a.seed, verbose=not a.quiet)
+        extra = f" false_ends={false}/{n}"
     print(f"summary: err_pct_0_3={by_bin[0][0]:.2f} err_pct_3_7={by_bin[1][0]:.2f} err_pct_7_10={by_bin[2][0]:.2f} "
-          f"precision={precision:.3f} recall={recall:.3f} turn_landing_cm={landing:.1f}")
+          f"precision={precision:.3f} recall={recall:.3f} turn_landing_cm={landing:.1f}" + extra)
     return 0
 
 
