@@ -124,7 +124,7 @@ profiles:
   #   rowpilot launch graph.yaml --profile secure
   secure:
     bus:
-      secure: {users: secrets/users.txt, viewers: [tools, base]}
+      secure: {users: secrets/users.txt, viewers: [tools, base, recorder]}   # the recorder reads all but steer/cmd
     nodes:
       fuser: {inputs: {fix: gnss/fix, rows: rows}}
       monitor: {inputs: {state: state, fix: gnss/fix, truth: sim/truth, rgb: camera/rgb,

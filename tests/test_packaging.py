@@ -40,3 +40,20 @@ def test_every_profile_of_the_default_graph_loads_and_checks_its_nodes_params():
     stereo = {d.name: d for d in load_graph(path, profile="stereo").nodes}
     assert set(stereo["camera"].outputs) >= {"left", "right"} and "rgb" not in stereo["camera"].outputs
     assert stereo["stereo"].outputs["depth"] == "rover/1/camera/depth"
+
+
+def test_the_secure_profile_records_everything_but_the_steering_commands():
+    # the recorder subscribes by its `keys`, not by declared inputs: unless it is a viewer the hub's
+    # access control let it record only the clock and the shared-memory frames
+    from rowpilot import security
+    from rowpilot.graph import load_graph
+
+    g = load_graph(Path(__file__).resolve().parents[1] / "graph.yaml", profile="secure")
+    acl = security.acl_for_graph(g)
+    viewers = next(p for p in acl["policies"] if p["subjects"] == ["viewers"])
+    assert "recorder" in next(s for s in acl["subjects"] if s["id"] == "viewers")["usernames"]
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert {"read-sub", "read-no-sub"} <= set(viewers["rules"])
+    assert rules["read-sub"]["key_exprs"] == ["rover/1/**"]
+    assert rules["read-no-sub"]["key_exprs"] == ["rover/1/steer/cmd"]
+    assert rules["read-no-sub"]["permission"] == "deny"
