@@ -319,9 +319,10 @@ class Renderer:
         d = {"patch": patch}
         d["top"] = cv2.dilate(hm, np.ones((5, 5), np.uint8))   # top within 2 texels
         d["top3"] = cv2.dilate(hm, np.ones((3, 3), np.uint8))  # within 1 texel
-        d["boll_allow"] = (patch.boll_mask.astype(np.float32) * np.float32(0.045)
-                           if patch.boll_mask is not None and self.has_bolls else None)
-        d["top_wall"] = d["top"] - d["boll_allow"] if d["boll_allow"] is not None else d["top"]
+        # colour for the ray-caster: BGRA (remap is faster on 4 channels than on 3); with bolls,
+        # a second copy below it with the bolls painted out, which walls are drawn from
+        bm = patch.boll_mask if patch.boll_mask is not None and self.has_bolls and patch.boll_mask.any() else None
+        d.update(self._wall_layers(patch, d["top"], bm))
         r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(r_dil_m / band.texel_m)))
         d["r_dil_m"] = r_dil_m
@@ -340,6 +341,74 @@ class Renderer:
         d["surf4"] = np.ascontiguousarray(np.dstack([hm] + [Hk for _, Hk in levels]))
         d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
         return d
+
+    # a boll's height-field column is white down to this fraction of its radius below its centre:
+    # seen at θ from the vertical, dome + column (depth a) span the sphere's outline where
+    # a = r·tan(θ/2), 0.2-0.45 r over the seed 000 rig's field of view
+    BOLL_SIDE = 0.35
+    WALL_M = 0.015      # a surface this far below its texel neighbourhood's top is a wall
+    BOLL_AIR_M = 0.01   # a ray this far above a boll texel's surface is not on the boll
+
+    def _wall_layers(self, patch: Patch, top: np.ndarray, bm: np.ndarray | None) -> dict:
+        """What the colour pass samples: `bgra` (2h, w, 4) uint8 (or (h, w, 4) without bolls): the
+        lit colour, and below it (rows h..2h) the same with every boll texel painted over with the
+        canopy colour around it; `wall_ref` (h, w) float32: the height below which a hit is on a
+        wall (the local top less WALL_M; on a boll, its centre less BOLL_SIDE radii); `wall_rows`:
+        the row offset of the boll-free copy (0: none).
+
+        A height field holds a boll as a dome on a column down to whatever is below it. The dome and
+        the top of the column are the boll's upper half and its side; the rest of the column is not
+        the boll and is drawn as a wall (canopy texture displaced), and walls take their colour from
+        the boll-free copy, so no boll is painted on a leaf or a wall beside, behind or under it."""
+        h, w = patch.height_m.shape
+        ref = top - np.float32(self.WALL_M)
+        if bm is None:
+            return {"bgra": cv2.cvtColor(patch.bgr, cv2.COLOR_BGR2BGRA), "wall_ref": ref, "wall_rows": 0}
+        t = patch.texel_m
+        b = self.field.bolls
+        r_m = b.diameter_m / 2
+        x0, y0 = patch.x0_m, patch.y0_m
+        sel = np.nonzero((b.xyz_m[:, 0] > x0 - 0.1) & (b.xyz_m[:, 0] < x0 + w * t + 0.1)
+                         & (b.xyz_m[:, 1] > y0 - 0.1) & (b.xyz_m[:, 1] < y0 + h * t + 0.1))[0]
+        # each boll's side floor, drawn where the field draws it (same centre, sub-texel shift 4),
+        # in the field's painter's order (by the dome's top), half a texel wider
+        floor = np.full((h, w), -1e3, np.float32)
+        if sel.size:
+            xb, yb = b.xyz_m[sel, 0], b.xyz_m[sel, 1]
+            gz = self.field.ground_height_m(xb, yb)
+            zc = b.xyz_m[sel, 2] + gz
+            fl = zc - self.BOLL_SIDE * r_m[sel]
+            for j in np.argsort(zc + r_m[sel], kind="stable"):
+                c = (int((xb[j] - x0) / t * 16), int((yb[j] - y0) / t * 16))
+                cv2.circle(floor, c, max(1, int((r_m[sel][j] / t + 0.5) * 16)), float(fl[j]), -1, cv2.LINE_8, 4)
+        on = bm > 0
+        np.copyto(ref, np.minimum(floor, ref + np.float32(self.WALL_M)), where=on & (floor > -1e2))
+        # above a boll texel by more than BOLL_AIR_M: not on the boll
+        ceil = np.where(on, patch.height_m + np.float32(self.BOLL_AIR_M), np.float32(1e3)).astype(np.float32)
+        ref = np.ascontiguousarray(np.dstack([ref, ceil]))
+        # boll-free colour: the mean colour of the non-boll texels around (box of ~8 cm at 1/4
+        # resolution), over the boll texels
+        k = 4
+        sw, shh = max(1, w // k), max(1, h // k)
+        keep = np.where(on, 0, 255).astype(np.uint8)
+        num = cv2.resize(cv2.bitwise_and(patch.bgr, patch.bgr, mask=keep), (sw, shh), interpolation=cv2.INTER_AREA)
+        den = cv2.resize(keep, (sw, shh), interpolation=cv2.INTER_AREA)
+        box = max(3, int(round(0.08 / (t * k))) | 1)
+        num = cv2.blur(num.astype(np.float32), (box, box))
+        den = cv2.blur(den.astype(np.float32), (box, box))
+        fill = num / np.maximum(den, 1.0)[..., None] * 255.0
+        # no canopy at all around (a cluster of bolls): the shaded canopy's mean
+        none = den < 8.0
+        if none.any():
+            mean = patch.bgr[~on].reshape(-1, 3).mean(0) if (~on).any() else np.array([40.0, 60.0, 45.0])
+            fill[none] = mean
+        fill = cv2.resize(np.clip(fill, 0, 255).astype(np.uint8), (w, h), interpolation=cv2.INTER_LINEAR)
+        wall = patch.bgr.copy()
+        np.copyto(wall, fill, where=on[..., None])
+        bgra = np.empty((2 * h, w, 4), np.uint8)
+        cv2.cvtColor(patch.bgr, cv2.COLOR_BGR2BGRA, dst=bgra[:h])
+        cv2.cvtColor(wall, cv2.COLOR_BGR2BGRA, dst=bgra[h:])
+        return {"bgra": bgra, "wall_ref": ref, "wall_rows": h}
 
     @staticmethod
     def _install(band: _Band, built: dict) -> None:
@@ -436,6 +505,16 @@ class Renderer:
         return min(self.bands, key=lambda b: b.texel_m).patch
 
     # ---------------------------------------------------------------- rendering
+    def _wall_jitter(self, band: _Band, texel_m: float):
+        """The wall texture's displacement per metre below the top (texels), fixed per band."""
+        key = (band.r0, texel_m)
+        j = getattr(band, "_jitter", None)
+        if j is None or j[0] != key:
+            k = np.float32(self.wall_amp_m / texel_m / 0.02)
+            sl = slice(band.r0, band.r1)
+            j = band._jitter = (key, self._wall_jx[sl] * k, self._wall_jy[sl] * k)
+        return j[1], j[2]
+
     @staticmethod
     def _slopes(level, P: Patch, c, s):
         """Per-frame texel travel per metre of descent (bx, by) for a level, float32."""
@@ -514,25 +593,35 @@ class Renderer:
             act = np.arange(shape[0] * shape[1])
             bx0, by0 = bxy[0].ravel(), bxy[1].ravel()
             sflat = start.ravel()
+            # map buffers for the largest batch, reused (a batch's rays are a prefix of them)
+            mcap = per * (-(-act.size // 1024) * 1024)
+            mbx, mby = np.empty(mcap, np.float32), np.empty(mcap, np.float32)
+            # the first level of a batch that a ray's dilated surface reaches: levels weighted
+            # per - k (first = largest), a max over the batch (argmax over axis 0 is 20x slower)
+            wts = np.arange(per, 0, -1, dtype=np.uint8)[:, None]
             for k0 in range(0, n_lev, per):
                 if act.size == 0:
                     break
                 k1 = min(n_lev, k0 + per)
+                nb = k1 - k0
                 d = desc_all[k0:k1, None]
                 n = act.size
                 m = -(-n // 1024) * 1024
-                mx = np.full((k1 - k0, m), -10, np.float32)
-                my = np.full((k1 - k0, m), -10, np.float32)
+                mx = mbx[:nb * m].reshape(nb, m)
+                my = mby[:nb * m].reshape(nb, m)
+                mx[:, n:] = -10
+                my[:, n:] = -10
                 np.multiply(bx0[act][None], d, out=mx[:, :n])
                 mx[:, :n] += kx0
                 np.multiply(by0[act][None], d, out=my[:, :n])
                 my[:, :n] += ky0
                 h = cv2.remap(band.dil, mx.reshape(-1, 1024), my.reshape(-1, 1024), cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(k1 - k0, m)[:, :n]
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(nb, m)[:, :n]
                 hit = h >= zs[k0:k1, None]
-                anyhit = hit.any(axis=0)
-                kf = np.argmax(hit, axis=0) + k0
-                sflat[act[anyhit]] = zs[np.maximum(0, kf[anyhit] - 1)]
+                first = np.multiply(hit.view(np.uint8), wts[:nb]).max(axis=0)
+                anyhit = first > 0
+                kf = (per - first[anyhit].astype(np.int64)) + k0
+                sflat[act[anyhit]] = zs[np.maximum(0, kf - 1)]
                 act = act[~anyhit]
         # level 1: half resolution, active rays only
         lev = band.levels[1]
@@ -592,20 +681,24 @@ class Renderer:
             # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
             # ray may jump down to it as far as r_k sideways allows: take the longest of these
             zn = z - step * np.float32(1.2 ** it)
+            tmp = np.empty_like(zn)
             for k in range(nl):
-                hk = A[7 + k]
-                cand = np.maximum(hk, z - safe * jump[k])
-                np.copyto(zn, np.minimum(zn, cand), where=hk < z)
+                # (where hk >= z, max(hk, ...) >= z > zn: the minimum keeps zn, no mask needed)
+                np.multiply(safe, jump[k], out=tmp)
+                np.subtract(z, tmp, out=tmp)
+                np.maximum(A[7 + k], tmp, out=tmp)
+                np.minimum(zn, tmp, out=zn)
             np.maximum(zn, np.float32(zmin), out=zn)
             s4 = sample(band.surf4, zn, bx, by)
             fn = zn - s4[:, 0]
             cross = fn <= 0
-            if cross.any():
-                # secant between (z, f > 0) and (zn, fn <= 0)
-                zc = z - fz * (z - zn) / np.maximum(fz - fn, 1e-6)
-                out[fidx[cross].astype(np.int64)] = zc[cross]
-            fin = cross | (zn <= zmin)
-            keep = ~fin
+            ci = np.flatnonzero(cross)
+            if ci.size:
+                # secant between (z, f > 0) and (zn, fn <= 0), for the rays that crossed
+                zc_, zn_, fz_ = z[ci], zn[ci], fz[ci]
+                out[fidx[ci].astype(np.int64)] = zc_ - fz_ * (zc_ - zn_) / np.maximum(fz_ - fn[ci], 1e-6)
+            keep = zn > zmin
+            keep[ci] = False
             A[0], A[1] = zn, fn
             A[7:] = s4[:, 1:].T
             A = A[:, keep]
@@ -614,10 +707,12 @@ class Renderer:
         smooth = cv2.resize(zz, size, interpolation=cv2.INTER_LINEAR)
         # across a silhouette (a crop wall's top against the ground behind it) interpolated heights
         # would fill what the wall hides with a ramp: keep the nearest sample where heights jump
+        # (thresholded at low resolution, then upsampled: nearest upsampling commutes with it)
         k = np.ones((3, 3), np.uint8)
-        jump = cv2.resize(cv2.dilate(zz, k) - cv2.erode(zz, k), size, interpolation=cv2.INTER_NEAREST) > SILHOUETTE_JUMP_M
+        jump = ((cv2.dilate(zz, k) - cv2.erode(zz, k)) > SILHOUETTE_JUMP_M).view(np.uint8)
         if jump.any():
-            np.copyto(smooth, cv2.resize(zz, size, interpolation=cv2.INTER_NEAREST), where=jump)
+            cv2.copyTo(cv2.resize(zz, size, interpolation=cv2.INTER_NEAREST),
+                       cv2.resize(jump, size, interpolation=cv2.INTER_NEAREST), smooth)
         return smooth
 
     def hit_height(self, pose) -> np.ndarray:
@@ -647,51 +742,72 @@ class Renderer:
         pr = self.field.params
         gain = 1.0 if ideal else float(math.exp(rng.normal(0, pr.exposure_sigma)))
         shade = np.empty((H, W), np.float32)
+        Zm = np.empty((H, W), np.float32)                  # optical-frame depth, metres
+        bgra = np.empty((H, W, 4), np.uint8)
+        Czf = np.float32(Cz)
         for band in self.bands:
             sl = slice(band.r0, band.r1)
             P = band.patch
             zb = z[sl]
-            bxy = self._slopes(band.levels[2], P, c, s)
-            mx, my = self._maps(bxy, P, Cx, Cy, Cz, zb)
-            # the hit height comes upsampled from 1/4 resolution: one fixed-point step on the full
+            ax, ay, wb = band.levels[2][0], band.levels[2][1], band.levels[2][2]
+            desc = Zm[sl]                                    # Cz - z here, times w at the end
+            px, py = np.empty_like(zb), np.empty_like(zb)
+            mx, my = np.empty_like(zb), np.empty_like(zb)
+            inv = 1.0 / P.texel_m
+            kx = float((Cx - P.x0_m) * inv - 0.5)
+            ky = float((Cy - P.y0_m) * inv - 0.5)
+
+            def maps():
+                # texel coordinates of each ray at height zb: the ray's vehicle-frame travel
+                # (ax, ay)·(Cz - z), turned by the yaw, in texels
+                np.subtract(Czf, zb, out=desc)
+                np.multiply(ax, desc, out=px)
+                np.multiply(ay, desc, out=py)
+                cv2.addWeighted(px, c * inv, py, -s * inv, kx, dst=mx)
+                cv2.addWeighted(px, s * inv, py, c * inv, ky, dst=my)
+            maps()
+            # the hit height comes upsampled from 1/4 resolution: a fixed-point step on the full
             # resolution height field sharpens small things (bolls, leaf tips, gaps) where it
             # stays near the same surface (within SHARPEN_M), and the depth follows
-            tmp = np.empty_like(zb)
             for _ in range(self.SHARPEN_STEPS):
-                dz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                np.subtract(zb, dz, out=dz)
-                # steps beyond SHARPEN_M left another surface: zeroed (|dz| <= M keeps 1, else 0)
-                cv2.threshold(cv2.absdiff(dz, 0.0), self.SHARPEN_M, 1.0, cv2.THRESH_BINARY_INV, dst=tmp)
-                np.multiply(dz, tmp, out=dz)
-                zb -= dz
-                np.multiply(dz, bxy[0], out=tmp)
-                mx += tmp
-                np.multiply(dz, bxy[1], out=tmp)
-                my += tmp
+                hz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                near = cv2.compare(cv2.absdiff(zb, hz), self.SHARPEN_M, cv2.CMP_LE)
+                cv2.copyTo(hz, near, zb)
+                maps()
             # walls of the height field (the sides of leaves and plants): a height field would smear
             # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
-            # the top of its own texel neighbourhood (more than 1.5 cm below it: a wall)
-            # (a boll, its dome and below the dome its lower half, is up to its diameter below its
-            # top: not a wall; `top_wall` is the top less that allowance)
-            below = cv2.remap(band.top_wall, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-            below -= zb
-            below -= np.float32(0.015)
+            # the top of its own texel neighbourhood (more than WALL_M below it: a wall). A boll's
+            # column is white down to a little below its centre, a wall below that (`_wall_layers`)
+            if band.wall_rows:
+                # (and a ray left in the air above a boll, by the upsampling or the sharpening, is
+                # not on it: drawn as a wall, from the boll-free colour)
+                wr = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+                below = np.subtract(wr[..., 0], zb)
+                np.maximum(below, np.float32(1e-3), out=below, where=zb > wr[..., 1])
+            else:
+                below = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+                cv2.subtract(below, zb, dst=below)
             np.clip(below, 0.0, 0.35, out=below)
             if self.wall_texture:
                 amp = np.minimum(below, np.float32(0.02))
-                amp *= np.float32(self.wall_amp_m / P.texel_m / 0.02)
-                mx += amp * self._wall_jx[sl]
-                my += amp * self._wall_jy[sl]
-            cv2.remap(P.bgr, mx, my, cv2.INTER_LINEAR, dst=rgb[sl], borderMode=cv2.BORDER_REPLICATE)
+                jx, jy = self._wall_jitter(band, P.texel_m)
+                cv2.multiply(amp, jx, dst=px)
+                cv2.add(mx, px, dst=mx)
+                cv2.multiply(amp, jy, dst=py)
+                cv2.add(my, py, dst=my)
+            if band.wall_rows:
+                # walls read the boll-free copy of the colour (rows wall_rows.. of `bgra`)
+                cv2.threshold(below, 0.0, float(band.wall_rows), cv2.THRESH_BINARY, dst=py)
+                cv2.add(my, py, dst=my)
+            cv2.remap(band.bgra, mx, my, cv2.INTER_LINEAR, dst=bgra[sl], borderMode=cv2.BORDER_REPLICATE)
             sh = shade[sl]
-            np.multiply(below, np.float32(-1.3), out=sh)
-            sh += np.float32(1.0)
+            cv2.addWeighted(below, -1.3, below, 0.0, 1.0, dst=sh)
             if not ideal:
                 cv2.multiply(sh, self._vignette[sl], dst=sh, scale=gain)
+            np.multiply(desc, wb, out=desc)
+        cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR, dst=rgb)
         cv2.multiply(rgb, cv2.cvtColor(shade, cv2.COLOR_GRAY2BGR), dst=rgb, dtype=cv2.CV_8U)
-        Zm = np.float32(Cz) - z
-        Zm *= self.w                                         # optical-frame depth, metres
         inside = self.down & (Zm < self.render_range_m)
         if not self.all_near:
             far = self.down & ~inside
