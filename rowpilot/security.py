@@ -296,6 +296,10 @@ class RefusalCounter:
                     self.counts[_COUNTER.get(m.group("what"), "denied_other")] += 1
                     self.last = f"{user}: {m.group('what').lower()} {m.group('key')} denied"
             return " WARN" not in clean and "ERROR" not in clean
+        if "routing::hat::broker::pubsub" in clean and "Unknown subscriber" in clean:
+            # a client undeclaring a subscriber the access control refused (its refusal is counted):
+            # an ERROR line per refused subscription at shutdown, which says nothing new
+            return True
         if "zenoh_transport::unicast::establishment" in clean:
             m = _HANDSHAKE.search(clean)
             if m and "accept" in clean:

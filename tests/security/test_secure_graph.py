@@ -199,6 +199,11 @@ def test_refusal_counter_reads_zenoh_decisions_not_its_permission_listing():
     counts, last = c.snapshot()
     assert counts == {"denied_put": 1, "refused_sessions": 1}
     assert not c.feed("[launch] rover/1: hello")  # the launcher's own lines pass through
+    # the undeclaring of a refused subscription, at shutdown: hidden, and no refusal of its own
+    assert c.feed("\x1b[2m2026-12-14T06:57:46.649113Z\x1b[0m \x1b[31mERROR\x1b[0m  rx-0 ThreadId(09) "
+                  "\x1b[2mzenoh::net::routing::hat::broker::pubsub\x1b[0m\x1b[2m:\x1b[0m Unknown subscriber "
+                  "\x1b[3mid\x1b[0m\x1b[2m=\x1b[0m11")
+    assert c.snapshot()[0] == counts
 
 
 def test_certificates_verify_against_their_ca(tmp_path):
