@@ -150,6 +150,10 @@ class Renderer:
         self._dnoise = (dn / dn.std()).astype(np.float32)
         sp = cv2.GaussianBlur(rng.random((H + pad, W + pad)).astype(np.float32), (0, 0), 1.2)
         self._speckle = ((sp - sp.mean()) / (sp.std() + 1e-9)).astype(np.float32)
+        # a pixel is a speckle hole where speckle + 0.08 min(Z, 15) > 2.6: only where the speckle
+        # exceeds 2.6 - 0.08 * 15 can it be one (~8 % of them): those, row-sorted, per frame
+        rr, cc = np.nonzero(self._speckle > np.float32(1.39))
+        self._speck = (rr.astype(np.int32), cc.astype(np.int32), self._speckle[rr, cc])
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
         r2 = ((xx - rig.cx) ** 2 + (yy - rig.cy) ** 2) / float(rig.cx ** 2 + rig.cy ** 2)
         self._vignette = (1.0 - 0.15 * r2).astype(np.float32)
@@ -363,7 +367,7 @@ class Renderer:
         h, w = patch.height_m.shape
         ref = top - np.float32(self.WALL_M)
         if bm is None:
-            return {"bgra": cv2.cvtColor(patch.bgr, cv2.COLOR_BGR2BGRA), "wall_ref": ref, "wall_rows": 0}
+            return {"bgra": cv2.cvtColor(patch.bgr, cv2.COLOR_BGR2BGRA), "wall_ref": ref, "wall_ceil": None, "wall_rows": 0}
         t = patch.texel_m
         b = self.field.bolls
         r_m = b.diameter_m / 2
@@ -385,7 +389,6 @@ class Renderer:
         np.copyto(ref, np.minimum(floor, ref + np.float32(self.WALL_M)), where=on & (floor > -1e2))
         # above a boll texel by more than BOLL_AIR_M: not on the boll
         ceil = np.where(on, patch.height_m + np.float32(self.BOLL_AIR_M), np.float32(1e3)).astype(np.float32)
-        ref = np.ascontiguousarray(np.dstack([ref, ceil]))
         # boll-free colour: the mean colour of the non-boll texels around (box of ~8 cm at 1/4
         # resolution), over the boll texels
         k = 4
@@ -408,7 +411,7 @@ class Renderer:
         bgra = np.empty((2 * h, w, 4), np.uint8)
         cv2.cvtColor(patch.bgr, cv2.COLOR_BGR2BGRA, dst=bgra[:h])
         cv2.cvtColor(wall, cv2.COLOR_BGR2BGRA, dst=bgra[h:])
-        return {"bgra": bgra, "wall_ref": ref, "wall_rows": h}
+        return {"bgra": bgra, "wall_ref": ref, "wall_ceil": ceil, "wall_rows": h}
 
     @staticmethod
     def _install(band: _Band, built: dict) -> None:
@@ -754,17 +757,19 @@ class Renderer:
             px, py = np.empty_like(zb), np.empty_like(zb)
             mx, my = np.empty_like(zb), np.empty_like(zb)
             inv = 1.0 / P.texel_m
-            kx = float((Cx - P.x0_m) * inv - 0.5)
-            ky = float((Cy - P.y0_m) * inv - 0.5)
+            kx = np.float32((Cx - P.x0_m) * inv - 0.5)
+            ky = np.float32((Cy - P.y0_m) * inv - 0.5)
+            # texel travel per metre of descent: the rays' vehicle-frame slopes turned by the yaw
+            bx = cv2.addWeighted(ax, c * inv, ay, -s * inv, 0.0)
+            by = cv2.addWeighted(ax, s * inv, ay, c * inv, 0.0)
 
             def maps():
-                # texel coordinates of each ray at height zb: the ray's vehicle-frame travel
-                # (ax, ay)·(Cz - z), turned by the yaw, in texels
+                # texel coordinates of each ray at height zb
                 np.subtract(Czf, zb, out=desc)
-                np.multiply(ax, desc, out=px)
-                np.multiply(ay, desc, out=py)
-                cv2.addWeighted(px, c * inv, py, -s * inv, kx, dst=mx)
-                cv2.addWeighted(px, s * inv, py, c * inv, ky, dst=my)
+                np.multiply(bx, desc, out=mx)
+                np.add(mx, kx, out=mx)
+                np.multiply(by, desc, out=my)
+                np.add(my, ky, out=my)
             maps()
             # the hit height comes upsampled from 1/4 resolution: a fixed-point step on the full
             # resolution height field sharpens small things (bolls, leaf tips, gaps) where it
@@ -779,15 +784,14 @@ class Renderer:
             # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
             # the top of its own texel neighbourhood (more than WALL_M below it: a wall). A boll's
             # column is white down to a little below its centre, a wall below that (`_wall_layers`)
+            below = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            cv2.subtract(below, zb, dst=below)
             if band.wall_rows:
                 # (and a ray left in the air above a boll, by the upsampling or the sharpening, is
                 # not on it: drawn as a wall, from the boll-free colour)
-                wr = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-                below = np.subtract(wr[..., 0], zb)
-                np.maximum(below, np.float32(1e-3), out=below, where=zb > wr[..., 1])
-            else:
-                below = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-                cv2.subtract(below, zb, dst=below)
+                ceil = cv2.remap(band.wall_ceil, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+                air = cv2.compare(zb, ceil, cv2.CMP_GT)
+                np.maximum(below, np.float32(1e-3), out=below, where=air.view(bool))
             np.clip(below, 0.0, 0.35, out=below)
             if self.wall_texture:
                 amp = np.minimum(below, np.float32(0.02))
@@ -808,7 +812,9 @@ class Renderer:
             np.multiply(desc, wb, out=desc)
         cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR, dst=rgb)
         cv2.multiply(rgb, cv2.cvtColor(shade, cv2.COLOR_GRAY2BGR), dst=rgb, dtype=cv2.CV_8U)
-        inside = self.down & (Zm < self.render_range_m)
+        zlo, zhi = cv2.minMaxLoc(Zm)[:2]
+        everywhere = self.all_near and zhi < self.render_range_m     # every pixel inside the range
+        inside = self.down if everywhere else self.down & (Zm < self.render_range_m)
         if not self.all_near:
             far = self.down & ~inside
             np.copyto(rgb, self.far_bgr.astype(np.uint8), where=far[..., None])
@@ -827,10 +833,11 @@ class Renderer:
         Zn = cv2.multiply(Zm, Zm)
         cv2.multiply(Zn, noise, dst=Zn, scale=self.depth_k * 1000.0)
         cv2.scaleAdd(Zm, 1000.0, Zn, dst=Zn)
-        holes = (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
+        holes = self._holes(rgb, Zm, None if everywhere else inside, rng)
+        if zlo < rig.min_range_m or zhi > rig.max_range_m:
+            holes |= (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
         if not self.all_near:
             holes |= ~inside
-        holes |= self._holes(rgb, Zm, inside, rng)
         np.copyto(Zn, np.float32(0.0), where=holes)
         cv2.add(Zn, 0.0, dst=depth, dtype=cv2.CV_16U)
         return rgb, depth
@@ -843,7 +850,8 @@ class Renderer:
         h, w = H // k, W // k
         # (nearest: the same pixels of both, so the masking can follow the resize)
         Zs = cv2.resize(Zm, (w, h), interpolation=cv2.INTER_NEAREST)
-        Zs[cv2.resize(inside.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) == 0] = 1e3
+        if inside is not None:      # (None: every pixel is inside)
+            Zs[cv2.resize(inside.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) == 0] = 1e3
         holes_s = np.zeros((h, w), bool)
         if rig.baseline_m > 0:
             # a left pixel is hidden from the right camera when a pixel to its right is nearer by
@@ -858,12 +866,17 @@ class Renderer:
         holes_s |= (tex < 2.5) | (cv2.blur(gray, (3, 3)) >= 250)
         holes = cv2.resize(holes_s.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
         oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
-        sp = self._speckle[oy:oy + H, ox:ox + W]
-        # more speckle far away and at depth edges
-        t = np.minimum(Zm, np.float32(15.0))
+        # more speckle far away: speckle + 0.08 min(Z, 15) > 2.6, tested where it can pass
+        rr, cc, sv = self._speck
+        a, b = np.searchsorted(rr, (oy, oy + H))
+        rr, cc, sv = rr[a:b], cc[a:b], sv[a:b]
+        m = (cc >= ox) & (cc < ox + W)
+        rr, cc, sv = rr[m] - oy, cc[m] - ox, sv[m]
+        t = np.minimum(Zm[rr, cc], np.float32(15.0))
         t *= np.float32(0.08)
-        t += sp
-        holes |= t > np.float32(2.6)
+        t += sv
+        on = t > np.float32(2.6)
+        holes[rr[on], cc[on]] = True
         return holes
 
 
