@@ -44,7 +44,12 @@ AUTO = {
                     theta_range_deg=20.0), "row_spacing_m"),
     "soybean": (dict(method="pattern", feature="depth", min_height_m=0.20, min_pattern_cells=100,
                      theta_range_deg=20.0), "ridge_spacing_m"),
-    "beet": (dict(method="pattern", theta_range_deg=20.0), "row_spacing_m"),
+    # Beet: the colour noise alone passes TGI > 0.06 (hard: 5 000–8 000 speckles against a few hundred
+    # seedling pixels); smoothed, thresholded at the soil's median + 3σ, all cells kept, spacings
+    # scored by their excess over a row-free map, 150 cells on the pattern (bare soil: 15–35).
+    "beet": (dict(method="pattern", theta_range_deg=20.0, colour_smooth_px=1.0, colour_threshold="noise",
+                  colour_noise_k=3.0, keep_colour=1.0, hough_score="excess", min_pattern_cells=150),
+             "row_spacing_m"),
 }
 
 

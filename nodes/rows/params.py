@@ -13,7 +13,10 @@ from dataclasses import dataclass
 METHODS = ("depth-window", "pattern", "centreline")
 PATTERN_ALGORITHMS = ("pattern-hough", "line-hough", "dual-line-hough", "ransac")
 HOUGH_SEARCHES = ("branch-and-bound", "exhaustive")
+HOUGH_SCORES = ("support", "excess")
 FEATURES = ("colour", "depth")
+COLOUR_INDICES = ("tgi", "exg", "exgr", "cive")
+COLOUR_THRESHOLDS = ("fixed", "noise", "otsu")
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,14 @@ class RowsParams:
     pattern_algorithm: str = "pattern-hough"  # "pattern-hough" | "line-hough" | "dual-line-hough" | "ransac"  §IV
     feature: str = "colour"  # "colour" (§III-a, TGI) | "depth" (§III-b, height above ground)
     tgi_threshold: float = 0.06  # triangular greenness index threshold                      §III-a
+    # Segmentation of the colour image (ours; the defaults are the paper's TGI > 0.06 on raw pixels):
+    # the index ("tgi" §III-a; "exg" / "exgr" / "cive" as vanishing.vegetation_index), a Gaussian σ
+    # in px on the image first, and the threshold: "fixed" = `tgi_threshold` on the index; "noise" =
+    # the soil's median + `colour_noise_k` robust σ (1.4826 MAD) of the index; "otsu" = Otsu's.
+    colour_index: str = "tgi"  # "tgi" (§III-a) / "exg" / "exgr" / "cive" (ours)
+    colour_smooth_px: float = 0.0  # Gaussian σ in px before the index (ours; 0 = §III-a, raw pixels)
+    colour_threshold: str = "fixed"  # "fixed" (tgi_threshold, §III-a) / "noise" / "otsu" (ours)
+    colour_noise_k: float = 3.0  # "noise": threshold = soil median + k robust σ of the index (ours)
     keep_colour: float = 0.25  # best 25 % of feature points kept                            §III-a
     keep_depth: float = 0.10  # highest 10 % of points kept                                  §III-b
     theta_res_deg: float = 0.57  # Hough angular resolution                                  §V
@@ -69,6 +80,9 @@ class RowsParams:
     # "branch-and-bound" over blocks of `hough_theta_block` angles, or "exhaustive" (every θ and s).
     hough_search: str = "branch-and-bound"
     hough_theta_block: int = 16
+    # What the Pattern Hough maximises (ours): "support" = H_P itself (§IV-C); "excess" = H_P minus the
+    # support of a row-free map at that spacing (total weight / s), which stops s− winning on noise.
+    hough_score: str = "support"  # "support" = H_P (§IV-C) / "excess" = H_P − total/s (ours)
 
     # --- centreline: seed 002 §2.4 -------------------------------------------------------------
     cl_roi_height_px: int = 40  # ROI strips 40 px high                                       §2.4.2
@@ -98,6 +112,13 @@ class RowsParams:
             raise ConfigError("params", None, "feature", f"expected one of {FEATURES}, found {self.feature!r}")
         if self.hough_search not in HOUGH_SEARCHES:
             raise ConfigError("params", None, "hough_search", f"expected one of {HOUGH_SEARCHES}, found {self.hough_search!r}")
+        if self.colour_index not in COLOUR_INDICES:
+            raise ConfigError("params", None, "colour_index", f"expected one of {COLOUR_INDICES}, found {self.colour_index!r}")
+        if self.colour_threshold not in COLOUR_THRESHOLDS:
+            raise ConfigError("params", None, "colour_threshold",
+                              f"expected one of {COLOUR_THRESHOLDS}, found {self.colour_threshold!r}")
+        if self.hough_score not in HOUGH_SCORES:
+            raise ConfigError("params", None, "hough_score", f"expected one of {HOUGH_SCORES}, found {self.hough_score!r}")
         if self.hough_theta_block < 1:
             raise ConfigError("params", None, "hough_theta_block", f"must be ≥ 1, found {self.hough_theta_block}")
         if self.expected_spacing_m <= self.spacing_tolerance_m:

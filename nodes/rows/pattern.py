@@ -96,20 +96,61 @@ def _keep_best(fm: FeatureMap, fraction: float) -> FeatureMap:
     return FeatureMap(fm.xy_m[keep], fm.weight[keep], fm.cell_m)
 
 
+def _otsu(values: np.ndarray, bins: int = 256) -> float:
+    """Otsu's threshold of `values` (1-D float): the cut maximising the between-class variance."""
+    lo, hi = float(values.min()), float(values.max())
+    if hi <= lo:
+        return hi
+    hist, edges = np.histogram(values, bins, (lo, hi))
+    p = hist / hist.sum()
+    mids = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(p)
+    m0 = np.cumsum(p * mids)
+    mt = m0[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mt * w0 - m0) ** 2 / (w0 * (1 - w0))
+    return float(edges[1:][int(np.nanargmax(between[:-1]))])
+
+
+def segment_colour(bgr: np.ndarray, params: RowsParams = RowsParams()) -> tuple[np.ndarray, float, float]:
+    """The vegetation index of `bgr` (H, W, 3) uint8 per `params` and its threshold. Returns the index
+    (H, W) float32, the threshold (pixels above it are vegetation) and the floor subtracted from the
+    index for the weight (0 with the paper's fixed threshold, where the weight is TGI itself; the
+    soil's median otherwise, so that any index gives soil ≈ 0)."""
+    if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise ShapeError(f"colour image must be (H, W, 3) uint8, found {bgr.shape} {bgr.dtype}")
+    if params.colour_smooth_px > 0:  # per-pixel colour noise alone passes a threshold; plants span pixels
+        bgr = cv2.GaussianBlur(bgr, (0, 0), params.colour_smooth_px)
+    if params.colour_index == "tgi":
+        g = tgi(bgr)
+    else:
+        from rowpilot.nodes.rows.vanishing import vegetation_index
+
+        g = vegetation_index(bgr, params.colour_index)
+    if params.colour_threshold == "fixed":
+        return g, float(params.tgi_threshold), 0.0
+    sample = g[::4, ::4].ravel()  # the statistics on 1/16 of the pixels, for speed
+    med = float(np.median(sample))
+    if params.colour_threshold == "otsu":
+        return g, _otsu(sample), med
+    sigma = 1.4826 * float(np.median(np.abs(sample - med)))
+    return g, med + params.colour_noise_k * sigma, med
+
+
 def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = RowsParams()) -> FeatureMap:
     """§III-a: TGI > threshold, each pixel's ray meets the ground in a cell whose weight grows by the
     index; weights × squared distance from the camera; the best `keep_colour` of cells kept."""
     if bgr.shape[:2] != (camera.height, camera.width):
         raise ShapeError(f"colour image {bgr.shape[:2]} does not match the calibration ({camera.height}, {camera.width})")
-    g = tgi(bgr)
-    idx = np.flatnonzero(g.ravel() > params.tgi_threshold)  # row-major, as np.nonzero, ~10× faster
+    g, thr, floor = segment_colour(bgr, params)
+    idx = np.flatnonzero(g.ravel() > thr)  # row-major, as np.nonzero, ~10× faster
     if len(idx) > params.max_feature_points:
         idx = idx[np.linspace(0, len(idx) - 1, params.max_feature_points).astype(np.int64)]
     vv, uu = np.divmod(idx, g.shape[1])
     if len(vv) == 0:
         return FeatureMap(np.zeros((0, 2)), np.zeros(0), params.cell_m)
     xy, ok = camera.pixels_to_ground(np.column_stack([uu, vv]).astype(np.float64))
-    w = g[vv, uu].astype(np.float64)[ok]
+    w = (g[vv, uu].astype(np.float64) - floor)[ok]
     xy = xy[ok]
     cam = camera.T_vehicle_camera[:3, 3]
     dist2 = (xy[:, 0] - cam[0]) ** 2 + (xy[:, 1] - cam[1]) ** 2 + cam[2] ** 2
@@ -202,15 +243,24 @@ def pattern_hough_exhaustive(fm: FeatureMap, params: RowsParams = RowsParams()) 
     thetas = _thetas(params)
     h, r0 = _line_histogram(fm, thetas, res)
     base = int(round(r0 / res))
-    best = (-1.0, 0, 0, 0, 0.0)
+    best, best_v = (-1.0, 0, 0, 0, 0.0), -np.inf
     for s in _spacings(params):
         s = int(s)
         # a cell at r = r0 + b·res belongs to offset bin (b + r0/res) mod s, so that o ∈ [0, s)
         H = _fold(h, s, base % s)
         t, o = np.unravel_index(int(np.argmax(H)), H.shape)
-        if H[t, o] > best[0]:
-            best = (float(H[t, o]), int(t), int(o), s, float(H[t].mean()))
+        v = float(H[t, o]) - _null_support(fm, s, params)
+        if v > best_v:
+            best, best_v = (float(H[t, o]), int(t), int(o), s, float(H[t].mean())), v
     return _pattern(best, thetas, res, fm)
+
+
+def _null_support(fm: FeatureMap, s_bins: int, params: RowsParams) -> float:
+    """What `hough_score` subtracts from H_P at spacing s (bins): 0 for "support" (the paper); for
+    "excess" (ours) the mean of H_P over o at any (θ, s), i.e. the support a map without rows puts on a
+    pattern, total weight / s — the same for every θ and o, so it only reorders spacings: without it
+    a finer comb collects more of the weeds and noise (s− wins on sparse seedlings)."""
+    return float(fm.weight.sum()) / s_bins if params.hough_score == "excess" else 0.0
 
 
 def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams(), stats: dict | None = None) -> Pattern | None:
@@ -244,7 +294,9 @@ def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams(), stats: dict
         bound[:, j] = _fold(hmax, s, base % s).max(axis=1)
     # relative slack for the rounding of sums of positive weights (< 1e-13 at these sizes)
     bound *= 1 + 1e-9
-    best_v, key, mean = -1.0, (0, 0, 0), 0.0
+    null = np.array([_null_support(fm, s, params) for s in spacings])
+    bound -= null[None, :]
+    best_v, key, mean, sup = -np.inf, (0, 0, 0), 0.0, -1.0
     folds = 0
     for idx in np.argsort(-bound, axis=None, kind="stable"):
         bi, j = divmod(int(idx), len(spacings))
@@ -254,14 +306,14 @@ def pattern_hough(fm: FeatureMap, params: RowsParams = RowsParams(), stats: dict
         H = _fold(h[t0:t0 + B], s, base % s)
         folds += 1
         t, o = np.unravel_index(int(np.argmax(H)), H.shape)
-        v, k = float(H[t, o]), (s, t0 + int(t), int(o))
+        v, k = float(H[t, o]) - null[j], (s, t0 + int(t), int(o))
         if v > best_v or (v == best_v and k < key):
-            best_v, key, mean = v, k, float(H[t].mean())
+            best_v, key, mean, sup = v, k, float(H[t].mean()), float(H[t, o])
     if stats is not None:
         stats["exact_folds"] = folds
         stats["block_pairs"] = len(starts) * len(spacings)
     s, t, o = key
-    return _pattern((best_v, t, o, s, mean), thetas, res, fm)
+    return _pattern((sup, t, o, s, mean), thetas, res, fm)
 
 
 def line_hough(fm: FeatureMap, params: RowsParams = RowsParams()):

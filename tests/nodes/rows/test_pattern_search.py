@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rowpilot.nodes.rows.params import RowsParams
+from rowpilot.nodes.rows.params import HOUGH_SCORES, RowsParams
 from rowpilot.nodes.rows.pattern import (FeatureMap, feature_map_colour, feature_map_depth, pattern_hough,
                                          pattern_hough_exhaustive)
 
@@ -36,8 +36,9 @@ def test_same_maximum_on_the_bonirob_frames(bonirob_dir):
             assert_same(feature_map_depth(depth, cam, params), params)
 
 
+@pytest.mark.parametrize("score", HOUGH_SCORES)
 @pytest.mark.parametrize("seed", range(24))
-def test_same_maximum_and_ties_on_random_maps(seed):
+def test_same_maximum_and_ties_on_random_maps(seed, score):
     rng = np.random.default_rng(seed)
     n_noise, n_rows = rng.integers(0, 300), rng.integers(0, 5)
     s, th, o = rng.uniform(0.35, 0.65), rng.uniform(0, np.pi), rng.uniform(0, 0.3)
@@ -51,7 +52,7 @@ def test_same_maximum_and_ties_on_random_maps(seed):
         xy = np.array([[1.0, 0.0]])
     w = rng.integers(1, 4, len(xy)).astype(np.float64)  # small integers: exact ties everywhere
     params = RowsParams(expected_spacing_m=0.5, hough_theta_block=int(rng.choice([1, 3, 16, 50])),
-                        theta_range_deg=float(rng.choice([180.0, 30.0])))
+                        theta_range_deg=float(rng.choice([180.0, 30.0])), hough_score=score)
     assert_same(FeatureMap(xy, w, 0.01), params)
 
 
@@ -70,6 +71,9 @@ def test_same_maximum_on_simulated_fields():
         assert_same(feature_map_colour(bgr, cam, params), params)
         assert_same(feature_map_depth(depth, cam, params), params)
         assert_same(feature_map_colour(bgr, cam, params), dataclasses.replace(params, theta_range_deg=20.0))
+        beet = dict(colour_smooth_px=1.0, colour_threshold="noise", keep_colour=1.0, hough_score="excess")
+        p = dataclasses.replace(params, **beet)
+        assert_same(feature_map_colour(bgr, cam, p), p)
 
 
 def test_exhaustive_is_selectable():
