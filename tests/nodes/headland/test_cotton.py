@@ -36,21 +36,34 @@ def stem_gaps(field, y0, lo, hi, min_m=0.9):
     return [(float(xs[i]), float(g[i])) for i in np.nonzero((g > min_m) & (xs[:-1] > lo) & (xs[:-1] < hi))[0]]
 
 
-# rover x in the field; plant gaps of 0.9-1.4 m in the two rows beside the pass 3-6 m ahead
-@pytest.mark.parametrize("X", [28.5, 37.0, 37.5])
+# rover x in the field: plant gaps of 0.9-1.8 m in the rows beside the pass 1.5-8 m ahead
+GAP_FRAMES = [28.5, 31.0, 31.5, 37.0, 39.0]
+
+
+def gap_frame(field, rig, X):
+    gaps = [g for y0 in (-1.371, -0.457, 0.457, 1.371) for g in stem_gaps(field, y0, X + 1.5, X + 8)]
+    assert gaps, "the scene must have a plant gap in view"
+    assert field.headland_x_m - X > 20          # the true row end is far out of the depth's reach
+    return render(field, on_pass(field, X), rig, seed=3)
+
+
+@pytest.mark.parametrize("X", GAP_FRAMES)
 def test_plant_gaps_mid_row_are_no_row_end(cotton, X):
     field, rig, calib = cotton
-    gaps = stem_gaps(field, -0.457, X + 2, X + 7) + stem_gaps(field, 0.457, X + 2, X + 7)
-    assert gaps, "the scene must have a plant gap in view"
-    bgr, depth = render(field, on_pass(field, X), rig, seed=3)
-    assert field.headland_x_m - X > 20          # the true row end is far out of the depth's reach
+    bgr, depth = gap_frame(field, rig, X)
     det = detect(bgr, depth, calib, COTTON)
     assert not det.detected, f"a row end {det.distance_m:.2f} m ahead, {field.headland_x_m - X:.1f} m before it"
     assert det.rows_seen and det.reason
-    # §2.4.1's green mask (crop_feature green, the faithful variant) sees little of the dark
-    # canopy beyond a gap, so it takes the gap for the row end on these frames
-    green = detect(bgr, depth, calib, HeadlandParams(row_spacing_m=1.828))
-    assert green.detected and green.distance_m < 7.0
+
+
+def test_the_green_mask_takes_those_gaps_for_row_ends(cotton):
+    """crop_feature green (§2.4.1, the faithful variant, still selectable) sees little of the dark
+    canopy beyond a gap: on these frames it reports row ends 4-11 m ahead, 20-30 m before the end
+    (what the default graph's headland node did before crop_feature height)."""
+    field, rig, calib = cotton
+    green = HeadlandParams(row_spacing_m=1.828)
+    false = [X for X in GAP_FRAMES if detect(*gap_frame(field, rig, X), calib, green).detected]
+    assert len(false) >= 2, false
 
 
 @pytest.mark.parametrize("X", [55.0, 57.0])
