@@ -515,11 +515,18 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
 def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
     """(offset m, angle rad) of the crop row centre from the guidance line, as driven, by the
     filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0);
-    the offset within +-follow_max_offset_m."""
+    the offset within +-follow_max_offset_m of the line, widened (follow_carry "gnss") by twice the
+    position's 1-sigma across it: in an outage the line itself is only known that well, and a
+    limit narrower than that would hold the rover off the rows it sees by the position's error
+    (and hand the pilot a step when RTK came back)."""
     if params.follow != "rows" or not st.rows_seen or st.est is None:
         return 0.0, 0.0
     x = st.est.x
     m = params.follow_max_offset_m
+    if params.follow_carry == "gnss" and st.line is not None:
+        _, yaw = st.line.tangent(x[:2])
+        n = np.array([-math.sin(yaw), math.cos(yaw)])
+        m += 2.0 * math.sqrt(max(float(n @ st.est.P[:2, :2] @ n), 0.0))
     return float(np.clip(x[model.B_ROWS] + x[model.W_ROWS], -m, m)), float(x[model.A_ROWS])
 
 

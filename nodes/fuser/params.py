@@ -69,7 +69,7 @@ class FuserParams:
     sigma_vision_lateral_m: float = 0.02  # at confidence 1; sigma grows as 1/sqrt(confidence), ours
     sigma_vision_heading_rad: float = 0.02  # ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
-    vision_gate_prob: float = 0.99  # chi-square (2 dof) Mahalanobis gate, ours
+    vision_gate_prob: float = 0.999  # chi-square (2 dof) Mahalanobis gate, ours (0.99 before the noise was adapted: with R matched to the noise, 3.7 sigma; the eval's outliers lie 4-9 sigma out)
     # How the vision noise is known (adaptive.py). "fixed": sigma_vision_* (over confidence) and the
     # hard gate, as in the first sessions; "adaptive": those sigmas are the floor, scaled up online by
     # robust covariance matching on the last noise_window innovations of the source (refused ones
@@ -109,7 +109,7 @@ class FuserParams:
     q_position_m2ps: float = 1e-5  # position random walk (wheel slip), m^2/s, ours
     q_yaw_rad2ps: float = 1e-5  # heading random walk, rad^2/s, ours
     q_accel_m2ps3: float = 0.05  # speed random walk, (m/s)^2/s, ours
-    q_yaw_accel_rad2ps3: float = 0.01  # yaw-rate random walk, (rad/s)^2/s, ours
+    q_yaw_accel_rad2ps3: float = 0.03  # yaw-rate random walk, (rad/s)^2/s, ours: the sim rover's yaw rate against this model over 0.1 s, 0.022 (default) / 0.049 (hard); 0.01 before
     q_vision_offset_m2ps: float = 1e-6  # random walk of the rows/edge line offsets, m^2/s, ours
     sigma_vision_offset_m: float = 0.10  # prior 1-sigma of those offsets, ours
     max_step_s: float = 0.05  # prediction sub-step, s

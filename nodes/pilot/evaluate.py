@@ -397,6 +397,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="--rows-off-line: RTK dropped to single-point this long in the middle (default 0)")
     ap.add_argument("--follow", choices=("line", "rows"), default=None,
                     help="the fuser's follow param for every run (default: the fuser's default)")
+    ap.add_argument("--fuser-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a FuserParams field for every run, e.g. vision_noise=fixed gnss_aid_noise=fixed "
+                         "follow_carry=none (the second session's fuser); repeatable")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
@@ -426,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
           f"fuser follow {args.follow or FuserParams().follow}")
     sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
     sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
-    fp_base = FuserParams() if args.follow is None else FuserParams(follow=args.follow)
+    fp_base = _fuser_set(FuserParams() if args.follow is None else FuserParams(follow=args.follow), args.fuser_set)
     fp_vision = fp_base
     if sig_m is not None:
         fp_vision = replace(fp_vision, sigma_vision_lateral_m=sig_m)
@@ -457,6 +460,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _fuser_set(fp: FuserParams, items: list[str]) -> FuserParams:
+    """FuserParams with --fuser-set KEY=VALUE items applied (values read as YAML scalars)."""
+    import yaml
+
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in FuserParams.__dataclass_fields__:
+            raise SystemExit(f"--fuser-set: expected KEY=VALUE with a FuserParams field, found {item!r}")
+        fp = replace(fp, **{key: yaml.safe_load(value)})
+    if items:
+        print("fuser params set: " + " ".join(items))
+    return fp
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -475,7 +492,7 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
                   vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m)
     sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
     sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
-    fp = FuserParams()
+    fp = _fuser_set(FuserParams(), args.fuser_set)
     if sig_m is not None:
         fp = replace(fp, sigma_vision_lateral_m=sig_m)  # noqa: E501
     if sig_r is not None:

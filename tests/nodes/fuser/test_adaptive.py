@@ -16,6 +16,9 @@ from rowpilot.nodes.fuser.params import FuserParams
 
 DATUM = Datum(31.4667, -83.5167, 110.0)
 NS = 1_000_000_000
+# the second session's fuser: fixed noise, the 99 % gate, its yaw-rate process noise
+OLD = FuserParams(vision_noise="fixed", gnss_aid_noise="fixed", vision_gate_prob=0.99, q_yaw_accel_rad2ps3=0.01,
+                  follow_carry="none", follow="line")
 
 
 def _window(rng, n, sigma_true, sigma_nom, hph=(0.0, 0.0), bias=(0.0, 0.0)):
@@ -103,14 +106,14 @@ def _drive(st, params, off_m, seconds=4.0, sigma_m=0.01, seed=0, weeds_m=0.0):
 
 
 def test_the_fixed_gate_refuses_consistent_lines_and_stays_off_adaptive_reacquires():
-    """The filter is 12 cm off and 1.5 cm sure: with the first sessions' fixed noise every one of
-    40 lines that agree (1 cm apart) is refused and the estimate stays 12 cm off; vision_noise
-    "adaptive" re-opens the filter after vision_reacquire_after of them and ends within 2 cm."""
-    fixed = FuserParams(vision_noise="fixed", follow="line")
-    st, off = _off_in_an_outage(fixed)
-    y, counters = _drive(st, fixed, off)
+    """The filter is 12 cm off and 1.5 cm sure: with the second session's fuser (fixed noise, 99 %
+    gate) every one of 40 lines that agree (1 cm apart) is refused and the estimate stays 12 cm off;
+    the defaults (vision_noise "adaptive") re-open the filter after vision_reacquire_after of them
+    and end within 2 cm."""
+    st, off = _off_in_an_outage(OLD)
+    y, counters = _drive(st, OLD, off)
     assert counters.get("rows_gated", 0) == 40 and abs(y - off) > 0.10
-    adaptive_p = replace(fixed, vision_noise="adaptive")
+    adaptive_p = FuserParams(follow="line")
     st, off = _off_in_an_outage(adaptive_p)
     y, counters = _drive(st, adaptive_p, off)
     assert counters.get("rows_reacquired", 0) >= 1 and abs(y - off) < 0.02

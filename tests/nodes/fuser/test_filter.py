@@ -126,7 +126,7 @@ def test_gating_rejects_an_outlier_vision_measurement():
     # an outlier: a weed line 30 cm to the right of where the row must be
     st2, res = fuser.on_line(st, fuser.LineObs(0, "rows", -0.35, 0.0, 1.0), params)
     assert not res.accepted and res.reason == "mahalanobis"
-    assert res.mahalanobis2 > res.gate == pytest.approx(chi2.ppf(0.99, 2))
+    assert res.mahalanobis2 > res.gate == pytest.approx(chi2.ppf(params.vision_gate_prob, 2))
     np.testing.assert_array_equal(st2.est.x, st.est.x)
     assert st2.counters["rows_gated"] == 1
     # a low-confidence measurement is not even tried
@@ -162,7 +162,9 @@ def test_first_pass_line_is_fitted_from_the_rtk_track():
     assert 10.0 <= s <= 11.0  # fitted as soon as 10 m were driven
     assert st.line.yaw_rad == pytest.approx(yaw, abs=0.004)  # 8 mm noise over 10 m
     out = fuser.output(st, t, params)
-    assert abs(out.xte_m) < 0.02 and abs(out.heading_error_rad) < 0.02
+    # heading from 8 mm positions and course over ground only (no HDT): 1.0 deg at the second
+    # session's yaw-rate process noise (0.01), 1.35 deg at the sim rover's identified 0.03
+    assert abs(out.xte_m) < 0.02 and abs(out.heading_error_rad) < 0.03
 
 
 def test_gst_sigma_is_used_when_present_and_quality_table_otherwise():

@@ -13,6 +13,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from rowpilot.nodes.fuser import fuser
 from rowpilot.nodes.fuser.geodesy import Datum
@@ -94,3 +95,33 @@ def test_follow_rows_without_vision_is_the_guidance_line():
     for (_, o, _), (_, r, _) in zip(res, ref):
         if r is not None and r.xte_m is not None:
             assert o.xte_m == r.xte_m and o.xte_sigma_m == r.xte_sigma_m
+
+
+def test_a_long_vision_gap_slows_the_pilot_with_follow_rows_but_never_stops_it():
+    """Intended (README "follow"): without vision the row centre is known only to the rows' wander
+    model, whose stationary 1-sigma sigma_a L_w sqrt(L_a / (L_a + L_w)) (ekf.wander_sigma_m: 0.141 m
+    at the defaults) is above the pilot's slow_sigma_m 0.10 and below its stop_sigma_m 0.30. After
+    10 s of vision and 90 s (75 m) without, RTK fixed throughout: xte_sigma_m has grown to that
+    bound and the pilot drives on, slowed ("slow:sigma"), at 0.86 x its speed; follow "line" keeps
+    the position's centimetre sigma and the full speed."""
+    from rowpilot.nodes.fuser import ekf
+    from rowpilot.nodes.pilot import pilot
+    from rowpilot.nodes.pilot.params import PilotParams
+
+    pp = PilotParams()
+    params = FuserParams(follow="rows")
+    bound = ekf.wander_sigma_m(params)
+    assert pp.slow_sigma_m < bound < pp.stop_sigma_m
+    for follow in ("rows", "line"):
+        t, out, _ = drive(replace(params, follow=follow), seconds=100.0, vision=lambda t: t < 10.0)[-1]
+        view = pilot.StateView(int(t * NS), float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]),
+                               out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m, 0.0)
+        cmd = pilot.command(view, int(t * NS), None, pp)
+        if follow == "rows":
+            assert 0.95 * bound < out.xte_sigma_m < 1.1 * bound
+            expected = 1.0 - (1.0 - pp.min_speed_fraction) * (out.xte_sigma_m - pp.slow_sigma_m) / (
+                pp.stop_sigma_m - pp.slow_sigma_m)
+            assert cmd.reason == "slow:sigma" and cmd.steer_on
+            assert cmd.speed_mps == pytest.approx(expected * pp.speed_mps) and 0.8 < expected < 0.9
+        else:
+            assert out.xte_sigma_m < 0.02 and cmd.reason == "ok" and cmd.speed_mps == pp.speed_mps

@@ -58,3 +58,20 @@ def test_rows_off_the_ab_line_are_followed_with_follow_rows_not_with_line():
     assert line.xte_rms_cm > 6.0  # the AB line's 10 cm and more
     assert rows.xte_rms_cm < 3.5 and rows.xte_rms_cm < 0.5 * line.xte_rms_cm
     assert rows.xte_step_max_cm < 2.0  # no jump in the published xte when vision locks on
+
+
+def test_follow_rows_publishes_no_step_when_rtk_returns():
+    """follow "rows", rows 10 cm off (and curving 15 cm about) a straight AB line, 30 s RTK outage
+    on 60 m: when RTK fixes again the position moves by its outage error (7 cm here) and so does
+    the filter's row offset (vision tied the two). Rate-limiting that offset (follow_carry "none",
+    the second session's) made the published xte step 6.3 cm in one 10 Hz pilot step; carried at
+    once ("gnss") the largest step is the vehicle's own motion and the filter's, under 2.5 cm."""
+    from dataclasses import replace
+
+    from rowpilot.nodes.fuser.params import FuserParams
+
+    sc = evaluate.Scenario(seed=0, length_m=60.0, outage_s=30.0, guidance="ab", ab_offset_m=0.10)
+    old = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows", follow_carry="none"))
+    new = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
+    assert old.xte_step_max_cm > 4.0
+    assert new.xte_step_max_cm < 2.5 and new.xte_max_cm < new.row_half_width_cm
