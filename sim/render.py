@@ -508,6 +508,94 @@ class Renderer:
         return min(self.bands, key=lambda b: b.texel_m).patch
 
     # ---------------------------------------------------------------- rendering
+    STRIP_ROWS = 32     # image rows per strip of the colour pass
+
+    def _depth_error(self, Zm, noise, Zn):
+        """Zn := depth in mm with stereo error, 1000 Z + k Z² noise (OpenCV's fused calls)."""
+        cv2.multiply(Zm, Zm, dst=Zn)
+        cv2.multiply(Zn, noise, dst=Zn, scale=self.depth_k * 1000.0)
+        cv2.scaleAdd(Zm, 1000.0, Zn, dst=Zn)
+
+    def _colour_rows(self, band, a, b, z, Zm, rgb, Cx, Cy, Cz, c, s, gain, ideal, buf, noise=None):
+        """Colour (into rgb) and depth Zm of image rows a..b of a band; z (the hit heights) is
+        sharpened in place. noise: (colour noise, depth noise, Zn) windows of the frame: the colour
+        noise is added and Zn gets the depth with its error (else neither is done here)."""
+        n = b - a
+        P = band.patch
+        j0, j1 = a - band.r0, b - band.r0
+        zb = z[a:b]
+        lev = band.levels[2]
+        ax, ay, wb = lev[0][j0:j1], lev[1][j0:j1], lev[2][j0:j1]
+        desc = Zm[a:b]                                       # Cz - z here, times w at the end
+        px, py, mx, my, bx, by = (buf[k][:n] for k in ("px", "py", "mx", "my", "bx", "by"))
+        Czf = np.float32(Cz)
+        inv = 1.0 / P.texel_m
+        kx = np.float32((Cx - P.x0_m) * inv - 0.5)
+        ky = np.float32((Cy - P.y0_m) * inv - 0.5)
+        # texel travel per metre of descent: the rays' vehicle-frame slopes turned by the yaw
+        cv2.addWeighted(ax, c * inv, ay, -s * inv, 0.0, dst=bx)
+        cv2.addWeighted(ax, s * inv, ay, c * inv, 0.0, dst=by)
+
+        def maps():
+            # texel coordinates of each ray at height zb
+            np.subtract(Czf, zb, out=desc)
+            np.multiply(bx, desc, out=mx)
+            np.add(mx, kx, out=mx)
+            np.multiply(by, desc, out=my)
+            np.add(my, ky, out=my)
+        maps()
+        # the hit height comes upsampled from 1/4 resolution: a fixed-point step on the full
+        # resolution height field sharpens small things (bolls, leaf tips, gaps) where it stays
+        # near the same surface (within SHARPEN_M), and the depth follows
+        hz, u8 = buf["hz"][:n], buf["u8"][:n]
+        for _ in range(self.SHARPEN_STEPS):
+            cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, dst=hz, borderMode=cv2.BORDER_REPLICATE)
+            cv2.absdiff(zb, hz, dst=px)
+            cv2.compare(px, self.SHARPEN_M, cv2.CMP_LE, dst=u8)
+            cv2.copyTo(hz, u8, zb)
+            maps()
+        # walls of the height field (the sides of leaves and plants): a height field would smear
+        # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
+        # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
+        # the top of its own texel neighbourhood (more than WALL_M below it: a wall). A boll's
+        # column is white down to a little below its centre, a wall below that (`_wall_layers`)
+        below = buf["below"][:n]
+        cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, dst=below, borderMode=cv2.BORDER_REPLICATE)
+        cv2.subtract(below, zb, dst=below)
+        if band.wall_rows:
+            # (and a ray left in the air above a boll, by the upsampling or the sharpening, is not
+            # on it: drawn as a wall, from the boll-free colour)
+            cv2.remap(band.wall_ceil, mx, my, cv2.INTER_NEAREST, dst=hz, borderMode=cv2.BORDER_REPLICATE)
+            cv2.compare(zb, hz, cv2.CMP_GT, dst=u8)
+            np.maximum(below, np.float32(1e-3), out=below, where=u8.view(bool))
+        np.clip(below, 0.0, 0.35, out=below)
+        if self.wall_texture:
+            np.minimum(below, np.float32(0.02), out=hz)      # the displacement's amplitude
+            jx, jy = self._wall_jitter(band, P.texel_m)
+            cv2.multiply(hz, jx[j0:j1], dst=px)
+            cv2.add(mx, px, dst=mx)
+            cv2.multiply(hz, jy[j0:j1], dst=py)
+            cv2.add(my, py, dst=my)
+        if band.wall_rows:
+            # walls read the boll-free copy of the colour (rows wall_rows.. of `bgra`)
+            cv2.threshold(below, 0.0, float(band.wall_rows), cv2.THRESH_BINARY, dst=py)
+            cv2.add(my, py, dst=my)
+        bgra = buf["bgra"][:n]
+        cv2.remap(band.bgra, mx, my, cv2.INTER_LINEAR, dst=bgra, borderMode=cv2.BORDER_REPLICATE)
+        sh = buf["sh"][:n]
+        cv2.addWeighted(below, -1.3, below, 0.0, 1.0, dst=sh)
+        if not ideal:
+            cv2.multiply(sh, self._vignette[a:b], dst=sh, scale=gain)
+        out = rgb[a:b]
+        cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR, dst=out)
+        sh3 = buf["sh3"][:n]
+        cv2.cvtColor(sh, cv2.COLOR_GRAY2BGR, dst=sh3)
+        cv2.multiply(out, sh3, dst=out, dtype=cv2.CV_8U)
+        np.multiply(desc, wb, out=desc)
+        if noise is not None:
+            cv2.addWeighted(out, 1.0, noise[0][a:b], 1.0, -128.0, dst=out)
+            self._depth_error(desc, noise[1][a:b], noise[2][a:b])
+
     def _wall_jitter(self, band: _Band, texel_m: float):
         """The wall texture's displacement per metre below the top (texels), fixed per band."""
         key = (band.r0, texel_m)
@@ -683,7 +771,8 @@ class Renderer:
             # iteration for the few rays that graze a wall for long; and where a dilated surface
             # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
             # ray may jump down to it as far as r_k sideways allows: take the longest of these
-            zn = z - step * np.float32(1.2 ** it)
+            zn = np.multiply(step, np.float32(1.2 ** it))
+            np.subtract(z, zn, out=zn)
             tmp = np.empty_like(zn)
             for k in range(nl):
                 # (where hk >= z, max(hk, ...) >= z > zn: the minimum keeps zn, no mask needed)
@@ -693,18 +782,20 @@ class Renderer:
                 np.minimum(zn, tmp, out=zn)
             np.maximum(zn, np.float32(zmin), out=zn)
             s4 = sample(band.surf4, zn, bx, by)
-            fn = zn - s4[:, 0]
-            cross = fn <= 0
-            ci = np.flatnonzero(cross)
+            fn = np.subtract(zn, s4[:, 0])
+            ci = np.flatnonzero(fn <= 0)
             if ci.size:
                 # secant between (z, f > 0) and (zn, fn <= 0), for the rays that crossed
                 zc_, zn_, fz_ = z[ci], zn[ci], fz[ci]
                 out[fidx[ci].astype(np.int64)] = zc_ - fz_ * (zc_ - zn_) / np.maximum(fz_ - fn[ci], 1e-6)
             keep = zn > zmin
             keep[ci] = False
-            A[0], A[1] = zn, fn
-            A[7:] = s4[:, 1:].T
-            A = A[:, keep]
+            # the rays going on, with their new z, f(z) and dilated surfaces
+            B = np.empty((A.shape[0], int(np.count_nonzero(keep))), np.float32)
+            B[0], B[1] = zn[keep], fn[keep]
+            B[2:7] = A[2:7, keep]
+            B[7:] = s4[keep, 1:].T
+            A = B
         zz = out.reshape(h1, w1)
         size = (band.levels[2][0].shape[1], band.levels[2][0].shape[0])
         smooth = cv2.resize(zz, size, interpolation=cv2.INTER_LINEAR)
@@ -744,74 +835,25 @@ class Renderer:
         z = self.hit_height(pose)
         pr = self.field.params
         gain = 1.0 if ideal else float(math.exp(rng.normal(0, pr.exposure_sigma)))
-        shade = np.empty((H, W), np.float32)
         Zm = np.empty((H, W), np.float32)                  # optical-frame depth, metres
-        bgra = np.empty((H, W, 4), np.uint8)
-        Czf = np.float32(Cz)
+        # the colour pass goes through the image in strips of rows, so that its temporaries stay
+        # in the CPU's cache (every step is per pixel)
+        S = max(1, min(self.STRIP_ROWS, H))
+        buf = {k: np.empty((S, W), np.float32) for k in ("px", "py", "mx", "my", "hz", "below", "sh", "bx", "by")}
+        buf["u8"] = np.empty((S, W), np.uint8)
+        buf["bgra"] = np.empty((S, W, 4), np.uint8)
+        buf["sh3"] = np.empty((S, W, 3), np.float32)
+        noise = None
+        if self.all_near and not ideal:
+            # no far field or sky to paint over the colour: its noise and the depth's error are
+            # added strip by strip too (windows drawn in the same order as below)
+            oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+            oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+            Zn = np.empty((H, W), np.float32)
+            noise = (self._cnoise[oy:oy + H, ox:ox + W], self._dnoise[oy2:oy2 + H, ox2:ox2 + W], Zn)
         for band in self.bands:
-            sl = slice(band.r0, band.r1)
-            P = band.patch
-            zb = z[sl]
-            ax, ay, wb = band.levels[2][0], band.levels[2][1], band.levels[2][2]
-            desc = Zm[sl]                                    # Cz - z here, times w at the end
-            px, py = np.empty_like(zb), np.empty_like(zb)
-            mx, my = np.empty_like(zb), np.empty_like(zb)
-            inv = 1.0 / P.texel_m
-            kx = np.float32((Cx - P.x0_m) * inv - 0.5)
-            ky = np.float32((Cy - P.y0_m) * inv - 0.5)
-            # texel travel per metre of descent: the rays' vehicle-frame slopes turned by the yaw
-            bx = cv2.addWeighted(ax, c * inv, ay, -s * inv, 0.0)
-            by = cv2.addWeighted(ax, s * inv, ay, c * inv, 0.0)
-
-            def maps():
-                # texel coordinates of each ray at height zb
-                np.subtract(Czf, zb, out=desc)
-                np.multiply(bx, desc, out=mx)
-                np.add(mx, kx, out=mx)
-                np.multiply(by, desc, out=my)
-                np.add(my, ky, out=my)
-            maps()
-            # the hit height comes upsampled from 1/4 resolution: a fixed-point step on the full
-            # resolution height field sharpens small things (bolls, leaf tips, gaps) where it
-            # stays near the same surface (within SHARPEN_M), and the depth follows
-            for _ in range(self.SHARPEN_STEPS):
-                hz = cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                near = cv2.compare(cv2.absdiff(zb, hz), self.SHARPEN_M, cv2.CMP_LE)
-                cv2.copyTo(hz, near, zb)
-                maps()
-            # walls of the height field (the sides of leaves and plants): a height field would smear
-            # the rim texel down the wall; instead the wall shows the canopy texture displaced (by a
-            # fixed smooth screen-space field: leaves at other depths) and darkens with depth below
-            # the top of its own texel neighbourhood (more than WALL_M below it: a wall). A boll's
-            # column is white down to a little below its centre, a wall below that (`_wall_layers`)
-            below = cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-            cv2.subtract(below, zb, dst=below)
-            if band.wall_rows:
-                # (and a ray left in the air above a boll, by the upsampling or the sharpening, is
-                # not on it: drawn as a wall, from the boll-free colour)
-                ceil = cv2.remap(band.wall_ceil, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-                air = cv2.compare(zb, ceil, cv2.CMP_GT)
-                np.maximum(below, np.float32(1e-3), out=below, where=air.view(bool))
-            np.clip(below, 0.0, 0.35, out=below)
-            if self.wall_texture:
-                amp = np.minimum(below, np.float32(0.02))
-                jx, jy = self._wall_jitter(band, P.texel_m)
-                cv2.multiply(amp, jx, dst=px)
-                cv2.add(mx, px, dst=mx)
-                cv2.multiply(amp, jy, dst=py)
-                cv2.add(my, py, dst=my)
-            if band.wall_rows:
-                # walls read the boll-free copy of the colour (rows wall_rows.. of `bgra`)
-                cv2.threshold(below, 0.0, float(band.wall_rows), cv2.THRESH_BINARY, dst=py)
-                cv2.add(my, py, dst=my)
-            cv2.remap(band.bgra, mx, my, cv2.INTER_LINEAR, dst=bgra[sl], borderMode=cv2.BORDER_REPLICATE)
-            sh = shade[sl]
-            cv2.addWeighted(below, -1.3, below, 0.0, 1.0, dst=sh)
-            if not ideal:
-                cv2.multiply(sh, self._vignette[sl], dst=sh, scale=gain)
-            np.multiply(desc, wb, out=desc)
-        cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR, dst=rgb)
-        cv2.multiply(rgb, cv2.cvtColor(shade, cv2.COLOR_GRAY2BGR), dst=rgb, dtype=cv2.CV_8U)
+            for a in range(band.r0, band.r1, S):
+                self._colour_rows(band, a, min(band.r1, a + S), z, Zm, rgb, Cx, Cy, Cz, c, s, gain, ideal, buf, noise)
         zlo, zhi = cv2.minMaxLoc(Zm)[:2]
         everywhere = self.all_near and zhi < self.render_range_m     # every pixel inside the range
         inside = self.down if everywhere else self.down & (Zm < self.render_range_m)
@@ -823,16 +865,17 @@ class Renderer:
             dmm = np.where(inside, Zm * 1000.0 + 0.5, 0)
             np.copyto(depth, np.clip(dmm, 0, 65535), casting="unsafe")
             return rgb, depth
-        # ---- colour noise
-        oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
-        cv2.addWeighted(rgb, 1.0, self._cnoise[oy:oy + H, ox:ox + W], 1.0, -128.0, dst=rgb)
-        # ---- depth: stereo error ∝ Z², holes
-        oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
-        noise = self._dnoise[oy2:oy2 + H, ox2:ox2 + W]
-        # mm = 1000 Z + k Z² noise, in OpenCV's fused calls; the cast to 16 bits rounds and saturates
-        Zn = cv2.multiply(Zm, Zm)
-        cv2.multiply(Zn, noise, dst=Zn, scale=self.depth_k * 1000.0)
-        cv2.scaleAdd(Zm, 1000.0, Zn, dst=Zn)
+        if noise is None:
+            # ---- colour noise
+            oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+            cv2.addWeighted(rgb, 1.0, self._cnoise[oy:oy + H, ox:ox + W], 1.0, -128.0, dst=rgb)
+            # ---- depth: stereo error ∝ Z²
+            oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
+            Zn = np.empty((H, W), np.float32)
+            self._depth_error(Zm, self._dnoise[oy2:oy2 + H, ox2:ox2 + W], Zn)
+        else:
+            Zn = noise[2]
+        # ---- depth holes
         holes = self._holes(rgb, Zm, None if everywhere else inside, rng)
         if zlo < rig.min_range_m or zhi > rig.max_range_m:
             holes |= (Zm < rig.min_range_m) | (Zm > rig.max_range_m)
