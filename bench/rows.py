@@ -19,12 +19,13 @@ import numpy as np
 from rowpilot.nodes.rows.detect import detect
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
-from rowpilot.nodes.rows.pattern import feature_map_colour, pattern_hough, pattern_hough_exhaustive
+from rowpilot.nodes.rows.evaluate import AUTO
+from rowpilot.nodes.rows.pattern import feature_map_colour, pattern_hough, pattern_hough_exhaustive, segment_colour
 from rowpilot.sim import make_field, render, rig_preset, truth
 
 
-def frame(kind: str, rig_name: str, w: int, h: int):
-    field = make_field(kind, seed=1)
+def frame(kind: str, rig_name: str, w: int, h: int, difficulty: str = "default"):
+    field = make_field(kind, seed=1, difficulty=difficulty)
     rig = rig_preset(rig_name, w, h)
     x, y, yaw = field.start_pose()
     pose = (x + 5.0, y, yaw)
@@ -91,6 +92,18 @@ def main() -> None:
         p = RowsParams(method="pattern", expected_spacing_m=sp, theta_range_deg=45.0)
         ms = time_ms(lambda: detect(cam, p, bgr=rgb), args.repeats)
         print(f"pattern pattern-hough theta ±45° (ours) {label} beet: {ms:.1f} ms" + cpu())
+        # `rowpilot eval rows`'s beet preset (ours: smoothed TGI, noise threshold, excess score), on
+        # this frame and on a hard-difficulty one (weeds, colour noise ×2)
+        p = RowsParams(**dict(AUTO["beet"][0], expected_spacing_m=sp))
+        for diff in ("default", "hard"):
+            cam_d, rgb_d, _, _ = (cam, rgb, None, sp) if diff == "default" else frame("beet", "seed004", w, h, diff)
+            ms = time_ms(lambda: detect(cam_d, p, bgr=rgb_d), args.repeats)
+            c_det = cpu()
+            t_seg = time_ms(lambda: segment_colour(rgb_d, p), args.repeats)
+            fm = feature_map_colour(rgb_d, cam_d, p)
+            print(f"pattern pattern-hough beet preset (ours) {label} beet {diff}: {ms:.1f} ms{c_det}"
+                  f" (of which segmentation {t_seg:.1f} ms{cpu()}; {len(fm.weight)} cells)")
+            out[f"beet_preset_{diff}_ms"] = ms
 
     cam, rgb, depth, sp = frame("soybean", "seed002", 1280, 720)
     p = RowsParams(method="centreline")

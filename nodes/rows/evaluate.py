@@ -40,10 +40,12 @@ METHOD_DEFAULT = {"cotton": "depth-window", "soybean": "centreline", "beet": "pa
 # with the papers' values (cotton depth-window, soybean centreline, beet pattern).
 # Depth features: bare soil's noise makes patterns of 10–25 cells, rows 200–700: min_pattern_cells 100.
 AUTO = {
+    # pattern_refine "lsq": the Hough's best bin over wide canopies seen 1.5 m long is up to 13° off;
+    # the rows' weighted centre lines are not (soybean: the ridge's middle row only, band < 0.1125 m).
     "cotton": (dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
-                    theta_range_deg=20.0), "row_spacing_m"),
+                    theta_range_deg=20.0, pattern_refine="lsq"), "row_spacing_m"),
     "soybean": (dict(method="pattern", feature="depth", min_height_m=0.20, min_pattern_cells=100,
-                     theta_range_deg=20.0), "ridge_spacing_m"),
+                     theta_range_deg=20.0, pattern_refine="lsq", refine_band=0.10), "ridge_spacing_m"),
     # Beet: the colour noise alone passes TGI > 0.06 (hard: 5 000–8 000 speckles against a few hundred
     # seedling pixels); smoothed, thresholded at the soil's median + 3σ, all cells kept, spacings
     # scored by their excess over a row-free map, 150 cells on the pattern (bare soil: 15–35).

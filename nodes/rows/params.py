@@ -14,6 +14,7 @@ METHODS = ("depth-window", "pattern", "centreline")
 PATTERN_ALGORITHMS = ("pattern-hough", "line-hough", "dual-line-hough", "ransac")
 HOUGH_SEARCHES = ("branch-and-bound", "exhaustive")
 HOUGH_SCORES = ("support", "excess")
+PATTERN_REFINES = ("none", "lsq")
 FEATURES = ("colour", "depth")
 COLOUR_INDICES = ("tgi", "exg", "exgr", "cive")
 COLOUR_THRESHOLDS = ("fixed", "noise", "otsu")
@@ -82,6 +83,8 @@ class RowsParams:
     hough_theta_block: int = 16
     # What the Pattern Hough maximises (ours): "support" = H_P itself (§IV-C); "excess" = H_P minus the
     # support of a row-free map at that spacing (total weight / s), which stops s− winning on noise.
+    pattern_refine: str = "none"  # "none" (§IV) / "lsq": rows' weighted centre lines (ours, pattern.refine_pattern)
+    refine_band: float = 0.5  # "lsq": cells within this share of s of a line belong to it (ours; 0.5 = all)
     hough_score: str = "support"  # "support" = H_P (§IV-C) / "excess" = H_P − total/s (ours)
 
     # --- centreline: seed 002 §2.4 -------------------------------------------------------------
@@ -117,6 +120,8 @@ class RowsParams:
         if self.colour_threshold not in COLOUR_THRESHOLDS:
             raise ConfigError("params", None, "colour_threshold",
                               f"expected one of {COLOUR_THRESHOLDS}, found {self.colour_threshold!r}")
+        if self.pattern_refine not in PATTERN_REFINES:
+            raise ConfigError("params", None, "pattern_refine", f"expected one of {PATTERN_REFINES}, found {self.pattern_refine!r}")
         if self.hough_score not in HOUGH_SCORES:
             raise ConfigError("params", None, "hough_score", f"expected one of {HOUGH_SCORES}, found {self.hough_score!r}")
         if self.hough_theta_block < 1:

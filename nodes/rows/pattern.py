@@ -119,22 +119,31 @@ def segment_colour(bgr: np.ndarray, params: RowsParams = RowsParams()) -> tuple[
     soil's median otherwise, so that any index gives soil ≈ 0)."""
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ShapeError(f"colour image must be (H, W, 3) uint8, found {bgr.shape} {bgr.dtype}")
-    if params.colour_smooth_px > 0:  # per-pixel colour noise alone passes a threshold; plants span pixels
-        bgr = cv2.GaussianBlur(bgr, (0, 0), params.colour_smooth_px)
     if params.colour_index == "tgi":
         g = tgi(bgr)
     else:
         from rowpilot.nodes.rows.vanishing import vegetation_index
 
         g = vegetation_index(bgr, params.colour_index)
+    if params.colour_smooth_px > 0:
+        # per-pixel colour noise alone passes a threshold; plants span pixels. The index is smoothed
+        # (one float channel: half the time of the colour image's three, and the same for the linear
+        # TGI and CIVE up to the 8-bit rounding of a smoothed image)
+        g = cv2.GaussianBlur(g, (0, 0), params.colour_smooth_px)
     if params.colour_threshold == "fixed":
         return g, float(params.tgi_threshold), 0.0
     sample = g[::4, ::4].ravel()  # the statistics on 1/16 of the pixels, for speed
-    med = float(np.median(sample))
+    med = _median(sample)
     if params.colour_threshold == "otsu":
         return g, _otsu(sample), med
-    sigma = 1.4826 * float(np.median(np.abs(sample - med)))
+    sigma = 1.4826 * _median(np.abs(sample - med))
     return g, med + params.colour_noise_k * sigma, med
+
+
+def _median(v: np.ndarray) -> float:
+    """The upper median of a 1-D array (np.partition: ~10× np.median's time on these sizes)."""
+    k = len(v) // 2
+    return float(np.partition(v, k)[k])
 
 
 def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = RowsParams()) -> FeatureMap:
@@ -421,6 +430,56 @@ DETECTORS = {
 }
 
 
+def refine_pattern(pat: Pattern, fm: FeatureMap, params: RowsParams, passes: int = 2) -> Pattern:
+    """Least-squares refinement of a pattern (ours, `pattern_refine="lsq"`): the cells within
+    `refine_band` × s of a line are assigned to it; one common slope b of the across-line coordinate
+    against the along-line one (each line about its own weighted mean) turns θ by −atan b; then the
+    lines' weighted mean r against their index n gives o and s (s kept with one line). The Hough's
+    1-cm / 0.57° bins and its maximum over wide canopies (a 0.5 m canopy seen over 1.5 m tilts the
+    best bin by up to 10°) are replaced by the weighted centre lines of the rows."""
+    xy, w = fm.xy_m, fm.weight
+    theta, o, s = pat.theta, pat.o, pat.s
+    for _ in range(passes):
+        c, sn = np.cos(theta), np.sin(theta)
+        r = xy[:, 0] * c + xy[:, 1] * sn
+        t = -xy[:, 0] * sn + xy[:, 1] * c
+        n = np.round((r - o) / s).astype(np.int64)
+        d = r - (n * s + o)
+        on = np.abs(d) <= params.refine_band * s
+        if on.sum() < 3:
+            return pat
+        n, r, t, ww = n[on], r[on], t[on], w[on]
+        ids, inv = np.unique(n, return_inverse=True)
+        W = np.bincount(inv, ww)
+        tm = np.bincount(inv, ww * t) / W
+        rm = np.bincount(inv, ww * r) / W
+        dt, dr = t - tm[inv], r - rm[inv]
+        den = float((ww * dt * dt).sum())
+        if den <= 0:
+            return pat
+        b = float((ww * dt * dr).sum()) / den
+        theta = theta - np.arctan(b)
+        c, sn = np.cos(theta), np.sin(theta)
+        rr = xy[on][:, 0] * c + xy[on][:, 1] * sn
+        rm = np.bincount(inv, ww * rr) / W
+        if len(ids) >= 2:
+            A = np.column_stack([np.ones(len(ids)), ids.astype(np.float64)]) * np.sqrt(W)[:, None]
+            (o_new, s_new), *_ = np.linalg.lstsq(A, rm * np.sqrt(W), rcond=None)
+            lo = params.expected_spacing_m - params.spacing_tolerance_m
+            hi = params.expected_spacing_m + params.spacing_tolerance_m
+            if lo <= s_new <= hi:
+                o, s = float(o_new), float(s_new)
+            else:
+                o = float(np.average(rm - ids * s, weights=W))
+        else:
+            o = float(rm[0] - ids[0] * s)
+    if theta < 0 or theta >= np.pi:  # normal angle in [0, π)
+        k = np.floor(theta / np.pi)
+        theta, o = theta - k * np.pi, o * (-1 if int(k) % 2 else 1)
+    return Pattern(o=float(o % s), theta=float(theta), s=float(s), support=pat.support, total=pat.total,
+                   contrast=pat.contrast)
+
+
 def pattern_rows(pat: Pattern, fm: FeatureMap, camera: Camera | None, params: RowsParams) -> list[Row]:
     """The pattern's lines that carry features (≥ 5 % of the support within max(2 bins, s/10) of the
     line), as Rows (vehicle frame + image polylines)."""
@@ -478,4 +537,6 @@ def detect_pattern(camera: Camera, params: RowsParams = RowsParams(), bgr: np.nd
     detail = dict(cells_on_pattern=on, o_m=pat.o, theta_rad=pat.theta, s_m=pat.s, support=pat.support, features=len(fm.weight))
     if quality == "none":
         return RowsResult.none(f"pattern confidence {conf:.2f} < {params.moderate_confidence} ({on} cells on it)", conf, **detail)
+    if params.pattern_refine == "lsq":
+        pat = refine_pattern(pat, fm, params)
     return summarise(pattern_rows(pat, fm, camera, params), quality, conf, spacing_m=pat.s, **detail)

@@ -15,6 +15,7 @@ PAPER = {
     "min_height_m": 0.0,  # §III-b keeps the highest 10 % whatever their height
     # §III-a segments raw pixels at TGI > 0.06; §IV-C maximises H_P itself
     "colour_index": "tgi", "colour_smooth_px": 0.0, "colour_threshold": "fixed", "hough_score": "support",
+    "pattern_refine": "none",
     # seed 002 §2.4
     "cl_roi_height_px": 40, "cl_roi_step_px": 60, "cl_open_sizes": (1, 3, 5),
 }

@@ -93,3 +93,28 @@ def test_beet_preset_segmentation_finds_the_papers_rows_on_bonirob(bonirob_dir):
         assert ours.spacing_m == pytest.approx(paper.spacing_m, abs=0.011)
         assert np.allclose([r.offset_m for r in ours.rows], [r.offset_m for r in paper.rows], atol=0.011)
         assert abs(np.rad2deg(ours.heading_rad)) < 5
+
+
+def test_lsq_refinement_recovers_the_angle_of_wide_rows():
+    # four rows 0.9 m apart, canopies 0.5 m wide seen 1.5 m long (cotton under the seed 000 camera),
+    # turned 6°: the Hough's best 1-cm bin rides a diagonal through the blobs, the weighted centre
+    # lines do not
+    from rowpilot.nodes.rows.pattern import refine_pattern
+
+    rng = np.random.default_rng(4)
+    th_true, s_true, o_true = np.deg2rad(96.0), 0.9, 0.3
+    pts = []
+    for n in range(-2, 2):
+        t = rng.uniform(0.5, 2.0, 900)
+        r = n * s_true + o_true + rng.uniform(-0.25, 0.25, 900)
+        x0, y0 = r * np.cos(th_true), r * np.sin(th_true)
+        pts.append(np.column_stack([x0 + t * np.sin(th_true), y0 - t * np.cos(th_true)]))  # along the line
+    xy = np.concatenate(pts)
+    fm = FeatureMap(xy, rng.uniform(0.5, 1.0, len(xy)), 0.01)
+    p = RowsParams(expected_spacing_m=0.9, theta_range_deg=20.0, pattern_refine="lsq")
+    pat = pattern_hough(fm, p)
+    ref = refine_pattern(pat, fm, p)
+    assert abs(np.rad2deg(pat.theta - th_true)) > 2  # the Hough's (98.5°, s = 0.85 m)
+    assert abs(np.rad2deg(ref.theta - th_true)) < 1
+    assert ref.s == pytest.approx(s_true, abs=0.01) and ref.o == pytest.approx(o_true % s_true, abs=0.03)
+    assert abs(np.rad2deg(ref.theta - th_true)) <= abs(np.rad2deg(pat.theta - th_true))
