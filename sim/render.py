@@ -755,10 +755,11 @@ class Renderer:
         # everything per ray travels in one array (one gather per iteration): z, f(z), the index
         # (exact in float32 below 2**24), bx, by, step, safe, the dilated surfaces at z
         nl = s4.shape[1] - 1
-        A = np.empty((7 + nl, int(keep.sum())), np.float32)
-        A[0], A[1], A[2] = z[keep], fz[keep], idx[keep]
-        A[3], A[4], A[5], A[6] = bx[keep], by[keep], step[keep], safe[keep]
-        A[7:] = s4[keep, 1:].T
+        go = np.flatnonzero(keep)
+        A = np.empty((7 + nl, go.size), np.float32)
+        for r, v in enumerate((z, fz, idx, bx, by, step, safe)):
+            A[r] = np.take(v, go)
+        A[7:] = np.take(s4, go, axis=0)[:, 1:].T
         jump = [np.float32(rk / band.r_dil_m) for rk, _ in band.dil_levels]
         self._active = []
         for it in range(400):
@@ -790,11 +791,14 @@ class Renderer:
                 out[fidx[ci].astype(np.int64)] = zc_ - fz_ * (zc_ - zn_) / np.maximum(fz_ - fn[ci], 1e-6)
             keep = zn > zmin
             keep[ci] = False
-            # the rays going on, with their new z, f(z) and dilated surfaces
-            B = np.empty((A.shape[0], int(np.count_nonzero(keep))), np.float32)
-            B[0], B[1] = zn[keep], fn[keep]
-            B[2:7] = A[2:7, keep]
-            B[7:] = s4[keep, 1:].T
+            # the rays going on, with their new z, f(z) and dilated surfaces (np.take with indices:
+            # 5-8x faster than boolean indexing of 2-D arrays)
+            go = np.flatnonzero(keep)
+            B = np.empty((A.shape[0], go.size), np.float32)
+            np.take(zn, go, out=B[0])
+            np.take(fn, go, out=B[1])
+            np.take(A[2:7], go, axis=1, out=B[2:7])
+            B[7:] = np.take(s4, go, axis=0)[:, 1:].T
             A = B
         zz = out.reshape(h1, w1)
         size = (band.levels[2][0].shape[1], band.levels[2][0].shape[0])
