@@ -11,7 +11,7 @@ innovations r = z - h(x) and their predicted covariance H P H' (ekf.UpdateResult
 
        median_i( r_ik^2 / (HPH'_ik + lambda_k R_ik) ) = median of chi-square(1) = 0.4549,
 
-   solved on a log grid. The median, not the mean, so the outliers a gate exists for (a weed line,
+   in closed form (noise_factors). The median, not the mean, so the outliers a gate exists for (a weed line,
    a neighbouring feature) do not inflate R; the innovations are taken about their window median,
    so a filter that is off (a common bias, question 2) is not mistaken for noise. Innovations of
    refused lines count too: a gate tuned to too small an R refuses exactly the lines that would
@@ -37,7 +37,6 @@ import numpy as np
 from scipy.stats import chi2
 
 MEDIAN_CHI2_1 = float(chi2.ppf(0.5, 1))  # 0.45494
-_GRID_N = 64
 
 
 def push(window: np.ndarray | None, row, n_max: int) -> np.ndarray:
@@ -51,29 +50,18 @@ def push(window: np.ndarray | None, row, n_max: int) -> np.ndarray:
 def noise_factors(window: np.ndarray | None, max_scale: float, min_samples: int) -> tuple[float, ...]:
     """Variance factors in [1, max_scale^2] on the nominal R, one per component, from a (n, 3 k)
     window of rows [r_1..r_k, hph_1..hph_k, R_1..R_k] (module docstring, question 1; vision: k = 2,
-    lateral and heading); all 1 below min_samples rows (or with no window)."""
+    lateral and heading); all 1 below min_samples rows (or with no window).
+
+    Closed form: r_i^2 / (hph_i + lambda R_i) <= m exactly when lambda >= lambda_i =
+    (r_i^2 / m - hph_i) / R_i, so the median of the ratios reaches m where half the lambda_i
+    lie below lambda: lambda = median_i(lambda_i), m = 0.4549 (chi-square(1)'s median)."""
     if window is None or len(window) < max(min_samples, 1):
         k = 2 if window is None else window.shape[1] // 3
         return (1.0,) * k
     k = window.shape[1] // 3
-    grid = np.geomspace(1.0, max_scale**2, _GRID_N)
-    out = []
-    for c in range(k):
-        r = window[:, c] - np.median(window[:, c])
-        hph, R = np.maximum(window[:, k + c], 0.0), np.maximum(window[:, 2 * k + c], 1e-30)
-        med = np.median(r[None, :] ** 2 / (hph[None, :] + grid[:, None] * R[None, :]), axis=1)
-        above = med > MEDIAN_CHI2_1  # decreasing in lambda
-        if not above[0]:
-            out.append(1.0)
-        elif above[-1]:
-            out.append(float(grid[-1]))
-        else:  # log-linear interpolation of the crossing between two grid points
-            j = int(np.argmin(above))
-            l0, l1 = np.log(grid[j - 1]), np.log(grid[j])
-            m0, m1 = np.log(med[j - 1]), np.log(med[j])
-            t = (m0 - np.log(MEDIAN_CHI2_1)) / (m0 - m1) if m0 != m1 else 1.0
-            out.append(float(np.exp(l0 + t * (l1 - l0))))
-    return tuple(out)
+    r = window[:, :k] - np.median(window[:, :k], axis=0)
+    lam = (r * r / MEDIAN_CHI2_1 - np.maximum(window[:, k:2 * k], 0.0)) / np.maximum(window[:, 2 * k:], 1e-30)
+    return tuple(float(v) for v in np.clip(np.median(lam, axis=0), 1.0, max_scale**2))
 
 
 def refused_row(r, S, R) -> np.ndarray:

@@ -251,7 +251,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             st = replace(st, est=replace(st.est, x=x, P=P), noise_windows=windows,
                          counters=_count(st, "gnss_quality_changes"))
     st = replace(st, datum=datum, gnss_quality=obs.quality, gnss_error=(sigma_g, tau_g))
-    target0 = _follow_target(st, params)[0]  # follow "rows": carried through this epoch's corrections
+    marks = _follow_marks(st, params)  # follow "rows": the shift this epoch's corrections share is carried
     e, n, _ = datum.to_enu(obs.lat_deg, obs.lon_deg)
     z = np.array([float(e), float(n)])
     lever = (params.antenna_x_m, params.antenna_y_m)
@@ -338,22 +338,37 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 st = replace(st, line=line)
                 track = ()
         st = replace(st, first_pass=track)
-    return _advance_follow(_carry_follow(st, target0, params), params), results
+    return _advance_follow(_carry_follow(st, marks, params), params), results
 
 
-def _carry_follow(st: FuserState, target0: float, params: FuserParams) -> FuserState:
-    """follow "rows": GNSS sees the vehicle, never the rows, so what a fix does to the rows' offset
-    from the guidance line (b_rows + w_rows, through their correlation with the position that vision
-    built) is the same row re-expressed in corrected coordinates: the published offset moves with
-    it at once. Rate-limiting it (follow_max_slope, meant for vision locking on) made the published
-    xte step by the position's correction when RTK came back after an outage."""
-    if params.follow_carry != "gnss" or params.follow != "rows" or not st.rows_seen:
+def _follow_marks(st: FuserState, params: FuserParams) -> tuple[float, float] | None:
+    """follow "rows" (follow_carry "common"), before an update: (the rows' offset from the guidance
+    line, the vehicle's), both as driven; None when nothing is carried."""
+    if params.follow_carry != "common" or params.follow != "rows" or not st.rows_seen or st.est is None \
+            or st.line is None:
+        return None
+    return _follow_target(st, params)[0], st.direction * st.line.offset_of(st.est.x[:2])
+
+
+def _carry_follow(st: FuserState, marks: tuple[float, float] | None, params: FuserParams) -> FuserState:
+    """follow "rows", after an update: the part of the rows' offset change that the vehicle's
+    position shares (same sign, the smaller of the two) moves the published offset at once. A fix
+    or a line that moves the position and, through the correlation vision built, the rows with it
+    re-expresses the same row in corrected coordinates: the distance to it is unchanged, and
+    rate-limiting that shift (follow_max_slope, meant for vision locking on, when the rows move and
+    the vehicle does not) made the published xte step by the position's correction, 2.4 cm when
+    RTK came back after an outage. Only what changes the distance to the row is rate-limited."""
+    if marks is None or st.est is None:
         return st
-    delta = _follow_target(st, params)[0] - target0
-    if delta == 0.0:
+    now = _follow_marks(st, params)
+    if now is None:
         return st
+    d_rows, d_vehicle = now[0] - marks[0], now[1] - marks[1]
+    if d_rows * d_vehicle <= 0.0:
+        return st
+    common = math.copysign(min(abs(d_rows), abs(d_vehicle)), d_rows)
     m = params.follow_max_offset_m
-    return replace(st, follow_offset_m=float(np.clip(st.follow_offset_m + delta, -m, m)))
+    return replace(st, follow_offset_m=float(np.clip(st.follow_offset_m + common, -m, m)))
 
 
 def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
@@ -422,6 +437,7 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
     st = at(st, obs.stamp_ns, params)
     obs = _shift_to(obs, st.est)
+    marks = _follow_marks(st, params) if obs.source == "rows" else None
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
     follow_rows = params.follow == "rows"
@@ -448,7 +464,7 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     if res.accepted:
         st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
                      rows_seen=st.rows_seen or (follow_rows and obs.source == "rows"))
-        return _advance_follow(st, params), res
+        return _advance_follow(_carry_follow(st, marks, params), params), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
 
 
@@ -515,7 +531,7 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
 def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
     """(offset m, angle rad) of the crop row centre from the guidance line, as driven, by the
     filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0);
-    the offset within +-follow_max_offset_m of the line, widened (follow_carry "gnss") by twice the
+    the offset within +-follow_max_offset_m of the line, widened (follow_carry "common") by twice the
     position's 1-sigma across it: in an outage the line itself is only known that well, and a
     limit narrower than that would hold the rover off the rows it sees by the position's error
     (and hand the pilot a step when RTK came back)."""
@@ -523,7 +539,7 @@ def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
         return 0.0, 0.0
     x = st.est.x
     m = params.follow_max_offset_m
-    if params.follow_carry == "gnss" and st.line is not None:
+    if params.follow_carry == "common" and st.line is not None:
         _, yaw = st.line.tangent(x[:2])
         n = np.array([-math.sin(yaw), math.cos(yaw)])
         m += 2.0 * math.sqrt(max(float(n @ st.est.P[:2, :2] @ n), 0.0))

@@ -98,7 +98,7 @@ class FuserParams:
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
-    follow_carry: Literal["gnss", "none"] = "gnss"  # "gnss": a fix's correction of the rows' offset is published at once (no xte step when RTK returns); "none": rate-limited like vision (the second session's)
+    follow_carry: Literal["common", "none"] = "common"  # "common": the shift an update gives vehicle and rows alike is published at once (no xte step when RTK returns); "none": all rate-limited (the second session's)
     follow_max_offset_m: float = 0.25  # ... and stays within this of the guidance line (a wrong detector cannot take the rover out of the row), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 

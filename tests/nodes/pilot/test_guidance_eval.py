@@ -64,8 +64,8 @@ def test_follow_rows_publishes_no_step_when_rtk_returns():
     """follow "rows", rows 10 cm off (and curving 15 cm about) a straight AB line, 30 s RTK outage
     on 60 m: when RTK fixes again the position moves by its outage error (7 cm here) and so does
     the filter's row offset (vision tied the two). Rate-limiting that offset (follow_carry "none",
-    the second session's) made the published xte step 6.3 cm in one 10 Hz pilot step; carried at
-    once ("gnss") the largest step is the vehicle's own motion and the filter's, under 2.5 cm."""
+    the second session's) made the published xte step 5.3 cm in one 10 Hz pilot step; with the
+    common shift carried at once ("common") the largest step is 1.2 cm."""
     from dataclasses import replace
 
     from rowpilot.nodes.fuser.params import FuserParams
