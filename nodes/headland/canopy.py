@@ -16,12 +16,13 @@ What a headland is, and a gap is not (seed 003 §7.4's height grid, applied per 
    either side of the vehicle (the rover straddles no row: seed 000 drives between two).
 3. Along each row's corridor (±`canopy_halfwidth_m`), cells of `cell_m`: FILLED (at least
    `cell_fill_frac` of the cell's points canopy: 0.5, the cell's median height, robust to the
-   depth noise that grows with Z²), EMPTY (seen, not FILLED) or UNSEEN. A row ends at its last
-   FILLED cell when at least `before_m` of crop lies before it, no FILLED cell follows it for
+   depth noise that grows with Z²), EMPTY (seen, not FILLED) or UNSEEN; crop is FILLED cells in
+   runs of at least `crop_run_m` (a plant's canopy; single cells are noise or weeds). A row ends at
+   the last crop cell when at least `before_m` of crop lies before it, no crop follows it for
    `gap_max_m` (the field kind's longest gap in a row: more than any gap's bare length; cotton seed
    0: 3.5 m between canopies), that stretch inside the depth's reach (UNSEEN allowed: the last
    plants hide the row right behind them), ground is seen (EMPTY) somewhere beyond it, and only a
-   few FILLED cells follow up to the reach (seed 003 §7.4: "only empty rows follow"). A gap has
+   little crop follows up to the reach (seed 003 §7.4: "only empty rows follow"). A gap has
    crop again within gap_max_m: it is no end.
 4. A headland ends all rows at one line across them; a gap is in one row. The headland line is the
    median of the rows' ends that agree within `agree_m`; at least `min_rows` rows and
@@ -70,21 +71,30 @@ def row_end(status: np.ndarray, reach_cell: int, p: HeadlandParams) -> int | Non
     the reach or past a gap) or too little of it seen."""
     nb = max(1, int(round(p.before_m / p.cell_m)))
     na = max(1, int(math.ceil(p.gap_max_m / p.cell_m)))
-    filled = np.nonzero(status == FILLED)[0]
+    run = max(1, int(math.ceil(p.crop_run_m / p.cell_m - 1e-9)))
+    # crop: FILLED cells in runs of at least `run` (a plant's canopy); shorter runs are noise or weeds
+    f = (status == FILLED).astype(np.int64)
+    starts = np.convolve(f, np.ones(run, np.int64), mode="valid") == run   # a run of `run` starts here
+    crop = np.zeros(status.size, bool)
+    for k in range(run):
+        crop[k:k + starts.size] |= starts
+    filled = np.nonzero(crop)[0]
     if filled.size == 0:
         return None
     for j in filled[::-1]:
         j = int(j)
+        if j + 1 < status.size and crop[j + 1]:
+            continue                              # not the last cell of its run
         if j + na > reach_cell:
             continue                              # the stretch after it is beyond the depth's reach
-        after = status[j + 1:j + 1 + na]
+        after = crop[j + 1:j + 1 + na]
         rest = status[j + 1:reach_cell + 1]
         # no crop for gap_max_m after it (right behind the last plants the row is hidden: unseen
         # is allowed), and ground seen beyond it somewhere before the reach (a row whose far part
         # is all hidden has not been seen to end)
-        if np.any(after == FILLED) or not np.any(rest == EMPTY):
+        if np.any(after) or not np.any(rest == EMPTY):
             continue
-        if np.sum(rest == FILLED) > p.rest_max_frac * max(1, np.sum(rest != UNSEEN)):
+        if np.sum(crop[j + 1:reach_cell + 1]) > p.rest_max_frac * max(1, np.sum(rest != UNSEEN)):
             continue
         before = status[max(0, j - nb + 1):j + 1]
         seen = before[before != UNSEEN]

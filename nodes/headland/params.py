@@ -59,6 +59,7 @@ class HeadlandParams:
     cell_m: float = 0.25  # height: cell length along a row; ours
     cell_min_points: int = 5  # height: points a cell needs to be seen; ours
     cell_fill_frac: float = 0.5  # height: share of canopy points that makes a cell crop (FILLED): 0.5, the median height (depth noise grows with Z²); ours
+    crop_run_m: float = 0.5  # height: crop is FILLED cells in runs at least this long (a cotton canopy is 0.45-0.75 m along the row; shorter: noise, weeds); ours
     canopy_halfwidth_m: float = 0.2  # height: a row's corridor, either side of its centre (cotton canopies 0.45-0.75 m wide); ours
     canopy_reach_m: float = 13.0  # height: farthest vehicle x used (the sim's depth ends at 15 m; ±0.3 m height noise at 12 m, 320 px); ours
     gap_max_m: float = 3.5  # height: no crop for this long after a row's end: longer than the field's longest gap in a row (cotton seed 0: 4.1 m stem to stem, 3.5 m between canopies); ours
