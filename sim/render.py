@@ -330,7 +330,7 @@ class Renderer:
         r_dil_m = max(0.03, 3 * band.texel_m)
         r = max(1, int(math.ceil(r_dil_m / band.texel_m)))
         d["r_dil_m"] = r_dil_m
-        d["dil"] = dil = cv2.dilate(hm, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        dil = cv2.dilate(hm, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
         # a max pyramid by dilation radius (2.5 texels, r, 9r) for long safe jumps of the rays
         r0 = 2.5 * band.texel_m
         rr0 = max(1, int(math.ceil(r0 / band.texel_m)))
@@ -342,7 +342,15 @@ class Renderer:
         d["dil_levels"] = levels
         # the surface and its dilations in one image (remap takes up to 4 channels)
         assert len(levels) <= 3, "Renderer.PYRAMID: at most one extra level"
-        d["surf4"] = np.ascontiguousarray(np.dstack([hm] + [Hk for _, Hk in levels]))
+        # everything the ray-caster samples is stored transposed (field y along rows): an image
+        # row of a camera looking along the rows walks along field y, so its samples then lie in
+        # neighbouring texels of one row of memory, not one row each (remaps take maps (my, mx))
+        d["surf4"] = np.ascontiguousarray(np.dstack([hm] + [Hk for _, Hk in levels]).transpose(1, 0, 2))
+        d["dil"] = np.ascontiguousarray(dil.T)
+        d["heightT"] = np.ascontiguousarray(hm.T)
+        for k in ("bgra", "wall_ref", "wall_ceil"):
+            if d.get(k) is not None:
+                d[k] = np.ascontiguousarray(np.swapaxes(d[k], 0, 1))
         d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
         return d
 
@@ -549,7 +557,7 @@ class Renderer:
         # near the same surface (within SHARPEN_M), and the depth follows
         hz, u8 = buf["hz"][:n], buf["u8"][:n]
         for _ in range(self.SHARPEN_STEPS):
-            cv2.remap(P.height_m, mx, my, cv2.INTER_LINEAR, dst=hz, borderMode=cv2.BORDER_REPLICATE)
+            cv2.remap(band.heightT, my, mx, cv2.INTER_LINEAR, dst=hz, borderMode=cv2.BORDER_REPLICATE)
             cv2.absdiff(zb, hz, dst=px)
             cv2.compare(px, self.SHARPEN_M, cv2.CMP_LE, dst=u8)
             cv2.copyTo(hz, u8, zb)
@@ -560,12 +568,12 @@ class Renderer:
         # the top of its own texel neighbourhood (more than WALL_M below it: a wall). A boll's
         # column is white down to a little below its centre, a wall below that (`_wall_layers`)
         below = buf["below"][:n]
-        cv2.remap(band.wall_ref, mx, my, cv2.INTER_NEAREST, dst=below, borderMode=cv2.BORDER_REPLICATE)
+        cv2.remap(band.wall_ref, my, mx, cv2.INTER_NEAREST, dst=below, borderMode=cv2.BORDER_REPLICATE)
         cv2.subtract(below, zb, dst=below)
         if band.wall_rows:
             # (and a ray left in the air above a boll, by the upsampling or the sharpening, is not
             # on it: drawn as a wall, from the boll-free colour)
-            cv2.remap(band.wall_ceil, mx, my, cv2.INTER_NEAREST, dst=hz, borderMode=cv2.BORDER_REPLICATE)
+            cv2.remap(band.wall_ceil, my, mx, cv2.INTER_NEAREST, dst=hz, borderMode=cv2.BORDER_REPLICATE)
             cv2.compare(zb, hz, cv2.CMP_GT, dst=u8)
             np.maximum(below, np.float32(1e-3), out=below, where=u8.view(bool))
         np.clip(below, 0.0, 0.35, out=below)
@@ -581,7 +589,7 @@ class Renderer:
             cv2.threshold(below, 0.0, float(band.wall_rows), cv2.THRESH_BINARY, dst=py)
             cv2.add(my, py, dst=my)
         bgra = buf["bgra"][:n]
-        cv2.remap(band.bgra, mx, my, cv2.INTER_LINEAR, dst=bgra, borderMode=cv2.BORDER_REPLICATE)
+        cv2.remap(band.bgra, my, mx, cv2.INTER_LINEAR, dst=bgra, borderMode=cv2.BORDER_REPLICATE)
         sh = buf["sh"][:n]
         cv2.addWeighted(below, -1.3, below, 0.0, 1.0, dst=sh)
         if not ideal:
@@ -706,7 +714,7 @@ class Renderer:
                 mx[:, :n] += kx0
                 np.multiply(by0[act][None], d, out=my[:, :n])
                 my[:, :n] += ky0
-                h = cv2.remap(band.dil, mx.reshape(-1, 1024), my.reshape(-1, 1024), cv2.INTER_LINEAR,
+                h = cv2.remap(band.dil, my.reshape(-1, 1024), mx.reshape(-1, 1024), cv2.INTER_LINEAR,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=BV).reshape(nb, m)[:, :n]
                 hit = h >= zs[k0:k1, None]
                 first = np.multiply(hit.view(np.uint8), wts[:nb]).max(axis=0)
@@ -738,7 +746,7 @@ class Renderer:
             myv[:n] += ky
             mxv[n:] = -10
             myv[n:] = -10
-            r = cv2.remap(img, mxv.reshape(-1, 1024), myv.reshape(-1, 1024), cv2.INTER_LINEAR,
+            r = cv2.remap(img, myv.reshape(-1, 1024), mxv.reshape(-1, 1024), cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=BV4)
             return r.reshape(m, -1)[:n] if r.ndim == 3 else r.ravel()[:n]
 
