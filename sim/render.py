@@ -919,19 +919,18 @@ class Renderer:
         lap = np.abs(cv2.Laplacian(gray, cv2.CV_16S, ksize=3)).astype(np.float32)
         tex = cv2.blur(lap, (5, 5))
         holes_s |= (tex < 2.5) | (cv2.blur(gray, (3, 3)) >= 250)
-        holes = cv2.resize(holes_s.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
+        holes = cv2.resize(holes_s.view(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).view(bool)
         oy, ox = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
         # more speckle far away: speckle + 0.08 min(Z, 15) > 2.6, tested where it can pass
         rr, cc, sv = self._speck
         a, b = np.searchsorted(rr, (oy, oy + H))
         rr, cc, sv = rr[a:b], cc[a:b], sv[a:b]
         m = (cc >= ox) & (cc < ox + W)
-        rr, cc, sv = rr[m] - oy, cc[m] - ox, sv[m]
-        t = np.minimum(Zm[rr, cc], np.float32(15.0))
+        flat = (rr[m] - oy) * W + (cc[m] - ox)
+        t = np.minimum(np.take(Zm.reshape(-1), flat), np.float32(15.0))
         t *= np.float32(0.08)
-        t += sv
-        on = t > np.float32(2.6)
-        holes[rr[on], cc[on]] = True
+        t += sv[m]
+        holes.reshape(-1)[flat[t > np.float32(2.6)]] = True
         return holes
 
 
