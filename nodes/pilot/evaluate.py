@@ -20,10 +20,11 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   centre line's offset and angle in the vehicle frame with white noise (2 cm, 1 deg), a slowly
   varying error (1.5 cm, 1 s correlation), 100 ms latency, 5 % dropped frames and 3 % outliers
   (a neighbouring feature, 20-45 cm off).
-* `--vision detector`: the real rows detector instead (rowpilot.nodes.rows `detect`, the method
-  `--rows-method`, the field's row spacing as `expected_spacing_m`) on frames rendered by
-  rowpilot.sim (`Renderer`, `rig_preset("seed000", 640, 360)`, seed 000's camera) at the vehicle's
-  true pose, at `--vision-hz`, from `detector_lead_s` before the outage (so the fuser learns the
+* `--vision detector`: the real rows detector instead (rowpilot.nodes.rows `detect` with the
+  default graph's rows params, `GRAPH_ROWS`, or `--rows-preset none` RowsParams' defaults; the
+  method `--rows-method`, the field's row spacing as `expected_spacing_m`) on frames rendered by
+  rowpilot.sim (`Renderer`, `rig_preset("seed000", 640, 480)`, seed 000's camera at the default
+  graph's size, `--image-size`) at the vehicle's true pose, at `--vision-hz`, from `detector_lead_s` before the outage (so the fuser learns the
   detector's offset while RTK holds) to its end; its RowsMsg (rows node `to_message`) goes through
   the fuser node's own `line_obs` into the filter, 100 ms after the frame's stamp. Outside that
   window the run has no vision (rendering is the cost: ~0.3 s CPU a frame).
