@@ -75,3 +75,11 @@ def test_follow_rows_publishes_no_step_when_rtk_returns():
     new = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
     assert old.xte_step_max_cm > 4.0
     assert new.xte_step_max_cm < 2.5 and new.xte_max_cm < new.row_half_width_cm
+
+
+def test_hard_field_outage_holds_5_cm_with_adaptive_vision_noise():
+    """--difficulty hard, seed 1, 60 m, 30 s outage: vision twice as noisy as the fuser's nominal
+    sigma. The second session's fuser (fixed noise, 99 % gate) weaved to 9.61 cm RMS here; with
+    the noise matched to the innovations (nodes/fuser/adaptive.py) 3.44 cm."""
+    r = evaluate.run(evaluate.Scenario(seed=1, length_m=60.0, outage_s=30.0, difficulty="hard"))
+    assert r.xte_rms_outage_cm <= 5.0 and r.xte_max_outage_cm < r.row_half_width_cm
