@@ -215,7 +215,9 @@ def end_turn(st: FuserState, params: FuserParams) -> FuserState:
         J = np.ones(model.NX)
         J[[model.B_ROWS, model.B_EDGE, model.W_ROWS]] = -1.0  # the rows' angle to the line: unchanged
         est = replace(est, x=est.x * J, P=est.P * np.outer(J, J))
-        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m)
+        # the offsets (and so the refused lines' innovations) change sign: a run of refused lines
+        # collected before the turn is no evidence after it
+        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m, vision_refused={})
         counters = _count(st, "direction_flips")
     return replace(st, est=est, row=st.line.nearest_row(x[:2]), direction=direction, counters=counters)
 

@@ -143,3 +143,13 @@ def test_adaptive_gnss_aid_noise_learns_a_noisier_course():
                                                 course_rad=course), params)
     (lam,) = adaptive.noise_factors(st.noise_windows["cog"], params.gnss_aid_max_scale, params.noise_min_samples)
     assert 4.0 < lam < 16.0
+
+
+def test_unknown_noise_modes_are_config_errors():
+    from rowpilot.errors import ConfigError
+
+    for bad in (dict(vision_noise="robust"), dict(gnss_aid_noise="robust")):
+        params = FuserParams(follow="line", **bad)
+        st, _ = _off_in_an_outage(params, off_m=0.0)
+        with pytest.raises(ConfigError):
+            _drive(st, params, 0.0, seconds=0.1)
