@@ -69,7 +69,9 @@ class FuserParams:
     sigma_vision_lateral_m: float = 0.02  # at confidence 1; sigma grows as 1/sqrt(confidence), ours
     sigma_vision_heading_rad: float = 0.02  # ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
-    vision_gate_prob: float = 0.999  # chi-square (2 dof) Mahalanobis gate, ours (0.99 before the noise was adapted: with R matched to the noise, 3.7 sigma; the eval's outliers lie 4-9 sigma out)
+    # The vision gate: 0.99 before the noise was adapted; with R matched to the noise 0.999 is 3.7
+    # sigma, and the eval's outliers (20-45 cm) lie 4-9 sigma out.
+    vision_gate_prob: float = 0.999  # chi-square (2 dof) Mahalanobis gate, ours
     # How the vision noise is known (adaptive.py). "fixed": sigma_vision_* (over confidence) and the
     # hard gate, as in the first sessions; "adaptive": those sigmas are the floor, scaled up online by
     # robust covariance matching on the last noise_window innovations of the source (refused ones
@@ -98,7 +100,10 @@ class FuserParams:
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = 0.1  # the followed line moves sideways at most this many m per m driven (no jumps), ours
-    follow_carry: Literal["common", "none"] = "common"  # "common": the shift an update gives vehicle and rows alike is published at once (no xte step when RTK returns); "none": all rate-limited (the second session's)
+    # follow_carry "common": the shift an update gives vehicle and rows alike is published at once
+    # (no xte step when RTK returns; the offset limit widened by the position's sigma); "none":
+    # every change of the row offset rate-limited (the second session's).
+    follow_carry: Literal["common", "none"] = "common"  # what of a row offset change is published at once (see above)
     follow_max_offset_m: float = 0.25  # ... and stays within this of the guidance line (a wrong detector cannot take the rover out of the row), ours
     use_edge: bool = True  # fuse the edge node's crop edge
 
@@ -109,7 +114,9 @@ class FuserParams:
     q_position_m2ps: float = 1e-5  # position random walk (wheel slip), m^2/s, ours
     q_yaw_rad2ps: float = 1e-5  # heading random walk, rad^2/s, ours
     q_accel_m2ps3: float = 0.05  # speed random walk, (m/s)^2/s, ours
-    q_yaw_accel_rad2ps3: float = 0.03  # yaw-rate random walk, (rad/s)^2/s, ours: the sim rover's yaw rate against this model over 0.1 s, 0.022 (default) / 0.049 (hard); 0.01 before
+    # Yaw rate: 0.01 before; the sim rover's yaw rate against this model over the 0.1 s between
+    # measurements (RTK runs) is 0.022 (default) / 0.049 (hard) (rad/s)^2/s.
+    q_yaw_accel_rad2ps3: float = 0.03  # yaw-rate random walk, (rad/s)^2/s, ours
     q_vision_offset_m2ps: float = 1e-6  # random walk of the rows/edge line offsets, m^2/s, ours
     sigma_vision_offset_m: float = 0.10  # prior 1-sigma of those offsets, ours
     max_step_s: float = 0.05  # prediction sub-step, s
