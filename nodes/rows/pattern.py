@@ -24,6 +24,17 @@ Readings and departures:
   nearest line is within `ransac_tolerance_m` (the paper gives no value).
 * `theta_range_deg` < 180 searches θ only that far either side of 90° (rows roughly ahead), a speed
   option; 180 is the paper's θ ∈ [0, π).
+
+Not in the paper (ours, all off by default; `rowpilot eval rows`'s presets use them):
+* `segment_colour`: the index (`colour_index`: TGI, or ExG / ExG−ExR / CIVE as the CRBD detector
+  computes them) smoothed by a Gaussian of `colour_smooth_px`, thresholded at the paper's fixed 0.06,
+  at the soil's median + `colour_noise_k` robust σ ("noise"), or by Otsu ("otsu"; with seedlings on
+  ~0.5 % of the pixels Otsu splits the soil instead). Per-pixel colour noise of σ = 6 counts alone
+  puts 2 % of the soil above TGI 0.06; smoothed and cut at 3σ, 0.1 %.
+* `hough_score="excess"`: H_P − total weight / s, the support over what a row-free map gives (the mean
+  of H_P over o at any θ): with the paper's plain support a finer comb collects more weeds and noise
+  and s− wins on sparse seedlings. The same bound holds after subtracting (it depends on s only).
+* `pattern_refine="lsq"`: the pattern's rows re-fitted as weighted centre lines (`refine_pattern`).
 """
 from __future__ import annotations
 
@@ -147,8 +158,9 @@ def _median(v: np.ndarray) -> float:
 
 
 def feature_map_colour(bgr: np.ndarray, camera: Camera, params: RowsParams = RowsParams()) -> FeatureMap:
-    """§III-a: TGI > threshold, each pixel's ray meets the ground in a cell whose weight grows by the
-    index; weights × squared distance from the camera; the best `keep_colour` of cells kept."""
+    """§III-a: TGI > threshold (`segment_colour`; the paper's by default), each pixel's ray meets the
+    ground in a cell whose weight grows by the index (above the soil's median, for the adaptive
+    thresholds); weights × squared distance from the camera; the best `keep_colour` of cells kept."""
     if bgr.shape[:2] != (camera.height, camera.width):
         raise ShapeError(f"colour image {bgr.shape[:2]} does not match the calibration ({camera.height}, {camera.width})")
     g, thr, floor = segment_colour(bgr, params)
