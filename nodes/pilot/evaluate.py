@@ -115,7 +115,7 @@ class Scenario:
     vision_source: str = "model"  # "model" (truth + modelled noise) | "detector" (rows detector on rendered frames)
     rows_method: str = "pattern"  # --vision detector: RowsParams.method (the default graph's)
     rows_feature: str = "depth"  # --vision detector, method pattern: RowsParams.feature
-    rows_preset: str = "graph"  # --vision detector: "graph": the default graph's rows params (GRAPH_ROWS); "none": RowsParams' defaults (before)
+    rows_preset: str = "graph"  # --vision detector: "graph": the default graph's rows params (GRAPH_ROWS); "auto": nodes/rows' cotton preset; "none": RowsParams' defaults (before)
     vision_hz: float = 10.0
     detector_lead_s: float = 10.0  # --vision detector: frames from this long before the outage
     image_size: tuple = (640, 480)  # the default graph's camera (sim_camera 640 x 480, the cotton rig); (640, 360) before
@@ -165,10 +165,14 @@ def rows_params_for(fld, sc: "Scenario"):
 
     if sc.rows_preset == "graph":
         base = dict(GRAPH_ROWS, method=sc.rows_method, feature=sc.rows_feature)
+    elif sc.rows_preset == "auto":  # the rows evaluation's cotton preset as it is now, graph.yaml's depth_stride
+        from rowpilot.nodes.rows.evaluate import AUTO
+
+        base = dict(AUTO["cotton"][0], depth_stride=GRAPH_ROWS["depth_stride"])
     elif sc.rows_preset == "none":
         base = dict(method=sc.rows_method, feature=sc.rows_feature)
     else:
-        raise ValueError(f"rows_preset: expected 'graph' or 'none', found {sc.rows_preset!r}")
+        raise ValueError(f"rows_preset: expected 'graph', 'auto' or 'none', found {sc.rows_preset!r}")
     p = RowsParams(**base, expected_spacing_m=float(fld.row_spacing_m))
     p.validate()
     return p
@@ -375,9 +379,10 @@ def main(argv: list[str] | None = None) -> int:
                          "cotton at the time, `rowpilot eval rows --field cotton --method pattern --feature depth`)")
     ap.add_argument("--rows-feature", choices=("colour", "depth"), default="depth",
                     help="--vision detector with --rows-method pattern: its feature map (default depth)")
-    ap.add_argument("--rows-preset", choices=("graph", "none"), default="graph",
+    ap.add_argument("--rows-preset", choices=("graph", "auto", "none"), default="graph",
                     help="--vision detector: the default graph's rows params (graph: keep_depth 0.5, min_height_m "
-                         "0.15, min_pattern_cells 100, theta_range_deg 20, depth_stride 4) or RowsParams' defaults")
+                         "0.15, min_pattern_cells 100, theta_range_deg 20, depth_stride 4), the rows evaluation's "
+                         "current cotton preset (auto, depth_stride 4) or RowsParams' defaults (none)")
     ap.add_argument("--image-size", default="640x480",
                     help="--vision detector: rendered frame size (default 640x480, the default graph's camera)")
     ap.add_argument("--vision-hz", type=float, default=None,
@@ -422,7 +427,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.vision == "detector":  # the same outage with the modelled vision (10 Hz), for comparison
         runs["outage_model"] = Scenario(args.seed, args.length_m, outage_s=30.0, **common)
-    preset = "the default graph's rows params" if args.rows_preset == "graph" else "RowsParams defaults"
+    preset = {"graph": "the default graph's rows params", "auto": "the rows evaluation's cotton preset",
+              "none": "RowsParams defaults"}[args.rows_preset]
     what = "modelled vision" if args.vision == "model" else \
         (f"rows detector {args.rows_method}{'/' + args.rows_feature if args.rows_method == 'pattern' else ''} "
          f"({preset}, {args.image_size}) at {hz:g} Hz")

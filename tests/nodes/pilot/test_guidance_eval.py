@@ -83,3 +83,20 @@ def test_hard_field_outage_holds_5_cm_with_adaptive_vision_noise():
     the noise matched to the innovations (nodes/fuser/adaptive.py) 3.44 cm."""
     r = evaluate.run(evaluate.Scenario(seed=1, length_m=60.0, outage_s=30.0, difficulty="hard"))
     assert r.xte_rms_outage_cm <= 5.0 and r.xte_max_outage_cm < r.row_half_width_cm
+
+
+def test_detector_runs_use_the_default_graphs_rows_params():
+    """--vision detector's rows params are graph.yaml's rows node's (on cotton seed 0, the default
+    graph's field, expected_spacing_m included): a change there shows up here."""
+    from pathlib import Path
+
+    import yaml
+
+    from rowpilot.sim.field import make_field
+
+    graph = yaml.safe_load((Path(__file__).resolve().parents[3] / "graph.yaml").read_text())
+    rows = next(n for n in graph["nodes"] if n["name"] == "rows")["params"]
+    p = evaluate.rows_params_for(make_field("cotton", 0, row_length_m=40.0), evaluate.Scenario())
+    for key, value in rows.items():
+        assert getattr(p, key) == value, key
+    assert evaluate.Scenario().image_size == (640, 480)
