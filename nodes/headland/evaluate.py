@@ -207,7 +207,8 @@ def closed_loop_turn(field, rig, p, seed: int, verbose: bool = True, replan_s: f
             g = (path_xy[i - 1, 0] - L) / max(path_xy[i - 1, 0] - path_xy[i, 0], 1e-9)
             path_cm = (path_xy[i - 1, 1] + g * (path_xy[i, 1] - path_xy[i - 1, 1]) - y_next) * 100.0
             if verbose:
-                print(f"turn: the planned path re-enters {path_cm:+.1f} cm from the next row's centre, the rover "
+                print(f"turn: the planned path re-enters {path_cm:+.1f} cm from the next "
+                      f"{'pass' if field.kind == 'cotton' else 'row'}'s centre, the rover "
                       f"{(yc - y_next) * 100:+.1f} cm")
                 what = f"pass {k1} (between rows {k1} and {k1 + 1})" if field.kind == "cotton" else f"row {k1}"
                 print(f"turn: {tp.pattern} to the {'left' if tp.side > 0 else 'right'}, R = {tp.R:.2f} m, "
