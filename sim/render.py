@@ -87,6 +87,7 @@ class _Band:
         self.job: _Job | None = None             # the patch being built ahead of the vehicle
         self.last_pose: Pose | None = None
         self.back = False                        # the vehicle last moved backwards
+        self.turn = 0.0                          # the sign of the last yaw change (0: not turning)
 
 
 class _Job:
@@ -97,6 +98,7 @@ class _Job:
         self.thread: threading.Thread | None = None
         self.result: dict | None = None
         self.error: BaseException | None = None
+        self.turn = 0.0                             # the turn it was planned for
 
 
 class Renderer:
@@ -458,6 +460,8 @@ class Renderer:
             self._prefetch(band, pose, fp)
         return band.patch
 
+    TURN_AHEAD_RAD = math.pi / 4   # a turning view's prefetched patch covers this much more yaw
+
     def _prefetch(self, band: _Band, pose: Pose, fp) -> None:
         """Start building the patch for where the view will leave the current one."""
         last = band.last_pose
@@ -465,10 +469,20 @@ class Renderer:
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         if last is not None:
             dx, dy = pose.x_m - last.x_m, pose.y_m - last.y_m
-            if dx * dx + dy * dy > 1e-6:
+            moved = dx * dx + dy * dy > 1e-6
+            if moved:
                 band.back = dx * c + dy * s < 0
+            dyaw = math.remainder(pose.yaw_rad - last.yaw_rad, math.tau)
+            if abs(dyaw) > 1e-3:
+                band.turn = math.copysign(1.0, dyaw)
+            elif moved:
+                band.turn = 0.0
         if band.job is not None:
-            return
+            if band.job.turn == band.turn:
+                return
+            # the view started (or stopped) turning after this job was planned: plan again (the
+            # old build finishes in its thread and is dropped)
+            band.job = None
         ux, uy = (-c, -s) if band.back else (c, s)
         P = band.patch
         # distance along (ux, uy) before the footprint leaves the patch
@@ -481,7 +495,15 @@ class Renderer:
         d = max(0.0, d)
         ahead = Pose(pose.x_m + ux * d, pose.y_m + uy * d, pose.yaw_rad)
         win = self._window(band, ahead)
+        turn = band.turn
+        if turn:
+            # turning (on the spot, or at a headland): the view sweeps round; the window also
+            # covers the next TURN_AHEAD_RAD of yaw from here
+            for k in range(1, 4):
+                wk = self._window(band, Pose(pose.x_m, pose.y_m, pose.yaw_rad + turn * self.TURN_AHEAD_RAD * k / 3))
+                win = (min(win[0], wk[0]), min(win[1], wk[1]), max(win[2], wk[2]), max(win[3], wk[3]))
         job = _Job(win)
+        job.turn = turn
         old = band.patch
 
         def run():

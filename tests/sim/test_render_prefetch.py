@@ -1,0 +1,22 @@
+"""Renderer prefetch: patches are built ahead of the view, also when it turns on the spot."""
+import math
+
+import pytest
+
+from rowpilot.sim import Renderer, make_field, rig_preset
+
+
+@pytest.mark.parametrize("step_deg", [3.0, -4.0])
+def test_a_turn_on_the_spot_is_prefetched(step_deg):
+    """Only the first patch (before the first frame) is built inside a frame; the rest are ready or
+    being built when the turning view needs them."""
+    field = make_field("cotton", seed=1, row_length_m=20.0)
+    r = Renderer(field, rig_preset("seed000", 320, 180), prefetch=True)
+    x, y, yaw = field.start_pose()
+    x += 5.0
+    for k in range(int(360 / abs(step_deg))):
+        pose = (x, y, yaw + math.radians(step_deg) * k)
+        for band in r.bands:
+            r.ensure_patch(pose, band)
+    assert r.sync_builds == len(r.bands), (r.sync_builds, r.prefetch_hits)
+    assert r.prefetch_hits >= 4
