@@ -538,7 +538,7 @@ class Renderer:
         return min(self.bands, key=lambda b: b.texel_m).patch
 
     # ---------------------------------------------------------------- rendering
-    STRIP_ROWS = 32     # image rows per strip of the colour pass
+    STRIP_PIXELS = 65536    # pixels per strip of the colour pass (whole image rows)
 
     def _depth_error(self, Zm, noise, Zn):
         """Zn := depth in mm with stereo error, 1000 Z + k Z² noise (OpenCV's fused calls)."""
@@ -872,7 +872,7 @@ class Renderer:
         Zm = np.empty((H, W), np.float32)                  # optical-frame depth, metres
         # the colour pass goes through the image in strips of rows, so that its temporaries stay
         # in the CPU's cache (every step is per pixel)
-        S = max(1, min(self.STRIP_ROWS, H))
+        S = max(1, min(H, self.STRIP_PIXELS // W))
         buf = {k: np.empty((S, W), np.float32) for k in ("px", "py", "mx", "my", "hz", "below", "sh", "bx", "by")}
         buf["u8"] = np.empty((S, W), np.uint8)
         buf["bgra"] = np.empty((S, W, 4), np.uint8)
