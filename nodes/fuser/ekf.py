@@ -13,6 +13,7 @@ when the squared Mahalanobis distance r' S^-1 r of its innovation exceeds the ch
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -156,11 +157,21 @@ def update_speed(est: Estimate, speed_mps, sigma_mps, gate_prob=1.0):
 
 
 def update_line(est: Estimate, y0_m, phi_rad, sigma_y_m, sigma_phi_rad, line_xy, line_yaw, bias_index,
-                gate_prob, rows=False):
+                gate_prob, rows=False, seen_x_m=0.0):
     """A line seen by the camera, [y0_m, phi_rad] in the vehicle frame (see model.h_line), against
     the guidance line (line_xy (2,), line_yaw) in ENU shifted by the offset state x[bias_index]
-    (rows=True: and by the rows' wander and angle, follow "rows")."""
+    (rows=True: and by the rows' wander and angle, follow "rows").
+
+    seen_x_m: where ahead the camera saw the line. The lateral offset is compared there,
+    y0 + tan(phi) seen_x_m, with sigma_y_m, and independently the angle with sigma_phi_rad: a line
+    seen 1.2 m ahead is known to a few cm there, while its offset at the axle also carries
+    1.2 m x its angle's error. (At seen_x_m = 0: the axle.)"""
     R = np.diag([sigma_y_m**2, sigma_phi_rad**2])
-    return update(est, [y0_m, phi_rad], model.h_line(est.x, line_xy, line_yaw, bias_index, rows),
-                  model.H_line(est.x, line_xy, line_yaw, bias_index, rows), R, angle_rows=(1,),
-                  gate_prob=gate_prob)
+    h = model.h_line(est.x, line_xy, line_yaw, bias_index, rows)
+    H = model.H_line(est.x, line_xy, line_yaw, bias_index, rows)
+    z = [y0_m, phi_rad]
+    if seen_x_m:
+        z = [y0_m + math.tan(phi_rad) * seen_x_m, phi_rad]
+        H = np.vstack([H[0] + seen_x_m / math.cos(h[1]) ** 2 * H[1], H[1]])
+        h = np.array([h[0] + math.tan(h[1]) * seen_x_m, h[1]])
+    return update(est, z, h, H, R, angle_rows=(1,), gate_prob=gate_prob)

@@ -72,6 +72,7 @@ class LineObs:
     lateral_offset_m: float  # y (left +) where the line crosses the vehicle's x axis
     heading_rad: float  # the line's direction relative to the vehicle's x axis, counter-clockwise +
     confidence: float  # in [0, 1]
+    seen_x_m: float = 0.0  # where ahead the camera saw it (RowsMsg.seen_x_m); 0: at the axle
 
 
 @dataclass(frozen=True)
@@ -455,11 +456,12 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     origin, yaw = _row_line(st, k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     sy, sphi = params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale
+    seen_x = _seen_x(obs, params)
     if params.vision_noise == "adaptive":
         st, est, res = _adaptive_line_update(st, obs, sy, sphi, origin, yaw, bias_index, params)
     elif params.vision_noise == "fixed":
         est, res = ekf.update_line(st.est, obs.lateral_offset_m, obs.heading_rad, sy, sphi,
-                                   origin, yaw, bias_index, params.vision_gate_prob, follow_rows)
+                                   origin, yaw, bias_index, params.vision_gate_prob, follow_rows, seen_x)
     else:
         raise ConfigError("graph", None, "fuser.params.vision_noise",
                           f"expected 'adaptive' or 'fixed', found {params.vision_noise!r}")
@@ -483,7 +485,7 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
                                       params.noise_min_samples)
     sy2, sphi2 = sy * sy * ly, sphi * sphi * lphi
     args = (obs.lateral_offset_m, obs.heading_rad, math.sqrt(sy2), math.sqrt(sphi2), origin, yaw, bias_index,
-            params.vision_gate_prob, follow_rows)
+            params.vision_gate_prob, follow_rows, _seen_x(obs, params))
     est, res = ekf.update_line(st.est, *args)
     R = np.diag([sy2, sphi2])
     noise = dict(st.noise_windows)
@@ -512,6 +514,17 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
     return st, est, res
 
 
+def _seen_x(obs: LineObs, params: FuserParams) -> float:
+    """Where the line's lateral offset is compared (ekf.update_line): where the camera saw it
+    (vision_offset_at "seen"), or at the axle ("axle", the first sessions')."""
+    if params.vision_offset_at == "seen":
+        return obs.seen_x_m
+    if params.vision_offset_at == "axle":
+        return 0.0
+    raise ConfigError("graph", None, "fuser.params.vision_offset_at",
+                      f"expected 'seen' or 'axle', found {params.vision_offset_at!r}")
+
+
 def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
     """A line seen from the pose at obs.stamp_ns, re-expressed in the vehicle frame at est.stamp_ns
     (the camera's latency): the vehicle has since driven v dt along an arc turning by omega dt."""
@@ -527,7 +540,9 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
     phi = obs.heading_rad - dpsi
     # where it crosses the new x = 0: q + l (cos phi, sin phi) with qx + l cos phi = 0
     y0 = qy - qx * math.tan(phi)
-    return replace(obs, stamp_ns=est.stamp_ns, lateral_offset_m=y0, heading_rad=phi)
+    seen_x = c * (obs.seen_x_m - tx) + s * (obs.lateral_offset_m + math.tan(obs.heading_rad) * obs.seen_x_m - ty)
+    return replace(obs, stamp_ns=est.stamp_ns, lateral_offset_m=y0, heading_rad=phi,
+                   seen_x_m=seen_x if obs.seen_x_m else 0.0)
 
 
 def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:

@@ -46,7 +46,8 @@ def line_obs(msg, source: str) -> fuser.LineObs | None:
     conf = getattr(msg, "confidence", None)
     if conf is None:
         conf = VISION_QUALITY.get(str(getattr(msg, "quality", "none")), 0.0)
-    return fuser.LineObs(msg.stamp_ns, source, float(y0), float(phi), float(conf))
+    seen_x = getattr(msg, "seen_x_m", None)
+    return fuser.LineObs(msg.stamp_ns, source, float(y0), float(phi), float(conf), float(seen_x or 0.0))
 
 
 def load_map(path: str, datum: Datum, spacing_m: float) -> GuidanceLine:

@@ -68,6 +68,10 @@ class FuserParams:
     # --- vision (rows, edge): lateral offset and heading of the line in the vehicle frame
     sigma_vision_lateral_m: float = 0.02  # at confidence 1; sigma grows as 1/sqrt(confidence), ours
     sigma_vision_heading_rad: float = 0.02  # ours
+    # Where a line's lateral offset is compared: "seen" where the camera saw it (RowsMsg.seen_x_m;
+    # its error there is the detector's, independent of the angle's), "axle" at x = 0 as the rows
+    # message gives it (the first sessions': the angle's error times the distance ahead comes on top).
+    vision_offset_at: Literal["seen", "axle"] = "seen"  # "seen": the offset where the camera saw the line (RowsMsg.seen_x_m); "axle": at x = 0 (the first sessions'), ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
     # The vision gate: 0.99 before the noise was adapted; with R matched to the noise 0.999 is 3.7
     # sigma, and the eval's outliers (20-45 cm) lie 4-9 sigma out.

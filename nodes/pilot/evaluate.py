@@ -204,7 +204,7 @@ class RowsDetectorVision:
             self.params.method == "pattern" and self.params.feature == "depth")
         result, elapsed = detect(self.camera, self.params, bgr=None if uses_depth else bgr,
                                  depth_mm=depth if uses_depth else None)
-        msg = to_message(result, self.params, stamp_ns, elapsed, self.rig.width, self.rig.height)
+        msg = to_message(result, self.params, stamp_ns, elapsed, self.rig.width, self.rig.height, self.camera)
         self.counts[msg.quality] = self.counts.get(msg.quality, 0) + 1
         obs = line_obs(msg, "rows")
         if obs is not None and truth_line is not None:
