@@ -68,7 +68,7 @@ nodes:
     outputs: [edge]
   - name: headland             # the end of the rows ahead, and the turn into the next pass two rows over
     run: rowpilot.nodes.headland
-    params: {row_spacing_m: 1.828}
+    params: {row_spacing_m: 1.828, crop_feature: height}   # row ends from canopy height: plant gaps are no end
     inputs: {rgb: front/rgb, depth: front/depth, info: front/info, state: state}
     outputs: [headland]
 
@@ -83,9 +83,7 @@ nodes:
     outputs: [state]
   - name: pilot
     run: rowpilot.nodes.pilot
-    # `headland: headland` here makes it turn into the next pass at the row end; not yet in this
-    # graph: on cotton the headland node still takes gaps between plants for row ends mid-field
-    inputs: {state: state}
+    inputs: {state: state, headland: headland}   # at the row end it turns into the next pass
     outputs: {cmd: steer/cmd}
 
   # -- every session recorded: `rowpilot info out/session_000.mcap`, `rowpilot replay ...` -------
@@ -110,6 +108,7 @@ profiles:
       sim_gnss: null
       front_camera: null       # one OAK-D; a second camera's keys here bring the headland turns back
       headland: null
+      pilot: {inputs: {state: state}}   # no headland node: it follows its line past the row end
       camera: {run: rowpilot.drivers.oakd, params: {width: 1280, height: 720, fps: 30},
                    outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}, inputs: {}}
       gnss: {params: {port: /dev/ttyACM0, baud: 115200}}
