@@ -110,6 +110,7 @@ class Renderer:
     """
 
     COARSE = 8          # coarse march resolution divisor
+    SEAM_ROWS = 32      # image rows over which neighbouring levels of detail are cross-faded
     FINE = 4            # resolution divisor of the per-ray refinement
     SHARPEN_M = 0.05    # largest height change of the full-resolution fixed-point steps
     SHARPEN_STEPS = 1
@@ -193,9 +194,15 @@ class Renderer:
                 r0, r1 = start * blk, min(H, j * blk)
                 k = bl[start]
                 sl = slice(r0, r1)
-                bands.append(_Band(r0, r1, self.field.params.texel_m * 4 ** k,
-                                   min(base * 4 ** k, self.render_range_m) if k < nlev - 1 else self.render_range_m,
-                                   self.ax_v[sl], self.ay_v[sl], self.w[sl], self.down[sl]))
+                # a band but the last also casts the first SEAM_ROWS rows of the next one, so the
+                # two levels of detail are cross-faded there rather than meeting at a seam
+                r1e = min(H, r1 + self.SEAM_ROWS) if j < len(bl) else r1
+                sl = slice(r0, r1e)
+                band = _Band(r0, r1, self.field.params.texel_m * 4 ** k,
+                             min(base * 4 ** k, self.render_range_m) if k < nlev - 1 else self.render_range_m,
+                             self.ax_v[sl], self.ay_v[sl], self.w[sl], self.down[sl])
+                band.r1e = r1e
+                bands.append(band)
                 start = j
         return bands
 
@@ -546,17 +553,16 @@ class Renderer:
         cv2.multiply(Zn, noise, dst=Zn, scale=self.depth_k * 1000.0)
         cv2.scaleAdd(Zm, 1000.0, Zn, dst=Zn)
 
-    def _colour_rows(self, band, a, b, z, Zm, rgb, Cx, Cy, Cz, c, s, gain, ideal, buf, noise=None):
-        """Colour (into rgb) and depth Zm of image rows a..b of a band; z (the hit heights) is
-        sharpened in place. noise: (colour noise, depth noise, Zn) windows of the frame: the colour
-        noise is added and Zn gets the depth with its error (else neither is done here)."""
+    def _colour_rows(self, band, a, b, zb, desc, out, Cx, Cy, Cz, c, s, gain, ideal, buf, noise=None):
+        """Colour (into out, (b - a, W, 3)) and depth (desc, metres) of image rows a..b cast by a
+        band; zb (their hit heights) is sharpened in place. noise: (colour noise, depth noise, Zn)
+        rows a..b of the frame's windows: the colour noise is added and Zn gets the depth with its
+        error (else neither is done here)."""
         n = b - a
         P = band.patch
         j0, j1 = a - band.r0, b - band.r0
-        zb = z[a:b]
         lev = band.levels[2]
         ax, ay, wb = lev[0][j0:j1], lev[1][j0:j1], lev[2][j0:j1]
-        desc = Zm[a:b]                                       # Cz - z here, times w at the end
         px, py, mx, my, bx, by = (buf[k][:n] for k in ("px", "py", "mx", "my", "bx", "by"))
         Czf = np.float32(Cz)
         inv = 1.0 / P.texel_m
@@ -616,15 +622,15 @@ class Renderer:
         cv2.addWeighted(below, -1.3, below, 0.0, 1.0, dst=sh)
         if not ideal:
             cv2.multiply(sh, self._vignette[a:b], dst=sh, scale=gain)
-        out = rgb[a:b]
         cv2.cvtColor(bgra, cv2.COLOR_BGRA2BGR, dst=out)
         sh3 = buf["sh3"][:n]
         cv2.cvtColor(sh, cv2.COLOR_GRAY2BGR, dst=sh3)
         cv2.multiply(out, sh3, dst=out, dtype=cv2.CV_8U)
         np.multiply(desc, wb, out=desc)
         if noise is not None:
-            cv2.addWeighted(out, 1.0, noise[0][a:b], 1.0, -128.0, dst=out)
-            self._depth_error(desc, noise[1][a:b], noise[2][a:b])
+            cv2.addWeighted(out, 1.0, noise[0], 1.0, -128.0, dst=out)
+            if noise[2] is not None:
+                self._depth_error(desc, noise[1], noise[2])
 
     def _wall_jitter(self, band: _Band, texel_m: float):
         """The wall texture's displacement per metre below the top (texels), fixed per band."""
@@ -632,7 +638,7 @@ class Renderer:
         j = getattr(band, "_jitter", None)
         if j is None or j[0] != key:
             k = np.float32(self.wall_amp_m / texel_m / 0.02)
-            sl = slice(band.r0, band.r1)
+            sl = slice(band.r0, band.r1e)
             j = band._jitter = (key, self._wall_jx[sl] * k, self._wall_jy[sl] * k)
         return j[1], j[2]
 
@@ -848,7 +854,10 @@ class Renderer:
         pose = as_pose(pose)
         out = np.empty((self.rig.height, self.rig.width), np.float32)
         for band in self.bands:
-            out[band.r0:band.r1] = self._band_height(band, pose)
+            zb = self._band_height(band, pose)
+            n = band.r1 - band.r0
+            out[band.r0:band.r1] = zb[:n]
+            band.z_ext = zb[n:]                  # the next band's first rows, at this level of detail
         return out
 
     def render(self, pose, seed: int | np.random.Generator = 0, out_rgb: np.ndarray | None = None,
@@ -885,9 +894,24 @@ class Renderer:
             oy2, ox2 = int(rng.integers(0, self.pad)), int(rng.integers(0, self.pad))
             Zn = np.empty((H, W), np.float32)
             noise = (self._cnoise[oy:oy + H, ox:ox + W], self._dnoise[oy2:oy2 + H, ox2:ox2 + W], Zn)
+        fades = []
         for band in self.bands:
             for a in range(band.r0, band.r1, S):
-                self._colour_rows(band, a, min(band.r1, a + S), z, Zm, rgb, Cx, Cy, Cz, c, s, gain, ideal, buf, noise)
+                b = min(band.r1, a + S)
+                nz = None if noise is None else (noise[0][a:b], noise[1][a:b], noise[2][a:b])
+                self._colour_rows(band, a, b, z[a:b], Zm[a:b], rgb[a:b], Cx, Cy, Cz, c, s, gain, ideal, buf, nz)
+            if band.r1e > band.r1:
+                # the next band's first rows at this level of detail, to cross-fade with
+                a, b = band.r1, band.r1e
+                ext = np.empty((b - a, W, 3), np.uint8)
+                nz = None if noise is None else (noise[0][a:b], None, None)
+                self._colour_rows(band, a, b, band.z_ext, np.empty((b - a, W), np.float32), ext,
+                                  Cx, Cy, Cz, c, s, gain, ideal, buf, nz)
+                fades.append((a, b, ext))
+        for a, b, ext in fades:
+            # from this level of detail at the seam to the next one SEAM_ROWS rows below it
+            t = ((np.arange(b - a, dtype=np.float32) + 0.5) / (b - a))[:, None, None]
+            rgb[a:b] = np.clip(ext * (1 - t) + rgb[a:b] * t + 0.5, 0, 255).astype(np.uint8)
         zlo, zhi = cv2.minMaxLoc(Zm)[:2]
         everywhere = self.all_near and zhi < self.render_range_m     # every pixel inside the range
         inside = self.down if everywhere else self.down & (Zm < self.render_range_m)
