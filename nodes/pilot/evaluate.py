@@ -33,7 +33,9 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   doubled (`GnssParams.noise_scale` 2, as drivers/sim_gnss does for "hard") with 1 % garbled, 1 %
   truncated and 2 % dropped sentences, twice the Doppler velocity error (0.1 m/s), and the vision
   model's noise, misses and outliers doubled.
-* `--turn`: a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py).
+* `--turn`: a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py);
+  `--turn --follow rows`: the default graph's case, on cotton with the rows' modelled vision fused
+  (sigma 0.10 m / 0.10 rad), the turn into the pass two rows over, scored 20-40 m after re-entry.
 * Vehicle and receiver are the simulator's: `rowpilot.sim.vehicle` (the articulated rover of seed
   000 with a steering actuator: 0.1 s dead time, 20 deg/s slew, 35 deg limit) and
   `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
@@ -412,7 +414,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.turn:
         from rowpilot.nodes.pilot.turn_eval import main_turn
 
-        return main_turn(args.seed, args.difficulty, pp, args.quiet)
+        return main_turn(args.seed, args.difficulty, pp, args.quiet, follow=args.follow,
+                         fuser_params=_fuser_set(FuserParams(), args.fuser_set))
     if args.rows_off_line:
         return _main_rows_off_line(args, pp)
     hz = args.vision_hz or (5.0 if args.vision == "detector" else 10.0)

@@ -39,7 +39,7 @@ from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.node import to_message as state_message
 from rowpilot.nodes.fuser.params import FuserParams
 from rowpilot.nodes.pilot import pilot
-from rowpilot.nodes.pilot.evaluate import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, _obs, gnss_params_for
+from rowpilot.nodes.pilot.evaluate import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, _obs, gnss_params_for
 from rowpilot.nodes.pilot.node import headland_path
 from rowpilot.nodes.pilot.params import PilotParams
 
@@ -56,6 +56,12 @@ class TurnScenario:
     velocity_noise_mps: float = 0.05
     headland: str = "detector"  # "detector": rendered frames through nodes/headland; "truth": the sim's row end, planned by nodes/headland/path.py
     count_turns: bool = True  # False: the fuser is not told the turn is done (commands without SteerCmd.turns), as before
+    field: str = "soybean"  # "cotton": the default graph's field (0.914 m rows, the rover straddles one; the turn goes into the pass two rows over)
+    vision: bool = False  # the rows' centre line fused (evaluate.VisionModel on the pass the rover straddles), in the rows only
+    seen_x_m: float = 1.2  # --vision: where ahead the modelled camera sees the line (RowsMsg.seen_x_m)
+    guidance: str = "map"  # "map": the followed row mapped; "ab": a straight AB line along its two ends (the rows wander off it; the default graph's)
+    turn_side: str = ""  # HeadlandParams.turn ("left" / "right"); "": its default
+    score_from_m: float = 0.0  # the window [score_from_m, after_m] after re-entry scored by window_rms_cm / window_max_cm
 
 
 @dataclass(frozen=True)
@@ -72,6 +78,8 @@ class TurnResult:
     duration_s: float
     pattern: str
     log: tuple
+    window_rms_cm: float = math.nan  # true offset from the next pass's centre, RMS over [score_from_m, after_m] after re-entry
+    window_max_cm: float = math.nan  # ... its largest magnitude there
 
 
 def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
@@ -86,28 +94,53 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
     from rowpilot.sim.field import make_field
     from rowpilot.sim.geo import enu_to_geodetic
 
-    fld = make_field("soybean", sc.seed, difficulty=sc.difficulty)
+    if sc.field not in ("soybean", "cotton"):
+        raise ValueError(f"field: expected 'soybean' or 'cotton', found {sc.field!r}")
+    cotton = sc.field == "cotton"
+    fld = make_field(sc.field, sc.seed, difficulty=sc.difficulty)
     hp = HeadlandParams()
+    if cotton:  # the default graph's headland: into the pass two rows over
+        hp = replace(hp, row_spacing_m=2.0 * float(fld.row_spacing_m))
+    if sc.turn_side:
+        hp = replace(hp, turn=sc.turn_side)
     rig = eval_rig()
     calib = Calib.from_info(rig.info(0))
     L_end = float(fld.headland_x_m)
     datum_t = (fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
     datum = Datum(*datum_t)
-    # the followed row: the centre ridge's middle row (start_pose's), mapped in WGS84; its
-    # parallels every headland row_spacing_m (the ridge spacing): the rows a turn goes into
+    # the followed row: soybean, the centre ridge's middle row (start_pose's), its parallels every
+    # headland row_spacing_m (the ridge spacing): the rows a turn goes into; cotton, the centre line
+    # between the two rows the rover straddles, its parallels every 0.914 m row spacing (the fuser's)
     y_rows0 = np.asarray(fld.row_y0_m)
+    if cotton:
+        y_rows0 = 0.5 * (y_rows0[:-1] + y_rows0[1:])
     k0 = int(np.argmin(np.abs(y_rows0)))
     xs = np.arange(-20.0, L_end + 20.0, 0.5)
     lat, lon, _ = enu_to_geodetic(xs, y_rows0[k0] + fld.row_shift_m(xs), 0.0, *datum_t)
     e, n, _ = datum.to_enu(lat, lon)
     spacing = float(hp.row_spacing_m)
-    fp = replace(fuser_params or FuserParams(), guidance="map", row_spacing_m=spacing,
+    fuser_spacing = float(fld.row_spacing_m) if cotton else spacing
+    fp = replace(fuser_params or FuserParams(), guidance="map", row_spacing_m=fuser_spacing,
                  datum_lat_deg=datum.lat_deg, datum_lon_deg=datum.lon_deg, datum_alt_m=datum.alt_m,
-                 use_rows=False, use_edge=False)
+                 use_rows=sc.vision, use_edge=False)
     vp = simveh.VehicleParams()
     fp = replace(fp, antenna_x_m=vp.antenna_xyz_m[0], antenna_y_m=vp.antenna_xyz_m[1])
     pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
-    st = fuser.with_line(fuser.empty(fp), GuidanceLine.from_path(np.stack([e, n], axis=1), spacing))
+    if sc.guidance == "map":
+        guide = GuidanceLine.from_path(np.stack([e, n], axis=1), fuser_spacing)
+    elif sc.guidance == "ab":  # as evaluate.run's: A and B at the two ends of the row, at its start's y
+        a_xy = enu_to_geodetic(np.array([xs[0], xs[-1]]), np.full(2, y_rows0[k0]), 0.0, *datum_t)
+        ea, na, _ = datum.to_enu(a_xy[0], a_xy[1])
+        guide = GuidanceLine.from_points((ea[0], na[0]), (ea[1], na[1]), fuser_spacing, "ab")
+    else:
+        raise ValueError(f"guidance: expected 'map' or 'ab', found {sc.guidance!r}")
+    st = fuser.with_line(fuser.empty(fp), guide)
+    vis = VisionModel(np.random.default_rng([sc.seed, 10]))
+    if sc.difficulty == "hard":
+        vis = replace(vis, sigma_white_m=2 * vis.sigma_white_m, sigma_white_rad=2 * vis.sigma_white_rad,
+                      sigma_slow_m=2 * vis.sigma_slow_m, p_drop=2 * vis.p_drop, p_outlier=2 * vis.p_outlier)
+    vision_every = PHYSICS_HZ // 10
+    pending_vision: list = []
 
     x0 = L_end - sc.start_before_m
     veh = simveh.VehicleState(x_m=x0, y_m=float(y_rows0[k0] + fld.row_shift_m(x0)),
@@ -152,7 +185,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
             next_frame = t + sc.frame_period_s
             frames += 1
             if sc.headland == "truth":
-                msg = _truth_headland(fld, veh, rig, hp, now_ns)
+                msg = _truth_headland(fld, veh, rig, hp, now_ns, centre=cotton)
             else:
                 bgr, depth = render(fld, (veh.x_m, veh.y_m, veh.yaw_rad), rig, seed=1000 * sc.seed + frames)
                 det = detect(bgr, depth, calib, hp)
@@ -168,6 +201,12 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
                 if turn.phase != before:
                     log.append(f"t={t:6.2f} s: headland {msg.distance_m:.2f} m ahead, path offered ({msg.pattern}, "
                                f"{msg.turn}): {before} -> {turn.phase}")
+        if sc.vision and i % vision_every == 0 and veh.x_m <= L_end - 0.5:
+            m = _vision(vis, fld, veh, y_rows0[k0], float(fld.row_spacing_m), vision_every / PHYSICS_HZ)
+            if m is not None:
+                pending_vision.append((t + 0.1, fuser.LineObs(now_ns, "rows", m[0], m[1], m[2], sc.seen_x_m)))
+        while pending_vision and pending_vision[0][0] <= t + 1e-9:
+            st, _ = fuser.on_line(st, pending_vision.pop(0)[1], fp)
         if i % (PHYSICS_HZ // PILOT_HZ) == 0:
             out = fuser.output(st, now_ns, fp)
             before = turn.phase
@@ -204,15 +243,36 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
                           frames, plans, t, pattern, tuple(log + ["the rover did not come back into the rows"]))
     arr = np.asarray(tail)
     last5 = arr[arr[:, 0] >= arr[-1, 0] - 5.0]
+    win = arr[arr[:, 0] >= sc.score_from_m]
+    w_rms = float(100 * np.sqrt(np.mean(win[:, 1] ** 2))) if len(win) else math.nan
+    w_max = float(100 * np.max(np.abs(win[:, 1]))) if len(win) else math.nan
     return TurnResult(float(100 * arr[-1, 1]), float(100 * np.sqrt(np.mean(last5[:, 1] ** 2))), float(arr[-1, 2]),
                       float(landing), out.line_index, out.line_direction, last_turns, frames, plans, t, pattern,
-                      tuple(log))
+                      tuple(log), w_rms, w_max)
 
 
-def _truth_headland(fld, veh, rig, hp, now_ns):
+def _vision(vis, fld, veh, y_mid0: float, spacing: float, dt: float):
+    """The modelled rows line (evaluate.VisionModel) of the pass the rover straddles: the centre
+    line nearest to it of those every `spacing` from y_mid0 (+ the rows' shift), as driven (either
+    way along the rows); None when the rover is not within 20 deg of the rows or nothing is seen."""
+    slope = float(fld.row_slope(veh.x_m))
+    row_dir = math.atan(slope)
+    phi = math.remainder(row_dir - veh.yaw_rad, 2 * math.pi)
+    back = abs(phi) > 0.5 * math.pi
+    if back:
+        phi = math.remainder(phi + math.pi, 2 * math.pi)
+    if abs(phi) > math.radians(20.0):
+        return None
+    u = (veh.y_m - y_mid0 - float(fld.row_shift_m(veh.x_m))) / spacing
+    d = (u - round(u)) * spacing / math.sqrt(1.0 + slope * slope)  # left of the line as the rows run (+x)
+    return vis.measure(-d if back else d, phi, dt)
+
+
+def _truth_headland(fld, veh, rig, hp, now_ns, centre: bool = False):
     """HeadlandMsg of a perfect detector: the row end (the headland line on the vehicle's x axis)
     and the rows' heading and offset from the simulator's truth, in the camera's 1.5-10 m, turned
-    into the §2.5 path by nodes/headland/path.py."""
+    into the §2.5 path by nodes/headland/path.py. centre: the followed line is the centre between
+    the two rows nearest the rover on either side (cotton: it straddles one pass), not the nearest row."""
     from rowpilot.messages.headland import HeadlandMsg
     from rowpilot.nodes.headland.path import turn_path
     from rowpilot.sim import truth
@@ -224,7 +284,13 @@ def _truth_headland(fld, veh, rig, hp, now_ns):
         return None
     heading = t.rows[0].heading_rad if t.rows else 0.0
     near = min(t.rows, key=lambda r: abs(r.offset_m)) if t.rows else None
-    tp = turn_path((float(d), 0.0), float(heading), float(near.offset_m if near else 0.0), hp)
+    off = float(near.offset_m if near else 0.0)
+    if centre and t.rows:
+        left = [r.offset_m for r in t.rows if r.offset_m >= 0.0]
+        right = [r.offset_m for r in t.rows if r.offset_m < 0.0]
+        if left and right:
+            off = 0.5 * (min(left) + max(right))
+    tp = turn_path((float(d), 0.0), float(heading), off, hp)
     return HeadlandMsg(stamp_ns=int(now_ns), detected=True, state="guidance", distance_m=float(d), x_m=float(d),
                        y_m=0.0, turn="left" if tp.side > 0 else "right", pattern=tp.pattern, radius_m=tp.R,
                        path_x_m=[float(v) for v in tp.points[:, 0]], path_y_m=[float(v) for v in tp.points[:, 1]])
@@ -240,16 +306,46 @@ def _view(out) -> pilot.StateView:
                            out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m, out.line_curvature_1pm)
 
 
-def main_turn(seed: int, difficulty: str, pilot_params: PilotParams, quiet: bool = False) -> int:
-    r = run_turn(TurnScenario(seed=seed, difficulty=difficulty), pilot_params=pilot_params)
+GRAPH_VISION_SIGMA = (0.10, 0.10)  # graph.yaml's fuser: sigma_vision_lateral_m, sigma_vision_heading_rad
+
+
+def follow_rows_scenario(seed: int = 0, difficulty: str = "default") -> TurnScenario:
+    """`--turn --follow rows`: the default graph's case: cotton, a straight AB line (the rows wander
+    off it), the rows' modelled vision fused,
+    40 m of the pass before the row end, a right turn (the recorded run's: line_index -2), scored
+    20-40 m after re-entry (truth headland, no render)."""
+    return TurnScenario(seed=seed, difficulty=difficulty, field="cotton", vision=True, headland="truth",
+                        start_before_m=40.0, after_m=40.0, score_from_m=20.0, turn_side="right",
+                        guidance="ab")
+
+
+def main_turn(seed: int, difficulty: str, pilot_params: PilotParams, quiet: bool = False,
+              follow: str | None = None, fuser_params: FuserParams | None = None) -> int:
+    fp = fuser_params or FuserParams()
+    if follow == "rows":
+        sc = follow_rows_scenario(seed, difficulty)
+        fp = replace(fp, follow="rows", sigma_vision_lateral_m=GRAPH_VISION_SIGMA[0],
+                     sigma_vision_heading_rad=GRAPH_VISION_SIGMA[1])
+    else:
+        sc = TurnScenario(seed=seed, difficulty=difficulty)
+        if follow is not None:
+            fp = replace(fp, follow=follow)
+    r = run_turn(sc, fuser_params=fp, pilot_params=pilot_params)
     if not quiet:
         for line in r.log:
             print(line)
-    print(f"turn: soybean seed {seed} ({difficulty}), {r.pattern} turn, {r.frames} frames, {r.plans} paths offered, "
+    what = "modelled rows vision, " if sc.vision else ""
+    print(f"turn: {sc.field} seed {seed} ({difficulty}), {what}fuser follow {fp.follow}, {r.pattern} turn, "
+          f"{r.frames} frames, {r.plans} paths offered, "
           f"{r.duration_s:.1f} s; fuser row {r.line_index} direction {r.direction:+d} after {r.turns} turn(s)")
-    print(f"turn: re-entered the rows {r.landing_cm:+.1f} cm from the next row's centre; 10 m later "
+    print(f"turn: re-entered the rows {r.landing_cm:+.1f} cm from the next row's centre; {sc.after_m:g} m later "
           f"{r.end_xte_cm:+.1f} cm (RMS over the last 5 m {r.end_rms_cm:.1f} cm), heading {r.end_heading_deg:+.2f} deg")
+    extra = ""
+    if sc.score_from_m > 0.0:
+        print(f"turn: true offset from the next pass's centre {sc.score_from_m:g}-{sc.after_m:g} m after re-entry: "
+              f"RMS {r.window_rms_cm:.1f} cm, max {r.window_max_cm:.1f} cm")
+        extra = f" turn_window_rms_cm={r.window_rms_cm:.1f} turn_window_max_cm={r.window_max_cm:.1f}"
     print(f"summary: turn_end_xte_cm={abs(r.end_xte_cm):.1f} turn_end_rms_cm={r.end_rms_cm:.1f} "
           f"turn_end_heading_deg={abs(r.end_heading_deg):.2f} turn_landing_cm={abs(r.landing_cm):.1f} "
-          f"line_index={r.line_index} direction={r.direction}")
+          f"line_index={r.line_index} direction={r.direction}{extra}")
     return 0
