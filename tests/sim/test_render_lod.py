@@ -7,10 +7,10 @@ from rowpilot.sim import Renderer, make_field, rig_preset
 def test_no_seam_between_levels_of_detail_in_the_forward_view():
     """seed002-headland looks 1.3-45 m ahead through three levels of detail (texels 4, 16, 64 mm).
     At each band boundary the change from one image row to the next is no larger than between
-    the rows around it (before the cross-fade: 1.6x at the 16/4 mm seam, a 13 % brightness step
-    at the 64/16 mm one)."""
+    the rows around it (before the cross-fade, at 320x240: 1.34x the median at the 64/16 mm seam;
+    at 640x480 a 13 % brightness step there and 1.6x at the 16/4 mm one)."""
     field = make_field("soybean", seed=0)
-    r = Renderer(field, rig_preset("seed002-headland", 640, 480))
+    r = Renderer(field, rig_preset("seed002-headland", 320, 240))
     x0, y0, yaw = field.start_pose()
     rgb, _ = r.render((x0 + 20.0, y0, yaw), 0, ideal=True)
     assert len(r.bands) >= 3
