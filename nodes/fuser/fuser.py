@@ -218,7 +218,10 @@ def end_turn(st: FuserState, params: FuserParams) -> FuserState:
         est = replace(est, x=est.x * J, P=est.P * np.outer(J, J))
         # the offsets (and so the refused lines' innovations) change sign: a run of refused lines
         # collected before the turn is no evidence after it
-        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m, vision_refused={})
+        # the vision innovation windows likewise (their lateral innovations change sign)
+        windows = {k: v for k, v in st.noise_windows.items() if k not in ("rows", "edge")}
+        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m, vision_refused={},
+                     noise_windows=windows)
         counters = _count(st, "direction_flips")
     return replace(st, est=est, row=st.line.nearest_row(x[:2]), direction=direction, counters=counters)
 
@@ -440,6 +443,13 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
     st = at(st, obs.stamp_ns, params)
     obs = _shift_to(obs, st.est)
+    _, yaw_k = _row_line(st, 0, st.est.x[:2])
+    if abs(float(model.wrap(st.est.x[model.PSI] - yaw_k))) > params.vision_max_angle_rad:
+        # across or against the followed line (in a headland turn, or back in the rows before the
+        # pilot has counted the turn): a line's angle is known only modulo pi, and fused here it
+        # would turn the rows' angle a_rows by up to pi (it did: 2.85 rad, and the pass after the
+        # turn was followed 39 cm off). Not fused, not in the noise windows nor a refused run.
+        return replace(st, counters=_count(st, f"{obs.source}_off_heading")), None
     marks = _follow_marks(st, params) if obs.source == "rows" else None
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE

@@ -73,6 +73,10 @@ class FuserParams:
     # message gives it (the first sessions': the angle's error times the distance ahead comes on top).
     vision_offset_at: Literal["seen", "axle"] = "seen"  # "seen": the offset where the camera saw the line (RowsMsg.seen_x_m); "axle": at x = 0 (the first sessions'), ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
+    # A line is fused only while the vehicle heads within this of the followed line as driven: a
+    # line's angle is known modulo pi, and one seen across or against the line (a headland turn,
+    # back in the rows before the turn is counted) turned a_rows by 2.85 rad. pi: every line (before).
+    vision_max_angle_rad: float = 0.6  # vehicle heading vs the followed line above which vision is not fused (about 34 deg), ours
     # The vision gate: 0.99 before the noise was adapted; with R matched to the noise 0.999 is 3.7
     # sigma, and the eval's outliers (20-45 cm) lie 4-9 sigma out.
     vision_gate_prob: float = 0.999  # chi-square (2 dof) Mahalanobis gate, ours

@@ -120,3 +120,19 @@ def test_closed_loop_turn_ends_in_the_next_row_heading_the_other_way():
     # without the turn count the fuser keeps the old row: the pilot stops instead of fighting back
     old = run_turn(TurnScenario(seed=0, headland="truth", after_m=20.0, frame_period_s=1.0, count_turns=False))
     assert old.direction == 1 and any("stopped (path-end)" in line for line in old.log), old.log
+
+
+def test_follow_rows_turn_on_cotton_keeps_the_new_pass():
+    """`eval guidance --turn --follow rows` (the default graph's fuser on cotton, the right turn into
+    the pass two rows over): before the fuser stopped fusing lines seen against the followed line
+    (vision_max_angle_rad), the lines seen back in the rows before the turn was counted turned the
+    rows' angle by 2.85 rad and the pilot stopped on the xte sigma (window NaN, direction +1)."""
+    from dataclasses import replace as _replace
+
+    from rowpilot.nodes.fuser.params import FuserParams as _FP
+    from rowpilot.nodes.pilot import turn_eval as _te
+
+    fp = _replace(_FP(), follow="rows", sigma_vision_lateral_m=0.10, sigma_vision_heading_rad=0.10)
+    r = _te.run_turn(_te.follow_rows_scenario(), fuser_params=fp)
+    assert r.turns == 1 and r.line_index == -2 and r.direction == -1
+    assert r.window_rms_cm < 6.0 and r.window_max_cm < 10.0  # 3.9 / 6.8 cm (seed 0)
