@@ -476,10 +476,30 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         raise ConfigError("graph", None, "fuser.params.vision_noise",
                           f"expected 'adaptive' or 'fixed', found {params.vision_noise!r}")
     if res.accepted:
+        if obs.source == "rows":
+            est = _wrap_rows_offset(est, line.spacing_m, follow_rows)
         st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
                      rows_seen=st.rows_seen or (follow_rows and obs.source == "rows"))
         return _advance_follow(_carry_follow(st, marks, params), params), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
+
+
+def _wrap_rows_offset(est: ekf.Estimate, spacing_m: float, follow_rows: bool) -> ekf.Estimate:
+    """The rows' offset state (b_rows, + w_rows with follow "rows") brought within half a row
+    spacing of the guidance row by whole spacings taken off b_rows. The rows repeat every spacing
+    and a line is associated with the nearest of them, so the filter is the same either way; but
+    the published offset is limited to follow_max_offset_m, and an offset that had slid by whole
+    rows (8.2 m = 9 rows, after a wrongly fused line turned a_rows by 2.6 rad before a headland
+    turn's flip) was published as the limit: the next pass followed 0.25 m off its row centre."""
+    if spacing_m <= 0.0:
+        return est
+    off = float(model._row_offset(est.x, model.B_ROWS, follow_rows)[0])
+    n = round(off / spacing_m)
+    if n == 0:
+        return est
+    x = est.x.copy()
+    x[model.B_ROWS] -= n * spacing_m
+    return replace(est, x=x)
 
 
 def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, origin, yaw, bias_index,

@@ -87,3 +87,32 @@ def test_lines_seen_against_the_followed_line_are_not_fused_and_the_new_pass_is_
     assert max(abs(o.xte_m) for o in after[10:]) < 0.05  # the vehicle is on the new pass's centre
     assert max(o.xte_sigma_m for o in after) < 0.10
     assert st.counters.get("rows_off_heading", 0) >= 25  # the 3 s back before the count
+
+
+def test_a_rows_offset_slid_by_whole_rows_is_brought_back_and_published_right():
+    """The recorded run (/tmp/hl/run3, issue 8): after the wrongly fused lines the rows' offset
+    state had slid by whole rows (b_rows ~ 8.2 m = 9 x 0.914 in the eval's replay); association,
+    nearest row, kept the filter consistent, but the published offset sat at the 0.25 m limit and
+    the pass was followed ~0.3 m off. Here: row 0 on the AB line, b_rows pushed 9 rows + 3 cm off
+    mid-pass; with the wrap the published row offset is back within 5 cm in 2 s (before: 0.25)."""
+    rng = np.random.default_rng(1)
+    p = replace(FuserParams(), guidance="ab", follow="rows", datum_lat_deg=DATUM.lat_deg,
+                datum_lon_deg=DATUM.lon_deg, datum_alt_m=DATUM.alt_m, ab_a_lat_deg=DATUM.lat_deg,
+                ab_a_lon_deg=DATUM.lon_deg, ab_b_lat_deg=DATUM.lat_deg, ab_b_lon_deg=DATUM.lon_deg + 0.01,
+                row_spacing_m=0.9, sigma_vision_lateral_m=0.10, sigma_vision_heading_rad=0.10)
+    st = fuser.empty(p)
+    t = 0.0
+    for _ in range(100):
+        st, _ = _step(st, p, rng, t, 1.0 + V * t, 0.0, 0.0, 0)
+        t += 0.1
+    x = st.est.x.copy()
+    x[5] += 9 * 0.9 + 0.03  # b_rows
+    st = replace(st, est=replace(st.est, x=x))
+    outs = []
+    for _ in range(100):
+        st, out = _step(st, p, rng, t, 1.0 + V * t, 0.0, 0.0, 0)
+        outs.append(out)
+        t += 0.1
+    assert abs(float(st.est.x[5] + st.est.x[9])) < 0.45
+    assert max(abs(o.row_offset_m) for o in outs[20:]) < 0.05
+    assert max(abs(o.xte_m) for o in outs[20:]) < 0.05
