@@ -2,6 +2,13 @@
 
     python bench/sim.py [--frames N] [--repeats R] [--kind cotton|soybean|beet|harvest|all]
     python bench/sim.py --graph 60 [--graph-file graph.yaml]
+    python bench/sim.py --misses
+
+`--misses`: the ray march's first hits against a dense 2 mm reference march on the same height field
+(`rowpilot.sim.render.march_misses`), cotton seed 0 at its start pose, for seed 000's rig at
+1280x720 and 640x480 and the forward rig seed002-headland: the fractions of the (1/4-resolution)
+rays landing more than 1 cm / 10 cm below the reference's first hit, split into sub-texel grazing
+(the ray's chord through the surface is under one texel) and errors; one `misses:` line per rig.
 
 `--graph S`: launch the default graph (every node, its own hub port, ptys and outputs in a temporary
 folder) and for S wall seconds after the first camera frame print the camera's delivered rate
@@ -135,7 +142,20 @@ def main() -> None:
     ap.add_argument("--graph", type=float, default=0.0, metavar="S",
                     help="instead: run the default graph and measure the camera's delivered rate for S s")
     ap.add_argument("--graph-file", type=Path, default=Path(__file__).resolve().parents[1] / "graph.yaml")
+    ap.add_argument("--misses", action="store_true", help="instead: the march's first hits against a dense march")
     a = ap.parse_args()
+    if a.misses:
+        cv2.setNumThreads(1)
+        from rowpilot.sim.render import march_misses
+        field = make_field("cotton", seed=0)
+        for name, w, h in (("seed000", 1280, 720), ("seed000", 640, 480), ("seed002-headland", None, None)):
+            rig = rig_preset(name, w, h)
+            m = march_misses(Renderer(field, rig), field.start_pose())
+            print(f"misses: rig={name} {rig.width}x{rig.height} rays={m['rays']} below_1cm={m['below_1cm']:.4f} "
+                  f"below_10cm={m['below_10cm']:.4f} below_66cm={m['below_66cm']:.4f} "
+                  f"subtexel_1cm={m['subtexel_1cm']:.4f} error_1cm={m['error_1cm']:.4f} "
+                  f"error_10cm={m['error_10cm']:.4f} above_1cm={m['above_1cm']:.4f}", flush=True)
+        return
     if a.graph > 0:
         graph_rate(a.graph, a.graph_file)
         return

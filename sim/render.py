@@ -118,6 +118,13 @@ class Renderer:
     COARSE_MARCH = True  # False: the refinement starts every ray at the top (the max pyramid jumps)
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
+    # level-1 march near surfaces: a fixed step of STEP_TEXELS texels sideways (at least
+    # STEP_MIN_M down), times STEP_GROWTH**iteration. One texel, no growth: a ray cannot step over
+    # a leaf edge (`march_misses`: 33 % of seed 000's rays landed > 1 cm below the first hit with
+    # the earlier 1.5 cm, x1.2 per iteration, 0.07 % now; what remains is sub-texel grazing)
+    STEP_TEXELS = 1.0
+    STEP_GROWTH = 1.0
+    STEP_MIN_M = 0.002
 
     def __init__(self, field: Field, rig: CameraRig, *, prefetch: bool = False):
         self.field, self.rig = field, rig
@@ -682,7 +689,8 @@ class Renderer:
         lev0, lev1 = band.levels[0], band.levels[1]
         amax = float(np.sqrt(lev0[0] ** 2 + lev0[1] ** 2)[lev0[3]].max()) if lev0[3].any() else 1.0
         amag = np.sqrt(lev1[0] ** 2 + lev1[1] ** 2).ravel()
-        step = np.clip(np.float32(0.015) / np.maximum(amag, 1e-3), 0.004, 0.05).astype(np.float32)
+        step = np.clip(np.float32(Renderer.STEP_TEXELS * band.texel_m) / np.maximum(amag, 1e-3),
+                       Renderer.STEP_MIN_M, 0.05).astype(np.float32)
         # descent that keeps the ray within the dilation radius sideways
         safe = (np.float32(band.r_dil_m * 0.9) / np.maximum(amag, 1e-4)).astype(np.float32)
         band._march = (band.r_dil_m, amax, step, safe)
@@ -694,7 +702,7 @@ class Renderer:
         1. 1/8 resolution, conservative: march the height levels against the patch dilated by
            `band.r_dil_m` (no ray can pass a surface between two levels or two coarse pixels
            unnoticed), giving a start height above the true hit for every ray;
-        2. 1/2 resolution: from there, step each ray down (steps of at most 1.2 cm sideways) on the
+        2. 1/4 resolution: from there, step each ray down (steps of one texel sideways near surfaces) on the
            true height field until it crosses it, only the rays still in flight; a secant step
            between the last two samples gives the hit; 3. bilinear upsampling to full resolution.
         """
@@ -804,11 +812,10 @@ class Renderer:
             if n_act == 0:
                 break
             z, fz, fidx, bx, by, step, safe = A[:7]
-            # a step of at most 1.5 cm sideways (no leaf or boll is narrower), growing 20 % an
-            # iteration for the few rays that graze a wall for long; and where a dilated surface
+            # a step of one texel sideways (STEP_TEXELS: a longer one steps over leaf edges); and where a dilated surface
             # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
             # ray may jump down to it as far as r_k sideways allows: take the longest of these
-            zn = np.multiply(step, np.float32(1.2 ** it))
+            zn = np.multiply(step, np.float32(self.STEP_GROWTH ** it)) if self.STEP_GROWTH != 1.0 else step.copy()
             np.subtract(z, zn, out=zn)
             tmp = np.empty_like(zn)
             for k in range(nl):
@@ -837,6 +844,7 @@ class Renderer:
             B[7:] = np.take(s4, go, axis=0)[:, 1:].T
             A = B
         zz = out.reshape(h1, w1)
+        band.z_coarse = zz                       # the marched heights (level 1), for march_misses()
         size = (band.levels[2][0].shape[1], band.levels[2][0].shape[0])
         smooth = cv2.resize(zz, size, interpolation=cv2.INTER_LINEAR)
         # across a silhouette (a crop wall's top against the ground behind it) interpolated heights
@@ -981,6 +989,95 @@ class Renderer:
 
 
 _JOBS: "weakref.WeakSet[_Job]" = weakref.WeakSet()
+
+
+def reference_hits(r: Renderer, band: _Band, pose, step_m: float = 0.002):
+    """Dense reference march of a band's level-1 rays (those `_band_height` marches) on the same
+    height field (band.heightT, cv2 bilinear like the renderer): steps of `step_m` along the ray
+    (at least half a texel sideways in coarse bands, where finer steps resolve nothing), from the
+    band's top down; a secant step at the first crossing.
+
+    Returns (z_hit (h1, w1) float32 m, chord_m (h1, w1) float32: how far the ray travels sideways
+    inside the surface after that first hit before it leaves it again (inf: it never does, within
+    the height range), down (h1, w1) bool). Slow (a remap per step): for tests and `bench/sim.py
+    --misses`, not for frames.
+    """
+    pose = as_pose(pose)
+    P = r.ensure_patch(pose, band)
+    Cx, Cy, Cz, c, s = r._camera_in_field(pose)
+    lev = band.levels[1]
+    h1, w1 = lev[3].shape
+    bx, by = (a.ravel().astype(np.float64) for a in r._slopes(lev, P, c, s))
+    amag = np.hypot(lev[0], lev[1]).ravel().astype(np.float64)      # metres sideways per metre down
+    kx = (Cx - P.x0_m) / P.texel_m - 0.5
+    ky = (Cy - P.y0_m) / P.texel_m - 0.5
+    zmin = float(band.zmin) - 0.005
+    zmax = min(float(band.zmax) + 0.005, Cz - 0.05)
+    side = max(step_m, band.texel_m / 2)
+    dz = np.minimum(step_m / np.sqrt(1 + amag ** 2), side / np.maximum(amag, 1e-9))
+
+    def f(zv, ii):
+        d = Cz - zv
+        mx = (bx[ii] * d + kx).astype(np.float32)
+        my = (by[ii] * d + ky).astype(np.float32)
+        n = mx.size
+        m = -(-n // 1024) * 1024
+        MX = np.full(m, -10, np.float32)
+        MY = np.full(m, -10, np.float32)
+        MX[:n], MY[:n] = mx, my
+        h = cv2.remap(band.heightT, MY.reshape(-1, 1024), MX.reshape(-1, 1024), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=-1e3).ravel()[:n]
+        return zv - h
+
+    n = h1 * w1
+    zhit = np.full(n, zmin, np.float64)
+    zexit = np.full(n, -np.inf, np.float64)
+    idx = np.arange(n)
+    z = np.full(n, zmax, np.float64)
+    fz = f(z, idx)
+    inside = fz <= 0
+    zhit[inside] = zmax
+    # phase 1: to the first crossing; phase 2 (the rays inside): to where they leave the surface
+    state = inside.astype(np.int8)                   # 0 in the air, 1 inside after the hit
+    while idx.size:
+        zn = np.maximum(z - dz[idx], zmin)
+        fn = f(zn, idx)
+        air = state == 0
+        cross = air & (fn <= 0)
+        zc = z[cross] - fz[cross] * (z[cross] - zn[cross]) / np.maximum(fz[cross] - fn[cross], 1e-12)
+        zhit[idx[cross]] = zc
+        leave = (~air) & (fn > 0)
+        zexit[idx[leave]] = zn[leave]
+        state = np.where(cross, 1, state).astype(np.int8)
+        keep = (zn > zmin) & ~leave
+        idx, z, fz, state = idx[keep], zn[keep], fn[keep], state[keep]
+    chord = np.where(np.isfinite(zexit), (zhit - zexit) * amag, np.inf)
+    return (zhit.reshape(h1, w1).astype(np.float32), chord.reshape(h1, w1).astype(np.float32),
+            lev[3].copy())
+
+
+def march_misses(r: Renderer, pose, step_m: float = 0.002) -> dict:
+    """The renderer's marched first-hit heights (level 1, before upsampling) against
+    `reference_hits`, over every band's own rows: fractions of the down-looking rays that land more
+    than 1 cm / 10 cm below the reference's first hit, and of those 1 cm misses the ones whose
+    chord through the surface is under one texel sideways (grazing a corner of the bilinear height
+    field: sub-texel) and the rest (a surface the march stepped over: an error)."""
+    r.hit_height(pose)
+    below, chord, texel = [], [], []
+    for band in r.bands:
+        zr = band.z_coarse
+        zh, ch, down = reference_hits(r, band, pose, step_m)
+        nrow = -(-(band.r1 - band.r0) // r.FINE)
+        below.append((zh - zr)[:nrow][down[:nrow]])
+        chord.append(ch[:nrow][down[:nrow]])
+        texel.append(np.full(below[-1].size, band.texel_m, np.float32))
+    b, ch, tx = (np.concatenate(a) for a in (below, chord, texel))
+    miss = b > 0.01
+    sub = miss & (ch < tx)
+    return {"rays": int(b.size), "below_1cm": float(miss.mean()), "below_10cm": float((b > 0.10).mean()),
+            "below_66cm": float((b > 0.66).mean()), "subtexel_1cm": float(sub.mean()),
+            "error_1cm": float((miss & ~sub).mean()), "error_10cm": float(((b > 0.10) & ~sub).mean()),
+            "above_1cm": float((b < -0.01).mean())}
 
 
 @atexit.register
