@@ -395,7 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vision-sigma-rad", type=float, default=None,
                     help="the fuser's sigma_vision_heading_rad likewise (default 0.02; --vision detector 0.10)")
     ap.add_argument("--turn", action="store_true",
-                    help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py)")
+                    help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py); with "
+                         "--follow rows the default graph's case: cotton, AB line, modelled rows vision, the turn "
+                         "into the pass two rows over, scored 20-40 m after re-entry")
     ap.add_argument("--rows-off-line", action="store_true",
                     help="the fuser gets a straight AB line the field's rows curve off (instead of the rows' "
                          "own centre line): true xte to the row centre with fuser follow 'line' vs 'rows'")

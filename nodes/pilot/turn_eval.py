@@ -18,7 +18,16 @@ follows that row. Scored against truth, `after_m` after the rover re-entered the
   its direction (-1: the way back).
 
 The loop is `evaluate.run`'s (vehicle, receiver, NMEA parser, fuser, pilot, PGN 254 bytes, 200 ms
-watchdog, 50 Hz physics); vision off (RTK only: issue 9's subject is the turn). The camera is the
+watchdog, 50 Hz physics); vision off (RTK only: issue 9's subject is the turn).
+
+`--turn --follow rows` (`follow_rows_scenario`, issue 8's recorded failure): the default graph's
+case instead: cotton (0.914 m rows; the followed line is the centre of the two rows the rover
+straddles, the headland's row_spacing_m 1.828: the turn goes into the pass two rows over, right,
+as the recorded run), a straight AB line the rows wander off, the fuser with follow "rows" and
+sigma 0.10 m / 0.10 rad on evaluate.VisionModel's lines of the pass the rover is in (10 Hz, 0.1 s
+late, seen 1.2 m ahead, only in the rows and within 20 deg of them), the truth headland (no
+rendering), 40 m of pass before the row end, and `window_rms_cm` / `window_max_cm`: the true
+offset from the new pass's centre 20-40 m after re-entry. The camera is the
 headland evaluation's (seed002 lens, 640x480, pitched 37 deg); a frame every `frame_period_s`
 while the headland line is 0.5-12 m ahead and no turn is under way (the node runs on every frame;
 frames outside that window would find nothing, so they are skipped to save the render time).
