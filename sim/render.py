@@ -118,13 +118,16 @@ class Renderer:
     COARSE_MARCH = True  # False: the refinement starts every ray at the top (the max pyramid jumps)
     LEVELS = 28         # coarse height levels
     FINE_STEPS = 3      # half-resolution steps inside the coarse bracket
-    # level-1 march near surfaces: a fixed step of STEP_TEXELS texels sideways (at least
-    # STEP_MIN_M down), times STEP_GROWTH**iteration. One texel, no growth: a ray cannot step over
-    # a leaf edge (`march_misses`: 33 % of seed 000's rays landed > 1 cm below the first hit with
-    # the earlier 1.5 cm, x1.2 per iteration, 0.07 % now; what remains is sub-texel grazing)
-    STEP_TEXELS = 1.0
-    STEP_GROWTH = 1.0
-    STEP_MIN_M = 0.002
+    # level-1 march near surfaces: a fixed step of STEP_SIDE_M sideways (or, if STEP_TEXELS > 0, of
+    # that many texels of the band), at least STEP_MIN_M down, times STEP_GROWTH**iteration.
+    # `march_misses` against a dense 2 mm march (cotton seed 0, seed 000's rig, 1280x720): these
+    # defaults step over leaf edges: 33 % of the rays land > 1 cm below the first hit (29.5 % not
+    # sub-texel), 6.6 % > 10 cm; STEP_TEXELS = 1, STEP_GROWTH = 1, STEP_MIN_M = 0.002 leave 0.07 %
+    # (0.01 %) but cost a third of the frame rate (bench/sim.py: 13.1 against 19.6 fps): not the default
+    STEP_SIDE_M = 0.015
+    STEP_TEXELS = 0.0
+    STEP_GROWTH = 1.2
+    STEP_MIN_M = 0.004
 
     def __init__(self, field: Field, rig: CameraRig, *, prefetch: bool = False):
         self.field, self.rig = field, rig
@@ -683,17 +686,19 @@ class Renderer:
     def _march_constants(band: _Band):
         """(steepest ray slope of level 0, level 1's step and safe descent per ray): they depend on
         the rays' slope magnitudes, which the vehicle's yaw does not change, so once per band."""
+        key = (band.r_dil_m, Renderer.STEP_SIDE_M, Renderer.STEP_TEXELS, Renderer.STEP_MIN_M)
         cached = getattr(band, "_march", None)
-        if cached is not None and cached[0] == band.r_dil_m:
+        if cached is not None and cached[0] == key:
             return cached[1:]
         lev0, lev1 = band.levels[0], band.levels[1]
         amax = float(np.sqrt(lev0[0] ** 2 + lev0[1] ** 2)[lev0[3]].max()) if lev0[3].any() else 1.0
         amag = np.sqrt(lev1[0] ** 2 + lev1[1] ** 2).ravel()
-        step = np.clip(np.float32(Renderer.STEP_TEXELS * band.texel_m) / np.maximum(amag, 1e-3),
+        side = Renderer.STEP_TEXELS * band.texel_m if Renderer.STEP_TEXELS > 0 else Renderer.STEP_SIDE_M
+        step = np.clip(np.float32(side) / np.maximum(amag, 1e-3),
                        Renderer.STEP_MIN_M, 0.05).astype(np.float32)
         # descent that keeps the ray within the dilation radius sideways
         safe = (np.float32(band.r_dil_m * 0.9) / np.maximum(amag, 1e-4)).astype(np.float32)
-        band._march = (band.r_dil_m, amax, step, safe)
+        band._march = (key, amax, step, safe)
         return amax, step, safe
 
     def _band_height(self, band: _Band, pose: Pose) -> np.ndarray:
@@ -702,7 +707,7 @@ class Renderer:
         1. 1/8 resolution, conservative: march the height levels against the patch dilated by
            `band.r_dil_m` (no ray can pass a surface between two levels or two coarse pixels
            unnoticed), giving a start height above the true hit for every ray;
-        2. 1/4 resolution: from there, step each ray down (steps of one texel sideways near surfaces) on the
+        2. 1/4 resolution: from there, step each ray down (fixed steps sideways near surfaces, STEP_SIDE_M) on the
            true height field until it crosses it, only the rays still in flight; a secant step
            between the last two samples gives the hit; 3. bilinear upsampling to full resolution.
         """
@@ -812,7 +817,8 @@ class Renderer:
             if n_act == 0:
                 break
             z, fz, fidx, bx, by, step, safe = A[:7]
-            # a step of one texel sideways (STEP_TEXELS: a longer one steps over leaf edges); and where a dilated surface
+            # a fixed step sideways (STEP_SIDE_M: 1.5 cm steps over leaf edges, see STEP_TEXELS), growing
+            # STEP_GROWTH an iteration for the few rays that graze a wall for long; and where a dilated surface
             # (radius r_k) is below the ray, no surface lies above it within r_k sideways, so the
             # ray may jump down to it as far as r_k sideways allows: take the longest of these
             zn = np.multiply(step, np.float32(self.STEP_GROWTH ** it)) if self.STEP_GROWTH != 1.0 else step.copy()
