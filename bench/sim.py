@@ -2,13 +2,15 @@
 
     python bench/sim.py [--frames N] [--repeats R] [--kind cotton|soybean|beet|harvest|all]
     python bench/sim.py --graph 60 [--graph-file graph.yaml]
-    python bench/sim.py --misses
+    python bench/sim.py --misses [--one-texel]
 
 `--misses`: the ray march's first hits against a dense 2 mm reference march on the same height field
 (`rowpilot.sim.render.march_misses`), cotton seed 0 at its start pose, for seed 000's rig at
 1280x720 and 640x480 and the forward rig seed002-headland: the fractions of the (1/4-resolution)
 rays landing more than 1 cm / 10 cm below the reference's first hit, split into sub-texel grazing
 (the ray's chord through the surface is under one texel) and errors; one `misses:` line per rig.
+`--one-texel` (with either): the renderer's level-1 march with one-texel steps and no growth
+(`Renderer.STEP_TEXELS = 1`, `STEP_GROWTH = 1`, `STEP_MIN_M = 0.002`), not the default.
 
 `--graph S`: launch the default graph (every node, its own hub port, ptys and outputs in a temporary
 folder) and for S wall seconds after the first camera frame print the camera's delivered rate
@@ -143,7 +145,10 @@ def main() -> None:
                     help="instead: run the default graph and measure the camera's delivered rate for S s")
     ap.add_argument("--graph-file", type=Path, default=Path(__file__).resolve().parents[1] / "graph.yaml")
     ap.add_argument("--misses", action="store_true", help="instead: the march's first hits against a dense march")
+    ap.add_argument("--one-texel", action="store_true", help="the one-texel level-1 march (not the default)")
     a = ap.parse_args()
+    if a.one_texel:
+        Renderer.STEP_TEXELS, Renderer.STEP_GROWTH, Renderer.STEP_MIN_M = 1.0, 1.0, 0.002
     if a.misses:
         cv2.setNumThreads(1)
         from rowpilot.sim.render import march_misses
