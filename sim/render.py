@@ -134,6 +134,7 @@ class Renderer:
         self.prefetch = prefetch
         self.prefetch_hits = 0     # patches that were ready (or being built) when the view needed them
         self.sync_builds = 0       # patches built inside a frame
+        self.prefetch_starts = 0   # background builds started (a dropped one too)
         H, W = rig.height, rig.width
         rays = rig.rays()                                   # optical frame, z = 1
         Tvc = rig.T()
@@ -478,6 +479,10 @@ class Renderer:
         return band.patch
 
     TURN_AHEAD_RAD = math.pi / 4   # a turning view's prefetched patch covers this much more yaw
+    # yaw change between two frames above which the view counts as turning: a headland turn or one
+    # on the spot, not a pilot's steering corrections (0.003 rad a frame at 5 Hz), which would
+    # otherwise flip the turn's sign and re-plan (and rebuild) the next patch every frame
+    TURN_MIN_RAD = 0.01
 
     def _prefetch(self, band: _Band, pose: Pose, fp) -> None:
         """Start building the patch for where the view will leave the current one."""
@@ -490,15 +495,15 @@ class Renderer:
             if moved:
                 band.back = dx * c + dy * s < 0
             dyaw = math.remainder(pose.yaw_rad - last.yaw_rad, math.tau)
-            if abs(dyaw) > 1e-3:
+            if abs(dyaw) > self.TURN_MIN_RAD:
                 band.turn = math.copysign(1.0, dyaw)
             elif moved:
                 band.turn = 0.0
         if band.job is not None:
-            if band.job.turn == band.turn:
-                return
-            # the view started (or stopped) turning after this job was planned: plan again (the
-            # old build finishes in its thread and is dropped)
+            if band.job.turn == band.turn or not band.turn:
+                return  # planned for this; a turning job also covers the view that stops turning
+            # the view started turning (or turns the other way) after this job was planned: plan
+            # again (the old build finishes in its thread and is dropped)
             band.job = None
         ux, uy = (-c, -s) if band.back else (c, s)
         P = band.patch
@@ -529,6 +534,7 @@ class Renderer:
             except BaseException as e:  # noqa: BLE001 -- handed to the frame that needs the patch
                 job.error = e
         job.thread = threading.Thread(target=run, name="sim-patch-prefetch", daemon=True)
+        self.prefetch_starts += 1
         band.job = job
         _JOBS.add(job)
         job.thread.start()

@@ -20,3 +20,18 @@ def test_a_turn_on_the_spot_is_prefetched(step_deg):
             r.ensure_patch(pose, band)
     assert r.sync_builds == len(r.bands), (r.sync_builds, r.prefetch_hits)
     assert r.prefetch_hits >= 4
+
+
+def test_steering_corrections_do_not_replan_the_next_patch():
+    """Driving along the row with the pilot's small corrections (yaw +-0.003 rad a frame): one
+    background build per patch the view drives into, not one per change of the yaw's sign (in the
+    default graph the camera waited on rebuilds and the simulated world ran at 0.2x real time)."""
+    field = make_field("cotton", seed=1, row_length_m=20.0)
+    r = Renderer(field, rig_preset("seed000", 320, 180), prefetch=True)
+    x, y, yaw = field.start_pose()
+    for k in range(200):  # 4 m at 2 cm a frame
+        pose = (x + 0.02 * k, y, yaw + 0.003 * (-1) ** k)
+        for band in r.bands:
+            r.ensure_patch(pose, band)
+    built = r.sync_builds + r.prefetch_hits
+    assert r.prefetch_starts <= built + len(r.bands), (r.prefetch_starts, built)
