@@ -18,7 +18,10 @@ nodes:
   # -- simulated drivers: one world, the real serial protocols over ptys ----------------------
   - name: sim_steer
     run: rowpilot.drivers.sim_steer
-    params: {<<: *field, link: /tmp/rowpilot-sim/steer}
+    # real time, but never ahead of the camera: on a loaded machine the world waits (up to 1 s a
+    # frame) for the camera's frame that is due, so the rows and the row end are seen in time
+    params: {<<: *field, link: /tmp/rowpilot-sim/steer, lockstep_period_s: 0.2}
+    inputs: {camera_truth: sim/truth}
     outputs: {clock: clock, pose: sim/pose}
   - name: sim_gnss
     run: rowpilot.drivers.sim_gnss
@@ -51,10 +54,11 @@ nodes:
   # -- perception ----------------------------------------------------------------------------
   - name: rows
     run: rowpilot.nodes.rows
-    # seed 004's Pattern Hough on canopy heights, the cotton preset of `rowpilot eval rows`
-    # (nodes/rows/README.md: success 1.000, 0.04 m on this camera; seed 000's depth windows: 0.633)
+    # seed 004's Pattern Hough on canopy heights, then the rows' weighted centre lines (lsq): the
+    # cotton preset of `rowpilot eval rows` (nodes/rows/README.md: on this camera success 1.000,
+    # 0.72 deg, 0.021 m; without lsq 0.933, 3.94 deg, 0.041 m; seed 000's depth windows: 0.633)
     params: {method: pattern, feature: depth, keep_depth: 0.5, min_height_m: 0.15, min_pattern_cells: 100,
-             theta_range_deg: 20, depth_stride: 4, expected_spacing_m: 0.914}
+             theta_range_deg: 20, depth_stride: 4, expected_spacing_m: 0.914, pattern_refine: lsq}
     inputs: {depth: camera/depth, rgb: camera/rgb, info: camera/info}
     outputs: [rows]
   - name: bolls
@@ -75,10 +79,11 @@ nodes:
   # -- guidance --------------------------------------------------------------------------------
   - name: fuser
     run: rowpilot.nodes.fuser
-    # follow the rows the camera sees (they wander off the AB line), trusting them 0.10 m / 0.10 rad
+    # follow the rows the camera sees (they wander off the AB line); their noise is learned online
+    # from the 2 cm / 0.02 rad floor (`rowpilot eval guidance --vision detector`: outage 1.00 cm
+    # RMS; trusting them only 0.10 / 0.10: 2.39)
     params: {guidance: ab, ab_a_lat_deg: 31.4667, ab_a_lon_deg: -83.5167,
-             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914,
-             follow: rows, sigma_vision_lateral_m: 0.10, sigma_vision_heading_rad: 0.10}
+             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914, follow: rows}
     inputs: {fix: gnss/fix, rows: rows, cmd: steer/cmd}
     outputs: [state]
   - name: pilot

@@ -35,7 +35,7 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   model's noise, misses and outliers doubled.
 * `--turn`: a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py);
   `--turn --follow rows`: the default graph's case, on cotton with the rows' modelled vision fused
-  (sigma 0.10 m / 0.10 rad), the turn into the pass two rows over, scored 20-40 m after re-entry.
+  (sigma 0.02 m / 0.02 rad, the defaults as graph.yaml), the turn into the pass two rows over, scored 20-40 m after re-entry.
 * Vehicle and receiver are the simulator's: `rowpilot.sim.vehicle` (the articulated rover of seed
   000 with a steering actuator: 0.1 s dead time, 20 deg/s slew, 35 deg limit) and
   `rowpilot.sim.gnss` (ZED-F9P-like RMC, VTG, GGA, GST, HDT at 10 Hz; Gauss-Markov errors, RTK
@@ -157,7 +157,7 @@ def gnss_params_for(difficulty: str, outage):
 # evaluate.py AUTO["cotton"]: seed 004's Pattern Hough on canopy heights) with depth_stride 4; its
 # expected_spacing_m there is cotton seed 0's 0.914 m, here the field's own spacing.
 GRAPH_ROWS = dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
-                  theta_range_deg=20.0, depth_stride=4)
+                  theta_range_deg=20.0, depth_stride=4, pattern_refine="lsq")
 
 
 def rows_params_for(fld, sc: "Scenario"):
@@ -390,10 +390,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vision-hz", type=float, default=None,
                     help="vision rate (default 10; --vision detector 5, rendering is the cost)")
     ap.add_argument("--vision-sigma-m", type=float, default=None,
-                    help="the fuser's sigma_vision_lateral_m for the vision run (default: the fuser's 0.02; "
-                         "--vision detector: 0.10, the detector's errors are far above the modelled 2 cm)")
+                    help="the fuser's sigma_vision_lateral_m for the vision run (default: the fuser's 0.02, "
+                         "as the default graph; the adaptive noise scales it to what the lines show)")
     ap.add_argument("--vision-sigma-rad", type=float, default=None,
-                    help="the fuser's sigma_vision_heading_rad likewise (default 0.02; --vision detector 0.10)")
+                    help="the fuser's sigma_vision_heading_rad likewise (default 0.02)")
     ap.add_argument("--turn", action="store_true",
                     help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py); with "
                          "--follow rows the default graph's case: cotton, AB line, modelled rows vision, the turn "
@@ -439,8 +439,7 @@ def main(argv: list[str] | None = None) -> int:
          f"({preset}, {args.image_size}) at {hz:g} Hz")
     print(f"guidance eval: cotton seed {args.seed} ({args.difficulty}), {args.length_m:g} m, {args.method}, {what}, "
           f"fuser follow {args.follow or FuserParams().follow}")
-    sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
-    sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
+    sig_m, sig_r = args.vision_sigma_m, args.vision_sigma_rad
     fp_base = _fuser_set(FuserParams() if args.follow is None else FuserParams(follow=args.follow), args.fuser_set)
     fp_vision = fp_base
     if sig_m is not None:
@@ -502,8 +501,7 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
                   vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature,
                   rows_preset=args.rows_preset, image_size=_size(args.image_size),
                   vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m)
-    sig_m = args.vision_sigma_m if args.vision_sigma_m is not None else (0.10 if args.vision == "detector" else None)
-    sig_r = args.vision_sigma_rad if args.vision_sigma_rad is not None else (0.10 if args.vision == "detector" else None)
+    sig_m, sig_r = args.vision_sigma_m, args.vision_sigma_rad
     fp = _fuser_set(FuserParams(), args.fuser_set)
     if sig_m is not None:
         fp = replace(fp, sigma_vision_lateral_m=sig_m)  # noqa: E501

@@ -24,7 +24,7 @@ watchdog, 50 Hz physics); vision off (RTK only: issue 9's subject is the turn).
 case instead: cotton (0.914 m rows; the followed line is the centre of the two rows the rover
 straddles, the headland's row_spacing_m 1.828: the turn goes into the pass two rows over, right,
 as the recorded run), a straight AB line the rows wander off, the fuser with follow "rows" and
-sigma 0.10 m / 0.10 rad on evaluate.VisionModel's lines of the pass the rover is in (10 Hz, 0.1 s
+sigma 0.02 m / 0.02 rad (the defaults, as graph.yaml) on evaluate.VisionModel's lines of the pass the rover is in (10 Hz, 0.1 s
 late, seen 1.2 m ahead, only in the rows and within 20 deg of them), the truth headland (no
 rendering), 40 m of pass before the row end, and `window_rms_cm` / `window_max_cm`: the true
 offset from the new pass's centre 20-40 m after re-entry. The camera is the
@@ -315,7 +315,7 @@ def _view(out) -> pilot.StateView:
                            out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m, out.line_curvature_1pm)
 
 
-GRAPH_VISION_SIGMA = (0.10, 0.10)  # graph.yaml's fuser: sigma_vision_lateral_m, sigma_vision_heading_rad
+GRAPH_VISION_SIGMA = (0.02, 0.02)  # graph.yaml's fuser: sigma_vision_lateral_m, sigma_vision_heading_rad (the defaults)
 
 
 def follow_rows_scenario(seed: int = 0, difficulty: str = "default") -> TurnScenario:
