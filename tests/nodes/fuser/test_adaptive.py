@@ -87,6 +87,17 @@ def _off_in_an_outage(params, off_m=0.12):
     return st, off_m
 
 
+def _single_point_step(st, params, rng, k, off_m):
+    """Step k (10 Hz) of the truth driving east at 0.83 m/s along y = off_m: the command, and a
+    single-point fix (truth + 0.5 m white) with course and speed over ground."""
+    t = int(k * 0.1 * NS)
+    st = fuser.on_command(st, fuser.CommandObs(t, 0.83, 0.0), params)
+    lat, lon, _ = DATUM.to_geodetic(10.0 + 0.83 * k * 0.1 + rng.normal(0, 0.5), off_m + rng.normal(0, 0.5), 0.0)
+    st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "single", speed_mps=0.83,
+                                            course_rad=math.pi / 2 + rng.normal(0, 0.03)), params)
+    return st
+
+
 def _drive(st, params, off_m, seconds=4.0, sigma_m=0.01, seed=0, weeds_m=0.0):
     """10 Hz: a single-point fix (truth + 0.5 m white) with course and speed over ground, and a
     vision line seeing the row where it is (the vehicle off_m left of it, parallel) with sigma_m of
@@ -95,10 +106,7 @@ def _drive(st, params, off_m, seconds=4.0, sigma_m=0.01, seed=0, weeds_m=0.0):
     rng = np.random.default_rng(seed)
     for k in range(1, int(seconds * 10) + 1):
         t = int(k * 0.1 * NS)
-        st = fuser.on_command(st, fuser.CommandObs(t, 0.83, 0.0), params)
-        lat, lon, _ = DATUM.to_geodetic(10.0 + 0.83 * k * 0.1 + rng.normal(0, 0.5), off_m + rng.normal(0, 0.5), 0.0)
-        st, _ = fuser.on_gnss(st, fuser.GnssObs(t, float(lat), float(lon), "single", speed_mps=0.83,
-                                                course_rad=math.pi / 2 + rng.normal(0, 0.03)), params)
+        st = _single_point_step(st, params, rng, k, off_m)
         weed = weeds_m * rng.choice([-1.0, 1.0])
         st, _ = fuser.on_line(st, fuser.LineObs(t, "rows", -off_m + weed + rng.normal(0, sigma_m),
                                                 rng.normal(0, 0.005), 1.0), params)
@@ -153,3 +161,55 @@ def test_unknown_noise_modes_are_config_errors():
         st, _ = _off_in_an_outage(params, off_m=0.0)
         with pytest.raises(ConfigError):
             _drive(st, params, 0.0, seconds=0.1)
+
+
+# A line is best known where the camera saw it (RowsMsg.seen_x_m, fuser vision_offset_at "seen"):
+# its offset at the axle carries the distance ahead times the angle's error as well, an error
+# correlated with the angle's that an update at the axle with independent sigmas cannot undo.
+SEEN_X, SIGMA_SEEN, SIGMA_ANGLE = 1.2, 0.01, 0.05  # seed 000's rig: ~1.2 m ahead, 1 cm there, 3 deg
+
+
+def _outage_rms(params, seconds=30.0, off_m=0.05, seed=0):
+    """RMS (m) of the fuser's lateral position error over a single-point outage (fixes 0.5 m white)
+    with a rows line per 0.1 s whose error is SIGMA_SEEN at SEEN_X ahead and SIGMA_ANGLE in angle;
+    the truth drives straight east off_m left of the row."""
+    st, _ = _off_in_an_outage(params, off_m=0.0)
+    st = replace(st, est=replace(st.est, x=st.est.x + np.eye(model.NX)[model.PY] * off_m))  # on the truth
+    rng = np.random.default_rng(seed)
+    errors = []
+    for k in range(1, int(seconds * 10) + 1):
+        t = int(k * 0.1 * NS)
+        st = _single_point_step(st, params, rng, k, off_m)
+        e_angle, e_seen = rng.normal(0, SIGMA_ANGLE), rng.normal(0, SIGMA_SEEN)
+        y0 = -off_m + e_seen - math.tan(e_angle) * SEEN_X  # the line through the seen point, turned by e_angle
+        st, _ = fuser.on_line(st, fuser.LineObs(t, "rows", y0, e_angle, 1.0, SEEN_X), params)
+        errors.append(float(st.est.x[model.PY]) - off_m)
+    return float(np.sqrt(np.mean(np.square(errors[50:]))))
+
+
+def test_comparing_the_offset_where_the_line_was_seen_halves_the_outage_error():
+    base = dict(follow="line", vision_noise="fixed", sigma_vision_heading_rad=SIGMA_ANGLE)
+    seen = FuserParams(**base, vision_offset_at="seen", sigma_vision_lateral_m=SIGMA_SEEN)
+    # the same lines at the axle, with the sigma their offset really has there
+    axle = FuserParams(**base, vision_offset_at="axle",
+                       sigma_vision_lateral_m=math.hypot(SIGMA_SEEN, SEEN_X * SIGMA_ANGLE))
+    rms_seen, rms_axle = _outage_rms(seen), _outage_rms(axle)
+    assert rms_seen < 0.5 * rms_axle, (rms_seen, rms_axle)
+    assert rms_seen < 0.01
+
+
+def test_a_line_seen_at_the_axle_is_the_first_sessions_update():
+    params = FuserParams(follow="line", vision_noise="fixed")
+    P = np.diag([0.05] * 9 + [0.0, 0.0]) ** 2
+    est = ekf.Estimate(np.array([3.0, 0.1, 0.02, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), P, 0)
+    args = (0.0, 0.0, 0.02, 0.02, np.zeros(2), 0.0, model.B_ROWS, params.vision_gate_prob)
+    a, _ = ekf.update_line(est, -0.09, -0.01, *args[2:])
+    b, _ = ekf.update_line(est, -0.09, -0.01, *args[2:], False, 0.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    c, _ = ekf.update_line(est, -0.09, -0.01, *args[2:], False, 1.2)
+    assert not np.allclose(a.x, c.x)
+    with pytest.raises(Exception, match="vision_offset_at"):
+        st = replace(fuser.empty(params), datum=DATUM, est=est, line=GuidanceLine((0.0, 0.0), 0.0, 0.914, "ab"),
+                     yaw_known=True)
+        fuser.on_line(st, fuser.LineObs(0, "rows", -0.09, -0.01, 1.0, 1.2),
+                      replace(params, vision_offset_at="somewhere"))
