@@ -1,7 +1,7 @@
 """Maps the top-level folders (which show the architecture) under the rowpilot package.
 
-nodes/, drivers/, recorder/ and sim/ install as rowpilot.nodes, rowpilot.drivers, ...; nothing
-named nodes, drivers, recorder or sim lands at the top of site-packages (tests/test_packaging.py
+nodes/, drivers/, recorder/, sim/ and evals/ install as rowpilot.nodes, rowpilot.drivers, ...; nothing
+named nodes, drivers, recorder, sim or evals lands at the top of site-packages (tests/test_packaging.py
 builds the wheel and checks). Subpackages are found automatically, so a new node needs no edit here.
 """
 from setuptools import find_packages, setup
@@ -12,6 +12,7 @@ PACKAGE_DIRS = {
     "rowpilot.drivers": "drivers",
     "rowpilot.recorder": "recorder",
     "rowpilot.sim": "sim",
+    "rowpilot.evals": "evals",
 }
 
 packages = []

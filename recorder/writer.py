@@ -253,6 +253,9 @@ class Recorder:
                     with self._cv:
                         self.queued_bytes -= len(item.payload)
                         self._cv.notify_all()
+            # let go of the written payloads now, not when the next batch arrives: an idle writer
+            # held the last batch (a second of frames, 138 MB at 720p30 colour + depth)
+            batch = item = None
             now = time.monotonic()
             if now - last_flush >= tick and not self._broken:
                 last_flush = now

@@ -19,7 +19,7 @@ def test_wheel_puts_everything_under_rowpilot(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names}
     assert {t for t in top if not t.endswith(".dist-info")} == {"rowpilot"}
-    for package in ("nodes", "drivers", "recorder", "sim"):
+    for package in ("nodes", "drivers", "recorder", "sim", "evals"):
         assert f"rowpilot/{package}/__init__.py" in names
     assert "rowpilot/drivers/demo/source.py" in names
     entry = next(n for n in names if n.endswith("entry_points.txt"))

@@ -20,7 +20,10 @@ def traced(tmp_path, split_s: float, steps: int = 4):
     """Python's traced memory (bytes) after each STEP_S simulated seconds of the synthetic
     default-graph-like traffic (~137 messages/s, frames and JSON), relative to a first 10 s of
     warm-up; and the messages of each step, the recorder, the closed files' message counts."""
-    rec = Recorder(RecorderParams(output=str(tmp_path / "m.mcap"), split_s=split_s)).start()
+    # deterministic: chunks close by log time only, never by the wall clock, so what is in flight at
+    # each measurement (the last half second's chunk) is the same every step and on every machine;
+    # with wall-clock flushing a sample caught a chunk in flight (+80 kB) or not by thread timing
+    rec = Recorder(RecorderParams(output=str(tmp_path / "m.mcap"), split_s=split_s, deterministic=True)).start()
     streams = synthetic_streams()
     push_traffic(rec, streams, T0, 10)
     closed: dict[str, int] = {}
