@@ -310,6 +310,8 @@ class Node:
         self.last_error: str | None = None
         self.counters: dict[str, int] = collections.defaultdict(int)
         self._state = "starting"
+        self._reported_state: str | None = None  # report_state(): what the node says of itself
+        self._published = False  # a node with outputs shows "starting" until its first one
         self._waiting_on: tuple[str, ...] = ()  # inputs waited on that never received anything
         self._starved = False  # ... and none of the inputs waited on ever did
         self._in_wait = False
@@ -548,6 +550,7 @@ class Node:
         Returns the sequence number given to it."""
         key = self._output_key(output)
         self._mark()
+        self._published = True
         if isinstance(msg, Frame):
             return self.frame_output(output).publish(msg.data, msg.encoding, msg.stamp_ns)
         return self._put(key, msg)
@@ -642,12 +645,18 @@ class Node:
         with self._lock:
             self.counters[name] += int(n)
 
-    def error(self, problem: str | BaseException) -> None:
-        """Count an error the node handled itself, and show it as last_error."""
+    def error(self, problem: str | BaseException, n: int = 1, log: bool = True) -> None:
+        """Count `n` errors the node handled itself, and show `problem` as last_error."""
         with self._lock:
-            self.errors += 1
+            self.errors += int(n)
             self.last_error = str(problem)
-        self.log.warning("%s", problem)
+        if log:
+            self.log.warning("%s", problem)
+
+    def report_state(self, state: str | None) -> None:
+        """What health shows instead of "running" while it holds (the steer driver: "watchdog-tripped",
+        a recorder that cannot write: "error"); None: back to the runtime's own state."""
+        self._reported_state = state
 
     @property
     def stopping(self) -> bool:
@@ -670,8 +679,10 @@ class Node:
             state = "hung"
         elif self._starved:  # nothing to work on yet; inputs that never came are listed either way
             state = "waiting"
+        elif self.spec.outputs and not self._published and not self._any_frame_sent():
+            state = "starting"  # a source is not running before its first output (a camera building its field)
         else:
-            state = "running"
+            state = self._reported_state or "running"
         stamps = [i.last_stamp_ns for i in self._inputs.values() if i.last_stamp_ns is not None]
         counters = dict(self.counters)
         for sub in self._subscribers:  # the frame transport's own counts (copies over the borrow limit, ...)
@@ -685,6 +696,11 @@ class Node:
                 processed=self.processed, dropped=sum(i.dropped for i in self._inputs.values()),
                 errors=self.errors, last_input_stamp_ns=max(stamps) if stamps else None,
                 last_error=self.last_error, waiting_for=list(self._waiting_on), counters=counters)
+
+    def _any_frame_sent(self) -> bool:
+        if any(getattr(p, "_seq", 0) for p in self._frame_publishers.values()):
+            self._published = True
+        return self._published
 
     def _health_loop(self) -> None:
         seq = 0
