@@ -118,8 +118,11 @@ class Recorder:
     replay records what it collects through it, with driven times).
     """
 
-    def __init__(self, params: RecorderParams = RecorderParams()):
+    def __init__(self, params: RecorderParams = RecorderParams(), planner=None):
+        """planner(key, encoding, payload) -> Plan | None, asked first for each new key (the ROS
+        importer gives the channels it knows better itself: raw ROS messages with their schema)."""
         self.params = params
+        self._planner = planner
         self.stats: dict[str, KeyStats] = {}
         self.files: list[str] = []
         self.queued_bytes = 0
@@ -328,7 +331,9 @@ class Recorder:
         if plan is None:
             p = self.params
             codecs = {"frame": p.frame_codec, "json": p.json_codec, "bytes": p.json_codec}
-            plan = plan_for(item.key, item.encoding, item.payload, codecs=codecs, image_formats={"*": p.image_format})
+            plan = self._planner(item.key, item.encoding, item.payload) if self._planner else None
+            plan = plan or plan_for(item.key, item.encoding, item.payload, codecs=codecs,
+                                    image_formats={"*": p.image_format})
             self._plans[item.key] = plan
             self._register(w, plan)
         st = self.stats.get(item.key)
