@@ -40,8 +40,12 @@ MEDIAN_CHI2_1 = float(chi2.ppf(0.5, 1))  # 0.45494
 
 
 def push(window: np.ndarray | None, row, n_max: int) -> np.ndarray:
-    """The window with `row` appended, at most n_max rows kept (the newest)."""
+    """The window with `row` appended, at most n_max rows kept (the newest). A row with a
+    non-finite value is not kept: one inf or nan would make every median of the window nan, and
+    the source's noise (so its gate) nan until the filter restarts (issue 20)."""
     row = np.asarray(row, float)[None, :]
+    if not np.all(np.isfinite(row)):
+        return window if window is not None else row[:0]
     if window is None or len(window) == 0:
         return row
     return np.vstack([window[-(n_max - 1):] if n_max > 1 else window[:0], row])

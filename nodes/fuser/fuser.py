@@ -438,8 +438,11 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         return st, None
     if st.est is None or st.line is None:
         return replace(st, counters=_count(st, f"{obs.source}_no_line")), None
-    if not (obs.confidence >= params.vision_min_confidence) or not math.isfinite(obs.lateral_offset_m) \
-            or not math.isfinite(obs.heading_rad):
+    if not (abs(obs.lateral_offset_m) <= params.vision_max_offset_m and math.isfinite(obs.heading_rad)
+            and math.isfinite(obs.seen_x_m)):
+        # not a line a camera saw: never fused, nor in the noise windows or a refused run
+        return replace(st, counters=_count(st, f"{obs.source}_implausible")), None
+    if not (obs.confidence >= params.vision_min_confidence):
         return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
     st = at(st, obs.stamp_ns, params)
     obs = _shift_to(obs, st.est)

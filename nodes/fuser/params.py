@@ -73,6 +73,9 @@ class FuserParams:
     # message gives it (the first sessions': the angle's error times the distance ahead comes on top).
     vision_offset_at: Literal["seen", "axle"] = "seen"  # "seen": the offset where the camera saw the line (RowsMsg.seen_x_m); "axle": at x = 0 (the first sessions'), ours
     vision_min_confidence: float = 0.3  # below this a measurement is not used, ours
+    # A camera sees lines within a few metres of the vehicle; a line further out is not a
+    # measurement (issue 20: one rows line at 1e308 m poisoned the filter for the rest of the run).
+    vision_max_offset_m: float = 10.0  # a line further to the side is refused (counted <source>_implausible), ours
     # A line is fused only while the vehicle heads within this of the followed line as driven: a
     # line's angle is known modulo pi, and one seen across or against the line (a headland turn,
     # back in the rows before the turn is counted) turned a_rows by 2.85 rad. pi: every line (before).

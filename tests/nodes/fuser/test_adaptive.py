@@ -213,3 +213,13 @@ def test_a_line_seen_at_the_axle_is_the_first_sessions_update():
                      yaw_known=True)
         fuser.on_line(st, fuser.LineObs(0, "rows", -0.09, -0.01, 1.0, 1.2),
                       replace(params, vision_offset_at="somewhere"))
+
+
+def test_a_non_finite_innovation_never_enters_a_window():
+    """Issue 20: an inf in a noise window made every later median nan, and the source's gate with it."""
+    w = adaptive.push(None, [0.01, 0.0, 1e-4, 1e-4, 4e-4, 4e-4], 40)
+    w = adaptive.push(w, [float("inf"), 0.0, 1e-4, 1e-4, 4e-4, 4e-4], 40)
+    w = adaptive.push(w, [float("nan")] * 6, 40)
+    assert len(w) == 1 and np.all(np.isfinite(w))
+    assert len(adaptive.push(None, [float("nan")] * 6, 40)) == 0
+    assert np.all(np.isfinite(adaptive.noise_factors(w, 5.0, 1)))

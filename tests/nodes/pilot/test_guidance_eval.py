@@ -100,3 +100,22 @@ def test_detector_runs_use_the_default_graphs_rows_params():
     for key, value in rows.items():
         assert getattr(p, key) == value, key
     assert evaluate.Scenario().image_size == (640, 480)
+
+
+def test_a_rows_line_at_1e308_m_leaves_the_rover_within_5_cm_of_its_row():
+    """Issue 20: one RowsMsg with centre_offset_m 1e308 (and a 3 s burst of them) while following
+    rows 10 cm off a straight AB line. Before, the one line poisoned the rows' noise window with inf
+    and the filter's rows gate refused every later line: the rover drifted to the AB line, 25 cm
+    from its row, for the rest of the run. Now the lines are refused as implausible and the good
+    ones after them are fused at once."""
+    from dataclasses import replace
+
+    from rowpilot.nodes.fuser.params import FuserParams
+
+    fp = replace(FuserParams(), follow="rows")
+    for count in (1, 30):
+        sc = evaluate.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10,
+                               vision_fault=(10.0, 1e308, count))
+        r = evaluate.run(sc, fuser_params=fp)
+        assert r.gated.get("rows_implausible") == count
+        assert r.xte_max_after_fault_cm < 5.0, (count, r.xte_max_after_fault_cm, r.gated)
