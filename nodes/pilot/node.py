@@ -11,13 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.nodes.pilot import pilot
+from rowpilot.nodes.pilot import boundary, pilot
 from rowpilot.nodes.pilot.params import PilotParams as Params
 
 
 def state_view(msg) -> pilot.StateView:
     return pilot.StateView(msg.stamp_ns, msg.x_east_m, msg.y_north_m, msg.yaw_rad, msg.speed_mps, msg.valid,
-                           msg.xte_m, msg.heading_error_rad, msg.xte_sigma_m, getattr(msg, "line_curvature_1pm", None))
+                           msg.xte_m, msg.heading_error_rad, msg.xte_sigma_m, getattr(msg, "line_curvature_1pm", None),
+                           getattr(msg, "lat_deg", None), getattr(msg, "lon_deg", None))
 
 
 def headland_path(msg, state) -> pilot.Path | None:
@@ -40,9 +41,20 @@ def to_message(cmd: pilot.Command, stamp_ns: int) -> SteerCmd:
                     reason=cmd.reason, turns=cmd.turns)
 
 
+def rows_seen(msg) -> bool:
+    """A rows message with a line to follow (quality good or moderate)."""
+    return msg is not None and getattr(msg, "quality", "none") != "none" and getattr(msg, "centre_offset_m", None) is not None
+
+
 def main(node) -> None:
     params = node.params(Params)
+    fence = boundary.load(params.boundary, params.boundary_file)
+    if fence is not None:
+        node.log.info("pilot: field boundary of %d vertices; the vehicle stops before it leaves it", len(fence.xy))
     has_headland = "headland" in node.spec.inputs
+    has_rows = "rows" in node.spec.inputs
+    seen_xy, rows_seq = None, None  # where the rover was when the rows were last seen (ENU)
+    last_reason = None
     turn, path_seq = pilot.Turn(), None
     period_ns = int(1e9 / params.rate_hz)
     last_pub_ns, last_state = None, None
@@ -60,8 +72,21 @@ def main(node) -> None:
             h = node.latest("headland")
             if h is not None and h.seq != path_seq:
                 turn, path_seq = pilot.offer(turn, headland_path(h, msg), view, params), h.seq
+        rows_lost = None
+        if has_rows and view is not None:
+            r = node.latest("rows")
+            if turn.phase != "none" or (r is not None and r.seq != rows_seq and rows_seen(r)):
+                seen_xy = (view.x_m, view.y_m)  # in a turn the rows are out of view by design
+            if r is not None:
+                rows_seq = r.seq
+            if seen_xy is not None:  # before the rows are first seen the row cannot have ended
+                rows_lost = float(np.hypot(view.x_m - seen_xy[0], view.y_m - seen_xy[1]))
         phase = turn.phase
-        turn, cmd = pilot.step(turn, view, now_ns, params)
+        turn, cmd = pilot.step(turn, view, now_ns, params, rows_lost, fence)
+        if cmd.reason in ("row-end", "boundary") and cmd.reason != last_reason:
+            node.log.warning("pilot: stopped: %s", "the row ended and no turn was planned (no rows for %.1f m)"
+                             % rows_lost if cmd.reason == "row-end" else "the field boundary is ahead")
+        last_reason = cmd.reason
         if turn.phase != phase:
             node.count(f"turn_{turn.phase}")
         fresh_state = msg is not None and cmd.reason not in ("stale", "no-state")

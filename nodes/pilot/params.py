@@ -49,6 +49,15 @@ class PilotParams:
     headland_depart_m: float = 0.10  # the turn starts where the path leaves the followed line by this much, ours
     turn_end_m: float = 1.0  # the turn is done this far before its path's end (the last entry_m run in the next row), ours
     turn_extend_m: float = 10.0  # the path is extended along its last heading until the fuser has moved its line, ours
+    # --- where the job must stop (issue 16): the row end without a turn, and the field boundary
+    rows_lost_stop_m: float = 0.5  # with a `rows` input: stop when no rows line came for this far driven outside a turn (the row end, seen from a camera whose view does not reach the headland), ours
+    boundary: tuple[tuple[float, float], ...] = ()  # the field boundary, [[lat_deg, lon_deg], ...] (WGS84); () = none
+    boundary_file: str = ""  # ... or a GeoJSON file with a Polygon ([lon, lat], RFC 7946)
+    boundary_front_m: float = 3.1  # the vehicle's front ahead of its reference point: seed 000's 340 cm rover, rear axle 0.30 m from its back, ours
+    boundary_rear_m: float = 0.3  # its back behind the reference point, ours
+    boundary_half_width_m: float = 1.0  # half its width: track 1.82 m plus the tyres, ours
+    boundary_margin_m: float = 0.5  # stop while the footprint this much further on is still inside (stopping distance at 3 km/h with the 0.1 s actuator delay and a 200 ms command period, plus RTK), ours
+    passes: int = 0  # passes in the field job: on the last (after passes - 1 turns) the rover stops where the turn would start, reason "done"; 0: no end, ours
     rate_hz: float = 10.0  # least command rate; the AgOpenGPS module expects 10 Hz (#8)
     react_to_state: bool = True  # also command at once on each new state (bench/guidance.py: -60 ms p50)
     poll_hz: float = 100.0  # how often the node looks for a new state when react_to_state

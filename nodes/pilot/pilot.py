@@ -21,6 +21,12 @@ Headland turns (issue 9), `step`:
             turns it round; the pilot keeps to the (extended) path until a state says the line is
             ahead again (|heading error| < 90 deg), then follows the row. Without that state it
             stops at the end of the extension ("path-end") and stays stopped.
+  Without a turn path (none planned: a camera whose view does not reach the headland), a pilot
+  with a `rows` input stops at the row end: no rows line for `rows_lost_stop_m` driven ("row-end").
+  A field boundary (boundary.py) stops it before its footprint would leave the field ("boundary").
+  done      with `passes` set, on the last pass (after passes - 1 turns) the path is not taken: the
+            rover follows its row to where the turn would start and stops there for good, reason
+            "done" (the field job is finished; `rowpilot eval mission` waits for it).
   A path whose turn already lies behind the rover (a held path re-published after the turn) is
   not taken. With no guidance line at all (xte None) a path is followed at once and the rover
   stops at its end, as before.
@@ -39,7 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rowpilot.nodes.pilot import control
+from rowpilot.nodes.pilot import boundary, control
 from rowpilot.nodes.pilot.params import PilotParams
 
 
@@ -57,6 +63,8 @@ class StateView:
     heading_error_rad: float | None = None
     xte_sigma_m: float | None = None
     line_curvature_1pm: float | None = None  # of the followed line, as driven (+ = left); None = straight
+    lat_deg: float | None = None  # WGS84, for the field boundary
+    lon_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -76,7 +84,7 @@ class Command:
     curvature_1pm: float
     xte_m: float | None  # for the steering module's display byte
     mode: str  # "pure-pursuit" | "stanley" | "headland" | "stop"
-    reason: str  # "ok" | "slow:age" | "slow:sigma" | "stale" | "no-state" | "invalid" | "uncertain" | "no-line" | "path-end"
+    reason: str  # "ok" | "done" | "slow:age" | "slow:sigma" | "stale" | "no-state" | "invalid" | "uncertain" | "no-line" | "path-end" | "row-end" | "boundary"
     lookahead_m: float | None = None
     turns: int = 0  # headland turns finished (step() counts them)
 
@@ -93,9 +101,12 @@ class Turn:
     active: bool = False
     ending: bool = False
     turns: int = 0
+    done: bool = False  # the last pass (params.passes) has reached its row end: stopped for good
 
     @property
     def phase(self) -> str:
+        if self.done:
+            return "done"
         return "none" if self.path is None else ("ending" if self.ending else ("active" if self.active else "pending"))
 
 
@@ -227,19 +238,44 @@ def offer(turn: Turn, path: Path | None, view: StateView | None, params: PilotPa
     return Turn(Path(ext, path.stamp_ns), start, end, False, False, turn.turns)
 
 
-def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams) -> tuple[Turn, Command]:
-    """One command with the headland turn's state handed in and back (module docstring)."""
+def outside_boundary(view: StateView, fence, params: PilotParams) -> bool:
+    """The vehicle's footprint, boundary_margin_m further on, leaves the field boundary (boundary.py);
+    a state without a WGS84 position counts as outside."""
+    if view.lat_deg is None or view.lon_deg is None:
+        return True
+    return boundary.outside(fence, view.lat_deg, view.lon_deg, view.yaw_rad, params.boundary_front_m,
+                            params.boundary_rear_m, params.boundary_half_width_m, params.boundary_margin_m)
+
+
+def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams,
+         rows_lost_m: float | None = None, fence=None) -> tuple[Turn, Command]:
+    """One command with the headland turn's state handed in and back (module docstring).
+
+    rows_lost_m: distance driven since the rows were last seen (None: no rows input); beyond
+    rows_lost_stop_m, outside a headland turn, the row has ended and no turn was planned: stop
+    ("row-end"). fence: the field boundary (boundary.Fence) or None: stop ("boundary") before the
+    footprint leaves it."""
+    if turn.done:
+        return turn, replace(_stop(now_ns, "done", view.xte_m if view is not None else None), turns=turn.turns)
     safe = _safety(view, now_ns, params)
     if isinstance(safe, Command):
         return turn, replace(safe, turns=turn.turns)
     speed, reason = safe
+    if fence is not None and outside_boundary(view, fence, params):
+        return turn, replace(_stop(now_ns, "boundary", view.xte_m), turns=turn.turns)
+    if rows_lost_m is not None and rows_lost_m > params.rows_lost_stop_m and turn.path is None:
+        return turn, replace(_stop(now_ns, "row-end", view.xte_m), turns=turn.turns)
     if turn.path is not None and not (turn.active or turn.ending):
         ahead = turn.start_m - _progress_m(turn.path.xy, view)
         if (now_ns - turn.path.stamp_ns) * 1e-9 > params.headland_stale_s and ahead > params.headland_hold_m:
             turn = Turn(turns=turn.turns)  # the headland went out of sight while still far ahead
         else:
             L = control.lookahead_m(max(abs(view.speed_mps), 1e-3), 0.0, params)
-            if not _has_line(view) or ahead <= L:
+            if 0 < params.passes <= turn.turns + 1:
+                if ahead <= 0.0:  # the last pass's row end: the field is done, no turn
+                    turn = Turn(turns=turn.turns, done=True)
+                    return turn, replace(_stop(now_ns, "done", view.xte_m), turns=turn.turns)
+            elif not _has_line(view) or ahead <= L:
                 turn = replace(turn, active=True)
     if turn.path is None or not (turn.active or turn.ending):
         return turn, replace(_on_line(view, now_ns, speed, reason, params), turns=turn.turns)
