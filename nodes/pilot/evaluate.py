@@ -123,6 +123,8 @@ class Scenario:
     image_size: tuple = (640, 480)  # the default graph's camera (sim_camera 640 x 480, the cotton rig); (640, 360) before
     guidance: str = "map"  # "map": the fuser gets the rows' own centre line; "ab": a straight AB line the rows wander off (--rows-off-line)
     ab_offset_m: float = 0.0  # guidance "ab": the AB line this far left of the rows' mean centre line
+    vision_fault: tuple = ()  # (t_s, lateral_offset_m, count): from t_s, `count` rows lines at that offset
+    # in place of the modelled ones (issue 20: one RowsMsg at 1e308 m locked rows out for the rest of the run)
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,7 @@ class Result:
     detector: dict | None = None  # --vision detector: frames and RowsMsg qualities
     xte_step_max_cm: float = 0.0  # largest change of the fuser's published xte between two pilot steps (10 Hz)
     fuser_xte_rms_cm: float = 0.0  # RMS of the xte the fuser published (what the pilot steered by)
+    xte_max_after_fault_cm: float | None = None  # Scenario.vision_fault: largest true xte from the fault on
 
 
 def gnss_params_for(difficulty: str, outage):
@@ -294,7 +297,8 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     dt = 1.0 / PHYSICS_HZ
     t0_ns = 1_780_315_200 * NS  # 2026-06-01T12:00:00Z, the receiver's clock
     n_steps = int(duration * PHYSICS_HZ)
-    xte_all, xte_out, pub = [], [], []
+    xte_all, xte_out, pub, xte_fault = [], [], [], []
+    faults_left = int(sc.vision_fault[2]) if sc.vision_fault else 0
     for i in range(1, n_steps + 1):
         t = i * dt
         now_ns = t0_ns + int(round(t * NS))
@@ -312,7 +316,8 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
                 st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
-        if sc.vision and detector is None and i % vision_every == 0:
+        skip_vision = bool(sc.vision_fault) and t >= sc.vision_fault[0] and faults_left > 0
+        if sc.vision and detector is None and i % vision_every == 0 and not skip_vision:
             phi = math.atan(float(fld.row_slope(veh.x_m))) - veh.yaw_rad
             m = vis.measure(d_true, phi, vision_every / PHYSICS_HZ)
             if m is not None:
@@ -323,6 +328,11 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
                                    truth_line=(-d_true / math.cos(phi), phi))
             if obs is not None:
                 pending_vision.append((t + 0.1, obs))
+        if sc.vision_fault and t >= sc.vision_fault[0]:
+            xte_fault.append(d_true)
+            if faults_left and i % vision_every == 0:
+                faults_left -= 1
+                pending_vision.insert(0, (t, fuser.LineObs(now_ns, "rows", float(sc.vision_fault[1]), 0.0, 1.0)))
         while pending_vision and pending_vision[0][0] <= t + 1e-9:
             st, _ = fuser.on_line(st, pending_vision.pop(0)[1], fp)
         if i % (PHYSICS_HZ // PILOT_HZ) == 0:
@@ -349,7 +359,8 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
         row_half_width_cm=50.0 * spacing, duration_s=duration, gated=dict(st.counters),
         detector=None if detector is None else dict(detector.counts, frames=detector.frames, **detector.error_summary()),
         xte_step_max_cm=float(100 * np.max(np.abs(np.diff(pa)))) if len(pa) > 1 else 0.0,
-        fuser_xte_rms_cm=float(100 * np.sqrt(np.mean(pa**2))))
+        fuser_xte_rms_cm=float(100 * np.sqrt(np.mean(pa**2))),
+        xte_max_after_fault_cm=float(100 * np.max(np.abs(xte_fault))) if xte_fault else None)
 
 
 def _distance_to_centre(fld, x, y, y_mid0) -> float:
