@@ -29,6 +29,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("replay",): ("rowpilot.recorder.cli:replay_main", "publish an MCAP recording back onto its keys"),
     ("info",): ("rowpilot.recorder.cli:info_main", "summarise an MCAP recording"),
     ("recover",): ("rowpilot.recorder.cli:recover_main", "rewrite a truncated MCAP recording as a valid file"),
+    ("import",): ("rowpilot.recorder.cli:import_main", "a ROS 1/2 bag (.bag, .db3, .mcap) as a session, without ROS"),
+    ("export",): ("rowpilot.recorder.cli:export_main", "a session as a ROS 2 bag (--ros2)"),
     # drivers
     ("gnss", "parse"): ("rowpilot.drivers.gnss.cli:parse_main", "decode an NMEA log, one JSON fix per epoch"),
     ("devices",): ("rowpilot.drivers.oakd.cli:devices_main", "list attached OAK-D cameras"),
