@@ -16,12 +16,14 @@ from rowpilot.sim.gnss import Degradation, PtyPort
 _FIELDS: dict = {}
 
 
-def field_from(kind: str, seed: int, difficulty: str, crop: str = "") -> Field:
-    """make_field with a per-process cache (drivers and tests ask for the same field often)."""
-    key = (kind, int(seed), difficulty, crop or None)
+def field_from(kind: str, seed: int, difficulty: str, crop: str = "", overrides: dict | None = None) -> Field:
+    """make_field with a per-process cache (drivers and tests ask for the same field often).
+    overrides: FieldParams fields (the drivers' `field` param, e.g. {row_length_m: 15, n_rows: 4})."""
+    overrides = dict(overrides or {})
+    key = (kind, int(seed), difficulty, crop or None, tuple(sorted(overrides.items())))
     f = _FIELDS.get(key)
     if f is None:
-        f = _FIELDS[key] = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None)
+        f = _FIELDS[key] = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None, **overrides)
     return f
 
 

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import collections
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
+
+import msgspec
 
 from rowpilot.sim.camera import rig_preset
 from rowpilot.sim.render import Pose, renderer_for
@@ -27,6 +29,7 @@ class Params:
     seed: int = 0
     difficulty: str = "default"
     crop: str = ""
+    field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     rig: str = ""                 # camera preset (seed000 ... bonirob); "" = the kind's own
     width: int = 1280
     height: int = 720
@@ -37,7 +40,7 @@ class Params:
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop)
+    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
     rig = rig_preset(p.rig or p.kind, p.width, p.height)
     # the renderer truth() uses too (it finds the visible bolls in the same patch), building patches
     # ahead of the vehicle in a background thread
@@ -90,5 +93,6 @@ def main(node) -> None:
         else:
             node.publish("info", rig.info(stamp, p.frame_id))
         if "truth" in node.spec.outputs:
-            node.publish("truth", truth(field, pose, rig, stamp, pose_msg.speed_mps, pose_msg.steer_rad))
+            t = truth(field, pose, rig, stamp, pose_msg.speed_mps, pose_msg.steer_rad)
+            node.publish("truth", msgspec.structs.replace(t, crop=p.crop, field_overrides=dict(p.field)))
         k += 1

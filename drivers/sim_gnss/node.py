@@ -6,7 +6,7 @@ the pty linked at `link`, with the scripted degradations and receiver faults of 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
 
 from rowpilot.sim.gnss import GnssParams, GnssState, epoch
 from rowpilot.sim.render import Pose
@@ -20,6 +20,7 @@ class Params:
     seed: int = 0
     difficulty: str = "default"   # "hard" doubles the position noise
     crop: str = ""
+    field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     rate_hz: float = 10.0         # 1-10 Hz
     quality: str = "fixed"        # nominal: fixed | float | dgps | single | none
     script: str = ""              # degradations, e.g. "60-90:single, 200-230:float" (s since start)
@@ -37,7 +38,7 @@ class Params:
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop)
+    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
     fp = field.params
     gp = GnssParams(rate_hz=p.rate_hz, quality=p.quality, script=parse_script(p.script),
                     reconverge_s=p.reconverge_s, garble_probability=p.garble_probability,

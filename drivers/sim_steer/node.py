@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
 
 from rowpilot.drivers.steer import protocol
 from rowpilot.messages.common import Clock
@@ -30,10 +30,12 @@ class Params:
     seed: int = 0
     difficulty: str = "default"        # default | hard
     crop: str = ""                     # harvest only: wheat | rapeseed
+    field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     model: str = "articulated"         # articulated (seed 000 rover) | front_steer
     start_x_m: float | None = None     # start pose in the field frame; None: the field's start pose
     start_y_m: float | None = None
     start_yaw_rad: float | None = None
+    start_offset_m: float = 0.0        # the field's start pose moved this far across the rows (+ = left): another pass
     idle_speed_mps: float = 0.0        # speed before any command arrives (and with steer off: the sent speed)
     link: str = "/tmp/rowpilot-sim/steer"   # the steer driver opens this path (symlink to our pty)
     tick_s: float = 0.01               # physics tick, sim seconds
@@ -48,9 +50,10 @@ class Params:
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop)
+    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
     vp = VehicleParams(model=p.model)
     x0, y0, yaw0 = field.start_pose()
+    x0, y0 = x0 - p.start_offset_m * math.sin(yaw0), y0 + p.start_offset_m * math.cos(yaw0)
     state = VehicleState(x_m=x0 if p.start_x_m is None else p.start_x_m,
                          y_m=y0 if p.start_y_m is None else p.start_y_m,
                          yaw_rad=yaw0 if p.start_yaw_rad is None else p.start_yaw_rad)

@@ -7,6 +7,7 @@ pilot can follow the whole turn (see README.md).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -27,6 +28,17 @@ def _to_vehicle(xy, s):
     c, n = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
     d = xy - np.array([s.x_east_m, s.y_north_m])
     return np.stack([c * d[:, 0] + n * d[:, 1], -n * d[:, 0] + c * d[:, 1]], 1)
+
+
+def turn_params(p: Params, state) -> Params:
+    """`turn: alternate-left|right`: that side while the fuser's line is driven along its direction
+    (line_direction +1), the other side after a turn, so the passes step across the field."""
+    if not p.turn.startswith("alternate-"):
+        return p
+    side = p.turn.removeprefix("alternate-")
+    if state is not None and getattr(state, "line_direction", 1) < 0:
+        side = "right" if side == "left" else "left"
+    return dataclasses.replace(p, turn=side)
 
 
 def main(node) -> None:
@@ -57,7 +69,7 @@ def main(node) -> None:
             # during the turn the camera sweeps over row ends; only the same headland may re-plan
             here = _to_enu(det.p_vehicle[None, :2], state)[0]
             committed = committed or np.hypot(*(here - held_point)) > p.agree_m * 2
-        turn = plan(det, p) if confirmed and not (state is not None and committed) else None
+        turn = plan(det, turn_params(p, state)) if confirmed and not (state is not None and committed) else None
         path_xy, next_row, start_m = None, None, None
         if state is not None and turn is not None:
             held, held_turn = _to_enu(turn.points, state), turn

@@ -71,7 +71,7 @@ class HeadlandParams:
 
     # --- §2.5 turn path
     r_min_m: float = 5.0  # R_min, eq. (21); the paper gives none: rowpilot.sim's rover turns 4.20 m at 35°, plus slew margin, ours
-    turn: Literal["auto", "left", "right"] = "auto"  # auto: the side of X_W, eqs. (22)-(24)
+    turn: Literal["auto", "left", "right", "alternate-left", "alternate-right"] = "auto"  # auto: the side of X_W, eqs. (22)-(24); alternate-*: that side while the fuser's line is driven along its direction, the other after a turn (a field driven pass by pass; needs `state`)
     row_spacing_m: float = 1.1  # lateral step to the next row: the ridge spacing of §2.2 (1.100 m base)
     entry_m: float = 3.0  # straight into the next row after the turn; ours
     lead_m: float = 3.0  # bulb turn: straight past the row end before swinging out (and back, before re-entering); ours
@@ -109,8 +109,8 @@ class HeadlandParams:
             bad("rows_agree_frac", f"expected in (0, 1], found {self.rows_agree_frac}")
         if self.end_method not in ("rows", "bands"):
             bad("end_method", f"expected 'rows' or 'bands', found {self.end_method!r}")
-        if self.turn not in ("auto", "left", "right"):
-            bad("turn", f"expected 'auto', 'left' or 'right', found {self.turn!r}")
+        if self.turn not in ("auto", "left", "right", "alternate-left", "alternate-right"):
+            bad("turn", f"expected 'auto', 'left', 'right', 'alternate-left' or 'alternate-right', found {self.turn!r}")
         if not (0 <= self.h_min <= self.h_max <= 180):
             bad("h_min", f"expected 0 <= h_min <= h_max <= 180, found {self.h_min}, {self.h_max}")
         if not (0.0 <= self.crop_off < self.crop_on <= 1.0):

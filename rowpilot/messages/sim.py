@@ -69,6 +69,10 @@ class Truth(Message, frozen=True):
     # bolls the camera sees
     bolls: list[TruthBoll] = msgspec.field(default_factory=list)
     camera: str | None = None       # rig the visibility refers to
+    # the field's spec beyond kind, seed and difficulty: make_field(kind, seed, difficulty, crop or
+    # None, **field_overrides) rebuilds it (rowpilot eval session scores a recording against it)
+    crop: str = ""
+    field_overrides: dict[str, float | int | str | bool] = msgspec.field(default_factory=dict)
 
 
 @register
