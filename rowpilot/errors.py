@@ -40,3 +40,12 @@ class RecordingError(RowpilotError):
 
 class DeviceError(RowpilotError):
     """Hardware that is missing or misbehaves (camera, serial port), with what to do about it."""
+
+
+class MissingExtraError(RowpilotError):
+    """A feature needs an optional package that is not installed; says which extra brings it."""
+
+    def __init__(self, feature: str, package: str, extra: str):
+        self.feature, self.package, self.extra = feature, package, extra
+        super().__init__(f"{feature} needs the {package!r} package, not installed: pip install 'rowpilot[{extra}]' "
+                         f"(from a checkout: pip install -e '.[{extra}]')")

@@ -42,7 +42,7 @@ import threading
 from pathlib import Path
 from typing import Any, Iterable
 
-from rowpilot.errors import ConfigError
+from rowpilot.errors import ConfigError, MissingExtraError
 
 LAUNCH_USER = "launch"
 TOOLS_USER = "tools"
@@ -363,11 +363,20 @@ def refusal_health(counter: RefusalCounter, namespace: str, pid: int, stamp_ns: 
 # ---------------------------------------------------------------------------------------------
 
 
+def require_cryptography() -> None:
+    """Certificates need `cryptography`, an optional package (the `secure` extra): a clear error if absent."""
+    import importlib.util
+
+    if importlib.util.find_spec("cryptography") is None:
+        raise MissingExtraError("making certificates (--certs)", "cryptography", "secure")
+
+
 def make_certificates(folder: str | os.PathLike, names: dict[str, list[str]], days: int = 825) -> dict[str, dict]:
     """A CA and one leaf certificate per name, each valid for the given hosts (IPs or DNS names).
 
     Returns {"ca": {"cert": path}, name: {"cert": path, "key": path}, ...}; keys are mode 0600.
     The CN of each leaf is its name (Zenoh's ACL can match it with cert_common_names)."""
+    require_cryptography()
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -445,10 +454,12 @@ def secrets_main(argv: list[str]) -> int:
     ap.add_argument("graph", nargs="?", default="graph.yaml")
     ap.add_argument("--profile", default="secure")
     ap.add_argument("--user", action="append", default=[], help="another user to add (a base station, a router)")
-    ap.add_argument("--certs", metavar="DIR", help="also make a CA and certificates in DIR")
+    ap.add_argument("--certs", metavar="DIR", help="also make a CA and certificates in DIR (needs the secure extra)")
     ap.add_argument("--cert", action="append", default=[], metavar="NAME=HOST[,HOST]",
                     help="a certificate for NAME valid for the hosts (with --certs), e.g. router=10.0.0.2,base.farm")
     a = ap.parse_args(argv)
+    if a.certs:
+        require_cryptography()  # before anything is written
     try:
         g = load_graph(a.graph, a.profile, check_modules=False)
     except ConfigError as e:
