@@ -182,8 +182,6 @@ def recover_main(argv: list[str]) -> int:
 
 # -- replay ----------------------------------------------------------------------------------------
 def replay_main(argv: list[str]) -> int:
-    from rowpilot.recorder.replay import Replayer, ReplayOptions, parse_remap
-
     ap = argparse.ArgumentParser(prog="rowpilot replay", description="Publish an MCAP recording onto its keys.")
     ap.add_argument("file")
     ap.add_argument("--rate", type=float, default=1.0, help="speed factor; 0 = as fast as possible")
@@ -196,13 +194,42 @@ def replay_main(argv: list[str]) -> int:
     ap.add_argument("--clock", metavar="KEY", help="publish Clock(stamp_ns=recorded time) on KEY before each message")
     ap.add_argument("--connect", action="append", help="Zenoh endpoint of the graph (default tcp/127.0.0.1:7447)")
     ap.add_argument("--through", metavar="GRAPH", help="deterministic replay through this graph.yaml")
-    ap.add_argument("-o", "--output", help="with --through: the MCAP file of the graph's outputs")
+    ap.add_argument("-o", "--output", help="with --through: the MCAP file of the graph's outputs (overwritten)")
+    ap.add_argument("--profile", help="with --through: a profile of the graph (e.g. vehicle)")
+    ap.add_argument("--nodes", action="append", default=[], metavar="A,B",
+                    help="with --through: re-run only these nodes (default: every processing node)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="with --through: override a parameter of the graph")
+    ap.add_argument("--swap", action="append", default=[], metavar="NODE=MODULE",
+                    help="with --through: run another module for a node (its params go with it)")
+    ap.add_argument("--verify", nargs="?", const="", metavar="REFERENCE",
+                    help="with --through: then diff the outputs against REFERENCE.mcap (default: those recorded "
+                         "in FILE); exit 1 when they differ")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                     help="first wait up to S seconds until every replayed key has a subscriber")
+    _ros_map_args(ap, "a ROS 2 .mcap bag: ")
     a = ap.parse_args(argv)
     if not os.path.exists(a.file):
         return _fail("replay", RecordingError(f"{a.file}: no such file"))
+    from rowpilot.recorder.ros import is_ros2_mcap
+
+    if a.file.endswith(".mcap") and is_ros2_mcap(a.file):
+        import tempfile
+
+        # a ROS 2 bag goes through the importer's mapping first (into a session beside nothing else)
+        with tempfile.TemporaryDirectory(prefix="rowpilot-replay-") as tmp:
+            try:
+                a.file = _import(a.file, os.path.join(tmp, "session.mcap"), a, progress=not a.no_progress)
+            except RowpilotError as e:
+                return _fail("replay", e)
+            return _replay(a)
+    return _replay(a)
+
+
+def _replay(a) -> int:
+    from rowpilot.recorder.replay import Replayer, ReplayOptions, parse_remap
+
     try:
         remap = parse_remap(a.remap)
     except ValueError as e:
@@ -231,3 +258,62 @@ def replay_main(argv: list[str]) -> int:
     print(f"published {st.published} messages ({st.bytes / 1e6:.1f} MB), {st.recorded_s:.2f} s of recording "
           f"in {st.wall_s:.2f} s ({st.realtime_x:.2f}x real time)", file=sys.stderr)
     return 0
+
+
+# -- ROS bags --------------------------------------------------------------------------------------
+def _ros_map_args(ap, prefix: str = "") -> None:
+    ap.add_argument("--map", action="append", default=[], metavar="TOPIC=KEY",
+                    help=prefix + "ROS topic (or topic prefix) to key, e.g. /fix=gnss/fix (repeatable)")
+    ap.add_argument("--map-file", metavar="YAML", help=prefix + "rules as a YAML mapping {topic: key}")
+    ap.add_argument("--namespace", default="rover/1", help=prefix + "keys go under it (default rover/1)")
+
+
+def _import(bag: str, output: str, a, progress: bool) -> str:
+    from rowpilot.recorder.ros import import_bag, parse_rules
+
+    r = import_bag(bag, output, rules=parse_rules(a.map, a.map_file), namespace=a.namespace, progress=progress)
+    for line in r.lines():
+        print(line, file=sys.stderr)
+    return r.output
+
+
+def import_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="rowpilot import", description=(
+        "A ROS 1 .bag, ROS 2 .db3 or ROS 2 .mcap bag (or rosbag2 folder) as a rowpilot session (MCAP), "
+        "without ROS. Exits 1 when part of the bag could not be read (it says what and where)."))
+    ap.add_argument("bag")
+    ap.add_argument("-o", "--output", required=True, help="OUT.mcap (overwritten)")
+    ap.add_argument("--no-progress", action="store_true")
+    _ros_map_args(ap)
+    a = ap.parse_args(argv)
+    from rowpilot.recorder.ros import import_bag, parse_rules
+
+    try:
+        r = import_bag(a.bag, a.output, rules=parse_rules(a.map, a.map_file), namespace=a.namespace,
+                       progress=not a.no_progress and sys.stderr.isatty())
+    except RowpilotError as e:
+        return _fail("import", e)
+    for line in r.lines():
+        print(line)
+    return 1 if r.skipped or any(t.skipped for t in r.topics.values()) else 0
+
+
+def export_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="rowpilot export", description=(
+        "A rowpilot session as a ROS 2 bag (MCAP storage, CDR, standard message types)."))
+    ap.add_argument("--ros2", action="store_true", required=True, help="write a ROS 2 bag (the one format)")
+    ap.add_argument("input", help="IN.mcap, a rowpilot session")
+    ap.add_argument("output", help="OUT: the bag folder to create")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    from rowpilot.recorder.ros import export_ros2
+
+    if not os.path.exists(a.input):
+        return _fail("export", RecordingError(f"{a.input}: no such file"))
+    try:
+        r = export_ros2(a.input, a.output, progress=not a.no_progress and sys.stderr.isatty())
+    except RowpilotError as e:
+        return _fail("export", e)
+    for line in r.lines():
+        print(line)
+    return 1 if r.skipped else 0
