@@ -118,7 +118,7 @@ class _Group:
 class McapWriter:
     """Append-only MCAP writer. Not thread safe: one writer thread owns it.
 
-    path: the output file (created, truncated).
+    path: the output file (created, truncated; with `exclusive`, never an existing one).
     chunk_bytes: a chunk is closed when its uncompressed size reaches this.
     chunk_span_ns: ... or when its messages span this much log time.
     retrial_chunks: an "auto" group re-measures its codec every this many chunks (scenes change).
@@ -129,9 +129,10 @@ class McapWriter:
     def __init__(self, path: str, *, chunk_bytes: int = 8 << 20, chunk_span_ns: int = 500_000_000,
                  retrial_chunks: int = 64, zstd_level: int = 1, min_mb_per_s: float = 250.0,
                  deterministic: bool = False, profile: str = "", library: str = LIBRARY,
-                 pressure=None, pressure_high: float = 0.25):
+                 pressure=None, pressure_high: float = 0.25, exclusive: bool = False):
         self.path = str(path)
-        self._f: BinaryIO = open(self.path, "wb", buffering=0)
+        # exclusive: FileExistsError rather than truncating a file that is there (the recorder's names)
+        self._f: BinaryIO = open(self.path, "xb" if exclusive else "wb", buffering=0)
         self.chunk_bytes = chunk_bytes
         self.chunk_span_ns = chunk_span_ns
         self.retrial_chunks = retrial_chunks

@@ -43,23 +43,50 @@ def _session_of(node):
 
 
 def main(node) -> None:
+    """Records until stopped. A file that cannot be written (disk full, permission) is said once, with
+    its cause, in the log and in health (state "error", errors, last_error); the recorder stays up
+    (the graph drives on) and exits 1 at the end, so the launcher's exit code says a node failed."""
     params = node.params(Params)
     if not params.frame_keys:  # the graph's camera streams through shared memory, not Zenoh copies
         params = dataclasses.replace(params, frame_keys=shm_frame_keys(node.namespace, params.keys),
                                      namespace=node.namespace)
     params = dataclasses.replace(params, frames_domain=node.spec.bus.frames_domain)
-    rec = Recorder(params).start(_session_of(node))
-    reported = {"dropped": 0, "seq_gaps": 0, "written": 0}
+    rec = Recorder(params)
+    try:
+        rec.start(_session_of(node))
+    except OSError as e:
+        node.report_state("error")
+        node.error(f"{params.output}: cannot record ({e.strerror or e}); nothing is recorded", log=False)
+        node.log.error("%s", node.last_error)
+        for _ in node.every(0.5):
+            pass
+        raise SystemExit(1)
+    node.log.info("recording to %s", rec.files[0])
+    reported = {"dropped": 0, "seq_gaps": 0, "written": 0, "errors": 0}
+    said_broken = False
     try:
         for _ in node.every(0.5):
             now = {"dropped": rec.dropped, "seq_gaps": sum(s.seq_gaps for s in rec.stats.values()),
-                   "written": sum(s.count for s in rec.stats.values())}
+                   "written": sum(s.count for s in rec.stats.values()), "errors": rec.errors}
             for k, v in now.items():
-                if v > reported[k]:
+                if v > reported[k] and k != "errors":
                     node.count(k, v - reported[k])
+            if now["errors"] > reported["errors"]:
+                # a broken file is said once (a log line); other errors (a sample that did not
+                # decode) only count, with the last one in last_error
+                node.error(rec.last_error, n=now["errors"] - reported["errors"], log=False)
+                if rec.broken and not said_broken:
+                    said_broken = True
+                    node.report_state("error")
+                    node.log.error("%s", rec.last_error)
             reported = now
             if node.stopping:
                 break
     finally:
         files = rec.stop()
-        node.log.info("recorded %s", ", ".join(files))
+        if rec.broken:
+            node.log.error("recording failed: %s", rec.last_error)
+        else:
+            node.log.info("recorded %s", ", ".join(files))
+    if rec.broken:
+        raise SystemExit(1)

@@ -52,6 +52,17 @@ class RecorderParams:
     deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
 
 
+def _next_free_index(stem: str, ext: str) -> int:
+    """One past the highest `<stem>_NNN<ext>` there (0 if none): a new session counts on."""
+    import glob
+    import re
+
+    pattern = re.compile(re.escape(os.path.basename(stem)) + r"_(\d{3,})" + re.escape(ext) + "$")
+    found = [int(m.group(1)) for f in glob.glob(glob.escape(stem) + "_*" + ext)
+             if (m := pattern.match(os.path.basename(f)))]
+    return max(found) + 1 if found else 0
+
+
 def shm_frame_keys(namespace: str, patterns: tuple[str, ...]) -> tuple[str, ...]:
     """The graph's frame streams (rowpilot.messages.KEY_TYPES) under `namespace` that `patterns` cover."""
     import zenoh
@@ -142,6 +153,7 @@ class Recorder:
         self.duplicates = 0  # frames that arrived twice (both transports) and were written once
         self._cameras: dict[str | None, object] = {}  # namespace -> latest CameraInfo (edge/headland overlays)
         self._broken = False
+        self._next_index: int | None = None  # the next file's number (_open_file)
 
     # -- input ------------------------------------------------------------------------------------
     def start(self, session=None) -> "Recorder":
@@ -277,12 +289,29 @@ class Recorder:
                 self._fail_io(e, None)
 
     def _fail_io(self, e: OSError, key: str | None) -> None:
+        """The file cannot be written (disk full, permission, I/O error): stop writing, say why once,
+        count what follows as dropped, and finish the file as far as it goes (its summary if there
+        is room; else what is on disk stays readable by `rowpilot recover`)."""
         self.errors += 1
-        self._broken = True
-        path = self._writer.path if self._writer else self.params.output
-        self.last_error = f"{path}: cannot write ({e.strerror}); recording stopped, samples are now dropped"
         if key is not None:
             self.stats.setdefault(key, KeyStats()).dropped += 1
+        if self._broken:
+            return
+        self._broken = True
+        w, self._writer = self._writer, None
+        path = w.path if w else self.params.output
+        finished = "its summary written"
+        if w is not None:
+            try:
+                w.close()
+            except OSError:
+                finished = f"left without its summary (`rowpilot recover {path}`)"
+                try:
+                    w._f.close()
+                except OSError:
+                    pass
+        self.last_error = (f"{path}: cannot write ({e.strerror or e}); recording stopped, the file "
+                           f"{finished}, samples are now dropped")
 
     def _tick(self, now: float, last_notes: float) -> None:
         if self._writer is not None:
@@ -293,16 +322,31 @@ class Recorder:
             self._maybe_split()
 
     def _open_file(self) -> McapWriter:
+        """The next file, under the next free name: an existing file is never truncated (a restarted
+        recorder, or the last launch's session, keeps its recording). Split files count on from the
+        highest index there; a single file `x.mcap` that exists gives way to `x_001.mcap`, ..."""
         p = self.params
-        if p.split_bytes or p.split_s:
-            stem, ext = os.path.splitext(p.output)
-            path = f"{stem}_{len(self.files):03d}{ext or '.mcap'}"
-        else:
-            path = p.output
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        w = McapWriter(path, chunk_bytes=p.chunk_bytes, chunk_span_ns=int(p.flush_s * 1e9),
-                       min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic,
-                       pressure=lambda: self.queued_bytes / self.params.queue_bytes)
+        stem, ext = os.path.splitext(p.output)
+        ext = ext or ".mcap"
+        split = bool(p.split_bytes or p.split_s)
+        os.makedirs(os.path.dirname(os.path.abspath(p.output)), exist_ok=True)
+        if split and self._next_index is None:
+            self._next_index = _next_free_index(stem, ext)
+        while True:
+            if split:
+                path = f"{stem}_{self._next_index:03d}{ext}"
+                self._next_index += 1
+            else:
+                path = p.output if self._next_index is None else f"{stem}_{self._next_index:03d}{ext}"
+                self._next_index = (self._next_index or 0) + 1
+            special = os.path.exists(path) and not os.path.isfile(path)  # a device (/dev/full) or a fifo
+            try:
+                w = McapWriter(path, chunk_bytes=p.chunk_bytes, chunk_span_ns=int(p.flush_s * 1e9),
+                               min_mb_per_s=p.min_codec_mb_per_s, deterministic=p.deterministic,
+                               pressure=lambda: self.queued_bytes / self.params.queue_bytes, exclusive=not special)
+                break
+            except FileExistsError:
+                continue
         self.files.append(path)
         for plan in self._plans.values():  # a split file repeats every channel seen so far
             self._register(w, plan)

@@ -266,9 +266,15 @@ class Launcher:
                 time.sleep(0.02)
         for p in self.procs.values():
             if p.popen is not None:
-                p.popen.wait()
+                rc = p.popen.wait()
                 if p.state == "running":
-                    p.state = "stopped"
+                    # a node that reports a failure as it stops (a recorder whose disk filled) failed;
+                    # one stopped by our signals did not
+                    p.last_exit = rc
+                    failed = rc > 0 and rc not in (128 + signal.SIGINT, 128 + signal.SIGTERM)
+                    p.state = "failed" if failed else "stopped"
+                    if failed:
+                        self.say("launch", f"{p.decl.name}: process {p.popen.pid} ended (exit code {rc})")
 
 
 def main(argv: list[str]) -> int:
