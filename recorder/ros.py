@@ -40,9 +40,8 @@ from typing import Iterator
 import msgspec
 import numpy as np
 
-from rowpilot.errors import RecordingError, RowpilotError
+from rowpilot.errors import MissingExtraError, RecordingError, RowpilotError
 
-INSTALL_HINT = "ROS bags need the rosbags library: pip install 'rowpilot[ros]'"
 JSON_TYPES = ("sensor_msgs/msg/Imu", "geometry_msgs/msg/TwistStamped", "nav_msgs/msg/Odometry")
 NAVSAT_QUALITY = {-1: "none", 0: "single", 1: "dgps", 2: "rtk-fixed"}
 FRAME_ENCODINGS = ("bgr8", "rgb8", "mono8", "mono16", "16UC1")
@@ -53,7 +52,7 @@ def _rosbags():
     try:
         import rosbags  # noqa: F401
     except ImportError:
-        raise RowpilotError(INSTALL_HINT) from None
+        raise MissingExtraError("reading and writing ROS bags", "rosbags", "ros") from None
 
 
 def ros2_name(msgtype: str) -> str:
