@@ -24,7 +24,6 @@ from rowpilot.recorder.reader import McapReader  # noqa: E402
 from rowpilot.recorder.ros import export_ros2, import_bag  # noqa: E402
 from rowpilot.recorder.schemas import frame_from_raw_image  # noqa: E402
 
-UGA = Path(__file__).resolve().parents[3] / "shared" / "data" / "uga"
 T0 = 1_700_000_000 * 10**9
 THING = "uint32 count\nstring label\n"  # a type no store knows: kept raw, with this definition
 RULES = [("/fix", "gnss/fix"), ("/cam", "camera")]
@@ -201,9 +200,9 @@ def test_a_file_that_is_no_bag_is_a_clear_error(tmp_path):
     assert p.returncode != 0 and "x.txt" in p.stderr and ".bag" in p.stderr and "Traceback" not in p.stderr
 
 
-@pytest.mark.skipif(not UGA.exists(), reason=f"{UGA}: the real data is not there (../shared/data beside the checkout)")
 @pytest.mark.parametrize("name", ["course_3.bag", "course_4.bag"])
-def test_real_ros1_bag_every_navsatfix_arrives_as_a_fix(tmp_path, name):
+def test_real_ros1_bag_every_navsatfix_arrives_as_a_fix(tmp_path, shared_data, name):
+    UGA = shared_data / "uga"
     want = []
     with AnyReader([UGA / name]) as rd:
         for c, t, raw in rd.messages():
