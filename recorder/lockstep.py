@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 import msgspec
 import zenoh
 
-from rowpilot.errors import RecordingError
+from rowpilot.errors import ConfigError, RecordingError
 from rowpilot.messages import Message, encode, encoding_for, register
 from rowpilot.messages.common import Ack, Clock
 from rowpilot.recorder.publishers import Publishers
@@ -122,6 +122,7 @@ class Topology:
 @dataclass
 class StepStats:
     steps: int = 0
+    ticks: int = 0  # recorded clock ticks (LockstepDriver.clock)
     outputs: int = 0
     wall_s: float = 0.0
     per_node_acks: dict = field(default_factory=lambda: collections.Counter())
@@ -163,14 +164,25 @@ class LockstepDriver:
             return
         self._events.put(("ack", ack))
 
-    def _tick(self, stamp_ns: int, timeout_s: float) -> int:
+    def _tick(self, stamp_ns: int, log_time_ns: int, timeout_s: float) -> int:
         """Publish Clock(stamp_ns) and settle it: every node acks the tick, and what timer-driven
-        nodes publish on it (their tick Ack says how many) is written at stamp_ns, with what their
+        nodes publish on it (their tick Ack says how many) is written at log_time_ns, with what their
         readers make of it. Returns the number of outputs written."""
         self._tick_seq += 1
         self._pubs.get(self._clock_key, encoding_for(Clock)).put(encode(Clock(stamp_ns=stamp_ns, seq=self._tick_seq)))
         self._last_tick = stamp_ns
-        return self._settle(collections.Counter(), set(self.topo.nodes), stamp_ns, timeout_s, f"clock tick {stamp_ns}")
+        return self._settle(collections.Counter(), set(self.topo.nodes), log_time_ns, timeout_s,
+                            f"clock tick {stamp_ns}")
+
+    def clock(self, stamp_ns: int, log_time_ns: int) -> int:
+        """A recorded Clock tick (a graph whose source drives the clock): the graph's time becomes
+        stamp_ns; what the nodes publish on it is written at log_time_ns."""
+        t0 = time.monotonic()
+        self._no_strays()
+        n = self._tick(stamp_ns, log_time_ns, self.step_timeout_s) if stamp_ns != self._last_tick else 0
+        self.stats.ticks += 1
+        self.stats.wall_s += time.monotonic() - t0
+        return n
 
     def _settle(self, expect: collections.Counter, tick_from: set[str], log_time_ns: int, timeout_s: float,
                 what: str) -> int:
@@ -270,14 +282,17 @@ class LockstepDriver:
             raise RecordingError(f"lockstep replay: {what} arrived between steps; a node published without an "
                                  f"input or a clock tick")
 
-    def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0) -> int:
+    def step(self, key: str, encoding: str, payload: bytes, log_time_ns: int, seq: int = 0,
+             clock_ns: int | None = None) -> int:
         """Publish one recorded message and wait until the graph has finished with it; returns the
-        number of outputs written (with those of the clock tick it needed, if any)."""
+        number of outputs written (with those of the clock tick it needed, if any). The graph's time
+        for it is log_time_ns, or clock_ns where the recording's own clock gives the time."""
         t0 = time.monotonic()
         self._no_strays()
         n = 0
-        if log_time_ns != self._last_tick:
-            n += self._tick(log_time_ns, self.step_timeout_s)
+        now = log_time_ns if clock_ns is None else clock_ns
+        if now != self._last_tick:
+            n += self._tick(now, log_time_ns, self.step_timeout_s)
         self._pubs.get(key, encoding).put(payload)
         n += self._settle(collections.Counter(self.topo.readers.get(key, ())), set(), log_time_ns,
                           self.step_timeout_s, f"step at log_time {log_time_ns} ({key} seq {seq})")
@@ -291,19 +306,53 @@ class LockstepDriver:
         self._pubs.close()
 
 
-def lockstep_graph(graph, recorded_keys: set[str], hub: str):
-    """The graph to launch for a deterministic replay: driven clock, lockstep env, a private hub, and
-    without the nodes the recording replaces (sources: no inputs, or outputs that were recorded) and
-    without recorder nodes (the replay writes OUT itself)."""
+# What a deterministic replay does with each node of the graph, by the module it runs (one place):
+# sources (the camera, GNSS and steering drivers, simulated or real) are replaced by the recording;
+# the recorder by the replay's own writer; viewers (a picture, a Foxglove server) are not run, they
+# publish nothing the replay could compare. Every other node is processing: it is re-run.
+SOURCE_MODULES = frozenset({
+    "rowpilot.drivers.sim_camera", "rowpilot.drivers.sim_gnss", "rowpilot.drivers.sim_steer",
+    "rowpilot.drivers.oakd", "rowpilot.drivers.files", "rowpilot.drivers.gnss", "rowpilot.drivers.steer",
+    "rowpilot.drivers.demo.source",
+})
+RECORDER_MODULES = frozenset({"rowpilot.recorder"})
+VIEWER_MODULES = frozenset({"rowpilot.drivers.monitor", "rowpilot.drivers.live", "rowpilot.drivers.demo.sink"})
+
+
+def node_role(decl) -> str:
+    """'source', 'recorder', 'viewer' or 'processing' (a `cmd:` node is processing)."""
+    run = (decl.run or "").removesuffix(".node")
+    if run in SOURCE_MODULES:
+        return "source"
+    if run in RECORDER_MODULES:
+        return "recorder"
+    if run in VIEWER_MODULES:
+        return "viewer"
+    return "processing"
+
+
+def rerun_nodes(graph, only: tuple[str, ...] = ()) -> list:
+    """The nodes a replay re-runs: every processing node, or the named ones (each must be one)."""
+    processing = [d for d in graph.nodes if node_role(d) == "processing"]
+    if not only:
+        return processing
+    names = {d.name: d for d in graph.nodes}
+    for n in only:
+        if n not in names:
+            raise ConfigError(graph.file, None, "--nodes", f"no node named {n!r} (nodes: {', '.join(names)})")
+        if node_role(names[n]) != "processing":
+            raise ConfigError(graph.file, None, "--nodes", f"{n} is a {node_role(names[n])} ({names[n].run}): "
+                              f"a replay feeds its recorded outputs instead; re-run one of "
+                              f"{', '.join(d.name for d in processing)}")
+    return [d for d in processing if d.name in only]
+
+
+def lockstep_graph(graph, hub: str, only: tuple[str, ...] = ()):
+    """The graph to launch for a deterministic replay: the re-run nodes (`rerun_nodes`) with a driven
+    clock, the lockstep env, every input FIFO and unbounded (nothing may be replaced or dropped),
+    on a private hub."""
     keep = []
-    for d in graph.nodes:
-        if not d.inputs:
-            continue
-        if set(d.outputs.values()) & recorded_keys:
-            continue
-        if d.run in ("rowpilot.recorder", "rowpilot.recorder.node"):
-            continue
-        # every input FIFO and unbounded: in lockstep nothing may be replaced or dropped
+    for d in rerun_nodes(graph, only):
         inputs = {n: dataclasses.replace(i, queue="fifo", depth=1_000_000) for n, i in d.inputs.items()}
         keep.append(dataclasses.replace(d, inputs=inputs, env={**d.env, LOCKSTEP_ENV: "1"}))
     bus = dataclasses.replace(graph.bus, hub=hub)

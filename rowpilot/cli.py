@@ -29,6 +29,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("replay",): ("rowpilot.recorder.cli:replay_main", "publish an MCAP recording back onto its keys"),
     ("info",): ("rowpilot.recorder.cli:info_main", "summarise an MCAP recording"),
     ("recover",): ("rowpilot.recorder.cli:recover_main", "rewrite a truncated MCAP recording as a valid file"),
+    ("diff",): ("rowpilot.recorder.diff:main", "where and by how much two recordings differ (a swapped node's effect)"),
     ("import",): ("rowpilot.recorder.cli:import_main", "a ROS 1/2 bag (.bag, .db3, .mcap) as a session, without ROS"),
     ("export",): ("rowpilot.recorder.cli:export_main", "a session as a ROS 2 bag (--ros2)"),
     # drivers

@@ -234,7 +234,8 @@ class _Lockstep:
 
     def arrived(self, inp: _Input, msg: Any) -> None:
         with self._lock:
-            if inp.name in self.state:
+            # read as state, or (main iterates other inputs) read as state if ever: it makes no output
+            if inp.name in self.state or (self.iterated and inp.name not in self.iterated):
                 self.acker.clock_tick(*self._id(inp, msg))  # an Ack with no outputs, the count kept
             elif inp.name not in self.iterated:
                 self.pending[inp.name].append(self._id(inp, msg))
@@ -244,6 +245,11 @@ class _Lockstep:
             for n in names:
                 self.iterated.add(n)
                 self.pending.pop(n, None)  # those messages are still queued: acked once taken
+            # an input main does not iterate (the rows node's rgb when it works on depth) is done on
+            # arrival: nothing waits for it to be taken
+            for n in list(self.pending):
+                for ident in self.pending.pop(n):
+                    self.acker.clock_tick(*ident)
 
     def reading_state(self, name: str) -> None:
         with self._lock:

@@ -41,7 +41,9 @@ def test_two_deterministic_replays_through_a_three_node_graph_give_identical_fil
         for m in rd.messages():
             by_key.setdefault(m.channel.topic, []).append(m)
     # 15 rgb and 15 depth frames in: 15 stats, 15 dstats, 30 fused (one per stat and per dstat)
-    assert {k: len(v) for k, v in by_key.items()} == {"rover/1/stat": 15, "rover/1/dstat": 15, "rover/1/fused": 30}
+    # (and one replay/graph message: what was replayed through what, for `rowpilot diff`)
+    assert {k: len(v) for k, v in by_key.items()} == {"rover/1/stat": 15, "rover/1/dstat": 15, "rover/1/fused": 30,
+                                                      "rover/1/replay/graph": 1}
     # outputs carry the recorded time: log_time is the input's receive time, which is what the driven
     # clock read while the node worked on it (its stamp, the publish_time)
     stat_times = [m.log_time for m in by_key["rover/1/stat"]]
