@@ -54,6 +54,15 @@ class Stopped(BaseException):
     that a node's `except Exception` does not swallow it."""
 
 
+class RefusedInput(DecodeError):
+    """A sample an input refuses; `reason` ("wrong_type", "invalid", "malformed") is counted in
+    health as `refused_<reason>`."""
+
+    def __init__(self, key: str, reason: str, problem: str):
+        super().__init__(key, None, problem)
+        self.reason = reason
+
+
 FRAME_ENCODING = "application/x-rowpilot-frame"
 HEALTH_PERIOD_S = 0.5
 
@@ -387,25 +396,36 @@ class Node:
 
     @staticmethod
     def _decode(sample: zenoh.Sample, key: str, cls: type | None) -> Any:
+        """A sample as the input's declared type `cls` (its graph `type:` or its key's, KEY_TYPES):
+        the type named in the encoding never overrides it, and a sample labelled as another type, or
+        whose fields are not `cls`'s or out of their ranges (rowpilot.messages), is refused
+        (RefusedInput). With no declared type (a tool listening to any key): the encoding's type."""
         encoding = str(sample.encoding)
         payload = sample.payload.to_bytes()
-        if encoding.startswith(FRAME_ENCODING):
+        if cls is not None:
+            label = "Frame" if encoding.startswith(FRAME_ENCODING) else encoding.partition(";")[2]
+            if label.isidentifier() and label != cls.__name__:  # a type name, not `charset=utf-8`
+                raise RefusedInput(key, "wrong_type", f"labelled {label}, but this input takes {cls.__name__}")
+        elif encoding.startswith(FRAME_ENCODING):
             return unpack_frame(payload, key)
-        named = messages.type_from_encoding(encoding)
-        target = named or cls
+        target = cls or messages.type_from_encoding(encoding)
         try:
             if target is not None:
                 return msgspec.json.decode(payload, type=target)
             if encoding.startswith("application/json") or encoding.startswith("text/json"):
                 return msgspec.json.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError) as e:
-            raise DecodeError(key, None, f"{target.__name__ if target else 'JSON'}: {e}") from None
+        except msgspec.ValidationError as e:
+            raise RefusedInput(key, "invalid", f"{target.__name__ if target else 'JSON'}: {e}") from None
+        except msgspec.DecodeError as e:
+            raise RefusedInput(key, "malformed", f"{target.__name__ if target else 'JSON'}: {e}") from None
         return payload
 
     def _decode_failed(self, inp: _Input, e: Exception) -> None:
+        """A sample that never reaches main: counted as an error, a drop and `refused_<reason>`."""
         with self._lock:
             self.errors += 1
             inp.dropped += 1
+            self.counters[f"refused_{getattr(e, 'reason', 'undecodable')}"] += 1
             self.last_error = f"{inp.name}: {e}"
 
     def _mark(self) -> None:

@@ -11,10 +11,26 @@ subscriber (the recorder, `rowpilot echo`) knows the schema of what it receives.
 """
 from __future__ import annotations
 
+from typing import Annotated
+
 import msgspec
 
 # Type name -> Struct class. Filled by @register in the domain modules, imported below.
 REGISTRY: dict[str, type[msgspec.Struct]] = {}
+
+# Physical ranges. Each message type declares its fields' ranges with these (msgspec checks them as
+# it decodes, so a value outside is refused, and counted by the receiving runtime, before any node
+# sees it); they are in its JSON Schema too. A float that is not finite never arrives: JSON has no
+# inf or nan and msgspec refuses a number that overflows (1e999).
+FIELD_SIZE_M = 10_000.0  # no offset a rover measures, nor a field, is wider
+Offset = Annotated[float, msgspec.Meta(ge=-FIELD_SIZE_M, le=FIELD_SIZE_M)]  # metres within a field
+Latitude = Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)]  # WGS 84 degrees
+Longitude = Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]  # a width, a focal length, a spacing
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]  # a sigma, a speed over ground, an age
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]  # a confidence
+PositiveInt = Annotated[int, msgspec.Meta(gt=0)]  # an image's width and height
+Count = Annotated[int, msgspec.Meta(ge=0)]
 
 
 class Message(msgspec.Struct, kw_only=True, frozen=True, omit_defaults=False):
@@ -45,6 +61,7 @@ KEY_TYPES: dict[str, str] = {
     "steer/cmd": "SteerCmd",
     "steer/status": "SteerStatus",
     "sim/truth": "Truth",
+    "sim/pose": "SimPose",  # the simulated vehicle's true state (sim_steer): recorded for rowpilot eval session
     "clock": "Clock",
 }
 

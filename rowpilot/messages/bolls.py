@@ -1,6 +1,8 @@
 """Messages of the bolls part: every tracked cotton boll, on key `bolls`. Owned by that part."""
 from __future__ import annotations
 
+from typing import Annotated
+
 import msgspec
 
 from rowpilot.messages import Message, register
@@ -39,7 +41,7 @@ class BollsMsg(Message, frozen=True):
     """
 
     bolls: list[TrackedBoll]
-    homography: list[float] | None
+    homography: Annotated[list[float], msgspec.Meta(min_length=9, max_length=9)] | None
     matches: int
     detections: int
     frame_ok: bool

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import msgspec
 import numpy as np
 
 from rowpilot.errors import DecodeError, ShapeError
-from rowpilot.messages import Message, register
+from rowpilot.messages import Message, Positive, PositiveInt, register
 
 # encoding -> (dtype, channels). Names follow ROS/Foxglove image encodings.
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {
@@ -117,16 +118,16 @@ class CameraInfo(Message, frozen=True):
     into the vehicle frame (x forward, y left, z up, origin on the ground under the rear axle).
     """
 
-    width: int
-    height: int
-    fx: float
-    fy: float
+    width: PositiveInt
+    height: PositiveInt
+    fx: Positive
+    fy: Positive
     cx: float
     cy: float
     distortion_model: str = "plumb_bob"
     D: list[float] = msgspec.field(default_factory=lambda: [0.0] * 5)
-    T_vehicle_camera: list[float] = msgspec.field(default_factory=lambda: [float(x) for x in np.eye(4).ravel()])
-    baseline_m: float | None = None  # stereo baseline, where the camera is a stereo pair
+    T_vehicle_camera: Annotated[list[float], msgspec.Meta(min_length=16, max_length=16)] = msgspec.field(default_factory=lambda: [float(x) for x in np.eye(4).ravel()])
+    baseline_m: Positive | None = None  # stereo baseline, where the camera is a stereo pair
     frame_id: str = "camera"
 
     def K(self) -> np.ndarray:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import msgspec
 
-from rowpilot.messages import Message, register
+from rowpilot.messages import Fraction, Message, NonNegative, Offset, register
 
 
 @register
@@ -22,13 +22,13 @@ class EdgeMsg(Message, frozen=True):
     state: str
     quality: str
     reason: str = ""
-    lateral_offset_m: float | None = None
+    lateral_offset_m: Offset | None = None
     heading_rad: float | None = None
-    lateral_offset_std_m: float | None = None  # 1σ of lateral_offset_m (the line's covariance)
-    heading_std_rad: float | None = None  # 1σ of heading_rad
+    lateral_offset_std_m: NonNegative | None = None  # 1σ of lateral_offset_m (the line's covariance)
+    heading_std_rad: NonNegative | None = None  # 1σ of heading_rad
     crop_height_m: float | None = None  # EM crop class mean, vehicle frame z
     ground_height_m: float | None = None  # EM ground class mean
-    confidence: float = 0.0  # eq. (11), in [0, 1]
+    confidence: Fraction = 0.0  # eq. (11)
     confidence_model_compliance: float = 0.0  # eq. (12)
     confidence_correlation: float = 0.0  # eq. (13)
     confidence_valid: float = 0.0  # eq. (14)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import msgspec  # noqa: F401
 
-from rowpilot.messages import Message, register
+from rowpilot.messages import Count, Latitude, Longitude, Message, NonNegative, register
 
 QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
 
@@ -21,19 +21,19 @@ class Fix(Message, frozen=True):
     """
 
     quality: str  # none | single | dgps | rtk-float | rtk-fixed | dead-reckoning (from GGA)
-    lat_deg: float | None = None
-    lon_deg: float | None = None
+    lat_deg: Latitude | None = None
+    lon_deg: Longitude | None = None
     alt_m: float | None = None  # above mean sea level (GGA/GNS)
     geoid_sep_m: float | None = None  # ellipsoid height = alt_m + geoid_sep_m
     time: str | None = None
     time_ns: int | None = None
-    satellites: int | None = None
-    hdop: float | None = None
-    lat_sigma_m: float | None = None
-    lon_sigma_m: float | None = None
-    alt_sigma_m: float | None = None
-    speed_mps: float | None = None
+    satellites: Count | None = None
+    hdop: NonNegative | None = None
+    lat_sigma_m: NonNegative | None = None
+    lon_sigma_m: NonNegative | None = None
+    alt_sigma_m: NonNegative | None = None
+    speed_mps: NonNegative | None = None
     course_rad: float | None = None  # course over ground (RMC/VTG), clockwise from true north
     heading_rad: float | None = None  # true heading (HDT/THS), clockwise from true north
-    dgps_age_s: float | None = None
+    dgps_age_s: NonNegative | None = None
     sentences: list[str] = msgspec.field(default_factory=list)  # sentence types of the epoch

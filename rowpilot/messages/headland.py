@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import msgspec
 
-from rowpilot.messages import Message, register
+from rowpilot.messages import Fraction, Message, Offset, register
 
 
 @register
@@ -26,8 +26,8 @@ class HeadlandMsg(Message, frozen=True):
     state: str = "detect_start"
     method: str = "geometric"  # "geometric" | "onnx"
     reason: str = ""
-    confidence: float = 0.0  # in [0, 1]
-    distance_m: float | None = None
+    confidence: Fraction = 0.0
+    distance_m: Offset | None = None
     x_m: float | None = None
     y_m: float | None = None
     z_m: float | None = None
@@ -35,7 +35,7 @@ class HeadlandMsg(Message, frozen=True):
     camera_y_m: float | None = None
     camera_z_m: float | None = None
     row_heading_rad: float | None = None  # the crop rows' direction relative to the vehicle's x axis
-    row_offset_m: float | None = None  # where the followed row's centre line crosses the vehicle's y axis
+    row_offset_m: Offset | None = None  # where the followed row's centre line crosses the vehicle's y axis
     bbox_px: list[float] = msgspec.field(default_factory=list)  # u0, v0, u1, v1 of the headland region
     # §2.5.1: radius (eq. 21), centre of the main arc (eqs. 22-24, vehicle frame), arc angle (eq. 25)
     radius_m: float | None = None
@@ -62,4 +62,4 @@ class HeadlandMsg(Message, frozen=True):
     next_row_x_m: float | None = None
     next_row_y_m: float | None = None
     next_row_heading_rad: float | None = None
-    next_row_offset_m: float | None = None
+    next_row_offset_m: Offset | None = None

@@ -7,9 +7,11 @@ the datum `datum_lat_deg, datum_lon_deg, datum_alt_m`; `yaw_rad` is the angle of
 """
 from __future__ import annotations
 
+from typing import Annotated
+
 import msgspec
 
-from rowpilot.messages import Message, register
+from rowpilot.messages import Latitude, Longitude, Message, NonNegative, Offset, register
 
 #: Order of the state vector and of `covariance` (row-major 5 x 5).
 STATE_FIELDS = ("x_east_m", "y_north_m", "yaw_rad", "speed_mps", "yaw_rate_radps")
@@ -19,25 +21,25 @@ STATE_FIELDS = ("x_east_m", "y_north_m", "yaw_rad", "speed_mps", "yaw_rate_radps
 class State(Message, frozen=True):
     """The fused vehicle state and its error to the guidance line, published by the fuser."""
 
-    datum_lat_deg: float
-    datum_lon_deg: float
+    datum_lat_deg: Latitude
+    datum_lon_deg: Longitude
     datum_alt_m: float
     x_east_m: float
     y_north_m: float
     yaw_rad: float  # ENU, from east, counter-clockwise
     speed_mps: float  # along the vehicle x axis
     yaw_rate_radps: float  # counter-clockwise positive
-    lat_deg: float  # the same position as x_east_m, y_north_m, in WGS84
-    lon_deg: float
-    covariance: list[float]  # 25 values, row-major, order STATE_FIELDS, SI units (m, rad, m/s, rad/s)
+    lat_deg: Latitude  # the same position as x_east_m, y_north_m, in WGS84
+    lon_deg: Longitude
+    covariance: Annotated[list[float], msgspec.Meta(min_length=25, max_length=25)]  # 25 values, row-major, order STATE_FIELDS, SI units (m, rad, m/s, rad/s)
     # Guidance line: the line being followed, in the same tangent plane (None when there is none yet).
     guidance: str = "none"  # "ab" (from params) | "first-pass" (learned on the first RTK pass) | "none"
     line_east_m: float | None = None  # a point on the followed line (row `line_index`)
     line_north_m: float | None = None
     line_yaw_rad: float | None = None  # the line's direction as driven, ENU, from east, counter-clockwise
     line_index: int = 0  # which row: 0 = the AB line, k = shifted k row spacings to the left (of the line as mapped)
-    xte_m: float | None = None  # cross-track error: signed distance of the vehicle from the line, + = left
-    xte_sigma_m: float | None = None  # its 1-sigma from the covariance
+    xte_m: Offset | None = None  # cross-track error: signed distance of the vehicle from the line, + = left
+    xte_sigma_m: NonNegative | None = None  # its 1-sigma from the covariance
     heading_error_rad: float | None = None  # yaw_rad - line_yaw_rad, wrapped to (-pi, pi]
     # Sources: which measurements updated the filter in the last `sources_window_s` (fuser param),
     # e.g. ["gnss:rtk-fixed", "hdt", "cog", "rows", "edge", "cmd"].

@@ -6,7 +6,7 @@ wire protocol counts both the other way (right positive); drivers/steer/protocol
 """
 from __future__ import annotations
 
-from rowpilot.messages import Message, register
+from rowpilot.messages import Message, NonNegative, Offset, register
 
 
 @register
@@ -14,9 +14,9 @@ class SteerCmd(Message, frozen=True):
     """A steering command, on `steer/cmd` (published by pilot, written out by steer / sim_steer)."""
 
     steer_angle_rad: float  # front-wheel (or articulation) angle, + = left
-    speed_mps: float  # commanded ground speed, >= 0
+    speed_mps: NonNegative  # commanded ground speed
     steer_on: bool  # False: the controller lets go of the wheel
-    xte_m: float | None = None  # cross-track error shown by the controller, + = left of the line
+    xte_m: Offset | None = None  # cross-track error shown by the controller, + = left of the line
     curvature_1pm: float | None = None  # the path curvature the angle was computed for, + = left
     mode: str = ""  # the pilot's mode ("pure-pursuit", "stanley", "headland", "stop")
     reason: str = ""  # why it is slowing or stopping ("ok", "stale", ...)
