@@ -240,6 +240,8 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     em = gnss_error_model(obs, params)
     if em is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
         return replace(st, counters=_count(st, "gnss_no_fix")), results
+    if not (abs(obs.lat_deg) <= 90.0 and abs(obs.lon_deg) <= 180.0):  # never a datum nor a start (issue 20)
+        return replace(st, counters=_count(st, "gnss_implausible")), results
     sigma, sigma_g, tau_g = em
     datum = st.datum or Datum(obs.lat_deg, obs.lon_deg, obs.alt_m if obs.alt_m is not None else 0.0)
     if st.est is not None:

@@ -270,3 +270,14 @@ def test_state_carries_the_mapped_row_curvature_as_driven():
     assert fuser.output(st, 0, params).line_curvature_1pm == pytest.approx(kappa, rel=0.02)
     back = replace(st, direction=-1)
     assert fuser.output(back, 0, params).line_curvature_1pm == pytest.approx(-kappa, rel=0.02)
+
+
+def test_a_fix_at_latitude_1000_never_starts_the_filter_nor_sets_its_datum():
+    """Issue 20: with the receiver silent, a Fix at 1000 deg started the fuser (the rover swung 44 cm)."""
+    st = fuser.empty(FuserParams())
+    for lat, lon in ((1000.0, 5.0), (52.0, 181.0), (-90.5, 0.0)):
+        st, results = fuser.on_gnss(st, fuser.GnssObs(1_000_000_000, lat, lon, "rtk-fixed"), FuserParams())
+        assert results == [] and st.est is None and st.datum is None
+    assert st.counters["gnss_implausible"] == 3
+    st, _ = fuser.on_gnss(st, fuser.GnssObs(2_000_000_000, 52.0, 5.0, "rtk-fixed"), FuserParams())
+    assert st.datum is not None and abs(st.datum.lat_deg - 52.0) < 1e-12
