@@ -1,4 +1,5 @@
-"""`rowpilot gnss parse FILE`: decode an NMEA log, print one JSON object per fix epoch."""
+"""`rowpilot gnss parse FILE`: decode an NMEA log (or an RTKLIB / Emlid .pos log), print one JSON
+object per fix epoch."""
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,8 @@ def parse_main(argv: list[str]) -> int:
         prog="rowpilot gnss parse",
         description="Decode an NMEA 0183 log (any talker; GGA GNS RMC GLL VTG GST HDT THS ZDA) and print "
                     "one JSON object per fix epoch on stdout, with `time` in ISO 8601 UTC. Counts of "
-                    "dropped and bad input go to stderr.")
+                    "dropped and bad input go to stderr. An RTKLIB / Emlid .pos solution log (LLH, "
+                    "with Q and the per-axis sigmas) is read too (by its .pos name or its %% header).")
     ap.add_argument("file", help="the log ('-' for stdin); binary and comment lines in it are skipped")
     ap.add_argument("--position", choices=("precise", "last"), default=nmea.NmeaParams.position,
                     help="which position of an epoch to keep when its sentences disagree: the one "
@@ -50,6 +52,9 @@ def parse_main(argv: list[str]) -> int:
         return 0
     except OSError as e:
         print(f"rowpilot gnss parse: {a.file}: {e.strerror or e}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # pos.PosError: a .pos log that is not LLH
+        print(f"rowpilot gnss parse: {e}", file=sys.stderr)
         return 1
     out.flush()
     if not a.quiet:

@@ -19,7 +19,7 @@ class Params:
 
     port: str = "/dev/ttyACM0"  # device or pyserial URL; a u-blox F9P on USB appears as ttyACM0
     baud: int = 115200  # F9P UART1 default is 38400; over USB the rate is ignored
-    file: str = ""  # read this NMEA log instead of the port, paced by its receiver times
+    file: str = ""  # read this NMEA (or RTKLIB/Emlid .pos) log instead of the port, paced by its receiver times
     idle_flush_s: float = 0.03  # line quiet this long = the epoch's burst is over (ours: USB gaps are ms)
     poll_s: float = 0.005  # how often the port is read
     backoff_min_s: float = 0.1  # first reopen delay after the port disappears, doubling each try

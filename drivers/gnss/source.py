@@ -82,7 +82,14 @@ def serial_epochs(port: ReconnectingPort, params: nmea.NmeaParams, ticks: Iterab
 
 def file_epochs(path: str | Path, params: nmea.NmeaParams, chunk_bytes: int = 4096
                 ) -> Iterator[tuple[list[nmea.Fix], dict[str, int]]]:
-    """Decode a log file in chunks, as it would arrive from a port; same yields as serial_epochs."""
+    """Decode a log file in chunks, as it would arrive from a port; same yields as serial_epochs.
+
+    An RTKLIB / Emlid `.pos` solution log (pos.looks_like_pos) is read by pos.py instead."""
+    from rowpilot.drivers.gnss import pos
+
+    if str(path) != "/dev/stdin" and pos.looks_like_pos(path):
+        yield from pos.file_epochs(path)
+        return
     decoder = nmea.Decoder()
     with open(path, "rb") as fh:
         while True:
