@@ -201,6 +201,7 @@ class _Lockstep:
         self.timer_due_ns: int | None = None  # an every() loop sleeps until then
         self.timer_running = False  # ... or is running the iterations a tick made due
         self.owed_ticks: list[tuple[str, int, int]] = []
+        self.awaited: str | None = None  # main waits in wait_for() for this input's first message
 
     def tick(self, clock_key: str, seq: int, stamp_ns: int) -> None:
         """A clock tick arrived: advance the clock, and ack it now or once the timer has run."""
@@ -240,6 +241,22 @@ class _Lockstep:
     @staticmethod
     def _id(inp: _Input, msg: Any) -> tuple[str, int, int]:
         return inp.spec.key, int(getattr(msg, "seq", 0) or 0), int(getattr(msg, "stamp_ns", 0) or 0)
+
+    def blocked_on(self, name: str, blocked: bool) -> None:
+        """Main waits in wait_for(name) (until that input's first message)."""
+        with self._lock:
+            self.awaited = name if blocked else None
+
+    def passed_by(self, inp: _Input, msg: Any) -> bool:
+        """While main waits for the first message of another input (a calibration that a recording
+        may not have), a message is done on arrival and not kept: nothing would ever take it, and
+        the replay waits for it to be done. The awaited message itself ends the wait."""
+        with self._lock:
+            if self.awaited is None or inp.name == self.awaited:
+                self.awaited = None
+                return False
+            self.acker.clock_tick(*self._id(inp, msg))
+            return True
 
     def arrived(self, inp: _Input, msg: Any) -> None:
         with self._lock:
@@ -386,6 +403,10 @@ class Node:
         self._subscribers.append(sub)
 
     def _arrived(self, inp: _Input, msg: Any) -> None:
+        if self._lockstep is not None and self._lockstep.passed_by(inp, msg):
+            with self._lock:
+                self.counters["lockstep_passed_by"] += 1
+            return
         inp.push(msg)
         if self._lockstep is not None:
             self._lockstep.arrived(inp, msg)
@@ -538,6 +559,7 @@ class Node:
         inp = self._inputs[name]
         if self._lockstep is not None:
             self._lockstep.reading_state(name)
+            self._lockstep.blocked_on(name, inp.latest is None)
             self._lockstep.waiting()
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._wake:
@@ -705,10 +727,12 @@ class Node:
             state = "hung"
         elif self._starved:  # nothing to work on yet; inputs that never came are listed either way
             state = "waiting"
+        elif self._reported_state:  # what the node says of itself (no-nmea, watchdog-tripped, error)
+            state = self._reported_state
         elif self.spec.outputs and not self._published and not self._any_frame_sent():
             state = "starting"  # a source is not running before its first output (a camera building its field)
         else:
-            state = self._reported_state or "running"
+            state = "running"
         stamps = [i.last_stamp_ns for i in self._inputs.values() if i.last_stamp_ns is not None]
         counters = dict(self.counters)
         for sub in self._subscribers:  # the frame transport's own counts (copies over the borrow limit, ...)

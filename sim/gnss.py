@@ -294,6 +294,7 @@ class PtyPort:
         self.master_fd, self.slave_fd = os.openpty()
         tty.setraw(self.slave_fd)
         self.path = os.ttyname(self.slave_fd)
+        self.link: str | None = None  # a symlink to `path` (sim.world.open_linked_pty), removed on close
         os.set_blocking(self.master_fd, False)
 
     def write(self, data: bytes) -> int:
@@ -311,6 +312,13 @@ class PtyPort:
             return b""
 
     def close(self) -> None:
+        if self.link is not None:
+            try:
+                if os.readlink(self.link) == self.path:  # still ours (not replaced by a newer run)
+                    os.unlink(self.link)
+            except OSError:
+                pass
+            self.link = None
         for fd in (self.master_fd, self.slave_fd):
             try:
                 os.close(fd)

@@ -28,14 +28,22 @@ def field_from(kind: str, seed: int, difficulty: str, crop: str = "", overrides:
 
 
 def open_linked_pty(link: str) -> PtyPort:
-    """A raw pty whose slave is reachable at `link` (a symlink, replaced if present)."""
+    """A raw pty whose slave is reachable at `link` (a symlink, replaced if present).
+
+    The link is replaced atomically (a new link under a temporary name, renamed over the old one), so
+    a driver opening `link` meanwhile finds the old pty or the new one, never no link; the port
+    removes the link when it closes, so a later run's driver does not follow it to a /dev/pts number
+    the kernel has since given to another pty (the steering one: issue 20)."""
     port = PtyPort()
     p = Path(link)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-        if p.is_symlink() or p.exists():
-            p.unlink()
-        os.symlink(port.path, p)
+        if tmp.is_symlink():
+            tmp.unlink()
+        os.symlink(port.path, tmp)
+        os.replace(tmp, p)
+        port.link = str(p)
     except OSError as e:
         port.close()
         raise DeviceError(f"cannot link the simulated serial port {port.path} at {link}: {e}; "

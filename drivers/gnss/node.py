@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from rowpilot.drivers.gnss import nmea
 from rowpilot.drivers.gnss.port import ReconnectingPort
-from rowpilot.drivers.gnss.source import CounterDeltas, file_epochs, serial_epochs, to_message
+from rowpilot.drivers.gnss.source import CounterDeltas, StreamWatch, file_epochs, serial_epochs, to_message
 
 
 DROPPED = ("bad_checksum", "no_checksum", "truncated", "oversize", "bad_field")
@@ -28,6 +28,8 @@ class Params:
     require_checksum: bool = nmea.NmeaParams.require_checksum  # drop sentences without *hh (the issue)
     max_sentence_bytes: int = nmea.NmeaParams.max_sentence_bytes  # longer ones are counted and dropped
     rollover_weeks_back: int = 512  # dates this many weeks before the clock's are 1024-week rollovers
+    silence_s: float = 3.0  # no NMEA sentence this long: an error in health, the port reopened (ours: 10 Hz x 30)
+    garbage_s: float = 2.0  # bytes that are not NMEA this long: an error, the port reopened (ours)
 
     def nmea_params(self, now_ns: int) -> nmea.NmeaParams:
         pivot = None
@@ -55,8 +57,21 @@ def main(node) -> None:
     source = params.file or params.port
     dropped: dict[str, int] = {}
     next_report_ns = node.clock.now_ns() + REPORT_PERIOD_NS
+    watch = StreamWatch(source, params.silence_s, params.garbage_s) if port is not None else None
     try:
         for fixes, counts in epochs:
+            if watch is not None:
+                was_bad = watch.bad
+                problem = watch(node.clock.now_ns(), counts)
+                if problem is not None:
+                    node.error(problem)
+                    node.report_state("no-nmea")
+                    node.count("no_nmea")
+                if watch.bad and (problem is not None and "not NMEA" in problem or port.moved()):
+                    port.close()  # reopened at the next poll: a link replaced meanwhile is followed
+                elif was_bad and not watch.bad:
+                    node.report_state(None)
+                    node.log.info("%s: NMEA again", source)
             for fix in fixes:
                 node.publish("fix", to_message(fix, node.clock.now_ns()))
             for name, n in deltas(counts).items():

@@ -8,6 +8,7 @@ gone `read` returns None and `write` returns False, and the port is reopened aft
 from __future__ import annotations
 
 import logging
+import os
 import time
 from typing import Callable
 
@@ -40,6 +41,12 @@ class ReconnectingPort:
         self.losses = 0  # times an open port failed and was closed
         self.open_failures = 0  # attempts to open that failed
         self.last_error: str | None = None
+        self.opened_target: str | None = None
+
+    def moved(self) -> bool:
+        """True when the path now resolves elsewhere than the device opened (a link replaced: a
+        simulator restarted, a USB device back under another number)."""
+        return self.opened_target is not None and os.path.realpath(self.url) != self.opened_target
 
     @property
     def connected(self) -> bool:
@@ -63,6 +70,7 @@ class ReconnectingPort:
                                  self.open_failures, self._next_try - now)
             return False
         self.opens += 1
+        self.opened_target = os.path.realpath(self.url)  # where a link pointed when we opened it
         self.log.info("%s open at %d 8N1%s", self.url, self.baud, " (reconnected)" if self.opens > 1 else "")
         return True
 

@@ -100,3 +100,43 @@ def file_epochs(path: str | Path, params: nmea.NmeaParams, chunk_bytes: int = 40
             yield fixes, decoder.counts
     decoder, fixes = nmea.feed(decoder, b"", params, final=True)
     yield fixes, decoder.counts
+
+
+class StreamWatch:
+    """Says when a port carries no NMEA: silent for `silence_s`, or bytes that are not NMEA for
+    `garbage_s` (a stale link to another device's pty, a wrong baud rate, a binary-only receiver).
+
+    `__call__(now_ns, counts)` takes the decoder's cumulative counts at each poll and returns the
+    problem once when it starts (None otherwise); `bad` is True while it lasts. Time is the runtime
+    clock's, in ns. The node reopens the port on a stream that is not NMEA, and on silence when its
+    link now points elsewhere, so a replaced link is followed.
+    """
+
+    NOT_NMEA = ("skipped_bytes", "binary_frames", "bad_checksum", "no_checksum", "truncated", "oversize")
+
+    def __init__(self, source: str, silence_s: float = 3.0, garbage_s: float = 2.0):
+        self.source, self.silence_ns, self.garbage_ns = source, int(silence_s * 1e9), int(garbage_s * 1e9)
+        self.last_good_ns: int | None = None  # the last poll that saw an NMEA sentence (or the start)
+        self.good = self.junk = 0
+        self.bad = False
+        self.episodes = 0
+
+    def __call__(self, now_ns: int, counts: dict[str, int]) -> str | None:
+        good = counts.get("accepted", 0) + counts.get("ignored", 0)
+        junk = sum(counts.get(k, 0) for k in self.NOT_NMEA)
+        if self.last_good_ns is None or good > self.good:
+            self.last_good_ns, self.bad = now_ns, False
+        junk_came, self.good, self.junk = junk - self.junk, good, junk
+        quiet_ns = now_ns - self.last_good_ns
+        if self.bad:
+            return None
+        if junk_came and quiet_ns >= self.garbage_ns:
+            self.bad = True
+            self.episodes += 1
+            return (f"{self.source}: the stream is not NMEA ({junk} bytes/sentences of something else, no "
+                    f"NMEA sentence for {quiet_ns / 1e9:.0f} s): wrong port or baud rate; reopening")
+        if quiet_ns >= self.silence_ns:
+            self.bad = True
+            self.episodes += 1
+            return f"{self.source}: no NMEA for {quiet_ns / 1e9:.0f} s"
+        return None

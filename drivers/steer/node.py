@@ -6,18 +6,19 @@ from dataclasses import dataclass
 from rowpilot.drivers.gnss.port import ReconnectingPort
 from rowpilot.drivers.steer.link import LinkParams, SteerLink
 from rowpilot.drivers.steer.watchdog import WatchdogParams
+from rowpilot.params import param
 
 
 @dataclass(frozen=True)
 class Params:
     port: str = "/dev/ttyUSB0"  # device or pyserial URL of the steering module
-    baud: int = 38400  # the issue; AgOpenGPS's USB steering modules run 38400 8N1
-    rate_hz: float = WatchdogParams.rate_hz  # PGN 254 rate, the issue
-    watchdog_s: float = WatchdogParams.watchdog_s  # no fresh command this long -> steer off, speed 0
+    baud: int = param(38400, gt=0)  # the issue; AgOpenGPS's USB steering modules run 38400 8N1
+    rate_hz: float = param(WatchdogParams.rate_hz, gt=0)  # PGN 254 rate, the issue
+    watchdog_s: float = param(WatchdogParams.watchdog_s, gt=0)  # no fresh command this long -> steer off, speed 0
     send_on_command: bool = WatchdogParams.send_on_command  # a fresh command goes out at once
-    status_timeout_s: float = LinkParams.status_timeout_s  # no PGN 253 this long: link no-status (ours)
-    backoff_min_s: float = 0.1  # first reopen delay when the port disappears, doubling each try
-    backoff_max_s: float = 2.0  # longest reopen delay (the module's own watchdog stops it meanwhile)
+    status_timeout_s: float = param(LinkParams.status_timeout_s, gt=0)  # no PGN 253 this long: link no-status (ours)
+    backoff_min_s: float = param(0.1, gt=0)  # first reopen delay when the port disappears, doubling each try
+    backoff_max_s: float = param(2.0, gt=0)  # longest reopen delay (the module's own watchdog stops it meanwhile)
 
 
 def main(node) -> None:
@@ -32,6 +33,8 @@ def main(node) -> None:
 
     def publish_status(status) -> None:
         node.publish("status", status)
+        # health tells the truth: a live command went stale and the vehicle is held stopped
+        node.report_state("watchdog-tripped" if link.state.tripped and link.state.trips else None)
         now = {"frames_sent": link.frames_sent, "write_failures": link.write_failures,
                "status_frames": link.status_frames, "bad_frames": link.bad_frames,
                "watchdog_trips": link.state.trips, "port_losses": port.losses,

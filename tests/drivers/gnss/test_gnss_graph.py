@@ -29,7 +29,8 @@ def test_gnss_node_publishes_fixes_counts_bad_lines_and_reconnects(tmp_path, lin
     epochs = [lines[i] + lines[i + 1] for i in range(0, len(lines), 2)]
     with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["gnss/fix", "node/gnss/health"]) as probe:
-        probe.wait("node/gnss/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
+        # "starting" until its first fix (a source is not running before its first output)
+        probe.wait("node/gnss/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "starting")
         # one epoch at a time until the node (which opens the port on its own schedule) picks them up
         k = 0
         deadline = time.monotonic() + 20

@@ -63,6 +63,7 @@ def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp
         h = probe.wait("node/steer/health", timeout_s=5,
                        where=lambda h: isinstance(h, Health) and h.counters.get("watchdog_trips", 0) >= 1)
         assert h.counters["frames_sent"] > 10
+        assert h.state == "watchdog-tripped"  # `rowpilot nodes` shows the vehicle held stopped
 
         # shutdown: a stop is the last thing on the line
         frames_from(linked_pty, 0.05)
