@@ -13,6 +13,7 @@ ROWS = (0, 200, 255)
 BOLLS = (255, 80, 255)
 EDGE = (255, 200, 0)
 PATH = (60, 60, 255)
+PILOT_GONE_S = 1.0  # a newer command than this is expected (the pilot's 10 Hz, its state up to 0.5 s old)
 
 
 def _polyline(img, pts, color, thickness=2):
@@ -60,7 +61,10 @@ def status_line(now_ns: int, start_ns: int, state=None, fix=None, cmd=None, trut
         parts.append(f"xte {state.xte_m * 100:+5.1f} cm")
     if truth is not None and truth.centre_offset_m is not None:
         parts.append(f"(true {-truth.centre_offset_m * 100:+5.1f} cm)")
-    if cmd is not None:
+    if cmd is not None and now_ns - cmd.stamp_ns > PILOT_GONE_S * 1e9:
+        # the pilot commands at 10 Hz: a command this old is from a pilot that is gone, not the steering now
+        parts.append(f"steer: no pilot (last command {(now_ns - cmd.stamp_ns) / 1e9:.1f} s ago)")
+    elif cmd is not None:
         parts.append(f"steer {math.degrees(cmd.steer_angle_rad):+5.1f}° {cmd.mode or ''}".rstrip())
     if rows is not None:
         parts.append(f"rows {rows.quality}")

@@ -11,3 +11,13 @@ def test_the_headland_turn_path_is_drawn_through_its_pixels():
     img = overlay(np.zeros((480, 640, 3), np.uint8), headland=msg)
     assert (img[300, 320] == PATH).all()  # on the path's middle vertex
     assert not img[100, 320].any()  # far from it nothing is drawn
+
+
+def test_the_status_line_says_no_pilot_when_the_last_command_is_old():
+    from rowpilot.drivers.monitor.draw import status_line
+    from rowpilot.messages.steer import SteerCmd
+
+    cmd = SteerCmd(stamp_ns=10_000_000_000, steer_angle_rad=0.0192, speed_mps=0.8, steer_on=True, mode="pure-pursuit")
+    assert "steer  +1.1° pure-pursuit" in status_line(10_100_000_000, 0, cmd=cmd)
+    line = status_line(25_000_000_000, 0, cmd=cmd)  # the pilot was given up 15 s ago
+    assert "steer: no pilot (last command 15.0 s ago)" in line and "pure-pursuit" not in line
