@@ -341,14 +341,15 @@ class Field:
 
     # ---------- rasterising ----------
     def patch(self, x0_m: float, y0_m: float, x1_m: float, y1_m: float, texel_m: float | None = None,
-              *, pad_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)) -> Patch:
+              *, pad_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0), progress=None) -> Patch:
         """Rasterise the window [x0, x1) × [y0, y1) of the field (orthographic, top-down).
 
         The window is snapped to the texel grid, so a patch's content does not depend on where the
         window starts (but for the lighting near its sides: a shadow cast from outside the window
         is missing). pad_m (x0, y0, x1, y1 sides, metres): rasterise that much further beyond each
         side and crop it off again, so the lighting there sees beyond it (`seam_margin_m` says how
-        much is enough). Cost grows with the area; the renderer caches patches.
+        much is enough). Cost grows with the area; the renderer caches patches. progress: called
+        with the fraction done (0-1) as the rasterisation goes (a camera shows it while it starts).
         """
         t = float(texel_m or self.params.texel_m)
         ix0, iy0 = math.floor(x0_m / t), math.floor(y0_m / t)
@@ -358,8 +359,8 @@ class Field:
         if (w + px0 + px1) * (h + py0 + py1) > 40_000_000:
             raise ConfigError("Field.patch", None, "window", f"{w}x{h} texels is too large; use a smaller window or a coarser texel")
         if not (px0 or py0 or px1 or py1):
-            return _rasterise(self, ix0 * t, iy0 * t, t, (h, w))
-        P = _rasterise(self, (ix0 - px0) * t, (iy0 - py0) * t, t, (h + py0 + py1, w + px0 + px1))
+            return _rasterise(self, ix0 * t, iy0 * t, t, (h, w), progress)
+        P = _rasterise(self, (ix0 - px0) * t, (iy0 - py0) * t, t, (h + py0 + py1, w + px0 + px1), progress)
         sl = (slice(py0, py0 + h), slice(px0, px0 + w))
         return Patch(ix0 * t, iy0 * t, t, P.height_m[sl], P.bgr[sl], P.ground_m[sl],
                      None if P.boll_mask is None else P.boll_mask[sl])
@@ -567,15 +568,19 @@ def _check_exit() -> None:
         raise RuntimeError("rasterisation stopped: the interpreter is exiting")
 
 
-def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int]) -> Patch:
+def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int], progress=None) -> Patch:
     p = f.params
     h, w = shape
+    # the share of the time done after each stage (cotton at 4 mm: soil 45 %, plants 20 %, light 27 %)
+    done = progress or (lambda fraction: None)
     xs = x0 + (np.arange(w) + 0.5) * t
     ys = y0 + (np.arange(h) + 0.5) * t
     ground = f.ground_height_m(xs[None, :], ys[:, None]).astype(np.float32)
     _check_exit()
+    done(0.07)
     col, relief = _soil(f, x0, y0, t, shape)
     _check_exit()
+    done(0.5)
     height = ground + relief
     if p.kind == "soybean":
         # ridge flanks catch light differently; the furrow bottoms are darker and damper
@@ -614,6 +619,7 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
                 cv2.ellipse(bump, ctr, axes, ang, 0, 360, float(rm * 0.6), -1, cv2.LINE_8, 4)
         height = height + cv2.GaussianBlur(bump, (0, 0), 1.0)
     _check_exit()
+    done(0.52)
     # plants: leaves and bolls in painter's order (low first)
     ident = np.zeros((h, w), np.uint8)     # what is on top: 0 soil, 1 leaf, 2 boll
     if f.prim_z_m.size:
@@ -622,14 +628,16 @@ def _rasterise(f: Field, x0: float, y0: float, t: float, shape: tuple[int, int])
         idx = np.nonzero(m)[0]
         if idx.size:
             gz = f.ground_height_m(f.prim_xy_m[idx, 0], f.prim_xy_m[idx, 1])
-            _draw_prims(f, idx, gz, x0, y0, t, height, col, ident)
+            _draw_prims(f, idx, gz, x0, y0, t, height, col, ident, lambda q: done(0.52 + 0.2 * q))
     bolls = (ident == 2).astype(np.uint8)
     _check_exit()
+    done(0.72)
     bgr = _light(f, height, col, t, bolls)
+    done(1.0)
     return Patch(x0, y0, t, height.astype(np.float32), bgr, ground, bolls)
 
 
-def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident):
+def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident, progress=None):
     """Paint the primitives `idx` (painter's order, low first) into height, colour and identity.
 
     Each primitive (and each of a boll's four rings) is painted once, as its label, into one
@@ -677,6 +685,8 @@ def _draw_prims(f, idx, gz, x0, y0, t, height, col, ident):
     for j in range(n):
         if not j & 1023:
             _check_exit()
+            if progress is not None:
+                progress(j / n)
         k = kind[j]
         if k == 2:
             c = (int(ci[j]), int(cj[j]))

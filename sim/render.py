@@ -129,9 +129,13 @@ class Renderer:
     STEP_GROWTH = 1.2
     STEP_MIN_M = 0.004
 
-    def __init__(self, field: Field, rig: CameraRig, *, prefetch: bool = False):
+    def __init__(self, field: Field, rig: CameraRig, *, prefetch: bool = False, disk_cache: bool = False):
         self.field, self.rig = field, rig
         self.prefetch = prefetch
+        # each band's first patch (the one a first frame waits for) is read from and written to
+        # rowpilot.sim.cache: a camera that starts again on the same field does not rasterise it
+        self.disk_cache = disk_cache
+        self.disk_hits = 0         # first patches read from the disk cache
         self.prefetch_hits = 0     # patches that were ready (or being built) when the view needed them
         self.sync_builds = 0       # patches built inside a frame
         self.prefetch_starts = 0   # background builds started (a dropped one too)
@@ -279,21 +283,39 @@ class Renderer:
         ex, ey = 3.0 * mx * c, 3.0 * my * s
         return (x0 - mx + min(ex, 0), y0 - my + min(ey, 0), x1 + mx + max(ex, 0), y1 + my + max(ey, 0))
 
-    def _rasterise(self, win, texel_m, pad_m=(0.0, 0.0, 0.0, 0.0)) -> Patch:
-        P = self.field.patch(*win, texel_m, pad_m=pad_m)
+    def _rasterise(self, win, texel_m, pad_m=(0.0, 0.0, 0.0, 0.0), progress=None) -> Patch:
+        P = self.field.patch(*win, texel_m, pad_m=pad_m, progress=progress)
         gain = self._lod_gain(texel_m)
         if gain is not None:
             cv2.multiply(P.bgr, gain, dst=P.bgr, dtype=cv2.CV_8U)
         return P
 
-    def _assemble(self, win, t: float, old: Patch | None) -> Patch:
+    def _first_patch(self, win, t: float, progress=None) -> Patch:
+        """A whole patch of window `win`: from the disk cache when `disk_cache` holds it (same
+        bytes: the key is everything it is rasterised from), else rasterised (and stored)."""
+        if not self.disk_cache:
+            return self._rasterise(win, t, progress=progress)
+        from rowpilot.sim import cache
+
+        fine = min(b.texel_m for b in self.bands)   # the colour gain of a coarser band depends on it
+        ix = (math.floor(win[0] / t), math.floor(win[1] / t), math.ceil(win[2] / t), math.ceil(win[3] / t))
+        key = (self.field.seed, repr(self.field.params), t, fine, ix)
+        P = cache.load("patch", key)
+        if isinstance(P, Patch):
+            self.disk_hits += 1
+            return P
+        P = self._rasterise(win, t, progress=progress)
+        cache.store("patch", key, P)
+        return P
+
+    def _assemble(self, win, t: float, old: Patch | None, progress=None) -> Patch:
         """The patch of window `win`: what it shares with the `old` patch is copied, only the rest
         is rasterised (each piece padded on its inner sides by `seam_margin_m`, and the copied part
         shrunk by it where the old patch ended, so the lighting is that of a whole patch)."""
         ix0, iy0 = math.floor(win[0] / t), math.floor(win[1] / t)
         ix1, iy1 = max(ix0 + 1, math.ceil(win[2] / t)), max(iy0 + 1, math.ceil(win[3] / t))
         if old is None or abs(old.texel_m - t) > 1e-12:
-            return self._rasterise(win, t)
+            return self._first_patch(win, t, progress)
         oh, ow = old.height_m.shape
         ox0, oy0 = int(round(old.x0_m / t)), int(round(old.y0_m / t))
         ox1, oy1 = ox0 + ow, oy0 + oh
@@ -335,10 +357,11 @@ class Renderer:
                 boll[d] = P.boll_mask
         return Patch(ix0 * t, iy0 * t, t, height, bgr, ground, boll)
 
-    def _build(self, band: _Band, win, old: Patch | None = None) -> dict:
+    def _build(self, band: _Band, win, old: Patch | None = None, progress=None) -> dict:
         """Rasterise a window for a band (reusing what it shares with `old`) and everything the
-        ray-caster derives from it (pure: no state is touched, so a background thread may run it)."""
-        patch = self._assemble(win, band.texel_m, old)
+        ray-caster derives from it (pure: no state is touched, so a background thread may run it).
+        progress(fraction) as the rasterisation goes (a first patch)."""
+        patch = self._assemble(win, band.texel_m, old, progress)
         hm = patch.height_m
         d = {"patch": patch}
         d["top"] = cv2.dilate(hm, np.ones((5, 5), np.uint8))   # top within 2 texels
@@ -409,10 +432,16 @@ class Renderer:
             xb, yb = b.xyz_m[sel, 0], b.xyz_m[sel, 1]
             gz = self.field.ground_height_m(xb, yb)
             zc = b.xyz_m[sel, 2] + gz
-            fl = zc - self.BOLL_SIDE * r_m[sel]
-            for j in np.argsort(zc + r_m[sel], kind="stable"):
-                c = (int((xb[j] - x0) / t * 16), int((yb[j] - y0) / t * 16))
-                cv2.circle(floor, c, max(1, int((r_m[sel][j] / t + 0.5) * 16)), float(fl[j]), -1, cv2.LINE_8, 4)
+            rs = r_m[sel]
+            fl = zc - self.BOLL_SIDE * rs
+            # (plain Python numbers in the loop: indexing arrays per boll cost 1.5 s for the forward
+            # camera's 15000 far bolls)
+            cxs = ((xb - x0) / t * 16).astype(np.int64).tolist()
+            cys = ((yb - y0) / t * 16).astype(np.int64).tolist()
+            rad = np.maximum(1, ((rs / t + 0.5) * 16).astype(np.int64)).tolist()
+            fls = fl.tolist()
+            for j in np.argsort(zc + rs, kind="stable").tolist():
+                cv2.circle(floor, (cxs[j], cys[j]), rad[j], fls[j], -1, cv2.LINE_8, 4)
         on = bm > 0
         np.copyto(ref, np.minimum(floor, ref + np.float32(self.WALL_M)), where=on & (floor > -1e2))
         # above a boll texel by more than BOLL_AIR_M: not on the boll
@@ -450,9 +479,9 @@ class Renderer:
     def _covers(win, fp) -> bool:
         return win[0] <= fp[0] and win[1] <= fp[1] and win[2] >= fp[2] and win[3] >= fp[3]
 
-    def ensure_patch(self, pose, band: _Band | None = None) -> Patch:
+    def ensure_patch(self, pose, band: _Band | None = None, progress=None) -> Patch:
         """The cached patch of a band (default: the nearest) around the camera's footprint,
-        rasterised again when the view leaves it.
+        rasterised again when the view leaves it. progress(fraction): how far a patch built here is.
 
         With `prefetch`, the next patch ahead of the vehicle is built by a background thread
         while the current one still covers the view (numpy and OpenCV release the GIL for most of
@@ -472,11 +501,27 @@ class Renderer:
                 self._install(band, job.result)
                 self.prefetch_hits += 1
             else:
-                self._install(band, self._build(band, self._window(band, pose), band.patch))
+                self._install(band, self._build(band, self._window(band, pose), band.patch, progress))
                 self.sync_builds += 1
         if self.prefetch:
             self._prefetch(band, pose, fp)
         return band.patch
+
+    def prepare(self, pose, progress=None) -> None:
+        """Build every band's patch that a frame at `pose` needs, so that the frame renders without
+        building one. progress(fraction): how far, weighed by each band's window area in texels."""
+        pose = as_pose(pose)
+        sizes = []
+        for band in self.bands:
+            x0, y0, x1, y1 = self._window(band, pose)
+            sizes.append((x1 - x0) * (y1 - y0) / band.texel_m ** 2)
+        total, done = sum(sizes) or 1.0, 0.0
+        for band, size in zip(self.bands, sizes):
+            step = None if progress is None else (lambda q, d=done, s=size: progress((d + q * s) / total))
+            self.ensure_patch(pose, band, step)
+            done += size
+            if progress is not None:
+                progress(done / total)
 
     TURN_AHEAD_RAD = math.pi / 4   # a turning view's prefetched patch covers this much more yaw
     # yaw change between two frames above which the view counts as turning: a headland turn or one
@@ -1105,10 +1150,10 @@ def _stop_jobs() -> None:
 _CACHE: dict = {}
 
 
-def renderer_for(field: Field, rig: CameraRig, *, prefetch: bool = False) -> Renderer:
+def renderer_for(field: Field, rig: CameraRig, *, prefetch: bool = False, disk_cache: bool = False) -> Renderer:
     """A cached Renderer per (field, rig) (the patch and noise buffers are reused; `truth` finds
     the camera's bolls in the same patch). prefetch=True: it builds patches ahead (see
-    `Renderer.ensure_patch`)."""
+    `Renderer.ensure_patch`); disk_cache=True: first patches come from rowpilot.sim.cache."""
     key = (id(field), rig)
     r = _CACHE.get(key)
     if r is None or r.field is not field:
@@ -1117,6 +1162,8 @@ def renderer_for(field: Field, rig: CameraRig, *, prefetch: bool = False) -> Ren
         r = _CACHE[key] = Renderer(field, rig)
     if prefetch:
         r.prefetch = True
+    if disk_cache:
+        r.disk_cache = True
     return r
 
 
