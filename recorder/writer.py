@@ -25,6 +25,7 @@ import numpy as np
 
 from rowpilot.errors import DecodeError
 from rowpilot.messages.camera import pack_frame_header
+from rowpilot.params import param
 from rowpilot.recorder.mcapfile import McapWriter
 from rowpilot.recorder.schemas import FRAME_ENCODING, Plan, frame_message_parts, json_stamp_seq, plan_for
 
@@ -33,22 +34,22 @@ from rowpilot.recorder.schemas import FRAME_ENCODING, Plan, frame_message_parts,
 class RecorderParams:
     """Every tunable of the recorder (graph.yaml `params:` of a recorder node, or the CLI flags)."""
 
-    output: str = "recording.mcap"  # file; with splitting, <stem>_000.mcap, <stem>_001.mcap, ...
+    output: str = param("recording.mcap", output_path=True)  # file; with splitting, <stem>_000.mcap, <stem>_001.mcap, ...
     keys: tuple[str, ...] = ("**",)  # Zenoh key expressions to record
     frame_keys: tuple[str, ...] = ()  # full keys of frame streams to take from shared memory (rowpilot.frames)
     namespace: str = ""  # the graph's namespace (for frames_exclusive)
     frames_domain: str = ""  # the graph's BusConfig.frames_domain (where its shared-memory frames are)
     frames_exclusive: bool = False  # keep Zenoh patterns off frame_keys (see zenoh_patterns): cheaper, may miss keys
-    queue_bytes: int = 256 << 20  # bound on samples waiting for the writer; beyond it samples drop
-    chunk_bytes: int = 8 << 20  # a chunk closes at this uncompressed size ...
-    flush_s: float = 0.5  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
-    split_bytes: int = 0  # start a new file past this size (0 = never)
-    split_s: float = 0.0  # start a new file past this duration of log time (0 = never)
+    queue_bytes: int = param(256 << 20, gt=0)  # bound on samples waiting for the writer; beyond it samples drop
+    chunk_bytes: int = param(8 << 20, gt=0)  # a chunk closes at this uncompressed size ...
+    flush_s: float = param(0.5, gt=0)  # ... or this long after it opened: the crash-loss bound (issue: <= 1 s)
+    split_bytes: int = param(0, ge=0)  # start a new file past this size (0 = never)
+    split_s: float = param(0.0, ge=0)  # start a new file past this duration of log time (0 = never)
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
     json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
-    min_codec_mb_per_s: float = 250.0  # auto codec: slowest acceptable compression throughput
-    notes_s: float = 5.0  # drop counts are written into the file this often (they survive a crash)
+    min_codec_mb_per_s: float = param(250.0, gt=0)  # auto codec: slowest acceptable compression throughput
+    notes_s: float = param(5.0, gt=0)  # drop counts are written into the file this often (they survive a crash)
     deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
 
 

@@ -76,6 +76,10 @@ class _Doc:
             mark = getattr(e, "problem_mark", None)
             line = mark.line + 1 if mark is not None else None
             raise ConfigError(file, line, "", f"not valid YAML: {getattr(e, 'problem', None) or e}") from None
+        cycle = _find_cycle(root) if root is not None else None
+        if cycle is not None:
+            raise ConfigError(file, cycle[0], "", f"an alias here repeats the anchor of line {cycle[1]}, which "
+                                                  f"contains it: a cyclic anchor has no value")
         self.data = self._build(root, ()) if root is not None else {}
 
     def _build(self, node: yaml.Node, path: tuple) -> Any:
@@ -99,6 +103,34 @@ class _Doc:
         while path and path not in self.lines:
             path = path[:-1]
         return self.lines.get(path)
+
+
+def _find_cycle(root: yaml.Node) -> tuple[int, int] | None:
+    """(line, anchor line) of an alias inside the node it refers to (`a: &a {b: *a}`), or None.
+    PyYAML composes such a node into a graph with a cycle; building it recursed until RecursionError.
+    The line is the key the alias is the value of (an alias keeps no position of its own)."""
+    open_, done = set(), set()
+
+    def visit(node: yaml.Node, line: int) -> tuple[int, int] | None:
+        if id(node) in open_:
+            return line, node.start_mark.line + 1
+        if id(node) in done or not isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+            return None
+        open_.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            children = [(v, k.start_mark.line + 1) for k, v in node.value]
+        else:
+            children = [(v, line if v.start_mark.line < node.start_mark.line else v.start_mark.line + 1)
+                        for v in node.value]
+        for child, child_line in children:
+            found = visit(child, child_line)
+            if found is not None:
+                return found
+        open_.discard(id(node))
+        done.add(id(node))
+        return None
+
+    return visit(root, root.start_mark.line + 1)
 
 
 def _fmt(path: tuple) -> str:
@@ -413,8 +445,8 @@ def _node_decl(nd: dict, src: dict, namespace: str, err_at, set_src: dict, check
             else:
                 if Params is not None:
                     for pname, problem in check_params(Params, params).items():
-                        if (name, pname) in set_src:
-                            err_at(("--set",), problem, f"{name}.{pname}")
+                        if (name, pname) in set_src:  # where the node it changes is declared, too
+                            err_at(("--set",), f"{problem} (node {name} at {where})", f"{name}.{pname}")
                             ok = False
                         else:
                             psrc = src.get("params", here)

@@ -81,6 +81,63 @@ def coerce(tp: Any, value: Any) -> Any:
     raise ParamTypeError(f"expected {_type_name(tp)}, found {value!r}")
 
 
+def param(default: Any, *, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+          le: float | None = None, output_path: bool = False) -> Any:
+    """A parameter with its range, the one way Params declare one (check_params enforces it):
+
+        watchdog_s: float = param(0.2, gt=0)  # no fresh command this long -> stop
+        output: str = param("recording.mcap", output_path=True)  # a file this process writes
+
+    A number outside gt/ge/lt/le (or nan) is refused, and so is an output_path whose folder cannot
+    be written (`rowpilot check` says so before anything starts)."""
+    bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
+    return dataclasses.field(default=default, metadata={"range": bounds, "output_path": output_path})
+
+
+_BOUNDS = {"gt": (lambda v, b: v > b, ">"), "ge": (lambda v, b: v >= b, ">="),
+           "lt": (lambda v, b: v < b, "<"), "le": (lambda v, b: v <= b, "<=")}
+
+
+def range_problem(f: dataclasses.Field, value: Any) -> str | None:
+    """Why `value` is outside the range `param()` gave field `f` (None: inside, or no range)."""
+    bounds = f.metadata.get("range") or {}
+    if not bounds or value is None or isinstance(value, (bool, str)):
+        return None
+    values = value if isinstance(value, (list, tuple)) else (value,)  # a range applies to each item
+    for v in values:
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            continue
+        if not all(ok(v, b) for ok, b in ((_BOUNDS[k][0], b) for k, b in bounds.items())):
+            want = " and ".join(f"{_BOUNDS[k][1]} {b:g}" for k, b in bounds.items())
+            return f"expected {want}, found {value!r}"
+    return None
+
+
+def output_path_problem(path: str) -> str | None:
+    """Why a file cannot be written at `path` (its missing folders would be made), or None."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    if not path:
+        return None
+    p = Path(path).expanduser()
+    if p.is_dir():
+        return f"expected a file to write, found the folder {path!r}"
+    folder = p.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"cannot write {path!r}: {folder} is not a folder"
+    try:  # os.access says yes to root anywhere, /proc included: try it
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".rowpilot-check-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        return f"cannot write {path!r}: {folder}: {e.strerror}"
+    return None
+
+
 def param_types(cls: type) -> dict[str, Any]:
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
@@ -100,6 +157,20 @@ def check_params(cls: type, values: dict[str, Any]) -> dict[str, str]:
             coerce(types_[name], value)
         except ParamTypeError as e:
             problems[name] = str(e)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name, value in values.items():
+        if name in problems or name not in fields:
+            continue
+        problem = range_problem(fields[name], value)
+        if problem is None and fields[name].metadata.get("output_path") and isinstance(value, str):
+            problem = output_path_problem(value)
+        if problem is not None:
+            problems[name] = problem
+    for name, f in fields.items():  # a default output path is written too
+        if name not in values and f.metadata.get("output_path") and isinstance(f.default, str):
+            problem = output_path_problem(f.default)
+            if problem is not None:
+                problems[name] = problem
     if not problems:
         # the dataclass's own checks (ranges, one-of): a value of the right type can still be wrong
         try:

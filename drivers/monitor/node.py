@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from rowpilot.drivers.monitor.draw import overlay, status_line
+from rowpilot.params import param
 
 OPTIONAL = ("state", "fix", "cmd", "truth", "rows", "bolls", "edge", "headland", "info")
 DRAWN = ("info", "truth", "rows", "bolls", "edge", "headland")
@@ -22,9 +23,9 @@ DRAWN = ("info", "truth", "rows", "bolls", "edge", "headland")
 
 @dataclass(frozen=True)
 class Params:
-    period_s: float = 1.0  # how often the line is printed and the picture written
-    picture: str = "out/view.png"  # "" = no picture
-    max_width_px: int = 960  # the picture is scaled down to this width
+    period_s: float = param(1.0, gt=0)  # how often the line is printed and the picture written
+    picture: str = param("out/view.png", output_path=True)  # "" = no picture
+    max_width_px: int = param(960, gt=0)  # the picture is scaled down to this width
 
 
 def main(node) -> None:

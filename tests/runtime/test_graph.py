@@ -154,3 +154,53 @@ def test_yaml_lists_fill_tuple_params(tmp_path):
     from rowpilot.params import build_params
 
     assert build_params(RowsParams, g.node("sink").params).dw_src[0] == (0.65, 0.4)
+
+
+RANGED = """\
+namespace: rover/1
+nodes:
+  - name: steer
+    run: rowpilot.drivers.steer
+    params: {port: /dev/null, watchdog_s: 0.2}
+    inputs: {cmd: steer/cmd}
+    outputs: [steer/status]
+  - name: recorder
+    run: rowpilot.recorder
+    params: {output: out/session.mcap}
+"""
+
+
+@pytest.mark.parametrize("item,expected", [
+    # issue 20: each of these passed `rowpilot check`, then crash-looped the node until it was given up
+    ("steer.watchdog_s=-5", r"--set: steer\.watchdog_s: expected > 0, found -5 \(node steer at \S+graph\.yaml:3\)"),
+    ("steer.rate_hz=.nan", r"--set: steer\.rate_hz: expected > 0, found nan"),
+    ("recorder.output=/proc/x.mcap", r"--set: recorder\.output: cannot write '/proc/x\.mcap': /proc: "
+                                     r".* \(node recorder at \S+graph\.yaml:8\)"),
+    ("recorder.flush_s=0", r"--set: recorder\.flush_s: expected > 0, found 0"),
+])
+def test_a_value_outside_its_range_or_an_unwritable_output_is_refused_by_check(tmp_path, item, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_graph(write(tmp_path, RANGED), sets=[item])
+
+
+def test_a_range_in_the_file_is_refused_at_its_line(tmp_path):
+    bad = RANGED.replace("watchdog_s: 0.2", "watchdog_s: -5").replace("out/session.mcap", str(tmp_path))
+    with pytest.raises(ConfigError) as info:
+        load_graph(write(tmp_path, bad))
+    lines = str(info.value).splitlines()
+    assert re.search(r"graph\.yaml:5: nodes\[0\]\.params\.watchdog_s: expected > 0, found -5", lines[0]), lines
+    assert re.search(r"graph\.yaml:10: nodes\[1\]\.params\.output: expected a file to write, found the folder", lines[1])
+    g = load_graph(write(tmp_path, RANGED.replace("out/session.mcap", str(tmp_path / "new" / "dir" / "x.mcap"))))
+    assert g.node("recorder").params["output"].endswith("x.mcap")  # a folder still to make is fine
+    assert not (tmp_path / "new").exists() and not list(tmp_path.glob(".rowpilot-check-*"))  # check leaves nothing
+
+
+@pytest.mark.parametrize("text,line,anchor", [
+    ("x-a: &a\n  b: *a\n", 3, 2),  # a mapping holding itself
+    ("x-a: &a\n  every: 3\n  <<: *a\n", 4, 2),  # a merge key of itself
+    ("x-l: &l\n  - [1, *l]\n", 3, 2),  # a list inside itself
+])
+def test_a_cyclic_anchor_is_reported_at_its_line_not_as_a_recursion_error(tmp_path, text, line, anchor):
+    """Before: a 35-line RecursionError traceback."""
+    with pytest.raises(ConfigError, match=rf"graph\.yaml:{line}: an alias here repeats the anchor of line {anchor}"):
+        load_graph(write(tmp_path, "namespace: rover/1\n" + text + GOOD.split("\n", 2)[2]))
