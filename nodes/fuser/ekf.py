@@ -73,8 +73,9 @@ def chi2_gate(prob: float, dof: int) -> float:
 
 
 def rows_model(params):
-    """(L_w m, L_a m, sigma_a rad) of the rows' wander and angle with follow "rows", else None."""
-    if getattr(params, "follow", "line") != "rows":
+    """(L_w m, L_a m, sigma_a rad) of the followed line's wander and angle with follow "rows" or
+    "edge", else None."""
+    if getattr(params, "follow", "line") not in ("rows", "edge"):
         return None
     return (params.rows_wander_length_m, params.rows_angle_length_m, params.rows_angle_sigma_rad)
 

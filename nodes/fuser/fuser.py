@@ -93,12 +93,13 @@ class FuserState:
     last_fix_xy: tuple | None = None  # for the yaw initialisation from displacement
     yaw_known: bool = False
     gnss_rejects: int = 0
+    gnss_refused_from: tuple | None = None  # (x, y, stamp_ns) of the first fix of the current run of refused fixes
     gnss_quality: str = "none"
     gnss_error: tuple = (0.0, math.inf)  # (sigma_m, tau_s) of the GNSS error process in force
     row: int | None = None  # the row being followed (sticky; see _follow_row)
     direction: int = 1  # +1: along the guidance line's direction; -1: the other way (after a headland turn)
     turns_seen: int | None = None  # the pilot's turn count last seen (None: no counted command yet)
-    rows_seen: bool = False  # follow "rows": a rows line has been fused (until then the guidance line is followed)
+    rows_seen: bool = False  # follow "rows" / "edge": a line of the followed source has been fused (until then the guidance line is followed)
     follow_offset_m: float = 0.0  # follow "rows": the offset of the followed line from the guidance line, as published
     follow_stamp_ns: int | None = None  # ... and when it was last moved (towards b_rows + w_rows, follow_max_slope)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
@@ -286,11 +287,16 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
         st = replace(st, est=est, gnss_rejects=0, used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
     else:
         rejects = st.gnss_rejects + 1
-        st = replace(st, gnss_rejects=rejects, counters=_count(st, "gnss_gated"))
+        refused_from = st.gnss_refused_from if rejects > 1 and st.gnss_refused_from else (z[0], z[1], obs.stamp_ns)
+        st = replace(st, gnss_rejects=rejects, gnss_refused_from=refused_from, counters=_count(st, "gnss_gated"))
         if rejects >= params.gnss_reset_after:
             x = _lever_corrected(st.est.x.copy(), z, lever)
             x[[model.G_E, model.G_N]] = 0.0
             P = st.est.P.copy()
+            # the motion is wrong too (a rover that set off from a stop with no speed or course in
+            # its fixes: every fix refused, the position reset and refused again, 63 times on the
+            # UGA track): speed and yaw from the refused run's displacement, yaw rate from its prior
+            x, P = _motion_from_refused(x, P, refused_from, z, obs.stamp_ns, float(sigma.max()))
             idx = [0, 1, model.G_E, model.G_N]
             P[idx, :] = 0.0
             P[:, idx] = 0.0
@@ -349,10 +355,35 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     return _advance_follow(_carry_follow(st, marks, params), params), results
 
 
+def _motion_from_refused(x: np.ndarray, P: np.ndarray, first, z: np.ndarray, stamp_ns: int, sigma_m: float):
+    """Speed, yaw and yaw rate re-initialised at a GNSS reset from the run of refused fixes (first
+    (x, y, stamp_ns) to z now): the mean speed over it, loosely (the rover may have sped up); the
+    displacement's direction where it is long enough to tell (as the first yaw from displacement);
+    yaw rate 0 with its prior. Their correlations with the rest are dropped."""
+    dt = (stamp_ns - first[2]) * 1e-9
+    if dt <= 0.0:
+        return x, P
+    d = z - np.asarray(first[:2], float)
+    dist = float(np.hypot(*d))
+    x, P = x.copy(), P.copy()
+    idx = [model.V, model.OMEGA]
+    x[model.V], x[model.OMEGA] = dist / dt, 0.0
+    if dist >= max(0.5, 4.0 * sigma_m):
+        idx.append(model.PSI)
+        x[model.PSI] = math.atan2(d[1], d[0])
+    P[idx, :] = 0.0
+    P[:, idx] = 0.0
+    P[model.V, model.V] = (2.0 * sigma_m / dt) ** 2 + (0.5 * dist / dt) ** 2 + 0.01
+    P[model.OMEGA, model.OMEGA] = 0.2**2  # ekf.Estimate.initial's sigma_w
+    if model.PSI in idx:
+        P[model.PSI, model.PSI] = (2.0 * sigma_m / dist) ** 2 + 0.01
+    return x, P
+
+
 def _follow_marks(st: FuserState, params: FuserParams) -> tuple[float, float] | None:
     """follow "rows" (follow_carry "common"), before an update: (the rows' offset from the guidance
     line, the vehicle's), both as driven; None when nothing is carried."""
-    if params.follow_carry != "common" or params.follow != "rows" or not st.rows_seen or st.est is None \
+    if params.follow_carry != "common" or params.follow == "line" or not st.rows_seen or st.est is None \
             or st.line is None:
         return None
     return _follow_target(st, params)[0], st.direction * st.line.offset_of(st.est.x[:2])
@@ -455,10 +486,10 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         # would turn the rows' angle a_rows by up to pi (it did: 2.85 rad, and the pass after the
         # turn was followed 39 cm off). Not fused, not in the noise windows nor a refused run.
         return replace(st, counters=_count(st, f"{obs.source}_off_heading")), None
-    marks = _follow_marks(st, params) if obs.source == "rows" else None
+    marks = _follow_marks(st, params) if obs.source == params.follow else None
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
-    follow_rows = params.follow == "rows"
+    follow_rows = _followed(params)
     x = st.est.x
     k = 0
     if line.spacing_m > 0.0:
@@ -484,12 +515,18 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
         if obs.source == "rows":
             est = _wrap_rows_offset(est, line.spacing_m, follow_rows)
         st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
-                     rows_seen=st.rows_seen or (follow_rows and obs.source == "rows"))
+                     rows_seen=st.rows_seen or obs.source == params.follow)
         return _advance_follow(_carry_follow(st, marks, params), params), res
     return replace(st, counters=_count(st, f"{obs.source}_gated")), res
 
 
-def _wrap_rows_offset(est: ekf.Estimate, spacing_m: float, follow_rows: bool) -> ekf.Estimate:
+def _followed(params: FuserParams):
+    """The bias index of the followed source (its line carries the wander and angle states, model.py):
+    B_ROWS with follow "rows", B_EDGE with "edge", False with "line"."""
+    return {"rows": model.B_ROWS, "edge": model.B_EDGE}.get(params.follow, False)
+
+
+def _wrap_rows_offset(est: ekf.Estimate, spacing_m: float, follow_rows) -> ekf.Estimate:
     """The rows' offset state (b_rows, + w_rows with follow "rows") brought within half a row
     spacing of the guidance row by whole spacings taken off b_rows. The rows repeat every spacing
     and a line is associated with the nearest of them, so the filter is the same either way; but
@@ -515,7 +552,7 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
     each other inflates the covariance of the states the line sees, and the line is tried again.
     Returns (state with the windows, estimate, UpdateResult)."""
     src = obs.source
-    follow_rows = params.follow == "rows"
+    follow_rows = _followed(params)
     ly, lphi = adaptive.noise_factors(st.noise_windows.get(src), params.vision_noise_max_scale,
                                       params.noise_min_samples)
     sy2, sphi2 = sy * sy * ly, sphi * sphi * lphi
@@ -540,7 +577,7 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
     if alpha is None:
         return st, est, res
     idx = [model.PX, model.PY, model.PSI, bias_index]
-    if follow_rows and bias_index == model.B_ROWS:
+    if model._wanders(follow_rows, bias_index):
         idx += [model.W_ROWS, model.A_ROWS]
     opened = replace(st.est, P=adaptive.inflate(st.est.P, idx, alpha))
     refused.pop(src, None)
@@ -587,7 +624,7 @@ def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
     position's 1-sigma across it: in an outage the line itself is only known that well, and a
     limit narrower than that would hold the rover off the rows it sees by the position's error
     (and hand the pilot a step when RTK came back)."""
-    if params.follow != "rows" or not st.rows_seen or st.est is None:
+    if params.follow == "line" or not st.rows_seen or st.est is None:
         return 0.0, 0.0
     x = st.est.x
     m = params.follow_max_offset_m
@@ -595,7 +632,10 @@ def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
         _, yaw = st.line.tangent(x[:2])
         n = np.array([-math.sin(yaw), math.cos(yaw)])
         m += 2.0 * math.sqrt(max(float(n @ st.est.P[:2, :2] @ n), 0.0))
-    return float(np.clip(x[model.B_ROWS] + x[model.W_ROWS], -m, m)), float(x[model.A_ROWS])
+    b = _followed(params)
+    # follow "edge": the line edge_offset_m beside the edge (the working width), as driven
+    off = x[b] + x[model.W_ROWS] - (st.direction * params.edge_offset_m if b == model.B_EDGE else 0.0)
+    return float(np.clip(off, -m, m)), float(x[model.A_ROWS])
 
 
 def _follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:
@@ -612,7 +652,7 @@ def _follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:
 
 def _advance_follow(st: FuserState, params: FuserParams) -> FuserState:
     """Move the published offset towards the filter's (see _follow_offset) up to the estimate's time."""
-    if params.follow != "rows" or st.est is None:
+    if params.follow == "line" or st.est is None:
         return st
     t = st.est.stamp_ns
     if st.follow_stamp_ns is None:
@@ -645,7 +685,7 @@ class Output:
     gnss_quality: str
     valid: bool
     vision_offsets_m: tuple  # (b_rows, b_edge)
-    follow: str = "line"  # what xte_m and heading_error_rad are measured from: "line" | "rows"
+    follow: str = "line"  # what xte_m and heading_error_rad are measured from: "line" | "rows" | "edge"
     line_xte_m: float | None = None  # cross-track error to the guidance line itself (= xte_m with follow "line")
     row_offset_m: float | None = None  # follow "rows": the followed row centre's offset from the guidance line (+ = left, as driven)
     row_offset_sigma_m: float | None = None  # its 1-sigma by the filter (b_rows + w_rows)
@@ -673,9 +713,9 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         sxte = float(math.sqrt(max(n @ P[:2, :2] @ n, 0.0)))
         herr = float(model.wrap(x[model.PSI] - line_yaw))
         kappa = st.direction * st.line.curvature(x[:2])  # as driven: + = the line bends left
-        if params.follow == "rows":
-            # the crop row centre: the guidance row shifted by the (rate-limited) row offset and
-            # turned by the rows' angle, where the vehicle is
+        if params.follow != "line":
+            # the crop row centre (or the line edge_offset_m beside the crop edge): the guidance
+            # row shifted by the (rate-limited) offset and turned by the angle, where the vehicle is
             off = _follow_offset(st, stamp_ns, params) if st.rows_seen else 0.0
             ang = _follow_target(st, params)[1]
             ca = math.cos(ang)
@@ -683,10 +723,10 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
             if st.rows_seen:
                 g = np.zeros(model.NX)
                 g[:2] = n * ca
-                g[model.B_ROWS] = g[model.W_ROWS] = -ca
+                g[_followed(params)] = g[model.W_ROWS] = -ca
                 g[model.A_ROWS] = -(line_xte - off) * math.sin(ang)
                 sxte = float(math.sqrt(max(g @ P @ g, 0.0)))
-                iw = [model.B_ROWS, model.W_ROWS]
+                iw = [_followed(params), model.W_ROWS]
                 row_sig = float(math.sqrt(max(P[np.ix_(iw, iw)].sum(), 0.0)))
             p_foot = x[:2] - line_xte * n  # the vehicle's foot on the guidance row
             foot = p_foot + off * n

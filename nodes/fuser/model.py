@@ -12,7 +12,8 @@ w_rows_m, a_rows_rad]:
   time constant depend on the fix quality (receiver errors are correlated over seconds in RTK and
   over minutes single-point; treating them as white makes the filter believe an average of biased
   fixes). Re-initialised whenever the fix quality changes, since a new solution has a new error;
-* follow "rows" only (FuserParams.follow): the crop rows' wander about their constant offset b_rows,
+* follow "rows" or "edge" only (FuserParams.follow; with "edge" the same two states are the crop
+  edge's wander and angle, the followed source's line being the edge's): the crop rows' wander about their constant offset b_rows,
   w_rows (m, + = left), and their angle to the guidance line, a_rows (rad, counter-clockwise, both
   as driven): the row centre is the guidance line shifted by b_rows + w_rows and turned by a_rows.
   a_rows is a first-order Gauss-Markov process in distance driven (sigma `rows_angle_sigma_rad`,
@@ -168,11 +169,19 @@ def cross_track(x, line_xy, line_yaw):
     return -(x[PX] - line_xy[0]) * st + (x[PY] - line_xy[1]) * ct
 
 
+def _wanders(rows, bias_index) -> bool:
+    """Whether the source at bias_index carries the wander and angle states: rows=True is the rows
+    source (follow "rows"), an int the bias index of the followed source (B_ROWS or B_EDGE)."""
+    if rows is True:
+        return bias_index == B_ROWS
+    return rows is not False and rows is not None and bias_index == rows
+
+
 def _row_offset(x, bias_index, rows):
-    """(offset m, angle rad) of the line a source sees from the guidance line: (b, 0), or with
-    follow "rows" for the rows source (b_rows + w_rows, a_rows)."""
-    if rows and bias_index == B_ROWS:
-        return x[B_ROWS] + x[W_ROWS], x[A_ROWS]
+    """(offset m, angle rad) of the line a source sees from the guidance line: (b, 0), or for the
+    followed source (follow "rows" / "edge", see _wanders) (b + w_rows, a_rows)."""
+    if _wanders(rows, bias_index):
+        return x[bias_index] + x[W_ROWS], x[A_ROWS]
     return x[bias_index], 0.0
 
 
@@ -204,7 +213,7 @@ def H_line(x, line_xy, line_yaw, bias_index, rows=False):
     J[0, bias_index] = ca / cp
     J[0, PSI] = d * ca * sp / (cp * cp)  # d/dpsi of -d ca / cos(phi) = -d ca sin(phi)/cos^2(phi) * dphi/dpsi
     J[1, PSI] = -1.0
-    if rows and bias_index == B_ROWS:
+    if _wanders(rows, bias_index):
         J[0, W_ROWS] = ca / cp
         J[0, A_ROWS] = d * sa / cp - d * ca * sp / (cp * cp)
         J[1, A_ROWS] = 1.0

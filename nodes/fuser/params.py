@@ -106,7 +106,9 @@ class FuserParams:
     # when vision is absent. Default "line" by measurement (nodes/pilot/README.md, "Rows off the AB line"):
     # with a guidance line on the rows, "rows" follows the vision noise too (eval guidance RTK 1.81 vs
     # 0.70 cm); with rows 15 cm off a straight AB line "rows" wins (2.14 vs 6.61 cm), given a good detector.
-    follow: Literal["line", "rows"] = "line"  # what xte_m is measured from: the guidance line or the rows (see above)
+    # "edge" (the harvest graph): the line edge_offset_m beside the crop edge the edge node sees, with
+    # the same wander and angle states as "rows" (the edge curves off a straight AB line)
+    follow: Literal["line", "rows", "edge"] = "line"  # what xte_m is measured from: the guidance line, the rows, or the line edge_offset_m beside the crop edge (see above)
     rows_angle_sigma_rad: float = 0.02  # rows' angle to the guidance line, 1-sigma; ours (sim cotton 15 cm / 60 m: 0.011 RMS; eval --rows-off-line 2.14 / 2.47 cm at 0.02 / 0.01)
     rows_angle_length_m: float = 10.0  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = 10.0  # the wander fades into the constant offset over this distance without vision, ours
