@@ -79,6 +79,7 @@ class DiffResult:
     first: Divergence | None
     about: dict  # file -> its replay/graph message (what it was replayed through), if any
     sizes: list  # lines: the size of the change per known message type
+    silent: list = dataclasses.field(default_factory=list)  # keys compared that neither file has a message of
 
     @property
     def identical(self) -> bool:
@@ -204,7 +205,8 @@ def diff_files(a: str, b: str, *, keys=(), window=(None, None), producers: dict 
         chosen = [k for k in every if not _matches(BOOKKEEPING, k)]
     results = []
     candidates = []  # (log_time, key, seq, what, a Entry, b Entry)
-    for key in sorted(set(chosen)):
+    silent = sorted(k for k in set(chosen) if not ea.get(k) and not eb.get(k))  # outputs nobody published
+    for key in sorted(set(chosen) - set(silent)):
         type_name = ta.get(key) or tb.get(key) or "?"
         kd = KeyDiff(key, type_name, publisher=pub.get(key, ""))
         A, B = ea.get(key, {}), eb.get(key, {})
@@ -247,7 +249,7 @@ def diff_files(a: str, b: str, *, keys=(), window=(None, None), producers: dict 
         else:
             fields = []
         first = Divergence(key, seq, t, what, kd.publisher, fields)
-    return DiffResult(a, b, results, first, about, change_sizes(results))
+    return DiffResult(a, b, results, first, about, change_sizes(results), silent)
 
 
 def _frame_line(st) -> str:
@@ -279,7 +281,7 @@ def change_sizes(keys: list[KeyDiff]) -> list[str]:
     """One line per differing key of a known type: how large the change is over the whole run."""
     lines = []
     for kd in keys:
-        if kd.same:
+        if kd.same or not kd.pairs:
             continue
         p = kd.pairs
         if kd.type_name == "RowsMsg":
@@ -351,6 +353,8 @@ def format_report(d: DiffResult) -> str:
     lines.append(f"{'key':<{w}}  {'only_A':>6}  {'only_B':>6}  {'identical':>9}  {'different':>9}  publisher")
     for k in d.keys:
         lines.append(f"{k.key:<{w}}  {k.only_a:>6}  {k.only_b:>6}  {k.identical:>9}  {k.different:>9}  {k.publisher or '-'}")
+    if d.silent:
+        lines.append(f"no message in either file: {', '.join(d.silent)}")
     f = d.first
     if f is not None:
         when = datetime.fromtimestamp(f.log_time / 1e9, tz=timezone.utc).strftime("%H:%M:%S.%f")[:-3]

@@ -185,13 +185,16 @@ class LockstepDriver:
         return n
 
     def _settle(self, expect: collections.Counter, tick_from: set[str], log_time_ns: int, timeout_s: float,
-                what: str) -> int:
+                what: str, key: str | None = None) -> int:
         """Wait until no Ack is expected (`expect`: per node; `tick_from`: nodes whose Ack of the
         current clock tick is due) and every output owed has arrived; then write the outputs in the
         fixed order (graph order, then each node's publish order) at log_time_ns."""
         owed: collections.Counter = collections.Counter()
         got: collections.Counter = collections.Counter()
         outs: dict[str, list] = collections.defaultdict(list)
+        delivered: dict[str, list] = collections.defaultdict(list)  # node -> keys handed to it (for errors)
+        for n in expect:
+            delivered[n].append(key or "?")
         deadline = time.monotonic() + timeout_s
         while tick_from or any(v != 0 for v in expect.values()) or any(got[n] < owed[n] for n in owed):
             left = deadline - time.monotonic()
@@ -200,9 +203,10 @@ class LockstepDriver:
             except queue.Empty:
                 waiting = sorted(tick_from | {n for n, v in expect.items() if v > 0})
                 short = sorted(n for n in owed if got[n] < owed[n])
+                why = [f"{n} (of {', '.join(delivered[n]) or 'the tick'})" for n in waiting]
                 raise RecordingError(
                     f"lockstep replay: {what}: "
-                    + (f"no Ack from {', '.join(waiting)}" if waiting else f"outputs of {', '.join(short)} missing")
+                    + (f"no Ack from {', '.join(why)}" if waiting else f"outputs of {', '.join(short)} missing")
                     + f" within {timeout_s:g} s (is the node running with {LOCKSTEP_ENV}=1?)") from None
             if ev[0] == "ack":
                 ack = ev[1]
@@ -223,6 +227,7 @@ class LockstepDriver:
                 outs[node].append((okey, oenc, opayload))
                 for r in self.topo.readers.get(okey, ()):
                     expect[r] += 1
+                    delivered[r].append(okey)
         n = 0
         for node in self.topo.nodes:
             for okey, oenc, opayload in outs.get(node, ()):
@@ -295,7 +300,7 @@ class LockstepDriver:
             n += self._tick(now, log_time_ns, self.step_timeout_s)
         self._pubs.get(key, encoding).put(payload)
         n += self._settle(collections.Counter(self.topo.readers.get(key, ())), set(), log_time_ns,
-                          self.step_timeout_s, f"step at log_time {log_time_ns} ({key} seq {seq})")
+                          self.step_timeout_s, f"step at log_time {log_time_ns} ({key} seq {seq})", key)
         self.stats.steps += 1
         self.stats.wall_s += time.monotonic() - t0
         return n

@@ -228,6 +228,7 @@ class _Lockstep:
         that woke it are done, the first one carrying the outputs the iterations published."""
         with self._lock:
             self.timer_due_ns = due_ns
+            self._pending_done()  # a timer loop iterates no input: what it reads, it reads as state
             if self.clock.now_ns() >= due_ns:
                 return  # due already: the loop runs again before it sleeps
             self.timer_running = False
@@ -260,8 +261,10 @@ class _Lockstep:
 
     def arrived(self, inp: _Input, msg: Any) -> None:
         with self._lock:
-            # read as state, or (main iterates other inputs) read as state if ever: it makes no output
-            if inp.name in self.state or (self.iterated and inp.name not in self.iterated):
+            # read as state, or (main iterates other inputs, or runs a timer) read as state if ever:
+            # it makes no output of its own
+            if inp.name in self.state or ((self.iterated or self.timer_due_ns is not None)
+                                          and inp.name not in self.iterated):
                 self.acker.clock_tick(*self._id(inp, msg))  # an Ack with no outputs, the count kept
             elif inp.name not in self.iterated:
                 self.pending[inp.name].append(self._id(inp, msg))
@@ -273,9 +276,12 @@ class _Lockstep:
                 self.pending.pop(n, None)  # those messages are still queued: acked once taken
             # an input main does not iterate (the rows node's rgb when it works on depth) is done on
             # arrival: nothing waits for it to be taken
-            for n in list(self.pending):
-                for ident in self.pending.pop(n):
-                    self.acker.clock_tick(*ident)
+            self._pending_done()
+
+    def _pending_done(self) -> None:
+        for n in list(self.pending):
+            for ident in self.pending.pop(n):
+                self.acker.clock_tick(*ident)
 
     def reading_state(self, name: str) -> None:
         with self._lock:
