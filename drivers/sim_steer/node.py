@@ -98,6 +98,11 @@ def main(node) -> None:
                 ahead = (k * p.tick_s) / p.rate - (time.monotonic() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
+                elif ahead < -p.tick_s / p.rate:
+                    # behind (held for the camera, or starved): go on from here at `rate`, never catch
+                    # up in a burst. A burst ran 0.2 s of sim time in a few ms, faster than the pilot
+                    # can answer, and the steer watchdog (on this clock) tripped: 7 trips in 25 s
+                    wall0 -= ahead
             if lockstep:
                 _wait_camera(node, now_ns, p, tick_ns * pose_every)
     finally:
