@@ -28,6 +28,12 @@ class BusConfig:
     shared_memory: bool = True
     zenoh: dict = field(default_factory=dict)  # raw zenoh config entries, "path/to/key": value
     secure: dict = field(default_factory=dict)  # credentials, TLS, access control: see rowpilot.security
+    # A node refuses (and counts, `refused_oversized`) a message bigger than this instead of putting
+    # it: Zenoh drops a big put without a word where the publisher does not block (a 50 MB put
+    # vanished, issue 20), and blocks a publisher that does for as long as it takes. 1 MiB is 20x
+    # the largest message of a default-graph session (a BollsMsg, 46 kB); frames go through
+    # rowpilot.frames, not this.
+    max_message_bytes: int = 1 << 20
 
     @property
     def frames_domain(self) -> str:
@@ -40,7 +46,7 @@ class BusConfig:
     def to_json(self) -> dict:
         return {"mode": self.mode, "hub": self.hub, "connect": list(self.connect), "listen": list(self.listen),
                 "multicast_scouting": self.multicast_scouting, "shared_memory": self.shared_memory,
-                "zenoh": dict(self.zenoh), "secure": dict(self.secure)}
+                "zenoh": dict(self.zenoh), "secure": dict(self.secure), "max_message_bytes": self.max_message_bytes}
 
     @classmethod
     def from_json(cls, d: dict) -> "BusConfig":

@@ -39,7 +39,8 @@ from rowpilot.params import check_params, parse_set_value
 
 GRAPH_FIELDS = {"namespace", "clock", "bus", "nodes", "profiles", "description"}
 NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "env", "hang_timeout_s", "description"}
-BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh", "secure"}
+BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh", "secure",
+              "max_message_bytes"}
 INPUT_FIELDS = {"key", "queue", "depth", "type"}
 RESTART_FIELDS = {"policy", "max_restarts", "window_s", "backoff_s", "backoff_max_s"}
 RESTART_POLICIES = ("never", "on-failure", "always")
@@ -364,6 +365,10 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
                 bus = BusConfig(**good)
             except TypeError as e:
                 err_at(top_src["bus"], str(e), "bus")
+            limit = bus.max_message_bytes
+            if isinstance(limit, bool) or not isinstance(limit, int) or limit <= 0:
+                err_at(top_src["bus"] + (("max_message_bytes",) if top_src["bus"] != ("--set",) else ()),
+                       f"expected a positive number of bytes, found {limit!r}", "bus.max_message_bytes")
 
     if bus.secure:  # credentials and certificates: paths relative to the graph file's folder
         from dataclasses import replace

@@ -341,6 +341,7 @@ class Node:
         self._frame_publishers: dict[str, Any] = {}
         self._seq: dict[str, int] = collections.defaultdict(int)
         self._subscribers: list[Any] = []
+        self._oversized_keys: set[str] = set()  # keys a message was refused on for its size
         self._lock = threading.Lock()
         self.processed = 0
         self._looping = False  # in inputs()/every(): they count what is processed
@@ -617,16 +618,33 @@ class Node:
             if pub is None:
                 pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 self._publishers[key] = pub
-        if self._lockstep is not None and key not in (self._health_key, self._log_key):
-            self._lockstep.acker.published()
         if isinstance(msg, messages.Message):
             msg = msgspec.structs.replace(msg, seq=seq)
-            pub.put(messages.encode(msg), encoding=messages.encoding_for(type(msg)))
+            payload, encoding = messages.encode(msg), messages.encoding_for(type(msg))
         elif isinstance(msg, (bytes, bytearray, memoryview)):
-            pub.put(bytes(msg), encoding="application/octet-stream")
+            payload, encoding = bytes(msg), "application/octet-stream"
         else:
-            pub.put(msgspec.json.encode(msg), encoding="application/json")
+            payload, encoding = msgspec.json.encode(msg), "application/json"
+        if len(payload) > self.spec.bus.max_message_bytes:
+            self._refuse_oversized(key, len(payload))
+            return seq  # the missing seq shows downstream as a gap (the recorder's seq_gaps)
+        if self._lockstep is not None and key not in (self._health_key, self._log_key):
+            self._lockstep.acker.published()
+        pub.put(payload, encoding=encoding)
         return seq
+
+    def _refuse_oversized(self, key: str, size: int) -> None:
+        """A message over bus.max_message_bytes is not put: an error in health (`refused_oversized`),
+        logged once per key (a node that makes them at 30 Hz must not flood its log)."""
+        problem = f"{key}: a {size}-byte message is over bus.max_message_bytes ({self.spec.bus.max_message_bytes}): not published"
+        with self._lock:
+            self.errors += 1
+            self.counters["refused_oversized"] += 1
+            self.last_error = problem
+            first = key not in self._oversized_keys
+            self._oversized_keys.add(key)
+        if first and key != self._log_key:
+            self.log.warning("%s", problem)
 
     def frame_output(self, output: str):
         """The FramePublisher of an output: `loan(encoding, w, h)` to render into, `send(loan, stamp_ns)`."""

@@ -204,3 +204,10 @@ def test_a_cyclic_anchor_is_reported_at_its_line_not_as_a_recursion_error(tmp_pa
     """Before: a 35-line RecursionError traceback."""
     with pytest.raises(ConfigError, match=rf"graph\.yaml:{line}: an alias here repeats the anchor of line {anchor}"):
         load_graph(write(tmp_path, "namespace: rover/1\n" + text + GOOD.split("\n", 2)[2]))
+
+
+def test_bus_max_message_bytes_must_be_a_positive_size(tmp_path):
+    g = load_graph(write(tmp_path, GOOD.replace("hub: tcp/127.0.0.1:17999", "hub: tcp/127.0.0.1:17999, max_message_bytes: 4096")))
+    assert g.bus.max_message_bytes == 4096 and g.spec(g.node("source")).bus.max_message_bytes == 4096
+    with pytest.raises(ConfigError, match=r"graph\.yaml:2: bus\.max_message_bytes: expected a positive number of bytes, found 0"):
+        load_graph(write(tmp_path, GOOD.replace("hub: tcp/127.0.0.1:17999", "hub: tcp/127.0.0.1:17999, max_message_bytes: 0")))

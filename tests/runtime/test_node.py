@@ -1,4 +1,5 @@
 """The node base in-process, on a real Zenoh session (the launcher's hub opened by the test)."""
+import re
 import threading
 import time
 
@@ -108,6 +109,33 @@ def test_publishing_an_undeclared_output_is_refused_and_counted(hub):
         assert node.health().counters["refused_undeclared_output"] == 1
     finally:
         node.close()
+
+
+def test_an_oversized_message_is_refused_and_counted_where_it_is_put(hub):
+    """Issue 20: a 50 MB put was dropped by Zenoh without any counter moving. The default limit
+    (bus.max_message_bytes, 1 MiB) refuses it at the publisher: an error in health, the node goes on
+    and the next message of normal size arrives."""
+    src = make(hub, "src", outputs={"x": "x"})
+    sink = make(hub, "sink", inputs={"x": "x"})
+    try:
+        assert src.spec.bus.max_message_bytes == 1 << 20
+        publish_ten_once_routed(src, sink, lambda n: n.health().received > 0)
+        before = sink.health().received
+        src.publish("x", b"\0" * (50 << 20))
+        src.publish("x", Log(stamp_ns=1, node="src", level="info", text="y" * (2 << 20)))  # a Message too
+        src.publish("x", Log(stamp_ns=2, node="src", level="info", text="after"))
+        deadline = time.monotonic() + 10
+        while sink.health().received < before + 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        assert sink.health().received == before + 1  # the small one only
+        h = src.health()
+        assert h.counters["refused_oversized"] == 2 and h.errors == 2
+        assert re.search(r"rover/1/x: a \d+-byte message is over bus.max_message_bytes \(1048576\): not published",
+                         h.last_error), h.last_error
+    finally:
+        src.close()
+        sink.close()
 
 
 def test_stop_ends_a_node_blocked_on_its_inputs(hub):
