@@ -105,21 +105,122 @@ nodes:
              info: camera/info, rows: rows, bolls: bolls, edge: edge, headland: headland, front: front/rgb}
 
 profiles:
-  # On the rover: the simulator's drivers give way to the hardware ones.
+  # On the rover: the simulator's drivers give way to the hardware ones. One OAK-D: the headland node
+  # reads it too and plans the turn where its view reaches the row end (a camera pitched up to see
+  # 10 m ahead); where it does not (the README's 60° mount sees 0.3-2.5 m ahead), the pilot stops at
+  # the row end and says so (reason row-end: no rows for 0.5 m driven). A field boundary stops it
+  # before it leaves the field: --set 'pilot.boundary=[[lat, lon], ...]' or pilot.boundary_file=F.geojson.
+  # `vehicle-sim` below is this profile against the simulator (tests/test_profiles.py drives it).
   vehicle:
     clock: wall
     nodes:
       sim_steer: null
       sim_gnss: null
-      front_camera: null       # one OAK-D; a second camera's keys here bring the headland turns back
-      headland: null
-      pilot: {inputs: {state: state}}   # no headland node: it follows its line past the row end
+      front_camera: null
       camera: {run: rowpilot.drivers.oakd, params: {width: 1280, height: 720, fps: 30},
                    outputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info}, inputs: {}}
+      headland: &one_camera_headland {inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}}
+      pilot: &one_camera_pilot {inputs: {state: state, headland: headland, rows: rows}}
       gnss: {params: {port: /dev/ttyACM0, baud: 115200}}
       steer: {params: {port: /dev/ttyUSB0, baud: 38400}}
       monitor: {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, rgb: camera/rgb, info: camera/info,
-                         rows: rows, bolls: bolls, edge: edge}}
+                         rows: rows, bolls: bolls, edge: edge, headland: headland}}
+
+  # The vehicle profile against the simulator: one camera, the OAK-D (seed 002's, 2 m up, 60° down,
+  # rowpilot.sim's seed002 rig) at 640x360, the headland node and the pilot wired as on the rover.
+  # The field boundary here is the cotton field's rectangle (x -20..80 m, y -10..10 m).
+  vehicle-sim:
+    nodes:
+      front_camera: null
+      camera: {params: {rig: seed002, width: 640, height: 360, rate_hz: 5}}
+      headland: *one_camera_headland
+      pilot:
+        <<: *one_camera_pilot
+        params: {boundary: [[31.46660981, -83.51691045], [31.46660981, -83.51585821],
+                            [31.46679019, -83.51585821], [31.46679019, -83.51691045]]}
+      monitor: {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
+                         info: camera/info, rows: rows, bolls: bolls, edge: edge, headland: headland}}
+
+  # Seed 002's soybean: ridges 1.1 m apart with three rows 0.225 m apart on each. The rover straddles
+  # a furrow (its wheels on the ridges' flanks, clear of the rows); the rows node finds the rows with
+  # seed 002 §2.4's centre lines (HSV green mask, ROI strips, fitLine). The fuser follows the AB line
+  # (the furrow) and learns the rows' offset as a bias: at 640x360 from the furrow the centre-line
+  # method's centre is 4-44 cm off (a ridge's three rows merge), too far off to steer by (follow
+  # rows drove the rover 33 cm off in 16 s). The forward camera (seed 002's headland rig) finds the
+  # row end with §2.4.1's green mask and the §2.5 arc / spline turn goes into the next furrow, 1.1 m over.
+  soybean:
+    nodes:
+      sim_steer: {params: {kind: soybean, start_y_m: -0.575}}   # the furrow at y = -0.55 (rows shifted -2.5 cm there)
+      sim_gnss: {params: {kind: soybean}}
+      camera: {params: {kind: soybean, rig: seed002, width: 640, height: 360}}
+      front_camera: {params: {kind: soybean}}
+      rows: {run: rowpilot.nodes.rows, params: {method: centreline}}
+      bolls: null
+      edge: null
+      headland: {params: {crop_feature: green, row_spacing_m: 1.1}}
+      fuser: {params: {ab_a_lat_deg: 48.87139505, ab_a_lon_deg: 125.4193000, ab_b_lat_deg: 48.87139505,
+                       ab_b_lon_deg: 125.4220263, row_spacing_m: 1.1, follow: line}}
+      monitor: &no_bolls_monitor {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
+                                           info: camera/info, rows: rows, headland: headland, front: front/rgb}}
+
+  # Seed 004's sugar beet: seedlings of 1-5 cm in rows 0.475 m apart, weeds and clods. The rows node
+  # runs Pattern Hough on colour (TGI, the beet preset of `rowpilot eval rows`) and estimates the
+  # rows' spacing within ±15 cm of the expected 0.475 m; the rover's wheels run between the rows,
+  # the next pass is two rows over (0.95 m: the wheel tracks do not overlap the last pass's rows).
+  beet:
+    nodes:
+      sim_steer: {params: {kind: beet}}
+      sim_gnss: {params: {kind: beet}}
+      camera: {params: {kind: beet, rig: seed004, width: 640, height: 360}}
+      front_camera: {params: {kind: beet}}
+      rows: {run: rowpilot.nodes.rows,
+             params: {method: pattern, feature: colour, theta_range_deg: 20, colour_smooth_px: 1.0,
+                      colour_threshold: noise, colour_noise_k: 3.0, keep_colour: 1.0, hough_score: excess,
+                      min_pattern_cells: 150, expected_spacing_m: 0.475}}
+      bolls: null
+      edge: null
+      headland: {params: {crop_feature: green, row_spacing_m: 0.95}}
+      fuser: {params: {ab_a_lat_deg: 50.62030000, ab_a_lon_deg: 6.9848000, ab_b_lat_deg: 50.62030000,
+                       ab_b_lon_deg: 6.9876261, row_spacing_m: 0.475}}
+      monitor: *no_bolls_monitor
+
+  # Seed 003's harvest: the combine (an 8 m header, the crop edge at its left divider, as `rowpilot
+  # eval edge` drives it) follows the crop edge the edge node finds in the cab-roof camera's depth
+  # (seed 003's elevation map, Bayes filter, Huber line): the fuser follows the line 4 m right of
+  # the edge (follow edge; the edge curves 0.6 m off the straight AB line, so the offset may reach
+  # 1 m). No turn is planned at the crop's end: the pilot stops there (no edge line for 0.5 m).
+  # Wheat here; `harvest-rapeseed` is the same on rapeseed.
+  harvest:
+    nodes:
+      sim_steer: {params: &wheat {kind: harvest, crop: wheat}}
+      sim_gnss: {params: *wheat}
+      camera: {params: {<<: *wheat, rig: seed003, width: 640, height: 512}}
+      front_camera: null
+      rows: null
+      bolls: null
+      headland: null
+      edge: &harvest_edge {params: {crop_side: left}}
+      fuser: &harvest_fuser
+        params: {ab_a_lat_deg: 49.44466403, ab_a_lon_deg: 7.7517000, ab_b_lat_deg: 49.44466403,
+                 ab_b_lon_deg: 7.7544579, row_spacing_m: 8.0, edge_offset_m: 4.0, follow: edge,
+                 follow_max_offset_m: 1.0, use_rows: false}
+        inputs: {fix: gnss/fix, edge: edge, cmd: steer/cmd}
+      pilot: &harvest_pilot {inputs: {state: state, rows: edge}}
+      monitor: &harvest_monitor {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth,
+                                          rgb: camera/rgb, info: camera/info, edge: edge}}
+  harvest-rapeseed:
+    nodes:
+      sim_steer: {params: &rapeseed {kind: harvest, crop: rapeseed}}
+      sim_gnss: {params: *rapeseed}
+      camera: {params: {<<: *rapeseed, rig: seed003, width: 640, height: 512}}
+      front_camera: null
+      rows: null
+      bolls: null
+      headland: null
+      edge: *harvest_edge
+      fuser: *harvest_fuser
+      pilot: *harvest_pilot
+      monitor: *harvest_monitor
 
   # Nobody else can steer (docs/deploy.md): every Zenoh link logs in, the hub is a router whose access
   # control is generated from this graph (only the pilot may put steer/cmd; each node exactly its keys).

@@ -45,7 +45,7 @@ def test_every_profile_of_the_default_graph_loads_and_checks_its_nodes_params():
 
     path = Path(__file__).resolve().parents[1] / "graph.yaml"
     profiles = yaml.safe_load(path.read_text())["profiles"]
-    assert {"vehicle", "secure", "stereo"} <= set(profiles)
+    assert {"vehicle", "secure", "stereo", "vehicle-sim", "soybean", "beet", "harvest", "harvest-rapeseed"} <= set(profiles)
     for name in profiles:
         load_graph(path, profile=name)
     stereo = {d.name: d for d in load_graph(path, profile="stereo").nodes}

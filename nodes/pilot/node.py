@@ -42,8 +42,12 @@ def to_message(cmd: pilot.Command, stamp_ns: int) -> SteerCmd:
 
 
 def rows_seen(msg) -> bool:
-    """A rows message with a line to follow (quality good or moderate)."""
-    return msg is not None and getattr(msg, "quality", "none") != "none" and getattr(msg, "centre_offset_m", None) is not None
+    """A line to follow came: a rows message of quality good or moderate, or (the harvest graph wires
+    `rows: edge`) a crop edge fitted this frame (quality ok; not `low`, nor `held` from earlier)."""
+    q = getattr(msg, "quality", "none")
+    if hasattr(msg, "centre_offset_m"):
+        return q in ("good", "moderate") and msg.centre_offset_m is not None
+    return q == "ok"
 
 
 def main(node) -> None:
