@@ -44,6 +44,7 @@ class Params:
     status_hz: float = 10.0            # PGN 253 replies
     start_ns: int = DEFAULT_START_NS   # sim epoch (ns since the Unix epoch)
     lockstep_period_s: float = 0.2     # with camera_truth wired: its frame period
+    lockstep_periods_s: dict = dc_field(default_factory=dict)  # per lockstep input (camera_truth_front: 0.5), else lockstep_period_s
     lockstep_timeout_s: float = 1.0
     lockstep_first_timeout_s: float = 30.0  # the camera builds its first patch before its first frame
 
@@ -66,7 +67,7 @@ def main(node) -> None:
     now_ns = int(p.start_ns)
     pose_every = max(1, int(round(1.0 / (p.pose_hz * p.tick_s))))
     status_every = max(1, int(round(1.0 / (p.status_hz * p.tick_s))))
-    lockstep = "camera_truth" in node.spec.inputs
+    lockstep = bool(_lockstep_inputs(node))
     wall0 = time.monotonic()
     k = 0
     try:
@@ -103,26 +104,35 @@ def main(node) -> None:
                     # up in a burst. A burst ran 0.2 s of sim time in a few ms, faster than the pilot
                     # can answer, and the steer watchdog (on this clock) tripped: 7 trips in 25 s
                     wall0 -= ahead
-            if lockstep:
+            # (not before the first pose is out: the camera renders at a pose, and waiting for its
+            # frame before that held both for lockstep_first_timeout_s, 30 s of every start)
+            if lockstep and k >= 0:
                 _wait_camera(node, now_ns, p, tick_ns * pose_every)
     finally:
         port.close()
 
 
 def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int) -> None:
-    """Hold the clock until the camera's latest truth is within one frame period of now (and, before
-    its first frame, until that comes: unheld, the sim would run minutes ahead while it starts).
+    """Hold the clock until every lockstep camera's latest truth is within one frame period of now
+    (and, before its first frame, until that comes: unheld, the sim would run minutes ahead while it
+    starts).
 
     The camera renders at its first pose at or after a tick, so its truth can lag the tick by a pose
     interval; with exactly one period of slack both sides would wait for each other."""
-    t = node.latest("camera_truth")
-    deadline = time.monotonic() + (p.lockstep_first_timeout_s if t is None else p.lockstep_timeout_s)
-    slack_ns = int(p.lockstep_period_s * 1e9) + 2 * pose_interval_ns
-    while not node.stopping:
-        t = node.latest("camera_truth")
-        if t is not None and t.stamp_ns >= now_ns - slack_ns:
-            return
-        if time.monotonic() > deadline:
-            node.count("lockstep_timeouts")
-            return
-        time.sleep(0.001)
+    for name in _lockstep_inputs(node):
+        t = node.latest(name)
+        deadline = time.monotonic() + (p.lockstep_first_timeout_s if t is None else p.lockstep_timeout_s)
+        slack_ns = int(p.lockstep_periods_s.get(name, p.lockstep_period_s) * 1e9) + 2 * pose_interval_ns
+        while not node.stopping:
+            t = node.latest(name)
+            if t is not None and t.stamp_ns >= now_ns - slack_ns:
+                break
+            if time.monotonic() > deadline:
+                node.count("lockstep_timeouts")
+                break
+            time.sleep(0.001)
+
+
+def _lockstep_inputs(node) -> list[str]:
+    """The cameras the world waits for: inputs `camera_truth` and `camera_truth_*`."""
+    return [k for k in node.spec.inputs if k == "camera_truth" or k.startswith("camera_truth_")]
