@@ -20,8 +20,11 @@ nodes:
     run: rowpilot.drivers.sim_steer
     # real time, but never ahead of the camera: on a loaded machine the world waits (up to 1 s a
     # frame) for the camera's frame that is due, so the rows and the row end are seen in time
-    params: {<<: *field, link: /tmp/rowpilot-sim/steer, lockstep_period_s: 0.2}
-    inputs: {camera_truth: sim/truth}
+    # and the front camera's (the row end: seen late, the rover drove past it at real time); the
+    # rover starts on the field's first pass, between rows 0 and 1 (pass k is 2k rows further left)
+    params: {<<: *field, link: /tmp/rowpilot-sim/steer, lockstep_period_s: 0.2,
+             lockstep_periods_s: {camera_truth_front: 0.5}, start_offset_m: -2.742}
+    inputs: {camera_truth: sim/truth, camera_truth_front: sim/front_truth}
     outputs: {clock: clock, pose: sim/pose}
   - name: sim_gnss
     run: rowpilot.drivers.sim_gnss
@@ -35,9 +38,10 @@ nodes:
     hang_timeout_s: 15         # it builds the field's first patch before its first frame
   - name: front_camera         # looking ahead from the cab roof, 30° down: the row end for the headland node
     run: rowpilot.drivers.sim_camera
-    params: {<<: *field, rig: seed002-headland, width: 320, height: 240, rate_hz: 2, frame_id: front}
+    params: {<<: *field, rig: seed002-headland, width: 320, height: 240, rate_hz: 2, frame_id: front,
+             truth_bolls: false}
     inputs: {pose: sim/pose}
-    outputs: {rgb: front/rgb, depth: front/depth, info: front/info}
+    outputs: {rgb: front/rgb, depth: front/depth, info: front/info, truth: sim/front_truth}
     hang_timeout_s: 15
 
   # -- the real drivers, reading the simulator's ptys exactly as they read a receiver and a controller
@@ -72,7 +76,8 @@ nodes:
     outputs: [edge]
   - name: headland             # the end of the rows ahead, and the turn into the next pass two rows over
     run: rowpilot.nodes.headland
-    params: {row_spacing_m: 1.828, crop_feature: height}   # row ends from canopy height: plant gaps are no end
+    # row ends from canopy height (plant gaps are no end); left into the next pass, right on the way back
+    params: {row_spacing_m: 1.828, crop_feature: height, turn: alternate-left}
     inputs: {rgb: front/rgb, depth: front/depth, info: front/info, state: state}
     outputs: [headland]
 
@@ -88,6 +93,7 @@ nodes:
     outputs: [state]
   - name: pilot
     run: rowpilot.nodes.pilot
+    params: {passes: 4}        # 4 passes, 3 turns; at the last row end it stops (reason done)
     inputs: {state: state, headland: headland}   # at the row end it turns into the next pass
     outputs: {cmd: steer/cmd}
 

@@ -36,6 +36,7 @@ class Params:
     rate_hz: float = 5.0          # seed 000's ZED ran at 5 frames/s
     frame_id: str = "camera"
     pose_wait_s: float = 1.0      # longest wall wait at a frame's tick for the pose of that tick
+    truth_bolls: bool = True      # the truth lists the bolls this camera sees (False: cheaper, for a lockstep-only truth)
 
 
 def main(node) -> None:
@@ -93,6 +94,6 @@ def main(node) -> None:
         else:
             node.publish("info", rig.info(stamp, p.frame_id))
         if "truth" in node.spec.outputs:
-            t = truth(field, pose, rig, stamp, pose_msg.speed_mps, pose_msg.steer_rad)
+            t = truth(field, pose, rig if p.truth_bolls else None, stamp, pose_msg.speed_mps, pose_msg.steer_rad)
             node.publish("truth", msgspec.structs.replace(t, crop=p.crop, field_overrides=dict(p.field)))
         k += 1
