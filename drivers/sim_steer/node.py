@@ -106,7 +106,7 @@ def main(node) -> None:
                     wall0 -= ahead
             # (not before the first pose is out: the camera renders at a pose, and waiting for its
             # frame before that held both for lockstep_first_timeout_s, 30 s of every start)
-            if lockstep and k >= 0:
+            if lockstep and k >= pose_every:
                 _wait_camera(node, now_ns, p, tick_ns * pose_every)
     finally:
         port.close()
