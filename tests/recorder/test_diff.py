@@ -207,3 +207,47 @@ def test_replay_verify_proves_an_unchanged_graph_identical_and_finds_a_parameter
     assert summary(r.stdout) == f"summary: keys=1 identical=0 differ=1 first_divergence=rover/1/state@{fitted}"
     assert "published by fuser: differs" in r.stdout and "  guidance: none -> first-pass" in r.stdout
     assert "--set fuser.first_pass_length_m=0.1" in r.stdout  # B says what it was replayed through
+
+
+def test_swap_puts_another_module_in_and_checks_its_params(tmp_path):
+    from rowpilot.recorder.deterministic import parse_swaps, replay_graph
+
+    graph = tmp_path / "graph.yaml"
+    graph.write_text(FUSER_GRAPH)
+    # the node's params go with it: the swapped-in module must take them
+    with pytest.raises(ConfigError, match="lockstep_demo: unknown parameter"):
+        replay_graph(str(graph), swaps=parse_swaps(["fuser=rowpilot.recorder.lockstep_demo"]))
+    with pytest.raises(ConfigError, match="no node named 'nosuch'"):
+        replay_graph(str(graph), swaps=parse_swaps(["nosuch=rowpilot.nodes.fuser"]))
+    with pytest.raises(ConfigError, match="does not import"):
+        replay_graph(str(graph), swaps=parse_swaps(["fuser=rowpilot.nodes.nosuch"]))
+    with pytest.raises(ConfigError, match="NODE=MODULE"):
+        parse_swaps(["fuser"])
+    g = replay_graph(str(graph), sets=("fuser.first_pass_length_m=0.1",))
+    assert g.node("fuser").params["first_pass_length_m"] == 0.1
+    # --set on a parameter only the swapped-in module has is checked against that module
+    graph.write_text(FUSER_GRAPH.replace("params: {guidance: first-pass}", ""))
+    g = replay_graph(str(graph), sets=("fuser.role=rgbstat",), swaps=parse_swaps(["fuser=rowpilot.recorder.lockstep_demo"]))
+    assert (g.node("fuser").run, g.node("fuser").params) == ("rowpilot.recorder.lockstep_demo", {"role": "rgbstat"})
+
+
+def test_bolls_and_rows_change_sizes(tmp_path):
+    from rowpilot.messages.bolls import BollsMsg, TrackedBoll
+
+    def boll(i, h):
+        return TrackedBoll(id=i, u_px=1.0, v_px=1.0, x_m=1.0, y_m=0.0, z_m=h, height_above_ground_m=h,
+                           height_count=1, observations=1, observed=True, last_seen_ns=T0)
+
+    def bolls(ids_heights):
+        return BollsMsg(stamp_ns=T0, seq=1, bolls=[boll(i, h) for i, h in ids_heights], homography=None, matches=0,
+                        detections=len(ids_heights), frame_ok=True)
+
+    a = write(tmp_path / "a.mcap", [("rover/1/bolls", bolls([(1, 0.5), (2, 0.6), (3, 0.7)]), T0 + 1),
+                                    ("rover/1/rows", rows(0), T0 + 1)])
+    b = write(tmp_path / "b.mcap", [("rover/1/bolls", bolls([(1, 0.5), (2, 0.64), (4, 0.7)]), T0 + 1),
+                                    ("rover/1/rows", rows(0, offset=0.03), T0 + 1)])
+    sizes = diff_files(a, b).sizes
+    assert sizes == [
+        "rover/1/bolls: tracks added 1, lost 1 (of 3); height difference RMS 0.0283 m, max 0.0400 m over 2 tracks in both",
+        "rover/1/rows: centre offset RMS difference 0.0300 m, heading RMS difference 0.000 deg over 1 pairs with a "
+        "centre line in both"]
