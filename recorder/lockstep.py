@@ -1,8 +1,10 @@
 """Deterministic replay through a graph: the lockstep protocol, both sides.
 
-`rowpilot replay FILE --through graph.yaml -o OUT.mcap` runs the graph's algorithm nodes on a
-recording so that two runs give byte-identical OUT files whatever the machine's speed or load, and
-as fast as the nodes allow. The protocol (all keys under the graph's namespace):
+`rowpilot replay FILE --through graph.yaml -o OUT.mcap` re-runs the graph's processing nodes
+(`node_role` below: all but the sources, the recorder and the viewers) on a recording so that two
+runs give the same OUT files whatever the machine's speed or load (byte-identical, but for fields
+that measure wall time, rowpilot.recorder.diff's WALL_TIME_FIELDS), and as fast as the nodes allow.
+The protocol (all keys under the graph's namespace):
 
     clock              Clock(stamp_ns)  driver -> nodes   the graph's time (nodes run a DrivenClock)
     <source key>       recorded payload driver -> nodes   one recorded message at a time
@@ -36,6 +38,12 @@ Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node
   - when the node comes back for its next input (`inputs()` / `synced()` asks for one) after having
     been handed one, publish Ack(node, key, input_seq, outputs) for the one it finished; also when
     the input iterator ends;
+  - an input the node reads as state (`latest()`, `wait_for()`), or does not read at all while it
+    iterates others or runs a timer (the rows node's rgb when it works on depth), is acked on
+    arrival; while main waits in `wait_for(x)` for x's first message, other inputs are acked and
+    not kept (a recording without the headland camera's calibration: the headland node never
+    starts, and the replay goes on). The driver feeds each camera's first CameraInfo first, so a
+    node that waits for its calibration is not handed frames before it;
   - on each Clock tick: advance the DrivenClock, then publish Ack(node, key=<ns>/clock,
     input_seq=tick.seq, outputs=0) at once (from the clock callback; it does not reset the output
     count); the driver also uses this to wait until every node hears it before the first step.
