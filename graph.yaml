@@ -137,6 +137,7 @@ profiles:
   # The field boundary here is the cotton field's rectangle (x -20..80 m, y -10..10 m).
   vehicle-sim:
     nodes:
+      sim_steer: {inputs: {camera_truth: sim/truth}}   # the world waits for its one camera
       front_camera: null
       camera: {params: {rig: seed002, width: 640, height: 360, rate_hz: 5}}
       headland: *one_camera_headland
@@ -156,7 +157,7 @@ profiles:
   # row end with §2.4.1's green mask and the §2.5 arc / spline turn goes into the next furrow, 1.1 m over.
   soybean:
     nodes:
-      sim_steer: {params: {kind: soybean, start_y_m: -0.575}}   # the furrow at y = -0.55 (rows shifted -2.5 cm there)
+      sim_steer: {params: {kind: soybean, start_offset_m: -1.65}}   # the first furrow (4 between the 5 ridges)
       sim_gnss: {params: {kind: soybean}}
       camera: {params: {kind: soybean, rig: seed002, width: 640, height: 360}}
       front_camera: {params: {kind: soybean}}
@@ -165,7 +166,7 @@ profiles:
       edge: null
       headland: {params: {crop_feature: green, row_spacing_m: 1.1}}
       fuser: {params: {ab_a_lat_deg: 48.87139505, ab_a_lon_deg: 125.4193000, ab_b_lat_deg: 48.87139505,
-                       ab_b_lon_deg: 125.4220263, row_spacing_m: 1.1, follow: line}}
+                       ab_b_lon_deg: 125.4220263, row_spacing_m: 1.1, follow: line}}   # row 0: the furrow at y = -0.55
       monitor: &no_bolls_monitor {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
                                            info: camera/info, rows: rows, headland: headland, front: front/rgb}}
 
@@ -194,11 +195,12 @@ profiles:
   # eval edge` drives it) follows the crop edge the edge node finds in the cab-roof camera's depth
   # (seed 003's elevation map, Bayes filter, Huber line): the fuser follows the line 4 m right of
   # the edge (follow edge; the edge curves 0.6 m off the straight AB line, so the offset may reach
-  # 1 m). No turn is planned at the crop's end: the pilot stops there (no edge line for 0.5 m).
+  # 1 m). No turn is planned at the crop's end (no headland planner for a crop edge yet, and the
+  # simulator does not cut the crop): the pilot stops there (no edge line for 0.5 m), done.
   # Wheat here; `harvest-rapeseed` is the same on rapeseed.
   harvest:
     nodes:
-      sim_steer: {params: &wheat {kind: harvest, crop: wheat}}
+      sim_steer: {params: &wheat {kind: harvest, crop: wheat}, inputs: &one_camera_lockstep {camera_truth: sim/truth}}
       sim_gnss: {params: *wheat}
       camera: {params: {<<: *wheat, rig: seed003, width: 640, height: 512}}
       front_camera: null
@@ -211,12 +213,12 @@ profiles:
                  ab_b_lon_deg: 7.7544579, row_spacing_m: 8.0, edge_offset_m: 4.0, follow: edge,
                  follow_max_offset_m: 1.0, use_rows: false}
         inputs: {fix: gnss/fix, edge: edge, cmd: steer/cmd}
-      pilot: &harvest_pilot {inputs: {state: state, rows: edge}}
+      pilot: &harvest_pilot {params: {passes: 1}, inputs: {state: state, rows: edge}}   # one strip: done at the crop's end
       monitor: &harvest_monitor {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth,
                                           rgb: camera/rgb, info: camera/info, edge: edge}}
   harvest-rapeseed:
     nodes:
-      sim_steer: {params: &rapeseed {kind: harvest, crop: rapeseed}}
+      sim_steer: {params: &rapeseed {kind: harvest, crop: rapeseed}, inputs: *one_camera_lockstep}
       sim_gnss: {params: *rapeseed}
       camera: {params: {<<: *rapeseed, rig: seed003, width: 640, height: 512}}
       front_camera: null

@@ -414,6 +414,9 @@ def main(argv: list[str] | None = None) -> int:
                          "own centre line): true xte to the row centre with fuser follow 'line' vs 'rows'")
     ap.add_argument("--ab-offset-m", type=float, default=0.0,
                     help="--rows-off-line: the AB line this far left of the rows' mean centre line (default 0)")
+    ap.add_argument("--vision-fault", default="", metavar="T_S,OFFSET_M,COUNT",
+                    help="--rows-off-line: from T_S, COUNT rows lines at OFFSET_M in place of the modelled ones "
+                         "(issue 20: 10,1e308,1); the largest true xte from then on is printed")
     ap.add_argument("--outage-s", type=float, default=0.0,
                     help="--rows-off-line: RTK dropped to single-point this long in the middle (default 0)")
     ap.add_argument("--follow", choices=("line", "rows"), default=None,
@@ -511,7 +514,8 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
     sc = Scenario(args.seed, args.length_m, outage_s=args.outage_s, difficulty=args.difficulty,
                   vision_source=args.vision, rows_method=args.rows_method, rows_feature=args.rows_feature,
                   rows_preset=args.rows_preset, image_size=_size(args.image_size),
-                  vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m)
+                  vision_hz=hz, guidance="ab", ab_offset_m=args.ab_offset_m,
+                  vision_fault=tuple(float(v) for v in args.vision_fault.split(",")) if args.vision_fault else ())
     sig_m, sig_r = args.vision_sigma_m, args.vision_sigma_rad
     fp = _fuser_set(FuserParams(), args.fuser_set)
     if sig_m is not None:
@@ -536,6 +540,8 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
         extra = "" if r.xte_rms_outage_cm is None else \
             f" outage: rms {r.xte_rms_outage_cm:.2f} cm max {r.xte_max_outage_cm:.2f} cm"
         dets = "" if r.detector is None else f"; detector {r.detector}"
+        if r.xte_max_after_fault_cm is not None:
+            extra += f" after the vision fault: max {r.xte_max_after_fault_cm:.2f} cm"
         print(f"follow {name:9s} true xte to the row centre rms {r.xte_rms_cm:.2f} cm max {r.xte_max_cm:.2f} cm{extra}; "
               f"published xte rms {r.fuser_xte_rms_cm:.2f} cm, largest step {r.xte_step_max_cm:.2f} cm "
               f"(half row {r.row_half_width_cm:.1f} cm; counters {r.gated}{dets})")
