@@ -264,6 +264,9 @@ def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams,
     if fence is not None and outside_boundary(view, fence, params):
         return turn, replace(_stop(now_ns, "boundary", view.xte_m), turns=turn.turns)
     if rows_lost_m is not None and rows_lost_m > params.rows_lost_stop_m and turn.path is None:
+        if 0 < params.passes <= turn.turns + 1:  # the last pass's row end: the field is done
+            turn = Turn(turns=turn.turns, done=True)
+            return turn, replace(_stop(now_ns, "done", view.xte_m), turns=turn.turns)
         return turn, replace(_stop(now_ns, "row-end", view.xte_m), turns=turn.turns)
     if turn.path is not None and not (turn.active or turn.ending):
         ahead = turn.start_m - _progress_m(turn.path.xy, view)

@@ -111,3 +111,11 @@ def test_the_row_end_stops_the_pilot_only_outside_a_turn():
     turn = pilot.offer(pilot.Turn(), pilot.Path(xy, 0), view, p)
     assert turn.phase == "pending"
     assert pilot.step(turn, view, 0, p, rows_lost_m=3.0)[1].reason != "row-end"
+
+
+def test_the_row_end_of_the_last_pass_is_the_end_of_the_job():
+    """passes 1 (a harvest strip, a one-pass job): the row end is done, not a stop for help."""
+    p = PilotParams(passes=1)
+    turn, cmd = pilot.step(pilot.Turn(), _view(10.0, 0.0), 0, p, rows_lost_m=0.6)
+    assert (cmd.reason, turn.done) == ("done", True)
+    assert pilot.step(pilot.Turn(turns=0), _view(10.0, 0.0), 0, PilotParams(passes=2), rows_lost_m=0.6)[1].reason == "row-end"
