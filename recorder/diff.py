@@ -92,23 +92,28 @@ def _matches(patterns, key: str) -> bool:
     return key_matches(tuple(patterns), key)
 
 
-def _read(path: str, window) -> tuple[dict, dict, dict | None]:
-    """key -> {(publish_time, k): Entry}, key -> type name, and the file's replay/graph message."""
+def _keys_and_about(path: str) -> tuple[set[str], dict | None]:
+    """The keys a file holds (derived channels aside) and its replay/graph message, if any."""
+    with McapReader(path) as rd:
+        chans = [c for c in rd.require_summary().channels.values() if "rowpilot.derived_from" not in c.metadata]
+        keys = {c.metadata.get("zenoh.key", c.topic) for c in chans}
+        info = {c.topic for c in chans if c.metadata.get("zenoh.key", c.topic).endswith(REPLAY_INFO)}
+        about = next((json.loads(bytes(m.data)) for m in rd.messages(None, None, info)), None) if info else None
+    return {k for k in keys if not k.endswith(REPLAY_INFO)}, about
+
+
+def _read(path: str, window, keys: set[str]) -> tuple[dict, dict]:
+    """key -> {(publish_time, k): Entry} and key -> type name, for `keys` within the log-time window."""
     start, end = window
     by_key: dict[str, dict] = defaultdict(dict)
     types: dict[str, str] = {}
-    about = None
     with McapReader(path) as rd:
         s = rd.require_summary()
-        topics = {c.topic for c in s.channels.values() if "rowpilot.derived_from" not in c.metadata}
-        for m in rd.messages(None, None, topics):  # replay/graph is written at the window's start: read all
+        topics = {c.topic for c in s.channels.values() if "rowpilot.derived_from" not in c.metadata
+                  and c.metadata.get("zenoh.key", c.topic) in keys}
+        for m in rd.messages(start, end, topics):
             meta = m.channel.metadata
             key = meta.get("zenoh.key", m.channel.topic)
-            if key.endswith("/" + REPLAY_INFO) or key == REPLAY_INFO:
-                about = json.loads(bytes(m.data))
-                continue
-            if (start is not None and m.log_time < start) or (end is not None and m.log_time >= end):
-                continue
             kind = meta.get("rowpilot.kind", "bytes")
             types.setdefault(key, meta.get("rowpilot.type") or ("frame" if kind == "frame" else kind))
             content = None
@@ -122,7 +127,7 @@ def _read(path: str, window) -> tuple[dict, dict, dict | None]:
             while (m.publish_time, k) in entries:
                 k += 1
             entries[(m.publish_time, k)] = Entry(m.sequence, m.log_time, hashlib.sha256(m.data).digest(), content)
-    return by_key, types, about
+    return by_key, types
 
 
 def _comparable(content, type_name: str):
@@ -186,8 +191,8 @@ def pixel_stats(a: np.ndarray | None, b: np.ndarray | None) -> tuple[int, float,
 def diff_files(a: str, b: str, *, keys=(), window=(None, None), producers: dict | None = None) -> DiffResult:
     """Compare two recordings (see the module's docstring). keys: patterns, or full keys; producers:
     key -> node that published it (else from the files' replay/graph messages)."""
-    ea, ta, about_a = _read(a, window)
-    eb, tb, about_b = _read(b, window)
+    ka, about_a = _keys_and_about(a)
+    kb, about_b = _keys_and_about(b)
     about = {p: x for p, x in ((a, about_a), (b, about_b)) if x is not None}
     pub = {}
     for x in about.values():
@@ -195,7 +200,7 @@ def diff_files(a: str, b: str, *, keys=(), window=(None, None), producers: dict 
             for k in d.get("outputs", ()):
                 pub.setdefault(k, node)
     pub.update(producers or {})
-    every = sorted(set(ea) | set(eb))
+    every = sorted(ka | kb)
     if keys:
         chosen = [k for k in every if k in keys or _matches(keys, k)]
         chosen += [k for k in keys if k in pub and k not in chosen]  # an output that neither file has
@@ -205,6 +210,8 @@ def diff_files(a: str, b: str, *, keys=(), window=(None, None), producers: dict 
         chosen = [k for k in every if not _matches(BOOKKEEPING, k)]
     results = []
     candidates = []  # (log_time, key, seq, what, a Entry, b Entry)
+    ea, ta = _read(a, window, set(chosen))
+    eb, tb = _read(b, window, set(chosen))
     silent = sorted(k for k in set(chosen) if not ea.get(k) and not eb.get(k))  # outputs nobody published
     for key in sorted(set(chosen) - set(silent)):
         type_name = ta.get(key) or tb.get(key) or "?"
