@@ -6,6 +6,12 @@ adjacent rows around the centre) and, where DIR/GT data/<stem>.crp exists, print
 (our port of CRDA.m, `crda.py`). Last line: `summary: images=<n> mean_crda=<x>`.
 `--baseline` scores the shipped TMGEM results instead of running the detector; `--variant session1`
 runs the first session's detector (test 0.7598, train 0.7965).
+
+`--cv` (train images only) scores every detector choice in CV_CANDIDATES on every train image, then
+k-fold cross-validates the choosing: each fold's images are scored with the candidate that has the
+best mean on the other folds. Last line `summary: images=56 folds=5 cv_mean_crda=<x> chosen=<name>
+train_mean_crda=<y>`: x estimates what choosing on train gives on images not chosen on, `chosen` is
+the candidate with the best mean over all the train images, y its (optimistic) train mean.
 """
 from __future__ import annotations
 
@@ -13,13 +19,14 @@ import argparse
 import dataclasses
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from rowpilot.nodes.rows.crda import crda, load_matrix, write_tmg
-from rowpilot.nodes.rows.vanishing import VanishingParams, detect_image_pattern
+from rowpilot.nodes.rows.vanishing import VanishingParams, _coarse, _profiles, _refined, detect_image_pattern
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
@@ -35,6 +42,89 @@ VARIANTS = {
     "session1": (VanishingParams(coarse_fft=False, refine="poly", track_passes=0,
                                              follow_passes=0, refine_index=""), 0.0),
 }
+
+
+# the choices the detector made on train (package README), each as the alternative it was chosen over;
+# `--cv` cross-validates choosing among them. Only refinement fields: the coarse search is shared.
+CV_CANDIDATES = {
+    "default": {},
+    "gcv-smoothing": {"track_smoothing": "gcv"},  # λ per image instead of the two tuned on train
+    "exg-refine": {"refine_index": ""},  # the refinement on ExG, as the coarse search
+    "lambda-c-1e2": {"track_lambda_c": 1e2},
+    "lambda-c-1e4": {"track_lambda_c": 1e4},
+    "poly-refine": {"refine": "poly"},  # one global cubic c(v), quadratic d(v)
+}
+# VanishingParams fields that `_coarse` reads; a candidate may not change them
+COARSE_FIELDS = ("index", "smooth_px", "row_step", "spacing_min_px", "spacing_max_px", "spacing_top_min_px",
+                 "vp_min_px", "vp_max_px", "vp_steps", "spacing_steps", "max_slope", "normalise_rows",
+                 "clip_below_mean", "binarise", "coarse_fft")
+
+
+def cross_validate(table: dict[str, dict[str, float]], folds: int) -> tuple[float, list[tuple[str, float]]]:
+    """k-fold cross-validation of choosing the candidate with the best mean CRDA.
+
+    table: image -> candidate -> CRDA (every image has every candidate). Folds interleave the images in
+    sorted order (image i is in fold i mod k; k = the image count is leave-one-out). Returns the mean CRDA
+    of every image under the candidate chosen without it, and per fold (chosen candidate, its mean there).
+    """
+    stems = sorted(table)
+    if not 2 <= folds <= len(stems):
+        raise ValueError(f"folds must be in 2..{len(stems)} (the images), found {folds}")
+    names = list(table[stems[0]])
+    held_scores, per_fold = [], []
+    for k in range(folds):
+        held = stems[k::folds]
+        rest = [s for n, s in enumerate(stems) if n % folds != k]
+        # ties go to the first candidate in table order (the default first)
+        chosen = max(names, key=lambda c: (float(np.mean([table[s][c] for s in rest])), -names.index(c)))
+        scores = [table[s][chosen] for s in held]
+        held_scores += scores
+        per_fold.append((chosen, float(np.mean(scores))))
+    return float(np.mean(held_scores)), per_fold
+
+
+def _score_candidates(job: tuple[Path, Path, dict[str, VanishingParams], float]) -> tuple[str, dict[str, float]]:
+    """CRDA of each candidate on one image, the coarse search run once per distinct coarse setting."""
+    path, gt_path, candidates, origin_px = job
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"{path}: not a readable image")
+    gt = load_matrix(gt_path)
+    coarse_cache: dict[tuple, tuple] = {}
+    out = {}
+    for name, params in candidates.items():
+        key = tuple(getattr(params, f) for f in COARSE_FIELDS)
+        if key not in coarse_cache:
+            coarse_cache[key] = _coarse(_profiles(bgr, params), params)
+        f = _profiles(bgr, dataclasses.replace(params, index=params.refine_index or params.index))
+        out[name] = crda(_refined(f, coarse_cache[key], params).central_rows(bgr.shape[1]) + origin_px, gt)
+    return path.stem, out
+
+
+def cv_main(directory: Path, base: VanishingParams, origin_px: float, folds: int, jobs: int) -> int:
+    paths = images(directory, "train")
+    missing = [p.stem for p in paths if not (directory / "GT data" / f"{p.stem}.crp").exists()]
+    if not paths or missing:
+        print(f"rowpilot eval crbd --cv: needs train images with ground truth; missing for {missing[:5]}",
+              file=sys.stderr)
+        return 2
+    candidates = {n: dataclasses.replace(base, **o) for n, o in CV_CANDIDATES.items()}
+    work = [(p, directory / "GT data" / f"{p.stem}.crp", candidates, origin_px) for p in paths]
+    table = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for stem, scores in pool.map(_score_candidates, work):
+            table[stem] = scores
+            print(stem, " ".join(f"{n}={x:.4f}" for n, x in scores.items()), flush=True)
+    means = {n: float(np.mean([table[s][n] for s in table])) for n in candidates}
+    for n, m in means.items():
+        print(f"candidate {n}: train_mean_crda={m:.4f}")
+    cv, per_fold = cross_validate(table, folds)
+    for k, (chosen, m) in enumerate(per_fold):
+        print(f"fold {k}: chosen={chosen} held_out_mean_crda={m:.4f}")
+    chosen = max(means, key=lambda n: (means[n], -list(means).index(n)))
+    print(f"summary: images={len(table)} folds={folds} cv_mean_crda={cv:.4f} chosen={chosen} "
+          f"train_mean_crda={means[chosen]:.4f}")
+    return 0
 
 
 def read_split(directory: Path) -> dict[str, str]:
@@ -69,14 +159,25 @@ def images(directory: Path, split: str | None) -> list[Path]:
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot eval crbd", description=__doc__.split("\n\n")[0])
     ap.add_argument("dir", type=Path, help="CRBD folder (with Images/, and GT data/ to score)")
-    ap.add_argument("--out", type=Path, required=True, help="folder for the <stem>.tmg results")
+    ap.add_argument("--out", type=Path, help="folder for the <stem>.tmg results")
     ap.add_argument("--split", choices=("train", "test"), help="only the images of this split of split.tsv")
     ap.add_argument("--baseline", action="store_true", help="score DIR/TMGEM results instead of detecting")
     ap.add_argument("--variant", choices=sorted(VARIANTS), default="default",
                     help="detector variant (session1: the first session's detector and figures)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a VanishingParams field (e.g. --set band_px=8)")
+    ap.add_argument("--cv", action="store_true",
+                    help="cross-validate choosing among CV_CANDIDATES on the train images (no --out needed)")
+    ap.add_argument("--folds", type=int, default=5, help="--cv: folds (the image count = leave-one-out)")
+    ap.add_argument("--jobs", type=int, default=1, help="--cv: images scored in parallel processes")
     args = ap.parse_args(argv)
+    if args.cv and (args.split == "test" or args.baseline):
+        print("rowpilot eval crbd: --cv chooses on the train images only (no --split test, no --baseline)",
+              file=sys.stderr)
+        return 2
+    if not args.cv and args.out is None:
+        print("rowpilot eval crbd: --out is required (except with --cv)", file=sys.stderr)
+        return 2
 
     overrides = {}
     fields = VanishingParams.__dataclass_fields__
@@ -90,6 +191,12 @@ def main(argv: list[str]) -> int:
         overrides[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
     base, origin_px = VARIANTS[args.variant]
     params = dataclasses.replace(base, **overrides)
+    if args.cv:
+        try:
+            return cv_main(args.dir, params, origin_px, args.folds, max(args.jobs, 1))
+        except (FileNotFoundError, ValueError) as e:
+            print(f"rowpilot eval crbd: {e}", file=sys.stderr)
+            return 2
 
     try:
         paths = images(args.dir, args.split)

@@ -75,6 +75,7 @@ class VanishingParams:
     track_rho_penalty: float = 0.001  # "track": penalty per squared ρ grid step between bands
     track_lambda_c: float = 1e3  # "track": Whittaker smoothing of c(v) (per image row, px²)
     track_lambda_d: float = 1e5  # "track": same for d(v)
+    track_smoothing: str = "fixed"  # "fixed": the λ above; "gcv": λ per image by generalised cross-validation
     follow_passes: int = 0  # curvature-following passes (`_band_follow`) after the refinement
     follow_fit_bands: int = 3  # bands below a band whose straight continuation predicts it
     follow_min_peak: float = 0.3  # bands with a fold peak below this × the median keep the prediction
@@ -323,6 +324,34 @@ def _whittaker(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
     return np.linalg.solve(A + 1e-9 * np.eye(n), w * y)
 
 
+# λ tried by generalised cross-validation (`track_smoothing="gcv"`): per image row, px²
+GCV_LAMBDAS = np.logspace(0, 7, 15)
+
+
+def _whittaker_gcv(y: np.ndarray, w: np.ndarray, lambdas: np.ndarray = GCV_LAMBDAS) -> np.ndarray:
+    """Whittaker smoother with λ chosen by generalised cross-validation (Craven and Wahba 1979).
+
+    GCV(λ) = n·RSS_w / (n − tr S)², over the n samples with w > 0, S the smoother's hat matrix on them:
+    the λ whose fit best predicts each sample from the others, chosen from the image itself.
+    """
+    n = len(y)
+    D = np.diff(np.eye(n), 2, axis=0)
+    DD = D.T @ D
+    obs = w > 0
+    m = int(obs.sum())
+    best, best_z = np.inf, None
+    for lam in lambdas:
+        A_inv = np.linalg.inv(np.diag(w) + lam * DD + 1e-9 * np.eye(n))
+        z = A_inv @ (w * y)
+        trace = float((np.diag(A_inv) * w)[obs].sum())
+        if m - trace <= 1e-6:
+            continue
+        g = m * float((w * (y - z) ** 2)[obs].sum()) / (m - trace) ** 2
+        if g < best:
+            best, best_z = g, z
+    return best_z if best_z is not None else _whittaker(y, w, float(lambdas[-1]))
+
+
 def _band_track(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
     """One pass of curvature-following refinement of c(v) and d(v), pixels, (H,) each.
 
@@ -381,8 +410,13 @@ def _band_track(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params:
         r_d = _whittaker(y_d, w + w_ridge, params.track_lambda_d)
         return c + r_c * dm, dm * np.exp(r_d)
     y_c[rows], y_d[rows] = cs, ds
-    c_new = _whittaker(y_c, w, params.track_lambda_c)
-    d_new = _whittaker(y_d, w, params.track_lambda_d)
+    if params.track_smoothing == "gcv":
+        c_new, d_new = _whittaker_gcv(y_c, w), _whittaker_gcv(y_d, w)
+    elif params.track_smoothing == "fixed":
+        c_new = _whittaker(y_c, w, params.track_lambda_c)
+        d_new = _whittaker(y_d, w, params.track_lambda_d)
+    else:
+        raise ValueError(f"track_smoothing must be 'fixed' or 'gcv', found {params.track_smoothing!r}")
     # spacing stays positive (rows converge towards the horizon, they do not cross)
     d_new = np.maximum(d_new, 0.5 * params.spacing_top_min_px)
     return c_new, d_new

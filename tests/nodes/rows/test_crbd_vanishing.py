@@ -58,3 +58,27 @@ def test_default_detector_on_train_images(crbd_dir, stem, at_least):
     params, origin = VARIANTS["default"]
     U = detect_image_pattern(_image(crbd_dir, stem), params).central_rows(320) + origin
     assert crda(U, load_matrix(crbd_dir / "GT data" / f"{stem}.crp")) >= at_least
+
+
+def test_cross_validation_scores_each_fold_with_the_choice_made_without_it():
+    from rowpilot.nodes.rows.crbd import cross_validate
+
+    # "lucky" is best on train overall only thanks to one image; chosen without that image, "steady" wins
+    table = {f"img{i}": {"steady": 0.8, "lucky": 0.7} for i in range(4)}
+    table["img4"] = {"steady": 0.8, "lucky": 1.3}
+    mean, per_fold = cross_validate(table, 5)  # leave-one-out
+    assert [c for c, _ in per_fold] == ["lucky"] * 4 + ["steady"]
+    assert mean == pytest.approx((4 * 0.7 + 0.8) / 5)
+    # on every image "lucky" has the better mean (0.82 against 0.80): the held-out figure is below it
+    assert mean < np.mean([t["lucky"] for t in table.values()])
+    # ties go to the first candidate (the default)
+    assert cross_validate({f"i{k}": {"a": 0.5, "b": 0.5} for k in range(3)}, 3)[1][0][0] == "a"
+    with pytest.raises(ValueError, match="folds"):
+        cross_validate(table, 6)
+
+
+def test_cv_refuses_the_test_split(crbd_dir, capsys):
+    from rowpilot.nodes.rows.crbd import main
+
+    assert main([str(crbd_dir), "--cv", "--split", "test"]) == 2
+    assert "train images only" in capsys.readouterr().err
