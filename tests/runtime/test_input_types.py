@@ -113,9 +113,11 @@ def test_a_sample_shaped_as_another_type_or_out_of_range_is_refused_with_its_fie
         for name, payload, encoding, where in bad:
             put_until_seen(session, node, name, keys[name], payload, encoding)
             assert where in node.health().last_error, (name, node.health().last_error)
+        put_until_seen(session, node, "state", "state", b'{"stamp_ns": 1, ', messages.encoding_for(State))
         assert drain(node, *keys) == []
         h = node.health()
-        assert h.counters.get("refused_invalid", 0) >= len(bad) and h.errors >= len(bad)
+        assert h.counters.get("refused_invalid", 0) >= len(bad) and h.counters.get("refused_malformed", 0) >= 1
+        assert "State: Input data was truncated" in h.last_error and h.errors >= len(bad) + 1
     finally:
         session.close()
         node.close()
