@@ -38,7 +38,8 @@ from rowpilot.node import InputSpec, NodeSpec, resolve_module
 from rowpilot.params import check_params, parse_set_value
 
 GRAPH_FIELDS = {"namespace", "clock", "bus", "nodes", "profiles", "description"}
-NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "env", "hang_timeout_s", "description"}
+NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "env", "hang_timeout_s", "nice",
+               "description"}
 BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh", "secure",
               "max_message_bytes"}
 INPUT_FIELDS = {"key", "queue", "depth", "type"}
@@ -166,6 +167,7 @@ class NodeDecl:
     restart: RestartPolicy
     env: dict[str, str] = field(default_factory=dict)
     hang_timeout_s: float = 1.5
+    nice: int = 0  # process priority the launcher gives it (-20 highest .. 19; below 0 needs root / CAP_SYS_NICE)
     where: str = ""  # file:line of its declaration
 
 
@@ -511,11 +513,15 @@ def _node_decl(nd: dict, src: dict, namespace: str, err_at, set_src: dict, check
     if not isinstance(hang, (int, float)) or isinstance(hang, bool) or hang <= 0:
         bad("hang_timeout_s", f"expected a positive number of seconds, found {hang!r}")
         hang = 1.5
+    nice = nd.get("nice", 0)
+    if not isinstance(nice, int) or isinstance(nice, bool) or not -20 <= nice <= 19:
+        bad("nice", f"expected an integer from -20 (highest priority) to 19, found {nice!r}")
+        nice = 0
     if not ok:
         return None
     return NodeDecl(name=name, run=run, cmd=cmd, params=params, inputs=inputs, outputs=outputs, restart=restart,
                     env={str(k): str(v) for k, v in env.items()}, hang_timeout_s=float(hang),
-                    where=where)
+                    nice=nice, where=where)
 
 
 def _restart(raw: Any, bad) -> RestartPolicy:

@@ -97,8 +97,23 @@ class Launcher:
             p.state, p.last_exit = "failed", None
             self._after_exit(p, failed=True)
             return
+        if d.nice:
+            self._set_priority(d, p.popen.pid)
         p.state, p.started_at = "running", time.monotonic()
         threading.Thread(target=self._pump, args=(d.name, p.popen.stdout), daemon=True).start()
+
+    def _set_priority(self, d: NodeDecl, pid: int) -> None:
+        """The node's `nice`: on a loaded machine the control chain (steer, pilot) must not wait for
+        the cameras. Below 0 needs root or CAP_SYS_NICE; without, said once and the node runs at 0."""
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, d.nice)
+        except PermissionError:
+            if not getattr(self, "_told_nice", False):
+                self._told_nice = True
+                self.say("launch", f"{d.name}: cannot set nice {d.nice} (needs root or CAP_SYS_NICE below 0); "
+                                   f"it runs at the default priority")
+        except ProcessLookupError:
+            pass
 
     def _after_exit(self, p: Proc, failed: bool) -> None:
         policy = p.decl.restart

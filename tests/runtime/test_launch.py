@@ -183,3 +183,14 @@ def test_echo_and_hz_see_a_running_graph(tmp_path):
         nodes = subprocess.run([sys.executable, "-m", "rowpilot.cli", "nodes", "--hub", g.hub],
                                capture_output=True, text=True, timeout=30)
         assert nodes.returncode == 0 and "sink" in nodes.stdout and "running" in nodes.stdout
+
+
+def test_the_launcher_gives_each_node_its_nice_and_refuses_one_out_of_range(tmp_path):
+    graph = DEMO.replace("    outputs: [count]\n", "    outputs: [count]\n    nice: 7\n", 1)
+    with launch_graph(graph, tmp_path) as g, BusProbe(g.hub, g.namespace, ["node/source/health", "node/sink/health"]) as probe:
+        assert psutil.Process(health_of(probe, "source").pid).nice() == 7
+        assert psutil.Process(health_of(probe, "sink").pid).nice() == psutil.Process().nice()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(DEMO.replace("    outputs: [count]\n", "    outputs: [count]\n    nice: 30\n", 1))
+    r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "check", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 1 and "bad.yaml:7: nodes[0].nice" in r.stdout + r.stderr, r.stdout + r.stderr
