@@ -19,6 +19,7 @@ whoever watches (the launcher, `rowpilot nodes`).
 from __future__ import annotations
 
 import collections
+import contextlib
 import importlib
 import itertools
 import json
@@ -354,6 +355,8 @@ class Node:
         self._waiting_on: tuple[str, ...] = ()  # inputs waited on that never received anything
         self._starved = False  # ... and none of the inputs waited on ever did
         self._in_wait = False
+        self._preparing: list | None = None  # preparing(): [what, fraction done or None]
+        self._main_thread = threading.get_ident()  # the thread that runs main (run() sets it)
         self._last_activity = time.monotonic()
         self._processed_times: collections.deque = collections.deque(maxlen=256)
 
@@ -699,6 +702,16 @@ class Node:
                 self._in_wait = False
                 self._mark()
 
+    def sleep(self, seconds: float) -> bool:
+        """Sleep on the runtime clock; health counts it as waiting, not hanging (a driven clock held
+        by a simulator waiting for its camera made the steer driver's own loop look hung)."""
+        self._in_wait = True
+        try:
+            return self.clock.sleep(seconds, self._stop)
+        finally:
+            self._in_wait = False
+            self._mark()
+
     def _on_clock(self, sample: zenoh.Sample) -> None:
         try:
             tick = msgspec.json.decode(sample.payload.to_bytes(), type=ClockMsg)
@@ -730,6 +743,27 @@ class Node:
         a recorder that cannot write: "error"); None: back to the runtime's own state."""
         self._reported_state = state
 
+    @contextlib.contextmanager
+    def preparing(self, what: str) -> Iterator[Callable[[float], None]]:
+        """While the block runs, health says `preparing`, with `what` and how far, and never `hung`
+        (a simulated camera building its field is busy, not stuck); the launcher prints it every
+        second. The block gets a function to call with the fraction done (0-1):
+
+            with node.preparing("building the field's first patches") as progress:
+                renderer.prepare(pose, progress)
+        """
+        prep = [what, None]
+
+        def progress(fraction: float) -> None:
+            prep[1] = min(1.0, max(0.0, float(fraction)))
+
+        self._preparing = prep
+        try:
+            yield progress
+        finally:
+            self._preparing = None
+            self._mark()
+
     @property
     def stopping(self) -> bool:
         return self._stop.is_set()
@@ -745,9 +779,20 @@ class Node:
             self._processed_times.popleft()
         window = min(5.0, max(1e-3, now - (self._processed_times[0] if self._processed_times else now)))
         rate = len(self._processed_times) / window if len(self._processed_times) > 1 else 0.0
+        # asleep on the runtime clock is waiting too (the steer driver between frames, while the
+        # simulated world holds its clock for a camera that is still preparing)
+        main = self._main_thread
+        idle = self._in_wait or main in self.clock.asleep
+        last_activity = max(self._last_activity, self.clock.woke_at.get(main, 0.0))
+        prep = self._preparing
+        activity = None
+        if prep is not None:
+            activity = prep[0] if prep[1] is None else f"{prep[0]}, {100 * prep[1]:.0f} %"
         if self._state in ("starting", "stopping"):
             state = self._state
-        elif not self._in_wait and now - self._last_activity > self.spec.hang_timeout_s:
+        elif prep is not None:
+            state = "preparing"
+        elif not idle and now - last_activity > self.spec.hang_timeout_s:
             state = "hung"
         elif self._starved:  # nothing to work on yet; inputs that never came are listed either way
             state = "waiting"
@@ -769,7 +814,8 @@ class Node:
                 rate_hz=round(rate, 3), received=sum(i.received for i in self._inputs.values()),
                 processed=self.processed, dropped=sum(i.dropped for i in self._inputs.values()),
                 errors=self.errors, last_input_stamp_ns=max(stamps) if stamps else None,
-                last_error=self.last_error, waiting_for=list(self._waiting_on), counters=counters)
+                last_error=self.last_error, waiting_for=list(self._waiting_on), counters=counters,
+                activity=activity)
 
     def _any_frame_sent(self) -> bool:
         if any(getattr(p, "_seq", 0) for p in self._frame_publishers.values()):
@@ -790,6 +836,7 @@ class Node:
 
     def run(self, main: Callable[["Node"], Any]) -> int:
         self._state = "running"
+        self._main_thread = threading.get_ident()
         self._mark()
         try:
             main(self)

@@ -44,5 +44,5 @@ def main(node) -> None:
                 node.count(k, v - counted[k])
                 counted[k] = v
 
-    link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.clock.sleep, lambda: node.stopping,
+    link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.sleep, lambda: node.stopping,
              publish_status)
