@@ -251,3 +251,25 @@ def test_bolls_and_rows_change_sizes(tmp_path):
         "rover/1/bolls: tracks added 1, lost 1 (of 3); height difference RMS 0.0283 m, max 0.0400 m over 2 tracks in both",
         "rover/1/rows: centre offset RMS difference 0.0300 m, heading RMS difference 0.000 deg over 1 pairs with a "
         "centre line in both"]
+
+
+@pytest.mark.slow  # two replays of real fixes through the fuser and the pilot: ~20 s each here
+@pytest.mark.parametrize("profile", [None, "vehicle"])
+def test_an_imported_rover_bag_replays_through_the_default_graph(tmp_path, shared_data, profile):
+    """A real ROS 1 bag (a rover's RTK fixes) imported, then through the repository's graph.yaml: its
+    sources are left out by module, the fixes reach the fuser, the pilot's timer runs on log time."""
+    pytest.importorskip("rosbags", reason="pip install 'rowpilot[ros]'")
+    session = tmp_path / "course_3.mcap"
+    r = run_rowpilot("import", str(shared_data / "uga" / "course_3.bag"), "-o", str(session), "--map", "/fix=gnss/fix",
+                     "--no-progress")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "out.mcap"
+    r = run_rowpilot("replay", str(session), "--through", str(ROOT / "graph.yaml"), *(["--profile", profile] if profile else []),
+                     "--nodes", "fuser,pilot", "--end", "10", "-o", str(out), "--no-progress", "--verify", timeout=240)
+    assert r.returncode == 1, r.stderr[-3000:]  # the bag has no states: every one is new
+    assert "fed rover/1/gnss/fix; time from log time" in r.stderr
+    with McapReader(session) as rd:
+        fixes = sum(1 for m in rd.messages(None, rd.require_summary().statistics.message_start_time + 10_000_000_000)
+                    if m.channel.topic == "rover/1/gnss/fix")
+    assert re.search(rf"^rover/1/state +0 +{fixes} +0 +0 +fuser$", r.stdout, re.M), r.stdout
+    assert re.search(r"^rover/1/steer/cmd +0 +\d+ +0 +0 +pilot$", r.stdout, re.M), r.stdout
