@@ -194,3 +194,12 @@ def test_the_launcher_gives_each_node_its_nice_and_refuses_one_out_of_range(tmp_
     bad.write_text(DEMO.replace("    outputs: [count]\n", "    outputs: [count]\n    nice: 30\n", 1))
     r = subprocess.run([sys.executable, "-m", "rowpilot.cli", "check", str(bad)], capture_output=True, text=True)
     assert r.returncode == 1 and "bad.yaml:7: nodes[0].nice" in r.stdout + r.stderr, r.stdout + r.stderr
+
+
+def test_a_node_with_outputs_is_starting_until_its_first_output(tmp_path):
+    # the sink declares an output it never publishes: it works (processes its input) but has not
+    # produced anything, as a camera building its field before its first frame
+    graph = DEMO.replace("    inputs: {count: count}\n", "    inputs: {count: count}\n    outputs: [never]\n", 1)
+    with launch_graph(graph, tmp_path) as g, BusProbe(g.hub, g.namespace, ["node/source/health", "node/sink/health"]) as probe:
+        assert health_of(probe, "sink", where=lambda h: h.processed >= 5).state == "starting"
+        assert health_of(probe, "source", where=lambda h: h.processed >= 5).state == "running"
