@@ -356,7 +356,6 @@ class Node:
         self._starved = False  # ... and none of the inputs waited on ever did
         self._in_wait = False
         self._preparing: list | None = None  # preparing(): [what, fraction done or None]
-        self._main_thread = threading.get_ident()  # the thread that runs main (run() sets it)
         self._last_activity = time.monotonic()
         self._processed_times: collections.deque = collections.deque(maxlen=256)
 
@@ -779,11 +778,6 @@ class Node:
             self._processed_times.popleft()
         window = min(5.0, max(1e-3, now - (self._processed_times[0] if self._processed_times else now)))
         rate = len(self._processed_times) / window if len(self._processed_times) > 1 else 0.0
-        # asleep on the runtime clock is waiting too (the steer driver between frames, while the
-        # simulated world holds its clock for a camera that is still preparing)
-        main = self._main_thread
-        idle = self._in_wait or main in self.clock.asleep
-        last_activity = max(self._last_activity, self.clock.woke_at.get(main, 0.0))
         prep = self._preparing
         activity = None
         if prep is not None:
@@ -792,7 +786,7 @@ class Node:
             state = self._state
         elif prep is not None:
             state = "preparing"
-        elif not idle and now - last_activity > self.spec.hang_timeout_s:
+        elif not self._in_wait and now - self._last_activity > self.spec.hang_timeout_s:
             state = "hung"
         elif self._starved:  # nothing to work on yet; inputs that never came are listed either way
             state = "waiting"
@@ -836,7 +830,6 @@ class Node:
 
     def run(self, main: Callable[["Node"], Any]) -> int:
         self._state = "running"
-        self._main_thread = threading.get_ident()
         self._mark()
         try:
             main(self)

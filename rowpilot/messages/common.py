@@ -11,7 +11,7 @@ class Health(Message, frozen=True):
     """Heartbeat of one node, on `node/<name>/health`, about twice a second."""
 
     node: str
-    state: str  # "starting" | "waiting" | "running" | "hung" | "stopping"
+    state: str  # "starting" | "preparing" | "waiting" | "running" | "hung" | "stopping" (or a node's own)
     pid: int
     rate_hz: float  # inputs processed per second over the last few seconds
     received: int
@@ -22,6 +22,7 @@ class Health(Message, frozen=True):
     last_error: str | None = None
     waiting_for: list[str] = msgspec.field(default_factory=list)  # inputs that never arrived
     counters: dict[str, int] = msgspec.field(default_factory=dict)  # node-specific counts
+    activity: str | None = None  # while preparing: what, and how far ("building the field, 60 %")
 
 
 @register
