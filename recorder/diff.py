@@ -384,10 +384,12 @@ def main(argv: list[str]) -> int:
         "replays). Exit 0 when identical, 1 when not."))
     ap.add_argument("a", metavar="A.mcap")
     ap.add_argument("b", metavar="B.mcap")
-    ap.add_argument("--keys", nargs="+", default=[], help="compare only these keys (patterns, e.g. rows camera/**)")
+    ap.add_argument("--keys", nargs="+", default=[],
+                    help="compare only these keys (patterns, e.g. rows camera/** or rows,state,steer/cmd)")
     a = ap.parse_args(argv)
+    keys = tuple(k for item in a.keys for k in item.split(",") if k)
     try:
-        d = diff_files(a.a, a.b, keys=tuple(a.keys))
+        d = diff_files(a.a, a.b, keys=keys)
     except RowpilotError as e:
         print(f"rowpilot diff: {e}", file=sys.stderr)
         return 2
