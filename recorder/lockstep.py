@@ -333,7 +333,9 @@ VIEWER_MODULES = frozenset({"rowpilot.drivers.monitor", "rowpilot.drivers.live",
 
 
 def node_role(decl) -> str:
-    """'source', 'recorder', 'viewer' or 'processing' (a `cmd:` node is processing)."""
+    """'source', 'recorder', 'viewer' or 'processing'. A module outside the tables (a user's own
+    driver, a `cmd:` program) is a source when it has no inputs: what it publishes comes from
+    outside the graph; otherwise it is processing."""
     run = (decl.run or "").removesuffix(".node")
     if run in SOURCE_MODULES:
         return "source"
@@ -341,7 +343,7 @@ def node_role(decl) -> str:
         return "recorder"
     if run in VIEWER_MODULES:
         return "viewer"
-    return "processing"
+    return "processing" if decl.inputs else "source"
 
 
 def rerun_nodes(graph, only: tuple[str, ...] = ()) -> list:

@@ -5,6 +5,7 @@ the replay tests launch real node processes through `rowpilot replay --through`.
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 import textwrap
 from pathlib import Path
@@ -161,6 +162,12 @@ def test_the_default_graph_re_runs_its_processing_nodes_not_its_sources():
     assert [d.name for d in rerun_nodes(graph, ("fuser", "pilot"))] == ["fuser", "pilot"]
     with pytest.raises(ConfigError, match="camera is a source"):
         rerun_nodes(graph, ("camera",))
+    # a module outside lockstep.py's tables: a source when it has no inputs (a user's own driver)
+    from rowpilot.recorder.lockstep import node_role
+
+    own = dataclasses.replace(graph.node("rows"), run="my_robot.lidar_driver", inputs={})
+    assert (node_role(own), node_role(dataclasses.replace(own, inputs=graph.node("rows").inputs))) == \
+        ("source", "processing")
 
 
 FUSER_GRAPH = textwrap.dedent("""
