@@ -39,8 +39,7 @@ CRBD_PIXEL_ORIGIN_PX = 0.5
 VARIANTS = {
     "default": (VanishingParams(), CRBD_PIXEL_ORIGIN_PX),
     # session 1's detector exactly as scored then (no pixel-origin correction, global polynomial)
-    "session1": (VanishingParams(coarse_fft=False, refine="poly", track_passes=0,
-                                             follow_passes=0, refine_index=""), 0.0),
+    "session1": (VanishingParams(coarse_fft=False, refine="poly", refine_index=""), 0.0),
 }
 
 
@@ -57,7 +56,7 @@ CV_CANDIDATES = {
 # VanishingParams fields that `_coarse` reads; a candidate may not change them
 COARSE_FIELDS = ("index", "smooth_px", "row_step", "spacing_min_px", "spacing_max_px", "spacing_top_min_px",
                  "vp_min_px", "vp_max_px", "vp_steps", "spacing_steps", "max_slope", "normalise_rows",
-                 "clip_below_mean", "binarise", "coarse_fft")
+                 "coarse_fft")
 
 
 def cross_validate(table: dict[str, dict[str, float]], folds: int) -> tuple[float, list[tuple[str, float]]]:

@@ -54,31 +54,18 @@ class VanishingParams:
     refine_steps: int = 31
     refine_passes: int = 2
     fold_bins: int = 40  # phase bins of the per-band fold
-    fold_smooth_bins: float = 1.5
-    peak_halfwidth_bins: int = 0  # 0: parabola through the fold's maximum; n: centroid over ±n bins  # Gaussian σ of the fold's smoothing, bins
-    peak_level: float = 0.0  # > 0: fold peak = centroid of the run above mean + this·(max − mean)
-    weight_power: float = 1.0  # band weight = fold peak height ** this
-    irls_iterations: int = 0
-    huber_k: float = 0.05  # Huber threshold, fraction of the spacing
+    fold_smooth_bins: float = 1.5  # Gaussian σ of the fold's smoothing, bins
     deg_c: int = 3  # polynomial degrees of c(v) and d(v) after refinement
     deg_d: int = 2
     normalise_rows: bool = True  # divide each image row's profile by its standard deviation
-    clip_below_mean: bool = False  # keep only the index above each row's mean (vegetation side)
-    binarise: bool = False  # Otsu-threshold the index before profiles
     index: str = "exg"  # vegetation index: "exg" (excess green on chromaticities) | "exgr" | "cive"
     refine_index: str = "cive"  # index of the refinement stage ("" = `index`)
     coarse_fft: bool = True  # coarse search's Fourier sums by FFT (False: the direct sums of session 1)
     refine: str = "track"  # "poly": global cubic c(v) / quadratic d(v); "track": per-band, smoothed
-    track_passes: int = 0  # "track" passes after the `refine_passes`
-    track_residual: bool = False  # "track": smooth the change against the current pattern (cycles)
-    track_ridge: float = 0.0  # "track", residual: pull of every image row towards no change
     track_rho_penalty: float = 0.001  # "track": penalty per squared ρ grid step between bands
     track_lambda_c: float = 1e3  # "track": Whittaker smoothing of c(v) (per image row, px²)
     track_lambda_d: float = 1e5  # "track": same for d(v)
     track_smoothing: str = "fixed"  # "fixed": the λ above; "gcv": λ per image by generalised cross-validation
-    follow_passes: int = 0  # curvature-following passes (`_band_follow`) after the refinement
-    follow_fit_bands: int = 3  # bands below a band whose straight continuation predicts it
-    follow_min_peak: float = 0.3  # bands with a fold peak below this × the median keep the prediction
 
 
 @dataclass(frozen=True)
@@ -138,17 +125,9 @@ def vegetation_index(bgr: np.ndarray, index: str = "exg") -> np.ndarray:
 
 def _profiles(bgr: np.ndarray, params: VanishingParams) -> np.ndarray:
     f = vegetation_index(bgr, params.index)
-    if params.binarise:
-        # Otsu's threshold on the index (8-bit), vegetation = 1
-        g = cv2.normalize(f, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-        _, m = cv2.threshold(g, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        f = m.astype(np.float32)
     if params.smooth_px > 0:
         f = cv2.GaussianBlur(f, (0, 0), params.smooth_px)
     f = f - f.mean(axis=1, keepdims=True)
-    if params.clip_below_mean:
-        f = np.maximum(f, 0)
-        f = f - f.mean(axis=1, keepdims=True)
     if params.normalise_rows:
         f = f / (f.std(axis=1, keepdims=True) + 1e-3)
     return f.astype(np.float64)
@@ -240,30 +219,12 @@ def _band_folds(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params:
 
 
 def _fold_peak(fold: np.ndarray, params: VanishingParams) -> float:
-    """Phase of a fold's maximum, cycles in [−0.5, 0.5) (parabola or centroid, sub-bin)."""
+    """Phase of a fold's maximum, cycles in [−0.5, 0.5) (parabola through the maximum, sub-bin)."""
     nb = fold.shape[0]
     j = int(np.argmax(fold))
-    if params.peak_level > 0:
-        # centroid of the contiguous run around the maximum above mean + peak_level·(max − mean)
-        lvl = fold.mean() + params.peak_level * (fold[j] - fold.mean())
-        lo = 0
-        while lo < nb // 2 and fold[(j - lo - 1) % nb] > lvl:
-            lo += 1
-        hi = 0
-        while hi < nb // 2 and fold[(j + hi + 1) % nb] > lvl:
-            hi += 1
-        k = np.arange(j - lo, j + hi + 1)
-        y = fold[k % nb] - lvl
-        off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
-    elif params.peak_halfwidth_bins > 0:
-        # centroid of the fold above its mean within ± peak_halfwidth_bins of the maximum
-        k = np.arange(j - params.peak_halfwidth_bins, j + params.peak_halfwidth_bins + 1)
-        y = np.maximum(fold[k % nb] - fold.mean(), 0)
-        off = float((y * (k - j)).sum() / max(y.sum(), 1e-12))
-    else:
-        y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
-        den = y0 - 2 * y1 + y2
-        off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    y0, y1, y2 = fold[j - 1], fold[j], fold[(j + 1) % nb]
+    den = y0 - 2 * y1 + y2
+    off = 0.5 * (y0 - y2) / den if den < 0 else 0.0
     return ((j + 0.5 + off) / nb + 0.5) % 1.0 - 0.5
 
 
@@ -301,14 +262,8 @@ def _band_refine(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params
         ws[n] = max(float(peak[n, i]), 0.0)
     tt = (np.arange(H) - (H - 1)) / H
     rho_v = ra[ia, 0, 0] + rb[0, ib, 0] * tt
-    wt = np.maximum(ws, 1e-9) ** params.weight_power
-    # weighted least squares, re-weighted (Huber, k in units of the spacing) against outlying bands
-    rw = np.ones_like(wt)
-    d_b = np.interp(vs, np.arange(H), rho_v * d)
-    for _ in range(params.irls_iterations + 1):
-        pc = np.polyfit(t, cs, params.deg_c, w=np.sqrt(wt * rw))
-        r = np.abs(np.polyval(pc, t) - cs) / np.maximum(d_b, 1e-6)
-        rw = np.minimum(1.0, params.huber_k / np.maximum(r, 1e-12))
+    wt = np.maximum(ws, 1e-9)
+    pc = np.polyfit(t, cs, params.deg_c, w=np.sqrt(wt))  # weighted least squares
     # the new c is row 0 of the scaled pattern: u_ref + ρ·(c − u_ref) + shift, so d scales with ρ
     return np.polyval(pc, tt), rho_v * d
 
@@ -399,16 +354,7 @@ def _band_track(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params:
     # per image row, band samples at their centre rows, the rest interpolated by the smoother
     y_c, y_d, w = np.zeros(H), np.zeros(H), np.zeros(H)
     rows = np.clip(np.rint(vs).astype(int), 0, H - 1)
-    w[rows] = np.maximum(ws, 1e-6) ** params.weight_power
-    if params.track_residual:
-        # smooth the change against the current pattern, in cycles of its spacing and log spacing
-        dm = np.maximum(d, 1e-6)
-        y_c[rows] = (cs - c[rows]) / dm[rows]
-        y_d[rows] = np.log(np.maximum(ds, 1e-6) / dm[rows])
-        w_ridge = params.track_ridge * np.ones(H)
-        r_c = _whittaker(y_c, w + w_ridge, params.track_lambda_c)
-        r_d = _whittaker(y_d, w + w_ridge, params.track_lambda_d)
-        return c + r_c * dm, dm * np.exp(r_d)
+    w[rows] = np.maximum(ws, 1e-6)
     y_c[rows], y_d[rows] = cs, ds
     if params.track_smoothing == "gcv":
         c_new, d_new = _whittaker_gcv(y_c, w), _whittaker_gcv(y_d, w)
@@ -420,77 +366,6 @@ def _band_track(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params:
     # spacing stays positive (rows converge towards the horizon, they do not cross)
     d_new = np.maximum(d_new, 0.5 * params.spacing_top_min_px)
     return c_new, d_new
-
-
-def _band_follow(f: np.ndarray, c: np.ndarray, d: np.ndarray, v_top: int, params: VanishingParams):
-    """Curvature-following pass: bands tracked from the bottom of the image upwards, pixels, (H,) each.
-
-    The first (bottom) band is predicted by the current c(v), d(v); every band above by the straight
-    continuation of the `follow_fit_bands` bands tracked below it (weighted least-squares lines in v
-    through their c and d). Each band's profile is folded over the predicted pattern scaled by ρ
-    (`refine_spacing`, `refine_steps`) about the predicted central row; the best fold's peak gives the
-    band's c and d. A band whose peak is below `follow_min_peak` × the median peak keeps the prediction.
-    The samples are then Whittaker-smoothed per image row (`track_lambda_c`, `track_lambda_d`).
-    """
-    H, W = f.shape
-    u = np.arange(W, dtype=np.float64)
-    rhos, K = _fold_setup(params)
-    nb = params.fold_bins
-    P = len(rhos)
-    starts = list(range(v_top, H, params.band_px))[::-1]  # bottom band first
-    if len(starts) < 3:
-        return c, d
-    # the pattern's central row at the bottom: ρ-scaling is about it, so it is the row followed
-    k0 = float(np.round((W / 2 - c[-1]) / d[-1]))
-    vs, cs, ds, ws = [], [], [], []
-    for v0 in starts:
-        v = np.arange(v0, min(v0 + params.band_px, H)).astype(np.float64)
-        if len(vs) == 0:
-            c_p, d_p = c[v.astype(int)] + k0 * d[v.astype(int)], d[v.astype(int)]
-        else:
-            n = min(params.follow_fit_bands, len(vs))
-            vv, ww = np.array(vs[-n:]), np.maximum(np.array(ws[-n:]), 1e-6)
-            if n >= 2:
-                pc = np.polyfit(vv, cs[-n:], 1, w=np.sqrt(ww))
-                pd = np.polyfit(vv, ds[-n:], 1, w=np.sqrt(ww))
-                c_p, d_p = np.polyval(pc, v), np.polyval(pd, v)
-            else:
-                # one band tracked: its offset against the model, carried up
-                c_p = c[v.astype(int)] + k0 * d[v.astype(int)] + (cs[-1] - np.interp(vs[-1], np.arange(H), c + k0 * d))
-                d_p = d[v.astype(int)] * ds[-1] / np.interp(vs[-1], np.arange(H), d)
-            d_p = np.maximum(d_p, 0.5 * params.spacing_top_min_px)
-        # fold over the phase of the scaled pattern about the central row c_p
-        d_r = rhos[:, None] * d_p[None, :]  # (P, B)
-        ph = (u[None, None, :] - c_p[None, :, None]) / d_r[..., None]  # (P, B, W)
-        bi = (np.floor((ph % 1.0) * nb).astype(np.int64) % nb) + (np.arange(P) * nb)[:, None, None]
-        fw = np.broadcast_to(f[v.astype(int)][None], ph.shape)
-        fold = np.bincount(bi.ravel(), fw.ravel(), P * nb).reshape(P, nb)
-        cnt = np.bincount(bi.ravel(), None, P * nb).reshape(P, nb)
-        fold = np.fft.irfft(np.fft.rfft(fold / np.maximum(cnt, 1), axis=1) * K, nb, axis=1)
-        peak = fold.max(axis=1) - fold.mean(axis=1)  # (P,)
-        i = int(np.argmax(peak))
-        psi = _fold_peak(fold[i], params)
-        vm = float(v.mean())
-        cp_m, dp_m = float(np.interp(vm, v, c_p)), float(np.interp(vm, v, d_p))
-        vs.append(vm)
-        ws.append(max(float(peak[i]), 0.0))
-        med = float(np.median(ws))
-        if len(ws) > 1 and ws[-1] < params.follow_min_peak * med:
-            cs.append(cp_m)
-            ds.append(dp_m)
-            ws[-1] = 0.0
-        else:
-            cs.append(cp_m + psi * rhos[i] * dp_m)
-            ds.append(rhos[i] * dp_m)
-    vs, cs, ds, ws = (np.array(x) for x in (vs, cs, ds, ws))
-    scale = max(float(np.median(ws[ws > 0])) if (ws > 0).any() else 1.0, 1e-9)
-    y_c, y_d, w = np.zeros(H), np.zeros(H), np.zeros(H)
-    rows = np.clip(np.rint(vs).astype(int), 0, H - 1)
-    y_c[rows], y_d[rows] = cs, ds
-    w[rows] = np.maximum(ws / scale, 1e-6) ** params.weight_power
-    c_new = _whittaker(y_c, w, params.track_lambda_c)
-    d_new = np.maximum(_whittaker(y_d, w, params.track_lambda_d), 0.5 * params.spacing_top_min_px)
-    return c_new - k0 * d_new, d_new
 
 
 def detect_image_pattern(bgr: np.ndarray, params: VanishingParams = VanishingParams()) -> ImagePattern:
@@ -524,10 +399,6 @@ def _refined(f: np.ndarray, coarse: tuple[float, float, float, float], params: V
     step = _band_refine if params.refine == "poly" else _band_track
     for _ in range(params.refine_passes):
         c, d = step(f, c, d, v_top, params)
-    for _ in range(params.track_passes):
-        c, d = _band_track(f, c, d, v_top, params)
-    for _ in range(params.follow_passes):
-        c, d = _band_follow(f, c, d, v_top, params)
     # final score of the pattern: template correlation per scored row
     ph = (u[None, :] - c[v_top:, None]) / np.maximum(d[v_top:], 1e-6)[:, None]
     score = float(np.real((f[v_top:] * np.exp(-2j * np.pi * ph)).sum())) / max(H - v_top, 1) / W
