@@ -367,11 +367,12 @@ class Field:
 
 
 def make_field(kind: str, seed: int = 0, difficulty: str = "default", crop: str | None = None,
-               **overrides) -> Field:
+               *, progress=None, **overrides) -> Field:
     """Build a field of `kind` ("cotton" | "soybean" | "beet" | "harvest"), deterministic per seed.
 
     difficulty: "default" | "hard" (more curvature, gaps, weeds, harsher light, more sensor noise).
     crop: for "harvest", "wheat" (default) or "rapeseed".
+    progress: called with the fraction done (0-1) as the rows are planted.
     overrides: any FieldParams field, applied last (e.g. row_spacing_m=0.76, curve_amplitude_m=0).
     """
     if difficulty not in DIFFICULTIES:
@@ -401,7 +402,7 @@ def make_field(kind: str, seed: int = 0, difficulty: str = "default", crop: str 
         row_y0 = np.zeros(0)
     f = Field(params=p, seed=int(seed), row_y0_m=row_y0, curve_phase_rad=curve_phase,
               edge_phase_rad=edge_phase)
-    _populate(f, rng)
+    _populate(f, rng, progress)
     return f
 
 
@@ -418,13 +419,15 @@ def _leaf_colours(rng, n, base, senescent):
     return np.clip(c, 0, 255).astype(np.uint8)
 
 
-def _populate(f: Field, rng: np.random.Generator) -> None:
+def _populate(f: Field, rng: np.random.Generator, progress=None) -> None:
     p = f.params
     xy, z, size, ang, bgr, shape = [], [], [], [], [], []
     plants = []
     boll_xyz, boll_d = [], []
     if p.kind != "harvest":
-        for y0 in f.row_y0_m:
+        for row, y0 in enumerate(f.row_y0_m):
+            if progress is not None:
+                progress(row / len(f.row_y0_m))
             xs = np.arange(0.2, p.row_length_m - 0.1, p.plant_spacing_m)
             xs = xs + rng.normal(0, p.plant_spacing_m * 0.15, xs.size)
             keep = np.ones(xs.size, bool)

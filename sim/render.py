@@ -88,6 +88,7 @@ class _Band:
         self.last_pose: Pose | None = None
         self.back = False                        # the vehicle last moved backwards
         self.turn = 0.0                          # the sign of the last yaw change (0: not turning)
+        self.moved = False                       # the view has moved since its first pose
 
 
 class _Job:
@@ -99,6 +100,11 @@ class _Job:
         self.result: dict | None = None
         self.error: BaseException | None = None
         self.turn = 0.0                             # the turn it was planned for
+        self.started = False
+
+    def start(self) -> None:
+        self.started = True
+        self.thread.start()
 
 
 class Renderer:
@@ -388,12 +394,14 @@ class Renderer:
         # everything the ray-caster samples is stored transposed (field y along rows): an image
         # row of a camera looking along the rows walks along field y, so its samples then lie in
         # neighbouring texels of one row of memory, not one row each (remaps take maps (my, mx))
-        d["surf4"] = np.ascontiguousarray(np.dstack([hm] + [Hk for _, Hk in levels]).transpose(1, 0, 2))
-        d["dil"] = np.ascontiguousarray(dil.T)
-        d["heightT"] = np.ascontiguousarray(hm.T)
+        # (OpenCV's merge and transpose: the same arrays as numpy's dstack and .T copied, in a
+        # third of the time, which a camera's first frame waits for)
+        d["surf4"] = cv2.transpose(cv2.merge([hm] + [Hk for _, Hk in levels]))
+        d["dil"] = cv2.transpose(dil)
+        d["heightT"] = cv2.transpose(hm)
         for k in ("bgra", "wall_ref", "wall_ceil"):
             if d.get(k) is not None:
-                d[k] = np.ascontiguousarray(np.swapaxes(d[k], 0, 1))
+                d[k] = cv2.transpose(np.ascontiguousarray(d[k]))
         d["zmin"], d["zmax"] = float(hm.min()), float(hm.max())
         return d
 
@@ -495,6 +503,8 @@ class Renderer:
             job = band.job
             band.job = None
             if job is not None and self._covers(job.win, fp):
+                if not job.started:
+                    job.start()
                 job.thread.join()
                 if job.error is not None:
                     raise job.error
@@ -530,9 +540,18 @@ class Renderer:
     TURN_MIN_RAD = 0.01
 
     def _prefetch(self, band: _Band, pose: Pose, fp) -> None:
-        """Start building the patch for where the view will leave the current one."""
+        """Start building the patch for where the view will leave the current one.
+
+        The build is planned at once but started only once the view has moved: a vehicle standing
+        at its start (the default graph's first frames, until the pilot's first command) needs it
+        metres of driving later, and it would share the CPU with every node's start (the same
+        window is built either way, so the frames are the same)."""
         last = band.last_pose
         band.last_pose = pose
+        if not band.moved and last is not None and last != pose:
+            band.moved = True
+        if band.moved and band.job is not None and not band.job.started:
+            band.job.start()
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         if last is not None:
             dx, dy = pose.x_m - last.x_m, pose.y_m - last.y_m
@@ -582,7 +601,8 @@ class Renderer:
         self.prefetch_starts += 1
         band.job = job
         _JOBS.add(job)
-        job.thread.start()
+        if band.moved:
+            job.start()
 
     def _lod_gain(self, texel_m: float):
         """Colour gain (B, G, R) that makes a coarser level of detail as bright as the finest one.
@@ -1143,8 +1163,11 @@ def _stop_jobs() -> None:
     # the rasterisations in flight (they check at every stage) and wait for them
     field_mod.EXITING.set()
     for job in list(_JOBS):
-        if job.thread is not None:
-            job.thread.join(5.0)
+        if job.started:
+            try:
+                job.thread.join(5.0)
+            except BaseException:  # noqa: BLE001 -- a node's second stop signal (Stopped): exit now
+                return
 
 
 _CACHE: dict = {}

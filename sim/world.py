@@ -16,14 +16,27 @@ from rowpilot.sim.gnss import Degradation, PtyPort
 _FIELDS: dict = {}
 
 
-def field_from(kind: str, seed: int, difficulty: str, crop: str = "", overrides: dict | None = None) -> Field:
+def field_from(kind: str, seed: int, difficulty: str, crop: str = "", overrides: dict | None = None, *,
+               disk_cache: bool = False, progress=None) -> Field:
     """make_field with a per-process cache (drivers and tests ask for the same field often).
-    overrides: FieldParams fields (the drivers' `field` param, e.g. {row_length_m: 15, n_rows: 4})."""
+    overrides: FieldParams fields (the drivers' `field` param, e.g. {row_length_m: 15, n_rows: 4}).
+    disk_cache: also keep it in rowpilot.sim.cache between runs (the cotton field takes 0.8 CPU s to
+    make, in each of the four simulated drivers of the default graph; 10 ms to read).
+    progress(fraction): how far making it is."""
     overrides = dict(overrides or {})
     key = (kind, int(seed), difficulty, crop or None, tuple(sorted(overrides.items())))
     f = _FIELDS.get(key)
+    if f is None and disk_cache:
+        from rowpilot.sim import cache
+
+        f = cache.load("field", key)
+        if not isinstance(f, Field):
+            f = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None, progress=progress, **overrides)
+            cache.store("field", key, f)
+        _FIELDS[key] = f
     if f is None:
-        f = _FIELDS[key] = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None, **overrides)
+        f = _FIELDS[key] = make_field(kind, seed=int(seed), difficulty=difficulty, crop=crop or None,
+                                      progress=progress, **overrides)
     return f
 
 

@@ -35,3 +35,22 @@ def test_steering_corrections_do_not_replan_the_next_patch():
             r.ensure_patch(pose, band)
     built = r.sync_builds + r.prefetch_hits
     assert r.prefetch_starts <= built + len(r.bands), (r.prefetch_starts, built)
+
+
+def test_a_standing_view_builds_nothing_ahead_until_it_moves():
+    """A vehicle standing at its start (the default graph's first frames) starts no background build:
+    it would share the CPU with every node's start. The build planned for it starts with the first
+    move and is ready when the view drives into it."""
+    field = make_field("cotton", seed=1, row_length_m=20.0)
+    r = Renderer(field, rig_preset("seed000", 320, 180), prefetch=True)
+    x, y, yaw = field.start_pose()
+    for _ in range(3):
+        for band in r.bands:
+            r.ensure_patch((x, y, yaw), band)
+    assert all(b.job is not None and not b.job.started for b in r.bands)
+    for k in range(1, 200):  # 4 m at 2 cm a frame
+        for band in r.bands:
+            r.ensure_patch((x + 0.02 * k, y, yaw), band)
+        if k == 1:
+            assert all(b.job.started for b in r.bands)
+    assert r.sync_builds == len(r.bands) and r.prefetch_hits >= len(r.bands), (r.sync_builds, r.prefetch_hits)
