@@ -18,6 +18,7 @@ nodes:
   # -- simulated drivers: one world, the real serial protocols over ptys ----------------------
   - name: sim_steer
     run: rowpilot.drivers.sim_steer
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
     # real time, but never ahead of the camera: on a loaded machine the world waits (up to 1 s a
     # frame) for the camera's frame that is due, so the rows and the row end are seen in time
     # and the front camera's (the row end: seen late, the rover drove past it at real time); the
@@ -28,6 +29,7 @@ nodes:
     outputs: {clock: clock, pose: sim/pose}
   - name: sim_gnss
     run: rowpilot.drivers.sim_gnss
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
     params: {<<: *field, link: /tmp/rowpilot-sim/gnss, rate_hz: 10}
     inputs: {pose: sim/pose}
   - name: camera
@@ -47,11 +49,14 @@ nodes:
   # -- the real drivers, reading the simulator's ptys exactly as they read a receiver and a controller
   - name: gnss
     run: rowpilot.drivers.gnss
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
     params: {port: /tmp/rowpilot-sim/gnss}
     outputs: {fix: gnss/fix}
   - name: steer
     run: rowpilot.drivers.steer
-    params: {port: /tmp/rowpilot-sim/steer}
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
+    # the stop must be on the wire <= 200 ms after the last command (issue 20): 150 ms + the loop
+    params: {port: /tmp/rowpilot-sim/steer, watchdog_s: 0.15}
     inputs: {cmd: steer/cmd}
     outputs: {status: steer/status}
 
@@ -84,6 +89,7 @@ nodes:
   # -- guidance --------------------------------------------------------------------------------
   - name: fuser
     run: rowpilot.nodes.fuser
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
     # follow the rows the camera sees (they wander off the AB line); their noise is learned online
     # from the 2 cm / 0.02 rad floor (`rowpilot eval guidance --vision detector`: outage 1.00 cm
     # RMS; trusting them only 0.10 / 0.10: 2.39)
@@ -93,19 +99,24 @@ nodes:
     outputs: [state]
   - name: pilot
     run: rowpilot.nodes.pilot
-    params: {passes: 4}        # 4 passes, 3 turns; at the last row end it stops (reason done)
+    # commands at a steady 20 Hz on the clock, whatever the states' timing (react_to_state: a command
+    # on each state made the gaps irregular), so that the steer watchdog below has 3 periods of slack
+    nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
+    params: {passes: 4, rate_hz: 20, react_to_state: false}   # 4 passes, 3 turns; at the last row end it stops (reason done)
     inputs: {state: state, headland: headland}   # at the row end it turns into the next pass
     outputs: {cmd: steer/cmd}
 
   # -- every session recorded: `rowpilot info out/session_000.mcap`, `rowpilot replay ...` -------
   - name: recorder
     run: rowpilot.recorder
+    nice: 5                    # after guidance and perception: it only watches
     params: {output: out/session.mcap, keys: ["rover/1/**"], frames_exclusive: true,
              image_format: jpeg, split_s: 600}   # JPEG colour, PNG depth: ~1.5 MB/s at 640x480, 5 Hz
 
   # -- what a person sees ------------------------------------------------------------------------
   - name: monitor
     run: rowpilot.drivers.monitor
+    nice: 5                    # after guidance and perception: it only watches
     params: {picture: out/view.png}
     inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth, rgb: camera/rgb,
              info: camera/info, rows: rows, bolls: bolls, edge: edge, headland: headland, front: front/rgb}
@@ -196,12 +207,12 @@ profiles:
   # (seed 003's elevation map, Bayes filter, Huber line): the fuser follows the line 4 m right of
   # the edge (follow edge; the edge curves 0.6 m off the straight AB line, so the offset may reach
   # 1 m). No turn is planned at the crop's end (no headland planner for a crop edge yet, and the
-  # simulator does not cut the crop): the pilot stops there (no edge line for 0.5 m), done.
+  # simulator does not cut the crop): the pilot stops there (no edge line for 2 m), done.
   # Wheat here; `harvest-rapeseed` is the same on rapeseed.
   harvest:
     nodes:
-      sim_steer: {params: &wheat {kind: harvest, crop: wheat}, inputs: &one_camera_lockstep {camera_truth: sim/truth}}
-      sim_gnss: {params: *wheat}
+      sim_gnss: {params: &wheat {kind: harvest, crop: wheat}}
+      sim_steer: {params: {<<: *wheat, start_offset_m: 0.0}, inputs: &one_camera_lockstep {camera_truth: sim/truth}}
       camera: {params: {<<: *wheat, rig: seed003, width: 640, height: 512}}
       front_camera: null
       rows: null
@@ -213,13 +224,15 @@ profiles:
                  ab_b_lon_deg: 7.7544579, row_spacing_m: 8.0, edge_offset_m: 4.0, follow: edge,
                  follow_max_offset_m: 1.0, use_rows: false}
         inputs: {fix: gnss/fix, edge: edge, cmd: steer/cmd}
-      pilot: &harvest_pilot {params: {passes: 1}, inputs: {state: state, rows: edge}}   # one strip: done at the crop's end
+      # one strip: done at the crop's end, where no edge line comes for 2 m (a frame or two without
+      # one is no end: at 5 Hz the edge node leaves out a line now and then)
+      pilot: &harvest_pilot {params: {passes: 1, rows_lost_stop_m: 2.0}, inputs: {state: state, rows: edge}}
       monitor: &harvest_monitor {inputs: {state: state, fix: gnss/fix, cmd: steer/cmd, truth: sim/truth,
                                           rgb: camera/rgb, info: camera/info, edge: edge}}
   harvest-rapeseed:
     nodes:
-      sim_steer: {params: &rapeseed {kind: harvest, crop: rapeseed}, inputs: *one_camera_lockstep}
-      sim_gnss: {params: *rapeseed}
+      sim_gnss: {params: &rapeseed {kind: harvest, crop: rapeseed}}
+      sim_steer: {params: {<<: *rapeseed, start_offset_m: 0.0}, inputs: *one_camera_lockstep}
       camera: {params: {<<: *rapeseed, rig: seed003, width: 640, height: 512}}
       front_camera: null
       rows: null
