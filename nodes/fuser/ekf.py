@@ -105,8 +105,9 @@ def predict(est: Estimate, stamp_ns: int, u, params, sigma_g: float = 0.0, tau_g
                        rows, float(x[model.V]))
     rows_f = None if rows is None else rows[:2]
     for _ in range(n):
-        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f)
-        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f)
+        tau_f = getattr(params, "tau_yaw_rate_free_s", np.inf)
+        Fm = model.F_jacobian(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f, tau_f)
+        x_new = model.f(x, u, dt, params.tau_speed_s, params.tau_yaw_rate_s, tau_g, rows_f, tau_f)
         _, P = kf_predict(x, P, Fm, Q)
         x = x_new
     x = x.copy()

@@ -34,7 +34,9 @@ Process (one step of dt seconds; midpoint rule for the pose, exact first-order l
     g'     = a_g g,                                    a_g = exp(-dt / tau_g)
     w'     = a_wr w + v dt a,  a' = a_a a              a_wr = exp(-|v| dt / L_w), a_a = exp(-|v| dt / L_a)
                                                        (follow "rows"; otherwise w' = w, a' = a)
-Without an input v' = v and omega' = omega (constant speed and yaw rate).
+Without an input v' = v and omega' = a_f omega, a_f = exp(-dt / tau_f): constant speed, and a yaw
+rate that relaxes to 0 (straight driving, the rows' case) over tau_f = tau_yaw_rate_free_s
+(inf: constant yaw rate, the first sessions' model).
 
 Every Jacobian here is checked against central finite differences in tests/nodes/fuser/test_model.py.
 """
@@ -53,9 +55,9 @@ def wrap(a):
     return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
-def f(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
+def f(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None, tau_f=np.inf):
     """Process model: x (11,), u (2,) or None, dt s, rows: (L_w m, L_a m) with follow "rows", else
-    None -> x' (11,)."""
+    None; tau_f: the yaw rate's relaxation without an input -> x' (11,)."""
     px, py, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
     a_g = np.exp(-dt / tau_g)
@@ -71,10 +73,12 @@ def f(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
         gw = 1.0 - np.exp(-dt / tau_w)
         out[V] = v + gv * (v_cmd - v)
         out[OMEGA] = w + gw * (v * kappa - w)
+    else:
+        out[OMEGA] = np.exp(-dt / tau_f) * w
     return out
 
 
-def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
+def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None, tau_f=np.inf):
     """d f / d x, (11, 11)."""
     _, _, psi, v, w = x[:NV]
     psi_m = psi + 0.5 * w * dt
@@ -103,6 +107,8 @@ def F_jacobian(x, u, dt, tau_v, tau_w, tau_g=np.inf, rows=None):
         J[V, V] = 1.0 - gv
         J[OMEGA, V] = gw * kappa
         J[OMEGA, OMEGA] = 1.0 - gw
+    else:
+        J[OMEGA, OMEGA] = np.exp(-dt / tau_f)
     return J
 
 

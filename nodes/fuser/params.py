@@ -125,6 +125,11 @@ class FuserParams:
     # --- process model: constant speed and yaw rate, pulled towards the commanded ones when known
     tau_speed_s: float = param(0.5, gt=0)  # first-order lag from commanded to actual speed, ours
     tau_yaw_rate_s: float = param(0.3, gt=0)  # first-order lag from commanded curvature x speed to yaw rate, ours
+    # Without a fresh command (a fuser on GNSS alone, a rover driven by hand) the yaw rate relaxes to 0
+    # over this: the rows are straight. inf: constant yaw rate (the first sessions'), which extrapolated
+    # the yaw-rate noise on the UGA rover's straight passes into 1.9 m after a 10 s fix gap (eval track,
+    # seed 0; 0.27 m at 0.5 s, constant velocity 0.16 m; shorter is better in gaps, refuses more fixes in turns).
+    tau_yaw_rate_free_s: float = param(0.5, gt=0)  # relaxation time of the yaw rate without a command, s; ours (rowpilot eval track, dev seeds 0-2)
     command_timeout_s: float = param(0.5, gt=0)  # older commands are ignored (constant-velocity model), ours
     q_position_m2ps: float = param(1e-5, ge=0)  # position random walk (wheel slip), m^2/s, ours
     q_yaw_rad2ps: float = param(1e-5, ge=0)  # heading random walk, rad^2/s, ours
