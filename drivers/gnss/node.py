@@ -8,6 +8,8 @@ from rowpilot.drivers.gnss import nmea
 from rowpilot.drivers.gnss.port import ReconnectingPort
 from rowpilot.drivers.gnss.source import CounterDeltas, StreamWatch, file_epochs, serial_epochs, to_message
 
+from rowpilot.params import param
+
 
 DROPPED = ("bad_checksum", "no_checksum", "truncated", "oversize", "bad_field")
 REPORT_PERIOD_NS = 10 * 10**9
@@ -18,18 +20,18 @@ class Params:
     """None of these comes from a paper; each comment says where its value is from."""
 
     port: str = "/dev/ttyACM0"  # device or pyserial URL; a u-blox F9P on USB appears as ttyACM0
-    baud: int = 115200  # F9P UART1 default is 38400; over USB the rate is ignored
+    baud: int = param(115200, gt=0)  # F9P UART1 default is 38400; over USB the rate is ignored
     file: str = ""  # read this NMEA (or RTKLIB/Emlid .pos) log instead of the port, paced by its receiver times
-    idle_flush_s: float = 0.03  # line quiet this long = the epoch's burst is over (ours: USB gaps are ms)
-    poll_s: float = 0.005  # how often the port is read
-    backoff_min_s: float = 0.1  # first reopen delay after the port disappears, doubling each try
-    backoff_max_s: float = 5.0  # longest reopen delay
+    idle_flush_s: float = param(0.03, gt=0)  # line quiet this long = the epoch's burst is over (ours: USB gaps are ms)
+    poll_s: float = param(0.005, gt=0)  # how often the port is read
+    backoff_min_s: float = param(0.1, gt=0)  # first reopen delay after the port disappears, doubling each try
+    backoff_max_s: float = param(5.0, gt=0)  # longest reopen delay
     position: str = nmea.NmeaParams.position  # "precise" or "last" (gpsd's); see nmea.py
     require_checksum: bool = nmea.NmeaParams.require_checksum  # drop sentences without *hh (the issue)
-    max_sentence_bytes: int = nmea.NmeaParams.max_sentence_bytes  # longer ones are counted and dropped
-    rollover_weeks_back: int = 512  # dates this many weeks before the clock's are 1024-week rollovers
-    silence_s: float = 3.0  # no NMEA sentence this long: an error in health, the port reopened (ours: 10 Hz x 30)
-    garbage_s: float = 2.0  # bytes that are not NMEA this long: an error, the port reopened (ours)
+    max_sentence_bytes: int = param(nmea.NmeaParams.max_sentence_bytes, ge=82)  # longer ones are counted and dropped
+    rollover_weeks_back: int = param(512, ge=0)  # dates this many weeks before the clock's are 1024-week rollovers
+    silence_s: float = param(3.0, gt=0)  # no NMEA sentence this long: an error in health, the port reopened (ours: 10 Hz x 30)
+    garbage_s: float = param(2.0, gt=0)  # bytes that are not NMEA this long: an error, the port reopened (ours)
 
     def nmea_params(self, now_ns: int) -> nmea.NmeaParams:
         pivot = None

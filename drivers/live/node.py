@@ -30,17 +30,19 @@ import msgspec
 from rowpilot import messages
 from rowpilot.messages.camera import Frame
 
+from rowpilot.params import param
+
 OPTIONAL_ANNOTATIONS = ("bolls", "rows", "headland")
 
 
 @dataclass(frozen=True)
 class Params:
     host: str = "127.0.0.1"  # where the WebSocket server listens; ours (loopback: nobody else on the Wi-Fi)
-    port: int = 8765  # Foxglove's default WebSocket port
+    port: int = param(8765, ge=0, le=65535)  # Foxglove's default WebSocket port
     name: str = "rowpilot"  # server name shown in Foxglove
-    max_width_px: int = 640  # images wider than this are downscaled before JPEG, ours
-    jpeg_quality: int = 80  # ours
-    image_every: int = 1  # send every n-th camera frame
+    max_width_px: int = param(640, gt=0)  # images wider than this are downscaled before JPEG, ours
+    jpeg_quality: int = param(80, ge=0, le=100)  # ours
+    image_every: int = param(1, ge=1)  # send every n-th camera frame
 
 
 def _ts(stamp_ns: int):
