@@ -179,7 +179,18 @@ class Launcher:
             return "unresponsive"
         if h.state == "waiting":
             return f"waiting for {', '.join(h.waiting_for) or 'input'}"
+        if h.state == "preparing" and h.activity:
+            return f"preparing: {h.activity.rsplit(', ', 1)[0] if h.activity.endswith('%') else h.activity}"
         return h.state
+
+    def _report_progress(self) -> None:
+        """One line for every node still preparing (a camera building its field): what, how far."""
+        now = time.monotonic()
+        busy = [f"{name}: {h.activity}" for name, (t, h) in list(self.health.items())
+                if h.state == "preparing" and h.activity and now - t <= HEALTH_STALE_S
+                and self.procs[name].state == "running"]
+        if busy:
+            self.say("launch", "; ".join(busy))
 
     def _report_states(self) -> None:
         for name in self.procs:
@@ -226,8 +237,12 @@ class Launcher:
                            + (f", profile {g.profile}" if g.profile else "") + f", hub {g.bus.hub}")
         for p in self.procs.values():
             self._start(p)
-        deadline = None if duration_s is None else time.monotonic() + duration_s
-        last_status = 0.0
+        t0 = time.monotonic()
+        deadline = None if duration_s is None else t0 + duration_s
+        if duration_s is not None:
+            self.say("launch", f"--duration {duration_s:g} s, counted from this launch (the start-up too)")
+        last_status = last_progress = 0.0
+        up_s = None
         try:
             while not self._stop.is_set():
                 self._poll()
@@ -236,6 +251,13 @@ class Launcher:
                 if now - last_status >= 0.5:
                     last_status = now
                     status_pub.put(messages.encode(self.status()), encoding=messages.encoding_for(LaunchStatus))
+                if now - last_progress >= 1.0:
+                    last_progress = now
+                    self._report_progress()
+                if up_s is None and all(self.node_state(n).split(":")[0] not in ("starting", "preparing", "restarting")
+                                        for n in self.procs):
+                    up_s = now - t0
+                    self.say("launch", f"every node is up, {up_s:.1f} s after the launch")
                     if bus_health_pub is not None:
                         from rowpilot.security import refusal_health
 
@@ -243,7 +265,9 @@ class Launcher:
                         h = refusal_health(refusals, g.namespace, os.getpid(), time.time_ns(), bus_seq)
                         bus_health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))
                 if deadline is not None and now >= deadline:
-                    self.say("launch", f"--duration {duration_s:g} s reached")
+                    self.say("launch", f"--duration {duration_s:g} s reached (from the launch"
+                                       + (f"; every node was up after {up_s:.1f} s)" if up_s is not None else
+                                          "; some node never came up)"))
                     break
                 if all(p.state in ("exited", "failed", "gave-up") for p in self.procs.values()):
                     self.say("launch", "every node has ended")
@@ -295,7 +319,9 @@ class Launcher:
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot launch", description="launch a graph: every node its own process")
     add_graph_arguments(ap)
-    ap.add_argument("--duration", type=float, metavar="S", help="stop cleanly after S seconds")
+    ap.add_argument("--duration", type=float, metavar="S",
+                    help="stop cleanly S seconds after the launch (counted from the launch: the start-up, "
+                         "a few seconds, is part of it)")
     a = ap.parse_args(argv)
     graph = graph_from_arguments(a)
     if graph is None:

@@ -37,23 +37,30 @@ class Params:
     frame_id: str = "camera"
     pose_wait_s: float = 1.0      # longest wall wait at a frame's tick for the pose of that tick
     truth_bolls: bool = True      # the truth lists the bolls this camera sees (False: cheaper, for a lockstep-only truth)
+    cache: bool = True            # the field and its first patches kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
+    with node.preparing("making the field") as progress:
+        field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field, disk_cache=p.cache, progress=progress)
     rig = rig_preset(p.rig or p.kind, p.width, p.height)
     # the renderer truth() uses too (it finds the visible bolls in the same patch), building patches
     # ahead of the vehicle in a background thread
-    renderer = renderer_for(field, rig, prefetch=True)
+    renderer = renderer_for(field, rig, prefetch=True, disk_cache=p.cache)
     pair = "right" in node.spec.outputs
     right_rig = rig.right()
-    right_renderer = renderer_for(field, right_rig, prefetch=True) if pair else None
+    right_renderer = renderer_for(field, right_rig, prefetch=True, disk_cache=p.cache) if pair else None
     rgb_out = node.frame_output("left" if pair else "rgb")
     depth_out = node.frame_output("depth") if "depth" in node.spec.outputs else None
-    # the first patch of the field takes a second or more: build it before the frame loop starts
-    renderer.ensure_patch(field.start_pose())
-    node.wait_for("pose")
+    # the first frame's patches take seconds to rasterise (from the cache a few hundredths): build
+    # them before the frame loop starts, at the pose the world starts from
+    first = node.wait_for("pose")
+    with node.preparing("building the field's first patches") as progress:
+        for r, share in ((renderer, (0.0, 0.5 if pair else 1.0)), (right_renderer, (0.5, 1.0))):
+            if r is not None:
+                r.prepare(Pose(first.x_m, first.y_m, first.yaw_rad),
+                          lambda q, a=share[0], b=share[1]: progress(a + (b - a) * q))
     k = 0
     poses: collections.deque = collections.deque(maxlen=4096)
     last = None

@@ -34,11 +34,13 @@ class Params:
     antenna_z_m: float = 1.6
     link: str = "/tmp/rowpilot-sim/gnss"    # the gnss driver opens this path (symlink to our pty)
     noise_seed: int = 1
+    cache: bool = True            # the field kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
+    with node.preparing("making the field") as progress:
+        field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field, disk_cache=p.cache, progress=progress)
     fp = field.params
     gp = GnssParams(rate_hz=p.rate_hz, quality=p.quality, script=parse_script(p.script),
                     reconverge_s=p.reconverge_s, garble_probability=p.garble_probability,

@@ -47,11 +47,13 @@ class Params:
     lockstep_periods_s: dict = dc_field(default_factory=dict)  # per lockstep input (camera_truth_front: 0.5), else lockstep_period_s
     lockstep_timeout_s: float = 1.0
     lockstep_first_timeout_s: float = 30.0  # the camera builds its first patch before its first frame
+    cache: bool = True                 # the field kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 
 
 def main(node) -> None:
     p = node.params(Params)
-    field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field)
+    with node.preparing("making the field") as progress:
+        field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field, disk_cache=p.cache, progress=progress)
     vp = VehicleParams(model=p.model)
     x0, y0, yaw0 = field.start_pose()
     x0, y0 = x0 - p.start_offset_m * math.sin(yaw0), y0 + p.start_offset_m * math.cos(yaw0)
@@ -89,9 +91,10 @@ def main(node) -> None:
             k += 1
             node.publish("clock", Clock(stamp_ns=now_ns))
             if k % pose_every == 0:
-                node.publish("pose", SimPose(stamp_ns=now_ns, x_m=state.x_m, y_m=state.y_m, yaw_rad=state.yaw_rad,
-                                             speed_mps=state.speed_mps, yaw_rate_rad_s=state.yaw_rate_rad_s,
-                                             steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on))
+                pose = SimPose(stamp_ns=now_ns, x_m=state.x_m, y_m=state.y_m, yaw_rad=state.yaw_rad,
+                               speed_mps=state.speed_mps, yaw_rate_rad_s=state.yaw_rate_rad_s,
+                               steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on)
+                node.publish("pose", pose)
             if k % status_every == 0:
                 port.write(protocol.encode_status(state.steer_rad))
             # pace against the wall
@@ -107,15 +110,22 @@ def main(node) -> None:
             # (not before the first pose is out: the camera renders at a pose, and waiting for its
             # frame before that held both for lockstep_first_timeout_s, 30 s of every start)
             if lockstep and k >= pose_every:
-                _wait_camera(node, now_ns, p, tick_ns * pose_every)
+                _wait_camera(node, now_ns, p, tick_ns * pose_every,
+                             lambda: (node.publish("clock", Clock(stamp_ns=now_ns)), node.publish("pose", pose)))
     finally:
         port.close()
 
 
-def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int) -> None:
+RESEND_S = 0.5   # while a camera's first frame is awaited: the clock and pose again, this often
+
+
+def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int, resend) -> None:
     """Hold the clock until every lockstep camera's latest truth is within one frame period of now
     (and, before its first frame, until that comes: unheld, the sim would run minutes ahead while it
-    starts).
+    starts). While a first frame is awaited, `resend()` puts the held clock tick and pose again every
+    RESEND_S: a camera that subscribed after they went out (it started later) has nothing to render
+    at, and the world would wait for it until lockstep_first_timeout_s (the default graph's front
+    camera, under load).
 
     The camera renders at its first pose at or after a tick, so its truth can lag the tick by a pose
     interval; with exactly one period of slack both sides would wait for each other."""
@@ -123,13 +133,18 @@ def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int) -> None:
         t = node.latest(name)
         deadline = time.monotonic() + (p.lockstep_first_timeout_s if t is None else p.lockstep_timeout_s)
         slack_ns = int(p.lockstep_periods_s.get(name, p.lockstep_period_s) * 1e9) + 2 * pose_interval_ns
+        first, next_resend = t is None, time.monotonic() + RESEND_S
         while not node.stopping:
             t = node.latest(name)
             if t is not None and t.stamp_ns >= now_ns - slack_ns:
                 break
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 node.count("lockstep_timeouts")
                 break
+            if first and now >= next_resend:
+                resend()
+                next_resend = now + RESEND_S
             time.sleep(0.001)
 
 

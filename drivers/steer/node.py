@@ -25,7 +25,7 @@ def main(node) -> None:
     params = node.params(Params)
     port = ReconnectingPort(params.port, params.baud, read_timeout_s=0.0, write_timeout_s=0.05,
                             backoff_min_s=params.backoff_min_s, backoff_max_s=params.backoff_max_s,
-                            log=node.log, sleep=node.clock.sleep)
+                            log=node.log, sleep=node.sleep)
     link = SteerLink(port, WatchdogParams(params.rate_hz, params.watchdog_s, params.send_on_command),
                      LinkParams(status_timeout_s=params.status_timeout_s))
     counted = {"frames_sent": 0, "write_failures": 0, "status_frames": 0, "bad_frames": 0,

@@ -42,3 +42,30 @@ def test_the_world_in_lockstep_lets_the_camera_render_its_first_frame_at_once(tm
         health = probe.wait("node/sim_steer/health", timeout_s=10,
                             where=lambda h: h.stamp_ns >= probe.received["camera/info"][2].stamp_ns)
         assert "lockstep_timeouts" not in health.counters, health.counters
+
+
+WORLD_ONLY = """
+namespace: simlate/1
+clock: driven
+bus: {{multicast_scouting: false, shared_memory: true}}
+nodes:
+  - name: sim_steer
+    run: rowpilot.drivers.sim_steer
+    params: {{kind: beet, seed: 3, link: {tmp}/steer, lockstep_first_timeout_s: {first}}}
+    inputs: {{camera_truth: sim/truth}}
+    outputs: {{clock: clock, pose: sim/pose}}
+"""
+
+
+def test_a_camera_that_subscribes_late_still_gets_the_held_pose_and_clock(tmp_path):
+    """The world holds its first pose until the camera's first frame; a camera that subscribes after
+    that pose went out (it started later than the world) gets it again within a second."""
+    with launch_graph(WORLD_ONLY.format(tmp=tmp_path, first=FIRST_TIMEOUT_S), tmp_path) as g:
+        with BusProbe(g.hub, g.namespace, ["sim/pose"]) as early:
+            early.wait("sim/pose", timeout_s=60)
+        # the world now holds its clock for a camera that has not subscribed yet
+        with BusProbe(g.hub, g.namespace, ["sim/pose", "clock"]) as late:
+            t0 = time.monotonic()
+            pose = late.wait("sim/pose", timeout_s=FIRST_TIMEOUT_S / 2)
+            assert time.monotonic() - t0 < 5.0
+            late.wait("clock", timeout_s=5, where=lambda c: c.stamp_ns == pose.stamp_ns)
