@@ -43,6 +43,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("eval", "headland"): ("rowpilot.nodes.headland.evaluate:main", "score headland detection and the turn"),
     ("eval", "guidance"): ("rowpilot.nodes.pilot.evaluate:main", "closed-loop guidance in the simulator"),
     ("eval", "swarm"): ("rowpilot.swarm.evaluate:main", "rovers through a router, one killed for 10 s"),
+    ("eval", "track"): ("rowpilot.evals.track:main", "a real RTK track (.pos) through the fuser: fix gaps vs constant velocity"),
     ("eval", "mission"): ("rowpilot.evals.mission:main", "launch the graph on a simulated field, drive it end to end, score it"),
     ("eval", "chaos"): ("rowpilot.evals.chaos:main", "the default graph under every fault of issue 20 and node kills, each measured"),
     ("eval", "session"): ("rowpilot.evals.session:main", "score a recorded simulator run: passes, XTE, turns, wheels on crop"),
