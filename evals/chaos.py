@@ -302,7 +302,10 @@ def run(a) -> int:
         inputs = bad_inputs(w)
         rng.shuffle(inputs)
         names = [p.name for p in w.status.nodes]
-        kills = [n for n in names] + ["pilot"] * max(0, a.pilot_kills - 1)
+        # the world (sim_steer) last: it restarts from the field's start pose and start time, and
+        # the other nodes' driven clocks wait until its time passes theirs (see the README)
+        kills = [n for n in names if n != "sim_steer"] + ["pilot"] * max(0, a.pilot_kills - 1)
+        kills += [n for n in names if n == "sim_steer"]
         plan = [("input", n, puts) for n, puts in inputs] + [("kill", n, None) for n in kills]
         if a.only:
             plan = [p for p in plan if any(o in p[1] for o in a.only)]
