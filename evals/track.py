@@ -23,6 +23,22 @@ fuser node runs them. What is scored:
   (the RMS is the seconds after the filter re-initialised when the rover set off). It includes the
   rover's own steering wobble (the fixes' 1 s chord heading is printed for scale).
 
+Results on the UGA rover's dev track (`../shared/data/uga/track-dev.pos`, 3 605 fixes, 5 passes,
+4 turns, pass lines 1.87 m apart; default fuser, 20 gaps each; medians fuser / baseline in m):
+
+| seeds | 5 s | 10 s | 20 s | diverged |
+|---|---|---|---|---|
+| 0 (dev) | 0.125 / 0.089 | 0.266 / 0.155 | 0.548 / 0.409 | 0 |
+| 1, 2 (dev) | 0.158 / 0.111, 0.135 / 0.075 | 0.373 / 0.222, 0.301 / 0.169 | 0.797 / 0.443, 0.693 / 0.382 | 0, 0 |
+| 10-14 (fresh) | 0.133-0.198 / 0.071-0.114 | 0.267-0.409 / 0.149-0.185 | 0.558-0.783 / 0.282-0.467 | 1 in each of 10, 11, 14 |
+
+The fuser is worse than constant velocity at every length: without commands its yaw rate carries
+the noise its (commanded-mode) process noise allows, 0.02 rad/s even on a made straight track
+(tests/evals/test_track.py, strict xfail), and a lower noise makes it refuse the fixes in every
+turn. The three "diverged" gaps end just before a headland turn, which the fuser then does not
+follow for a few seconds (1.03 m off the fixes 5 s after the gap). Before this evaluation the fuser
+did not start on this track at all (every fix refused from the first second, 63 resets; now 9).
+
 Last line: `summary: gaps=N err_m_5s=.. err_m_10s=.. err_m_20s=.. baseline_m_10s=.. heading_noise_deg=..
 passes=.. turns=..` (errors: medians over the gaps).
 """
