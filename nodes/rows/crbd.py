@@ -100,6 +100,19 @@ def _score_candidates(job: tuple[Path, Path, dict[str, VanishingParams], float])
     return path.stem, out
 
 
+def _detect_one(job: tuple[Path, Path, VanishingParams, float, bool]):
+    """(path, the (240, 3) result or None where the image is unreadable, detection seconds or None)."""
+    path, directory, params, origin_px, baseline = job
+    if baseline:
+        return path, load_matrix(directory / "TMGEM results" / f"{path.stem}.tmg"), None
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        return path, None, None
+    t0 = time.perf_counter()
+    pattern = detect_image_pattern(bgr, params)
+    return path, pattern.central_rows(bgr.shape[1]) + origin_px, time.perf_counter() - t0
+
+
 def cv_main(directory: Path, base: VanishingParams, origin_px: float, folds: int, jobs: int) -> int:
     paths = images(directory, "train")
     missing = [p.stem for p in paths if not (directory / "GT data" / f"{p.stem}.crp").exists()]
@@ -168,7 +181,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--cv", action="store_true",
                     help="cross-validate choosing among CV_CANDIDATES on the train images (no --out needed)")
     ap.add_argument("--folds", type=int, default=5, help="--cv: folds (the image count = leave-one-out)")
-    ap.add_argument("--jobs", type=int, default=1, help="--cv: images scored in parallel processes")
+    ap.add_argument("--jobs", type=int, default=1, help="images scored in parallel processes")
     args = ap.parse_args(argv)
     if args.cv and (args.split == "test" or args.baseline):
         print("rowpilot eval crbd: --cv chooses on the train images only (no --split test, no --baseline)",
@@ -204,26 +217,22 @@ def main(argv: list[str]) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     scores, times = [], []
-    for path in paths:
-        if args.baseline:
-            U = load_matrix(args.dir / "TMGEM results" / f"{path.stem}.tmg")
-        else:
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
+    jobs = [(path, args.dir, params, origin_px, args.baseline) for path in paths]
+    with ProcessPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+        for path, U, seconds in pool.map(_detect_one, jobs):
+            if U is None:
                 print(f"{path}: not a readable image, skipped", file=sys.stderr)
                 continue
-            t0 = time.perf_counter()
-            pattern = detect_image_pattern(bgr, params)
-            times.append(time.perf_counter() - t0)
-            U = pattern.central_rows(bgr.shape[1]) + origin_px
-        write_tmg(args.out / f"{path.stem}.tmg", U)
-        gt = args.dir / "GT data" / f"{path.stem}.crp"
-        if gt.exists():
-            score = crda(U, load_matrix(gt))
-            scores.append(score)
-            print(f"{path.stem} crda={score:.4f}")
-        else:
-            print(f"{path.stem} written (no ground truth)")
+            if seconds is not None:
+                times.append(seconds)
+            write_tmg(args.out / f"{path.stem}.tmg", U)
+            gt = args.dir / "GT data" / f"{path.stem}.crp"
+            if gt.exists():
+                score = crda(U, load_matrix(gt))
+                scores.append(score)
+                print(f"{path.stem} crda={score:.4f}", flush=True)
+            else:
+                print(f"{path.stem} written (no ground truth)", flush=True)
     if times:
         print(f"ms_per_image_median={1000 * float(np.median(times)):.1f}")
     mean = float(np.mean(scores)) if scores else float("nan")
