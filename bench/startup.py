@@ -89,8 +89,13 @@ def launch_once(args, extra_sets: list[str]) -> dict:
 
     def pump():
         for raw in iter(proc.stdout.readline, b""):
+            line = raw.decode(errors="replace").rstrip()
             with lock:
-                result["lines"].append((time.monotonic() - t0, raw.decode(errors="replace").rstrip()))
+                result["lines"].append((time.monotonic() - t0, line))
+                if "nodes under" in line and "launch_cpu" not in result:
+                    # the launcher has checked the graph and opened its hub: next it starts the nodes
+                    result["launch_cpu"] = cpu_s(proc.pid)
+                    result["launch_s"] = time.monotonic() - t0
     threading.Thread(target=pump, daemon=True).start()
 
     while not hub_up(args.port):
@@ -108,7 +113,7 @@ def launch_once(args, extra_sets: list[str]) -> dict:
                 if node not in result["first"]:
                     result["first"][node] = t
                     pid = result["pids"].get(node)
-                    if node in CAMERAS and pid is not None:
+                    if pid is not None:
                         result["cpu"][node] = cpu_s(pid)
             if key.endswith("/steer/cmd") and not motion.is_set():
                 cmd = msgspec.json.decode(sample.payload.to_bytes(), type=SteerCmd)
@@ -176,6 +181,18 @@ def main(argv: list[str] | None = None) -> int:
     for n in names:
         ts = [r["first"][n] for r in runs if n in r["first"]]
         print(f"  {n:<14} {statistics.median(ts):6.2f}   ({', '.join(f'{t:.2f}' for t in ts)})")
+    print("CPU seconds of each process up to its first output (median; load-independent but for cache effects):")
+    firsts = collections.defaultdict(list)
+    for r in runs:
+        for n, c in r["cpu"].items():
+            if c is not None:
+                firsts[n].append(c)
+    for n in sorted(firsts, key=lambda n: -statistics.median(firsts[n])):
+        print(f"  {n:<14} {statistics.median(firsts[n]):6.2f}")
+    ls = [r["launch_cpu"] for r in runs if r.get("launch_cpu") is not None]
+    if ls:
+        print(f"  launcher before it starts the nodes: {statistics.median(ls):.2f} CPU s, "
+              f"{statistics.median([r['launch_s'] for r in runs if 'launch_s' in r]):.2f} s wall")
     print("CPU seconds of each process up to the first motion (median over launches):")
     cpus = collections.defaultdict(list)
     for r in runs:
