@@ -81,6 +81,7 @@ class CommandObs:
     speed_mps: float
     curvature_1pm: float  # + = turning left
     turns: int | None = None  # headland turns the pilot has finished (SteerCmd.turns); None: not counted
+    mode: str = ""  # the pilot's mode (SteerCmd.mode): "headland" holds the rows' states (_predict_params)
 
 
 @dataclass(frozen=True)
@@ -188,7 +189,26 @@ def at(st: FuserState, stamp_ns: int, params: FuserParams) -> FuserState:
     """The state predicted forward to stamp_ns (unchanged if it is older than the estimate)."""
     if st.est is None or stamp_ns <= st.est.stamp_ns:
         return st
-    return replace(st, est=ekf.predict(st.est, stamp_ns, _u(st, stamp_ns, params), params, *st.gnss_error))
+    return replace(st, est=ekf.predict(st.est, stamp_ns, _u(st, stamp_ns, params), _predict_params(st, params),
+                                       *st.gnss_error))
+
+
+_ROWS_HELD: dict = {}
+
+
+def _predict_params(st: FuserState, params: FuserParams) -> FuserParams:
+    """The params the prediction runs with: during a headland turn (the pilot's latest command in
+    mode "headland") the rows' wander and angle are held (predicted as with follow "line": inert).
+    There are no rows in the headland, and the rover comes back to the row end it left: driven
+    round the 45 m bulb turn, the wander faded to nothing (as it should in the rows without
+    vision); in a recorded short mission the offset was then 10 cm off the true rows when the rover
+    came back into them (-22.8 cm against -11.3), held it stays at the row end's (-12.7)."""
+    if st.command is None or st.command.mode != "headland" or params.follow == "line":
+        return params
+    held = _ROWS_HELD.get(id(params))
+    if held is None or held[0] is not params:
+        held = _ROWS_HELD[id(params)] = (params, replace(params, follow="line"))
+    return held[1]
 
 
 def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserState:

@@ -94,7 +94,7 @@ def main(node) -> None:
     for name, msg in stream:
         if name == "cmd":
             st = fuser.on_command(st, fuser.CommandObs(msg.stamp_ns, msg.speed_mps, msg.curvature_1pm or 0.0,
-                                                       getattr(msg, "turns", None)), params)
+                                                       getattr(msg, "turns", None), getattr(msg, "mode", "")), params)
             continue
         if name == "fix":
             st, results = fuser.on_gnss(st, gnss_obs(msg), params)
