@@ -17,8 +17,9 @@ recorder's metadata (drops), and rebuilds the field (rowpilot.sim.make_field). W
 - wheels_on_crop: episodes (rising edges over time) in which any wheel (rear and front axle, ±track/2;
   the articulated rover's front axle follows the articulation angle) is within the tyre's half
   width (`TYRE_HALF_WIDTH_M`) of a row's centre line between the row ends.
-- false_row_ends: the pilot began a headland turn, or stopped for a row end ("done", "row-end"),
-  more than `FALSE_END_M` before the true row end of its pass.
+- false_row_ends: a headland turn (where the rover leaves its line by `DEPART_M` after the pilot
+  took the turn path) or a row-end stop ("done", "row-end") more than `FALSE_END_M` before the true
+  row end of its pass.
 - stopped_s: simulated seconds standing still (|speed| < 5 cm/s) between the first move and the
   pilot's "done"; steer_rate_rms_dps: RMS of the actual articulation angle's rate while moving;
   realtime_factor: simulated seconds per wall second (pose stamps against the recorder's receive
@@ -40,6 +41,7 @@ import numpy as np
 
 END_M = 1.0             # a pass is done when it reaches this close to the far row end
 FALSE_END_M = 2.0       # a turn or row-end stop begun further than this before the row end is false
+DEPART_M = 0.10         # a turn begins where the rover is this far across from where the pilot took its path
 TYRE_HALF_WIDTH_M = 0.15  # seed 000's rover: the paper gives no tyre width; ours (a 30 cm tyre)
 STOPPED_MPS = 0.05
 MIN_PASS_M = 2.0        # shorter stretches in the rows (a turn's corner) are no pass
@@ -210,7 +212,7 @@ def score(rec: Recording, passes_planned: int | None = None, side: int | None = 
     res["xte_rms_cm"] = float(np.sqrt(np.mean(e ** 2)) * 100) if e.size else float("nan")
     res["xte_max_cm"] = float(np.max(np.abs(e)) * 100) if e.size else float("nan")
     res["wheels_on_crop"] = episodes(on_crop(fld, wheel_points(P, model)))
-    res["false_row_ends"] = false_row_ends(rec, length)
+    res["false_row_ends"] = false_row_ends(rec, length, lat)
     dt = np.diff(P[span, 0]) if span.size > 1 else np.zeros(0)
     res["stopped_s"] = float(np.sum(dt[~moving[span][:-1]])) if dt.size else 0.0
     mv = moving[span][:-1] & (dt > 0) if dt.size else np.zeros(0, bool)
@@ -223,18 +225,25 @@ def score(rec: Recording, passes_planned: int | None = None, side: int | None = 
     return res
 
 
-def false_row_ends(rec: Recording, length_m: float) -> int:
-    """Headland turns begun (mode -> headland) and row-end stops more than FALSE_END_M before the
-    true row end of the pass the rover was on."""
+def false_row_ends(rec: Recording, length_m: float, lat: np.ndarray) -> int:
+    """Headland turns and row-end stops that begin inside the rows more than FALSE_END_M before
+    the true row end of the pass. A turn begins where the rover leaves its line (DEPART_M across it
+    from where it was when the pilot took the turn path: the pilot takes it up to a look-ahead
+    before the turn proper); a stop ("done", "row-end") where the rover is when it is commanded."""
     P = rec.pose
     n, prev = 0, None
     for t, mode, reason, _ in rec.cmd:
-        started = (mode == "headland" and prev is not None and prev[0] != "headland") or \
-                  (reason in ("done", "row-end") and (prev is None or prev[1] != reason))
+        turn = mode == "headland" and prev is not None and prev[0] != "headland"
+        stop = reason in ("done", "row-end") and (prev is None or prev[1] != reason)
         prev = (mode, reason)
-        if not started:
+        if not (turn or stop):
             continue
         i = min(int(np.searchsorted(P[:, 0], t)), len(P) - 1)
+        if turn:
+            off = np.nonzero(np.abs(lat[i:] - lat[i]) > DEPART_M)[0]
+            if not off.size:
+                continue
+            i += int(off[0])
         x, way = P[i, 1], math.cos(P[i, 3])
         before = (length_m - x) if way >= 0 else x
         if 0.0 <= x <= length_m and before > FALSE_END_M:

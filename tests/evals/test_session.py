@@ -83,9 +83,14 @@ def test_a_wheel_over_a_row_counts_once_and_a_turn_lands_off_centre(tmp_path):
     assert res["false_row_ends"] == 0              # the turn began in the headland
 
 
-def test_a_turn_begun_inside_the_rows_is_a_false_row_end(tmp_path):
+def test_a_turn_that_leaves_the_line_inside_the_rows_is_a_false_row_end(tmp_path):
     fld = field_from("cotton", 0, "default", "", FIELD)
     lane = float(session.lanes(fld)[2])
-    res, _ = _score(_record(tmp_path / "s.mcap", _pass(fld, lane, 1.0, 10.5), [(2.0, "pure-pursuit", "ok"),
-                                                                             (4.0, "headland", "ok")]))
+    # the pilot takes a turn path at 4 s (x = 4.2 m) and the rover leaves its line 0.5 m later;
+    # the same pass driven straight on (the path taken a look-ahead early) is no false end
+    swerve = [(x, y + max(0.0, x - 4.7) * 0.3, yaw, v, st) for x, y, yaw, v, st in _pass(fld, lane, 1.0, 10.5)]
+    cmds = [(2.0, "pure-pursuit", "ok"), (4.0, "headland", "ok")]
+    res, _ = _score(_record(tmp_path / "a.mcap", swerve, cmds))
     assert res["false_row_ends"] == 1
+    res, _ = _score(_record(tmp_path / "b.mcap", _pass(fld, lane, 1.0, 10.5), cmds))
+    assert res["false_row_ends"] == 0
