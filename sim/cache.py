@@ -10,8 +10,8 @@ to the code that builds them builds new entries instead of reading stale ones. A
 the very object that was built (same arrays, same bytes rendered).
 
 Processes that start together may build the same entry: each writes a temporary file and renames
-it into place, so a reader sees a whole entry or none. Entries beyond `MAX_BYTES` in all are
-removed, least recently used first. A cache that cannot be read or written (a read-only home) is
+it into place, so a reader sees a whole entry or none. Entries of another version (older code) are
+removed when a new entry is stored, and beyond `MAX_BYTES` in all the least recently used. A cache that cannot be read or written (a read-only home) is
 no error: the value is built as without it.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ import pickle
 import tempfile
 from pathlib import Path
 
-MAX_BYTES = 2_000_000_000   # the default graph's entries take 0.2 GB
+MAX_BYTES = 1_000_000_000   # the default graph's entries take 90 MB, a 1280x720 camera's patch 80 MB
 
 
 def cache_dir() -> Path:
@@ -47,7 +47,7 @@ def version() -> str:
 
 def _path(kind: str, key: tuple, folder: Path | None) -> Path:
     digest = hashlib.sha256(repr((version(), kind, key)).encode()).hexdigest()[:24]
-    return (folder or cache_dir()) / f"{kind}-{digest}.pkl"
+    return (folder or cache_dir()) / f"{version()}-{kind}-{digest}.pkl"
 
 
 def load(kind: str, key: tuple, folder: Path | None = None):
@@ -86,6 +86,9 @@ def _prune(folder: Path) -> None:
     entries = []
     for p in folder.glob("*.pkl"):
         try:
+            if not p.name.startswith(version() + "-"):
+                p.unlink()   # built by other code: never read again
+                continue
             st = p.stat()
         except OSError:
             continue
