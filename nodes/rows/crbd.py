@@ -5,7 +5,8 @@ DIR/split.tsv), writes RESULTS/<stem>.tmg in the dataset's result format (240 li
 adjacent rows around the centre) and, where DIR/GT data/<stem>.crp exists, prints the image's CRDA
 (our port of CRDA.m, `crda.py`). Last line: `summary: images=<n> mean_crda=<x>`.
 `--baseline` scores the shipped TMGEM results instead of running the detector; `--variant session1`
-runs the first session's detector (test 0.7598, train 0.7965).
+runs the first session's detector (test 0.7598, train 0.7965), `--variant session3` the third's
+(test 0.8074, train 0.8234).
 
 `--cv` (train images only) scores every detector choice in CV_CANDIDATES on every train image, then
 k-fold cross-validates the choosing: each fold's images are scored with the candidate that has the
@@ -40,6 +41,8 @@ VARIANTS = {
     "default": (VanishingParams(), CRBD_PIXEL_ORIGIN_PX),
     # session 1's detector exactly as scored then (no pixel-origin correction, global polynomial)
     "session1": (VanishingParams(coarse_fft=False, refine="poly", refine_index=""), 0.0),
+    # the third session's default (train 0.8234, test 0.8074), before `--cv` chose λ_c = 1e4
+    "session3": (VanishingParams(track_lambda_c=1e3), CRBD_PIXEL_ORIGIN_PX),
 }
 
 
@@ -50,7 +53,7 @@ CV_CANDIDATES = {
     "gcv-smoothing": {"track_smoothing": "gcv"},  # λ per image instead of the two tuned on train
     "exg-refine": {"refine_index": ""},  # the refinement on ExG, as the coarse search
     "lambda-c-1e2": {"track_lambda_c": 1e2},
-    "lambda-c-1e4": {"track_lambda_c": 1e4},
+    "lambda-c-1e3": {"track_lambda_c": 1e3},  # the third session's default (`--variant session3`)
     "poly-refine": {"refine": "poly"},  # one global cubic c(v), quadratic d(v)
 }
 # VanishingParams fields that `_coarse` reads; a candidate may not change them
@@ -175,7 +178,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--split", choices=("train", "test"), help="only the images of this split of split.tsv")
     ap.add_argument("--baseline", action="store_true", help="score DIR/TMGEM results instead of detecting")
     ap.add_argument("--variant", choices=sorted(VARIANTS), default="default",
-                    help="detector variant (session1: the first session's detector and figures)")
+                    help="detector variant (session1 / session3: earlier sessions' detectors, README figures)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a VanishingParams field (e.g. --set band_px=8)")
     ap.add_argument("--cv", action="store_true",

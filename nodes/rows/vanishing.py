@@ -63,7 +63,9 @@ class VanishingParams:
     coarse_fft: bool = True  # coarse search's Fourier sums by FFT (False: the direct sums of session 1)
     refine: str = "track"  # "poly": global cubic c(v) / quadratic d(v); "track": per-band, smoothed
     track_rho_penalty: float = 0.001  # "track": penalty per squared ρ grid step between bands
-    track_lambda_c: float = 1e3  # "track": Whittaker smoothing of c(v) (per image row, px²)
+    # "track": Whittaker smoothing of c(v) (per image row, px²); 1e4 chosen over 1e3 by `eval crbd --cv`
+    # on train (0.82341 against 0.82338: a tie, the smoother one kept)
+    track_lambda_c: float = 1e4
     track_lambda_d: float = 1e5  # "track": same for d(v)
     track_smoothing: str = "fixed"  # "fixed": the λ above; "gcv": λ per image by generalised cross-validation
 

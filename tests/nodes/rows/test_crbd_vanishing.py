@@ -52,9 +52,9 @@ def test_pixel_origin_on_a_picture_drawn_as_create_gt_image_draws_it(crbd_dir):
     assert np.median(u - (c + k * d)) == pytest.approx(-CRBD_PIXEL_ORIGIN_PX, abs=0.2)
 
 
-@pytest.mark.parametrize("stem,at_least", [("crop_row_089", 0.95), ("crop_row_001", 0.72)])
+@pytest.mark.parametrize("stem,at_least", [("crop_row_089", 0.95), ("crop_row_001", 0.80)])
 def test_default_detector_on_train_images(crbd_dir, stem, at_least):
-    """Per-image CRDA of `rowpilot eval crbd --split train` (0.9616 and 0.7436), with a margin."""
+    """Per-image CRDA of `rowpilot eval crbd --split train` (0.9612 and 0.8237), with a margin."""
     params, origin = VARIANTS["default"]
     U = detect_image_pattern(_image(crbd_dir, stem), params).central_rows(320) + origin
     assert crda(U, load_matrix(crbd_dir / "GT data" / f"{stem}.crp")) >= at_least
