@@ -79,12 +79,16 @@ def main(node) -> None:
         rows_lost = None
         if has_rows and view is not None:
             r = node.latest("rows")
-            if turn.phase != "none" or (r is not None and r.seq != rows_seq and rows_seen(r)):
-                seen_xy = (view.x_m, view.y_m)  # in a turn the rows are out of view by design
+            if turn.phase != "none":
+                seen_xy = pilot.crop_reach_xy(view)  # in a turn the rows are out of view by design
+            elif r is not None and r.seq != rows_seq and rows_seen(r):
+                # an edge line that sees the crop's end ahead: the crop goes on to there (the edge
+                # node's lines stop ~6 m before it, end_margin and its end state)
+                seen_xy = pilot.crop_reach_xy(view, getattr(r, "crop_end_x_m", None) or 0.0)
             if r is not None:
                 rows_seq = r.seq
             if seen_xy is not None:  # before the rows are first seen the row cannot have ended
-                rows_lost = float(np.hypot(view.x_m - seen_xy[0], view.y_m - seen_xy[1]))
+                rows_lost = pilot.rows_lost_m(seen_xy, view)
         phase = turn.phase
         turn, cmd = pilot.step(turn, view, now_ns, params, rows_lost, fence)
         if cmd.reason in ("row-end", "boundary") and cmd.reason != last_reason:

@@ -238,6 +238,18 @@ def offer(turn: Turn, path: Path | None, view: StateView | None, params: PilotPa
     return Turn(Path(ext, path.stamp_ns), start, end, False, False, turn.turns)
 
 
+def crop_reach_xy(view: StateView, ahead_m: float = 0.0) -> tuple[float, float]:
+    """Where the crop is known to go on to (ENU) when a line is seen: the vehicle's position, or
+    ahead_m further along its heading (an edge line that sees the crop's end, EdgeMsg.crop_end_x_m)."""
+    return (view.x_m + ahead_m * math.cos(view.yaw_rad), view.y_m + ahead_m * math.sin(view.yaw_rad))
+
+
+def rows_lost_m(reach_xy: tuple[float, float], view: StateView) -> float:
+    """Distance driven past reach_xy along the heading (0 while it is still ahead): step's rows_lost_m."""
+    d = (view.x_m - reach_xy[0]) * math.cos(view.yaw_rad) + (view.y_m - reach_xy[1]) * math.sin(view.yaw_rad)
+    return max(0.0, float(d))
+
+
 def outside_boundary(view: StateView, fence, params: PilotParams) -> bool:
     """The vehicle's footprint, boundary_margin_m further on, leaves the field boundary (boundary.py);
     a state without a WGS84 position counts as outside."""

@@ -119,3 +119,14 @@ def test_the_row_end_of_the_last_pass_is_the_end_of_the_job():
     turn, cmd = pilot.step(pilot.Turn(), _view(10.0, 0.0), 0, p, rows_lost_m=0.6)
     assert (cmd.reason, turn.done) == ("done", True)
     assert pilot.step(pilot.Turn(turns=0), _view(10.0, 0.0), 0, PilotParams(passes=2), rows_lost_m=0.6)[1].reason == "row-end"
+
+
+def test_the_crop_is_known_to_reach_where_an_edge_line_saw_its_end():
+    """Distance past the crop's reach along the heading: 0 while ahead (the harvest edge node's lines
+    stop ~6 m before the crop's end; its crop_end_x_m says how far the crop goes on)."""
+    here = _view(130.0, 0.0)
+    reach = pilot.crop_reach_xy(here, 10.0)
+    assert reach == pytest.approx((140.0, 0.0))
+    assert pilot.rows_lost_m(reach, _view(138.0, 0.1)) == 0.0
+    assert pilot.rows_lost_m(reach, _view(142.5, 0.1)) == pytest.approx(2.5)
+    assert pilot.rows_lost_m(pilot.crop_reach_xy(here), _view(130.6, 0.0)) == pytest.approx(0.6)
