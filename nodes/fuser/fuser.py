@@ -94,6 +94,7 @@ class FuserState:
     last_fix_xy: tuple | None = None  # for the yaw initialisation from displacement
     yaw_known: bool = False
     gnss_rejects: int = 0
+    yaw_rejects: int = 0  # consecutive refused HDT / COG yaws (a run of them re-initialises the yaw)
     gnss_refused_from: tuple | None = None  # (x, y, stamp_ns) of the first fix of the current run of refused fixes
     gnss_quality: str = "none"
     gnss_error: tuple = (0.0, math.inf)  # (sigma_m, tau_s) of the GNSS error process in force
@@ -317,6 +318,11 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             # its fixes: every fix refused, the position reset and refused again, 63 times on the
             # UGA track): speed and yaw from the refused run's displacement, yaw rate from its prior
             x, P = _motion_from_refused(x, P, refused_from, z, obs.stamp_ns, float(sigma.max()))
+            if yaw_obs is not None:  # the receiver's own heading beats the displacement's
+                x[model.PSI] = yaw_obs[0]
+                P[model.PSI, :] = 0.0
+                P[:, model.PSI] = 0.0
+                P[model.PSI, model.PSI] = yaw_obs[1] ** 2
             idx = [0, 1, model.G_E, model.G_N]
             P[idx, :] = 0.0
             P[:, idx] = 0.0
@@ -340,7 +346,21 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             st, est, res = _aid_update(st, name, ekf.update_yaw, yaw_obs[0], yaw_obs[1], params)
             results.append((name, res))
             if res.accepted:
-                st = replace(st, est=est, used=_used(st, name, obs.stamp_ns))
+                st = replace(st, est=est, yaw_rejects=0, used=_used(st, name, obs.stamp_ns))
+            elif st.yaw_rejects + 1 >= params.gnss_reset_after:
+                # the receiver has said another heading gnss_reset_after times running: the yaw is
+                # what is wrong (a prediction held too sure through a gap with no command, the
+                # vehicle turned meanwhile), as the position reset above does for the fix
+                x = st.est.x.copy()
+                x[model.PSI] = yaw_obs[0]
+                P = st.est.P.copy()
+                P[model.PSI, :] = 0.0
+                P[:, model.PSI] = 0.0
+                P[model.PSI, model.PSI] = yaw_obs[1] ** 2
+                st = replace(st, est=replace(st.est, x=x, P=P), yaw_rejects=0,
+                             counters=_count(st, "yaw_resets"), used=_used(st, name, obs.stamp_ns))
+            else:
+                st = replace(st, yaw_rejects=st.yaw_rejects + 1)
     elif not st.yaw_known and st.last_fix_xy is not None:
         d = z - np.asarray(st.last_fix_xy)
         if np.hypot(*d) >= max(0.5, 4.0 * float(sigma.max())):

@@ -80,7 +80,10 @@ def drive_turn(params, back_before_count_s=3.0, after_s=15.0, seed=0):
 
 
 def test_lines_seen_against_the_followed_line_are_not_fused_and_the_new_pass_is_followed():
-    st, outs = drive_turn(FuserParams())
+    # the turn here is 20 s with no command at all (a stand-in: a real turn is commanded); the yaw
+    # rate's relaxation to 0 without a command (tau_yaw_rate_free_s) would hold the yaw through it,
+    # which the next test covers, so it is off here and the vision lines are what is tested
+    st, outs = drive_turn(replace(FuserParams(), tau_yaw_rate_free_s=math.inf))
     after = [o for turns, o in outs if turns == 1]
     assert after[-1].line_index == -2 and after[-1].line_direction == -1
     assert abs(after[-1].row_angle_rad) < 0.02  # the rows are on the AB line
@@ -116,3 +119,15 @@ def test_a_rows_offset_slid_by_whole_rows_is_brought_back_and_published_right():
     assert abs(float(st.est.x[5] + st.est.x[9])) < 0.45
     assert max(abs(o.row_offset_m) for o in outs[20:]) < 0.05
     assert max(abs(o.xte_m) for o in outs[20:]) < 0.05
+
+
+def test_a_run_of_refused_receiver_headings_reinitialises_the_yaw():
+    # with the yaw rate held at 0 through 20 s with no command the filter is sure of a yaw the
+    # vehicle left behind: the receiver's heading (HDT) is refused, epoch after epoch. Before the
+    # yaw was re-initialised from such a run, the turn's end was counted with the old yaw and the
+    # new pass followed the wrong way (line_direction +1)
+    st, outs = drive_turn(FuserParams())
+    after = [o for turns, o in outs if turns == 1]
+    assert st.counters.get("yaw_resets", 0) >= 1
+    assert after[-1].line_index == -2 and after[-1].line_direction == -1
+    assert abs(after[-1].row_angle_rad) < 0.02
