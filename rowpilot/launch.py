@@ -251,6 +251,12 @@ class Launcher:
                 if now - last_status >= 0.5:
                     last_status = now
                     status_pub.put(messages.encode(self.status()), encoding=messages.encoding_for(LaunchStatus))
+                    if bus_health_pub is not None:
+                        from rowpilot.security import refusal_health
+
+                        bus_seq += 1
+                        h = refusal_health(refusals, g.namespace, os.getpid(), time.time_ns(), bus_seq)
+                        bus_health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))
                 if now - last_progress >= 1.0:
                     last_progress = now
                     self._report_progress()
@@ -258,12 +264,6 @@ class Launcher:
                                         for n in self.procs):
                     up_s = now - t0
                     self.say("launch", f"every node is up, {up_s:.1f} s after the launch")
-                    if bus_health_pub is not None:
-                        from rowpilot.security import refusal_health
-
-                        bus_seq += 1
-                        h = refusal_health(refusals, g.namespace, os.getpid(), time.time_ns(), bus_seq)
-                        bus_health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))
                 if deadline is not None and now >= deadline:
                     self.say("launch", f"--duration {duration_s:g} s reached (from the launch"
                                        + (f"; every node was up after {up_s:.1f} s)" if up_s is not None else
