@@ -31,6 +31,9 @@ def test_held_for_its_camera_the_world_goes_on_at_real_time_not_in_a_burst(tmp_p
                 f"{g.namespace}/clock", lambda s: arrivals.append((time.monotonic(), s.payload.to_bytes())))
             truth = probe.publisher("sim/truth")
             probe.wait("clock", timeout_s=30)
+            deadline = time.monotonic() + 10  # the probe's own subscriber may see the first tick before this one
+            while not arrivals and time.monotonic() < deadline:
+                time.sleep(0.01)
             end = time.monotonic() + 6.0
             k = 0
             while time.monotonic() < end:  # a slow camera: 2 frames a second of wall time
