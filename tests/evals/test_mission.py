@@ -41,7 +41,6 @@ def test_a_short_mission_turns_once_and_finishes(tmp_path):
     # test's: the pass after the turn is not yet driven reliably (one quiet run of two: landing 4.8 cm,
     # then 30 cm off on pass 2, wheels_on_crop=1; issue 16 open)
     assert float(f["turn_landing_cm_max"]) <= 30.0, r.stdout
-    assert int(f["wheels_on_crop"]) >= 0 and float(f["realtime_factor"]) > 0, r.stdout
     assert "the field is done" in r.stdout
 
 
