@@ -319,10 +319,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             # UGA track): speed and yaw from the refused run's displacement, yaw rate from its prior
             x, P = _motion_from_refused(x, P, refused_from, z, obs.stamp_ns, float(sigma.max()))
             if yaw_obs is not None:  # the receiver's own heading beats the displacement's
-                x[model.PSI] = yaw_obs[0]
-                P[model.PSI, :] = 0.0
-                P[:, model.PSI] = 0.0
-                P[model.PSI, model.PSI] = yaw_obs[1] ** 2
+                x, P = _yaw_set(x, P, *yaw_obs)
             idx = [0, 1, model.G_E, model.G_N]
             P[idx, :] = 0.0
             P[:, idx] = 0.0
@@ -335,12 +332,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
     if yaw_obs is not None:
         name = "hdt" if obs.heading_rad is not None else "cog"
         if not st.yaw_known:
-            x = st.est.x.copy()
-            x[model.PSI] = yaw_obs[0]
-            P = st.est.P.copy()
-            P[model.PSI, :] = 0.0
-            P[:, model.PSI] = 0.0
-            P[model.PSI, model.PSI] = yaw_obs[1] ** 2
+            x, P = _yaw_set(st.est.x.copy(), st.est.P.copy(), *yaw_obs)
             st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True, used=_used(st, name, obs.stamp_ns))
         else:
             st, est, res = _aid_update(st, name, ekf.update_yaw, yaw_obs[0], yaw_obs[1], params)
@@ -351,12 +343,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 # the receiver has said another heading gnss_reset_after times running: the yaw is
                 # what is wrong (a prediction held too sure through a gap with no command, the
                 # vehicle turned meanwhile), as the position reset above does for the fix
-                x = st.est.x.copy()
-                x[model.PSI] = yaw_obs[0]
-                P = st.est.P.copy()
-                P[model.PSI, :] = 0.0
-                P[:, model.PSI] = 0.0
-                P[model.PSI, model.PSI] = yaw_obs[1] ** 2
+                x, P = _yaw_set(st.est.x.copy(), st.est.P.copy(), *yaw_obs)
                 st = replace(st, est=replace(st.est, x=x, P=P), yaw_rejects=0,
                              counters=_count(st, "yaw_resets"), used=_used(st, name, obs.stamp_ns))
             else:
@@ -393,6 +380,15 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                 track = ()
         st = replace(st, first_pass=track)
     return _advance_follow(_carry_follow(st, marks, params), params), results
+
+
+def _yaw_set(x: np.ndarray, P: np.ndarray, yaw: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """x, P (changed in place) with the yaw set to a measured one: its correlations dropped."""
+    x[model.PSI] = yaw
+    P[model.PSI, :] = 0.0
+    P[:, model.PSI] = 0.0
+    P[model.PSI, model.PSI] = sigma**2
+    return x, P
 
 
 def _motion_from_refused(x: np.ndarray, P: np.ndarray, first, z: np.ndarray, stamp_ns: int, sigma_m: float):
