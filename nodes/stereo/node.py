@@ -2,6 +2,7 @@
 mode) -> depth in mm aligned to the rectified left image, that image, and its calibration."""
 from __future__ import annotations
 
+import cv2
 import msgspec
 
 from rowpilot.nodes.stereo.params import StereoParams as Params
@@ -15,9 +16,10 @@ def main(node) -> None:
     left_info = node.wait_for("left_info")
     right_info = node.wait_for("right_info") if "right_info" in node.spec.inputs else None
     rect = rectification(left_info, right_info, p.rectify)
-    sgbm = matcher(p)
+    cv2.setNumThreads(p.threads)
+    m = matcher(p, rect)
     for n, (left, right) in enumerate(node.synced("left", "right")):
-        depth, left_rect = depth_mm(left.data, right.data, rect, sgbm, p.max_depth_m)
+        depth, left_rect = depth_mm(left.data, right.data, rect, m, p.max_depth_m)
         node.frame_output("depth").publish(depth, "16UC1", left.stamp_ns)
         node.frame_output("rgb").publish(left_rect, left.encoding, left.stamp_ns)
         if n % INFO_EVERY == 0:

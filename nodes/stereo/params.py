@@ -1,4 +1,11 @@
-"""Parameters of the stereo node (OpenCV StereoSGBM, Hirschmüller 2008)."""
+"""Parameters of the stereo node (OpenCV StereoSGBM, Hirschmüller 2008).
+
+method "fast" (the default; ours) keeps SGBM and its cost parameters but searches only the
+disparities the mount can see (from T_vehicle_camera, the ground and `crop_height_m`) and matches
+every `row_step`-th row (epipolar lines are rows, so the disparity keeps its full-resolution
+precision); bench/stereo.py measures both against the simulator's truth. method "sgbm" is the full
+search over `num_disparities` at every row.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,3 +28,7 @@ class StereoParams:
     mode: Literal["sgbm", "sgbm_3way", "hh"] = "sgbm_3way"  # 3-way is the fastest full SGBM on a CPU
     max_depth_m: float = param(20.0, gt=0)  # deeper returns are holes (0)
     rectify: bool = True  # False: the pair is already rectified (e.g. the simulator's ideal pair)
+    method: Literal["fast", "sgbm"] = "fast"  # fast: range-limited, row-decimated SGBM (ours); sgbm: full search, every row
+    crop_height_m: float = param(1.0, ge=0)  # fast: tallest thing above the ground to see (soybean, cotton < 1 m at the paper's stages); sets the nearest depth
+    row_step: int = param(2, ge=1)  # fast: match every row_step-th row (area-averaged), rows filled back by nearest
+    threads: int = param(1, ge=1)  # OpenCV threads; 2 where two cores are free

@@ -1,5 +1,10 @@
 """Host-side stereo depth: rectification from the calibration, OpenCV StereoSGBM, depth in mm.
 
+Hirschmüller, "Stereo processing by semiglobal matching and mutual information", IEEE TPAMI 30(2)
+(2008) 328-341, as OpenCV's StereoSGBM implements it. Ours, method "fast": the search covers only
+the disparities the mount can see (`disparity_range`), and every `row_step`-th row is matched
+(rows area-averaged first; epipolar lines are rows, so disparity keeps full-resolution precision).
+
 Depth is aligned to the *rectified* left image; `Rectification.info` is the CameraInfo that goes
 with it (the rectified intrinsics, no distortion, and T_vehicle_camera turned by the rectifying
 rotation), so downstream nodes get a calibration that matches the depth they read.
@@ -55,33 +60,96 @@ def rectification(left: CameraInfo, right: CameraInfo | None, rectify: bool = Tr
     return Rectification(map_l, map_r, f, baseline, info)
 
 
-def matcher(p: StereoParams, channels: int = 1) -> cv2.StereoSGBM:
+def disparity_range(info: CameraInfo, f_px: float, baseline_m: float, crop_height_m: float,
+                    max_depth_m: float, margin_px: int = 2) -> tuple[int, int] | None:
+    """(min_disparity, num_disparities) covering every depth this mount sees between the ground and
+    `crop_height_m` above it, or None where that is unbounded (the camera not above crop_height_m,
+    or no pixel looking down).
+
+    info: the calibration of the image matched (T_vehicle_camera gives the mount; z up, origin on
+    the ground). A pixel's ray r (optical frame, r_z = 1) falls by s = -(R·r)_z metres per metre of
+    depth, so it meets the plane z = c at depth Z = (t_z - c) / s. The nearest depth is the smallest
+    over pixels at c = crop_height_m, the farthest the largest at c = 0 (the ground), or max_depth_m
+    when a pixel sees the horizon. d = f·B/Z, widened by margin_px each way and rounded to SGBM's 16.
+    """
+    T = info.T()
+    height_m = float(T[2, 3])
+    if height_m <= crop_height_m:
+        return None
+    u, v = np.meshgrid(np.r_[np.arange(0, info.width, 8), info.width - 1].astype(np.float64),
+                       np.r_[np.arange(0, info.height, 8), info.height - 1].astype(np.float64))
+    pts = np.stack([u.ravel(), v.ravel()], 1)
+    if any(info.D):
+        n = cv2.undistortPoints(pts.reshape(-1, 1, 2), info.K(), info.dist()).reshape(-1, 2)
+    else:
+        n = np.stack([(pts[:, 0] - info.cx) / info.fx, (pts[:, 1] - info.cy) / info.fy], 1)
+    rays = np.column_stack([n, np.ones(len(n))])
+    fall = -(rays @ T[:3, :3].T)[:, 2]  # metres down per metre of optical depth
+    if not np.any(fall > 0):
+        return None
+    z_near_m = (height_m - crop_height_m) / fall.max()
+    z_far_m = min(max_depth_m, height_m / fall.min()) if np.all(fall > 0) else max_depth_m
+    fb = f_px * baseline_m
+    d_min = max(0, int(np.floor(fb / z_far_m)) - margin_px)
+    d_max = int(np.ceil(fb / z_near_m)) + margin_px
+    return d_min, 16 * int(np.ceil((d_max - d_min + 1) / 16))
+
+
+@dataclass(frozen=True)
+class Matcher:
+    sgbm: cv2.StereoSGBM
+    row_step: int  # every row_step-th row is matched (1: all)
+    min_disparity: int  # px; the search covers [min_disparity, min_disparity + num_disparities)
+    num_disparities: int
+
+
+def matcher(p: StereoParams, rect: Rectification | None = None, channels: int = 1) -> Matcher:
+    """The matcher p asks for. method "fast" with `rect` searches `disparity_range` of the rectified
+    calibration (p's min/num_disparities where that is unbounded, or without rect) on every
+    p.row_step-th row; method "sgbm" searches p's range on every row."""
     bs = p.block_size
-    return cv2.StereoSGBM_create(minDisparity=p.min_disparity, numDisparities=p.num_disparities, blockSize=bs,
+    d0, nd, row_step = p.min_disparity, p.num_disparities, 1
+    if p.method == "fast":
+        row_step = p.row_step
+        limited = (disparity_range(rect.info, rect.f_px, rect.baseline_m, p.crop_height_m, p.max_depth_m)
+                   if rect is not None else None)
+        if limited:
+            d0, nd = limited
+    sgbm = cv2.StereoSGBM_create(minDisparity=d0, numDisparities=nd, blockSize=bs,
                                  P1=p.p1_scale * channels * bs * bs, P2=p.p2_scale * channels * bs * bs,
                                  disp12MaxDiff=p.disp12_max_diff, uniquenessRatio=p.uniqueness_ratio,
                                  speckleWindowSize=p.speckle_window_size, speckleRange=p.speckle_range,
                                  mode=_MODES[p.mode])
+    return Matcher(sgbm, row_step, d0, nd)
 
 
 def _gray(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
 
 
-def depth_mm(left: np.ndarray, right: np.ndarray, rect: Rectification, sgbm: cv2.StereoSGBM,
+def depth_mm(left: np.ndarray, right: np.ndarray, rect: Rectification, m: Matcher,
              max_depth_m: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
     """(depth (H, W) uint16 mm, 0 = hole, aligned to the rectified left; the rectified left image).
 
     left, right: (H, W, 3) bgr8 or (H, W) mono8, the same shape.
-    Z = f·B/d (d in px from SGBM's fixed-point output /16).
+    Z = f·B/d (d in px from SGBM's fixed-point output /16). Disparities outside the matcher's search
+    (nearer than it reaches) come out as holes or as a wrong match inside it.
     """
     if left.shape != right.shape:
         raise ShapeError(f"left and right images differ: {left.shape} vs {right.shape}")
     if rect.map_left is not None:
         left = cv2.remap(left, *rect.map_left, cv2.INTER_LINEAR)
         right = cv2.remap(right, *rect.map_right, cv2.INTER_LINEAR)
-    disp16 = sgbm.compute(_gray(left), _gray(right))  # int16, disparity × 16, negative = invalid
-    valid = disp16 > 0
+    gl, gr = _gray(left), _gray(right)
+    h, w = gl.shape
+    if m.row_step > 1:
+        size = (w, max(1, h // m.row_step))
+        gl = cv2.resize(gl, size, interpolation=cv2.INTER_AREA)
+        gr = cv2.resize(gr, size, interpolation=cv2.INTER_AREA)
+    disp16 = m.sgbm.compute(gl, gr)  # int16, disparity × 16; (min_disparity - 1) × 16 = invalid
+    if m.row_step > 1:
+        disp16 = cv2.resize(disp16, (w, h), interpolation=cv2.INTER_NEAREST)
+    valid = disp16 >= max(1, 16 * m.min_disparity)
     z_mm = np.zeros(disp16.shape, np.float32)
     np.divide(rect.f_px * rect.baseline_m * 1000.0 * 16.0, disp16, out=z_mm, where=valid)
     z_mm[z_mm > max_depth_m * 1000.0] = 0
