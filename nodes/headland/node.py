@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, detect, track_step
+from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, RowLines, detect, track_step
 from rowpilot.nodes.headland.params import HeadlandParams as Params
 from rowpilot.nodes.headland.report import plan, to_message, turn_start_m
 
@@ -28,6 +28,20 @@ def _to_vehicle(xy, s):
     c, n = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
     d = xy - np.array([s.x_east_m, s.y_north_m])
     return np.stack([c * d[:, 0] + n * d[:, 1], -n * d[:, 0] + c * d[:, 1]], 1)
+
+
+def rows_from_state(det, state, p: Params):
+    """`path_rows: state`: the detection with its rows replaced by the fuser's followed line in the
+    vehicle frame (heading -heading_error, crossing the y axis at -xte / cos(heading_error)), so the
+    turn is planned on the line the rover follows; unchanged without a usable line."""
+    if p.path_rows != "state" or state is None or not getattr(state, "valid", False):
+        return det
+    he, xte = getattr(state, "heading_error_rad", None), getattr(state, "xte_m", None)
+    if he is None or xte is None or abs(he) > math.radians(30):
+        return det
+    rows = det.rows
+    return dataclasses.replace(det, rows=RowLines(-he, -xte / math.cos(he), rows.n if rows else 0,
+                                                  rows.centres_m if rows else ()))
 
 
 def turn_params(p: Params, state) -> Params:
@@ -58,8 +72,8 @@ def main(node) -> None:
     for rgb, depth in node.synced("rgb", "depth", slop_ns=5_000_000):
         info = node.latest("info") or info
         calib = Calib.from_info(info)
-        det = run(rgb.data, depth.data, calib)
         state = node.latest("state") if has_state else None
+        det = rows_from_state(run(rgb.data, depth.data, calib), state, p)
         # where the headland line crosses the vehicle's axis, in the field frame: confirmed only
         # where it stays put over frames (confirm_m)
         end_xy = _to_enu(np.array([[det.distance_m, 0.0]]), state)[0] if state is not None and det.detected else None

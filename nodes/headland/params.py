@@ -70,6 +70,7 @@ class HeadlandParams:
     confirm_frames: int = 2  # seed 003 §7.4 machine (nodes/edge): frames agreeing before a change; ours
 
     # --- §2.5 turn path
+    path_rows: Literal["camera", "state"] = "state"  # the rows the turn is planned on: camera, this node's own row lines (§2.4, as printed); state, the fuser's followed line when `state` carries one (GNSS heading and the main camera's rows over many frames: the camera's are ±2° frame to frame, ±0.5 m of landing 15 m on); ours
     r_min_m: float = 5.0  # R_min, eq. (21); the paper gives none: rowpilot.sim's rover turns 4.20 m at 35°, plus slew margin, ours
     turn: Literal["auto", "left", "right", "alternate-left", "alternate-right"] = "auto"  # auto: the side of X_W, eqs. (22)-(24); alternate-*: that side while the fuser's line is driven along its direction, the other after a turn (a field driven pass by pass; needs `state`)
     row_spacing_m: float = 1.1  # lateral step to the next row: the ridge spacing of §2.2 (1.100 m base)
@@ -107,6 +108,8 @@ class HeadlandParams:
                                      f"{self.bare_max_height_m}, {self.crop_min_height_m}")
         if not (0.0 < self.rows_agree_frac <= 1.0):
             bad("rows_agree_frac", f"expected in (0, 1], found {self.rows_agree_frac}")
+        if self.path_rows not in ("camera", "state"):
+            bad("path_rows", f"expected 'camera' or 'state', found {self.path_rows!r}")
         if self.end_method not in ("rows", "bands"):
             bad("end_method", f"expected 'rows' or 'bands', found {self.end_method!r}")
         if self.turn not in ("auto", "left", "right", "alternate-left", "alternate-right"):

@@ -81,3 +81,29 @@ def test_held_path_round_trips_through_the_field_frame_and_follows_the_rover():
     # 2 m further along its heading, the same path lies 2 m closer in the vehicle frame
     s1 = SimpleNamespace(x_east_m=12.0 + 2 * np.cos(0.7), y_north_m=-3.0 + 2 * np.sin(0.7), yaw_rad=0.7)
     np.testing.assert_allclose(_to_vehicle(held, s1), P - [2.0, 0.0], atol=1e-12)
+
+
+def test_the_turn_is_planned_on_the_fusers_line_not_the_cameras_rows():
+    """path_rows "state": with the camera's rows 2° off, the bulb still starts (lead_m = 3 m past
+    the row end) on the fuser's line, 5 cm right of the rover; "camera" keeps the 2° (the paper's
+    rows: 0.34 m left there), and a state without a line leaves the camera's."""
+    from types import SimpleNamespace
+
+    from rowpilot.nodes.headland.detect import Detection, RowLines
+    from rowpilot.nodes.headland.node import Params, rows_from_state
+    from rowpilot.nodes.headland.report import plan
+
+    det = Detection(True, distance_m=6.0, p_vehicle=np.array([6.0, 0.0, 0.0]), rows_seen=True,
+                    rows=RowLines(np.radians(2.0), 0.03, 4))
+
+    def bulb_start_y(p, state):
+        pts = plan(rows_from_state(det, state, p), p).points
+        out = pts[:int(np.argmax(pts[:, 0]))]                  # the way out, not the way back
+        return float(out[int(np.argmin(np.abs(out[:, 0] - 9.0))), 1])
+
+    line = SimpleNamespace(valid=True, xte_m=0.05, heading_error_rad=0.0)
+    assert bulb_start_y(Params(turn="left"), line) == pytest.approx(-0.05, abs=0.005)
+    camera = bulb_start_y(Params(turn="left", path_rows="camera"), line)
+    assert camera == pytest.approx(0.03 + 9.0 * np.tan(np.radians(2.0)), abs=0.01)
+    no_line = SimpleNamespace(valid=True, xte_m=None, heading_error_rad=None)
+    assert bulb_start_y(Params(turn="left"), no_line) == camera
