@@ -21,6 +21,10 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("hz",): ("rowpilot.tools:hz_main", "measure the rate of a key"),
     ("run",): ("rowpilot.node:run_main", "run one node module by hand, outside a graph"),
     ("secrets",): ("rowpilot.security:secrets_main", "make the credentials (and certificates) of a secure graph"),
+    # the operator (a person supervising the rover)
+    ("stop",): ("rowpilot.operator:stop_main", "stop the rover (steering off, speed 0), held until resume"),
+    ("pause",): ("rowpilot.operator:pause_main", "pause the rover: slow to a halt, keep the plan, until resume"),
+    ("resume",): ("rowpilot.operator:resume_main", "undo the stops and pauses in force that this command sees"),
     # swarm
     ("router",): ("rowpilot.swarm.router:main", "a Zenoh router linking rovers and a base station"),
     ("base",): ("rowpilot.swarm.base:main", "the base station: rovers by liveliness, their state and tracks"),

@@ -67,6 +67,7 @@ class Launcher:
         self.health: dict[str, tuple[float, Health]] = {}
         self._shown_state: dict[str, str] = {}
         self.session = None
+        self.operator = None  # the operator's latch (rowpilot.operator.OperatorLatch), with the hub session
 
     # -- output --------------------------------------------------------------------------------
 
@@ -206,7 +207,15 @@ class Launcher:
                                        restarts=p.restart_count, last_exit=p.last_exit,
                                        command=p.decl.run or " ".join(p.decl.cmd or [])))
         return LaunchStatus(stamp_ns=time.time_ns(), graph=self.graph.file, profile=self.graph.profile,
-                            launcher_pid=os.getpid(), nodes=procs)
+                            launcher_pid=os.getpid(), nodes=procs,
+                            operator=self.operator.state() if self.operator is not None else None)
+
+    def _on_operator(self, latch, cmd, outcome: str) -> None:
+        """An operator's command changed the latch: said at once (who, when, why)."""
+        self.say("launch", f"operator: {outcome}" + (f" ({cmd.command} from {cmd.operator})"
+                                                     if cmd is not None and outcome.startswith("refused") else "")
+                 + f"; the rover is {'STOPPED' if latch.mode == 'stop' else 'PAUSED' if latch.mode == 'pause' else 'free to drive'}"
+                 + (f": {latch.last}" if latch.mode != "run" else ""))
 
     # -- lifetime ------------------------------------------------------------------------------
 
@@ -227,6 +236,10 @@ class Launcher:
             refusals.start()
             hub_bus = replace(g.bus, zenoh={"access_control": security.acl_for_graph(g), **g.bus.zenoh})
         self.session = open_session(hub_bus, hub=True)
+        from rowpilot.operator import OperatorLatch
+
+        # the operator's latch lives as long as the graph: a node restarted after a stop asks it
+        self.operator = OperatorLatch(self.session, g.namespace, "launch", answer=True, on_change=self._on_operator)
         health_sub = self.session.declare_subscriber(full_key(g.namespace, "node/*/health"), self._on_health)
         status_pub = self.session.declare_publisher(full_key(g.namespace, "launch/status"))
         bus_health_pub = self.session.declare_publisher(full_key(g.namespace, "node/bus/health")) if refusals else None
@@ -277,6 +290,7 @@ class Launcher:
             self._stop.set()
             self.shutdown()
             health_sub.undeclare()
+            self.operator.close()
             alive.undeclare()
             self.session.close()
         failed = [p.decl.name for p in self.procs.values() if p.state in ("failed", "gave-up")]

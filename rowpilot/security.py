@@ -7,6 +7,7 @@ A graph turns this on with `bus.secure` (the `secure` profile of graph.yaml):
         users: secrets/users.txt      # `user:password` lines: the Zenoh usrpwd dictionary (mode 0600)
         tls: {ca: secrets/ca.pem, cert: secrets/rover.pem, key: secrets/rover.key}   # tls/ links
         viewers: [tools, base]        # users that may read (never steer/cmd) but publish nothing
+        operators: [operator]         # users that may also put operator/cmd (stop, pause, resume)
 
 What changes (rowpilot.bus.zenoh_config calls `session_entries`):
 - The launcher's hub session becomes a Zenoh *router*; every node is a *client* of it and listens on
@@ -19,7 +20,10 @@ What changes (rowpilot.bus.zenoh_config calls `session_entries`):
   put exactly its outputs (and its own `node/<name>/...` health and log), subscribe exactly its
   inputs (and the driven `clock`); only the node whose outputs name `steer/cmd` (the pilot) may put
   it, only the nodes whose inputs name it may receive it. Viewers may subscribe to anything under the
-  namespace except `steer/cmd`. A link to another machine must be TLS (`tls/` endpoints in
+  namespace except `steer/cmd`. Only the operators (`bus.secure.operators`, default `operator`, the
+  user `rowpilot stop | pause | resume` log in as) may put `operator/cmd`; they read what a viewer
+  reads. Every node may receive `operator/cmd` and ask the launcher's `operator/state`, so that
+  whichever node obeys an operator can. A link to another machine must be TLS (`tls/` endpoints in
   `bus.connect`, certificates from `tls`): it may read the namespace (not `steer/cmd`) and put
   nothing; a plain tcp link to another machine matches no subject and gets nothing.
 - Refusals are counted: the launcher reads Zenoh's own log of its access-control decisions and
@@ -46,8 +50,12 @@ from rowpilot.errors import ConfigError, MissingExtraError
 
 LAUNCH_USER = "launch"
 TOOLS_USER = "tools"
+OPERATOR_USER = "operator"  # `rowpilot stop | pause | resume` log in as this user (issue 19)
 DEFAULT_VIEWERS = ("tools", "base")
+DEFAULT_OPERATORS = (OPERATOR_USER,)
 PROTECTED = ("steer/cmd",)  # keys a viewer or an uplink never sees, relative to the namespace
+OPERATOR_CMD = "operator/cmd"  # only the operators may put it (rowpilot.operator)
+OPERATOR_STATE = "operator/state"  # the launcher's latch, a queryable every node and operator may ask
 
 # Zenoh's log: what the launcher needs to see of it to count refusals (see RefusalCounter).
 LOG_FILTER = ("warn,zenoh::net::routing::interceptor::access_control=trace,"
@@ -95,8 +103,9 @@ def write_users(path: str | os.PathLike, users: Iterable[str], existing: dict[st
 def graph_users(graph, viewers: Iterable[str] | None = None) -> list[str]:
     """Every user a graph's processes log in as: the launcher, each node, the viewers."""
     v = list(viewers if viewers is not None else graph.bus.secure.get("viewers", DEFAULT_VIEWERS))
+    ops = [u for u in graph.bus.secure.get("operators", DEFAULT_OPERATORS) if u not in v]
     up = [graph.bus.secure["uplink_user"]] if graph.bus.secure.get("uplink_user") else []
-    return [LAUNCH_USER, *up, *[d.name for d in graph.nodes], *[u for u in v if u != LAUNCH_USER]]
+    return [LAUNCH_USER, *up, *[d.name for d in graph.nodes], *[u for u in [*v, *ops] if u != LAUNCH_USER]]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -194,12 +203,19 @@ def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
     # a publisher learns who subscribes (a client sends only what someone asked for): metadata only
     rules = [_rule("learn-subs", ["declare_subscriber"], "egress", everything)]
     subjects, policies = [], []
+    # operator commands: every node may hear them and ask the launcher what is in force
+    op_cmd, op_state = full_key(ns, OPERATOR_CMD), full_key(ns, OPERATOR_STATE)
+    rules.append(_rule("op-hear", ["declare_subscriber"], "ingress", [op_cmd]))
+    rules.append(_rule("op-recv", ["put"], "egress", [op_cmd]))
+    rules.append(_rule("op-ask", ["query"], "ingress", [op_state]))
+    rules.append(_rule("op-answer", ["reply"], "egress", [op_state]))
+    hear = ["op-hear", "op-recv", "op-ask", "op-answer"]
     for d in graph.nodes:
         puts, subs = node_keys(graph, d)
         rid = f"n-{d.name}"
         rules.append(_rule(f"{rid}-put", ["put", "delete"], "ingress", puts))
         rules.append(_rule(f"{rid}-token", ["liveliness_token"], "ingress", puts))
-        ids = [f"{rid}-put", f"{rid}-token", "learn-subs"]
+        ids = [f"{rid}-put", f"{rid}-token", "learn-subs", *hear]
         if subs:
             rules.append(_rule(f"{rid}-sub", ["declare_subscriber"], "ingress", subs))
             rules.append(_rule(f"{rid}-recv", ["put", "delete"], "egress", subs))
@@ -219,6 +235,11 @@ def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
         rules.append(_rule("viewer-put", ["put"], "ingress", viewer_puts))
         subjects.append({"id": "viewers", "usernames": v})
         policies.append({"rules": reader_rules + ["viewer-put"], "subjects": ["viewers"]})
+    ops = [u for u in graph.bus.secure.get("operators", DEFAULT_OPERATORS)]
+    if ops:
+        rules.append(_rule("operator-put", ["put"], "ingress", [op_cmd]))
+        subjects.append({"id": "operators", "usernames": ops})
+        policies.append({"rules": reader_rules + hear + ["operator-put", "learn-subs"], "subjects": ["operators"]})
     subjects.append({"id": "uplink", "link_protocols": ["tls"]})
     policies.append({"rules": reader_rules, "subjects": ["uplink"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
@@ -230,6 +251,11 @@ def check_acl(graph) -> list[str]:
     from rowpilot.bus import full_key
 
     problems = []
+    op = full_key(graph.namespace, OPERATOR_CMD)
+    for d in graph.nodes:
+        if op in d.outputs.values():
+            problems.append(f"node {d.name} outputs {op}: a secure graph lets only the operators "
+                            f"(bus.secure.operators) put it, so its puts will be refused")
     for k in PROTECTED:
         key = full_key(graph.namespace, k)
         pubs = [d.name for d in graph.nodes if key in d.outputs.values()]

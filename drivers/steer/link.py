@@ -6,13 +6,16 @@ SteerStatus; tests pass the same over a real pty pair.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from rowpilot.drivers.gnss.port import ReconnectingPort
 from rowpilot.drivers.steer import protocol
 from rowpilot.drivers.steer.watchdog import Command, WatchdogParams, WatchState, step
 from rowpilot.messages.steer import SteerCmd, SteerStatus
+
+
+OPERATOR_STOP = Command(0.0, 0.0, False)  # what an operator's stop writes: steer off, speed 0 (protocol.stop_frame)
 
 
 @dataclass(frozen=True)
@@ -78,8 +81,13 @@ class SteerLink:
 
     def run(self, latest_cmd: Callable[[], SteerCmd | None], now_ns: Callable[[], int],
             sleep: Callable[[float], None], stopping: Callable[[], bool],
-            publish_status: Callable[[SteerStatus], None] | None = None) -> None:
+            publish_status: Callable[[SteerStatus], None] | None = None,
+            operator_stop: Callable[[], bool] | None = None) -> None:
+        """operator_stop: True while an operator's stop is in force (rowpilot.operator): the stop goes
+        out at once and every frame is a stop, whatever the pilot commands, until it is False again;
+        the pilot's commands still feed the watchdog meanwhile (a dead pilot still trips it)."""
         seen = None
+        held = False
         status_period_ns = round(1e9 / self.params.status_rate_hz)
         watchdog_ns = round(self.watchdog.watchdog_s * 1e9)
         next_status = now_ns()
@@ -96,6 +104,13 @@ class SteerLink:
                         fresh = Command(msg.steer_angle_rad, msg.speed_mps, msg.steer_on, xte)
                     else:  # refused: it does not refresh the watchdog either
                         self.bad_commands += 1
+                if operator_stop is not None:
+                    was, held = held, operator_stop()
+                    if held and fresh is not None:
+                        fresh = OPERATOR_STOP  # the pilot's command keeps the watchdog fed, as a stop
+                    if held and not was:
+                        # the stop now, not at the next slot; the watchdog's clock runs on
+                        self.state = replace(self.state, cmd=OPERATOR_STOP, next_due_ns=None)
                 self.state, frame = step(self.state, now, fresh, self.watchdog)
                 if frame is not None:
                     self._write(frame)

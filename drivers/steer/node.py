@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from rowpilot.drivers.gnss.port import ReconnectingPort
 from rowpilot.drivers.steer.link import LinkParams, SteerLink
 from rowpilot.drivers.steer.watchdog import WatchdogParams
+from rowpilot import operator as operator_cmd
 from rowpilot.params import param
 
 
@@ -28,13 +29,17 @@ def main(node) -> None:
                             log=node.log, sleep=node.sleep)
     link = SteerLink(port, WatchdogParams(params.rate_hz, params.watchdog_s, params.send_on_command),
                      LinkParams(status_timeout_s=params.status_timeout_s))
+    # an operator's stop (operator/cmd, rowpilot.operator) is written at once and held until resumed;
+    # a driver (re)started after a stop learns it from the launcher before it opens the port
+    operator = operator_cmd.for_node(node)
     counted = {"frames_sent": 0, "write_failures": 0, "status_frames": 0, "bad_frames": 0,
                "watchdog_trips": 0, "port_losses": 0, "bad_commands": 0}
 
     def publish_status(status) -> None:
         node.publish("status", status)
         # health tells the truth: a live command went stale and the vehicle is held stopped
-        node.report_state("watchdog-tripped" if link.state.tripped and link.state.trips else None)
+        node.report_state("operator-stop" if operator.mode == "stop" else
+                          "watchdog-tripped" if link.state.tripped and link.state.trips else None)
         now = {"frames_sent": link.frames_sent, "write_failures": link.write_failures,
                "status_frames": link.status_frames, "bad_frames": link.bad_frames,
                "watchdog_trips": link.state.trips, "port_losses": port.losses,
@@ -44,5 +49,8 @@ def main(node) -> None:
                 node.count(k, v - counted[k])
                 counted[k] = v
 
-    link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.sleep, lambda: node.stopping,
-             publish_status)
+    try:
+        link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.sleep, lambda: node.stopping,
+                 publish_status, operator_stop=lambda: operator.mode == "stop")
+    finally:
+        operator.close()

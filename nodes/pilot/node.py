@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from rowpilot import operator as operator_cmd
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.nodes.pilot import boundary, pilot
+from rowpilot.nodes.pilot.operator import Pause, obey
 from rowpilot.nodes.pilot.params import PilotParams as Params
 
 
@@ -64,11 +66,18 @@ def main(node) -> None:
     last_pub_ns, last_state = None, None
     # poll fast, publish on a new state (low latency) and at least every 1/rate_hz (stale -> stop)
     poll_s = 1.0 / params.poll_hz if params.react_to_state else 1.0 / params.rate_hz
+    # the operator's stop / pause (operator/cmd; nodes/pilot/operator.py), learnt from the launcher
+    # before the first command: a pilot restarted after a stop comes back stopped
+    operator = operator_cmd.for_node(node)
+    op_mode, pause, last_speed = operator.mode, Pause(), 0.0
     for now_ns in node.every(poll_s):
         msg = node.latest("state")
         new_state = msg is not None and (msg.stamp_ns, msg.seq) != last_state
-        if not new_state and last_pub_ns is not None and now_ns - last_pub_ns < period_ns - poll_s * 0.5e9:
+        op_changed = operator.mode != op_mode  # a command at once, not at the next period
+        if not new_state and not op_changed and last_pub_ns is not None \
+                and now_ns - last_pub_ns < period_ns - poll_s * 0.5e9:
             continue
+        op_mode = operator.mode
         if msg is not None:
             last_state = (msg.stamp_ns, msg.seq)
         view = None if msg is None else state_view(msg)
@@ -98,6 +107,8 @@ def main(node) -> None:
         if turn.phase != phase:
             node.count(f"turn_{turn.phase}")
         fresh_state = msg is not None and cmd.reason not in ("stale", "no-state")
+        cmd, pause = obey(cmd, op_mode, pause, now_ns, last_speed, params.pause_decel_mps2)
+        last_speed = cmd.speed_mps
         node.publish("cmd", to_message(cmd, msg.stamp_ns if fresh_state else now_ns))
         last_pub_ns = now_ns
         if cmd.reason != "ok":

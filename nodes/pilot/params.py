@@ -45,6 +45,7 @@ class PilotParams:
     slow_sigma_m: float = param(0.10, gt=0)  # cross-track sigma above which the pilot slows down, ours
     stop_sigma_m: float = param(0.30, gt=0)  # ... and at which it stops (well inside half a 76 cm row), ours
     min_speed_fraction: float = param(0.3, ge=0, le=1)  # slowest fraction of speed_mps while still moving, ours
+    pause_decel_mps2: float = param(0.5, gt=0)  # an operator's pause slows the rover at this rate (3 km/h to 0 in 1.7 s), ours
     headland_stale_s: float = 2.0  # a pending headland path older than this is dropped (a turn under way is held), ours
     path_end_stop_m: float = 0.3  # stop this close to the end of a headland path (no line, or no line after the turn), ours
     headland_hold_m: float = 8.0  # ... except within this of the turn's start (the row end is out of view by then), ours

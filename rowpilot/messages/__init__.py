@@ -60,6 +60,8 @@ KEY_TYPES: dict[str, str] = {
     "state": "State",
     "steer/cmd": "SteerCmd",
     "steer/status": "SteerStatus",
+    "operator/cmd": "OperatorCmd",  # stop / pause / resume from a person (rowpilot.operator)
+    "operator/state": "OperatorState",  # the launcher's answer to a query: the holds in force
     "sim/truth": "Truth",
     "sim/pose": "SimPose",  # the simulated vehicle's true state (sim_steer): recorded for rowpilot eval session
     "clock": "Clock",
@@ -118,4 +120,5 @@ from rowpilot.messages import edge as _edge  # noqa: E402,F401
 from rowpilot.messages import headland as _headland  # noqa: E402,F401
 from rowpilot.messages import state as _state  # noqa: E402,F401
 from rowpilot.messages import steer as _steer  # noqa: E402,F401
+from rowpilot.messages import operator as _operator  # noqa: E402,F401
 from rowpilot.messages import sim as _sim  # noqa: E402,F401

@@ -4,6 +4,7 @@ from __future__ import annotations
 import msgspec
 
 from rowpilot.messages import Message, register
+from rowpilot.messages.operator import OperatorState
 
 
 @register
@@ -61,6 +62,9 @@ class LaunchStatus(Message, frozen=True):
     profile: str | None
     launcher_pid: int
     nodes: list[ProcessStatus]
+    # the operator's latch (rowpilot.operator): mode, the stops and pauses in force (who, when,
+    # why), the latest change; None from a launcher before issue 19
+    operator: OperatorState | None = None
 
 
 @register

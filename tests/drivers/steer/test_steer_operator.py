@@ -1,0 +1,103 @@
+"""An operator's stop reaches the steering module: `rowpilot stop` in one process, the steer driver
+in another (a real launcher, a real hub, a real pty), the pilot's commands still coming."""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from rowpilot.drivers.steer import protocol
+from rowpilot.messages import encode, encoding_for
+from rowpilot.messages.common import Health, LaunchStatus
+from rowpilot.messages.steer import SteerCmd
+from rowpilot.testing import BusProbe, launch_graph
+
+GRAPH = """
+namespace: test/op
+nodes:
+  - name: steer
+    run: rowpilot.drivers.steer
+    params: {{port: "{port}"}}
+    inputs: {{cmd: steer/cmd}}
+    outputs: {{status: steer/status}}
+    restart: {{policy: on-failure, backoff_s: 0.2}}
+"""
+
+
+class Pilot:
+    """Driving commands at 20 Hz (2 deg left, 1.5 m/s), as a pilot would, until stopped."""
+
+    def __init__(self, probe: BusProbe):
+        self.pub, self.stop, self.k = probe.publisher("steer/cmd"), threading.Event(), 0
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.thread.start()
+
+    def run(self):
+        while not self.stop.wait(0.05):
+            self.k += 1
+            cmd = SteerCmd(stamp_ns=time.time_ns(), seq=self.k, steer_angle_rad=math.radians(2.0), speed_mps=1.5,
+                           steer_on=True)
+            self.pub.put(encode(cmd), encoding=encoding_for(SteerCmd))
+
+
+def frames_for(pty, seconds):
+    state, out = protocol.ParserState(), []
+    for t, data in pty.read_for(seconds):
+        state, frames, _ = protocol.parse(state, data)
+        out += [(t, f) for f in frames]
+    return out
+
+
+def operator(command, hub, *args, pty=None, after_s=0.6):
+    """Run `rowpilot COMMAND`; with pty, read the frames meanwhile and for after_s once it returned.
+    Returns (the process, the frames read after it returned)."""
+    p = subprocess.Popen([sys.executable, "-m", "rowpilot", command, "--hub", hub, "--rover", "test/op",
+                          "--operator", "ann@test", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    while pty is not None and p.poll() is None:
+        frames_for(pty, 0.02)  # the frames written before it returned (the stop may come first)
+    out, _ = p.communicate(timeout=30)
+    p.stdout_text = out
+    return p, (frames_for(pty, after_s) if pty is not None else [])
+
+
+def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_resume(tmp_path, linked_pty):
+    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+            BusProbe(g.hub, g.namespace, ["node/steer/health", "launch/status"]) as probe:
+        probe.wait("node/steer/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
+        pilot = Pilot(probe)
+        try:
+            assert any(f.steer_on for _, f in frames_for(linked_pty, 0.5))  # driving
+            r, held = operator("stop", g.hub, "--reason", "fence down", pty=linked_pty)
+            sent_by = time.monotonic()
+            assert r.returncode == 0, r.stdout_text
+            assert "test/op: STOPPED (held by stop by ann@test" in r.stdout_text and "fence down" in r.stdout_text
+            # once it is confirmed every frame is a stop, although the pilot keeps commanding
+            assert held and all(not f.steer_on and f.speed_kmh == 0 for _, f in held), held[:3]
+            assert len(held) >= 5  # at the module's rate, not silence
+            st = probe.wait("launch/status", timeout_s=5, where=lambda s: isinstance(s, LaunchStatus)
+                            and s.operator is not None and s.operator.mode == "stop")
+            hold = st.operator.holds[0]
+            assert (hold.operator, hold.reason, hold.via) == ("ann@test", "fence down", "cli")
+            assert time.time_ns() - hold.stamp_ns < (time.monotonic() - sent_by + 30) * 1e9
+            h = probe.wait("node/steer/health", timeout_s=5, where=lambda h: isinstance(h, Health)
+                           and h.state == "operator-stop")
+            assert h.counters.get("operator_stop") == 1
+
+            # the driver dies and comes back: it learns the stop before it writes anything
+            os.kill(h.pid, signal.SIGKILL)
+            g.wait_output("steer: restarting", timeout_s=10)
+            probe.wait("node/steer/health", timeout_s=30, where=lambda x: isinstance(x, Health) and x.pid != h.pid
+                       and x.state == "operator-stop")
+            after = frames_for(linked_pty, 0.6)
+            assert after and all(not f.steer_on for _, f in after)
+            assert "operator: stop in force since before this start" in g.output()
+
+            r, back = operator("resume", g.hub, "--reason", "clear", pty=linked_pty)
+            assert r.returncode == 0 and "test/op: running" in r.stdout_text, r.stdout_text
+            assert any(f.steer_on and f.speed_kmh == 5.4 for _, f in back)
+        finally:
+            pilot.stop.set()
