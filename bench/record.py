@@ -1,18 +1,24 @@
 """Recorder and replay throughput: 1280x720 colour + depth at 30 Hz over Zenoh.
 
-    python bench/record.py [--seconds 10] [--repeats 3]
+    python bench/record.py [--seconds 10] [--repeats 3] [--image-format jpeg] [--depth-format auto]
 
 A camera-like publisher process sends 720p bgr8 + 16UC1 frames (real BoniRob JAI colour cut to
 720p and Kinect depth scaled to 720p, from ../shared/data/bonirob, each frame shifted so no two are
 alike; synthetic frames where the data is absent) and a CameraInfo at 30 Hz for `--seconds`;
-`rowpilot record` records them (auto codec per channel). Reported per run and as the median:
-frame pairs recorded per second, MB/s into the file, drops (recorder queue drops + sequence gaps),
-the recorder's CPU, the codecs it chose, and the publisher's worst put() time (it must never be held
-up). Then `rowpilot replay --rate 0` publishes the recording into a subscriber as fast as it takes
+`rowpilot record --image-format jpeg` records them (the field-day setting: colour JPEG, depth
+lossless as zdepth, zstd over row differences, plus its 2 Hz preview; `--image-format raw` for the
+lossless RawImage of both, `--depth-format zdepth-lossy` for the 1 % depth grid). Reported per run
+and as the median: frame pairs recorded per second, MB/s into the file, drops (recorder queue drops +
+sequence gaps), the recorder's CPU while the frames came (CPU seconds from just before the publisher
+starts to its end, over the publishing time: its start-up is not counted, its idle waiting is),
+the codecs it chose, the publisher's worst put() time (it must never be held up), and the recorded
+depth against the published depth (bit-exact frames, or the relative error). Then `rowpilot replay --rate 0` publishes the recording into a subscriber as fast as it takes
 it: recorded seconds per wall second. Deterministic replay through a 3-node graph needs the runtime
 (rowpilot.launch); until it exists, deterministic_fps prints as nan.
 
-Last line: `summary: record_fps_720p_rgbd=<x> record_drops=<n> replay_realtime_x=<x> deterministic_fps=<x>`.
+Last line: `summary: record_mb_per_s_720p30=<x> record_cpu_cores=<x> record_drops=<n> replay_realtime_x=<x>
+record_fps_720p_rgbd=<x> depth_err_pct_max=<x> deterministic_fps=<x>` (`--det-frames 0` skips the
+deterministic runs: nan).
 """
 from __future__ import annotations
 
@@ -129,17 +135,44 @@ def publisher_main(endpoint: str, seconds: float, rate_hz: float, transport: str
 
 
 # -- the runs ------------------------------------------------------------------------------------------
-def one_record(endpoint: str, session, out: str, seconds: float, transport: str, exclusive: bool) -> dict:
+def depth_check(path: str, transport: str) -> dict:
+    """The recorded depth frames against those published: the publisher's frame i is frames()[1][i % 30];
+    its seq is i over shared memory (FramePublisher counts from 0), i + 1 over Zenoh."""
+    from rowpilot.recorder.reader import McapReader
+    from rowpilot.recorder.replay import outgoing
+    from rowpilot.messages.camera import unpack_frame
+
+    _, sent, _ = frames(30)
+    exact, n, worst, med = 0, 0, 0.0, []
+    with McapReader(path) as rd:
+        for m in rd.messages(topics={f"{NS}/camera/depth"}):
+            f = unpack_frame(outgoing(m).payload)
+            ref = sent[(f.seq - (transport != "shm")) % len(sent)]
+            n += 1
+            if np.array_equal(f.data, ref):
+                exact += 1
+                continue
+            v = ref > 0
+            rel = np.abs(f.data[v].astype(np.float64) - ref[v]) / ref[v] * 100
+            worst = max(worst, float(rel.max()))
+            med.append(float(np.median(rel)))
+    return {"frames": n, "exact": exact, "err_pct_max": worst, "err_pct_median": statistics.median(med) if med else 0.0}
+
+
+def one_record(endpoint: str, session, out: str, seconds: float, transport: str, exclusive: bool,
+               image_format: str, depth_format: str) -> dict:
     import psutil
 
     from rowpilot.recorder.testkit import wait_recorder_ready
 
     extra = ["--namespace", NS] if transport == "shm" else []
     extra += ["--frames-exclusive"] if exclusive else []
+    extra += ["--image-format", image_format, "--depth-format", depth_format]
     rec = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "record", "-o", out, "--connect", endpoint,
                             *extra, f"{NS}/**"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_recorder_ready(session)
+        cpu0 = psutil.Process(rec.pid).cpu_times()
         pub = subprocess.run([sys.executable, __file__, "--publisher", endpoint, "--seconds", str(seconds),
                               "--transport", transport],
                              capture_output=True, text=True, timeout=seconds + 120)
@@ -168,11 +201,11 @@ def one_record(endpoint: str, session, out: str, seconds: float, transport: str,
            for k in (rgb, depth)}
     return {"pairs": pairs, "published": p["published"], "fps": pairs / p["wall_s"], "drops": drops, "how": how,
             "mb_per_s": size / 1e6 / p["wall_s"], "raw_mb_per_s": (W * H * 5) * pairs / 1e6 / p["wall_s"],
-            "recorder_cpu": (cpu.user + cpu.system) / p["wall_s"], "recorder_rss_mb": rss / 1e6,
+            "recorder_cpu": (cpu.user + cpu.system - cpu0.user - cpu0.system) / p["wall_s"], "recorder_rss_mb": rss / 1e6,
             "publisher_late": p["late"], "put_max_ms": p["put_max_ms"],
             "codecs": {g: c["codec"] for g, c in codecs.items() if isinstance(c, dict)},
             "downgraded_chunks": codecs.get("downgraded_chunks", 0),
-            "duration_s": info.duration_s}
+            "duration_s": info.duration_s, "depth": depth_check(out, transport)}
 
 
 def one_replay(endpoint: str, session, path: str, expected: int) -> dict:
@@ -258,7 +291,9 @@ def main(argv=None) -> int:
     ap.add_argument("--transport", choices=["shm", "zenoh"], default="shm",
                     help="frames through shared memory (rowpilot.frames, the runtime's path) or plain Zenoh puts")
     ap.add_argument("--exclusive", action="store_true", help="record with --frames-exclusive (shm only)")
-    ap.add_argument("--det-frames", type=int, default=90, help="720p frame pairs through the 3-node graph")
+    ap.add_argument("--det-frames", type=int, default=90, help="720p frame pairs through the 3-node graph (0: skip)")
+    ap.add_argument("--image-format", default="jpeg", choices=["raw", "jpeg", "png"])
+    ap.add_argument("--depth-format", default="auto", choices=["auto", "raw", "png", "zdepth", "zdepth-lossy"])
     a = ap.parse_args(argv)
     if a.publisher:
         publisher_main(a.publisher, a.seconds, 30.0, a.transport)
@@ -270,18 +305,20 @@ def main(argv=None) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = open_session(BusConfig(hub=endpoint), hub=True)
     _, _, source = frames(1)
-    print(f"frames: {source}; {a.transport}{' exclusive' if a.exclusive else ''}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
+    print(f"frames: {source}; {a.transport}{' exclusive' if a.exclusive else ''}; --image-format {a.image_format} "
+          f"--depth-format {a.depth_format}; {a.repeats} x {a.seconds:.0f} s at 30 Hz; machine: {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f} (shared with other work)")
     runs, replays = [], []
     tmp = tempfile.mkdtemp(prefix="rowpilot-bench-record-")
     for k in range(a.repeats):
         out = os.path.join(tmp, f"run{k}.mcap")
-        r = one_record(endpoint, session, out, a.seconds, a.transport, a.exclusive)
+        r = one_record(endpoint, session, out, a.seconds, a.transport, a.exclusive, a.image_format, a.depth_format)
         runs.append(r)
         print(f"record run {k}: {r['pairs']}/{r['published']} pairs, {r['fps']:.2f} fps, drops {r['drops']} {r['how']}, "
               f"{r['mb_per_s']:.1f} MB/s into the file ({r['raw_mb_per_s']:.0f} MB/s raw), "
               f"recorder CPU {r['recorder_cpu']:.2f} cores, RSS {r['recorder_rss_mb']:.0f} MB, "
-              f"codecs {r['codecs']} (chunks downgraded under load {r['downgraded_chunks']}), publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms",
+              f"codecs {r['codecs']} (chunks downgraded under load {r['downgraded_chunks']}), publisher late {r['publisher_late']}, put max {r['put_max_ms']:.1f} ms; "
+              f"depth {r['depth']['exact']}/{r['depth']['frames']} frames bit-exact, error median {r['depth']['err_pct_median']:.3f} % max {r['depth']['err_pct_max']:.3f} %",
               flush=True)
         rp = one_replay(endpoint, session, out, 3 * r["pairs"])
         replays.append(rp)
@@ -294,11 +331,15 @@ def main(argv=None) -> int:
     fps = statistics.median(r["fps"] for r in runs)
     drops = max(r["drops"] for r in runs)
     rx = statistics.median(r["realtime_x"] for r in replays)
-    print(f"median: {fps:.2f} fps, {statistics.median(r['mb_per_s'] for r in runs):.1f} MB/s, worst drops {drops}, "
-          f"replay {rx:.2f}x real time")
-    det = deterministic_fps(out_keep, a.det_frames)
+    mbs = statistics.median(r["mb_per_s"] for r in runs)
+    cpu = statistics.median(r["recorder_cpu"] for r in runs)
+    err = max(r["depth"]["err_pct_max"] for r in runs)
+    print(f"median: {fps:.2f} fps, {mbs:.1f} MB/s, recorder {cpu:.2f} cores, worst drops {drops}, "
+          f"replay {rx:.2f}x real time; load {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    det = deterministic_fps(out_keep, a.det_frames) if a.det_frames else float("nan")
     shutil.rmtree(tmp, ignore_errors=True)
-    print(f"summary: record_fps_720p_rgbd={fps:.2f} record_drops={drops} replay_realtime_x={rx:.2f} "
+    print(f"summary: record_mb_per_s_720p30={mbs:.2f} record_cpu_cores={cpu:.2f} record_drops={drops} "
+          f"replay_realtime_x={rx:.2f} record_fps_720p_rgbd={fps:.2f} depth_err_pct_max={err:.3f} "
           f"deterministic_fps={det:.2f}")
     return 0
 

@@ -8,7 +8,11 @@
   (stamp = publish_time, seq = the MCAP sequence). The RawImage bytes are packed here around the
   pixel buffer, without copying it; tests check them against foxglove-sdk's own encoder.
   `image_format="jpeg"` (colour) or `"png"` (colour or 16-bit depth) stores foxglove.CompressedImage
-  instead: far smaller, but JPEG is lossy, so a replay of it is not bit-exact.
+  instead: far smaller, but JPEG is lossy, so a replay of it is not bit-exact. 16-bit depth under
+  "jpeg" (or `depth_format="zdepth"`) is stored lossless as CompressedImage format "zdepth" (zstd
+  over row differences, `depthcodec.py`), or on a 1 % ln-depth grid as "zdepth-lossy"; Foxglove
+  cannot draw those, so a derived `<key>/preview` channel carries a colour-mapped JPEG of the depth
+  at a lower rate (`depth_preview`).
 - Where a Foxglove well-known schema fits a small message, derived channels carry it:
   CameraInfo as `<key>/foxglove` foxglove.CameraCalibration, a GNSS fix as `<key>/foxglove`
   foxglove.LocationFix, rows, bolls, edge and headland as `<key>/annotations`
@@ -33,6 +37,7 @@ import numpy as np
 from rowpilot.errors import DecodeError, RecordingError
 from rowpilot.messages import REGISTRY, json_schema, type_from_encoding
 from rowpilot.messages.camera import FRAME_HEADER, FRAME_MAGIC, Frame, pack_frame_header, unpack_frame
+from rowpilot.recorder import depthcodec
 
 FRAME_ENCODING = "application/x-rowpilot-frame"  # the Zenoh encoding replay puts on frames
 DERIVED_SUFFIX = "/foxglove"
@@ -148,6 +153,12 @@ def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: 
         f = parse_protobuf(memoryview(data))
     except (ValueError, struct.error) as e:
         raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.CompressedImage ({e})") from None
+    fmt = bytes(f.get(3, b"")).decode(errors="replace")
+    if fmt in depthcodec.FORMATS:
+        try:
+            return Frame(publish_time, seq, encoding, depthcodec.decode(f.get(2, b"")))
+        except ValueError as e:
+            raise RecordingError(f"{topic} (seq {seq}): {fmt} depth does not decode ({e})") from None
     import cv2  # only for CompressedImage channels: keeps `rowpilot replay` quick to start
 
     img = cv2.imdecode(np.frombuffer(bytes(f.get(2, b"")), np.uint8), cv2.IMREAD_UNCHANGED)
@@ -507,7 +518,7 @@ class Plan:
     codec: str
     group: str | None
     type_name: str | None = None
-    image_format: str = "raw"  # frames: "raw" | "jpeg" | "png"
+    image_format: str = "raw"  # frames: "raw" | "jpeg" | "png" | "zdepth" | "zdepth-lossy"
     derived: list = field(default_factory=list)  # [(suffix, schema, converter)]
     msg_cls: type | None = None
     channel_id: int = 0
@@ -531,24 +542,38 @@ def is_frame(payload) -> bool:
     return len(payload) >= FRAME_HEADER.size and bytes(payload[:4]) == FRAME_MAGIC
 
 
-def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_formats: dict[str, str]) -> Plan:
+DEPTH_FORMATS = ("auto", "raw", "png") + depthcodec.FORMATS
+
+
+def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_formats: dict[str, str],
+             depth_format: str = "auto", depth_rel_step: float = 0.01) -> Plan:
     """The channel plan for the first sample seen on `key`.
 
     codecs: {"frame": ..., "json": ..., "bytes": ...} chunk compression per kind ("auto" measures).
     image_formats: key (or "*") -> "raw" | "jpeg" | "png".
+    depth_format: what 16-bit frames become: "auto" (as image_formats says, "jpeg" meaning "zdepth":
+    JPEG has no 16-bit samples) or one of DEPTH_FORMATS. depth_rel_step: the "zdepth-lossy" grid.
     """
     encoding = str(encoding)
     meta = {"zenoh.key": key, "zenoh.encoding": encoding}
     if is_frame(payload):
         fmt = image_formats.get(key, image_formats.get("*", "raw"))
         frame = unpack_frame(payload, key)
-        if fmt == "jpeg" and frame.data.dtype != np.uint8:
-            fmt = "png"  # JPEG has no 16-bit samples: depth goes lossless as PNG
+        if frame.data.dtype != np.uint8:
+            if depth_format not in DEPTH_FORMATS:
+                raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, found {depth_format!r}")
+            fmt = depth_format if depth_format != "auto" else ("zdepth" if fmt == "jpeg" else fmt)
+            if fmt in depthcodec.FORMATS and frame.data.ndim != 2:
+                fmt = "png"  # zdepth is for one-channel images; a 16-bit colour image goes as PNG
         schema = RAW_IMAGE_SCHEMA if fmt == "raw" else COMPRESSED_IMAGE_SCHEMA
         meta.update({"rowpilot.kind": "frame", "rowpilot.frame_encoding": frame.encoding, "rowpilot.image_format": fmt})
+        extras = {}
+        if fmt == "zdepth-lossy":
+            meta["rowpilot.depth_rel_step"] = repr(depth_rel_step)
+            extras["rel_step"] = depth_rel_step
         # each frame stream gets its own chunks: its codec is measured on its own pixels
         return Plan(key, "frame", key, "protobuf", schema, meta, codecs.get("frame", "auto"), key,
-                    image_format=fmt)
+                    image_format=fmt, extras=extras)
     cls = type_from_encoding(encoding)
     if encoding.startswith("application/json") or encoding.startswith("text/json"):
         if cls is not None:
@@ -576,6 +601,11 @@ def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
         prefix, px, suffix = raw_image_parts(frame.stamp_ns, plan.key, frame.width, frame.height, frame.encoding,
                                              frame.step, pixels)
         return frame.stamp_ns, frame.seq, [prefix, px, suffix]
+    if plan.image_format in depthcodec.FORMATS:
+        data = depthcodec.encode(frame.data, plan.extras.get("rel_step", 0.0) if plan.image_format == "zdepth-lossy" else 0.0)
+        msg = fg.CompressedImage(timestamp=_fg_time(frame.stamp_ns), frame_id=plan.key, data=data,
+                                 format=plan.image_format).encode()
+        return frame.stamp_ns, frame.seq, [msg]
     import cv2  # only for CompressedImage channels
 
     ext = ".jpg" if plan.image_format == "jpeg" else ".png"
@@ -591,6 +621,23 @@ def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
     return frame.stamp_ns, frame.seq, [msg]
 
 
+def depth_preview(payload, key: str, max_depth_m: float) -> bytes:
+    """A foxglove.CompressedImage JPEG of a depth frame for viewing: half size, 0..max_depth_m on
+    OpenCV's TURBO colour map (near blue, far red), holes black."""
+    import cv2
+
+    frame = unpack_frame(payload, key)
+    d = frame.data[::2, ::2]
+    scaled = np.clip(d.astype(np.float32) * (255.0 / (max_depth_m * 1000.0)), 0, 255).astype(np.uint8)
+    img = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
+    img[d == 0] = 0
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+    if not ok:
+        raise DecodeError(key, frame.seq, "depth preview does not encode as JPEG")
+    return fg.CompressedImage(timestamp=_fg_time(frame.stamp_ns), frame_id=key, data=buf.tobytes(),
+                              format="jpeg").encode()
+
+
 def json_stamp_seq(plan: Plan, payload) -> tuple[int, int, object | None]:
     """(stamp_ns, seq, decoded message or None) of a JSON payload; (0, 0, None) when it does not decode."""
     if plan.msg_cls is not None:
@@ -603,4 +650,5 @@ def json_stamp_seq(plan: Plan, payload) -> tuple[int, int, object | None]:
 
 
 __all__ = ["Plan", "plan_for", "frame_message_parts", "json_stamp_seq", "frame_from_raw_image", "REGISTRY",
-           "FRAME_ENCODING", "DERIVED_SUFFIX", "is_frame", "raw_image_parts", "namespace_of"]
+           "FRAME_ENCODING", "DERIVED_SUFFIX", "is_frame", "raw_image_parts", "namespace_of", "depth_preview",
+           "DEPTH_FORMATS"]

@@ -27,7 +27,9 @@ from rowpilot.errors import DecodeError
 from rowpilot.messages.camera import pack_frame_header
 from rowpilot.params import param
 from rowpilot.recorder.mcapfile import McapWriter
-from rowpilot.recorder.schemas import FRAME_ENCODING, Plan, frame_message_parts, json_stamp_seq, plan_for
+from rowpilot.recorder.schemas import (COMPRESSED_IMAGE_SCHEMA, FRAME_ENCODING, Plan, depth_preview, frame_message_parts,
+                                       json_stamp_seq, plan_for)
+from rowpilot.recorder.depthcodec import FORMATS as ZDEPTH_FORMATS
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,10 @@ class RecorderParams:
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
     json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
+    depth_format: str = "auto"  # 16-bit frames: "auto" (as image_format; "jpeg" gives "zdepth") | "raw" | "png" | "zdepth" (lossless, zstd over row differences) | "zdepth-lossy"
+    depth_rel_step: float = param(0.01, ge=0.001, le=0.1)  # zdepth-lossy: ln-depth grid step; error <= sqrt(1 + step) - 1 of the depth + 0.5 mm
+    depth_preview_hz: float = param(2.0, ge=0)  # zdepth channels: a colour-mapped JPEG on <key>/preview this often, for Foxglove (0: none)
+    depth_preview_max_m: float = param(8.0, gt=0)  # the preview's colour scale: 0 (blue) .. this (red)
     min_codec_mb_per_s: float = param(250.0, gt=0)  # auto codec: slowest acceptable compression throughput
     notes_s: float = param(5.0, gt=0)  # drop counts are written into the file this often (they survive a crash)
     deterministic: bool = False  # no wall-clock chunking, fixed codecs (deterministic replay's output)
@@ -364,6 +370,12 @@ class Recorder:
             plan.derived_channel_ids.append(w.add_channel(plan.topic + suffix, "protobuf", dsid,
                                                           {"rowpilot.derived_from": plan.key}, group=plan.group,
                                                           codec=plan.codec))
+        if plan.kind == "frame" and plan.image_format in ZDEPTH_FORMATS and self.params.depth_preview_hz > 0:
+            psid = w.add_schema(*COMPRESSED_IMAGE_SCHEMA)
+            plan.extras["preview_channel"] = w.add_channel(plan.topic + "/preview", "protobuf", psid,
+                                                           {"rowpilot.derived_from": plan.key}, group=plan.group,
+                                                           codec=plan.codec)
+            plan.extras["preview_due"] = 0
 
     def _write(self, item: _Item) -> None:
         w = self._writer
@@ -378,7 +390,8 @@ class Recorder:
             codecs = {"frame": p.frame_codec, "json": p.json_codec, "bytes": p.json_codec}
             plan = self._planner(item.key, item.encoding, item.payload) if self._planner else None
             plan = plan or plan_for(item.key, item.encoding, item.payload, codecs=codecs,
-                                    image_formats={"*": p.image_format})
+                                    image_formats={"*": p.image_format}, depth_format=p.depth_format,
+                                    depth_rel_step=p.depth_rel_step)
             self._plans[item.key] = plan
             self._register(w, plan)
         st = self.stats.get(item.key)
@@ -397,6 +410,11 @@ class Recorder:
                 st.seq_gaps += seq - st.last_seq - 1
             st.last_seq = seq
         w.add_message(plan.channel_id, item.log_time, stamp or item.log_time, seq, *parts)
+        if "preview_channel" in plan.extras and item.log_time >= plan.extras["preview_due"]:
+            # by log time, so a deterministic replay writes the same previews
+            plan.extras["preview_due"] = item.log_time + int(1e9 / self.params.depth_preview_hz)
+            w.add_message(plan.extras["preview_channel"], item.log_time, stamp, seq,
+                          depth_preview(item.payload, item.key, self.params.depth_preview_max_m))
         if decoded is not None:
             if plan.type_name == "CameraInfo":
                 self._cameras[plan.namespace] = self._cameras[None] = decoded

@@ -110,3 +110,13 @@ def test_typescript_reader_decodes_edge_headland_and_transforms(check, tmp_path)
     for key in ("camera/info", "state"):
         assert decoded[f"rover/1/{key}/transform"]["schema"] == "foxglove.FrameTransform"
         assert {"parent_frame_id", "child_frame_id", "translation", "rotation"} <= set(decoded[f"rover/1/{key}/transform"]["fields"])
+
+
+def test_typescript_reader_opens_a_field_recording_with_zdepth_and_its_preview(check, tmp_path):
+    files, _ = write_sample_recording(tmp_path / "field.mcap", n=40, image_format="jpeg", depth_format="zdepth-lossy")
+    r = check(files[0])
+    assert r.returncode == 0, r.stderr
+    decoded = json.loads(r.stdout)["decoded"]
+    for key in ("camera/rgb", "camera/depth", "camera/depth/preview"):
+        assert decoded[f"rover/1/{key}"]["schema"] == "foxglove.CompressedImage"
+        assert {"data", "format"} <= set(decoded[f"rover/1/{key}"]["fields"])
