@@ -101,3 +101,32 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
             assert any(f.steer_on and f.speed_kmh == 5.4 for _, f in back)
         finally:
             pilot.stop.set()
+
+
+def test_the_stop_bytes_are_on_the_wire_within_200_ms_of_the_commands_publication(tmp_path, linked_pty):
+    from rowpilot import operator as op
+    from rowpilot.messages.operator import OperatorCmd
+
+    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+            BusProbe(g.hub, g.namespace, ["node/steer/health"]) as probe:
+        probe.wait("node/steer/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
+        pilot = Pilot(probe)
+        pub = probe.publisher("operator/cmd")
+        delays = []
+        try:
+            for k in range(5):
+                driving = frames_for(linked_pty, 0.25)  # driving again (and the pty drained)
+                assert driving[-1][1].steer_on, driving[-3:]
+                stop = op.new_command("stop", "ann@test", via="test")
+                t0 = time.monotonic()
+                pub.put(encode(stop), encoding=encoding_for(OperatorCmd))
+                got = frames_for(linked_pty, 0.3)
+                first = next(t for t, f in got if not f.steer_on)
+                assert all(not f.steer_on for t, f in got if t >= first)  # and nothing but stops after it
+                delays.append(first - t0)
+                pub.put(encode(op.new_command("resume", "ann@test", clears=[stop.id])),
+                        encoding=encoding_for(OperatorCmd))
+        finally:
+            pilot.stop.set()
+    # issue 19: 200 ms; bench/operator.py measures ~5 ms p99 on an idle machine, so this allows a loaded CI
+    assert max(delays) <= 0.2, delays
