@@ -329,8 +329,10 @@ def report(sent: Sent) -> str:
     """One line for a person: what the rover holds now, and how long the confirmation took."""
     c = sent.cmd
     if not sent.confirmed:
-        return (f"{sent.namespace}: {c.command} sent {sent.puts} times, NOT confirmed: no launcher answered "
-                f"{sent.namespace}/{STATE_KEY} with it (is the rover up? --rover/--hub)")
+        why = (f"its launcher answers {sent.namespace}/{STATE_KEY} but never had it (refused by the access "
+               f"control? a secure graph takes it only from bus.secure.operators)" if sent.before else
+               f"no launcher answered {sent.namespace}/{STATE_KEY} (is the rover up? --rover/--hub)")
+        return f"{sent.namespace}: {c.command} sent {sent.puts} times, NOT confirmed: {why}"
     st = sent.state
     what = {"stop": "STOPPED", "pause": "PAUSED", "run": "running"}[st.mode]
     held = f" (held by {describe(st.holds[-1])})" if st.holds else ""

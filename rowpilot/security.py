@@ -234,7 +234,8 @@ def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
     if v:
         rules.append(_rule("viewer-put", ["put"], "ingress", viewer_puts))
         subjects.append({"id": "viewers", "usernames": v})
-        policies.append({"rules": reader_rules + ["viewer-put"], "subjects": ["viewers"]})
+        # ... and what the operator's latch holds (`operator/state`: who stopped the rover, and why)
+        policies.append({"rules": reader_rules + ["viewer-put", "op-ask", "op-answer"], "subjects": ["viewers"]})
     ops = [u for u in graph.bus.secure.get("operators", DEFAULT_OPERATORS)]
     if ops:
         rules.append(_rule("operator-put", ["put"], "ingress", [op_cmd]))

@@ -72,7 +72,7 @@ def secure_rover(tmp_path_factory):
     g["nodes"].append({"name": "meddler", "run": "meddler", "env": {"PYTHONPATH": str(HERE)},
                        "outputs": {"status": "meddler/status"}, "restart": "never"})
     users = security.write_users(tmp / "secrets" / "users.txt",
-                                 ["launch", *[n["name"] for n in g["nodes"]], "tools", "base"])
+                                 ["launch", *[n["name"] for n in g["nodes"]], "tools", "base", "operator"])
     g["bus"]["secure"] = {"users": "secrets/users.txt"}  # relative to the graph file
     old = os.environ.get("PYTHONPATH")
     os.environ["PYTHONPATH"] = os.pathsep.join([str(HERE), *([old] if old else [])])  # the validator imports meddler
@@ -160,6 +160,46 @@ def test_a_credentialed_node_cannot_steer_or_listen_to_steering(secure_rover):
     bus = watch.wait("bus", lambda h: h.counters["denied_put"] >= before["denied_put"] + 10
                      and h.counters["denied_subscribe"] > before["denied_subscribe"])
     assert watch.latest["steer"].errors == 0
+
+
+def test_only_the_operator_may_stop_the_rover_and_the_others_are_refused_and_counted(secure_rover):
+    import subprocess
+    import sys
+
+    from rowpilot import messages
+    from rowpilot import operator as op
+    from rowpilot.messages.operator import OperatorCmd
+
+    lg, users, tools, watch = secure_rover
+    before = watch.wait("bus", lambda h: True).counters["denied_put"]
+    stop = op.new_command("stop", "eve@nowhere", "rogue", via="test")
+    fuser = _client(lg.hub, "fuser", users["fuser"])  # a graph member, and a viewer: neither is an operator
+    try:
+        for s in (tools, fuser):
+            for _ in range(3):
+                s.put("rover/1/operator/cmd", messages.encode(stop), encoding=messages.encoding_for(OperatorCmd))
+                time.sleep(0.05)
+    finally:
+        fuser.close()
+    bus = watch.wait("bus", lambda h: h.counters["denied_put"] >= before + 6, timeout_s=15)
+    assert "operator/cmd denied" in (bus.last_error or ""), bus
+    (state,) = op.query_states(tools, "rover/1")  # a viewer may ask what is in force: nothing
+    assert state.mode == "run" and stop.id not in state.applied, state
+    assert watch.wait("steer", lambda h: True).state != "operator-stop"
+
+    def cli(command):
+        return subprocess.run([sys.executable, "-m", "rowpilot", command, "--graph", str(lg.path), "--hub", lg.hub,
+                               "--operator", "ann@base", "--reason", "test"], capture_output=True, text=True, timeout=60)
+
+    r = cli("stop")  # logs in as `operator`, from the graph's users file
+    assert r.returncode == 0 and "rover/1: STOPPED" in r.stdout, r.stdout + r.stderr
+    steer = watch.wait("steer", lambda h: h.state == "operator-stop", timeout_s=10)
+    assert steer.errors == 0 and steer.counters["operator_stop"] == 1, steer
+    pilot = watch.wait("pilot", lambda h: h.counters.get("cmd_operator-stop", 0) > 0, timeout_s=10)
+    assert pilot.counters["operator_stop"] == 1
+    r = cli("resume")
+    assert r.returncode == 0 and "rover/1: running" in r.stdout, r.stdout + r.stderr
+    watch.wait("steer", lambda h: h.state != "operator-stop", timeout_s=10)
 
 
 @pytest.mark.parametrize("fuser_reads_cmd, readers", [(False, ["steer"]), (True, ["fuser", "steer"])])
