@@ -29,6 +29,6 @@ class StereoParams:
     max_depth_m: float = param(20.0, gt=0)  # deeper returns are holes (0)
     rectify: bool = True  # False: the pair is already rectified (e.g. the simulator's ideal pair)
     method: Literal["fast", "sgbm"] = "fast"  # fast: range-limited, row-decimated SGBM (ours); sgbm: full search, every row
-    crop_height_m: float = param(1.0, ge=0)  # fast: tallest thing above the ground to see (soybean, cotton < 1 m at the paper's stages); sets the nearest depth
+    crop_height_m: float = param(1.2, ge=0)  # fast: tallest canopy above the ground, sets the nearest depth searched; ours: the simulator's cotton plants, up to 1.2 m (sim/field.py)
     row_step: int = param(2, ge=1)  # fast: match every row_step-th row (area-averaged), rows filled back by nearest
     threads: int = param(1, ge=1)  # OpenCV threads; 2 where two cores are free
