@@ -49,9 +49,34 @@ def overlay(rgb: np.ndarray, info=None, truth=None, rows=None, bolls=None, edge=
     return img
 
 
+def operator_text(operator) -> str | None:
+    """`STOPPED: stop by ann@base at 12:03:04 (cli): fence down` while an operator's hold is in force
+    (operator: an OperatorState, rowpilot.operator), else None."""
+    if operator is None or operator.mode == "run" or not operator.holds:
+        return None
+    from rowpilot.operator import describe
+
+    return f"{'STOPPED' if operator.mode == 'stop' else 'PAUSED'}: {describe(operator.holds[-1])}" + (
+        f" (+{len(operator.holds) - 1} more)" if len(operator.holds) > 1 else "")
+
+
+def banner(img: np.ndarray, operator) -> np.ndarray:
+    """A red (stop) or amber (pause) band across the top of the picture saying who, when and why."""
+    text = operator_text(operator)
+    if text is None:
+        return img
+    h = max(24, img.shape[0] // 16)
+    img[:h] = (0, 0, 200) if operator.mode == "stop" else (0, 160, 230)
+    cv2.putText(img, text, (8, int(h * 0.7)), cv2.FONT_HERSHEY_SIMPLEX, h / 48, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
 def status_line(now_ns: int, start_ns: int, state=None, fix=None, cmd=None, truth=None, rows=None,
-                bolls=None, edge=None, headland=None) -> str:
+                bolls=None, edge=None, headland=None, operator=None) -> str:
     parts = [f"t={(now_ns - start_ns) / 1e9:7.1f}s"]
+    held = operator_text(operator)
+    if held is not None:
+        parts.append(held)
     if truth is not None:
         parts.append(f"speed {truth.speed_mps:4.2f} m/s")
     elif state is not None:

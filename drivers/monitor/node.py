@@ -14,7 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rowpilot.drivers.monitor.draw import overlay, status_line
+from rowpilot import operator as operator_cmd
+from rowpilot.drivers.monitor.draw import banner, overlay, status_line
 from rowpilot.params import param
 
 OPTIONAL = ("state", "fix", "cmd", "truth", "rows", "bolls", "edge", "headland", "info")
@@ -37,10 +38,13 @@ def main(node) -> None:
         out.parent.mkdir(parents=True, exist_ok=True)
     start_ns = None
     written = False
+    operator = operator_cmd.for_node(node)  # who stopped the rover, when and why (operator/cmd)
     for now_ns in node.every(p.period_s):
         latest = {n: node.latest(n) for n in wired}
         start_ns = start_ns or now_ns
-        node.log.info("%s", status_line(now_ns, start_ns, **{k: v for k, v in latest.items() if k != "info"}))
+        held = operator.state()
+        node.log.info("%s", status_line(now_ns, start_ns, operator=held,
+                                        **{k: v for k, v in latest.items() if k != "info"}))
         rgb = node.latest("rgb") if "rgb" in node.spec.inputs else None
         front = node.latest("front") if "front" in node.spec.inputs else None
         if out is not None and rgb is not None:
@@ -54,6 +58,7 @@ def main(node) -> None:
             if img.shape[1] > p.max_width_px:
                 scale = p.max_width_px / img.shape[1]
                 img = cv2.resize(img, (p.max_width_px, int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+            img = banner(img, held)
             tmp = out.with_suffix(".tmp.png")
             cv2.imwrite(str(tmp), img)
             os.replace(tmp, out)

@@ -25,6 +25,9 @@ nodes:
     inputs: {{cmd: steer/cmd}}
     outputs: {{status: steer/status}}
     restart: {{policy: on-failure, backoff_s: 0.2}}
+  - name: monitor
+    run: rowpilot.drivers.monitor
+    params: {{picture: "", period_s: 0.2}}
 """
 
 
@@ -95,6 +98,10 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
             after = frames_for(linked_pty, 0.6)
             assert after and all(not f.steer_on for _, f in after)
             assert "operator: stop in force since before this start" in g.output()
+            # the monitor's line says who stopped it, when and why
+            g.wait_output("STOPPED: stop by ann@test at ", timeout_s=5)
+            line = next(x for x in g.output().splitlines() if x.startswith("[monitor") and "STOPPED" in x)
+            assert "STOPPED: stop by ann@test at " in line and "(cli): fence down  fix -" in line, line
 
             r, back = operator("resume", g.hub, "--reason", "clear", pty=linked_pty)
             assert r.returncode == 0 and "test/op: running" in r.stdout_text, r.stdout_text
