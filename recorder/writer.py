@@ -20,6 +20,7 @@ import time
 import collections
 from collections import deque
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -50,7 +51,7 @@ class RecorderParams:
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
     json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
-    depth_format: str = "auto"  # 16-bit frames: "auto" (as image_format; "jpeg" gives "zdepth") | "raw" | "png" | "zdepth" (lossless, zstd over row differences) | "zdepth-lossy"
+    depth_format: Literal["auto", "raw", "png", "zdepth", "zdepth-lossy"] = "auto"  # 16-bit frames: "auto" (as image_format; "jpeg" gives "zdepth") | "raw" | "png" | "zdepth" (lossless, zstd over row differences) | "zdepth-lossy"
     depth_rel_step: float = param(0.01, ge=0.001, le=0.1)  # zdepth-lossy: ln-depth grid step; error <= sqrt(1 + step) - 1 of the depth + 0.5 mm
     depth_preview_hz: float = param(2.0, ge=0)  # zdepth channels: a colour-mapped JPEG on <key>/preview this often, for Foxglove (0: none)
     depth_preview_max_m: float = param(8.0, gt=0)  # the preview's colour scale: 0 (blue) .. this (red)
