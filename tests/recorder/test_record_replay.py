@@ -198,3 +198,33 @@ def test_space_pauses_and_right_arrow_steps_on_a_terminal(hub, tmp_path):
     got.wait(40, 2.0)
     assert len(got.samples) == 40
     assert "paused" in err  # the progress bar said so
+
+
+def test_zdepth_recorded_live_replays_the_same_depth_bytes_and_no_preview(hub, tmp_path):
+    endpoint, session = hub
+    out = tmp_path / "zdepth.mcap"
+    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "--depth-format", "zdepth", "rover/1/camera/**")
+    try:
+        wait_recorder_ready(session)
+        src = Sources(session)
+        src.run(N, rate_hz=30.0)
+        time.sleep(0.3)
+    finally:
+        rc, _, err = stop(rec)
+    assert rc == 0, err
+    info = {k["topic"]: k for k in json.loads(run_rowpilot("info", "--json", str(out)).stdout)["keys"]}
+    assert info["rover/1/camera/depth"]["schema"] == "foxglove.CompressedImage"
+    assert info["rover/1/camera/rgb"]["schema"] == "foxglove.RawImage"  # colour stays as --image-format says
+    assert 3 <= info["rover/1/camera/depth/preview"]["count"] <= 5  # 2 Hz over the 2 s of frames
+    got = Collector(session, "rover/1/**")
+    try:
+        rp = rowpilot("replay", str(out), "--rate", "0", "--connect", endpoint, "--wait-subscribers", "10",
+                      "--no-progress")
+        assert got.wait(3 * N, 30.0), f"replay delivered {len(got.samples)} of {3 * N}"
+        _, err = rp.communicate(timeout=30)
+        assert rp.returncode == 0, err
+    finally:
+        got.close()
+    depth = [hashlib.sha256(p).hexdigest() for key, _, p in got.samples if key == "rover/1/camera/depth"]
+    assert depth == src.sent["camera/depth"]  # lossless: header, stamp, seq and every pixel
+    assert not [key for key, _, _ in got.samples if key.endswith("/preview")]
