@@ -99,8 +99,12 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
             assert after and all(not f.steer_on for _, f in after)
             assert "operator: stop in force since before this start" in g.output()
             # the monitor's line says who stopped it, when and why
-            g.wait_output("STOPPED: stop by ann@test at ", timeout_s=5)
-            line = next(x for x in g.output().splitlines() if x.startswith("[monitor") and "STOPPED" in x)
+            g.wait_output("INFO t=", timeout_s=5)  # the monitor's lines (every 0.2 s)
+            deadline, line = time.monotonic() + 5, None
+            while line is None and time.monotonic() < deadline:
+                line = next((x for x in g.output().splitlines() if x.startswith("[monitor") and "STOPPED" in x), None)
+                time.sleep(0.05)
+            assert line is not None, g.output()[-2000:]
             assert "STOPPED: stop by ann@test at " in line and "(cli): fence down  fix -" in line, line
 
             r, back = operator("resume", g.hub, "--reason", "clear", pty=linked_pty)
