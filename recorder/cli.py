@@ -52,6 +52,7 @@ def record_main(argv: list[str]) -> int:
     ap.add_argument("--frame-codec", default="auto", choices=["auto", "zstd", "lz4", "none"])
     ap.add_argument("--json-codec", default="zstd", choices=["zstd", "lz4", "none"])
     ap.add_argument("--image-format", default="raw", choices=["raw", "jpeg", "png"])
+    ap.add_argument("--jpeg-quality", type=int, default=90, help="of --image-format jpeg frames (1-100)")
     ap.add_argument("--depth-format", default="auto", choices=["auto", "raw", "png", "zdepth", "zdepth-lossy"],
                     help="16-bit depth frames: auto follows --image-format (jpeg: zdepth, lossless zstd over row "
                          "differences); zdepth-lossy: a 1 %% ln-depth grid (error <= 0.5 %% + 0.5 mm)")
@@ -84,7 +85,7 @@ def record_main(argv: list[str]) -> int:
         output=a.output, keys=keys, queue_bytes=int(a.queue_mb * MB), flush_s=a.flush_s,
         split_bytes=int(a.split_size_mb * MB), split_s=a.split_duration,
         frame_codec=codec.get(a.frame_codec, a.frame_codec), json_codec=codec.get(a.json_codec, a.json_codec),
-        image_format=a.image_format, depth_format=a.depth_format, depth_rel_step=a.depth_rel_step,
+        image_format=a.image_format, jpeg_quality=a.jpeg_quality, depth_format=a.depth_format, depth_rel_step=a.depth_rel_step,
         depth_preview_hz=a.depth_preview_hz)
     try:
         rec = Recorder(params).start()  # the file first: a path that cannot be written fails at once

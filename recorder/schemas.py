@@ -546,13 +546,14 @@ DEPTH_FORMATS = ("auto", "raw", "png") + depthcodec.FORMATS
 
 
 def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_formats: dict[str, str],
-             depth_format: str = "auto", depth_rel_step: float = 0.01) -> Plan:
+             depth_format: str = "auto", depth_rel_step: float = 0.01, jpeg_quality: int = 90) -> Plan:
     """The channel plan for the first sample seen on `key`.
 
     codecs: {"frame": ..., "json": ..., "bytes": ...} chunk compression per kind ("auto" measures).
     image_formats: key (or "*") -> "raw" | "jpeg" | "png".
     depth_format: what 16-bit frames become: "auto" (as image_formats says, "jpeg" meaning "zdepth":
     JPEG has no 16-bit samples) or one of DEPTH_FORMATS. depth_rel_step: the "zdepth-lossy" grid.
+    jpeg_quality: of "jpeg" frames (1-100).
     """
     encoding = str(encoding)
     meta = {"zenoh.key": key, "zenoh.encoding": encoding}
@@ -567,7 +568,7 @@ def plan_for(key: str, encoding: str, payload, *, codecs: dict[str, str], image_
                 fmt = "png"  # zdepth is for one-channel images; a 16-bit colour image goes as PNG
         schema = RAW_IMAGE_SCHEMA if fmt == "raw" else COMPRESSED_IMAGE_SCHEMA
         meta.update({"rowpilot.kind": "frame", "rowpilot.frame_encoding": frame.encoding, "rowpilot.image_format": fmt})
-        extras = {}
+        extras = {"jpeg_quality": int(jpeg_quality)} if fmt == "jpeg" else {}
         if fmt == "zdepth-lossy":
             meta["rowpilot.depth_rel_step"] = repr(depth_rel_step)
             extras["rel_step"] = depth_rel_step
@@ -609,7 +610,8 @@ def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
     import cv2  # only for CompressedImage channels
 
     ext = ".jpg" if plan.image_format == "jpeg" else ".png"
-    params = [cv2.IMWRITE_JPEG_QUALITY, 90] if ext == ".jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    params = [cv2.IMWRITE_JPEG_QUALITY, plan.extras.get("jpeg_quality", 90)] if ext == ".jpg" else \
+        [cv2.IMWRITE_PNG_COMPRESSION, 1]
     data = frame.data
     if frame.encoding == "rgb8":
         data = cv2.cvtColor(data, cv2.COLOR_RGB2BGR)

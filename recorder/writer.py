@@ -51,6 +51,7 @@ class RecorderParams:
     frame_codec: str = "auto"  # "auto" measures zstd/lz4/none per frame channel (mcapfile.choose_codec)
     json_codec: str = "zstd"  # small messages: zstd-1 (JSON shrinks to a fraction, at little CPU)
     image_format: str = "raw"  # frames: "raw" (lossless RawImage) | "jpeg" | "png" (CompressedImage)
+    jpeg_quality: int = param(90, ge=1, le=100)  # "jpeg" frames; 720p BoniRob colour: 161 kB a frame at 90, 126 kB at 85, 106 kB at 80
     depth_format: Literal["auto", "raw", "png", "zdepth", "zdepth-lossy"] = "auto"  # 16-bit frames: "auto" (as image_format; "jpeg" gives "zdepth") | "raw" | "png" | "zdepth" (lossless, zstd over row differences) | "zdepth-lossy"
     depth_rel_step: float = param(0.01, ge=0.001, le=0.1)  # zdepth-lossy: ln-depth grid step; error <= sqrt(1 + step) - 1 of the depth + 0.5 mm
     depth_preview_hz: float = param(2.0, ge=0)  # zdepth channels: a colour-mapped JPEG on <key>/preview this often, for Foxglove (0: none)
@@ -392,7 +393,7 @@ class Recorder:
             plan = self._planner(item.key, item.encoding, item.payload) if self._planner else None
             plan = plan or plan_for(item.key, item.encoding, item.payload, codecs=codecs,
                                     image_formats={"*": p.image_format}, depth_format=p.depth_format,
-                                    depth_rel_step=p.depth_rel_step)
+                                    depth_rel_step=p.depth_rel_step, jpeg_quality=p.jpeg_quality)
             self._plans[item.key] = plan
             self._register(w, plan)
         st = self.stats.get(item.key)

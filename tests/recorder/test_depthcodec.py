@@ -1,5 +1,6 @@
-"""Depth in recordings: zdepth (zstd over row differences) on real Kinect depth, lossless and on its
-1 % grid, and what a recording made with it gives back to replay, recover and a viewer."""
+"""A field day's recording: depth as zdepth (zstd over row differences) on real Kinect depth,
+lossless and on its 1 % grid, what a recording made with it gives back to replay, recover and a
+viewer, and the colour's JPEG quality."""
 from __future__ import annotations
 
 import math
@@ -123,3 +124,12 @@ def test_a_recording_with_png_depth_as_before_still_replays_bit_exact(tmp_path):
     assert "rover/1/camera/depth/preview" not in chans and not previews
     sent = [unpack_frame(p) for k, p in payloads if k.endswith("camera/depth")]
     assert len(depth) == 5 and all(np.array_equal(a.data, b.data) for a, b in zip(sent, depth))
+
+
+def test_jpeg_quality_sets_the_colour_frames_size(tmp_path):
+    sizes = {}
+    for q in (30, 95):
+        files, _ = write_sample_recording(tmp_path / f"q{q}.mcap", n=3, image_format="jpeg", jpeg_quality=q)
+        with McapReader(files[0]) as rd:
+            sizes[q] = sum(len(m.data) for m in rd.messages(topics={"rover/1/camera/rgb"}))
+    assert sizes[30] < 0.65 * sizes[95]  # 24 x 32 noise: ~0.9 kB a frame at 30, ~1.6 kB at 95
