@@ -103,7 +103,9 @@ nodes:
     # on each state made the gaps irregular), so that the steer watchdog below has 3 periods of slack
     nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
     params: {passes: 4, rate_hz: 20, react_to_state: false}   # 4 passes, 3 turns; at the last row end it stops (reason done)
-    inputs: {state: state, headland: headland}   # at the row end it turns into the next pass
+    # at the row end it turns into the next pass; where no turn was planned (the row end not seen)
+    # it stops 0.5 m after the rows are lost (reason row-end), on the last pass reason done
+    inputs: {state: state, headland: headland, rows: rows}
     outputs: {cmd: steer/cmd}
 
   # -- every session recorded: `rowpilot info out/session_000.mcap`, `rowpilot replay ...` -------
@@ -111,7 +113,7 @@ nodes:
     run: rowpilot.recorder
     nice: 5                    # after guidance and perception: it only watches
     params: {output: out/session.mcap, keys: ["rover/1/**"], frames_exclusive: true,
-             image_format: jpeg, split_s: 600}   # JPEG colour, PNG depth: ~1.5 MB/s at 640x480, 5 Hz
+             image_format: jpeg, split_s: 600}   # JPEG colour, lossless zstd depth ("zdepth", recorder/README.md)
 
   # -- what a person sees ------------------------------------------------------------------------
   - name: monitor

@@ -26,7 +26,9 @@ What a headland is, and a gap is not (seed 003 §7.4's height grid, applied per 
    crop again within gap_max_m: it is no end.
 4. A headland ends all rows at one line across them; a gap is in one row. The headland line is the
    median of the rows' ends that agree within `agree_m`; at least `min_rows` rows and
-   `rows_agree_frac` of the rows seen must agree.
+   `rows_agree_frac` of the rows seen must agree (two of them at least, and with
+   `early_rows_agree` a row that ends before the line counts: its last plants are missing; on
+   the field's outer pass only three rows are in view and one short row hid every headland).
 5. The end of a row is the farthest canopy point of its last crop run (the truth,
    rowpilot.sim `Field.headland_x_m`, is the far edge of the last canopies, median over the rows).
 """
@@ -52,6 +54,22 @@ def points(depth_mm: np.ndarray, calib: Calib, stride: int = 1):
     Z = d[vv, uu].astype(np.float64) * 1e-3
     q = g.t[None, :] + Z[:, None] * g.rays_v[::stride, ::stride][vv, uu].astype(np.float64)
     return q, vv * stride, uu * stride
+
+
+def rows_agree(d: np.ndarray, seen_rows: int, p: HeadlandParams) -> np.ndarray | None:
+    """Which of the rows' ends d (m along the rows) make the headland line (step 4), or None.
+
+    The line: the farthest of the ends with the most others within agree_m. A row whose last
+    plants are missing ends before it (bare ground follows): with early_rows_agree it supports the
+    line; a row whose crop goes on past it found no end. Two ends at least must agree."""
+    votes = (np.abs(d[:, None] - d[None, :]) <= p.agree_m).sum(axis=1)
+    best = np.nonzero(votes == votes.max())[0]
+    ref = d[best[np.argmax(d[best])]]
+    agree = np.abs(d - ref) <= p.agree_m
+    support = int(agree.sum()) + (int(np.sum(d < ref - p.agree_m)) if p.early_rows_agree else 0)
+    if agree.sum() < 2 or support < max(p.min_rows, math.ceil(p.rows_agree_frac * seen_rows)):
+        return None
+    return agree
 
 
 def cell_status(x: np.ndarray, tall: np.ndarray, x0: float, n_cells: int, p: HeadlandParams) -> np.ndarray:
@@ -182,14 +200,11 @@ def detect_canopy(bgr: np.ndarray, depth_mm: np.ndarray, calib: Calib, p: Headla
                          rows_seen=True, rows=rows)
     E = np.asarray(ends)
     d = E[:, 0] + E[:, 1] * tan
-    votes = (np.abs(d[:, None] - d[None, :]) <= p.agree_m).sum(axis=1)
-    best = np.nonzero(votes == votes.max())[0]
-    ref = d[best[np.argmax(d[best])]]
-    agree = np.abs(d - ref) <= p.agree_m
-    if agree.sum() < max(p.min_rows, math.ceil(p.rows_agree_frac * seen_rows)):
-        return Detection(False, reason=f"{int(agree.sum())} of {seen_rows} rows end together (spread "
-                                       f"{np.ptp(d):.2f} m; need {p.min_rows} and {p.rows_agree_frac:.0%})",
-                         rows_seen=True, rows=rows)
+    agree = rows_agree(d, seen_rows, p)
+    if agree is None:
+        return Detection(False, reason=f"too few of {seen_rows} rows end together (ends "
+                                       f"{', '.join(f'{v:.2f}' for v in np.sort(d))} m; need {p.min_rows} "
+                                       f"and {p.rows_agree_frac:.0%})", rows_seen=True, rows=rows)
     dist = float(np.median(d[agree]))
     z = float(np.median(E[agree, 2]))
     p_vehicle = np.array([dist - offset * tan, offset, z])

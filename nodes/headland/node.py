@@ -72,8 +72,9 @@ def main(node) -> None:
     for rgb, depth in node.synced("rgb", "depth", slop_ns=5_000_000):
         info = node.latest("info") or info
         calib = Calib.from_info(info)
+        det = run(rgb.data, depth.data, calib)
         state = node.latest("state") if has_state else None
-        det = rows_from_state(run(rgb.data, depth.data, calib), state, p)
+        det = rows_from_state(det, state, p)
         # where the headland line crosses the vehicle's axis, in the field frame: confirmed only
         # where it stays put over frames (confirm_m)
         end_xy = _to_enu(np.array([[det.distance_m, 0.0]]), state)[0] if state is not None and det.detected else None

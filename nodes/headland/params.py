@@ -66,6 +66,7 @@ class HeadlandParams:
     rest_max_frac: float = 0.1  # height: share of crop cells allowed beyond that, to the depth's reach (noise); ours
     min_rows: int = 3  # height: rows that must end together; ours
     rows_agree_frac: float = 0.6  # height: ... and this share of the rows seen (a headland ends every row, a gap one); ours
+    early_rows_agree: bool = True  # height: a row that ends before the others (its last plants missing, bare ground after it) counts as agreeing with them; ours (the outer pass sees three rows, one short one hid the headland)
     confirm_m: float = 1.0  # with state: a row end confirms the previous frame's only within this in the field frame (ours; 0: any distance, as before)
     confirm_frames: int = 2  # seed 003 §7.4 machine (nodes/edge): frames agreeing before a change; ours
 

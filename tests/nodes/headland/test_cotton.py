@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rowpilot.nodes.headland.canopy import EMPTY, FILLED, UNSEEN, row_end
+from rowpilot.nodes.headland.canopy import EMPTY, FILLED, UNSEEN, row_end, rows_agree
 from rowpilot.nodes.headland.detect import Calib, Detection, HeadlandTrack, detect, track_step
 from rowpilot.nodes.headland.params import HeadlandParams
 from rowpilot.sim import make_field, render, rig_preset, truth
@@ -108,6 +108,18 @@ def test_row_end_needs_gap_max_m_without_crop_after_it():
     # the bare stretch must fit inside the depth's reach
     s = "########---"
     assert row_end(cells(s), len(s) - 1, p) is None
+
+
+def test_a_row_whose_last_plants_are_missing_does_not_hide_the_headland():
+    """The field's outer pass sees three rows; one ends 1.4 m early (its last plants missing, bare
+    ground after it): the two that agree make the line, as long as early_rows_agree is on. A row
+    that ends 1.4 m later contradicts it, and one end alone is never a headland."""
+    p = HeadlandParams(crop_feature="height")
+    agree = rows_agree(np.array([10.0, 10.2, 8.6]), 3, p)
+    assert agree is not None and agree.tolist() == [True, True, False]
+    assert rows_agree(np.array([10.0, 10.2, 8.6]), 3, HeadlandParams(crop_feature="height", early_rows_agree=False)) is None
+    assert rows_agree(np.array([10.0, 10.2, 11.6]), 3, p) is None
+    assert rows_agree(np.array([10.0, 8.0, 6.0]), 3, p) is None
 
 
 def test_row_ends_confirm_only_where_they_stay_in_the_field_frame():
