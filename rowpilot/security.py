@@ -8,6 +8,7 @@ A graph turns this on with `bus.secure` (the `secure` profile of graph.yaml):
         tls: {ca: secrets/ca.pem, cert: secrets/rover.pem, key: secrets/rover.key}   # tls/ links
         viewers: [tools, base]        # users that may read (never steer/cmd) but publish nothing
         operators: [operator]         # users that may also put operator/cmd (stop, pause, resume)
+        uplink_operators: true        # ... and the swarm router's base stations, over the TLS uplink
 
 What changes (rowpilot.bus.zenoh_config calls `session_entries`):
 - The launcher's hub session becomes a Zenoh *router*; every node is a *client* of it and listens on
@@ -242,7 +243,15 @@ def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
         subjects.append({"id": "operators", "usernames": ops})
         policies.append({"rules": reader_rules + hear + ["operator-put", "learn-subs"], "subjects": ["operators"]})
     subjects.append({"id": "uplink", "link_protocols": ["tls"]})
-    policies.append({"rules": reader_rules, "subjects": ["uplink"]})
+    uplink_rules = list(reader_rules)
+    if graph.bus.secure.get("uplink_operators", True):
+        # the swarm router's operators (its base station users, rowpilot.swarm.router) may stop,
+        # pause and resume this rover: their commands come in over the uplink
+        rules.append(_rule("uplink-operate", ["put", "query"], "ingress", [op_cmd, op_state]))
+        rules.append(_rule("uplink-hear", ["declare_subscriber", "declare_queryable", "reply"], "egress",
+                           [op_cmd, op_state]))
+        uplink_rules += ["uplink-operate", "uplink-hear"]
+    policies.append({"rules": uplink_rules, "subjects": ["uplink"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

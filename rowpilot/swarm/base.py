@@ -5,6 +5,11 @@ sees a rover join the moment its graph runs and leave when it stops or drops off
 token goes with the session). For each rover it subscribes to `rover/<id>/state` (the fuser's State:
 position, speed, guidance line, cross-track error, fix quality) and keeps its track.
 
+The operator's commands go out from here too, to every rover or one (rowpilot.operator): type
+`stop [ROVER|all] [REASON]`, `pause ...` or `resume ...` on its standard input (ROVER as `rover/2`
+or `2`; without one, every rover). Each is confirmed by the rover's launcher and reported; each
+rover's line shows who stopped it, when and why (its `launch/status`).
+
 Every `--every` seconds it prints one line per rover and redraws `--picture` (a PNG written by
 rename, so a viewer never reads half a file): the tracks over the field in a local ENU frame, each
 rover in its own colour, with its id, fix quality and cross-track error. Foxglove's Map and 3D
@@ -29,7 +34,10 @@ import msgspec
 import numpy as np
 import zenoh
 
+from rowpilot import operator as op
 from rowpilot import security
+from rowpilot.messages.common import LaunchStatus
+from rowpilot.messages.operator import OperatorState
 from rowpilot.messages.state import State
 
 TRACK_MAX = 20000
@@ -47,6 +55,7 @@ class Rover:
     states: int = 0
     last_state_at: float | None = None
     track: list[tuple[float, float]] = field(default_factory=list)  # (lat, lon)
+    operator: OperatorState | None = None  # the launcher's latch, from its launch/status
 
 
 class BaseStation:
@@ -77,6 +86,40 @@ class BaseStation:
                 new = False
         if new:  # subscribe per rover: the key is the rover's own, which its access control lets out
             self._subs[name] = self.session.declare_subscriber(f"{name}/state", lambda s, n=name: self._on_state(n, s))
+            self._subs[name + "/launch"] = self.session.declare_subscriber(
+                f"{name}/launch/status", lambda s, n=name: self._on_status(n, s))
+
+    def _on_status(self, name: str, sample) -> None:
+        try:
+            st = msgspec.json.decode(sample.payload.to_bytes(), type=LaunchStatus)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            return
+        with self._lock:
+            r = self.rovers.get(name)
+            if r is not None:
+                r.operator = st.operator
+
+    def command(self, command: str, rover: str | None = None, operator: str | None = None, reason: str = "",
+                timeout_s: float = 3.0) -> list[op.Sent]:
+        """An operator's command to one rover (`rover/2`) or, with None, every rover alive; each
+        confirmed by its launcher (rowpilot.operator.send), sent to all at once."""
+        with self._lock:
+            alive = sorted(n for n, r in self.rovers.items() if r.alive)
+        targets = alive if rover is None else [rover]
+        who = operator or op.operator_name()
+        out: list[op.Sent] = []
+        threads = [threading.Thread(target=lambda ns=ns: out.append(
+            op.send(self.session, ns, command, who, reason, "base", timeout_s))) for ns in targets]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for sent in out:
+            if sent.state is not None:
+                with self._lock:
+                    if sent.namespace in self.rovers:
+                        self.rovers[sent.namespace].operator = sent.state
+        return sorted(out, key=lambda s: s.namespace)
 
     def _on_state(self, name: str, sample) -> None:
         try:
@@ -105,13 +148,17 @@ class BaseStation:
                 out.append(f"{name}: gone ({now - (r.left_at or now):.0f} s ago)")
                 continue
             st = r.state
+            held = ""
+            if r.operator is not None and r.operator.holds:
+                held = (f" {'STOPPED' if r.operator.mode == 'stop' else 'PAUSED'}: "
+                        f"{op.describe(r.operator.holds[-1])}")
             if st is None:
-                out.append(f"{name}: joined, no state yet")
+                out.append(f"{name}: joined, no state yet{held}")
                 continue
             xte = f"{st.xte_m * 100:+.1f} cm" if st.xte_m is not None else "-"
             age = now - (r.last_state_at or now)
             out.append(f"{name}: {'valid' if st.valid else 'invalid'} fix={st.gnss_quality} speed={st.speed_mps:.2f} m/s "
-                       f"xte={xte} line={st.line_index} track={len(r.track)} pts age={age:.1f} s")
+                       f"xte={xte} line={st.line_index} track={len(r.track)} pts age={age:.1f} s{held}")
         return out or ["no rovers yet"]
 
     def close(self) -> None:
@@ -220,6 +267,37 @@ def foxglove_view(port: int, host: str = "127.0.0.1"):
     return on_state
 
 
+def parse_command(line: str) -> tuple[str, str | None, str] | None:
+    """`stop rover/2 fence down` -> ("stop", "rover/2", "fence down"); `stop 2 ...` the same;
+    `pause all` or `pause` -> every rover (None). None for a line that is no command."""
+    words = line.split()
+    if not words or words[0] not in ("stop", "pause", "resume"):
+        return None
+    rover, rest = None, words[1:]
+    if rest and (rest[0] == "all" or rest[0].isdigit() or rest[0].startswith("rover/")):
+        rover = None if rest[0] == "all" else (f"rover/{rest[0]}" if rest[0].isdigit() else rest[0])
+        rest = rest[1:]
+    return words[0], rover, " ".join(rest)
+
+
+def read_commands(base: BaseStation, stream, operator: str | None, stop: threading.Event) -> None:
+    """The operator's commands typed on `stream`, one a line; each rover's answer printed."""
+    for line in stream:
+        parsed = parse_command(line)
+        if parsed is None:
+            if line.strip():
+                print("commands: stop | pause | resume [ROVER|all] [REASON]", flush=True)
+            continue
+        command, rover, reason = parsed
+        sent = base.command(command, rover, operator, reason)
+        if not sent:
+            print(f"{command}: no rover is up", flush=True)
+        for s in sent:
+            print(op.report(s), flush=True)
+        if stop.is_set():
+            break
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot base", description=__doc__.split("\n\n")[0])
     ap.add_argument("--connect", action="append", default=[], help="the router (default tcp/127.0.0.1:7447)")
@@ -231,6 +309,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--picture", default="out/base.png", help="PNG of the tracks, refreshed (empty: none)")
     ap.add_argument("--every", type=float, default=1.0, help="seconds between status lines and pictures")
     ap.add_argument("--duration", type=float, help="stop after S seconds")
+    ap.add_argument("--operator", help="who you are, shown with your stop | pause | resume (default: user@host)")
     ap.add_argument("--foxglove", type=int, metavar="PORT",
                     help="also serve every rover to Foxglove (Map: /rover/<id>/fix, Plot: /rover/<id>/state)")
     a = ap.parse_args(argv)
@@ -245,6 +324,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     end = None if a.duration is None else time.monotonic() + a.duration
+    threading.Thread(target=read_commands, args=(base, sys.stdin, a.operator, stop), daemon=True).start()
     while not stop.wait(a.every):
         print(f"--- {time.strftime('%H:%M:%S')}", flush=True)
         for line in base.lines():

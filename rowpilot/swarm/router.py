@@ -11,6 +11,9 @@ declare liveliness tokens, only under `rover/k/**`, never `rover/k/steer/cmd`; t
 (`--base base`) may subscribe to `rover/**` except any `steer/cmd`, and publish nothing. Nothing of
 one rover's keys can reach another rover: no rover may subscribe through the router at all.
 `--tls-cert/--tls-key` (and `--tls-ca` to require client certificates) secure `tls/` endpoints.
+The base station users are the swarm's operators (issue 19): they, and only they, may put
+`rover/<k>/operator/cmd` (stop, pause, resume) and ask `rover/<k>/operator/state`; rover k hears
+and answers them on its own namespace only.
 
     rowpilot router --listen tls/0.0.0.0:7447 --users secrets/users.txt --rovers 1,2,3 \
         --tls-ca secrets/ca.pem --tls-cert secrets/router.pem --tls-key secrets/router.key
@@ -45,9 +48,15 @@ def router_acl(rovers: list[str], base_users: list[str]) -> dict:
             # the rover's hub learns what the base station asks for (so that it sends it at all)
             {"id": f"{rid}-learn", "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
              "flows": ["egress"], "permission": "allow", "key_exprs": [f"{ns}/**", "rover/*/alive"]},
+            # the operators' commands to it, and its launcher's answer on what is in force
+            {"id": f"{rid}-hear", "messages": ["declare_subscriber", "declare_queryable", "reply"], "flows": ["ingress"],
+             "permission": "allow", "key_exprs": [f"{ns}/operator/cmd", f"{ns}/operator/state"]},
+            {"id": f"{rid}-told", "messages": ["put", "query"], "flows": ["egress"],
+             "permission": "allow", "key_exprs": [f"{ns}/operator/cmd", f"{ns}/operator/state"]},
         ]
         subjects.append({"id": rid, "usernames": [rid]})
-        policies.append({"rules": [f"{rid}-put", f"{rid}-no-steer", f"{rid}-learn"], "subjects": [rid]})
+        policies.append({"rules": [f"{rid}-put", f"{rid}-no-steer", f"{rid}-learn", f"{rid}-hear", f"{rid}-told"],
+                         "subjects": [rid]})
     if base_users:
         rules += [
             {"id": "base-read", "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
@@ -56,9 +65,17 @@ def router_acl(rovers: list[str], base_users: list[str]) -> dict:
              "permission": "allow", "key_exprs": ["rover/**"]},
             {"id": "base-no-steer", "messages": ["put", "delete", "declare_subscriber"], "flows": ["ingress", "egress"],
              "permission": "deny", "key_exprs": ["rover/*/steer/cmd"]},
+            # the operators: stop, pause, resume any rover, and ask what holds it
+            {"id": "base-operate", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+             "key_exprs": ["rover/*/operator/cmd"]},
+            {"id": "base-ask", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
+             "key_exprs": ["rover/*/operator/state"]},
+            {"id": "base-answer", "messages": ["reply", "declare_queryable"], "flows": ["egress"], "permission": "allow",
+             "key_exprs": ["rover/*/operator/state"]},
         ]
         subjects.append({"id": "base", "usernames": list(base_users)})
-        policies.append({"rules": ["base-read", "base-recv", "base-no-steer"], "subjects": ["base"]})
+        policies.append({"rules": ["base-read", "base-recv", "base-no-steer", "base-operate", "base-ask", "base-answer"],
+                         "subjects": ["base"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 

@@ -195,3 +195,20 @@ def test_tls_router_refuses_a_client_that_does_not_trust_its_certificate(tmp_pat
         ok.close()
     finally:
         r.close()
+
+
+def test_only_the_base_station_may_stop_a_rover_through_the_router(router):
+    ep, users, client = router
+    base, r1, r2 = client("base"), client("rover-1"), client("rover-2")
+    at_r1 = Inbox()
+    r1.declare_subscriber("rover/1/operator/cmd", at_r1)
+    r1.declare_queryable("rover/1/operator/state", lambda q: q.reply("rover/1/operator/state", b"held"))
+    time.sleep(0.5)
+    r2.put("rover/1/operator/cmd", b"rover 2 stopping rover 1")  # refused
+    base.put("rover/1/operator/cmd", b"stop")
+    assert at_r1.wait(1)
+    answers = [r.ok.payload.to_bytes() for r in base.get("rover/1/operator/state", timeout=3) if r.ok is not None]
+    assert answers == [b"held"]  # the rover's launcher answers the base
+    assert [r for r in r2.get("rover/1/operator/state", timeout=1) if r.ok is not None] == []
+    time.sleep(0.3)
+    assert at_r1.got == [("rover/1/operator/cmd", b"stop")]
