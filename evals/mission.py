@@ -53,7 +53,7 @@ def mission_sets(graph_path: str, profile: str | None, seed: int, difficulty: st
                  port: int, field_overrides: dict) -> tuple[list[str], dict]:
     """The --set overrides that put the graph on the mission's field, ports and folder; and the field
     spec ({kind, seed, difficulty, crop, overrides, start_offset_m})."""
-    from rowpilot.evals.session import lanes
+    from rowpilot.evals.session import pass_geometry
     from rowpilot.graph import load_graph
     from rowpilot.sim.world import field_from
 
@@ -71,7 +71,8 @@ def mission_sets(graph_path: str, profile: str | None, seed: int, difficulty: st
         overrides["n_rows"] = 2 * passes   # room for every pass, two rows each
         fld = field_from(kind, seed, difficulty, crop, overrides)
     spacing = float(fld.params.row_spacing_m)
-    start_offset = float(lanes(fld)[0]) if fld.row_y0_m.size > 1 else 0.0
+    lane_ys, lane_spacing, pass_step = pass_geometry(fld)
+    start_offset = float(lane_ys[0]) if lane_ys.size else 0.0
     sets = [f"bus.hub=tcp/127.0.0.1:{port}"]
     for n in sims:
         sets += [f"{n.name}.seed={seed}", f"{n.name}.difficulty={difficulty}",
@@ -94,9 +95,9 @@ def mission_sets(graph_path: str, profile: str | None, seed: int, difficulty: st
     if "pilot" in names:
         sets.append(f"pilot.passes={passes}")
     if "headland" in names and kind != "harvest":
-        sets += ["headland.turn=alternate-left", f"headland.row_spacing_m={2 * spacing}"]
+        sets += ["headland.turn=alternate-left", f"headland.row_spacing_m={pass_step}"]
     if "fuser" in names and kind != "harvest":
-        sets.append(f"fuser.row_spacing_m={spacing}")
+        sets.append(f"fuser.row_spacing_m={lane_spacing}")
     if "rows" in names and "expected_spacing_m" in (names["rows"].params or {}):
         sets.append(f"rows.expected_spacing_m={spacing}")
     spec = {"kind": kind, "seed": seed, "difficulty": difficulty, "crop": crop, "overrides": overrides,

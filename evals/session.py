@@ -6,10 +6,10 @@ recorder's metadata (drops), and rebuilds the field (rowpilot.sim.make_field). W
 
 - passes: a pass is a stretch where the rover's reference point (the rear axle centre) is between
   the row ends (0 <= x <= row_length_m) driving one way. Pass k should lie on the centre line
-  c_k = c_0 + k * side * pass_step (c_0: the lane the first pass starts in, a lane being the line
-  midway between two adjacent rows; pass_step: two rows, the default graph's headland step; side:
-  --side, or the side the second pass lies on). Done: it reached the far row end (within
-  `END_M`) without leaving its lane (|xte| < half a row spacing).
+  c_k = c_0 + k * side * pass_step (c_0: the lane the first pass starts in; lanes and pass_step
+  from `pass_geometry`: midway between adjacent rows and two rows over, on ridges the furrows and
+  one ridge over; side: --side, or the side the second pass lies on). Done: it reached the far row
+  end (within `END_M`) without leaving its lane (|xte| < half a lane spacing).
 - xte: the reference point's distance from c_k (+ the rows' curve), perpendicular to the rows; RMS
   and max over every pass sample inside the rows.
 - turns: direction changes between passes; turn_landing_cm: |xte| where the rover re-enters the
@@ -92,11 +92,24 @@ def field_of(truth: dict):
                       truth.get("crop", "") or "", truth.get("field_overrides") or {})
 
 
+def pass_geometry(fld) -> tuple[np.ndarray, float, float]:
+    """The lines a pass can follow (lateral positions, field y at x = 0 before the rows' curve),
+    their spacing, and the step from one pass to the next. On ridges (soybean): the furrows
+    between the ridges, one ridge over (the rover straddles a furrow, wheels on the ridges' flanks).
+    Elsewhere: midway between adjacent rows, two rows over (the rover drives between two rows; the
+    next pass's wheel tracks clear the last pass's rows)."""
+    p, r = fld.params, np.sort(fld.row_y0_m)
+    k = int(getattr(p, "rows_per_ridge", 1))
+    if getattr(p, "ridge_spacing_m", 0.0) > 0 and k > 1 and r.size >= 2 * k:
+        ridges = r[: r.size - r.size % k].reshape(-1, k).mean(axis=1)
+        return (ridges[1:] + ridges[:-1]) / 2, float(p.ridge_spacing_m), float(p.ridge_spacing_m)
+    spacing = float(np.median(np.diff(r))) if r.size > 1 else 1.0
+    return (r[1:] + r[:-1]) / 2, spacing, 2 * spacing
+
+
 def lanes(fld) -> np.ndarray:
-    """Lateral positions (field y at x = 0, before the rows' curve) of the lines a pass can follow:
-    midway between adjacent rows (the rover drives between two rows)."""
-    r = np.sort(fld.row_y0_m)
-    return (r[1:] + r[:-1]) / 2
+    """pass_geometry's lines."""
+    return pass_geometry(fld)[0]
 
 
 def wheel_points(P: np.ndarray, model: str = "articulated") -> np.ndarray:
@@ -162,9 +175,8 @@ def score(rec: Recording, passes_planned: int | None = None, side: int | None = 
     fld = field_of(rec.truth)
     fp = fld.params
     length = float(fp.row_length_m)
-    spacing = float(np.median(np.diff(np.sort(fld.row_y0_m)))) if fld.row_y0_m.size > 1 else 1.0
-    step = pass_step_m if pass_step_m is not None else 2 * spacing
-    L = lanes(fld)
+    L, spacing, step = pass_geometry(fld)
+    step = pass_step_m if pass_step_m is not None else step
     lat = P[:, 2] - fld.row_shift_m(P[:, 1])          # lateral position with the rows' curve taken out
     cosr = np.cos(np.arctan(fld.row_slope(P[:, 1])))  # to the distance perpendicular to the rows
     segs = _segments(P, length)

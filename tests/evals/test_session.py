@@ -6,6 +6,7 @@ import io
 import math
 
 import numpy as np
+import pytest
 
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.sim import SimPose, Truth
@@ -94,3 +95,20 @@ def test_a_turn_that_leaves_the_line_inside_the_rows_is_a_false_row_end(tmp_path
     assert res["false_row_ends"] == 1
     res, _ = _score(_record(tmp_path / "b.mcap", _pass(fld, lane, 1.0, 10.5), cmds))
     assert res["false_row_ends"] == 0
+
+
+def test_soybean_passes_run_in_the_furrows_one_ridge_apart():
+    """Seed 002's ridges (three rows 0.225 m apart on each, 1.1 m ridge to ridge): the lanes are the
+    furrows between ridges and the next pass is one ridge over; cotton's are midway between rows,
+    two rows over."""
+    soy = field_from("soybean", 2, "default", "", {})
+    furrows, spacing, step = session.pass_geometry(soy)
+    ridges = np.sort(soy.row_y0_m).reshape(-1, 3)[:, 1]
+    np.testing.assert_allclose(furrows, (ridges[1:] + ridges[:-1]) / 2, atol=1e-9)
+    assert spacing == step == pytest.approx(1.1)
+    d = np.min(np.abs(furrows[:, None] - soy.row_y0_m[None, :]), axis=1)
+    np.testing.assert_allclose(d, 0.55 - 0.225, atol=1e-9)   # no furrow on a ridge
+    cotton = field_from("cotton", 0, "default", "", FIELD)
+    lanes, spacing, step = session.pass_geometry(cotton)
+    assert spacing == pytest.approx(0.914) and step == pytest.approx(2 * 0.914)
+    np.testing.assert_allclose(np.diff(lanes), 0.914, atol=1e-9)
