@@ -29,7 +29,8 @@ What changes (rowpilot.bus.zenoh_config calls `session_entries`):
   nothing; a plain tcp link to another machine matches no subject and gets nothing.
 - Refusals are counted: the launcher reads Zenoh's own log of its access-control decisions and
   handshakes (`RefusalCounter`) and publishes them as the health of node `bus`
-  (`node/bus/health`, counters `refused_sessions`, `denied_put`, `denied_subscribe`, ...), which
+  (`node/bus/health`, counters `refused_sessions`, `denied_put`, `denied_subscribe`, ...;
+  `denied_operator` for puts on `operator/cmd` by someone not an operator), which
   `rowpilot nodes` shows with the others.
 
 `make_certificates` makes a CA and leaf certificates with the `cryptography` package (the tests and
@@ -330,6 +331,8 @@ class RefusalCounter:
                 user = m.groupdict().get("user") or "?"
                 with self._lock:
                     self.counts[_COUNTER.get(m.group("what"), "denied_other")] += 1
+                    if m.group("key").endswith("/" + OPERATOR_CMD) and m.group("what") == "Put":
+                        self.counts["denied_operator"] += 1  # someone not an operator tried to stop or resume
                     self.last = f"{user}: {m.group('what').lower()} {m.group('key')} denied"
             return " WARN" not in clean and "ERROR" not in clean
         if "routing::hat::broker::pubsub" in clean and "Unknown subscriber" in clean:
@@ -391,7 +394,7 @@ def refusal_health(counter: RefusalCounter, namespace: str, pid: int, stamp_ns: 
     return Health(stamp_ns=stamp_ns, seq=seq, node="bus", state="running", pid=pid, rate_hz=0.0, received=0,
                   processed=0, dropped=total, errors=0, last_error=last,
                   counters={k: counts.get(k, 0) for k in ("refused_sessions", "denied_put", "denied_subscribe",
-                                                          "denied_token", "denied_query")})
+                                                          "denied_token", "denied_query", "denied_operator")})
 
 
 # ---------------------------------------------------------------------------------------------

@@ -171,7 +171,7 @@ def test_only_the_operator_may_stop_the_rover_and_the_others_are_refused_and_cou
     from rowpilot.messages.operator import OperatorCmd
 
     lg, users, tools, watch = secure_rover
-    before = watch.wait("bus", lambda h: True).counters["denied_put"]
+    before = watch.wait("bus", lambda h: True).counters["denied_operator"]
     stop = op.new_command("stop", "eve@nowhere", "rogue", via="test")
     fuser = _client(lg.hub, "fuser", users["fuser"])  # a graph member, and a viewer: neither is an operator
     try:
@@ -181,8 +181,7 @@ def test_only_the_operator_may_stop_the_rover_and_the_others_are_refused_and_cou
                 time.sleep(0.05)
     finally:
         fuser.close()
-    bus = watch.wait("bus", lambda h: h.counters["denied_put"] >= before + 6, timeout_s=15)
-    assert "operator/cmd denied" in (bus.last_error or ""), bus
+    watch.wait("bus", lambda h: h.counters["denied_operator"] >= before + 6, timeout_s=15)  # counted, each
     (state,) = op.query_states(tools, "rover/1")  # a viewer may ask what is in force: nothing
     assert state.mode == "run" and stop.id not in state.applied, state
     assert watch.wait("steer", lambda h: True).state != "operator-stop"
