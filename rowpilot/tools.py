@@ -128,6 +128,12 @@ def nodes_main(argv: list[str]) -> int:
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
     for r in [header, *rows]:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    held = status[-1].operator if status else None
+    if held is not None and held.holds:  # who stopped the rover, when and why (rowpilot stop)
+        from rowpilot.operator import describe
+
+        print(f"operator: {'STOPPED' if held.mode == 'stop' else 'PAUSED'}: "
+              + "; ".join(describe(h) for h in held.holds))
     return 0
 
 
