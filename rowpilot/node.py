@@ -355,6 +355,7 @@ class Node:
         self._waiting_on: tuple[str, ...] = ()  # inputs waited on that never received anything
         self._starved = False  # ... and none of the inputs waited on ever did
         self._in_wait = False
+        self._ticks_wake = False  # sleep(wake_on=...) on a driven clock: each tick notifies _wake
         self._preparing: list | None = None  # preparing(): [what, fraction done or None]
         self._last_activity = time.monotonic()
         self._processed_times: collections.deque = collections.deque(maxlen=256)
@@ -701,14 +702,34 @@ class Node:
                 self._in_wait = False
                 self._mark()
 
-    def sleep(self, seconds: float) -> bool:
+    def sleep(self, seconds: float, wake_on: str | None = None) -> bool:
         """Sleep on the runtime clock; health counts it as waiting, not hanging (a driven clock held
-        by a simulator waiting for its camera made the steer driver's own loop look hung)."""
+        by a simulator waiting for its camera made the steer driver's own loop look hung).
+
+        wake_on: an input read through latest(); a message newer than the one latest() returned
+        last ends the sleep early (the steer driver: a command goes out when it arrives, not at the
+        next tick of a driven clock). False only when the node is asked to stop."""
         self._in_wait = True
         try:
-            return self.clock.sleep(seconds, self._stop)
+            if wake_on is None:
+                return self.clock.sleep(seconds, self._stop)
+            self._check_input(wake_on)
+            inp = self._inputs[wake_on]
+            due_ns = self.clock.now_ns() + int(seconds * 1e9)
+            wall = isinstance(self.clock, WallClock)
+            with self._wake:  # notified by each arrival, and (_ticks_wake) by each tick of a driven clock
+                self._ticks_wake = not wall
+                while not self._stop.is_set():
+                    if inp.latest is not inp.last_read:
+                        return True
+                    left_ns = due_ns - self.clock.now_ns()
+                    if left_ns <= 0:
+                        return True
+                    self._wake.wait(min(left_ns / 1e9, 0.05) if wall else 0.1)
+            return False
         finally:
             self._in_wait = False
+            self._ticks_wake = False
             self._mark()
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
@@ -721,6 +742,9 @@ class Node:
             self._lockstep.tick(str(sample.key_expr), tick.seq, tick.stamp_ns)
         else:
             self.clock.advance(tick.stamp_ns)
+        if self._ticks_wake:  # a sleep(wake_on=...) waits on inputs and ticks together
+            with self._wake:
+                self._wake.notify_all()
 
     # -- health --------------------------------------------------------------------------------
 

@@ -119,11 +119,12 @@ class SteerLink:
                     publish_status(self._status(now))
                     next_status = now + status_period_ns
                 # wake at the watchdog's deadline and at the next frame's due time, not up to a
-                # check period after them
+                # check period after them (a fresh command wakes `sleep` too: the node's sleep
+                # returns when one arrives)
                 t = now_ns()
                 wake = [self.state.next_due_ns]
                 if not self.state.tripped and self.state.cmd_rx_ns is not None:
-                    wake.append(self.state.cmd_rx_ns + watchdog_ns + 20_000)
+                    wake.append(self.state.cmd_rx_ns + watchdog_ns)
                 pause = self.params.check_period_s
                 for w in wake:
                     if w is not None:

@@ -50,7 +50,10 @@ def main(node) -> None:
                 counted[k] = v
 
     try:
-        link.run(lambda: node.latest("cmd"), node.clock.now_ns, node.sleep, lambda: node.stopping,
+        # the loop's sleep ends when a command arrives: it goes out then (and the watchdog counts
+        # from then), not at the next tick of a driven clock, 10 ms later (issue 20)
+        link.run(lambda: node.latest("cmd"), node.clock.now_ns, lambda s: node.sleep(s, wake_on="cmd"),
+                 lambda: node.stopping,
                  publish_status, operator_stop=lambda: operator.mode == "stop")
     finally:
         operator.close()

@@ -9,7 +9,9 @@ Rules (issue 8, "steer driver"):
   period for its slot (the module accepts any rate; its own watchdog wants one frame per ~100 ms).
 - No fresh command for `watchdog_s` (200 ms) → steer off and speed 0, written at once and then at
   the rate, until a fresh command arrives. Before the first command the driver sends stops.
-- "Fresh" means received by this driver within watchdog_s, by the driver's clock. The command's own
+- "Fresh" means received by this driver less than watchdog_s ago, by the driver's clock: at
+  watchdog_s exactly the command is stale (on a driven clock that ticks every 10 ms, a strict
+  "more than" put every trip on the tick after the deadline: 10 ms late, issue 20). The command's own
   stamp is not compared with our clock: two hosts' clocks may disagree by more than 200 ms.
 """
 from __future__ import annotations
@@ -65,7 +67,7 @@ def step(state: WatchState, now_ns: int, fresh: Command | None,
     cmd, rx = state.cmd, state.cmd_rx_ns
     if fresh is not None:
         cmd, rx = fresh, now_ns
-    stale = rx is None or now_ns - rx > round(params.watchdog_s * 1e9)
+    stale = rx is None or now_ns - rx >= round(params.watchdog_s * 1e9)
     period_ns = round(1e9 / params.rate_hz)
     trips = state.trips
     if stale and not state.tripped:

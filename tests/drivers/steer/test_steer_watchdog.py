@@ -30,17 +30,18 @@ def test_a_fresh_command_goes_out_at_once_then_repeats_at_the_rate():
     sent, _ = run({20: GO}, 250)
     times = [t for t, _ in sent]
     assert times[:2] == [0, 20]  # stop at start, the command the moment it arrives
-    assert times[2:] == [120, 220, 225]  # every 100 ms while fresh (220 - 20 = 200 is not stale yet),
-    assert not sent[-1][1].steer_on  # and the stop the first step it is (225 - 20 > 200)
+    assert times[2:] == [120, 220]  # every 100 ms while fresh (215 - 20 < 200 is fresh),
+    assert not sent[-1][1].steer_on  # and the stop the step 200 ms have passed (220 - 20 = 200)
     assert sent[1][1].steer_on and sent[1][1].speed_kmh == 3.6 and sent[1][1].steer_angle_deg == -2.0
 
 
 def test_watchdog_sends_steer_off_speed_zero_as_soon_as_200ms_pass():
     sent, state = run({0: GO, 50: GO}, 600)
-    # 50 ms + 200 ms = 250 ms is still fresh; the first step after it (255 ms) trips
+    # 50 ms + 200 ms = 250 ms: stale at that step, not the one after it (a driven clock's steps are
+    # 10 ms: the trip was 10 ms late, issue 20); 245 ms is still fresh
     stops = [t for t, m in sent if not m.steer_on]
-    assert stops[0] == 255 and sent[[t for t, _ in sent].index(255)][1].speed_kmh == 0.0
-    assert [t for t in stops] == [255, 355, 455, 555]  # then stops at the rate
+    assert stops[0] == 250 and sent[[t for t, _ in sent].index(250)][1].speed_kmh == 0.0
+    assert [t for t in stops] == [250, 350, 450, 550]  # then stops at the rate
     assert state.trips == 1
 
 
@@ -54,4 +55,4 @@ def test_without_send_on_command_frames_keep_the_fixed_rate():
 def test_a_command_after_a_trip_resumes_steering_at_once():
     sent, state = run({0: GO, 400: GO}, 450)
     on = [(t, m.steer_on) for t, m in sent]
-    assert (205, False) in on and (400, True) in on and not state.tripped
+    assert (200, False) in on and (400, True) in on and not state.tripped
