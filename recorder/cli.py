@@ -213,6 +213,12 @@ def replay_main(argv: list[str]) -> int:
     ap.add_argument("--verify", nargs="?", const="", metavar="REFERENCE",
                     help="with --through: then diff the outputs against REFERENCE.mcap (default: those recorded "
                          "in FILE); exit 1 when they differ")
+    ap.add_argument("--foxglove", type=int, metavar="PORT",
+                    help="serve the recording over the Foxglove WebSocket on PORT, under Foxglove's playback "
+                         "controls (play, pause, seek, speed; --rate is the first speed); nothing goes on Zenoh. "
+                         "With --through: the re-run, paced and paused from Foxglove")
+    ap.add_argument("--foxglove-host", default="127.0.0.1", metavar="HOST",
+                    help="where the --foxglove server listens (default loopback: reach it through an SSH tunnel)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                     help="first wait up to S seconds until every replayed key has a subscriber")
@@ -248,6 +254,8 @@ def _replay(a) -> int:
         return deterministic_main(a)
     if a.rate < 0:
         return _fail("replay", ValueError(f"--rate must be >= 0, found {a.rate}"))
+    if a.foxglove is not None:
+        return _replay_foxglove(a)
     opt = ReplayOptions(rate=a.rate, loop=a.loop, start_s=a.start, end_s=a.end, keys=tuple(a.keys), remap=remap,
                         sources_only=a.replace, clock_key=a.clock, progress=not a.no_progress,
                         wait_subscribers_s=a.wait_subscribers)
@@ -265,6 +273,25 @@ def _replay(a) -> int:
         session.close()
     print(f"published {st.published} messages ({st.bytes / 1e6:.1f} MB), {st.recorded_s:.2f} s of recording "
           f"in {st.wall_s:.2f} s ({st.realtime_x:.2f}x real time)", file=sys.stderr)
+    return 0
+
+
+def _replay_foxglove(a) -> int:
+    from rowpilot.recorder.foxglove_replay import serve
+
+    if a.rate == 0:
+        return _fail("replay", ValueError("--foxglove plays at a speed: --rate must be > 0"))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        n = serve(a.file, a.foxglove, host=a.foxglove_host, rate=a.rate, start_s=a.start, end_s=a.end,
+                  loop=a.loop, keys=tuple(a.keys), stop=stop)
+    except RowpilotError as e:
+        return _fail("replay", e)
+    except RuntimeError as e:  # foxglove-sdk: "FoxgloveError: Failed to bind port: ..."
+        return _fail("replay", f"--foxglove {a.foxglove_host}:{a.foxglove}: cannot listen ({e})")
+    print(f"sent {n} messages over the Foxglove WebSocket", file=sys.stderr)
     return 0
 
 
