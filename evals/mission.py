@@ -209,6 +209,10 @@ def run(a) -> int:
     return 0 if finished and res["passes_done"] == a.passes else 1
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot eval mission", description=__doc__.splitlines()[0])
     ap.add_argument("--graph", default="graph.yaml")
@@ -223,6 +227,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--n-rows", type=int, default=None)
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     a = ap.parse_args(argv)
+    # a kill (SIGTERM) stops the graph as Ctrl-C does: it runs in a session of its own and would live on
+    signal.signal(signal.SIGTERM, _interrupt)
     return run(a)
 
 
