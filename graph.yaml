@@ -162,7 +162,7 @@ profiles:
                          info: camera/info, rows: rows, bolls: bolls, edge: edge, headland: headland}}
 
   # Seed 002's soybean: ridges 1.1 m apart with three rows 0.225 m apart on each. The rover straddles
-  # a furrow (its wheels on the ridges' flanks, clear of the rows); the rows node finds the rows with
+  # a furrow (a wheel in each furrow beside, clear of the rows: track 2.2 m); the rows node finds the rows with
   # seed 002 §2.4's centre lines (HSV green mask, ROI strips, fitLine). The fuser follows the AB line
   # (the furrow) and learns the rows' offset as a bias: at 640x360 from the furrow the centre-line
   # method's centre is 4-44 cm off (a ridge's three rows merge), too far off to steer by (follow
@@ -170,7 +170,7 @@ profiles:
   # row end with §2.4.1's green mask and the §2.5 arc / spline turn goes into the next furrow, 1.1 m over.
   soybean:
     nodes:
-      sim_steer: {params: {kind: soybean, start_offset_m: -1.65}}   # the first furrow (4 between the 5 ridges)
+      sim_steer: {params: {kind: soybean, start_offset_m: -1.65, track_m: 2.2}}   # the first furrow (4 between the 5 ridges); a wheel in each furrow beside
       sim_gnss: {params: {kind: soybean}}
       camera: {params: {kind: soybean, rig: seed002, width: 640, height: 360}}
       front_camera: {params: {kind: soybean}}

@@ -58,12 +58,13 @@ class Recording:
     truth: dict | None
     cmd: list[tuple[float, str, str, int]] = field(default_factory=list)  # (t_sim_s, mode, reason, turns)
     drops: int = 0
+    track_m: float | None = None  # the vehicle's wheel track, from sim/pose (None: VehicleParams')
 
 
 def load(paths: list[str], namespace: str = "rover/1") -> Recording:
     from rowpilot.recorder.reader import McapReader, recorder_metadata
 
-    pose, cmd, truth, drops = [], [], None, 0
+    pose, cmd, truth, drops, track = [], [], None, 0, None
     want = {f"{namespace}/sim/pose", f"{namespace}/sim/truth", f"{namespace}/steer/cmd"}
     for path in paths:
         with McapReader(path) as rd:
@@ -75,13 +76,14 @@ def load(paths: list[str], namespace: str = "rover/1") -> Recording:
                 if t.endswith("/sim/pose"):
                     pose.append((d["stamp_ns"] * 1e-9, d["x_m"], d["y_m"], d["yaw_rad"], d.get("speed_mps", 0.0),
                                  d.get("steer_rad", 0.0), m.log_time * 1e-9))
+                    track = track or d.get("track_m")
                 elif t.endswith("/sim/truth"):
                     truth = truth or d
                 else:
                     cmd.append((d["stamp_ns"] * 1e-9, d.get("mode", ""), d.get("reason", ""), int(d.get("turns") or 0)))
     P = np.asarray(pose, float).reshape(-1, 7)
     P = P[np.argsort(P[:, 0], kind="stable")]
-    return Recording(P, truth, sorted(cmd), drops)
+    return Recording(P, truth, sorted(cmd), drops, track)
 
 
 def field_of(truth: dict):
@@ -112,13 +114,13 @@ def lanes(fld) -> np.ndarray:
     return pass_geometry(fld)[0]
 
 
-def wheel_points(P: np.ndarray, model: str = "articulated") -> np.ndarray:
+def wheel_points(P: np.ndarray, model: str = "articulated", track_m: float | None = None) -> np.ndarray:
     """(N, 4, 2) wheel contact points (rear left, rear right, front left, front right), field frame."""
     from rowpilot.sim.vehicle import VehicleParams
 
     vp = VehicleParams(model=model)
     x, y, yaw, steer = P[:, 1], P[:, 2], P[:, 3], P[:, 5]
-    h = vp.track_m / 2
+    h = (vp.track_m if track_m is None else track_m) / 2
     rear = np.stack([x, y], 1)
     if model == "articulated":
         joint = rear + vp.lr_m * np.stack([np.cos(yaw), np.sin(yaw)], 1)
@@ -212,7 +214,7 @@ def score(rec: Recording, passes_planned: int | None = None, side: int | None = 
             turns += 1
             landings.append(abs(e[0]))
             land = f" landing_cm={abs(e[0]) * 100:.1f}"
-        wheels = episodes(on_crop(fld, wheel_points(P[idx], model)))
+        wheels = episodes(on_crop(fld, wheel_points(P[idx], model, rec.track_m)))
         print(f"pass {k + 1}: {'+x' if way > 0 else '-x'} centre {ck:+.3f} m, x {P[idx[0], 1]:.1f} -> "
               f"{P[idx[-1], 1]:.1f} m, done={int(ok)}, xte_rms_cm={np.sqrt(np.mean(e ** 2)) * 100:.2f} "
               f"xte_max_cm={np.max(np.abs(e)) * 100:.2f} wheels_on_crop={wheels}{land}", file=out)
@@ -223,7 +225,7 @@ def score(rec: Recording, passes_planned: int | None = None, side: int | None = 
     res["turn_landing_cm_max"] = float(np.max(landings) * 100) if landings else float("nan")
     res["xte_rms_cm"] = float(np.sqrt(np.mean(e ** 2)) * 100) if e.size else float("nan")
     res["xte_max_cm"] = float(np.max(np.abs(e)) * 100) if e.size else float("nan")
-    res["wheels_on_crop"] = episodes(on_crop(fld, wheel_points(P, model)))
+    res["wheels_on_crop"] = episodes(on_crop(fld, wheel_points(P, model, rec.track_m)))
     res["false_row_ends"] = false_row_ends(rec, length, lat)
     dt = np.diff(P[span, 0]) if span.size > 1 else np.zeros(0)
     res["stopped_s"] = float(np.sum(dt[~moving[span][:-1]])) if dt.size else 0.0

@@ -9,12 +9,22 @@ as it can); with a `camera_truth` input wired it also waits, up to `lockstep_tim
 time, until the camera has rendered the frame that is due, so a fast run stays frame-exact.
 
 The clock source itself must read the wall (time.monotonic) to pace: it is the one place that does.
+
+A sim_steer restarted by the launcher (killed, crashed) goes on from the world it left: the time,
+the vehicle's state and the last command, kept in `<link>.world` (written at every pose, replaced
+atomically; only a process of the same launch reads it back). Started from the field's start again,
+its clock read hours before the other nodes' driven clocks, which only go forward: the whole graph's
+time stood still until the new world caught up with the old (issue 20).
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
 import time
 from dataclasses import dataclass, field as dc_field
+from pathlib import Path
 
 from rowpilot.drivers.steer import protocol
 from rowpilot.messages.common import Clock
@@ -32,6 +42,7 @@ class Params:
     crop: str = ""                     # harvest only: wheat | rapeseed
     field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     model: str = "articulated"         # articulated (seed 000 rover) | front_steer
+    track_m: float | None = None       # wheel track; None: seed 000's 1.82 m (soybean: 2.2 m, a wheel in each furrow beside the ridges)
     start_x_m: float | None = None     # start pose in the field frame; None: the field's start pose
     start_y_m: float | None = None
     start_yaw_rad: float | None = None
@@ -54,7 +65,7 @@ def main(node) -> None:
     p = node.params(Params)
     with node.preparing("making the field") as progress:
         field = field_from(p.kind, p.seed, p.difficulty, p.crop, p.field, disk_cache=p.cache, progress=progress)
-    vp = VehicleParams(model=p.model)
+    vp = VehicleParams(model=p.model) if p.track_m is None else VehicleParams(model=p.model, track_m=p.track_m)
     x0, y0, yaw0 = field.start_pose()
     x0, y0 = x0 - p.start_offset_m * math.sin(yaw0), y0 + p.start_offset_m * math.cos(yaw0)
     state = VehicleState(x_m=x0 if p.start_x_m is None else p.start_x_m,
@@ -67,6 +78,13 @@ def main(node) -> None:
     cmd_angle, cmd_speed, steer_on = 0.0, p.idle_speed_mps, False
     tick_ns = int(round(p.tick_s * 1e9))
     now_ns = int(p.start_ns)
+    keep = WorldFile(p.link, node.spec.parent_pid)
+    left = keep.load()
+    if left is not None:
+        now_ns, state, (cmd_angle, cmd_speed, steer_on) = left
+        node.log.info("sim_steer: going on from the world left at %.2f s of sim time (x %.2f m, y %.2f m)",
+                      (now_ns - p.start_ns) / 1e9, state.x_m, state.y_m)
+        node.count("world_resumed")
     pose_every = max(1, int(round(1.0 / (p.pose_hz * p.tick_s))))
     status_every = max(1, int(round(1.0 / (p.status_hz * p.tick_s))))
     lockstep = bool(_lockstep_inputs(node))
@@ -93,8 +111,10 @@ def main(node) -> None:
             if k % pose_every == 0:
                 pose = SimPose(stamp_ns=now_ns, x_m=state.x_m, y_m=state.y_m, yaw_rad=state.yaw_rad,
                                speed_mps=state.speed_mps, yaw_rate_rad_s=state.yaw_rate_rad_s,
-                               steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on)
+                               steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on,
+                               track_m=vp.track_m)
                 node.publish("pose", pose)
+                keep.save(now_ns, state, (cmd_angle, cmd_speed, steer_on))
             if k % status_every == 0:
                 port.write(protocol.encode_status(state.steer_rad))
             # pace against the wall
@@ -114,6 +134,60 @@ def main(node) -> None:
                              lambda: (node.publish("clock", Clock(stamp_ns=now_ns)), node.publish("pose", pose)))
     finally:
         port.close()
+        if node.stopping:
+            keep.remove()  # a clean stop: the next launch starts from the field's start
+
+
+class WorldFile:
+    """The world a restarted sim_steer goes on from: `<link>.world`, JSON, replaced atomically.
+
+    It names the launcher (pid and start time) whose process wrote it; a sim_steer of another launch
+    (or run by hand, no launcher) starts from the field's start and overwrites it."""
+
+    def __init__(self, link: str, launcher_pid: int | None):
+        self.path = Path(f"{link}.world")
+        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self.owner = _process_id(launcher_pid) if launcher_pid else None
+        self.failed = False
+
+    def load(self):
+        if self.owner is None:
+            return None
+        try:
+            d = json.loads(self.path.read_text())
+            if d.get("launcher") != self.owner:
+                return None
+            v = d["vehicle"]
+            v["pending"] = tuple(tuple(x) for x in v["pending"])
+            return int(d["now_ns"]), VehicleState(**v), tuple(d["command"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def save(self, now_ns: int, state: VehicleState, command: tuple) -> None:
+        if self.owner is None or self.failed:
+            return
+        try:
+            self.tmp.write_text(json.dumps({"launcher": self.owner, "now_ns": now_ns,
+                                            "vehicle": dataclasses.asdict(state), "command": list(command)}))
+            os.replace(self.tmp, self.path)
+        except OSError:
+            self.failed = True  # a restart then starts from the field's start, as before
+
+    def remove(self) -> None:
+        for f in (self.path, self.tmp):
+            try:
+                f.unlink()
+            except OSError:
+                pass
+
+
+def _process_id(pid: int) -> str:
+    """'pid:start time' (clock ticks since boot, /proc): a pid the kernel gave again names another process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f"{pid}:{f.read().rsplit(')', 1)[1].split()[19]}"
+    except (OSError, IndexError):
+        return str(pid)
 
 
 RESEND_S = 0.5   # while a camera's first frame is awaited: the clock and pose again, this often

@@ -91,3 +91,4 @@ class SimPose(Message, frozen=True):
     steer_rad: float
     steer_cmd_rad: float = 0.0
     steer_on: bool = False
+    track_m: float | None = None  # the vehicle's wheel track (rowpilot eval session puts its wheels by it); None: VehicleParams'

@@ -19,16 +19,16 @@ FIELD = dict(row_length_m=10.0, n_rows=6)
 T0 = 1_700_000_000_000_000_000
 
 
-def _record(path, poses, cmds=(), rate=1.0):
+def _record(path, poses, cmds=(), rate=1.0, kind="cotton", overrides=FIELD, track_m=None):
     """poses: [(x, y, yaw, speed, steer)] at 50 Hz of sim time; received at sim time / rate."""
     rec = Recorder(RecorderParams(output=str(path))).start()
-    truth = Truth(stamp_ns=T0, field_kind="cotton", seed=0, difficulty="default", x_m=0.0, y_m=0.0, yaw_rad=0.0,
-                  lat_deg=0.0, lon_deg=0.0, heading_deg=90.0, field_overrides=FIELD)
+    truth = Truth(stamp_ns=T0, field_kind=kind, seed=0, difficulty="default", x_m=0.0, y_m=0.0, yaw_rad=0.0,
+                  lat_deg=0.0, lon_deg=0.0, heading_deg=90.0, field_overrides=overrides)
     rec.put("rover/1/sim/truth", encoding_for(Truth), encode(truth), T0, block=True)
     for i, (x, y, yaw, v, steer) in enumerate(poses):
         stamp = T0 + i * 20_000_000
         m = SimPose(stamp_ns=stamp, seq=i + 1, x_m=x, y_m=y, yaw_rad=yaw, speed_mps=v, yaw_rate_rad_s=0.0,
-                    steer_rad=steer)
+                    steer_rad=steer, track_m=track_m)
         rec.put("rover/1/sim/pose", encoding_for(SimPose), encode(m), T0 + int(i * 20_000_000 / rate) + 1, block=True)
     for i, (t_s, mode, reason) in enumerate(cmds):
         c = SteerCmd(stamp_ns=T0 + int(t_s * 1e9), seq=i + 1, steer_angle_rad=0.0, speed_mps=0.0, steer_on=True,
@@ -112,3 +112,17 @@ def test_soybean_passes_run_in_the_furrows_one_ridge_apart():
     lanes, spacing, step = session.pass_geometry(cotton)
     assert spacing == pytest.approx(0.914) and step == pytest.approx(2 * 0.914)
     np.testing.assert_allclose(np.diff(lanes), 0.914, atol=1e-9)
+
+
+def test_the_wheels_are_put_by_the_track_the_simulator_drove(tmp_path):
+    """A soybean pass on a furrow's centre: seed 000's 1.82 m track puts each wheel 13.5 cm from a
+    ridge's outer row (on it, with a 15 cm tyre half width); the soybean profile's 2.2 m track
+    puts them in the furrows beside, clear of every row."""
+    over = dict(row_length_m=10.0)
+    soy = field_from("soybean", 0, "default", "", over)
+    furrow = float(session.pass_geometry(soy)[0][1])
+    poses = _pass(soy, furrow, 1.0, 9.0)
+    narrow, _ = _score(_record(tmp_path / "a.mcap", poses, kind="soybean", overrides=over))
+    wide, _ = _score(_record(tmp_path / "b.mcap", poses, kind="soybean", overrides=over, track_m=2.2))
+    assert narrow["wheels_on_crop"] == 1 and wide["wheels_on_crop"] == 0
+    assert wide["xte_max_cm"] < 0.1
