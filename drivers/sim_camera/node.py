@@ -17,6 +17,7 @@ from dataclasses import dataclass, field as dc_field
 
 import msgspec
 
+from rowpilot.params import param
 from rowpilot.sim.camera import rig_preset
 from rowpilot.sim.render import Pose, renderer_for
 from rowpilot.sim.truth import truth
@@ -31,11 +32,11 @@ class Params:
     crop: str = ""
     field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     rig: str = ""                 # camera preset (seed000 ... bonirob); "" = the kind's own
-    width: int = 1280
-    height: int = 720
-    rate_hz: float = 5.0          # seed 000's ZED ran at 5 frames/s
+    width: int = param(1280, gt=0)
+    height: int = param(720, gt=0)
+    rate_hz: float = param(5.0, gt=0)  # seed 000's ZED ran at 5 frames/s
     frame_id: str = "camera"
-    pose_wait_s: float = 1.0      # longest wall wait at a frame's tick for the pose of that tick
+    pose_wait_s: float = param(1.0, ge=0)  # longest wall wait at a frame's tick for the pose of that tick
     truth_bolls: bool = True      # the truth lists the bolls this camera sees (False: cheaper, for a lockstep-only truth)
     cache: bool = True            # the field and its first patches kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field as dc_field
 
+from rowpilot.params import param
 from rowpilot.sim.gnss import GnssParams, GnssState, epoch
 from rowpilot.sim.render import Pose
 from rowpilot.sim.vehicle import VehicleParams, VehicleState, antenna_position, antenna_velocity
@@ -21,18 +22,18 @@ class Params:
     difficulty: str = "default"   # "hard" doubles the position noise
     crop: str = ""
     field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
-    rate_hz: float = 10.0         # 1-10 Hz
+    rate_hz: float = param(10.0, gt=0)  # 1-10 Hz
     quality: str = "fixed"        # nominal: fixed | float | dgps | single | none
     script: str = ""              # degradations, e.g. "60-90:single, 200-230:float" (s since start)
-    reconverge_s: float = 15.0
-    garble_probability: float = 0.0
-    truncate_probability: float = 0.0
-    drop_probability: float = 0.0
-    cog_min_speed_mps: float = 0.15   # course empty below this speed (u-blox); 0: always printed
+    reconverge_s: float = param(15.0, ge=0)
+    garble_probability: float = param(0.0, ge=0, le=1)
+    truncate_probability: float = param(0.0, ge=0, le=1)
+    drop_probability: float = param(0.0, ge=0, le=1)
+    cog_min_speed_mps: float = param(0.15, ge=0)  # course empty below this speed (u-blox); 0: always printed
     antenna_x_m: float = 0.0      # lever arm in the vehicle frame
     antenna_y_m: float = 0.0
     antenna_z_m: float = 1.6
-    link: str = "/tmp/rowpilot-sim/gnss"    # the gnss driver opens this path (symlink to our pty)
+    link: str = param("/tmp/rowpilot-sim/gnss", output_path=True)  # the gnss driver opens this path (symlink to our pty; its folder made)
     noise_seed: int = 1
     cache: bool = True            # the field kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 

@@ -29,6 +29,7 @@ from pathlib import Path
 from rowpilot.drivers.steer import protocol
 from rowpilot.messages.common import Clock
 from rowpilot.messages.sim import SimPose
+from rowpilot.params import param
 from rowpilot.sim.clock import DEFAULT_START_NS
 from rowpilot.sim.vehicle import VehicleParams, VehicleState, step
 from rowpilot.sim.world import field_from, open_linked_pty
@@ -47,17 +48,17 @@ class Params:
     start_y_m: float | None = None
     start_yaw_rad: float | None = None
     start_offset_m: float = 0.0        # the field's start pose moved this far across the rows (+ = left): another pass
-    idle_speed_mps: float = 0.0        # speed before any command arrives (and with steer off: the sent speed)
-    link: str = "/tmp/rowpilot-sim/steer"   # the steer driver opens this path (symlink to our pty)
-    tick_s: float = 0.01               # physics tick, sim seconds
-    rate: float = 1.0                  # sim seconds per wall second; inf = unpaced
-    pose_hz: float = 50.0
-    status_hz: float = 10.0            # PGN 253 replies
+    idle_speed_mps: float = param(0.0, ge=0)  # speed before any command arrives (and with steer off: the sent speed)
+    link: str = param("/tmp/rowpilot-sim/steer", output_path=True)  # the steer driver opens this path (symlink to our pty; its folder made); also <link>.world
+    tick_s: float = param(0.01, gt=0)  # physics tick, sim seconds
+    rate: float = param(1.0, gt=0)     # sim seconds per wall second; inf = unpaced
+    pose_hz: float = param(50.0, gt=0)
+    status_hz: float = param(10.0, gt=0)  # PGN 253 replies
     start_ns: int = DEFAULT_START_NS   # sim epoch (ns since the Unix epoch)
-    lockstep_period_s: float = 0.2     # with camera_truth wired: its frame period
+    lockstep_period_s: float = param(0.2, gt=0)  # with camera_truth wired: its frame period
     lockstep_periods_s: dict = dc_field(default_factory=dict)  # per lockstep input (camera_truth_front: 0.5), else lockstep_period_s
-    lockstep_timeout_s: float = 1.0
-    lockstep_first_timeout_s: float = 30.0  # the camera builds its first patch before its first frame
+    lockstep_timeout_s: float = param(1.0, ge=0)
+    lockstep_first_timeout_s: float = param(30.0, ge=0)  # the camera builds its first patch before its first frame
     cache: bool = True                 # the field kept between runs (rowpilot.sim.cache, ~/.cache/rowpilot/sim)
 
 
@@ -80,14 +81,16 @@ def main(node) -> None:
     now_ns = int(p.start_ns)
     keep = WorldFile(p.link, node.spec.parent_pid)
     left = keep.load()
+    known_truth: dict[str, int] = {}
     if left is not None:
-        now_ns, state, (cmd_angle, cmd_speed, steer_on) = left
+        now_ns, state, (cmd_angle, cmd_speed, steer_on), known_truth = left
         node.log.info("sim_steer: going on from the world left at %.2f s of sim time (x %.2f m, y %.2f m)",
                       (now_ns - p.start_ns) / 1e9, state.x_m, state.y_m)
         node.count("world_resumed")
     pose_every = max(1, int(round(1.0 / (p.pose_hz * p.tick_s))))
     status_every = max(1, int(round(1.0 / (p.status_hz * p.tick_s))))
-    lockstep = bool(_lockstep_inputs(node))
+    lockstep_names = _lockstep_inputs(node)
+    lockstep = bool(lockstep_names)
     wall0 = time.monotonic()
     k = 0
     try:
@@ -114,7 +117,8 @@ def main(node) -> None:
                                steer_rad=state.steer_rad, steer_cmd_rad=cmd_angle, steer_on=steer_on,
                                track_m=vp.track_m)
                 node.publish("pose", pose)
-                keep.save(now_ns, state, (cmd_angle, cmd_speed, steer_on))
+                keep.save(now_ns, state, (cmd_angle, cmd_speed, steer_on),
+                          {n: v for n in lockstep_names if (v := _truth_ns(node, n, known_truth)) is not None})
             if k % status_every == 0:
                 port.write(protocol.encode_status(state.steer_rad))
             # pace against the wall
@@ -130,7 +134,7 @@ def main(node) -> None:
             # (not before the first pose is out: the camera renders at a pose, and waiting for its
             # frame before that held both for lockstep_first_timeout_s, 30 s of every start)
             if lockstep and k >= pose_every:
-                _wait_camera(node, now_ns, p, tick_ns * pose_every,
+                _wait_camera(node, now_ns, p, tick_ns * pose_every, known=known_truth, resend=
                              lambda: (node.publish("clock", Clock(stamp_ns=now_ns)), node.publish("pose", pose)))
     finally:
         port.close()
@@ -159,16 +163,17 @@ class WorldFile:
                 return None
             v = d["vehicle"]
             v["pending"] = tuple(tuple(x) for x in v["pending"])
-            return int(d["now_ns"]), VehicleState(**v), tuple(d["command"])
+            return int(d["now_ns"]), VehicleState(**v), tuple(d["command"]), {k: int(x) for k, x in d["truth"].items()}
         except (OSError, ValueError, KeyError, TypeError):
             return None
 
-    def save(self, now_ns: int, state: VehicleState, command: tuple) -> None:
+    def save(self, now_ns: int, state: VehicleState, command: tuple, truth: dict[str, int]) -> None:
+        """truth: each lockstep camera's newest frame time (see _wait_camera)."""
         if self.owner is None or self.failed:
             return
         try:
-            self.tmp.write_text(json.dumps({"launcher": self.owner, "now_ns": now_ns,
-                                            "vehicle": dataclasses.asdict(state), "command": list(command)}))
+            self.tmp.write_text(json.dumps({"launcher": self.owner, "now_ns": now_ns, "vehicle": dataclasses.asdict(state),
+                                            "command": list(command), "truth": truth}))
             os.replace(self.tmp, self.path)
         except OSError:
             self.failed = True  # a restart then starts from the field's start, as before
@@ -193,7 +198,15 @@ def _process_id(pid: int) -> str:
 RESEND_S = 0.5   # while a camera's first frame is awaited: the clock and pose again, this often
 
 
-def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int, resend) -> None:
+def _truth_ns(node, name: str, known: dict[str, int]) -> int | None:
+    """The newest frame's time of a lockstep camera: its truth, or the one a world going on from
+    `<link>.world` knew (the camera rendered it before this process subscribed)."""
+    t = node.latest(name)
+    stamps = [v for v in (None if t is None else t.stamp_ns, known.get(name)) if v is not None]
+    return max(stamps) if stamps else None
+
+
+def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int, resend, known: dict[str, int]) -> None:
     """Hold the clock until every lockstep camera's latest truth is within one frame period of now
     (and, before its first frame, until that comes: unheld, the sim would run minutes ahead while it
     starts). While a first frame is awaited, `resend()` puts the held clock tick and pose again every
@@ -202,15 +215,19 @@ def _wait_camera(node, now_ns: int, p: Params, pose_interval_ns: int, resend) ->
     camera, under load).
 
     The camera renders at its first pose at or after a tick, so its truth can lag the tick by a pose
-    interval; with exactly one period of slack both sides would wait for each other."""
+    interval; with exactly one period of slack both sides would wait for each other.
+
+    `known`: the cameras' frame times a restarted world read from `<link>.world`: a running camera
+    renders its next frame at its next frame tick, which the world, waiting for a first frame it had
+    already had, would never reach (held for lockstep_first_timeout_s)."""
     for name in _lockstep_inputs(node):
-        t = node.latest(name)
+        t = _truth_ns(node, name, known)
         deadline = time.monotonic() + (p.lockstep_first_timeout_s if t is None else p.lockstep_timeout_s)
         slack_ns = int(p.lockstep_periods_s.get(name, p.lockstep_period_s) * 1e9) + 2 * pose_interval_ns
         first, next_resend = t is None, time.monotonic() + RESEND_S
         while not node.stopping:
-            t = node.latest(name)
-            if t is not None and t.stamp_ns >= now_ns - slack_ns:
+            t = _truth_ns(node, name, known)
+            if t is not None and t >= now_ns - slack_ns:
                 break
             now = time.monotonic()
             if now > deadline:
