@@ -102,6 +102,22 @@ def write_users(path: str | os.PathLike, users: Iterable[str], existing: dict[st
     return out
 
 
+LIVE_TOKEN_FILE = "live-token.txt"  # beside the users file: the live view's login (drivers/live/gate.py)
+
+
+def write_token(path: str | os.PathLike) -> tuple[str, bool]:
+    """A random 32-byte URL-safe token in `path` (mode 0600), kept if the file is there; (token, kept)."""
+    path = Path(path)
+    if path.exists():
+        return path.read_text().strip(), True
+    token = secrets.token_urlsafe(32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(token + "\n")
+    return token, False
+
+
 def graph_users(graph, viewers: Iterable[str] | None = None) -> list[str]:
     """Every user a graph's processes log in as: the launcher, each node, the viewers."""
     v = list(viewers if viewers is not None else graph.bus.secure.get("viewers", DEFAULT_VIEWERS))
@@ -511,6 +527,9 @@ def secrets_main(argv: list[str]) -> int:
     existing = read_users(path) if path.exists() else {}
     users = write_users(path, graph_users(g) + a.user, existing)
     print(f"{path}: {len(users)} users ({len(users) - len(existing)} new), mode 0600")
+    token = write_token(path.parent / LIVE_TOKEN_FILE)
+    print(f"{path.parent / LIVE_TOKEN_FILE}: the live view's token, mode 0600 (Foxglove: ws://ROVER:8765/?token=...; "
+          f"{'kept' if token[1] else 'new'})")
     if a.certs:
         names = {}
         for item in a.cert:

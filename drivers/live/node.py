@@ -18,7 +18,10 @@ bolls as circles (green when seen in their frame, orange when only propagated) w
 as polylines. The detector runs a frame or two behind the camera, so the overlay may lag by that much. Images are downscaled to
 `max_width_px` and sent every `image_every`-th frame, so a Wi-Fi link is not flooded.
 The server listens on `host` (127.0.0.1 by default: reach it through an SSH tunnel, see
-docs/deploy.md; 0.0.0.0 only on a trusted network, it has no login of its own).
+docs/deploy.md) behind a login (gate.py, issue 19): a client must give the token of `token_file`
+(`rowpilot secrets` makes it), as `ws://rover:8765/?token=T` or `Authorization: Bearer T`; with
+`tls_cert`/`tls_key` the server speaks wss:// only. `insecure: true` (`--set live.insecure=true`)
+serves without a login, and says so in a warning.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ from dataclasses import dataclass
 import msgspec
 
 from rowpilot import messages
+from rowpilot.errors import ConfigError
 from rowpilot.messages.camera import Frame
 
 from rowpilot.params import param
@@ -43,6 +47,20 @@ class Params:
     max_width_px: int = param(640, gt=0)  # images wider than this are downscaled before JPEG, ours
     jpeg_quality: int = param(80, ge=0, le=100)  # ours
     image_every: int = param(1, ge=1)  # send every n-th camera frame
+    token_file: str = "secrets/live-token.txt"  # the token a client must give (`rowpilot secrets` makes it)
+    insecure: bool = False  # no login at all (a warning says so); only on a trusted network
+    tls_cert: str = ""  # PEM certificate (rowpilot secrets --certs): wss:// only
+    tls_key: str = ""  # its private key
+
+
+def _read(path: str, field: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as e:
+        how = ("make it with `rowpilot secrets graph.yaml`, or serve without a login on a trusted network "
+               "with --set live.insecure=true") if field == "token_file" else "make them with `rowpilot secrets --certs`"
+        raise ConfigError(path, None, f"live.params.{field}", f"cannot read it: {e.strerror} ({how})") from None
 
 
 def _ts(stamp_ns: int):
@@ -115,8 +133,25 @@ def main(node) -> None:
 
     p = node.params(Params)
     wired = list(node.spec.inputs)
-    server = foxglove.start_server(name=p.name, host=p.host, port=p.port)
-    node.log.info("live: Foxglove WebSocket on ws://%s:%d, inputs %s", p.host, server.port, ", ".join(wired) or "none")
+    tls = (p.tls_cert, p.tls_key) if p.tls_cert and p.tls_key else None
+    scheme = "wss" if tls else "ws"
+    gate = None
+    if p.insecure:
+        server = foxglove.start_server(name=p.name, host=p.host, port=p.port,
+                                       **({"tls_cert": _read(p.tls_cert, "tls_cert"), "tls_key": _read(p.tls_key, "tls_key")}
+                                          if tls else {}))
+        port = server.port
+        node.log.warning("live: insecure: the Foxglove WebSocket on %s://%s:%d has NO login; anyone who reaches "
+                         "it sees the rover", scheme, p.host, port)
+    else:
+        from rowpilot.drivers.live.gate import Gate
+
+        token = _read(p.token_file, "token_file").decode().strip()
+        server = foxglove.start_server(name=p.name, host="127.0.0.1", port=0)  # the gate's upstream only
+        gate = Gate(p.host, p.port, server.port, token, *(tls or (None, None)), log=node.log)
+        port = gate.port
+    node.log.info("live: Foxglove WebSocket on %s://%s:%d%s, inputs %s", scheme, p.host, port,
+                  "" if gate is None else f" (login: ?token= from {p.token_file})", ", ".join(wired) or "none")
     channels: dict[str, object] = {}
     if "rgb" in wired:
         channels["rgb"] = CompressedImageChannel("/camera/image")
@@ -136,7 +171,11 @@ def main(node) -> None:
     latest: dict[str, object] = {}
     frames = 0
     try:
-        for name, msg in node.inputs(*wired):
+        for name, msg in node.inputs(*wired, timeout_s=0.5):
+            if gate is not None and gate.refused != node.counters.get("refused_clients", 0):
+                node.count("refused_clients", gate.refused - node.counters.get("refused_clients", 0))
+            if name is None:
+                continue
             if name in OPTIONAL_ANNOTATIONS or name == "info":
                 latest[name] = msg
                 continue
@@ -161,4 +200,6 @@ def main(node) -> None:
                 channels[name].log(payload, log_time=getattr(msg, "stamp_ns", None))
                 node.count("messages")
     finally:
+        if gate is not None:
+            gate.close()
         server.stop()

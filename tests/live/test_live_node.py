@@ -35,7 +35,7 @@ def _graph(port: int) -> str:
     return yaml.safe_dump({
         "namespace": "rover/1",
         "nodes": [{"name": "live", "run": "rowpilot.drivers.live",
-                   "params": {"port": port, "max_width_px": 80},
+                   "params": {"port": port, "max_width_px": 80, "insecure": True},
                    "inputs": {"rgb": "camera/rgb", "bolls": "bolls", "fix": "gnss/fix", "state": "state",
                               "cmd": "steer/cmd"}}],
     })

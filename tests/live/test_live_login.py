@@ -1,0 +1,131 @@
+"""The live view behind a login (issue 19): a real Foxglove client (@foxglove/ws-protocol under Node.js,
+tests/live/js/connect.mjs) gets nothing without the token of `rowpilot secrets`, everything with it;
+over TLS too; `insecure: true` serves without one and says so.
+
+Installs the npm packages into tests/live/js (npm ci) when node_modules is missing.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from shutil import which
+
+import pytest
+import yaml
+
+from rowpilot import messages, security
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.messages.common import Health
+from rowpilot.messages.state import State
+from rowpilot.testing import BusProbe, free_port, launch_graph
+
+JS = Path(__file__).resolve().parent / "js"
+
+
+@pytest.fixture(scope="module")
+def connect():
+    if which("node") is None or which("npm") is None:
+        pytest.skip("node/npm not installed")
+    if not (JS / "node_modules" / "@foxglove" / "ws-protocol").exists():
+        r = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=JS, capture_output=True, text=True,
+                           timeout=300, env={**os.environ, "npm_config_update_notifier": "false"})
+        if r.returncode != 0:
+            pytest.skip(f"`npm ci` in {JS} failed: {r.stderr[-500:]}")
+
+    def run(url: str, wait_s: float = 1.5, ca: str | None = None) -> tuple[int, dict]:
+        r = subprocess.run(["node", str(JS / "connect.mjs"), url, str(wait_s), *([ca] if ca else [])],
+                           capture_output=True, text=True, timeout=60)
+        return r.returncode, json.loads(r.stdout)
+
+    return run
+
+
+def _graph(port: int, **params) -> str:
+    return yaml.safe_dump({"namespace": "rover/1", "nodes": [
+        {"name": "live", "run": "rowpilot.drivers.live", "params": {"port": port, **params},
+         "inputs": {"state": "state", "fix": "gnss/fix"}, "restart": "never"}]})
+
+
+class States:
+    """The fuser's State at 10 Hz on the graph's hub, for the client to receive."""
+
+    def __init__(self, hub: str):
+        self.session = open_session(BusConfig(hub=hub))
+        self.stop = threading.Event()
+        threading.Thread(target=self.run, daemon=True).start()
+
+    def run(self):
+        i = 0
+        while not self.stop.wait(0.1):
+            i += 1
+            st = State(stamp_ns=time.time_ns(), seq=i, datum_lat_deg=31.4, datum_lon_deg=-83.5, datum_alt_m=0.0,
+                       x_east_m=0.0, y_north_m=0.0, yaw_rad=0.0, speed_mps=0.83, yaw_rate_radps=0.0, lat_deg=31.4,
+                       lon_deg=-83.5, covariance=[0.0] * 25, xte_m=0.01, valid=True)
+            self.session.put("rover/1/state", messages.encode(st), encoding=messages.encoding_for(State))
+
+    def close(self):
+        self.stop.set()
+        self.session.close()
+
+
+def test_a_client_without_the_token_gets_nothing_and_with_it_everything(tmp_path, connect):
+    security.write_users(tmp_path / "secrets" / "users.txt", ["launch"])
+    token, kept = security.write_token(tmp_path / "secrets" / "live-token.txt")
+    assert not kept and oct(os.stat(tmp_path / "secrets" / "live-token.txt").st_mode & 0o777) == "0o600"
+    port = free_port()
+    with launch_graph(_graph(port, token_file=str(tmp_path / "secrets" / "live-token.txt")), tmp_path) as g:
+        g.wait_output("Foxglove WebSocket on", timeout_s=30)
+        assert "login: ?token=" in g.output()
+        states = States(g.hub)
+        try:
+            for url in (f"ws://127.0.0.1:{port}", f"ws://127.0.0.1:{port}/?token=not-{token}",
+                        f"ws://127.0.0.1:{port}/?token="):
+                rc, out = connect(url)
+                assert rc == 2 and out["status"] == 401, out
+                assert out["serverInfo"] is None and out["channels"] == [] and out["messages"] == {}, out
+            rc, out = connect(f"ws://127.0.0.1:{port}/?token={token}")
+            assert rc == 0 and out["serverInfo"]["name"] == "rowpilot", out
+            assert {"topic": "/state", "schemaName": "State"} in out["channels"], out
+            assert out["messages"].get("/state", 0) >= 3, out  # 10 Hz for 1.5 s
+            with BusProbe(g.hub, "rover/1", ["node/live/health"]) as probe:
+                h = probe.wait("node/live/health", timeout_s=5,
+                               where=lambda h: isinstance(h, Health) and h.counters.get("refused_clients", 0) >= 3)
+                assert h.counters["refused_clients"] == 3, h.counters
+        finally:
+            states.close()
+
+
+def test_over_tls_the_token_travels_encrypted_and_a_plain_client_gets_nothing(tmp_path, connect):
+    pytest.importorskip("cryptography")
+    certs = security.make_certificates(tmp_path / "certs", {"live": ["127.0.0.1"]})
+    token, _ = security.write_token(tmp_path / "token.txt")
+    port = free_port()
+    graph = _graph(port, token_file=str(tmp_path / "token.txt"), tls_cert=certs["live"]["cert"],
+                   tls_key=certs["live"]["key"])
+    with launch_graph(graph, tmp_path) as g:
+        g.wait_output("Foxglove WebSocket on wss://", timeout_s=30)
+        rc, out = connect(f"ws://127.0.0.1:{port}/?token={token}")  # not TLS: no answer at all
+        assert rc == 2 and out["serverInfo"] is None, out
+        rc, out = connect(f"wss://127.0.0.1:{port}/?token=wrong", ca=certs["ca"]["cert"])
+        assert rc == 2 and out["status"] == 401, out
+        rc, out = connect(f"wss://127.0.0.1:{port}/?token={token}", ca=certs["ca"]["cert"])
+        assert rc == 0 and any(c["topic"] == "/state" for c in out["channels"]), out
+
+
+def test_without_a_token_the_live_view_starts_only_when_told_it_is_insecure(tmp_path, connect):
+    port = free_port()
+    missing = tmp_path / "secrets" / "live-token.txt"
+    with launch_graph(_graph(port, token_file=str(missing)), tmp_path / ".") as g:
+        g.wait_output("live: process", timeout_s=30)  # it ended
+        out = g.output()
+        assert "cannot read it" in out and "rowpilot secrets graph.yaml" in out and "live.insecure=true" in out, out
+    with launch_graph(_graph(port, token_file=str(missing), insecure=True), tmp_path, name="insecure.yaml") as g:
+        g.wait_output("Foxglove WebSocket on", timeout_s=30)
+        assert "has NO login" in g.output()
+        rc, out = connect(f"ws://127.0.0.1:{port}")
+        assert rc == 0 and any(c["topic"] == "/state" for c in out["channels"]), out
