@@ -12,7 +12,9 @@ time and watches `--settle-s` seconds after it:
 - bad messages put on the graph's own keys: garbage bytes, broken JSON, a valid message of another
   type (a `Health` labelled `application/json;Health`) on steer/cmd, state, gnss/fix and camera/info,
   a `RowsMsg` with centre_offset_m 1e308, a `CameraInfo` of width 0, a `Fix` at latitude 1000°, a
-  50 MB put (the order among them is drawn from --seed);
+  50 MB put, once with Zenoh's default congestion control (dropped by Zenoh inside this process
+  when its fragments do not leave in 50 ms: no node can see it) and once blocking (the nodes refuse
+  it by its size, `refused_oversized`) (the order among them is drawn from --seed);
 - every node killed in turn (SIGKILL), the pilot `--pilot-kills` times, the recorder;
 - at the end the launcher SIGKILLed (every node must go), the graph launched again, and SIGINT.
 
@@ -141,8 +143,11 @@ class Watch:
         for k in ("rows", "gnss/fix", "camera/info", "state"):
             sub(k, keep(k))
 
-    def put(self, key: str, payload: bytes, encoding: str) -> None:
-        self.session.put(f"{self.ns}/{key}", payload, encoding=encoding)
+    def put(self, key: str, payload: bytes, encoding: str, block: bool = False) -> None:
+        import zenoh
+
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.session.put(f"{self.ns}/{key}", payload, encoding=encoding, congestion_control=cc)
 
     def procs(self) -> dict:
         st = self.status
@@ -220,7 +225,13 @@ def bad_inputs(w: Watch) -> list[tuple[str, list[tuple[str, bytes, str]]]]:
         out.append(("camera/info width 0", [("camera/info", changed("camera/info", "CameraInfo", width=0), js + "CameraInfo")]))
     if "gnss/fix" in w.latest:
         out.append(("gnss/fix lat 1000 deg", [("gnss/fix", changed("gnss/fix", "Fix", lat_deg=1000.0), js + "Fix")]))
-    out.append(("50 MB put on rows", [("rows", b'{"pad": "' + b"x" * (50 << 20) + b'"}', js + "RowsMsg")]))
+    big = b'{"pad": "' + b"x" * (50 << 20) + b'"}'
+    # Zenoh's default put (congestion control drop) loses a message this big inside the putting
+    # process whenever its fragments do not leave within 50 ms: nothing anywhere else can count that
+    # one (a partial chain of fragments reaches the nodes and is discarded without a word). A
+    # blocking put arrives whole: the nodes refuse it by its size (refused_oversized)
+    out.append(("50 MB put on rows", [("rows", big, js + "RowsMsg")]))
+    out.append(("50 MB blocking put on rows", [("rows", big, js + "RowsMsg", "block")]))
     return out
 
 
@@ -340,9 +351,9 @@ def one_fault(w: Watch, kind: str, name: str, puts, a, folder: Path) -> Result:
     files0 = sorted(str(p) for p in folder.glob("session*.mcap"))
     t0 = time.monotonic()
     if kind == "input":
-        for key, payload, enc in puts:
+        for key, payload, enc, *how in puts:
             try:
-                w.put(key, payload, enc)
+                w.put(key, payload, enc, block="block" in how)
             except Exception as e:  # noqa: BLE001 -- a put Zenoh refuses is part of the answer
                 r.note = f"put refused: {type(e).__name__}: {e}"
     else:

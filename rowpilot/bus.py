@@ -32,7 +32,8 @@ class BusConfig:
     # it: Zenoh drops a big put without a word where the publisher does not block (a 50 MB put
     # vanished, issue 20), and blocks a publisher that does for as long as it takes. 1 MiB is 20x
     # the largest message of a default-graph session (a BollsMsg, 46 kB); frames go through
-    # rowpilot.frames, not this.
+    # rowpilot.frames, not this. A node also refuses (and counts) a bigger one it receives, before
+    # copying or decoding it: what Zenoh delivers of another program's big put.
     max_message_bytes: int = 1 << 20
 
     @property

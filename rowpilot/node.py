@@ -56,7 +56,7 @@ class Stopped(BaseException):
 
 
 class RefusedInput(DecodeError):
-    """A sample an input refuses; `reason` ("wrong_type", "invalid", "malformed") is counted in
+    """A sample an input refuses; `reason` ("wrong_type", "invalid", "malformed", "oversized") is counted in
     health as `refused_<reason>`."""
 
     def __init__(self, key: str, reason: str, problem: str):
@@ -401,8 +401,16 @@ class Node:
         else:
             cls = messages.REGISTRY.get(type_name) if type_name else None
 
+            limit = self.spec.bus.max_message_bytes
+
             def on_sample(sample: zenoh.Sample, inp=inp, cls=cls) -> None:
                 try:
+                    # refused before it is copied or decoded: a 50 MB JSON decode in a callback of the
+                    # steering chain (what Zenoh delivers of an oversized put: a blocking one, or a
+                    # dropping one on a quiet machine; issue 20)
+                    if len(sample.payload) > limit:
+                        raise RefusedInput(inp.spec.key, "oversized", f"a {len(sample.payload)}-byte message "
+                                           f"is over bus.max_message_bytes ({limit})")
                     msg = self._decode(sample, inp.spec.key, cls)
                 except Exception as e:  # noqa: BLE001 -- any bad payload is counted, never raised
                     self._decode_failed(inp, e)
