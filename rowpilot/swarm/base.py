@@ -239,15 +239,25 @@ def client_config(connect: list[str], users_file: str | None = None, user: str =
     return c
 
 
-def foxglove_view(port: int, host: str = "127.0.0.1"):
-    """A Foxglove WebSocket server with a LocationFix and a State channel per rover; returns on_state."""
+def foxglove_view(port: int, host: str = "127.0.0.1", token: str | None = None,
+                  tls: tuple[str, str] | None = None):
+    """A Foxglove WebSocket server with a LocationFix and a State channel per rover; returns on_state.
+
+    With `token`, behind the live view's login (rowpilot.drivers.live.gate: `?token=` or a bearer
+    header, else 401), over TLS with `tls` = (cert, key); without, open to whoever reaches it."""
     import foxglove
     from foxglove.channels import LocationFixChannel
     from foxglove.messages import LocationFix, Timestamp
 
     from rowpilot import messages
 
-    foxglove.start_server(name="rowpilot base", host=host, port=port)
+    if token is None:
+        foxglove.start_server(name="rowpilot base", host=host, port=port)
+    else:
+        from rowpilot.drivers.live.gate import Gate
+
+        inner = foxglove.start_server(name="rowpilot base", host="127.0.0.1", port=0)
+        foxglove_view.gate = Gate(host, port, inner.port, token, *(tls or (None, None)))
     channels: dict[str, tuple] = {}
     lock = threading.Lock()
     schema = messages.json_schema(State)
@@ -311,15 +321,40 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, help="stop after S seconds")
     ap.add_argument("--operator", help="who you are, shown with your stop | pause | resume (default: user@host)")
     ap.add_argument("--foxglove", type=int, metavar="PORT",
-                    help="also serve every rover to Foxglove (Map: /rover/<id>/fix, Plot: /rover/<id>/state)")
+                    help="also serve every rover to Foxglove (Map: /rover/<id>/fix, Plot: /rover/<id>/state), "
+                         "behind a login: ws://HOST:PORT/?token=TOKEN")
+    ap.add_argument("--foxglove-host", default="127.0.0.1", help="where the Foxglove server listens")
+    ap.add_argument("--foxglove-token", default="secrets/live-token.txt", metavar="FILE",
+                    help="the token a Foxglove client must give (`rowpilot secrets` makes it)")
+    ap.add_argument("--foxglove-cert", help="PEM certificate: the Foxglove server speaks wss:// only")
+    ap.add_argument("--foxglove-key", help="its private key")
+    ap.add_argument("--insecure", action="store_true", help="serve Foxglove with no login at all (a warning says so)")
     a = ap.parse_args(argv)
     tls = {k: v for k, v in (("ca", a.tls_ca), ("cert", a.tls_cert), ("key", a.tls_key)) if v}
+    token = None
+    if a.foxglove and not a.insecure:  # before anything connects: a missing token is the user's to fix now
+        try:
+            token = Path(a.foxglove_token).read_text().strip()
+        except OSError as e:
+            print(f"rowpilot base: {a.foxglove_token}: --foxglove-token: cannot read it: {e.strerror} (make it "
+                  f"with `rowpilot secrets graph.yaml`, or serve with no login with --insecure)", file=sys.stderr)
+            return 2
     try:
         session = zenoh.open(client_config(a.connect or ["tcp/127.0.0.1:7447"], a.users, a.user, tls or None))
     except (zenoh.ZError, security.ConfigError) as e:
         print(f"rowpilot base: {e}", file=sys.stderr)
         return 1
-    base = BaseStation(session, on_state=foxglove_view(a.foxglove) if a.foxglove else None)
+    on_state = None
+    if a.foxglove:
+        fox_tls = (a.foxglove_cert, a.foxglove_key) if a.foxglove_cert and a.foxglove_key and not a.insecure else None
+        scheme = "wss" if fox_tls else "ws"
+        if a.insecure:
+            print(f"rowpilot base: warning: --insecure: the Foxglove WebSocket on {scheme}://{a.foxglove_host}:"
+                  f"{a.foxglove} has NO login; anyone who reaches it sees every rover", file=sys.stderr, flush=True)
+        on_state = foxglove_view(a.foxglove, a.foxglove_host, token, fox_tls)
+        print(f"rowpilot base: Foxglove WebSocket on {scheme}://{a.foxglove_host}:{a.foxglove}"
+              + ("" if a.insecure else f" (login: ?token= from {a.foxglove_token})"), flush=True)
+    base = BaseStation(session, on_state=on_state)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -129,3 +129,41 @@ def test_without_a_token_the_live_view_starts_only_when_told_it_is_insecure(tmp_
         assert "has NO login" in g.output()
         rc, out = connect(f"ws://127.0.0.1:{port}")
         assert rc == 0 and any(c["topic"] == "/state" for c in out["channels"]), out
+
+
+def test_the_base_stations_foxglove_server_has_the_same_login(tmp_path, connect):
+    import zenoh
+
+    from rowpilot.swarm.router import router_config
+
+    token, _ = security.write_token(tmp_path / "token.txt")
+    port, hub = free_port(), f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(router_config([hub]))  # what the base station connects to
+
+    def base(*args):
+        return subprocess.Popen([sys.executable, "-m", "rowpilot", "base", "--connect", hub,
+                                 "--picture", "", "--foxglove", str(port), *args],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    for args, url, ok in (((), None, None),  # no token file: it does not start
+                          (("--foxglove-token", str(tmp_path / "token.txt")), f"ws://127.0.0.1:{port}", False),
+                          (("--foxglove-token", str(tmp_path / "token.txt")), f"ws://127.0.0.1:{port}/?token={token}", True),
+                          (("--insecure",), f"ws://127.0.0.1:{port}", True)):
+        p = base(*args, "--foxglove-token", str(tmp_path / "none.txt")) if not args else base(*args)
+        try:
+            if url is None:
+                out, _ = p.communicate(timeout=30)
+                assert p.returncode == 2 and "cannot read it" in out and "--insecure" in out, out
+                continue
+            first = p.stdout.readline()
+            if args == ("--insecure",):
+                assert "has NO login" in first, first
+                first = p.stdout.readline()
+            assert "Foxglove WebSocket on ws://127.0.0.1:" in first, first
+            rc, got = connect(url, 0.7)
+            assert (rc == 0) == ok and (got["serverInfo"] is not None) == ok, got
+            assert ok or got["status"] == 401, got
+        finally:
+            p.terminate()
+            p.wait(10)
+    router.close()
