@@ -83,7 +83,10 @@ class Watch:
         self.session = open_session(BusConfig(hub=hub))
         self.lock = threading.Lock()
         self.clock_ns = 0
-        self.cmds: list[tuple[float, int, bool]] = []  # (wall, sim clock at arrival, steer_on)
+        # (wall, sim time of the command, steer_on); its sim time: the later of its own stamp (the
+        # pilot's clock when it made it) and this process's clock when it arrived, both no later
+        # than the steer driver got it (this process's clock alone lagged on a loaded machine)
+        self.cmds: list[tuple[float, int, bool]] = []
         self.poses: list[tuple[float, int, bool]] = []  # (wall, stamp_ns, steer_on)
         self.truth: list[tuple[float, float]] = []  # (wall, |centre_offset_m|)
         self.health: dict[str, object] = {}
@@ -109,7 +112,7 @@ class Watch:
         def on_cmd(b):
             c = dec["cmd"].decode(b)
             with self.lock:
-                self.cmds.append((time.monotonic(), self.clock_ns, c.steer_on))
+                self.cmds.append((time.monotonic(), max(self.clock_ns, c.stamp_ns), c.steer_on))
 
         def on_pose(b):
             p = dec["pose"].decode(b)

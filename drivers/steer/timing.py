@@ -1,6 +1,6 @@
 """Measure the steer driver's watchdog and rate on a pty pair, where a controller would see them.
 
-    python -m rowpilot.drivers.steer.timing [--runs 15]
+    python -m rowpilot.drivers.steer.timing [--runs 15] [--watchdog-s 0.15]
 
 Each run: a SteerLink on the slave end gets commands at 20 Hz for 0.2 s, then none; the master end
 timestamps the bytes. Prints the delay from the last command to the first steer-off frame and the
@@ -64,10 +64,12 @@ def one_run(watchdog: WatchdogParams) -> tuple[float, list[float]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rowpilot.drivers.steer.timing", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=15)
+    ap.add_argument("--watchdog-s", type=float, default=0.15,
+                    help="the steer driver's watchdog_s (default: the default graph's, 0.15)")
     a = ap.parse_args(argv)
     delays, periods = [], []
     for _ in range(a.runs):
-        d, gaps = one_run(WatchdogParams())
+        d, gaps = one_run(WatchdogParams(watchdog_s=a.watchdog_s))
         delays.append(d * 1e3)
         periods += [g * 1e3 for g in gaps]
     delays.sort()
