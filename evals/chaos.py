@@ -316,8 +316,8 @@ def run(a) -> int:
         inputs = bad_inputs(w)
         rng.shuffle(inputs)
         names = [p.name for p in w.status.nodes]
-        # the world (sim_steer) last: it restarts from the field's start pose and start time, and
-        # the other nodes' driven clocks wait until its time passes theirs (see the README)
+        # the world (sim_steer) last: a restarted one goes on from where it was (its <link>.world,
+        # drivers/sim_steer/README.md), but if that failed every driven clock would stand still
         kills = [n for n in names if n != "sim_steer"] + ["pilot"] * max(0, a.pilot_kills - 1)
         kills += [n for n in names if n == "sim_steer"]
         plan = [("input", n, puts) for n, puts in inputs] + [("kill", n, None) for n in kills]
