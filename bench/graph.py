@@ -385,13 +385,14 @@ def recorded_stamps(folder: Path) -> set[int]:
 
     out = set()
     for f in sorted(folder.glob("session*.mcap")):
-        try:
+        try:   # in file order: a file the recorder did not finish (stopped while behind) has no summary
             with McapReader(str(f)) as rd:
-                topics = {c.topic for c in rd.require_summary().channels.values()
-                          if c.topic.endswith("/camera/rgb") and "rowpilot.derived_from" not in c.metadata}
-                out |= {m.publish_time for m in rd.messages(None, None, topics)}
-        except Exception as e:  # noqa: BLE001 -- a recording that cannot be read counts no frames
-            print(f"  {f}: {e}")
+                for what, m, _ in rd.scan(check_crcs=False):
+                    if what == "message" and m.channel.topic.endswith("/camera/rgb") \
+                            and "rowpilot.derived_from" not in m.channel.metadata:
+                        out.add(m.publish_time)
+        except Exception as e:  # noqa: BLE001 -- the readable part counts
+            print(f"  {f}: read up to an error: {e}")
     return out
 
 
