@@ -82,7 +82,9 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                 start_s: float | None = None, end_s: float | None = None, sets: tuple[str, ...] = (),
                 swaps: tuple[tuple[str, str], ...] = (), nodes: tuple[str, ...] = (), profile: str | None = None,
                 max_messages: int | None = None,
-                step_timeout_s: float = 10.0, progress: bool = False, log=None) -> DeterministicResult:
+                step_timeout_s: float = 10.0, progress: bool = False, log=None, gate=None) -> DeterministicResult:
+    """gate: paces the feeding and sees what is fed and made (recorder/foxglove_replay.py's ThroughGate:
+    `replay --through --foxglove`); None feeds as fast as the nodes go."""
     from rowpilot.bus import BusConfig, full_key, open_session
     from rowpilot.launch import Launcher
     from rowpilot.messages import decode
@@ -150,9 +152,13 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
             while launcher.session is None and time.monotonic() < deadline:
                 time.sleep(0.02)
             session = open_session(BusConfig(hub=g.bus.hub))
-            driver = LockstepDriver(session, g.namespace, topo,
-                                    lambda k, e, p, t: rec.put(k, e, p, t, block=True),
-                                    step_timeout_s=step_timeout_s)
+            def sink(k, e, p, t):
+                ok = rec.put(k, e, p, t, block=True)
+                if gate is not None:
+                    gate.emit(k, e, p, t)
+                return ok
+
+            driver = LockstepDriver(session, g.namespace, topo, sink, step_timeout_s=step_timeout_s)
             driver.wait_ready(sorted(encodings.items()), prime_ns=now_ns)
             # what was replayed, and how: `rowpilot diff` names the publishers and the change from it
             rec.put(full_key(graph.namespace, REPLAY_INFO_KEY), "application/json",
@@ -161,6 +167,11 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                                 "nodes": {d.name: {"run": d.run, "outputs": sorted(d.outputs.values())} for d in g.nodes}},
                                sort_keys=True).encode(), min(first.log_time, first_tick.log_time if recorded_clock else first.log_time),
                     block=True)
+            if gate is not None:
+                t_last = s.statistics.message_end_time if s.statistics else first.log_time
+                gate.start(first.log_time, min(end_ns, t_last) if end_ns is not None else t_last,
+                           name=f"rowpilot replay {recording} --through {graph_path}", summary=s,
+                           keys=fed | set(topo.producer))
             t0 = time.monotonic()
             # each camera's first calibration goes first: nodes wait for it before they take a frame
             # (a frame recorded before it would wait for a node that waits for the calibration)
@@ -169,6 +180,8 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                 key = m.channel.metadata.get("zenoh.key", m.channel.topic)
                 if m.channel.metadata.get("rowpilot.type") in CALIBRATION_TYPES and key in fed and key not in early:
                     early[key] = (m.log_time, m.sequence)
+                    if gate is not None:
+                        gate.emit(key, encodings[key], bytes(m.data), first.log_time)
                     driver.step(key, encodings[key], bytes(m.data), first.log_time, m.sequence,
                                 clock_ns=now_ns if recorded_clock else None)
             for m in rd.messages(start_ns, end_ns, topics):
@@ -182,6 +195,9 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                 out = outgoing(m)
                 if out is None:
                     continue
+                if gate is not None:
+                    gate.before(m.log_time)
+                    gate.emit(out.key, out.encoding, out.payload, m.log_time)
                 driver.step(out.key, out.encoding, out.payload, m.log_time, m.sequence,
                             clock_ns=now_ns if recorded_clock else None)
                 if max_messages is not None and driver.stats.steps >= max_messages:
@@ -200,6 +216,8 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                 session.close()
         if progress:
             sys.stderr.write("\n")
+        if gate is not None:
+            gate.finish()
         if rec.last_error:
             raise RecordingError(rec.last_error)
         return DeterministicResult(rec.files[0] if rec.files else output, driver.stats.steps, driver.stats.outputs, wall, topo.nodes,
@@ -213,14 +231,30 @@ def deterministic_main(a) -> int:
     if not a.output:
         print("rowpilot replay: --through needs -o OUT.mcap (where the graph's outputs go)", file=sys.stderr)
         return 2
+    gate = None
+    if getattr(a, "foxglove", None) is not None:
+        from rowpilot.recorder.foxglove_replay import ThroughGate
+
+        if a.rate <= 0:
+            print("rowpilot replay: --foxglove plays at a speed: --rate must be > 0", file=sys.stderr)
+            return 2
+        gate = ThroughGate(a.foxglove, a.foxglove_host, a.rate)
     try:
         r = run_through(a.file, a.through, a.output, keys=tuple(a.keys), start_s=a.start, end_s=a.end,
                         sets=tuple(a.set), swaps=parse_swaps(a.swap), profile=a.profile,
                         nodes=tuple(n for item in a.nodes for n in item.split(",") if n),
-                        progress=not a.no_progress)
+                        progress=not a.no_progress and gate is None, gate=gate)
     except RowpilotError as e:
         print(f"rowpilot replay: {e}", file=sys.stderr)
         return 1
+    except RuntimeError as e:  # foxglove-sdk: "FoxgloveError: Failed to bind port: ..."
+        if gate is None or gate.server is not None:
+            raise
+        print(f"rowpilot replay: --foxglove {a.foxglove_host}:{a.foxglove}: cannot listen ({e})", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("rowpilot replay: interrupted; the output is what the nodes made so far", file=sys.stderr)
+        return 130
     print(f"{r.output}: {r.steps} recorded messages through {', '.join(r.nodes)}, {r.outputs} outputs, "
           f"{r.wall_s:.2f} s ({r.steps_per_s:.1f} messages/s); fed {', '.join(r.fed)}; time from {r.clock}",
           file=sys.stderr)

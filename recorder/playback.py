@@ -78,6 +78,11 @@ def seek(pb: Playback, t_ns: int, wall_ns: int) -> Playback:
     return replace(pb, status=status, anchor_log_ns=t, anchor_wall_ns=wall_ns, seeks=pb.seeks + 1)
 
 
+def rebase(pb: Playback, t_ns: int, wall_ns: int) -> Playback:
+    """The time is t_ns now, without a seek (a re-run that caught up with a seek forward)."""
+    return replace(pb, anchor_log_ns=min(max(int(t_ns), pb.start_ns), pb.end_ns), anchor_wall_ns=wall_ns)
+
+
 def ended(pb: Playback, wall_ns: int) -> Playback:
     """The reader has passed the last message: the time stays at the window's end."""
     return replace(pb, status="ended", anchor_log_ns=pb.end_ns, anchor_wall_ns=wall_ns)

@@ -122,3 +122,62 @@ def test_playback_time_runs_at_speed_holds_on_pause_and_jumps_on_seek():
     pb = pbk.play(pbk.ended(pb, 0), 0)  # play after the end: from the start again
     assert pb.status == "playing" and pbk.now_ns(pb, 0) == 1_000 and pb.seeks == 2
     assert pbk.clamp_speed(float("nan")) == pbk.MIN_SPEED and pbk.clamp_speed(1e6) == pbk.MAX_SPEED
+
+
+THROUGH_GRAPH = """
+namespace: rover/1
+nodes:
+  - name: camera                      # replaced by the recording (a source: no inputs)
+    run: rowpilot.drivers.demo.source
+    outputs: [camera/rgb]
+  - name: rgbstat                     # re-run in lockstep: one Log on `stat` per frame
+    run: rowpilot.recorder.lockstep_demo
+    params: {role: rgbstat}
+    inputs: {rgb: camera/rgb}
+    outputs: [stat]
+"""
+
+
+def test_foxglove_client_pauses_and_steps_a_deterministic_rerun_and_nothing_is_lost(drive, tmp_path):
+    files, _ = write_sample_recording(tmp_path / "in.mcap", n=4 * 30)  # rgbstat reads only the rgb frames
+    graph = tmp_path / "graph.yaml"
+    graph.write_text(THROUGH_GRAPH)
+    with McapReader(files[0]) as rd:
+        start = rd.require_summary().statistics.message_start_time
+        rgb_times = [m.log_time for m in rd.messages(topics={"rover/1/camera/rgb"})]
+    port = free_port()
+    proc = rowpilot("replay", files[0], "--through", str(graph), "-o", str(tmp_path / "out.mcap"),
+                    "--foxglove", str(port))
+    lines = []
+    while not any("Foxglove WebSocket on" in ln for ln in lines):
+        ln = proc.stderr.readline()
+        assert ln, "".join(lines)
+        lines.append(ln)
+    try:
+        r = subprocess.run([*drive, f"ws://127.0.0.1:{port}", "2", "0.6", "2.5", "finish"],
+                           capture_output=True, text=True, timeout=90)
+    finally:
+        rc, _, err = stop(proc, timeout=60)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert rc == 0, err
+    out = json.loads(r.stdout)
+    assert {c["topic"] for c in out["channels"]} == {"rover/1/camera/rgb", "rover/1/stat"}  # before play
+    st = {s["requestId"]: s for s in out["states"]}
+    ph = out["phases"]
+    msgs = out["messages"]
+    stats = [m for m in msgs if m["topic"] == "rover/1/stat"]
+    assert stats, "no output of the re-run node reached Foxglove"
+    # paused: the nodes are fed nothing (300 ms for the step on its way when the pause came)
+    assert [m for m in msgs if ph["pause"]["stateMs"] + 300 < m["wallMs"] < ph["seek"]["sentMs"]] == []
+    # the seek forward, while paused: answered at the seek time; nothing before it is sent after it
+    seek_ns = int(ph["seek"]["seekNs"])
+    assert st["seek"]["didSeek"] and int(st["seek"]["currentTime"]) == seek_ns
+    after = [int(m["logTime"]) for m in msgs if m["wallMs"] > ph["seek"]["stateMs"]]
+    assert after and min(after) >= seek_ns  # what was run fast up to the seek was not sent
+    before = [int(m["logTime"]) for m in msgs if m["wallMs"] < ph["seek"]["sentMs"]]
+    assert max(before) < start + 2.0e9 < seek_ns  # the time jumped over it
+    assert any(s["status"] == "Ended" for s in out["states"])
+    # and the re-run itself lost nothing: one output per recorded frame, at the frame's time
+    with McapReader(tmp_path / "out.mcap") as rd:
+        assert [m.log_time for m in rd.messages(topics={"rover/1/stat"})] == rgb_times
+    assert "120 recorded messages through rgbstat, 120 outputs" in err

@@ -1,8 +1,9 @@
 // Drive a Foxglove WebSocket server that has the playbackControl capability, as the Foxglove app does:
 // subscribe to every channel, play at a speed, pause, seek while paused, play again.
 //
-//   node drive.mjs ws://127.0.0.1:PORT SPEED PLAY_S SEEK_OFFSET_S
+//   node drive.mjs ws://127.0.0.1:PORT SPEED PLAY_S SEEK_OFFSET_S [finish]
 //
+// With `finish`, it then plays at 100x until the server says the playback has ended.
 // The client is @foxglove/ws-protocol's FoxgloveClient (over the `ws` package). Its 0.8.0 release has
 // no playback control yet, so the two playback frames are encoded here, beside it, as the foxglove-sdk
 // server that answers them decodes them (rust/foxglove/src/protocol in foxglove/foxglove-sdk):
@@ -19,7 +20,7 @@ import WebSocket from "ws";
 
 const { FoxgloveClient } = wsProtocol; // a CommonJS package
 
-const [url, speedArg, playArg, seekArg] = process.argv.slice(2);
+const [url, speedArg, playArg, seekArg, finishArg] = process.argv.slice(2);
 const speed = Number(speedArg ?? 2);
 const playS = Number(playArg ?? 1);
 const seekOffsetS = Number(seekArg ?? 10);
@@ -130,6 +131,13 @@ try {
   out.phases.play2.stateMs = (await waitState("play2")).wallMs;
   await sleep(0.8);
   out.phases.end = { sentMs: ms() };
+  if (finishArg === "finish") {
+    ws.send(encodeRequest(true, 100.0, undefined, "finish"));
+    const deadline = ms() + 30000;
+    while (!out.states.some((s) => s.status === "Ended") && ms() < deadline) await sleep(0.05);
+    if (!out.states.some((s) => s.status === "Ended")) throw new Error("the playback did not end within 30 s");
+    out.phases.ended = { sentMs: ms() };
+  }
 } catch (e) {
   out.errors.push(String(e));
 }
