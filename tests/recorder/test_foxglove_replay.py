@@ -176,6 +176,10 @@ def test_foxglove_client_pauses_and_steps_a_deterministic_rerun_and_nothing_is_l
     assert after and min(after) >= seek_ns  # what was run fast up to the seek was not sent
     before = [int(m["logTime"]) for m in msgs if m["wallMs"] < ph["seek"]["sentMs"]]
     assert max(before) < start + 2.0e9 < seek_ns  # the time jumped over it
+    # a seek back: what the nodes have seen cannot be unseen; refused, and Foxglove is told why
+    assert not st["seekback"]["didSeek"] and int(st["seekback"]["currentTime"]) > seek_ns
+    assert any("cannot seek back" in s["message"] for s in out["statuses"]), out["statuses"]
+    assert min(int(m["logTime"]) for m in msgs if m["wallMs"] > ph["seekback"]["sentMs"]) >= seek_ns
     assert any(s["status"] == "Ended" for s in out["states"])
     # and the re-run itself lost nothing: one output per recorded frame, at the frame's time
     with McapReader(tmp_path / "out.mcap") as rd:

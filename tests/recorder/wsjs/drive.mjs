@@ -3,7 +3,8 @@
 //
 //   node drive.mjs ws://127.0.0.1:PORT SPEED PLAY_S SEEK_OFFSET_S [finish]
 //
-// With `finish`, it then plays at 100x until the server says the playback has ended.
+// With `finish`, it then asks to seek back to the start (a re-run refuses that) and plays at 100x until
+// the server says the playback has ended.
 // The client is @foxglove/ws-protocol's FoxgloveClient (over the `ws` package). Its 0.8.0 release has
 // no playback control yet, so the two playback frames are encoded here, beside it, as the foxglove-sdk
 // server that answers them decodes them (rust/foxglove/src/protocol in foxglove/foxglove-sdk):
@@ -27,7 +28,7 @@ const seekOffsetS = Number(seekArg ?? 10);
 
 const t0 = performance.now();
 const ms = () => performance.now() - t0;
-const out = { serverInfo: null, channels: [], messages: [], times: [], states: [], phases: {}, errors: [] };
+const out = { serverInfo: null, channels: [], messages: [], times: [], states: [], statuses: [], phases: {}, errors: [] };
 
 function encodeRequest(play, spd, seekNs, requestId) {
   const id = new TextEncoder().encode(requestId);
@@ -103,6 +104,7 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     wallMs: ms(),
   });
 });
+client.on("status", (st) => out.statuses.push({ level: st.level, message: st.message, wallMs: ms() }));
 client.on("time", ({ timestamp }) => out.times.push({ time: timestamp.toString(), wallMs: ms() }));
 
 try {
@@ -132,6 +134,9 @@ try {
   await sleep(0.8);
   out.phases.end = { sentMs: ms() };
   if (finishArg === "finish") {
+    out.phases.seekback = { sentMs: ms() };
+    ws.send(encodeRequest(true, 1.0, start, "seekback"));
+    out.phases.seekback.stateMs = (await waitState("seekback")).wallMs;
     ws.send(encodeRequest(true, 100.0, undefined, "finish"));
     const deadline = ms() + 30000;
     while (!out.states.some((s) => s.status === "Ended") && ms() < deadline) await sleep(0.05);
