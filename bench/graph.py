@@ -25,6 +25,8 @@ Per node, over the measured `--seconds`:
              (no output on the bus) inputs processed per second from its health
   received / processed / dropped   its health counters (every input: frames, info, state...)
   cpu        its CPU share (user + system, every thread, /proc/PID/stat) in cores
+  cpu/out    CPU ms per output (per frame for the frame nodes), and fps/core = 1000 / cpu/out: the
+             rate one free core would give it (its fixed costs, e.g. receiving the frames it drops, included)
   own p50/p99  its own time per frame: an output's arrival minus the later of its frame's publish
              time and its previous output's arrival (a latest-only node starts on the newest frame as
              soon as it is free; the time waiting in its queue is not its own). Wall time: on a loaded
@@ -247,6 +249,9 @@ def run_graph(frames, fixes, rate_hz: float, seconds: float, warmup_s: float, po
     tty.setraw(slave)
     nodes = {"camera": None, "gnss": None,
              "steer": {"params": {"port": os.ttyname(slave)}},
+             # the session's 5 Hz frames go out at 15 / 30 Hz with its fixes in step: the rover seems to
+             # drive 3-6x as fast, and 0.5 m without rows is one or two slow rows frames, no row end
+             "pilot": {"params": {"rows_lost_stop_m": 5.0}},
              "recorder": {"params": {"output": str(folder / "session.mcap"), "keys": [f"{ns}/**"]}},
              "monitor": {"params": {"picture": str(folder / "view.png")}}}
     g = derived_graph("vehicle", nodes, {"namespace": ns, "bus": {"hub": f"tcp/127.0.0.1:{port}"}},
@@ -474,7 +479,7 @@ def report(res: dict, seconds: float) -> dict:
     print(f"\n== {rate:g} Hz input: {len(published)} frames in {dt:.1f} s measured "
           f"({len(published) / dt:.2f} Hz published; {res['late']} late by > 1 period)")
     print(f"  {'node':<10} {'out/s':>6} {'received':>9} {'processed':>9} {'dropped':>8} {'cpu':>6} "
-          f"{'own p50':>8} {'own p99':>8}")
+          f"{'own p50':>8} {'own p99':>8} {'cpu/out':>8} {'fps/core':>8}")
     fps, total_cpu = {}, 0.0
     names = [n for n in ("rows", "bolls", "edge", "headland", "fuser", "pilot", "steer", "recorder", "monitor")
              if n in c1["health"]]
@@ -496,8 +501,11 @@ def report(res: dict, seconds: float) -> dict:
                 fps[n] = len(res["recorded"] & set(published)) / dt
                 d["dropped"] = sum((h1.counters or {}).get(k, 0) - ((h0.counters or {}).get(k, 0) if h0 else 0)
                                    for k in ("dropped", "seq_gaps"))
+        # CPU ms per output (per frame for the frame nodes): what it costs whatever the machine's load,
+        # and the rate one free core would give it
+        per = 1e3 * cpu / fps[n] if fps[n] > 0 and not math.isnan(cpu) else float("nan")
         print(f"  {n:<10} {fps[n]:6.2f} {d['received']:9d} {d['processed']:9d} {d['dropped']:8d} {cpu:6.2f} "
-              f"{pct(own, 50):8.1f} {pct(own, 99):8.1f}")
+              f"{pct(own, 50):8.1f} {pct(own, 99):8.1f} {per:8.1f} {1e3 / per if per > 0 else float('nan'):8.1f}")
     launcher = (c1["launcher"] - c0["launcher"]) / dt if c0["launcher"] is not None else float("nan")
     total_cpu += 0.0 if math.isnan(launcher) else launcher
     busy = (c1["machine"][0] - c0["machine"][0]) / (c1["machine"][1] - c0["machine"][1]) * os.cpu_count()
