@@ -11,8 +11,8 @@ time, until the camera has rendered the frame that is due, so a fast run stays f
 The clock source itself must read the wall (time.monotonic) to pace: it is the one place that does.
 
 A sim_steer restarted by the launcher (killed, crashed) goes on from the world it left: the time,
-the vehicle's state and the last command, kept in `<link>.world` (written at every pose, replaced
-atomically; only a process of the same launch reads it back). Started from the field's start again,
+the vehicle's state and the last command, kept in `<link>.world` (rewritten at every pose; only a
+process of the same launch reads it back). Started from the field's start again,
 its clock read hours before the other nodes' driven clocks, which only go forward: the whole graph's
 time stood still until the new world caught up with the old (issue 20).
 """
@@ -143,15 +143,18 @@ def main(node) -> None:
 
 
 class WorldFile:
-    """The world a restarted sim_steer goes on from: `<link>.world`, JSON, replaced atomically.
+    """The world a restarted sim_steer goes on from: `<link>.world`, JSON.
 
     It names the launcher (pid and start time) whose process wrote it; a sim_steer of another launch
-    (or run by hand, no launcher) starts from the field's start and overwrites it."""
+    (or run by hand, no launcher) starts from the field's start and overwrites it. Rewritten in
+    place, one pwrite of a padded record per pose, read only once its writer is gone (a new file and
+    a rename per pose cost ~1 ms on a loaded machine's disk, 5 % of a core at 50 Hz)."""
 
     def __init__(self, link: str, launcher_pid: int | None):
         self.path = Path(f"{link}.world")
-        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self.owner = _process_id(launcher_pid) if launcher_pid else None
+        self.fd: int | None = None
+        self.size = 1024
         self.failed = False
 
     def load(self):
@@ -171,19 +174,25 @@ class WorldFile:
         """truth: each lockstep camera's newest frame time (see _wait_camera)."""
         if self.owner is None or self.failed:
             return
+        data = json.dumps({"launcher": self.owner, "now_ns": now_ns, "vehicle": dataclasses.asdict(state),
+                           "command": list(command), "truth": truth}).encode()
         try:
-            self.tmp.write_text(json.dumps({"launcher": self.owner, "now_ns": now_ns, "vehicle": dataclasses.asdict(state),
-                                            "command": list(command), "truth": truth}))
-            os.replace(self.tmp, self.path)
+            if self.fd is None:
+                self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            if len(data) > self.size:
+                self.size = 2 * len(data)
+            os.pwrite(self.fd, data.ljust(self.size), 0)  # JSON with trailing blanks still parses
         except OSError:
             self.failed = True  # a restart then starts from the field's start, as before
 
     def remove(self) -> None:
-        for f in (self.path, self.tmp):
-            try:
-                f.unlink()
-            except OSError:
-                pass
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
 
 
 def _process_id(pid: int) -> str:
