@@ -20,8 +20,8 @@ time and watches `--settle-s` seconds after it:
 
 For each: crashes (restarts of nodes the fault did not kill, read from `launch/status`), time back
 (a killed node running again), time to stop bytes (after a pilot kill: sim time from the last
-command to the first pose whose steering frame says steer off, i.e. the bytes the simulated module
-read), the worst true cross-track error after it (`sim/truth` centre_offset_m), errors counted by
+command, the later of its stamp and this process's clock on its arrival, to the first pose whose
+steering frame says steer off, i.e. the bytes the simulated module read), the worst true cross-track error after it (`sim/truth` centre_offset_m), errors counted by
 nodes (what refused it), and for the recorder kills the seconds of recording lost (the killed file
 recovered, its last log time against the kill). A table, then
 `summary: faults=.. survived=.. node_crashes=.. worst_xte_cm=.. watchdog_trips_nofault=..
