@@ -34,11 +34,11 @@ Per node, over the measured `--seconds`:
 camera frame -> steering bytes (bench/guidance.py's approach, by stamps and arrivals across the
 processes): the rows message carries its frame's stamp (= the wall time it was published); then the
 first state that reached the bus after it, the first command after that state carrying its stamp or a
-newer one (the pilot's next tick), and the first PGN 254 on the pty with that command's angle before
-the next command's arrival; latency = those bytes' arrival - the frame's stamp. (The fuser stamps a
+newer one (the pilot's next tick), and the first PGN 254 on the pty after it with the angle of that
+command or of a newer one that had arrived by then (the driver writes the newest it has); latency = those bytes' arrival - the frame's stamp. (The fuser stamps a
 state with the newest of the rows' and the filter's stamps: with fixes at 10 Hz and frames at 15 Hz
 the stamp alone rarely names the frame.) A rows message not followed to the wire (the steering
-off, a newer command first) is counted. The pilot commands at a steady 20 Hz (react_to_state:
+off) is counted. The pilot commands at a steady 20 Hz (react_to_state:
 false), so up to 50 ms of the figure is its tick phase.
 The machine's load: the 1-minute load average before and after each run, and the CPU share of
 every process on the machine (/proc/stat) while it ran.
@@ -431,7 +431,8 @@ def steer_latency_ms(rows_arr, state_arr, cmd_arr, wire) -> tuple[list[float], i
     that arrived after it (the fuser takes its inputs in arrival order: the state of that rows update,
     or of a fix that came just before it), the first command that arrived after that state and carries
     its stamp or a newer one (the pilot's next tick read it), then the first PGN 254 on the wire after
-    that command with its angle (the driver writes a fresh command at once); minus the frame's stamp.
+    that command with its angle or a newer command's (one that had arrived by then); minus the frame's
+    stamp.
     Each list: (arrival ns, stamp ns, msg) in arrival order. Returns (latencies ms, rows messages
     not followed to the wire)."""
     st_t = [t for t, _, _ in state_arr]
@@ -451,14 +452,20 @@ def steer_latency_ms(rows_arr, state_arr, cmd_arr, wire) -> tuple[list[float], i
             lost += 1
             continue
         t_c, _, c = cmd_arr[j]
-        t_next = cmd_arr[j + 1][0] + 5_000_000 if j + 1 < len(cmd_arr) else t_c + 200_000_000
-        want = round(-math.degrees(c.steer_angle_rad) * 100.0) / 100.0
+        # the first bytes on the wire from this command or a newer one (the driver writes the newest it
+        # has; under load it may skip one): a PGN 254 after t_c whose angle is one of the commands
+        # that had arrived by then, from this one on; up to 1 s
         k = bisect.bisect_left(wire_t, t_c)
-        # its bytes before the next command's (the driver writes a fresh command at once); none there:
-        # it never reached the wire as such (the watchdog held the steering off, or a newer one came first)
-        hit = next((t for t, f in wire[k:] if t > t_next or (f.steer_on and abs(f.steer_angle_deg - want) < 0.006)), None)
-        if hit is not None and hit > t_next:
-            hit = None
+        hit, m = None, j
+        for t_w, f in wire[k:]:
+            if t_w > t_c + 1_000_000_000:
+                break
+            while m + 1 < len(cmd_arr) and cmd_arr[m + 1][0] <= t_w:
+                m += 1
+            if f.steer_on and any(abs(f.steer_angle_deg - round(-math.degrees(x[2].steer_angle_rad) * 100.0) / 100.0)
+                                  < 0.006 for x in cmd_arr[j:m + 1]):
+                hit = t_w
+                break
         if hit is None:
             lost += 1
             continue

@@ -61,12 +61,13 @@ def test_a_frame_followed_to_the_wire(bench):
               (705 * MS, 650 * MS, None)]
     cmds = [(130 * MS, 90 * MS, cmd(90 * MS, 1.0)),      # the tick before the state arrived: not it
             (150 * MS, 100 * MS, cmd(100 * MS, 2.5)),    # the state's: its bytes at 151
-            (450 * MS, 395 * MS, cmd(395 * MS, 3.0)),    # its bytes never came before the next command
+            (450 * MS, 395 * MS, cmd(395 * MS, 3.0)),    # its bytes never came: the next command's did (501)
             (500 * MS, 395 * MS, cmd(395 * MS, 3.5)),
             (750 * MS, 650 * MS, cmd(650 * MS, 0.0, on=False))]   # steering off: not followed
+    # 460: an older command's angle (2.0), not one that had arrived by then from 450 on
     w = [wire(131 * MS, 1.0), wire(151 * MS, 2.5), wire(460 * MS, 2.0), wire(501 * MS, 3.5), wire(751 * MS, 0.0, False)]
     lat, lost, hops = bench.steer_latency_ms(rows, states, cmds, w)
-    assert lat == [51.0]
-    assert lost == 2
-    assert hops["frame->rows"] == [20.0] and hops["rows->state"] == [5.0] and hops["state->cmd"] == [25.0]
-    assert hops["cmd->wire"] == [1.0]
+    assert lat == [51.0, 121.0]
+    assert lost == 1
+    assert hops["frame->rows"] == [20.0, 20.0] and hops["rows->state"] == [5.0, 5.0]
+    assert hops["state->cmd"] == [25.0, 45.0] and hops["cmd->wire"] == [1.0, 51.0]
