@@ -46,7 +46,8 @@ every process on the machine (/proc/stat) while it ran.
 Last line: `summary: fps_min_node_15hz=.. steer_p99_ms_15hz=.. fps_min_node_30hz=..
 steer_p99_ms_30hz=.. cpu_cores_15hz=..` (fps_min_node: the slowest of the nodes that take camera
 frames: rows, bolls, edge, headland, recorder; cpu_cores: the graph's processes together).
-`--profile-node rows` then runs that node's per-frame function under cProfile on the session's frames.
+`--profile-node bolls` instead runs that node's per-frame function (as its node.py calls it, with the
+graph's params) under cProfile on the session's first 40 frames: CPU per frame, and where it goes.
 """
 from __future__ import annotations
 
@@ -539,6 +540,82 @@ def report(res: dict, seconds: float) -> dict:
             "fps": fps}
 
 
+def graph_params(name: str) -> dict:
+    """A node's params in the vehicle profile (graph.yaml's node params; the profile changes none of
+    the perception nodes' but headland's inputs)."""
+    data = yaml.safe_load((REPO / "graph.yaml").read_text())
+    return dict(next(n for n in data["nodes"] if n["name"] == name).get("params") or {})
+
+
+def per_frame_function(name: str, info):
+    """The node's per-frame work as its node.py calls it, on (rgb, depth, stamp_ns)."""
+    if name == "rows":
+        from rowpilot.nodes.rows.detect import detect
+        from rowpilot.nodes.rows.geometry import Camera
+        from rowpilot.nodes.rows.params import RowsParams
+
+        p, cam = RowsParams(**graph_params("rows")), Camera.from_info(info)
+        p.validate()
+        return lambda rgb, depth, t: detect(cam, p, bgr=None, depth_mm=depth)
+    if name == "bolls":
+        import cv2
+
+        from rowpilot.nodes.bolls.params import BollsParams
+        from rowpilot.nodes.bolls.track import TrackState, make_orb, step
+
+        p = BollsParams(**graph_params("bolls"))
+        cv2.setRNGSeed(p.seed)
+        orb, st = make_orb(p), [TrackState.empty()]
+
+        def run(rgb, depth, t):
+            st[0], _ = step(st[0], rgb, depth, info, t, p, "bgr8", orb)
+        return run
+    if name == "edge":
+        from rowpilot.nodes.edge.elevation import cloud_from_depth
+        from rowpilot.nodes.edge.params import EdgeParams
+        from rowpilot.nodes.edge.track import EdgeTrack, step
+
+        p = EdgeParams(**graph_params("edge"))
+        tr = [EdgeTrack.empty(p)]
+
+        def run(rgb, depth, t):
+            tr[0], _ = step(tr[0], cloud_from_depth(depth, info, p.pixel_stride), p)
+        return run
+    if name == "headland":   # its detection (the node adds the tracking and turn planning)
+        from rowpilot.nodes.headland.detect import Calib, detect
+        from rowpilot.nodes.headland.params import HeadlandParams
+
+        p, calib = HeadlandParams(**graph_params("headland")), Calib.from_info(info)
+        return lambda rgb, depth, t: detect(rgb, depth, calib, p)
+    raise SystemExit(f"--profile-node: one of rows, bolls, edge, headland, not {name!r}")
+
+
+def profile_node(name: str, frames, top: int = 20) -> None:
+    """cProfile of the node's per-frame function over the session's frames (3 first as a warm-up);
+    its CPU time per frame (process time: what it costs whatever the machine's load)."""
+    import cProfile
+    import pstats
+
+    run = per_frame_function(name, frames[0][3])
+    for k in range(3):
+        run(frames[k][1], frames[k][2], (k + 1) * 66_666_667)
+    prof, cpu = cProfile.Profile(), []
+    for k in range(3, len(frames)):
+        a = time.process_time()
+        prof.enable()
+        run(frames[k][1], frames[k][2], (k + 1) * 66_666_667)
+        prof.disable()
+        cpu.append(1e3 * (time.process_time() - a))
+    print(f"\n{name} at {frames[0][1].shape[1]}x{frames[0][1].shape[0]}: {len(cpu)} frames, CPU per frame "
+          f"p50 {pct(cpu, 50):.1f} ms, p99 {pct(cpu, 99):.1f} ms (under cProfile)")
+    st = pstats.Stats(prof)
+    total = sum(v[2] for v in st.stats.values())   # every function's own time
+    print(f"  where its time goes (own time, share of {total:.2f} s):")
+    for (file, line, fn), v in sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]:
+        print(f"  {100 * v[2] / total:5.1f} %  {v[2] / len(cpu) * 1e3:7.2f} ms/frame  {v[1]:6d} calls  "
+              f"{Path(file).name}:{line}({fn})")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="measured seconds per rate")
@@ -549,6 +626,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--session-s", type=float, default=20.0, help="simulated seconds in the cached session")
     ap.add_argument("--max-frames", type=int, default=100, help="frames of the session held in memory (looped)")
     ap.add_argument("--remake", action="store_true", help="make the cached session again")
+    ap.add_argument("--profile-node", action="append", default=[], metavar="NODE",
+                    help="instead of the runs: cProfile NODE's per-frame function (rows, bolls, edge, headland)")
     a = ap.parse_args(argv)
     folder = Path(a.folder)
     path = cache_dir() / f"graph-720p-{a.session_s:g}s.mcap"
@@ -557,6 +636,10 @@ def main(argv: list[str] | None = None) -> int:
     frames, fixes = load_session(path, a.max_frames)
     print(f"session {path}: {len(frames)} frames {frames[0][1].shape[1]}x{frames[0][1].shape[0]} held, "
           f"{len(fixes)} fixes; load average {os.getloadavg()[0]:.2f}", flush=True)
+    if a.profile_node:
+        for name in a.profile_node:
+            profile_node(name, frames[:40])
+        return 0
     out = {}
     for rate in a.rates:
         res = run_graph(frames, fixes, rate, a.seconds, a.warmup_s, a.port, folder / f"run-{rate:g}hz")
