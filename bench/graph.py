@@ -454,14 +454,15 @@ def steer_latency_ms(rows_arr, state_arr, cmd_arr, wire) -> tuple[list[float], i
             continue
         t_c, _, c = cmd_arr[j]
         # the first bytes on the wire from this command or a newer one (the driver writes the newest it
-        # has; under load it may skip one): a PGN 254 after t_c whose angle is one of the commands
-        # that had arrived by then, from this one on; up to 1 s
-        k = bisect.bisect_left(wire_t, t_c)
+        # has; under load it may skip one): a PGN 254 after the state arrived (the driver often has
+        # the command, and writes it, before this script's subscriber sees it: not after t_c) whose
+        # angle is this command's or a newer one's that had arrived by then; up to 1 s
+        k = bisect.bisect_left(wire_t, t_s)
         hit, m = None, j
         for t_w, f in wire[k:]:
             if t_w > t_c + 1_000_000_000:
                 break
-            while m + 1 < len(cmd_arr) and cmd_arr[m + 1][0] <= t_w:
+            while m + 1 < len(cmd_arr) and cmd_arr[m + 1][0] <= t_w + 20_000_000:
                 m += 1
             if f.steer_on and any(abs(f.steer_angle_deg - round(-math.degrees(x[2].steer_angle_rad) * 100.0) / 100.0)
                                   < 0.006 for x in cmd_arr[j:m + 1]):
@@ -535,6 +536,10 @@ def report(res: dict, seconds: float) -> dict:
           f"{lost} not followed to the wire; {len(res['wire'])} PGN 254 frames)")
     print("  the followed frames' hops: " + "; ".join(f"{k} p50 {pct(v, 50):.1f} p99 {pct(v, 99):.1f} ms"
                                                      for k, v in chain.items()))
+    if lat:
+        worst = sorted(range(len(lat)), key=lambda i: -lat[i])[:3]
+        print("  the slowest followed frames (hops, ms): " + "; ".join(
+            f"{lat[i]:.0f} = " + " + ".join(f"{chain[k][i]:.0f}" for k in chain) for i in worst))
     fmin_node = min((n for n in FRAME_NODES if n in fps), key=lambda n: fps[n])
     return {"fps_min": fps[fmin_node], "fps_min_node": fmin_node, "steer_p99": pct(lat, 99), "cpu": total_cpu,
             "fps": fps}

@@ -71,3 +71,14 @@ def test_a_frame_followed_to_the_wire(bench):
     assert lost == 1
     assert hops["frame->rows"] == [20.0, 20.0] and hops["rows->state"] == [5.0, 5.0]
     assert hops["state->cmd"] == [25.0, 45.0] and hops["cmd->wire"] == [1.0, 51.0]
+
+
+def test_bytes_written_before_this_script_saw_the_command(bench):
+    # the driver has the command (and writes it) a little before this script's subscriber sees it
+    rows = [(120 * MS, 100 * MS, None)]
+    states = [(125 * MS, 100 * MS, None)]
+    cmds = [(100 * MS, 90 * MS, cmd(90 * MS, 1.0)), (150 * MS, 100 * MS, cmd(100 * MS, 2.5)),
+            (200 * MS, 100 * MS, cmd(100 * MS, 3.0))]
+    w = [wire(101 * MS, 1.0), wire(149 * MS, 2.5), wire(199 * MS, 3.0)]
+    lat, lost, hops = bench.steer_latency_ms(rows, states, cmds, w)
+    assert lat == [49.0] and lost == 0 and hops["cmd->wire"] == [-1.0]
