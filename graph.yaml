@@ -93,8 +93,11 @@ nodes:
     # follow the rows the camera sees (they wander off the AB line); their noise is learned online
     # from the 2 cm / 0.02 rad floor (`rowpilot eval guidance --vision detector`: outage 1.00 cm
     # RMS; trusting them only 0.10 / 0.10: 2.39)
+    # follow_max_offset_m: the rows may wander this far off the AB line (hard fields: 0.375 m curves;
+    # at 0.25 m the followed line was clamped 10-13 cm off the rows and a wheel ran over one)
     params: {guidance: ab, ab_a_lat_deg: 31.4667, ab_a_lon_deg: -83.5167,
-             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914, follow: rows}
+             ab_b_lat_deg: 31.4667, ab_b_lon_deg: -83.5145, row_spacing_m: 0.914, follow: rows,
+             follow_max_offset_m: 0.45}
     inputs: {fix: gnss/fix, rows: rows, cmd: steer/cmd}
     outputs: [state]
   - name: pilot

@@ -9,7 +9,10 @@ Headland turns (issue 9), `step`:
   pending   a published path is held (ENU, extended `turn_extend_m` along its last heading) while
             the rover follows its row; the turn starts where the path first leaves the followed
             line by more than `headland_depart_m`, and the pilot switches to the path when that
-            point is within the look-ahead. A pending path older than `headland_stale_s` is dropped
+            point is within the look-ahead. Each step the held path is moved rigidly from the line
+            it was offered on to the line followed now (`realign`): where the rows curve, the
+            fuser's line turns with them, and a path left on the old line would be taken metres
+            early and re-enter the next pass off its centre (a hard field: 25 cm). A pending path older than `headland_stale_s` is dropped
             (the headland is no longer seen) unless its turn starts within `headland_hold_m`: the
             camera loses a row end that near (the seed002 rig within ~1.5 m) well before a bulb
             turn starts (lead_m past it). A new path replaces the pending one.
@@ -102,6 +105,7 @@ class Turn:
     ending: bool = False
     turns: int = 0
     done: bool = False  # the last pass (params.passes) has reached its row end: stopped for good
+    line: tuple[float, float, float] | None = None  # pending: the followed line the path lies on (a point, its yaw)
 
     @property
     def phase(self) -> str:
@@ -235,7 +239,28 @@ def offer(turn: Turn, path: Path | None, view: StateView | None, params: PilotPa
     start = 0.0 if view is None else departure_m(xy, view, params.headland_depart_m)
     if view is not None and _has_line(view) and _progress_m(xy, view) > start:
         return turn  # a held path re-published after its turn: the turn is behind us
-    return Turn(Path(ext, path.stamp_ns), start, end, False, False, turn.turns)
+    return Turn(Path(ext, path.stamp_ns), start, end, False, False, turn.turns,
+                line=followed_line(view) if view is not None else None)
+
+
+def followed_line(view: StateView) -> tuple[float, float, float] | None:
+    """The line the state is followed along: the rover's foot on it (ENU) and its yaw; None without one."""
+    if not _has_line(view):
+        return None
+    yl = view.yaw_rad - view.heading_error_rad
+    return (view.x_m + view.xte_m * math.sin(yl), view.y_m - view.xte_m * math.cos(yl), yl)
+
+
+def realign(xy: np.ndarray, old: tuple[float, float, float], new: tuple[float, float, float]) -> np.ndarray:
+    """A path (N, 2) moved rigidly from line `old` to line `new` (a point on each and its yaw): its
+    distance along and across the line kept, measured from old's point and its foot on new."""
+    ox, oy, oa = old
+    nx, ny, na = new
+    u0, n0 = np.array([math.cos(oa), math.sin(oa)]), np.array([-math.sin(oa), math.cos(oa)])
+    u1, n1 = np.array([math.cos(na), math.sin(na)]), np.array([-math.sin(na), math.cos(na)])
+    q = np.asarray(xy, float) - (ox, oy)
+    foot = np.array([nx, ny]) + ((ox - nx) * u1[0] + (oy - ny) * u1[1]) * u1
+    return foot + np.outer(q @ u0, u1) + np.outer(q @ n0, n1)
 
 
 def crop_reach_xy(view: StateView, ahead_m: float = 0.0) -> tuple[float, float]:
@@ -281,6 +306,9 @@ def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams,
             return turn, replace(_stop(now_ns, "done", view.xte_m), turns=turn.turns)
         return turn, replace(_stop(now_ns, "row-end", view.xte_m), turns=turn.turns)
     if turn.path is not None and not (turn.active or turn.ending):
+        now_line = followed_line(view)
+        if turn.line is not None and now_line is not None and abs(math.remainder(now_line[2] - turn.line[2], math.tau)) < 0.5:
+            turn = replace(turn, path=Path(realign(turn.path.xy, turn.line, now_line), turn.path.stamp_ns), line=now_line)
         ahead = turn.start_m - _progress_m(turn.path.xy, view)
         if (now_ns - turn.path.stamp_ns) * 1e-9 > params.headland_stale_s and ahead > params.headland_hold_m:
             turn = Turn(turns=turn.turns)  # the headland went out of sight while still far ahead

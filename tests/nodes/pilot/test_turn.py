@@ -136,3 +136,42 @@ def test_follow_rows_turn_on_cotton_keeps_the_new_pass():
     r = _te.run_turn(_te.follow_rows_scenario(), fuser_params=fp)
     assert r.turns == 1 and r.line_index == -2 and r.direction == -1
     assert r.window_rms_cm < 6.0 and r.window_max_cm < 10.0  # 3.9 / 6.8 cm (seed 0)
+
+
+def test_realign_moves_a_path_rigidly_from_one_line_to_another():
+    from rowpilot.nodes.pilot.pilot import arc_lengths, realign
+
+    xy = np.array([[0.0, 0.0], [4.0, 0.0], [6.0, 1.0], [6.0, 3.0]])
+    new = (10.0, 5.0, np.radians(30.0))
+    out = realign(xy, (0.0, 0.0, 0.0), new)
+    np.testing.assert_allclose(arc_lengths(out), arc_lengths(xy), atol=1e-12)        # rigid
+    u, n = np.array([np.cos(new[2]), np.sin(new[2])]), np.array([-np.sin(new[2]), np.cos(new[2])])
+    foot = np.array(new[:2]) + (-np.array(new[:2])) @ u * u                         # old point's foot on new
+    np.testing.assert_allclose((out - foot) @ u, xy[:, 0], atol=1e-12)               # along the line, as before
+    np.testing.assert_allclose((out - foot) @ n, xy[:, 1], atol=1e-12)               # across it, as before
+
+
+def test_a_pending_turn_follows_the_line_as_it_turns_with_curving_rows():
+    """Offered on a line heading east; 6 m on the fuser's line heads 3° left (the rows curve): the
+    held path turns with it, so it still leaves the line 1 m past its straight part (not early,
+    where the old, straight path would part from the new line) and its end keeps its place across."""
+    import dataclasses
+    from rowpilot.nodes.pilot import pilot
+    from rowpilot.nodes.pilot.params import PilotParams
+
+    p = dataclasses.replace(PilotParams(), turn_extend_m=0.0)
+    xs = np.arange(0.0, 10.0, 0.1)
+    a = np.linspace(0, np.pi, 30)
+    xy = np.vstack([np.stack([xs, np.zeros_like(xs)], 1), np.stack([10 + 3 * np.sin(a), 3 - 3 * np.cos(a)], 1)])
+    v0 = pilot.StateView(0, 0.0, 0.0, 0.0, 0.8, True, 0.0, 0.0, 0.01, 0.0)
+    turn = pilot.offer(pilot.Turn(), pilot.Path(xy, 0), v0, p)
+    th = np.radians(3.0)
+    v1 = pilot.StateView(1, 6.0, 0.0, 0.0, 0.8, True, 0.0, -th, 0.01, 0.0)   # on the line, which now heads 3° left
+    turn, cmd = pilot.step(turn, v1, 1, p)
+    assert cmd.mode != "headland" and turn.phase == "pending"
+    line = pilot.followed_line(v1)
+    n = np.array([-np.sin(line[2]), np.cos(line[2])])
+    off = np.abs((turn.path.xy - line[:2]) @ n)
+    assert pilot.departure_m(turn.path.xy, v1, p.headland_depart_m) == pytest.approx(turn.start_m, abs=0.15)
+    assert np.max(off[turn.path.xy @ [np.cos(th), np.sin(th)] < 9.5]) < 0.02       # the straight part on the new line
+    assert pilot.departure_m(xy, v1, p.headland_depart_m) < turn.start_m - 1.5       # the old path would part early
