@@ -23,7 +23,10 @@ Per node, over the measured `--seconds`:
   out/s      its outputs per second (rows, bolls, edge, headland: one per frame processed; the
              fuser: states; the pilot: commands); for the recorder, the steer driver and the monitor
              (no output on the bus) inputs processed per second from its health
-  received / processed / dropped   its health counters (every input: frames, info, state...)
+  received / processed / dropped   its health counters, over every input (frames, info, state...): an
+             input a node never reads is all dropped (the rows node's rgb and info)
+  skipped    for the frame nodes: frames published and never processed (dropped for a newer one; for
+             the recorder, not in its file)
   cpu        its CPU share (user + system, every thread, /proc/PID/stat) in cores
   cpu/out    CPU ms per output (per frame for the frame nodes), and fps/core = 1000 / cpu/out: the
              rate one free core would give it (its fixed costs, e.g. receiving the frames it drops, included)
@@ -488,7 +491,7 @@ def report(res: dict, seconds: float) -> dict:
     print(f"\n== {rate:g} Hz input: {len(published)} frames in {dt:.1f} s measured "
           f"({len(published) / dt:.2f} Hz published; {res['late']} late by > 1 period)")
     print(f"  {'node':<10} {'out/s':>6} {'received':>9} {'processed':>9} {'dropped':>8} {'cpu':>6} "
-          f"{'own p50':>8} {'own p99':>8} {'cpu/out':>8} {'fps/core':>8}")
+          f"{'own p50':>8} {'own p99':>8} {'cpu/out':>8} {'fps/core':>8} {'skipped':>8}")
     fps, total_cpu = {}, 0.0
     names = [n for n in ("rows", "bolls", "edge", "headland", "fuser", "pilot", "steer", "recorder", "monitor")
              if n in c1["health"]]
@@ -499,22 +502,26 @@ def report(res: dict, seconds: float) -> dict:
         cpu = (b - a) / dt if a is not None and b is not None else float("nan")
         total_cpu += 0.0 if math.isnan(cpu) else cpu
         key = OUTPUT_OF.get(n)
+        skipped = None
         if key:
             outs = [(t, s) for t, s, _ in arr[key]]
             fps[n] = len(outs) / dt
             own = own_times_ms(outs, published) if n in FRAME_NODES else []
+            skipped = len(published) - len({s for _, s in outs if s in published})
         else:
             fps[n] = d["processed"] / dt
             own = []
             if n == "recorder":   # the measured frames found in its recording
                 fps[n] = len(res["recorded"] & set(published)) / dt
+                skipped = len(published) - len(res["recorded"] & set(published))
                 d["dropped"] = sum((h1.counters or {}).get(k, 0) - ((h0.counters or {}).get(k, 0) if h0 else 0)
                                    for k in ("dropped", "seq_gaps"))
         # CPU ms per output (per frame for the frame nodes): what it costs whatever the machine's load,
         # and the rate one free core would give it
         per = 1e3 * cpu / fps[n] if fps[n] > 0 and not math.isnan(cpu) else float("nan")
         print(f"  {n:<10} {fps[n]:6.2f} {d['received']:9d} {d['processed']:9d} {d['dropped']:8d} {cpu:6.2f} "
-              f"{pct(own, 50):8.1f} {pct(own, 99):8.1f} {per:8.1f} {1e3 / per if per > 0 else float('nan'):8.1f}")
+              f"{pct(own, 50):8.1f} {pct(own, 99):8.1f} {per:8.1f} {1e3 / per if per > 0 else float('nan'):8.1f} "
+              f"{skipped if n in FRAME_NODES else '':>8}")
     launcher = (c1["launcher"] - c0["launcher"]) / dt if c0["launcher"] is not None else float("nan")
     total_cpu += 0.0 if math.isnan(launcher) else launcher
     busy = (c1["machine"][0] - c0["machine"][0]) / (c1["machine"][1] - c0["machine"][1]) * os.cpu_count()
