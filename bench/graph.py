@@ -21,8 +21,8 @@ measured during the first `--warmup-s` seconds (start-up, the first frames).
 
 Per node, over the measured `--seconds`:
   out/s      its outputs per second (rows, bolls, edge, headland: one per frame processed; the
-             fuser: states; the pilot: commands); for the recorder, the steer driver and the monitor
-             (no output on the bus) inputs processed per second from its health
+             fuser: states; the pilot: commands); the recorder: measured frames found in its file;
+             the steer driver and the monitor (no output on the bus): inputs processed per second
   received / processed / dropped   its health counters, over every input (frames, info, state...): an
              input a node never reads is all dropped (the rows node's rgb and info)
   skipped    for the frame nodes: frames published and never processed (dropped for a newer one; for
@@ -36,13 +36,18 @@ Per node, over the measured `--seconds`:
              machine it includes waiting for a core.
 camera frame -> steering bytes (bench/guidance.py's approach, by stamps and arrivals across the
 processes): the rows message carries its frame's stamp (= the wall time it was published); then the
-first state that reached the bus after it, the first command after that state carrying its stamp or a
-newer one (the pilot's next tick), and the first PGN 254 on the pty after it with the angle of that
-command or of a newer one that had arrived by then (the driver writes the newest it has); latency = those bytes' arrival - the frame's stamp. (The fuser stamps a
-state with the newest of the rows' and the filter's stamps: with fixes at 10 Hz and frames at 15 Hz
-the stamp alone rarely names the frame.) A rows message not followed to the wire (the steering
-off) is counted. The pilot commands at a steady 20 Hz (react_to_state:
-false), so up to 50 ms of the figure is its tick phase.
+first state that reached the bus after it, the first command after that state carrying its stamp or
+a newer one (the pilot's next tick), and the first PGN 254 on the pty after that state with the angle
+of that command or of a newer one that had arrived by then (the driver writes the newest it has);
+latency = those bytes' arrival - the frame's stamp. (The fuser stamps a state with the newest of the
+rows' and the filter's stamps: with fixes at 10 Hz and frames at 15 Hz the stamp alone rarely names
+the frame.) A rows message not followed to the wire (the steering off) is counted. The pilot
+commands at a steady 20 Hz (react_to_state: false), so up to 50 ms of the figure is its tick phase.
+
+The session was rendered at 5 Hz (the simulator at 720p renders ~3 frames/s here): at 15 / 30 Hz
+consecutive frames are 3 / 6 times as far apart as a real camera's, which makes frame-to-frame work
+harder than on the rover (the bolls node's RANSAC finds ~20 % inliers between them and runs to its
+iteration cap), and the rover seems to drive 3-6x as fast (the pilot's rows_lost_stop_m is 5 m here).
 The machine's load: the 1-minute load average before and after each run, and the CPU share of
 every process on the machine (/proc/stat) while it ran.
 
