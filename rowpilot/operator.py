@@ -18,7 +18,14 @@ lost can undo a stop.
 - Who holds the latch: every node that obeys (the steer driver, the pilot; `OperatorLatch`) and
   the launcher, whose session is the graph's hub and lives as long as the graph. A node that starts
   late or is restarted after a stop asks `operator/state` before its first command and comes back
-  stopped. The launcher publishes its latch in `launch/status` (who, when, why) and logs each
+  stopped.
+- Every node is linked to the hub, but a sender's fresh session is not yet linked to every node
+  (peers find each other by gossip; a put goes only to the subscribers already known): so the
+  launcher puts each command it applies again, from the hub, to every node (measured: a pause from
+  `rowpilot pause` reached the launcher and the steer driver but not the pilot before this). And
+  each node asks the launcher again every second and merges what it holds (`learn`), so a node
+  that missed a command for any other reason agrees within a second. Neither is a heartbeat: an
+  answer that does not come changes nothing. The launcher publishes its latch in `launch/status` (who, when, why) and logs each
   change. A graph launched afresh starts with no hold: launching is the person at the rover
   deciding to drive (a stop does not outlive the launcher; say so in the field).
 
@@ -173,7 +180,7 @@ class OperatorLatch:
 
     def __init__(self, session, namespace: str, holder: str, *, answer: bool = False, learn_s: float = 0.0,
                  on_change: Callable[[Latch, OperatorCmd | None, str], None] | None = None,
-                 now_ns: Callable[[], int] = time.time_ns):
+                 now_ns: Callable[[], int] = time.time_ns, resync_s: float = 0.0):
         self.session, self.namespace, self.holder = session, namespace, holder
         self.on_change, self.now_ns = on_change, now_ns
         self.latch = Latch()
@@ -183,8 +190,20 @@ class OperatorLatch:
         self._lock = threading.Lock()
         self._sub = session.declare_subscriber(_full(namespace, CMD_KEY), self._on_sample)
         self._queryable = session.declare_queryable(_full(namespace, STATE_KEY), self._on_query) if answer else None
+        # the launcher (answer) passes each command it applies on to every node, from the hub
+        self._pub = session.declare_publisher(_full(namespace, CMD_KEY)) if answer else None
+        self._closed = threading.Event()
         if learn_s > 0:
             self.learn(learn_s)
+        if resync_s > 0:
+            threading.Thread(target=self._resync, args=(resync_s,), name="operator-resync", daemon=True).start()
+
+    def _resync(self, period_s: float) -> None:
+        while not self._closed.wait(period_s):
+            try:
+                self.learn(0.0)
+            except Exception:  # noqa: BLE001 -- a closed session at shutdown: nothing to merge
+                return
 
     def _set(self, latch: Latch) -> None:
         self.latch, self.mode = latch, latch.mode
@@ -199,6 +218,8 @@ class OperatorLatch:
             latch, outcome = apply(self.latch, cmd)
             changed = latch.holds != self.latch.holds or latch.refused != self.latch.refused
             self._set(latch)
+        if self._pub is not None and outcome != "duplicate":
+            self._pub.put(sample.payload.to_bytes(), encoding=messages.encoding_for(OperatorCmd))
         if changed and self.on_change is not None:
             self.on_change(latch, cmd, outcome)
 
@@ -212,7 +233,7 @@ class OperatorLatch:
         """Ask the holders that answer (the launcher) what is in force; True when one answered."""
         deadline = time.monotonic() + timeout_s
         while True:
-            states = query_states(self.session, self.namespace, timeout_s=min(1.0, timeout_s))
+            states = query_states(self.session, self.namespace, timeout_s=min(1.0, max(timeout_s, 0.5)))
             if states:
                 with self._lock:
                     before = self.latch
@@ -233,9 +254,12 @@ class OperatorLatch:
             return to_state(self.latch, self.holder, self.now_ns())
 
     def close(self) -> None:
+        self._closed.set()
         self._sub.undeclare()
         if self._queryable is not None:
             self._queryable.undeclare()
+        if self._pub is not None:
+            self._pub.undeclare()
 
 
 def for_node(node, learn_s: float = 1.0) -> OperatorLatch:
@@ -249,7 +273,8 @@ def for_node(node, learn_s: float = 1.0) -> OperatorLatch:
         elif cmd is not None:
             node.count(f"operator_{cmd.command}")
 
-    latch = OperatorLatch(node.session, node.namespace, node.name, learn_s=learn_s, on_change=on_change)
+    latch = OperatorLatch(node.session, node.namespace, node.name, learn_s=learn_s, on_change=on_change,
+                          resync_s=1.0)
     if latch.mode != "run":
         node.log.warning("operator: %s in force since before this start (from %s): %s", latch.mode,
                          latch.learnt_from, latch.latch.last)
