@@ -3,8 +3,9 @@
     python bench/graph.py [--seconds 60] [--rates 15 30] [--port 7650] [--folder /tmp/rowpilot-bench-graph]
 
 The session: made once with the simulator and cached in `$XDG_CACHE_HOME/rowpilot/bench/`
-(default `~/.cache/rowpilot/bench/graph-720p-<n>s.mcap`; `--remake` makes it again). It is the
-`vehicle-sim` profile with its camera at 1280x720, 5 Hz, driving the cotton field's first pass for
+(default `~/.cache/rowpilot/bench/graph-720p-10s-15hz.mcap`, 184 MB; `--remake` makes it again: about a
+minute). It is the `vehicle-sim` profile with its camera at 1280x720, 15 Hz (`--session-hz`; the
+simulator waits for each frame, ~3 a second here), driving the cotton field's first pass for
 `--session-s` seconds of the simulator's time, recorded by `rowpilot.recorder` (camera/** and
 gnss/**: JPEG colour, zdepth depth, as on a field day). Bolls, edge and the monitor are left out
 while it records (nobody reads them): what the camera renders is the same.
@@ -44,10 +45,11 @@ rows' and the filter's stamps: with fixes at 10 Hz and frames at 15 Hz the stamp
 the frame.) A rows message not followed to the wire (the steering off) is counted. The pilot
 commands at a steady 20 Hz (react_to_state: false), so up to 50 ms of the figure is its tick phase.
 
-The session was rendered at 5 Hz (the simulator at 720p renders ~3 frames/s here): at 15 / 30 Hz
-consecutive frames are 3 / 6 times as far apart as a real camera's, which makes frame-to-frame work
-harder than on the rover (the bolls node's RANSAC finds ~20 % inliers between them and runs to its
-iteration cap), and the rover seems to drive 3-6x as fast (the pilot's rows_lost_stop_m is 5 m here).
+At 30 Hz the 15 Hz session's consecutive frames are twice as far apart as a real camera's and the
+rover seems to drive twice as fast; the session loops every 10 s (the fixes jump back 8 m): the
+pilot's rows_lost_stop_m is 5 m here, so that neither reads as a row end. Frame spacing matters to
+the bolls node: between a 5 Hz session's frames its RANSAC homography found ~20 % inliers and ran to
+its 2000-iteration cap (18 ms a frame), between 15 Hz frames 54 % (1.2 ms).
 The machine's load: the 1-minute load average before and after each run, and the CPU share of
 every process on the machine (/proc/stat) while it ran.
 
@@ -55,7 +57,8 @@ Last line: `summary: fps_min_node_15hz=.. steer_p99_ms_15hz=.. fps_min_node_30hz
 steer_p99_ms_30hz=.. cpu_cores_15hz=..` (fps_min_node: the slowest of the nodes that take camera
 frames: rows, bolls, edge, headland, recorder; cpu_cores: the graph's processes together).
 `--profile-node bolls` instead runs that node's per-frame function (as its node.py calls it, with the
-graph's params) under cProfile on the session's first 40 frames: CPU per frame, and where it goes.
+graph's params) under cProfile on 40 of the session's frames (from its first third on, the rover
+under way): CPU per frame, and where it goes.
 """
 from __future__ import annotations
 
@@ -128,8 +131,8 @@ def stop(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-def make_session(path: Path, seconds: float, port: int, folder: Path) -> None:
-    """The vehicle-sim profile at 1280x720, 5 Hz, recorded for `seconds` of simulated time."""
+def make_session(path: Path, seconds: float, hz: float, port: int, folder: Path) -> None:
+    """The vehicle-sim profile at 1280x720, `hz` frames a second, recorded for `seconds` of simulated time."""
     from rowpilot.recorder.reader import McapReader
 
     shutil.rmtree(folder, ignore_errors=True)
@@ -137,11 +140,11 @@ def make_session(path: Path, seconds: float, port: int, folder: Path) -> None:
     ns = f"bench/graph-session-{port}"
     rec = folder / "session.mcap"
     nodes = {
-        "sim_steer": {"params": {"link": str(folder / "steer")}},
+        "sim_steer": {"params": {"link": str(folder / "steer"), "lockstep_period_s": 1.0 / hz}},
         "sim_gnss": {"params": {"link": str(folder / "gnss")}},
         "gnss": {"params": {"port": str(folder / "gnss")}},
         "steer": {"params": {"port": str(folder / "steer")}},
-        "camera": {"params": {"width": 1280, "height": 720, "rate_hz": 5}},
+        "camera": {"params": {"width": 1280, "height": 720, "rate_hz": hz}},
         "bolls": None, "edge": None, "monitor": None,
         "recorder": {"params": {"output": str(rec), "keys": [f"{ns}/camera/**", f"{ns}/gnss/**"],
                                 "split_s": 100000}},
@@ -161,7 +164,7 @@ def make_session(path: Path, seconds: float, port: int, folder: Path) -> None:
 
         session = open_session(BusConfig(hub=f"tcp/127.0.0.1:{port}"))
         sub = session.declare_subscriber(full_key(ns, "camera/info"), lambda s: infos.append(time.monotonic()))
-        while len(infos) < seconds * 5 + 10:   # the camera's frames (the simulator may run slower than real time)
+        while len(infos) < seconds * hz + 10:   # the camera's frames (the simulator may run slower than real time)
             time.sleep(5)
             if proc.poll() is not None:
                 raise SystemExit(f"the session's launch ended: see {folder / 'launch.log'}")
@@ -258,8 +261,8 @@ def run_graph(frames, fixes, rate_hz: float, seconds: float, warmup_s: float, po
     tty.setraw(slave)
     nodes = {"camera": None, "gnss": None,
              "steer": {"params": {"port": os.ttyname(slave)}},
-             # the session's 5 Hz frames go out at 15 / 30 Hz with its fixes in step: the rover seems to
-             # drive 3-6x as fast, and 0.5 m without rows is one or two slow rows frames, no row end
+             # at 30 Hz the 15 Hz session's rover seems to drive twice as fast, and the loop jumps back:
+             # 0.5 m without rows is a few slow rows frames, no row end
              "pilot": {"params": {"rows_lost_stop_m": 5.0}},
              "recorder": {"params": {"output": str(folder / "session.mcap"), "keys": [f"{ns}/**"]}},
              "monitor": {"params": {"picture": str(folder / "view.png")}}}
@@ -616,7 +619,7 @@ def profile_node(name: str, frames, top: int = 20) -> None:
     run = per_frame_function(name, frames[0][3])
     for k in range(3):
         run(frames[k][1], frames[k][2], (k + 1) * 66_666_667)
-    prof, cpu = cProfile.Profile(), []
+    prof, cpu = cProfile.Profile(time.process_time), []   # CPU time: the machine's load does not inflate it
     for k in range(3, len(frames)):
         a = time.process_time()
         prof.enable()
@@ -627,7 +630,7 @@ def profile_node(name: str, frames, top: int = 20) -> None:
           f"p50 {pct(cpu, 50):.1f} ms, p99 {pct(cpu, 99):.1f} ms (under cProfile)")
     st = pstats.Stats(prof)
     total = sum(v[2] for v in st.stats.values())   # every function's own time
-    print(f"  where its time goes (own time, share of {total:.2f} s):")
+    print(f"  where its CPU time goes (each function's own, share of {total:.2f} s):")
     for (file, line, fn), v in sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]:
         print(f"  {100 * v[2] / total:5.1f} %  {v[2] / len(cpu) * 1e3:7.2f} ms/frame  {v[1]:6d} calls  "
               f"{Path(file).name}:{line}({fn})")
@@ -640,22 +643,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[15.0, 30.0])
     ap.add_argument("--port", type=int, default=7650, help="the graph's hub port (a free one of yours)")
     ap.add_argument("--folder", default="/tmp/rowpilot-bench-graph", help="ptys, graph file, recording (emptied)")
-    ap.add_argument("--session-s", type=float, default=20.0, help="simulated seconds in the cached session")
-    ap.add_argument("--max-frames", type=int, default=100, help="frames of the session held in memory (looped)")
+    ap.add_argument("--session-s", type=float, default=10.0, help="simulated seconds in the cached session")
+    ap.add_argument("--session-hz", type=float, default=15.0, help="the cached session's frame rate")
+    ap.add_argument("--max-frames", type=int, default=150, help="frames of the session held in memory (looped)")
     ap.add_argument("--remake", action="store_true", help="make the cached session again")
     ap.add_argument("--profile-node", action="append", default=[], metavar="NODE",
                     help="instead of the runs: cProfile NODE's per-frame function (rows, bolls, edge, headland)")
     a = ap.parse_args(argv)
     folder = Path(a.folder)
-    path = cache_dir() / f"graph-720p-{a.session_s:g}s.mcap"
+    path = cache_dir() / f"graph-720p-{a.session_s:g}s-{a.session_hz:g}hz.mcap"
     if a.remake or not path.exists():
-        make_session(path, a.session_s, a.port + 1, folder / "session")
+        make_session(path, a.session_s, a.session_hz, a.port + 1, folder / "session")
     frames, fixes = load_session(path, a.max_frames)
     print(f"session {path}: {len(frames)} frames {frames[0][1].shape[1]}x{frames[0][1].shape[0]} held, "
           f"{len(fixes)} fixes; load average {os.getloadavg()[0]:.2f}", flush=True)
     if a.profile_node:
         for name in a.profile_node:
-            profile_node(name, frames[:40])
+            profile_node(name, frames[len(frames) // 3:len(frames) // 3 + 40])   # the rover under way
         return 0
     out = {}
     for rate in a.rates:
