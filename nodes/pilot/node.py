@@ -84,7 +84,11 @@ def main(node) -> None:
         if has_headland:
             h = node.latest("headland")
             if h is not None and h.seq != path_seq:
-                turn, path_seq = pilot.offer(turn, headland_path(h, msg), view, params), h.seq
+                # a held path is the pending plan re-published: the pilot's copy has moved with the
+                # line since (pilot.realign); a fresh plan, or a held one with nothing pending, is taken
+                if not (getattr(h, "held", False) and turn.phase == "pending"):
+                    turn = pilot.offer(turn, headland_path(h, msg), view, params)
+                path_seq = h.seq
         rows_lost = None
         if has_rows and view is not None:
             r = node.latest("rows")
