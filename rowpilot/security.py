@@ -281,8 +281,8 @@ def check_acl(graph) -> list[str]:
     op = full_key(graph.namespace, OPERATOR_CMD)
     for d in graph.nodes:
         if op in d.outputs.values():
-            problems.append(f"node {d.name} outputs {op}: a secure graph lets only the operators "
-                            f"(bus.secure.operators) put it, so its puts will be refused")
+            problems.append(f"node {d.name} outputs {op}: it may stop, pause and resume the rover as the "
+                            f"operators (bus.secure.operators) do (the live view's Foxglove publish)")
     for k in PROTECTED:
         key = full_key(graph.namespace, k)
         pubs = [d.name for d in graph.nodes if key in d.outputs.values()]

@@ -22,6 +22,12 @@ docs/deploy.md) behind a login (gate.py, issue 19): a client must give the token
 (`rowpilot secrets` makes it), as `ws://rover:8765/?token=T` or `Authorization: Bearer T`; with
 `tls_cert`/`tls_key` the server speaks wss:// only. `insecure: true` (`--set live.insecure=true`)
 serves without a login, and says so in a warning.
+
+Behind the login a Foxglove client may stop, pause and resume the rover it shows (issue 19): it
+advertises `/operator/cmd` (json) and publishes `{"command": "stop" | "pause" | "resume", "reason":
+"...", "operator": "ann"}` (Foxglove's Publish panel); the node sends it as `rowpilot stop` does
+(rowpilot.operator.send: a resume undoes the holds in force, the launcher confirms) and logs the
+answer. Without a login (`insecure`) nobody may: the capability is not offered.
 """
 from __future__ import annotations
 
@@ -51,6 +57,7 @@ class Params:
     insecure: bool = False  # no login at all (a warning says so); only on a trusted network
     tls_cert: str = ""  # PEM certificate (rowpilot secrets --certs): wss:// only
     tls_key: str = ""  # its private key
+    operator_publish: bool = True  # behind the login: a Foxglove client may publish stop / pause / resume on /operator/cmd
 
 
 def _read(path: str, field: str) -> bytes:
@@ -61,6 +68,48 @@ def _read(path: str, field: str) -> bytes:
         how = ("make it with `rowpilot secrets graph.yaml`, or serve without a login on a trusted network "
                "with --set live.insecure=true") if field == "token_file" else "make them with `rowpilot secrets --certs`"
         raise ConfigError(path, None, f"live.params.{field}", f"cannot read it: {e.strerror} ({how})") from None
+
+
+class OperatorPublish:
+    """A foxglove-sdk ServerListener: client messages on `/operator/cmd` become operator commands."""
+
+    TOPIC = "/operator/cmd"
+
+    def __init__(self, node):
+        self.node, self.channels = node, {}
+
+    def on_client_advertise(self, client, channel) -> None:
+        if channel.topic == self.TOPIC:
+            self.channels[(client.id, channel.id)] = channel.topic
+
+    def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+        self.channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+        import threading
+
+        from rowpilot import operator as op
+
+        if (client.id, client_channel_id) not in self.channels:
+            return
+        try:
+            msg = json.loads(bytes(data))
+            command = msg["command"]
+            if command not in ("stop", "pause", "resume"):
+                raise ValueError(f"command {command!r}")
+        except (ValueError, KeyError, TypeError) as e:
+            self.node.count("operator_bad")
+            self.node.log.warning("live: a Foxglove client's /operator/cmd is no command (%s): %r", e, bytes(data)[:80])
+            return
+        who = f"{str(msg.get('operator') or 'client')[:40]}@foxglove-{client.id}"
+
+        def send():
+            sent = op.send(self.node.session, self.node.namespace, command, who, str(msg.get("reason", ""))[:200],
+                           via="foxglove")
+            self.node.count("operator_sent" if sent.confirmed else "operator_unconfirmed")
+            self.node.log.warning("live: %s", op.report(sent))
+
+        threading.Thread(target=send, daemon=True).start()
 
 
 def _ts(stamp_ns: int):
@@ -146,8 +195,12 @@ def main(node) -> None:
     else:
         from rowpilot.drivers.live.gate import Gate
 
+        from foxglove.websocket import Capability
+
         token = _read(p.token_file, "token_file").decode().strip()
-        server = foxglove.start_server(name=p.name, host="127.0.0.1", port=0)  # the gate's upstream only
+        publish = {"capabilities": [Capability.ClientPublish], "supported_encodings": ["json"],
+                   "server_listener": OperatorPublish(node)} if p.operator_publish else {}
+        server = foxglove.start_server(name=p.name, host="127.0.0.1", port=0, **publish)  # the gate's upstream only
         gate = Gate(p.host, p.port, server.port, token, *(tls or (None, None)), log=node.log)
         port = gate.port
     node.log.info("live: Foxglove WebSocket on %s://%s:%d%s, inputs %s", scheme, p.host, port,

@@ -37,8 +37,8 @@ def connect():
         if r.returncode != 0:
             pytest.skip(f"`npm ci` in {JS} failed: {r.stderr[-500:]}")
 
-    def run(url: str, wait_s: float = 1.5, ca: str | None = None) -> tuple[int, dict]:
-        r = subprocess.run(["node", str(JS / "connect.mjs"), url, str(wait_s), *([ca] if ca else [])],
+    def run(url: str, wait_s: float = 1.5, ca: str | None = None, publish: str | None = None) -> tuple[int, dict]:
+        r = subprocess.run(["node", str(JS / "connect.mjs"), url, str(wait_s), ca or "", *([publish] if publish else [])],
                            capture_output=True, text=True, timeout=60)
         return r.returncode, json.loads(r.stdout)
 
@@ -129,6 +129,28 @@ def test_without_a_token_the_live_view_starts_only_when_told_it_is_insecure(tmp_
         assert "has NO login" in g.output()
         rc, out = connect(f"ws://127.0.0.1:{port}")
         assert rc == 0 and any(c["topic"] == "/state" for c in out["channels"]), out
+        assert "clientPublish" not in out["serverInfo"]["capabilities"]  # nobody may stop it from an open server
+
+
+def test_a_foxglove_client_behind_the_login_stops_the_rover_it_shows(tmp_path, connect):
+    token, _ = security.write_token(tmp_path / "token.txt")
+    port = free_port()
+    with launch_graph(_graph(port, token_file=str(tmp_path / "token.txt")), tmp_path) as g, \
+            BusProbe(g.hub, "rover/1", ["launch/status"]) as probe:
+        g.wait_output("Foxglove WebSocket on", timeout_s=30)
+        rc, out = connect(f"ws://127.0.0.1:{port}/?token={token}", 1.5, None,
+                          json.dumps({"command": "stop", "reason": "seen in Foxglove", "operator": "ann"}))
+        assert rc == 0 and out.get("published") and "clientPublish" in out["serverInfo"]["capabilities"], out
+        from rowpilot.messages.common import LaunchStatus
+
+        st = probe.wait("launch/status", timeout_s=10, where=lambda s: isinstance(s, LaunchStatus)
+                        and s.operator is not None and s.operator.mode == "stop")
+        hold = st.operator.holds[0]
+        assert (hold.via, hold.reason) == ("foxglove", "seen in Foxglove") and hold.operator.startswith("ann@foxglove-")
+        g.wait_output("live: rover/1: STOPPED", timeout_s=10)  # the node's log of the launcher's confirmation
+        rc, out = connect(f"ws://127.0.0.1:{port}/?token={token}", 1.5, None, json.dumps({"command": "resume"}))
+        probe.wait("launch/status", timeout_s=10, where=lambda s: isinstance(s, LaunchStatus)
+                   and s.operator is not None and s.operator.mode == "run" and s.operator.last.startswith("resume"))
 
 
 def test_the_base_stations_foxglove_server_has_the_same_login(tmp_path, connect):
