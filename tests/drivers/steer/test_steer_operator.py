@@ -92,11 +92,17 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
 
             # the driver dies and comes back: it learns the stop before it writes anything
             os.kill(h.pid, signal.SIGKILL)
-            g.wait_output("steer: restarting", timeout_s=10)
-            probe.wait("node/steer/health", timeout_s=30, where=lambda x: isinstance(x, Health) and x.pid != h.pid
+            # every frame from the kill on, through the new driver's first ones, is a stop
+            after = []
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not any(
+                    isinstance(x, Health) and x.pid != h.pid for x in probe.received["node/steer/health"]):
+                after += frames_for(linked_pty, 0.1)
+            after += frames_for(linked_pty, 0.6)
+            assert "steer: restarting" in g.output()
+            assert len(after) >= 5 and all(not f.steer_on for _, f in after), [f.steer_on for _, f in after]
+            probe.wait("node/steer/health", timeout_s=5, where=lambda x: isinstance(x, Health) and x.pid != h.pid
                        and x.state == "operator-stop")
-            after = frames_for(linked_pty, 0.6)
-            assert after and all(not f.steer_on for _, f in after)
             assert "operator: stop in force since before this start" in g.output()
             # the monitor's line says who stopped it, when and why
             g.wait_output("INFO t=", timeout_s=5)  # the monitor's lines (every 0.2 s)
