@@ -12,10 +12,11 @@ Headland turns (issue 9), `step`:
             point is within the look-ahead. Each step the held path is moved rigidly from the line
             it was offered on to the line followed now (`realign`): where the rows curve, the
             fuser's line turns with them, and a path left on the old line would be taken metres
-            early and re-enter the next pass off its centre (a hard field: 25 cm). A pending path older than `headland_stale_s` is dropped
-            (the headland is no longer seen) unless its turn starts within `headland_hold_m`: the
-            camera loses a row end that near (the seed002 rig within ~1.5 m) well before a bulb
-            turn starts (lead_m past it). A new path replaces the pending one.
+            early and re-enter the next pass off its centre (a hard field: 25 cm). A pending path
+            older than `headland_stale_s` is dropped (the headland is no longer seen) unless its
+            turn starts within `headland_hold_m`: the camera loses a row end that near (the seed002
+            rig within ~1.5 m) well before a bulb turn starts (lead_m past it). A new path replaces
+            the pending one (node.py: a held one, the same plan re-published, does not).
   active    the path is followed to its end whatever its age (the row end has left the camera's
             view long before the turn ends, and a headland node without `state` then publishes
             nothing); paths published meanwhile are ignored (the camera sweeps over row ends).
@@ -306,9 +307,9 @@ def step(turn: Turn, view: StateView | None, now_ns: int, params: PilotParams,
             return turn, replace(_stop(now_ns, "done", view.xte_m), turns=turn.turns)
         return turn, replace(_stop(now_ns, "row-end", view.xte_m), turns=turn.turns)
     if turn.path is not None and not (turn.active or turn.ending):
-        now_line = followed_line(view)
-        if turn.line is not None and now_line is not None and abs(math.remainder(now_line[2] - turn.line[2], math.tau)) < 0.5:
-            turn = replace(turn, path=Path(realign(turn.path.xy, turn.line, now_line), turn.path.stamp_ns), line=now_line)
+        line = followed_line(view)
+        if turn.line is not None and line is not None and abs(math.remainder(line[2] - turn.line[2], math.tau)) < 0.5:
+            turn = replace(turn, path=Path(realign(turn.path.xy, turn.line, line), turn.path.stamp_ns), line=line)
         ahead = turn.start_m - _progress_m(turn.path.xy, view)
         if (now_ns - turn.path.stamp_ns) * 1e-9 > params.headland_stale_s and ahead > params.headland_hold_m:
             turn = Turn(turns=turn.turns)  # the headland went out of sight while still far ahead
