@@ -176,6 +176,9 @@ def _on_line(view: StateView, now_ns: int, speed: float, reason: str, params: Pi
                    view.xte_m, params.method, reason, L)
 
 
+JOIN_OFF_M = 0.5  # departure_m: a path's start this near its line is the join onto it, not a turn (hard seed 6: 15-25 cm)
+
+
 def arc_lengths(xy: np.ndarray) -> np.ndarray:
     """Cumulative arc length (N,) of a polyline (N, 2)."""
     return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
@@ -183,8 +186,10 @@ def arc_lengths(xy: np.ndarray) -> np.ndarray:
 
 def departure_m(xy: np.ndarray, view: StateView, depart_m: float) -> float:
     """Arc length along the path (N, 2, ENU) where it first lies more than depart_m from the line
-    the state is followed along (rebuilt from its pose, xte and heading error); 0 without a line,
-    the path's length when it never leaves it."""
+    the state is followed along (rebuilt from its pose, xte and heading error), after it has come
+    onto the line: a path starts at the vehicle, which may be off its line by up to JOIN_OFF_M, and
+    joining the line is no turn (a path that starts further off, the old row of a turn already
+    driven, leaves at 0); 0 without a line, the path's length when it never leaves it."""
     s = arc_lengths(xy)
     if not _has_line(view):
         return 0.0
@@ -192,6 +197,9 @@ def departure_m(xy: np.ndarray, view: StateView, depart_m: float) -> float:
     n = np.array([-math.sin(yl), math.cos(yl)])
     p0 = np.array([view.x_m, view.y_m]) - view.xte_m * n
     off = np.abs((xy - p0) @ n)
+    on = np.nonzero(off <= depart_m)[0]
+    if on.size and np.max(off[:on[0]], initial=0.0) < JOIN_OFF_M:
+        off[:on[0]] = 0.0
     out = np.nonzero(off > depart_m)[0]
     return float(s[out[0]]) if len(out) else float(s[-1])
 
