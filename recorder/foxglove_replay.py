@@ -13,6 +13,7 @@ With `--through graph.yaml`, `ThroughGate` paces the deterministic re-run instea
 """
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -307,9 +308,16 @@ class ThroughGate:
             self.control.pb = pbk.ended(self.control.pb, time.monotonic_ns())
         self.control.broadcast()
         print("replay: the re-run has ended; Ctrl-C stops the Foxglove server", file=self.log, flush=True)
+        # Ctrl-C or a kill: handlers of our own, as a SIGINT ignored by whoever started us is inherited
+        stop = threading.Event()
         try:
-            while True:
-                time.sleep(0.2)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: stop.set())
+        except ValueError:  # not the main thread: Ctrl-C as it comes
+            pass
+        try:
+            while not stop.wait(0.2):
+                pass
         except KeyboardInterrupt:
             pass
         finally:
