@@ -43,7 +43,7 @@ class Params:
     crop: str = ""                     # harvest only: wheat | rapeseed
     field: dict = dc_field(default_factory=dict)   # FieldParams overrides, e.g. {row_length_m: 15, n_rows: 4}
     model: str = "articulated"         # articulated (seed 000 rover) | front_steer
-    track_m: float | None = None       # wheel track; None: seed 000's 1.82 m (soybean: 2.2 m, a wheel in each furrow beside the ridges)
+    track_m: float | None = param(None, gt=0)  # wheel track; None: seed 000's 1.82 m (soybean: 2.2 m, a wheel in each furrow beside the ridges)
     start_x_m: float | None = None     # start pose in the field frame; None: the field's start pose
     start_y_m: float | None = None
     start_yaw_rad: float | None = None

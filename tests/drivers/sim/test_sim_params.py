@@ -39,6 +39,8 @@ def graph(tmp_path, steer=None, gnss=None):
     ("sim_gnss.link=/proc/x/gnss", r"--set: sim_gnss\.link: cannot write '/proc/x/gnss'"),
     ("sim_steer.tick_s=0", r"--set: sim_steer\.tick_s: expected > 0, found 0"),
     ("sim_steer.rate=-1", r"--set: sim_steer\.rate: expected > 0, found -1"),
+    ("sim_steer.track_m=-1", r"--set: sim_steer\.track_m: expected > 0, found -1"),
+    ("sim_steer.track_m=wide", r"--set: sim_steer\.track_m: expected float \| NoneType, found 'wide'"),
     ("sim_steer.pose_hz=.nan", r"--set: sim_steer\.pose_hz: expected > 0, found nan"),
     ("sim_steer.lockstep_timeout_s=-1", r"--set: sim_steer\.lockstep_timeout_s: expected >= 0"),
     ("sim_gnss.rate_hz=0", r"--set: sim_gnss\.rate_hz: expected > 0, found 0"),
