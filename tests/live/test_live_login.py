@@ -13,7 +13,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-from shutil import which
 
 import pytest
 import yaml
@@ -28,14 +27,8 @@ JS = Path(__file__).resolve().parent / "js"
 
 
 @pytest.fixture(scope="module")
-def connect():
-    if which("node") is None or which("npm") is None:
-        pytest.skip("node/npm not installed")
-    if not (JS / "node_modules" / "@foxglove" / "ws-protocol").exists():
-        r = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=JS, capture_output=True, text=True,
-                           timeout=300, env={**os.environ, "npm_config_update_notifier": "false"})
-        if r.returncode != 0:
-            pytest.skip(f"`npm ci` in {JS} failed: {r.stderr[-500:]}")
+def connect(npm_packages):
+    npm_packages(JS, "@foxglove/ws-protocol")
 
     def run(url: str, wait_s: float = 1.5, ca: str | None = None, publish: str | None = None) -> tuple[int, dict]:
         r = subprocess.run(["node", str(JS / "connect.mjs"), url, str(wait_s), ca or "", *([publish] if publish else [])],

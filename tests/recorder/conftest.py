@@ -2,8 +2,6 @@
 --import-mode=importlib, so test modules do not import each other)."""
 from __future__ import annotations
 
-import os
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -23,25 +21,8 @@ def hub():
     session.close()
 
 
-def node_available() -> str | None:
-    """Why the JS reader check cannot run here, or None when it can (installs the npm packages)."""
-    from shutil import which
-
-    if which("node") is None or which("npm") is None:
-        return "node/npm not installed"
-    if not (JS_DIR / "node_modules" / "@mcap" / "core").exists():
-        cmd = ["npm", "ci"] if (JS_DIR / "package-lock.json").exists() else ["npm", "install"]
-        r = subprocess.run(cmd + ["--no-audit", "--no-fund"], cwd=JS_DIR, capture_output=True, text=True,
-                           timeout=300, env={**os.environ, "npm_config_update_notifier": "false"})
-        if r.returncode != 0:
-            return f"`{' '.join(cmd)}` in {JS_DIR} failed: {r.stderr[-500:]}"
-    return None
-
-
 @pytest.fixture(scope="session")
-def js_check():
+def js_check(npm_packages):
     """The command line of the independent reader check, or a skip saying why it cannot run."""
-    why = node_available()
-    if why:
-        pytest.skip(why)
+    npm_packages(JS_DIR, "@mcap/core")
     return ["node", str(JS_DIR / "check.mjs")]

@@ -12,11 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
-from shutil import which
 
 import pytest
 import yaml
@@ -129,14 +127,8 @@ def test_the_check_fails_on_a_topic_a_field_or_a_schema_we_do_not_publish():
 
 
 @pytest.fixture(scope="module")
-def advertised():
-    if which("node") is None or which("npm") is None:
-        pytest.skip("node/npm not installed")
-    if not (WS_DIR / "node_modules" / "@foxglove" / "ws-protocol").exists():
-        r = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=WS_DIR, capture_output=True, text=True,
-                           timeout=300, env={**os.environ, "npm_config_update_notifier": "false"})
-        if r.returncode != 0:
-            pytest.skip(f"`npm ci` in {WS_DIR} failed: {r.stderr[-500:]}")
+def advertised(npm_packages):
+    npm_packages(WS_DIR, "@foxglove/ws-protocol")
 
     def run(port: int, settle_s: float = 1.0, query: str = "") -> tuple[dict, dict]:
         r = subprocess.run(["node", str(WS_DIR / "topics.mjs"), f"ws://127.0.0.1:{port}/{query}", str(settle_s)],

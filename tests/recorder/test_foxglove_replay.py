@@ -7,10 +7,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
 from pathlib import Path
-from shutil import which
 
 import pytest
 
@@ -23,14 +21,8 @@ SPEED, PLAY_S, SEEK_S = 2.0, 1.0, 8.0
 
 
 @pytest.fixture(scope="module")
-def drive():
-    if which("node") is None or which("npm") is None:
-        pytest.skip("node/npm not installed")
-    if not (WS_DIR / "node_modules" / "@foxglove" / "ws-protocol").exists():
-        r = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=WS_DIR, capture_output=True, text=True,
-                           timeout=300, env={**os.environ, "npm_config_update_notifier": "false"})
-        if r.returncode != 0:
-            pytest.skip(f"`npm ci` in {WS_DIR} failed: {r.stderr[-500:]}")
+def drive(npm_packages):
+    npm_packages(WS_DIR, "@foxglove/ws-protocol")
     return ["node", str(WS_DIR / "drive.mjs")]
 
 
