@@ -38,12 +38,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from rowpilot.errors import ConfigError
+from rowpilot.messages.gnss import QUALITIES
 from rowpilot.nodes.fuser import adaptive, ekf, model
 from rowpilot.nodes.fuser.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
 from rowpilot.nodes.fuser.params import FuserParams
 
-QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
 AIDS = ("hdt", "cog", "sog")  # the receiver's 1-D measurements with adapted noise (gnss_aid_noise)
 
 
