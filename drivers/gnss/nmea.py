@@ -54,8 +54,6 @@ from dataclasses import dataclass, field, replace
 KNOT_MPS = 1852.0 / 3600.0
 ROLLOVER_S = 1024 * 7 * 86400  # 10-bit GPS week counter period
 
-QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
-
 # GGA quality indicator, NMEA 0183 v4.11 GGA field 6.
 GGA_QUALITY = {0: "none", 1: "single", 2: "dgps", 3: "single", 4: "rtk-fixed", 5: "rtk-float",
                6: "dead-reckoning", 7: "none", 8: "none"}

@@ -23,7 +23,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rowpilot.drivers.gnss import nmea
-from rowpilot.drivers.gnss.nmea import QUALITIES, NmeaParams, decode_bytes
+from rowpilot.drivers.gnss.nmea import NmeaParams, decode_bytes
+from rowpilot.messages.gnss import QUALITIES
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
 LOGS = [DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log",
