@@ -3,7 +3,7 @@ matching, RANSAC homography, association, depth and height) on 1280x720 colour +
 on one core (cv2.setNumThreads(1)).
 
 Frames: the simulator's cotton pass (rowpilot.sim) when it is importable, else the closed-form
-textured field of rowpilot.nodes.bolls.synthetic. They are rendered before the clock starts.
+textured field of rowpilot.evals.scenes.bolls. They are rendered before the clock starts.
 Prints one line per variant (wall-clock and CPU-time rates of each repeat), then
 `summary: fps_720p=<median CPU-time rate of the default variant>`: on a shared machine the CPU time of
 this single-threaded process is what one free core would take.
@@ -20,7 +20,7 @@ import time
 import cv2
 import numpy as np
 
-from rowpilot.nodes.bolls import synthetic
+from rowpilot.evals.scenes import bolls as synthetic
 from rowpilot.nodes.bolls.geometry import camera_info_from_params
 from rowpilot.nodes.bolls.params import BollsParams, paper_params
 from rowpilot.nodes.bolls.track import TrackState, make_orb, step
@@ -31,7 +31,7 @@ W, H = 1280, 720
 def frames_sim(n: int):
     """(source, [(rgb, depth_mm, stamp_ns)], info) from the simulator's cotton pass, or None."""
     try:
-        from rowpilot.nodes.bolls.evaluate import render_pass
+        from rowpilot.evals.bolls import render_pass
     except ImportError:
         return None
     try:

@@ -6,7 +6,7 @@ node does between receiving a frame and publishing. The process is pinned to one
 OpenCV threads to one. The paper runs at 40 Hz with GPU stereo matching (§3); the target is 40 Hz.
 
 Frames: the simulator's harvest field (rowpilot.sim, seed-003 rig) when it renders, else the
-closed-form step scene of rowpilot.nodes.edge.synthetic; rendered before the clock starts.
+closed-form step scene of rowpilot.evals.scenes.edge; rendered before the clock starts.
 Prints one line per repeat with two rates: frames per wall-clock second, and frames per second of
 this process's own CPU time (what one idle core would do; on a machine shared with other work the
 wall-clock rate is lower by the share of the core others take). The last line is
@@ -28,8 +28,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from rowpilot.evals.scenes import edge as synthetic  # noqa: E402
 from rowpilot.messages import encode  # noqa: E402
-from rowpilot.nodes.edge import synthetic  # noqa: E402
 from rowpilot.nodes.edge.elevation import cloud_from_depth  # noqa: E402
 from rowpilot.nodes.edge.params import EdgeParams  # noqa: E402
 from rowpilot.nodes.edge.track import EdgeTrack, step  # noqa: E402
@@ -39,7 +39,7 @@ W, H = 640, 512
 
 def frames_sim(n: int):
     try:
-        from rowpilot.nodes.edge.evaluate import render_run
+        from rowpilot.evals.edge import render_run
         frames, info = render_run(field_crop="wheat", seed=0, n_frames=n, start_x_m=20.0)
     except Exception as e:  # the simulator is another part; fall back to the closed-form scene
         print(f"simulator frames unavailable ({type(e).__name__}: {e}); using the synthetic scene")

@@ -6,7 +6,7 @@
    epochs with position, course and speed, and vision lines, 10 Hz each); updates per second of
    CPU, median over the repeats.
 2. frame_to_steer_ms: a real graph (`rowpilot launch`): files camera (closed-form harvest depth
-   frames, nodes/edge/synthetic.py, written to PNG) -> edge node -> fuser -> pilot -> steer driver
+   frames, evals/scenes/edge.py, written to PNG) -> edge node -> fuser -> pilot -> steer driver
    on a pty. The real F9P log (../shared/data/nmea/nmea_navsat_driver) is published on gnss/fix at
    its own 2 Hz, restamped. A frame's stamp travels: EdgeMsg.stamp_ns = frame stamp; the state
    published after that vision update carries it; the pilot stamps its command with its state's
@@ -75,7 +75,7 @@ def fuser_rate(n_epochs: int = 600) -> float:
 
 def write_frames(folder: Path, n: int = 30):
     """Closed-form harvest scenes (the edge node's own test scene) as rgb + 16-bit depth PNGs."""
-    from rowpilot.nodes.edge import synthetic
+    from rowpilot.evals.scenes import edge as synthetic
 
     info = synthetic.camera_info(640, 512)
     rng = np.random.default_rng(0)

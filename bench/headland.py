@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
+from rowpilot.evals.common import headland_rig
 from rowpilot.nodes.headland.detect import Calib, detect
-from rowpilot.nodes.headland.evaluate import eval_rig
 from rowpilot.nodes.headland.params import HeadlandParams
 from rowpilot.nodes.headland.path import project_path, resample, turn_path
 from rowpilot.sim import make_field, render
@@ -32,7 +32,7 @@ def main() -> None:
     p = HeadlandParams()
     out = {}
     for w, h in ((640, 480), (1280, 960)):
-        rig = eval_rig()
+        rig = headland_rig()
         rig = rig.resized(w, h) if (w, h) != (rig.width, rig.height) else rig
         calib = Calib.from_info(rig.info(0))
         X = field.headland_x_m - 6.5
@@ -45,7 +45,7 @@ def main() -> None:
     out["path_ms"] = cpu_ms(lambda: turn_path((6.0, 0.05), 0.01, 0.02, p), 21)
     fine = resample(tp.points, p.project_step_m)
     pts = np.c_[fine, np.zeros(len(fine))]
-    info = eval_rig().info(0)
+    info = headland_rig().info(0)
     out["project_ms"] = cpu_ms(lambda: project_path(pts, info.K(), info.dist(), info.T(), 640, 480), 21)
     print(f"turn path ({len(tp.points)} points, {tp.pattern}): {out['path_ms']:.2f} ms; projection of "
           f"{len(pts)} points: {out['project_ms']:.2f} ms")

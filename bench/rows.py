@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
+from rowpilot.evals.common import ROWS_AUTO
 from rowpilot.nodes.rows.detect import detect
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
-from rowpilot.nodes.rows.evaluate import AUTO
 from rowpilot.nodes.rows.pattern import feature_map_colour, pattern_hough, pattern_hough_exhaustive, segment_colour
 from rowpilot.sim import make_field, render, rig_preset, truth
 
@@ -94,7 +94,7 @@ def main() -> None:
         print(f"pattern pattern-hough theta ±45° (ours) {label} beet: {ms:.1f} ms" + cpu())
         # `rowpilot eval rows`'s beet preset (ours: smoothed TGI, noise threshold, excess score), on
         # this frame and on a hard-difficulty one (weeds, colour noise ×2)
-        p = RowsParams(**dict(AUTO["beet"][0], expected_spacing_m=sp))
+        p = RowsParams(**dict(ROWS_AUTO["beet"][0], expected_spacing_m=sp))
         for diff in ("default", "hard"):
             cam_d, rgb_d, _, _ = (cam, rgb, None, sp) if diff == "default" else frame("beet", "seed004", w, h, diff)
             ms = time_ms(lambda: detect(cam_d, p, bgr=rgb_d), args.repeats)

@@ -33,7 +33,7 @@ The loop runs in-process, deterministic for a seed, 50 Hz physics:
   doubled (`GnssParams.noise_scale` 2, as drivers/sim_gnss does for "hard") with 1 % garbled, 1 %
   truncated and 2 % dropped sentences, twice the Doppler velocity error (0.1 m/s), and the vision
   model's noise, misses and outliers doubled.
-* `--turn`: a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py);
+* `--turn`: a whole headland turn on the soybean field instead (evals/turn.py);
   `--turn --follow rows`: the default graph's case, on cotton with the rows' modelled vision fused
   (sigma 0.02 m / 0.02 rad, the defaults as graph.yaml), the turn into the pass two rows over, scored 20-40 m after re-entry.
 * Vehicle and receiver are the simulator's: `rowpilot.sim.vehicle` (the articulated rover of seed
@@ -61,48 +61,13 @@ import numpy as np
 from rowpilot.drivers.gnss import nmea
 from rowpilot.drivers.gnss.source import to_message as fix_to_message
 from rowpilot.drivers.steer import protocol
+from rowpilot.evals.common import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, gnss_obs, gnss_params_for
 from rowpilot.nodes.fuser import fuser
 from rowpilot.nodes.fuser.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 from rowpilot.nodes.pilot import pilot
 from rowpilot.nodes.pilot.params import PilotParams
-
-NS = 1_000_000_000
-PHYSICS_HZ = 50
-GNSS_HZ = 10
-VISION_HZ = 10
-PILOT_HZ = 10
-
-
-# ------------------------------------------------------------------------------------ vision
-@dataclass
-class VisionModel:
-    """Sim truth + detector-like noise (see the module docstring)."""
-
-    rng: np.random.Generator
-    sigma_white_m: float = 0.02
-    sigma_white_rad: float = math.radians(1.0)
-    sigma_slow_m: float = 0.015
-    tau_slow_s: float = 1.0
-    p_drop: float = 0.05
-    p_outlier: float = 0.03
-    _slow: float = 0.0
-
-    def measure(self, d_true_m: float, phi_true_rad: float, dt: float):
-        """d_true_m: vehicle's signed distance (left +) from the centre line; phi: line angle in the
-        vehicle frame. Returns (lateral_offset_m, heading_rad, confidence) or None (no detection)."""
-        a = math.exp(-dt / self.tau_slow_s)
-        self._slow = a * self._slow + math.sqrt(1 - a * a) * self.sigma_slow_m * self.rng.normal()
-        u = self.rng.random()
-        if u < self.p_drop:
-            return None
-        y0 = -d_true_m / math.cos(phi_true_rad) + self._slow + self.rng.normal(0, self.sigma_white_m)
-        if u < self.p_drop + self.p_outlier:
-            y0 += self.rng.choice([-1.0, 1.0]) * self.rng.uniform(0.20, 0.45)
-        conf = float(np.clip(self.rng.normal(0.85, 0.1), 0.0, 1.0))
-        return y0, phi_true_rad + self.rng.normal(0, self.sigma_white_rad), conf
-
 
 # ------------------------------------------------------------------------------------ the loop
 @dataclass(frozen=True)
@@ -142,22 +107,8 @@ class Result:
     xte_max_after_fault_cm: float | None = None  # Scenario.vision_fault: largest true xte from the fault on
 
 
-def gnss_params_for(difficulty: str, outage):
-    """The receiver of a run: RTK fixed, single-point over `outage` (start_s, end_s) or None;
-    "hard": noise doubled and receiver faults (module docstring)."""
-    from rowpilot.sim import gnss as simgnss
-
-    script = (simgnss.Degradation(outage[0], outage[1], "single"),) if outage else ()
-    if difficulty == "hard":
-        return simgnss.GnssParams(script=script, noise_scale=2.0, garble_probability=0.01,
-                                  truncate_probability=0.01, drop_probability=0.02)
-    if difficulty != "default":
-        raise ValueError(f"difficulty: expected 'default' or 'hard', found {difficulty!r}")
-    return simgnss.GnssParams(script=script)
-
-
 # The default graph's rows node (graph.yaml): the cotton preset of `rowpilot eval rows` (nodes/rows
-# evaluate.py AUTO["cotton"]: seed 004's Pattern Hough on canopy heights) with depth_stride 4; its
+# evals/common.py ROWS_AUTO["cotton"]: seed 004's Pattern Hough on canopy heights) with depth_stride 4; its
 # expected_spacing_m there is cotton seed 0's 0.914 m, here the field's own spacing.
 GRAPH_ROWS = dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
                   theta_range_deg=20.0, depth_stride=4, pattern_refine="lsq")
@@ -171,9 +122,9 @@ def rows_params_for(fld, sc: "Scenario"):
     if sc.rows_preset == "graph":
         base = dict(GRAPH_ROWS, method=sc.rows_method, feature=sc.rows_feature)
     elif sc.rows_preset == "auto":  # the rows evaluation's cotton preset as it is now, graph.yaml's depth_stride
-        from rowpilot.nodes.rows.evaluate import AUTO
+        from rowpilot.evals.common import ROWS_AUTO
 
-        base = dict(AUTO["cotton"][0], depth_stride=GRAPH_ROWS["depth_stride"])
+        base = dict(ROWS_AUTO["cotton"][0], depth_stride=GRAPH_ROWS["depth_stride"])
     elif sc.rows_preset == "none":
         base = dict(method=sc.rows_method, feature=sc.rows_feature)
     else:
@@ -315,7 +266,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
                                             veh.yaw_rad, datum_t, gp)
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
-                st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
+                st, _ = fuser.on_gnss(st, gnss_obs(fix_to_message(fx, now_ns), now_ns), fp)
         skip_vision = bool(sc.vision_fault) and t >= sc.vision_fault[0] and faults_left > 0
         if sc.vision and detector is None and i % vision_every == 0 and not skip_vision:
             phi = math.atan(float(fld.row_slope(veh.x_m))) - veh.yaw_rad
@@ -369,14 +320,6 @@ def _distance_to_centre(fld, x, y, y_mid0) -> float:
     return (y - y_mid0 - float(fld.row_shift_m(x))) / math.sqrt(1.0 + slope * slope)
 
 
-def _obs(msg, stamp_ns) -> fuser.GnssObs:
-    """rowpilot.messages.gnss.Fix -> the fuser's GnssObs (alt: ellipsoidal where the geoid is known)."""
-    alt = None if msg.alt_m is None else msg.alt_m + (msg.geoid_sep_m or 0.0)
-    return fuser.GnssObs(stamp_ns, msg.lat_deg if msg.lat_deg is not None else math.nan,
-                         msg.lon_deg if msg.lon_deg is not None else math.nan, msg.quality, alt,
-                         msg.lon_sigma_m, msg.lat_sigma_m, msg.speed_mps, msg.course_rad, msg.heading_rad)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="rowpilot eval guidance", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0, help="field, receiver and vision noise seed (default 0)")
@@ -406,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vision-sigma-rad", type=float, default=None,
                     help="the fuser's sigma_vision_heading_rad likewise (default 0.02)")
     ap.add_argument("--turn", action="store_true",
-                    help="a whole headland turn on the soybean field instead (nodes/pilot/turn_eval.py); with "
+                    help="a whole headland turn on the soybean field instead (evals/turn.py); with "
                          "--follow rows the default graph's case: cotton, AB line, modelled rows vision, the turn "
                          "into the pass two rows over, scored 20-40 m after re-entry")
     ap.add_argument("--rows-off-line", action="store_true",
@@ -428,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     pp = PilotParams(method=args.method)
     if args.turn:
-        from rowpilot.nodes.pilot.turn_eval import main_turn
+        from rowpilot.evals.turn import main_turn
 
         return main_turn(args.seed, args.difficulty, pp, args.quiet, follow=args.follow,
                          fuser_params=_fuser_set(FuserParams(), args.fuser_set))

@@ -26,27 +26,14 @@ beyond the view.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 
 import numpy as np
 
-EVAL_SIZE = (640, 480)
+from rowpilot.evals.common import headland_rig
+
 BINS = ((0.0, 3.0), (3.0, 7.0), (7.0, 10.0))
-
-
-def eval_rig(pitch_deg: float | None = None):
-    """The eval camera: rig preset "seed002-headland" at 640×480, or (pitch_deg given) the seed002
-    lens pitched pitch_deg below the horizontal."""
-    from rowpilot.sim.camera import mount_transform, rig_preset
-
-    if pitch_deg is None:
-        return rig_preset("seed002-headland").resized(*EVAL_SIZE)
-    rig = rig_preset("seed002", *EVAL_SIZE)
-    T = rig.T()
-    return dataclasses.replace(rig, T_vehicle_camera=tuple(
-        mount_transform(T[0, 3], T[1, 3], T[2, 3], pitch_deg).ravel()))
 
 
 def view_near_m(rig) -> float:
@@ -281,7 +268,7 @@ def main(argv: list[str]) -> int:
     base = COTTON_PARAMS if a.field == "cotton" else {}
     p = HeadlandParams(**{"detector": a.detector, "model_path": a.model, **base, **over})
     field = make_field(a.field, a.seed, difficulty=a.difficulty)
-    rig = eval_rig(a.pitch_deg)
+    rig = headland_rig(a.pitch_deg)
     if a.field == "cotton":
         rig = rig.resized(*COTTON_SIZE)
     pitch = a.pitch_deg if a.pitch_deg is not None else 30.0

@@ -12,7 +12,7 @@ outside it (no rows: bare soil before the field start, and past the field end be
 * seed 000 §3.1, Table 2: positive = rows detected (quality good or moderate); TP/FP/TN/FN over frames
   with and without rows; precision, recall, F1, accuracy.
 
-`--method auto` (default) runs each kind's preset (AUTO below, ours), `--method seed` each kind's seed
+`--method auto` (default) runs each kind's preset (ROWS_AUTO in evals/common.py, ours), `--method seed` each kind's seed
 method with the papers' values, a method name that method with the papers' values; `--set` on top.
 
 Last line: `summary: success_rate=<x> angle_rmse_deg=<x> lateral_rmse_m=<x> f1=<x> accuracy=<x>`
@@ -26,33 +26,13 @@ import sys
 
 import numpy as np
 
+from rowpilot.evals.common import ROWS_AUTO, ROWS_RIGS
 from rowpilot.nodes.rows.detect import detect
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import METHODS, PATTERN_ALGORITHMS, RowsParams
 
 KINDS = ("cotton", "soybean", "beet")
-RIGS = {"cotton": "seed000", "soybean": "seed002", "beet": "seed004"}
 METHOD_DEFAULT = {"cotton": "depth-window", "soybean": "centreline", "beet": "pattern"}  # each kind's seed
-# `--method auto` (the default): per kind, the method and parameters that score best here (ours, from
-# these evaluations at seed 1; nodes/rows/README.md has the scores), and the field parameter that gives
-# the expected spacing. Soybean rows come in threes 0.225 m apart on ridges 1.1 m apart: the pattern
-# there is the ridges' (its lines are the middle rows). `--method seed` runs the seeds' own methods
-# with the papers' values (cotton depth-window, soybean centreline, beet pattern).
-# Depth features: bare soil's noise makes patterns of 10–25 cells, rows 200–700: min_pattern_cells 100.
-AUTO = {
-    # pattern_refine "lsq": the Hough's best bin over wide canopies seen 1.5 m long is up to 13° off;
-    # the rows' weighted centre lines are not (soybean: the ridge's middle row only, band < 0.1125 m).
-    "cotton": (dict(method="pattern", feature="depth", keep_depth=0.5, min_height_m=0.15, min_pattern_cells=100,
-                    theta_range_deg=20.0, pattern_refine="lsq"), "row_spacing_m"),
-    "soybean": (dict(method="pattern", feature="depth", min_height_m=0.20, min_pattern_cells=100,
-                     theta_range_deg=20.0, pattern_refine="lsq", refine_band=0.10), "ridge_spacing_m"),
-    # Beet: the colour noise alone passes TGI > 0.06 (hard: 5 000–8 000 speckles against a few hundred
-    # seedling pixels); smoothed, thresholded at the soil's median + 3σ, all cells kept, spacings
-    # scored by their excess over a row-free map, 150 cells on the pattern (bare soil: 15–35).
-    "beet": (dict(method="pattern", theta_range_deg=20.0, colour_smooth_px=1.0, colour_threshold="noise",
-                  colour_noise_k=3.0, keep_colour=1.0, hough_score="excess", min_pattern_cells=150),
-             "row_spacing_m"),
-}
 
 
 def _wrap_half_pi(a: float) -> float:
@@ -77,7 +57,7 @@ def eval_frames(kind: str, seed: int, difficulty: str, n_rows: int, n_empty: int
     from rowpilot.sim import make_field, render, rig_preset, truth
 
     field = make_field(kind, seed=seed, difficulty=difficulty)
-    rig = rig_preset(RIGS[kind], width, height)
+    rig = rig_preset(ROWS_RIGS[kind], width, height)
     camera = Camera.from_info(rig.info(0))
     rng = np.random.default_rng(seed)
     y0 = np.asarray(field.row_y0_m)
@@ -149,7 +129,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--difficulty", choices=("default", "hard"), default="default")
     ap.add_argument("--method", choices=METHODS + ("auto", "seed"), default="auto",
-                    help="auto: each kind's best method and parameters (AUTO in evaluate.py); seed: each kind's own "
+                    help="auto: each kind's best method and parameters (ROWS_AUTO in evals/common.py); seed: each kind's own "
                          "seed method with the papers' values (cotton depth-window, soybean centreline, beet pattern)")
     ap.add_argument("--pattern-algorithm", choices=PATTERN_ALGORITHMS, default=None)
     ap.add_argument("--feature", choices=("colour", "depth"), default=None)
@@ -178,7 +158,7 @@ def main(argv: list[str]) -> int:
     for kind in args.field or KINDS:
         chosen, spacing_from = ({}, "row_spacing_m")
         if args.method == "auto":
-            chosen, spacing_from = AUTO[kind]
+            chosen, spacing_from = ROWS_AUTO[kind]
         chosen = dict(chosen, method=METHOD_DEFAULT[kind] if args.method == "seed" else chosen.get("method", args.method))
         for name in ("pattern_algorithm", "feature"):
             if getattr(args, name) is not None:

@@ -1,5 +1,5 @@
 """A camera source for the bolls node without the simulator: the closed-form textured field of
-synthetic.py with white discs, drifting at a fixed image speed, a flat depth, and its CameraInfo.
+evals/scenes/bolls.py with white discs, drifting at a fixed image speed, a flat depth, and its CameraInfo.
 
 Outputs `rgb` (rgb8), `depth` (16UC1, mm) and `info` (CameraInfo, once a second). For tests and
 demos of a bolls graph; the simulator's camera driver is the real source.
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from rowpilot.evals.scenes import bolls as synthetic
 from rowpilot.messages.camera import Frame
-from rowpilot.nodes.bolls import synthetic
 from rowpilot.nodes.bolls.geometry import camera_info_from_params
 from rowpilot.nodes.bolls.params import BollsParams
 

@@ -1,6 +1,6 @@
 """`rowpilot eval swarm [--seed N]`: rovers on one field through a router, the router killed for 10 s.
 
-Each rover is its own graph (rowpilot.swarm.scenario: sim_steer, sim_gnss, gnss and steer drivers
+Each rover is its own graph (rowpilot.evals.scenes.swarm: sim_steer, sim_gnss, gnss and steer drivers
 over ptys, fuser, pilot; no camera, to fit 2 cores) launched as its own `rowpilot launch` process
 tree, namespace `rover/<k>`, on its own pass two rows from the next. All of them connect to one
 `rowpilot router` (TLS, user/password, access control; `--insecure`: plain tcp, no login) and a base
@@ -42,7 +42,7 @@ import zenoh
 from rowpilot import security
 from rowpilot.messages.sim import SimPose
 from rowpilot.swarm.base import BaseStation, client_config, draw
-from rowpilot.swarm.scenario import ROW_SPACING_M, START_X_M, line_y_m, rover_graph
+from rowpilot.evals.scenes.swarm import ROW_SPACING_M, START_X_M, line_y_m, rover_graph
 from rowpilot.testing import free_port
 
 

@@ -1,6 +1,6 @@
 """A recorded run of the default graph against the simulator: the headland turn, end to end.
 
-    python -m rowpilot.nodes.headland.session out/session_000.mcap [--kind cotton --seed 0]
+    python -m rowpilot.evals.headland_session out/session_000.mcap [--kind cotton --seed 0]
 
 Reads `sim/pose` (the true vehicle pose), `headland` and `steer/cmd` from the recording (the
 recorder's keys must include them) and prints: every confirmed row end reported, where it puts the
@@ -110,7 +110,7 @@ def report(path: str, kind: str = "cotton", seed: int = 0, difficulty: str = "de
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m rowpilot.nodes.headland.session", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m rowpilot.evals.headland_session", description=__doc__.splitlines()[0])
     ap.add_argument("recording")
     ap.add_argument("--kind", default="cotton")
     ap.add_argument("--seed", type=int, default=0)

@@ -17,14 +17,14 @@ follows that row. Scored against truth, `after_m` after the rover re-entered the
 * `line_index`, `direction`: the fuser's followed row after the turn (+-1 on a 1.1 m spacing) and
   its direction (-1: the way back).
 
-The loop is `evaluate.run`'s (vehicle, receiver, NMEA parser, fuser, pilot, PGN 254 bytes, 200 ms
+The loop is evals/guidance.py `run`'s (vehicle, receiver, NMEA parser, fuser, pilot, PGN 254 bytes, 200 ms
 watchdog, 50 Hz physics); vision off (RTK only: issue 9's subject is the turn).
 
 `--turn --follow rows` (`follow_rows_scenario`, issue 8's recorded failure): the default graph's
 case instead: cotton (0.914 m rows; the followed line is the centre of the two rows the rover
 straddles, the headland's row_spacing_m 1.828: the turn goes into the pass two rows over, right,
 as the recorded run), a straight AB line the rows wander off, the fuser with follow "rows" and
-sigma 0.02 m / 0.02 rad (the defaults, as graph.yaml) on evaluate.VisionModel's lines of the pass the rover is in (10 Hz, 0.1 s
+sigma 0.02 m / 0.02 rad (the defaults, as graph.yaml) on evals/common.py VisionModel's lines of the pass the rover is in (10 Hz, 0.1 s
 late, seen 1.2 m ahead, only in the rows and within 20 deg of them), the truth headland (no
 rendering), 40 m of pass before the row end, and `window_rms_cm` / `window_max_cm`: the true
 offset from the new pass's centre 20-40 m after re-entry. The camera is the
@@ -42,13 +42,13 @@ import numpy as np
 from rowpilot.drivers.gnss import nmea
 from rowpilot.drivers.gnss.source import to_message as fix_to_message
 from rowpilot.drivers.steer import protocol
+from rowpilot.evals.common import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, gnss_obs, gnss_params_for
 from rowpilot.nodes.fuser import fuser
 from rowpilot.nodes.fuser.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.node import to_message as state_message
 from rowpilot.nodes.fuser.params import FuserParams
 from rowpilot.nodes.pilot import pilot
-from rowpilot.nodes.pilot.evaluate import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, _obs, gnss_params_for
 from rowpilot.nodes.pilot.node import headland_path
 from rowpilot.nodes.pilot.params import PilotParams
 
@@ -66,7 +66,7 @@ class TurnScenario:
     headland: str = "detector"  # "detector": rendered frames through nodes/headland; "truth": the sim's row end, planned by nodes/headland/path.py
     count_turns: bool = True  # False: the fuser is not told the turn is done (commands without SteerCmd.turns), as before
     field: str = "soybean"  # "cotton": the default graph's field (0.914 m rows, the rover straddles one; the turn goes into the pass two rows over)
-    vision: bool = False  # the rows' centre line fused (evaluate.VisionModel on the pass the rover straddles), in the rows only
+    vision: bool = False  # the rows' centre line fused (common.VisionModel on the pass the rover straddles), in the rows only
     seen_x_m: float = 1.2  # --vision: where ahead the modelled camera sees the line (RowsMsg.seen_x_m)
     guidance: str = "map"  # "map": the followed row mapped; "ab": a straight AB line along its two ends (the rows wander off it; the default graph's)
     turn_side: str = ""  # HeadlandParams.turn ("left" / "right"); "": its default
@@ -94,7 +94,7 @@ class TurnResult:
 def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
              pilot_params: PilotParams | None = None) -> TurnResult:
     from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, detect, track_step
-    from rowpilot.nodes.headland.evaluate import eval_rig
+    from rowpilot.evals.common import headland_rig
     from rowpilot.nodes.headland.params import HeadlandParams
     from rowpilot.nodes.headland.report import plan, to_message as headland_message
     from rowpilot.sim import gnss as simgnss
@@ -112,7 +112,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
         hp = replace(hp, row_spacing_m=2.0 * float(fld.row_spacing_m))
     if sc.turn_side:
         hp = replace(hp, turn=sc.turn_side)
-    rig = eval_rig()
+    rig = headland_rig()
     calib = Calib.from_info(rig.info(0))
     L_end = float(fld.headland_x_m)
     datum_t = (fld.params.lat0_deg, fld.params.lon0_deg, fld.params.alt0_m)
@@ -137,7 +137,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
     pp = replace(pilot_params or PilotParams(), speed_mps=sc.speed_kmh / 3.6)
     if sc.guidance == "map":
         guide = GuidanceLine.from_path(np.stack([e, n], axis=1), fuser_spacing)
-    elif sc.guidance == "ab":  # as evaluate.run's: A and B at the two ends of the row, at its start's y
+    elif sc.guidance == "ab":  # as guidance.run's: A and B at the two ends of the row, at its start's y
         a_xy = enu_to_geodetic(np.array([xs[0], xs[-1]]), np.full(2, y_rows0[k0]), 0.0, *datum_t)
         ea, na, _ = datum.to_enu(a_xy[0], a_xy[1])
         guide = GuidanceLine.from_points((ea[0], na[0]), (ea[1], na[1]), fuser_spacing, "ab")
@@ -187,7 +187,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
                                             veh.yaw_rad, datum_t, gp)
             decoder, fixes = nmea.feed(decoder, data, nparams, idle=True)
             for fx in fixes:
-                st, _ = fuser.on_gnss(st, _obs(fix_to_message(fx, now_ns), now_ns), fp)
+                st, _ = fuser.on_gnss(st, gnss_obs(fix_to_message(fx, now_ns), now_ns), fp)
         ahead = L_end - veh.x_m
         if t >= next_frame and turn.phase in ("none", "pending") and 0.5 <= ahead <= 12.0 \
                 and math.cos(veh.yaw_rad) > 0.5:
@@ -261,7 +261,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
 
 
 def _vision(vis, fld, veh, y_mid0: float, spacing: float, dt: float):
-    """The modelled rows line (evaluate.VisionModel) of the pass the rover straddles: the centre
+    """The modelled rows line (common.VisionModel) of the pass the rover straddles: the centre
     line nearest to it of those every `spacing` from y_mid0 (+ the rows' shift), as driven (either
     way along the rows); None when the rover is not within 20 deg of the rows or nothing is seen."""
     slope = float(fld.row_slope(veh.x_m))
