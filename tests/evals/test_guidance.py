@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import re
 
-from rowpilot.nodes.pilot import evaluate
+from rowpilot.evals import guidance
 
 
 def test_eval_prints_the_summary_and_meets_the_targets_on_a_short_field(capsys):
-    assert evaluate.main(["--seed", "1", "--length-m", "60"]) == 0
+    assert guidance.main(["--seed", "1", "--length-m", "60"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     m = re.fullmatch(r"summary: xte_rms_cm_rtk=([\d.]+) xte_rms_cm_outage=([\d.]+) xte_max_cm_outage=([\d.]+) "
                      r"xte_rms_cm_outage_novision=([\d.]+)", last)
@@ -20,24 +20,24 @@ def test_eval_prints_the_summary_and_meets_the_targets_on_a_short_field(capsys):
 
 
 def test_stanley_also_holds_the_row_with_rtk():
-    r = evaluate.run(evaluate.Scenario(seed=2, length_m=40.0, outage_s=0.0),
-                     pilot_params=evaluate.PilotParams(method="stanley"))
+    r = guidance.run(guidance.Scenario(seed=2, length_m=40.0, outage_s=0.0),
+                     pilot_params=guidance.PilotParams(method="stanley"))
     assert r.xte_rms_cm < 5.0 and r.xte_max_cm < r.row_half_width_cm
 
 
 def test_hard_field_holds_the_row_with_rtk():
     """--difficulty hard: 2.5x the row curvature, twice the receiver noise, receiver faults; pure
     pursuit on the map's curvature keeps the commercial figure."""
-    r = evaluate.run(evaluate.Scenario(seed=2, length_m=40.0, outage_s=0.0, difficulty="hard"))
+    r = guidance.run(guidance.Scenario(seed=2, length_m=40.0, outage_s=0.0, difficulty="hard"))
     assert r.xte_rms_cm <= 2.5 and r.xte_max_cm < r.row_half_width_cm
 
 
 def test_rows_detector_on_rendered_frames_feeds_the_fuser():
     """--vision detector: the rows node's detect() on frames rendered at the true pose, its RowsMsg
     through the fuser node's line_obs; errors against the truth line are measured."""
-    sc = evaluate.Scenario(seed=0, length_m=12.0, outage_s=2.0, vision_source="detector", vision_hz=2.0,
+    sc = guidance.Scenario(seed=0, length_m=12.0, outage_s=2.0, vision_source="detector", vision_hz=2.0,
                            detector_lead_s=1.0)
-    r = evaluate.run(sc)
+    r = guidance.run(sc)
     assert r.detector["frames"] >= 5
     assert sum(v for k, v in r.detector.items() if k in ("good", "moderate", "none")) == r.detector["frames"]
     assert "angle_rms_deg" in r.detector or r.detector.get("none", 0) == r.detector["frames"]
@@ -52,9 +52,9 @@ def test_rows_off_the_ab_line_are_followed_with_follow_rows_not_with_line():
 
     from rowpilot.nodes.fuser.params import FuserParams
 
-    sc = evaluate.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10)
-    line = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="line"))
-    rows = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
+    sc = guidance.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10)
+    line = guidance.run(sc, fuser_params=replace(FuserParams(), follow="line"))
+    rows = guidance.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
     assert line.xte_rms_cm > 6.0  # the AB line's 10 cm and more
     assert rows.xte_rms_cm < 3.5 and rows.xte_rms_cm < 0.5 * line.xte_rms_cm
     assert rows.xte_step_max_cm < 2.0  # no jump in the published xte when vision locks on
@@ -70,9 +70,9 @@ def test_follow_rows_publishes_no_step_when_rtk_returns():
 
     from rowpilot.nodes.fuser.params import FuserParams
 
-    sc = evaluate.Scenario(seed=0, length_m=60.0, outage_s=30.0, guidance="ab", ab_offset_m=0.10)
-    old = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows", follow_carry="none"))
-    new = evaluate.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
+    sc = guidance.Scenario(seed=0, length_m=60.0, outage_s=30.0, guidance="ab", ab_offset_m=0.10)
+    old = guidance.run(sc, fuser_params=replace(FuserParams(), follow="rows", follow_carry="none"))
+    new = guidance.run(sc, fuser_params=replace(FuserParams(), follow="rows"))
     assert old.xte_step_max_cm > 4.0
     assert new.xte_step_max_cm < 2.5 and new.xte_max_cm < new.row_half_width_cm
 
@@ -81,7 +81,7 @@ def test_hard_field_outage_holds_5_cm_with_adaptive_vision_noise():
     """--difficulty hard, seed 1, 60 m, 30 s outage: vision twice as noisy as the fuser's nominal
     sigma. The second session's fuser (fixed noise, 99 % gate) weaved to 9.61 cm RMS here; with
     the noise matched to the innovations (nodes/fuser/adaptive.py) 3.44 cm."""
-    r = evaluate.run(evaluate.Scenario(seed=1, length_m=60.0, outage_s=30.0, difficulty="hard"))
+    r = guidance.run(guidance.Scenario(seed=1, length_m=60.0, outage_s=30.0, difficulty="hard"))
     assert r.xte_rms_outage_cm <= 5.0 and r.xte_max_outage_cm < r.row_half_width_cm
 
 
@@ -96,10 +96,10 @@ def test_detector_runs_use_the_default_graphs_rows_params():
 
     graph = yaml.safe_load((Path(__file__).resolve().parents[3] / "graph.yaml").read_text())
     rows = next(n for n in graph["nodes"] if n["name"] == "rows")["params"]
-    p = evaluate.rows_params_for(make_field("cotton", 0, row_length_m=40.0), evaluate.Scenario())
+    p = guidance.rows_params_for(make_field("cotton", 0, row_length_m=40.0), guidance.Scenario())
     for key, value in rows.items():
         assert getattr(p, key) == value, key
-    assert evaluate.Scenario().image_size == (640, 480)
+    assert guidance.Scenario().image_size == (640, 480)
 
 
 def test_a_rows_line_at_1e308_m_leaves_the_rover_within_5_cm_of_its_row():
@@ -114,8 +114,8 @@ def test_a_rows_line_at_1e308_m_leaves_the_rover_within_5_cm_of_its_row():
 
     fp = replace(FuserParams(), follow="rows")
     for count in (1, 30):
-        sc = evaluate.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10,
+        sc = guidance.Scenario(seed=0, length_m=40.0, outage_s=0.0, guidance="ab", ab_offset_m=0.10,
                                vision_fault=(10.0, 1e308, count))
-        r = evaluate.run(sc, fuser_params=fp)
+        r = guidance.run(sc, fuser_params=fp)
         assert r.gated.get("rows_implausible") == count
         assert r.xte_max_after_fault_cm < 5.0, (count, r.xte_max_after_fault_cm, r.gated)

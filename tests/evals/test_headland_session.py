@@ -1,4 +1,4 @@
-"""session.py on a recording written with the project's MCAP writer: a scripted headland turn on
+"""evals/headland_session.py on a recording written with the project's MCAP writer: a scripted headland turn on
 the default graph's cotton field, whose figures are known by construction."""
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from rowpilot.evals.headland_session import report
 from rowpilot.messages import encode
 from rowpilot.messages.headland import HeadlandMsg
 from rowpilot.messages.sim import SimPose
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.nodes.headland.session import report
 from rowpilot.recorder.mcapfile import McapWriter
 from rowpilot.sim import make_field
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rowpilot.nodes.bolls import evaluate as E
+from rowpilot.evals import bolls as E
 from rowpilot.nodes.bolls.detect import Detections
 
 
@@ -51,7 +51,6 @@ def test_params_overrides_are_checked():
 def test_heights_of_simulated_bolls_match_the_truth_frame_by_frame():
     """Three frames of the seed 000 plot at 1.04 km/h: every boll the tracker sees, against the
     simulator's centre height. Measured 11 mm median, 1 of 278 beyond 5 cm (sim of 14 Dec)."""
-    pytest.importorskip("rowpilot.sim.render", reason="needs rowpilot.sim (sim/)")
     from rowpilot.nodes.bolls.detect import detect
     from rowpilot.nodes.bolls.geometry import boll_depth_m, heights_m
     from rowpilot.sim.camera import rig_preset

@@ -4,11 +4,9 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("rowpilot.sim", reason="rowpilot.sim (sim/) is absent")
-from rowpilot.sim import make_field, truth  # noqa: E402
-
-from rowpilot.nodes.edge.evaluate import HEADER_HALF_M, path, truth_at  # noqa: E402
-from rowpilot.nodes.edge.params import EdgeParams  # noqa: E402
+from rowpilot.evals.edge import HEADER_HALF_M, path, truth_at
+from rowpilot.nodes.edge.params import EdgeParams
+from rowpilot.sim import make_field, truth
 
 P = EdgeParams()
 
