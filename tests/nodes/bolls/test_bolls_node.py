@@ -10,7 +10,7 @@ GRAPH = """\
 namespace: rover/1
 nodes:
   - name: camera
-    run: rowpilot.nodes.bolls.synthetic_camera
+    run: rowpilot.evals.scenes.bolls_camera
     params: {rate_hz: 10, drift_px: 8.0}
     outputs: [rgb, depth, info]
   - name: bolls
