@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rowpilot.nodes.bolls import synthetic as S
+from rowpilot.evals.scenes import bolls as S
 from rowpilot.nodes.bolls.geometry import camera_info_from_params, heights_m
 from rowpilot.nodes.bolls.params import BollsParams
 from rowpilot.nodes.bolls.track import TrackState, apply_h, associate, step, to_message
