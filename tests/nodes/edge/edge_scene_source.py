@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from rowpilot.evals.scenes.edge import StepScene, camera_info, render_depth
 from rowpilot.messages.camera import Frame
-from rowpilot.nodes.edge.synthetic import StepScene, camera_info, render_depth
 
 
 @dataclass(frozen=True)
