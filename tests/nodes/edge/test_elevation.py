@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from rowpilot.errors import ShapeError
+from rowpilot.evals.scenes.edge import StepScene, camera_info, render_depth
 from rowpilot.nodes.edge.elevation import Mixture, cell_medians, cloud_from_depth, em_gmm, update_buffers
 from rowpilot.nodes.edge.params import EdgeParams
-from rowpilot.nodes.edge.synthetic import StepScene, camera_info, render_depth
 
 P = EdgeParams()
 
@@ -104,8 +104,8 @@ def test_cloud_from_depth_rejects_a_mismatched_image():
 
 
 def test_rays_with_distortion_match_the_simulators_independent_inversion():
-    sim_camera = pytest.importorskip("rowpilot.sim.camera", reason="rowpilot.sim (sim/) is absent")
     from rowpilot.nodes.edge.elevation import _rays
+    from rowpilot.sim import camera as sim_camera
 
     rig = sim_camera.rig_preset("seed003")  # k1 = -0.02
     info = rig.info()
