@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rowpilot.evals.common import headland_rig
 from rowpilot.messages.state import State
-from rowpilot.nodes.headland.evaluate import eval_rig
 from rowpilot.sim import make_field, render
 
 
@@ -35,7 +35,7 @@ def state_msg(pose, now_ns: int) -> State:
 def main(node) -> None:
     p = node.params(Params)
     field = make_field("soybean", p.seed)
-    rig = eval_rig(37.0)   # the seed002 lens pitched 37 deg: a tenth of the preset's rendering
+    rig = headland_rig(37.0)   # the seed002 lens pitched 37 deg: a tenth of the preset's rendering
     scenes = []
     X0 = field.headland_x_m - rig.T()[0, 3] - p.camera_distance_m
     for d in [p.camera_distance_m] + ([] if p.then_distance_m is None else [p.then_distance_m]):
