@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rowpilot.errors import ShapeError
+from rowpilot.evals.common import headland_rig
 from rowpilot.nodes.headland.detect import Calib, Detection, HeadlandTrack, detect, track_step
-from rowpilot.nodes.headland.evaluate import eval_rig
 from rowpilot.nodes.headland.params import HeadlandParams
 from rowpilot.sim import make_field, render, truth
 
@@ -19,7 +19,7 @@ def scene():
     # the seed002 lens pitched 37 deg (0.96-11.6 m): the eval's preset (30 deg) sees 45 m of field and
     # costs ~10x the rendering; the detector is the same
     field = make_field("soybean", 2)
-    rig = eval_rig(37.0)
+    rig = headland_rig(37.0)
     return field, rig, Calib.from_info(rig.info(0)), {}
 
 
