@@ -8,8 +8,8 @@ onnx = pytest.importorskip("onnx", reason="the onnx package builds the test mode
 from onnx import TensorProto, helper  # noqa: E402
 
 from rowpilot.errors import ConfigError  # noqa: E402
+from rowpilot.evals.common import headland_rig  # noqa: E402
 from rowpilot.nodes.headland.detect import Calib, geometry  # noqa: E402
-from rowpilot.nodes.headland.evaluate import eval_rig  # noqa: E402
 from rowpilot.nodes.headland.onnx_detect import OnnxDetector, letterbox  # noqa: E402
 from rowpilot.nodes.headland.params import HeadlandParams  # noqa: E402
 
@@ -54,7 +54,7 @@ def flat_ground_depth(calib: Calib) -> np.ndarray:
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     path = yolo_model(tmp_path_factory.mktemp("onnx") / "tiny_yolo.onnx")
-    rig = eval_rig()
+    rig = headland_rig()
     calib = Calib.from_info(rig.info(0))
     return path, calib, flat_ground_depth(calib)
 
