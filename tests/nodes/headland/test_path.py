@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rowpilot.errors import ShapeError
-from rowpilot.nodes.headland.evaluate import eval_rig
+from rowpilot.evals.common import headland_rig
 from rowpilot.nodes.headland.params import HeadlandParams
 from rowpilot.nodes.headland.path import (arc_angle_rad, arc_centre, beta_from_rows, project_path, radius_m,
                                           spline_join, turn_path)
@@ -91,7 +91,7 @@ def test_headland_behind_the_vehicle_is_refused():
 
 
 def test_projection_is_cv2_project_points_with_distortion_and_agrees_with_the_sim_camera():
-    rig = eval_rig()
+    rig = headland_rig()
     info = rig.info(0)
     K, D, T = info.K(), info.dist(), info.T()
     pts = np.c_[np.linspace(2.0, 9.0, 30), np.linspace(-1.0, 1.0, 30), np.zeros(30)]
@@ -105,7 +105,7 @@ def test_projection_is_cv2_project_points_with_distortion_and_agrees_with_the_si
 
 
 def test_projection_drops_points_behind_and_clips_to_the_image():
-    rig = eval_rig()
+    rig = headland_rig()
     info = rig.info(0)
     pts = np.array([[-3.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 3.5, 0.0], [40.0, 0.0, 0.0]])
     uv = project_path(pts, info.K(), info.dist(), info.T(), rig.width, rig.height)
