@@ -111,7 +111,7 @@ def test_fuser_moves_its_line_to_the_next_row_and_turns_it_round_when_the_turn_c
 
 
 def test_closed_loop_turn_ends_in_the_next_row_heading_the_other_way():
-    from rowpilot.nodes.pilot.turn_eval import TurnScenario, run_turn
+    from rowpilot.evals.turn import TurnScenario, run_turn
 
     r = run_turn(TurnScenario(seed=0, headland="truth", after_m=6.0, frame_period_s=1.0))
     assert r.turns == 1 and r.direction == -1 and abs(r.line_index) == 1, r.log
@@ -130,7 +130,7 @@ def test_follow_rows_turn_on_cotton_keeps_the_new_pass():
     from dataclasses import replace as _replace
 
     from rowpilot.nodes.fuser.params import FuserParams as _FP
-    from rowpilot.nodes.pilot import turn_eval as _te
+    from rowpilot.evals import turn as _te
 
     fp = _replace(_FP(), follow="rows", sigma_vision_lateral_m=0.10, sigma_vision_heading_rad=0.10)
     r = _te.run_turn(_te.follow_rows_scenario(), fuser_params=fp)
