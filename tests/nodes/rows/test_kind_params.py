@@ -1,23 +1,23 @@
-"""Each field kind's `rowpilot eval rows --method auto` parameters (evaluate.AUTO) on simulated frames:
-the rows where the simulator put them (seed 004's success bounds), and nothing on bare soil."""
+"""Each field kind's `rowpilot eval rows --method auto` parameters (evals/common.py ROWS_AUTO) on
+simulated frames: the rows where the simulator put them (seed 004's success bounds), and nothing on bare soil."""
 import dataclasses
 
 import numpy as np
 import pytest
 
+from rowpilot import sim
+from rowpilot.evals.common import ROWS_AUTO, ROWS_RIGS
+from rowpilot.evals.rows import score_frame
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.evaluate import AUTO, RIGS, score_frame
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 
-sim = pytest.importorskip("rowpilot.sim")
 
-
-@pytest.mark.parametrize("kind", sorted(AUTO))
+@pytest.mark.parametrize("kind", sorted(ROWS_AUTO))
 def test_auto_parameters_find_the_rows_and_nothing_on_bare_soil(kind):
-    chosen, spacing_from = AUTO[kind]
+    chosen, spacing_from = ROWS_AUTO[kind]
     field = sim.make_field(kind, seed=2)
-    rig = sim.rig_preset(RIGS[kind], 320, 240)
+    rig = sim.rig_preset(ROWS_RIGS[kind], 320, 240)
     cam = Camera.from_info(rig.info(0))
     params = dataclasses.replace(RowsParams(**chosen), expected_spacing_m=float(getattr(field.params, spacing_from)))
     x = 15.0
