@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
+from rowpilot import sim
+from rowpilot.evals.rows import score_frame
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.evaluate import score_frame
 from rowpilot.nodes.rows.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 
-sim = pytest.importorskip("rowpilot.sim")
 pytestmark = pytest.mark.slow  # each renders a simulated field (~10 s on a loaded 2-core machine)
 
 
