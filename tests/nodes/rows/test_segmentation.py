@@ -81,10 +81,10 @@ def test_excess_stops_the_finest_comb_winning_on_noise():
 
 
 def test_beet_preset_segmentation_finds_the_papers_rows_on_bonirob(bonirob_dir):
-    from rowpilot.nodes.rows.evaluate import AUTO
+    from rowpilot.evals.common import ROWS_AUTO
     from tests.nodes.rows.test_pattern_bonirob import PARAMS, frames, kinect_camera
 
-    chosen, _ = AUTO["beet"]
+    chosen, _ = ROWS_AUTO["beet"]
     cam = kinect_camera()
     for bgr, _ in frames(bonirob_dir):
         paper = detect_pattern(cam, RowsParams(**PARAMS), bgr=bgr)
