@@ -18,8 +18,8 @@ import yaml
 import zenoh
 
 from rowpilot import security
+from rowpilot.evals.scenes.swarm import rover_graph
 from rowpilot.messages.common import Health
-from rowpilot.swarm.scenario import rover_graph
 from rowpilot.testing import free_port, launch_graph
 
 HERE = Path(__file__).resolve().parent
