@@ -10,7 +10,7 @@ import socket
 
 import pytest
 
-from rowpilot.swarm.evaluate import run_swarm
+from rowpilot.evals.swarm import run_swarm
 from rowpilot.testing import free_port
 
 
