@@ -11,9 +11,9 @@ import pytest
 import zenoh
 
 from rowpilot import security
+from rowpilot.evals.swarm import run_swarm
 from rowpilot.messages.state import State
 from rowpilot.swarm.base import BaseStation, Rover, client_config, draw
-from rowpilot.swarm.evaluate import run_swarm
 from rowpilot.swarm.router import router_config
 from rowpilot.testing import free_port
 
