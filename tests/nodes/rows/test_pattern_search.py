@@ -57,7 +57,7 @@ def test_same_maximum_and_ties_on_random_maps(seed, score):
 
 
 def test_same_maximum_on_simulated_fields():
-    sim = pytest.importorskip("rowpilot.sim")
+    from rowpilot import sim
     from rowpilot.nodes.rows.geometry import Camera
 
     for kind, rig, k in (("beet", "seed004", 3), ("cotton", "seed000", 3), ("soybean", "seed002", 2)):
