@@ -2,11 +2,10 @@
 import numpy as np
 import pytest
 
+from rowpilot import sim
 from rowpilot.nodes.rows.geometry import Camera, Row, summarise
 from rowpilot.nodes.rows.node import seen_x_m, to_message
 from rowpilot.nodes.rows.params import RowsParams
-
-sim = pytest.importorskip("rowpilot.sim")
 
 
 def test_seen_x_is_the_median_ground_x_of_the_overlays():
