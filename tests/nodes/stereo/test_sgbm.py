@@ -40,7 +40,8 @@ def test_rectifying_an_ideal_pair_from_two_infos_keeps_focal_and_baseline():
 
 
 def test_depth_of_the_simulators_pair_matches_its_true_depth():
-    sim = pytest.importorskip("rowpilot.sim")
+    from rowpilot import sim
+
     field = sim.make_field("soybean", seed=2)
     rig = sim.rig_preset("seed002", 640, 480)
     left, right, truth_mm = sim.render_pair(field, field.start_pose(), rig, seed=1)
@@ -71,7 +72,8 @@ def test_disparity_range_of_a_camera_looking_down_spans_ground_to_crop_top():
 @pytest.fixture(scope="module")
 def pair_640x480():
     """The simulator's 640x480 pair (seed 2), fully rectified, with its true depth where the depth is."""
-    sim = pytest.importorskip("rowpilot.sim")
+    from rowpilot import sim
+
     field = sim.make_field("soybean", seed=2)
     rig = sim.rig_preset("seed002", 640, 480)
     left, right, truth_mm = sim.render_pair(field, field.start_pose(), rig, seed=1)
