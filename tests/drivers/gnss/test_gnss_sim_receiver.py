@@ -10,8 +10,7 @@ import math
 import pytest
 
 from rowpilot.drivers.gnss.nmea import decode_bytes
-
-sim_gnss = pytest.importorskip("rowpilot.sim.gnss", reason="rowpilot.sim.gnss (the simulator) is not there")
+from rowpilot.sim import gnss as sim_gnss
 
 QUALITY = {"fixed": "rtk-fixed", "float": "rtk-float", "dgps": "dgps", "single": "single", "none": "none"}
 T0_NS = 1_765_000_000 * 10**9  # 2025-12-06T05:46:40Z
