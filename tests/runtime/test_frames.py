@@ -500,7 +500,8 @@ nodes:
 
 
 def test_a_launched_graph_moves_frames_from_frame_output_to_inputs_through_shared_memory(tmp_path, monkeypatch):
-    testing = pytest.importorskip("rowpilot.testing", reason="rowpilot.testing (the lead's runtime) is absent")
+    from rowpilot import testing
+
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
     ns = f"test/{uuid.uuid4().hex[:8]}"
     with testing.launch_graph(GRAPH.format(ns=ns), tmp_path) as g:
