@@ -54,8 +54,8 @@ def replay_graph(graph_path: str, *, profile: str | None = None, sets=(), swaps=
     """The graph as the replay runs it: the profile and --set applied, each --swap NODE=MODULE put
     in, and then every node's module and parameters checked (a swapped module with the node's params)."""
     from rowpilot.graph import load_graph
-    from rowpilot.node import resolve_module
     from rowpilot.params import check_params
+    from rowpilot.spec import resolve_module
 
     graph = load_graph(graph_path, profile=profile, sets=list(sets), check_modules=False)
     names = [d.name for d in graph.nodes]
@@ -85,14 +85,14 @@ def run_through(recording: str, graph_path: str, output: str, *, keys: tuple[str
                 step_timeout_s: float = 10.0, progress: bool = False, log=None, gate=None) -> DeterministicResult:
     """gate: paces the feeding and sees what is fed and made (recorder/foxglove_replay.py's ThroughGate:
     `replay --through --foxglove`); None feeds as fast as the nodes go."""
-    from rowpilot.bus import BusConfig, full_key, open_session
+    from rowpilot.bus import BusConfig, free_port, open_session
+    from rowpilot.frames import FRAME_ENCODING
+    from rowpilot.keys import full_key
     from rowpilot.launch import Launcher
     from rowpilot.messages import decode
     from rowpilot.messages.common import Clock
     from rowpilot.recorder.lockstep import LockstepDriver, Topology, lockstep_graph
-    from rowpilot.recorder.schemas import FRAME_ENCODING
     from rowpilot.recorder.writer import Recorder, RecorderParams
-    from rowpilot.testing import free_port
 
     graph = replay_graph(graph_path, profile=profile, sets=sets, swaps=swaps)
     g = lockstep_graph(graph, f"tcp/127.0.0.1:{free_port()}", nodes)

@@ -32,7 +32,7 @@ sound: Zenoh keeps the order of one session's samples on the way to another, so 
 reach the driver before its Ack; frames that travel by shared memory are covered by Ack.outputs.
 
 Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node's environment;
-`Acker` below is the reference implementation, and what the test nodes use):
+rowpilot.lockstep is that side, `Acker` there the reference implementation):
   - every input queue is FIFO and unbounded (no latest-only replacement, no drops);
   - count each message published (JSON or frame) since the previous Ack;
   - when the node comes back for its next input (`inputs()` / `synced()` asks for one) after having
@@ -47,7 +47,7 @@ Node side (the runtime's job in lockstep mode, `ROWPILOT_LOCKSTEP=1` in the node
   - on each Clock tick: advance the DrivenClock, then publish Ack(node, key=<ns>/clock,
     input_seq=tick.seq, outputs=0) at once (from the clock callback; it does not reset the output
     count); the driver also uses this to wait until every node hears it before the first step.
-    Exceptions (rowpilot.node's _Lockstep): ticks are held until the node's main first waits for
+    Exceptions (rowpilot.lockstep.Lockstep): ticks are held until the node's main first waits for
     anything; and a node in an `every()` loop acks a tick that makes its timer due only once the
     loop has run and sleeps again, with the outputs it published. Timers start on the first tick
     after the driver's priming tick. A node that iterates inputs and runs a timer on another
@@ -60,7 +60,6 @@ import collections
 import dataclasses
 import os
 import queue
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -68,44 +67,10 @@ import msgspec
 import zenoh
 
 from rowpilot.errors import ConfigError, RecordingError
+from rowpilot.lockstep import LOCKSTEP_ENV
 from rowpilot.messages import Message, encode, encoding_for, register
 from rowpilot.messages.common import Ack, Clock
 from rowpilot.recorder.publishers import Publishers
-
-LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"
-
-
-class Acker:
-    """The node side of the protocol: `published()` after each publish, `finished(key, seq)` when
-    the node asks for its next input."""
-
-    def __init__(self, session: zenoh.Session, ack_key: str, node: str):
-        self.node = node
-        self._pub = session.declare_publisher(ack_key, encoding=zenoh.Encoding(encoding_for(Ack)),
-                                              congestion_control=zenoh.CongestionControl.BLOCK)
-        self.outputs = 0
-        self.seq = 0
-        self._lock = threading.Lock()
-
-    def published(self, n: int = 1) -> None:
-        with self._lock:
-            self.outputs += n
-
-    def clock_tick(self, clock_key: str, tick_seq: int, stamp_ns: int) -> None:
-        """Acknowledge a Clock tick (after advancing the node's clock); the output count stays."""
-        with self._lock:
-            self.seq += 1
-            msg = Ack(stamp_ns=stamp_ns, seq=self.seq, node=self.node, key=clock_key, input_seq=tick_seq, outputs=0)
-        self._pub.put(encode(msg))
-
-    def finished(self, key: str, input_seq: int, stamp_ns: int = 0) -> None:
-        with self._lock:
-            self.seq += 1
-            msg = Ack(stamp_ns=stamp_ns, seq=self.seq, node=self.node, key=key, input_seq=input_seq,
-                      outputs=self.outputs)
-            self.outputs = 0
-        self._pub.put(encode(msg))
-
 
 @dataclass(frozen=True)
 class Topology:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -16,19 +15,14 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from rowpilot.bus import free_port
+from rowpilot.frames import FRAME_ENCODING
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
 from rowpilot.messages.common import Health
-from rowpilot.recorder.schemas import FRAME_ENCODING
 from rowpilot.recorder.writer import Recorder, RecorderParams
 
 EYE = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rowpilot(*args: str, **kw) -> subprocess.Popen:

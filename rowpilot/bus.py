@@ -9,6 +9,7 @@ unless the graph turns it on: it fails silently in containers and on a rover wit
 from __future__ import annotations
 
 import json
+import socket
 from dataclasses import dataclass, field
 
 import zenoh
@@ -94,8 +95,9 @@ def open_session(bus: BusConfig, *, hub: bool = False, user: str | None = None) 
     return zenoh.open(zenoh_config(bus, hub=hub, user=user))
 
 
-def full_key(namespace: str, key: str) -> str:
-    """`camera/rgb` under `rover/1` -> `rover/1/camera/rgb`; a key starting with '/' is absolute."""
-    if key.startswith("/"):
-        return key.lstrip("/")
-    return f"{namespace.strip('/')}/{key}" if namespace else key
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on `host` now, for a private hub (`tcp/127.0.0.1:<port>`): a deterministic
+    replay's graph, a test's. Another process may take it before the hub binds it."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]

@@ -32,9 +32,10 @@ from typing import Any
 import yaml
 
 from rowpilot import messages
-from rowpilot.bus import BusConfig, full_key
+from rowpilot.bus import BusConfig
+from rowpilot.keys import full_key
 from rowpilot.errors import ConfigError
-from rowpilot.node import InputSpec, NodeSpec, resolve_module
+from rowpilot.spec import InputSpec, NodeSpec, resolve_module
 from rowpilot.params import check_params, parse_set_value
 
 GRAPH_FIELDS = {"namespace", "clock", "bus", "nodes", "profiles", "description"}

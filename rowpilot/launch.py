@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 import msgspec
 
 from rowpilot import messages
-from rowpilot.bus import full_key, open_session
+from rowpilot.bus import open_session
+from rowpilot.keys import full_key
 from rowpilot.graph import Graph, NodeDecl, add_graph_arguments, graph_from_arguments
 from rowpilot.messages.common import Health, LaunchStatus, ProcessStatus
-from rowpilot.node import SPEC_ENV
+from rowpilot.spec import SPEC_ENV
 
 SHUTDOWN_STEPS = ((signal.SIGINT, 2.0), (signal.SIGTERM, 1.5), (signal.SIGKILL, 1.0))  # 4.5 s in all
 HEALTH_STALE_S = 2.0
@@ -89,7 +90,7 @@ class Launcher:
         env[SPEC_ENV] = self.graph.spec(d, parent_pid=os.getpid()).to_json()
         env["PYTHONUNBUFFERED"] = "1"
         # the node's name and module ride along unused, so that `ps` and `pgrep -f` tell nodes apart
-        argv = [sys.executable, "-m", "rowpilot.node", d.name, d.run] if d.run else list(d.cmd)
+        argv = [sys.executable, "-m", "rowpilot.process", d.name, d.run] if d.run else list(d.cmd)
         try:
             p.popen = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_child_setup)

@@ -1,15 +1,14 @@
-"""The node base: what every node process gets from the runtime.
+"""The node API: what `main(node)` gets from the runtime.
 
 A node module has `main(node)` and, where it has tunables, `Params` (a frozen dataclass). The
-launcher starts it as `python -m rowpilot.node` with the node's resolved spec in the environment
-variable ROWPILOT_NODE (JSON: name, namespace, module, params, inputs, outputs, bus, clock), so that
-a node written in another language can read the same spec (`cmd:` nodes get it too).
+launcher starts it as a process of its own (rowpilot.process) with its spec (rowpilot.spec).
 
 Inputs are Zenoh subscriptions (frames: rowpilot.frames) whose callbacks only decode and enqueue,
 so a slow node never stalls a publisher or another subscriber. Each input has a queue policy:
 `latest` keeps only the newest message (camera streams), `fifo` keeps up to `depth` in order and
 counts what overflows (commands). Decode failures are counted and reported in health; they never
-reach `main`.
+reach `main`. In deterministic replay (ROWPILOT_LOCKSTEP=1) rowpilot.lockstep acknowledges each
+input once main is done with it.
 
 Health goes out on `node/<name>/health` twice a second. A loop that has not come back to the
 runtime (to take an input, publish, or tick) for `hang_timeout_s` shows as `hung` although the
@@ -20,33 +19,29 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import importlib
 import itertools
-import json
 import logging
 import os
-import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
-from types import ModuleType
 from typing import Any, Callable, Iterator
 
 import msgspec
 import zenoh
 
 from rowpilot import messages
-from rowpilot.bus import BusConfig, full_key, open_session
+from rowpilot.bus import open_session
 from rowpilot.clock import Clock, DrivenClock, WallClock
-from rowpilot.errors import ConfigError, DecodeError, RowpilotError
+from rowpilot.errors import ConfigError, DecodeError
+from rowpilot.frames import FRAME_ENCODING, FramePublisher, FrameSubscriber
+from rowpilot.keys import CLOCK, full_key, node_key, relative_key
+from rowpilot.lockstep import CountedFrames, Lockstep
 from rowpilot.messages.camera import Frame, unpack_frame
 from rowpilot.messages.common import Clock as ClockMsg
 from rowpilot.messages.common import Health, Log
 from rowpilot.params import build_params
-
-SPEC_ENV = "ROWPILOT_NODE"
-LOCKSTEP_ENV = "ROWPILOT_LOCKSTEP"  # set by `rowpilot replay --through` (recorder/lockstep.py)
+from rowpilot.spec import InputSpec, NodeSpec
 
 
 class Stopped(BaseException):
@@ -64,67 +59,7 @@ class RefusedInput(DecodeError):
         self.reason = reason
 
 
-FRAME_ENCODING = "application/x-rowpilot-frame"
 HEALTH_PERIOD_S = 0.5
-
-
-# ---------------------------------------------------------------------------------------------
-# The spec the launcher hands a node process
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class InputSpec:
-    key: str  # full key, namespace applied
-    queue: str = "fifo"  # "latest" | "fifo"
-    depth: int = 100  # fifo length before the oldest is dropped (and counted)
-    type: str | None = None  # message type name; None: from the sample's encoding / the key
-
-
-@dataclass
-class NodeSpec:
-    name: str
-    namespace: str
-    module: str | None = None
-    params: dict[str, Any] = field(default_factory=dict)
-    inputs: dict[str, InputSpec] = field(default_factory=dict)
-    outputs: dict[str, str] = field(default_factory=dict)  # output name -> full key
-    bus: BusConfig = field(default_factory=BusConfig)
-    clock: str = "wall"  # "wall" | "driven" (follow the `clock` key)
-    hang_timeout_s: float = 1.5
-    parent_pid: int | None = None
-
-    def to_json(self) -> str:
-        d = {
-            "name": self.name, "namespace": self.namespace, "module": self.module, "params": self.params,
-            "inputs": {k: vars(v) for k, v in self.inputs.items()}, "outputs": self.outputs,
-            "bus": self.bus.to_json(), "clock": self.clock, "hang_timeout_s": self.hang_timeout_s,
-            "parent_pid": self.parent_pid,
-        }
-        return json.dumps(d)
-
-    @classmethod
-    def from_json(cls, text: str) -> "NodeSpec":
-        d = json.loads(text)
-        d["inputs"] = {k: InputSpec(**v) for k, v in d.get("inputs", {}).items()}
-        d["bus"] = BusConfig.from_json(d.get("bus", {}))
-        return cls(**d)
-
-
-def resolve_module(run: str) -> tuple[ModuleType, Callable, type | None]:
-    """`rowpilot.nodes.rows` -> (module, main, Params). Looks in `<run>.node` when `<run>` itself
-    has no main (a package whose __init__ stays light for the algorithm modules)."""
-    module = importlib.import_module(run)
-    if not hasattr(module, "main"):
-        try:
-            module = importlib.import_module(run + ".node")
-        except ModuleNotFoundError as e:
-            if e.name != run + ".node":
-                raise
-            raise AttributeError(f"module {run} has no main(node) (nor does {run}.node)") from None
-        if not hasattr(module, "main"):
-            raise AttributeError(f"module {module.__name__} has no main(node)")
-    return module, module.main, getattr(module, "Params", None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -173,153 +108,6 @@ class _BusLogHandler(logging.Handler):
             pass
 
 
-class _Lockstep:
-    """The node side of deterministic replay (`ROWPILOT_LOCKSTEP=1`; the protocol is in
-    rowpilot/recorder/lockstep.py): acknowledge each input once the node is done with it.
-
-    An input the node iterates (inputs(), synced()) is done when the node comes back for the next
-    one; an input it only reads as state (latest(), wait_for(): a calibration) is done on arrival.
-    Until the node has shown which kind an input is, its arrivals wait in `pending`.
-
-    A clock tick is done on arrival, except for a node in an every() loop: a tick that makes its
-    timer due is done (and its Ack carries the outputs published meanwhile) once the loop has run
-    every iteration due and sleeps again, so the driver waits for what a timer publishes. Ticks
-    that arrive before the node's main first waits for anything (inputs, wait_for, every) are held
-    until then: a slow-starting node must not let the driver's first tick pass unseen by its timer.
-    """
-
-    def __init__(self, node: "Node"):
-        from rowpilot.recorder.lockstep import Acker
-
-        self.clock = node.clock
-        self.acker = Acker(node.session, full_key(node.namespace, f"node/{node.name}/ack"), node.name)
-        self.iterated: set[str] = set()
-        self.state: set[str] = set()
-        self.pending: dict[str, list[tuple[str, int, int]]] = collections.defaultdict(list)
-        self.taken: tuple[str, int, int] | None = None
-        self._lock = threading.Lock()
-        self.ready = False  # main has waited for something once
-        self.timer_due_ns: int | None = None  # an every() loop sleeps until then
-        self.timer_running = False  # ... or is running the iterations a tick made due
-        self.owed_ticks: list[tuple[str, int, int]] = []
-        self.awaited: str | None = None  # main waits in wait_for() for this input's first message
-
-    def tick(self, clock_key: str, seq: int, stamp_ns: int) -> None:
-        """A clock tick arrived: advance the clock, and ack it now or once the timer has run."""
-        with self._lock:
-            self.clock.advance(stamp_ns)
-            if not self.ready or self.timer_running or (self.timer_due_ns is not None and stamp_ns >= self.timer_due_ns):
-                self.timer_running = self.ready and self.timer_due_ns is not None
-                self.owed_ticks.append((clock_key, seq, stamp_ns))
-                return
-        self.acker.clock_tick(clock_key, seq, stamp_ns)
-
-    def waiting(self) -> None:
-        """Main waits for input (or sleeps in every()): the ticks held since startup are done."""
-        with self._lock:
-            if self.ready:
-                return
-            self.ready = True
-            owed, self.owed_ticks = self.owed_ticks, []
-        for t in owed:
-            self.acker.clock_tick(*t)
-
-    def timer_sleeps(self, due_ns: int) -> None:
-        """The every() loop is about to sleep until due_ns: if that is in the future, the ticks
-        that woke it are done, the first one carrying the outputs the iterations published."""
-        with self._lock:
-            self.timer_due_ns = due_ns
-            self._pending_done()  # a timer loop iterates no input: what it reads, it reads as state
-            if self.clock.now_ns() >= due_ns:
-                return  # due already: the loop runs again before it sleeps
-            self.timer_running = False
-            owed, self.owed_ticks = self.owed_ticks, []
-        for i, (key, seq, stamp) in enumerate(owed):
-            if i == 0:
-                self.acker.finished(key, seq, stamp)  # outputs since the last Ack
-            else:
-                self.acker.clock_tick(key, seq, stamp)
-
-    @staticmethod
-    def _id(inp: _Input, msg: Any) -> tuple[str, int, int]:
-        return inp.spec.key, int(getattr(msg, "seq", 0) or 0), int(getattr(msg, "stamp_ns", 0) or 0)
-
-    def blocked_on(self, name: str, blocked: bool) -> None:
-        """Main waits in wait_for(name) (until that input's first message)."""
-        with self._lock:
-            self.awaited = name if blocked else None
-
-    def passed_by(self, inp: _Input, msg: Any) -> bool:
-        """While main waits for the first message of another input (a calibration that a recording
-        may not have), a message is done on arrival and not kept: nothing would ever take it, and
-        the replay waits for it to be done. The awaited message itself ends the wait."""
-        with self._lock:
-            if self.awaited is None or inp.name == self.awaited:
-                self.awaited = None
-                return False
-            self.acker.clock_tick(*self._id(inp, msg))
-            return True
-
-    def arrived(self, inp: _Input, msg: Any) -> None:
-        with self._lock:
-            # read as state, or (main iterates other inputs, or runs a timer) read as state if ever:
-            # it makes no output of its own
-            if inp.name in self.state or ((self.iterated or self.timer_due_ns is not None)
-                                          and inp.name not in self.iterated):
-                self.acker.clock_tick(*self._id(inp, msg))  # an Ack with no outputs, the count kept
-            elif inp.name not in self.iterated:
-                self.pending[inp.name].append(self._id(inp, msg))
-
-    def iterating(self, names) -> None:
-        with self._lock:
-            for n in names:
-                self.iterated.add(n)
-                self.pending.pop(n, None)  # those messages are still queued: acked once taken
-            # an input main does not iterate (the rows node's rgb when it works on depth) is done on
-            # arrival: nothing waits for it to be taken
-            self._pending_done()
-
-    def _pending_done(self) -> None:
-        for n in list(self.pending):
-            for ident in self.pending.pop(n):
-                self.acker.clock_tick(*ident)
-
-    def reading_state(self, name: str) -> None:
-        with self._lock:
-            if name in self.iterated or name in self.state:
-                return
-            self.state.add(name)
-            for ident in self.pending.pop(name, []):
-                self.acker.clock_tick(*ident)
-
-    def took(self, inp: _Input, msg: Any) -> None:
-        self.done()
-        self.taken = self._id(inp, msg)
-
-    def done(self) -> None:
-        if self.taken is not None:
-            key, seq, stamp = self.taken
-            self.taken = None
-            self.acker.finished(key, seq, stamp)
-
-
-class _CountedFrames:
-    """A FramePublisher that tells the lockstep side about every frame it sends."""
-
-    def __init__(self, pub, lockstep: _Lockstep):
-        self._pub, self._lockstep = pub, lockstep
-
-    def __getattr__(self, name):
-        return getattr(self._pub, name)
-
-    def send(self, loan, stamp_ns: int) -> int:
-        self._lockstep.acker.published()
-        return self._pub.send(loan, stamp_ns)
-
-    def publish(self, data, encoding: str, stamp_ns: int) -> int:
-        self._lockstep.acker.published()
-        return self._pub.publish(data, encoding, stamp_ns)
-
 
 # ---------------------------------------------------------------------------------------------
 # The node
@@ -361,8 +149,8 @@ class Node:
         self._processed_times: collections.deque = collections.deque(maxlen=256)
 
         self.clock: Clock = WallClock(self._stop) if spec.clock == "wall" else DrivenClock(self._stop)
-        self._health_key = full_key(self.namespace, f"node/{self.name}/health")
-        self._log_key = full_key(self.namespace, f"node/{self.name}/log")
+        self._health_key = full_key(self.namespace, node_key(self.name, "health"))
+        self._log_key = full_key(self.namespace, node_key(self.name, "log"))
         self.log = logging.getLogger(f"rowpilot.{self.name}")
         self.log.setLevel(logging.INFO)
         self.log.propagate = False
@@ -372,9 +160,9 @@ class Node:
             self.log.addHandler(stderr)
             self.log.addHandler(_BusLogHandler(self))
 
-        self._lockstep = _Lockstep(self) if lockstep else None
+        self._lockstep = Lockstep(self) if lockstep else None
         if isinstance(self.clock, DrivenClock):
-            clock_key = full_key(self.namespace, "clock")
+            clock_key = full_key(self.namespace, CLOCK)
             self._subscribers.append(self.session.declare_subscriber(clock_key, self._on_clock))
         for inp in self._inputs.values():
             self._subscribe(inp)
@@ -393,8 +181,6 @@ class Node:
     def _subscribe(self, inp: _Input) -> None:
         type_name = inp.spec.type or messages.KEY_TYPES.get(self._relative(inp.spec.key))
         if type_name == "Frame":
-            from rowpilot.frames import FrameSubscriber
-
             sub = FrameSubscriber(self.session, inp.spec.key, lambda f, i=inp: self._arrived(i, f),
                                   on_error=lambda e, i=inp: self._decode_failed(i, e),
                                   domain=self.spec.bus.frames_domain)
@@ -430,8 +216,7 @@ class Node:
             self._lockstep.arrived(inp, msg)
 
     def _relative(self, key: str) -> str:
-        prefix = self.namespace.strip("/") + "/"
-        return key[len(prefix):] if key.startswith(prefix) else key
+        return relative_key(self.namespace, key)
 
     @staticmethod
     def _decode(sample: zenoh.Sample, key: str, cls: type | None) -> Any:
@@ -662,11 +447,9 @@ class Node:
         key = self._output_key(output)
         pub = self._frame_publishers.get(output)
         if pub is None:
-            from rowpilot.frames import FramePublisher
-
             pub = FramePublisher(self.session, key, domain=self.spec.bus.frames_domain)
             if self._lockstep is not None:
-                pub = _CountedFrames(pub, self._lockstep)
+                pub = CountedFrames(pub, self._lockstep)
             self._frame_publishers[output] = pub
         return pub
 
@@ -888,136 +671,3 @@ class Node:
         except Exception:  # noqa: BLE001
             pass
 
-
-# ---------------------------------------------------------------------------------------------
-# Process entry points
-# ---------------------------------------------------------------------------------------------
-
-
-def _set_parent_death_signal() -> None:
-    """Linux: ask the kernel to send SIGTERM when the launcher dies (even by SIGKILL)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def _watch_parent(parent_pid: int, node: Node) -> None:
-    """Belt and braces to PDEATHSIG: exit within 2 s of the launcher going away.
-
-    The node gets a second to stop cleanly (a steer driver sends its stop). The kernel's alarm is
-    the guarantee: SIGALRM's default action ends the process even when a C call holds the GIL and
-    no Python thread can run.
-    """
-    while True:
-        time.sleep(0.25)
-        if os.getppid() != parent_pid:
-            signal.alarm(2)
-            node.log.error("launcher (pid %d) is gone: stopping", parent_pid)
-            node.request_stop()
-            time.sleep(1.0)
-            os._exit(3)
-
-
-def run_spec(spec: NodeSpec) -> int:
-    module, main, _ = resolve_module(spec.module)
-    node = Node(spec, lockstep=os.environ.get(LOCKSTEP_ENV) == "1")
-
-    def on_signal(signum, frame):
-        if node.stopping:
-            # a second signal: main was too busy to notice the first (a long computation)
-            raise Stopped("a second stop signal")
-        node.request_stop()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    if spec.parent_pid:
-        if os.getppid() != spec.parent_pid:
-            return 3
-        threading.Thread(target=_watch_parent, args=(spec.parent_pid, node), daemon=True).start()
-    try:
-        return node.run(main)
-    except Stopped:
-        return 0
-    except RowpilotError as e:  # a problem the node explained (no device, bad file): its message, no traceback
-        node.log.error("%s: %s", type(e).__name__, e)
-        return 1
-    finally:
-        node.close()
-
-
-def run_main(argv: list[str]) -> int:
-    """`rowpilot run MODULE`: one node by hand, outside a graph (connects to a running graph's hub)."""
-    import argparse
-
-    from rowpilot.params import parse_set_value
-
-    ap = argparse.ArgumentParser(prog="rowpilot run", description=run_main.__doc__)
-    ap.add_argument("module", help="node module, e.g. rowpilot.nodes.rows")
-    ap.add_argument("--name", help="node name (default: the module's last part)")
-    ap.add_argument("--namespace", default="rover/1")
-    ap.add_argument("--hub", default=BusConfig().hub, help="the graph's hub endpoint")
-    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
-    ap.add_argument("--input", action="append", default=[], metavar="NAME=KEY")
-    ap.add_argument("--output", action="append", default=[], metavar="NAME=KEY")
-    ap.add_argument("--clock", choices=["wall", "driven"], default="wall")
-    a = ap.parse_args(argv)
-    name = a.name or a.module.rsplit(".", 1)[-1]
-    params = {}
-    for item in a.set:
-        k, _, v = item.partition("=")
-        params[k] = parse_set_value(v)
-
-    def pairs(items):
-        return dict(item.partition("=")[::2] for item in items)
-
-    inputs = {k: InputSpec(key=full_key(a.namespace, v), queue="latest" if messages.KEY_TYPES.get(v) == "Frame" else "fifo")
-              for k, v in pairs(a.input).items()}
-    outputs = {k: full_key(a.namespace, v) for k, v in pairs(a.output).items()}
-    spec = NodeSpec(name=name, namespace=a.namespace, module=a.module, params=params, inputs=inputs,
-                    outputs=outputs, bus=BusConfig(hub=a.hub), clock=a.clock)
-    try:
-        _wait_for_hub(a.hub)
-    except KeyboardInterrupt:
-        return 130
-    return run_spec(spec)
-
-
-def _wait_for_hub(hub: str) -> None:
-    """Block until a TCP hub accepts connections, saying so once on stderr: zenoh.open would wait
-    without a word (and without letting Ctrl-C through)."""
-    import socket
-
-    proto, _, addr = hub.partition("/")
-    host, _, port = addr.rpartition(":")
-    if proto != "tcp" or not port.isdigit():
-        return
-    told = False
-    while True:
-        try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=1.0).close()
-            return
-        except OSError:
-            if not told:
-                print(f"rowpilot run: waiting for the graph's hub at {hub} (start the graph with "
-                      f"`rowpilot launch`, or point --hub at it)", file=sys.stderr, flush=True)
-                told = True
-            time.sleep(0.5)
-
-
-def main() -> int:
-    # the spec comes from the environment; argv (node name, module) is there only for `ps`
-    text = os.environ.get(SPEC_ENV)
-    if not text:
-        print(f"python -m rowpilot.node is started by `rowpilot launch`; {SPEC_ENV} is not set "
-              f"(to run a node by hand: rowpilot run MODULE)", file=sys.stderr)
-        return 2
-    spec = NodeSpec.from_json(text)
-    if spec.parent_pid:
-        _set_parent_death_signal()
-    return run_spec(spec)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

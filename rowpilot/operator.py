@@ -47,10 +47,10 @@ from typing import Callable
 import msgspec
 
 from rowpilot import messages
+from rowpilot.keys import OPERATOR_CMD as CMD_KEY
+from rowpilot.keys import OPERATOR_STATE as STATE_KEY
+from rowpilot.keys import full_key
 from rowpilot.messages.operator import COMMANDS, Hold, OperatorCmd, OperatorState
-
-CMD_KEY = "operator/cmd"
-STATE_KEY = "operator/state"
 APPLIED_KEEP = 64  # ids of the latest commands applied, kept for the sender's confirmation
 
 
@@ -162,12 +162,6 @@ def operator_name() -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _full(namespace: str, key: str) -> str:
-    from rowpilot.bus import full_key
-
-    return full_key(namespace, key)
-
-
 class OperatorLatch:
     """The latch of one process on the bus: every `operator/cmd` sample applied as it arrives (each
     one, in Zenoh's callback, not only the latest), and, with `answer`, the `operator/state`
@@ -188,10 +182,10 @@ class OperatorLatch:
         self.bad = 0  # samples that were not an OperatorCmd
         self.learnt_from: str | None = None
         self._lock = threading.Lock()
-        self._sub = session.declare_subscriber(_full(namespace, CMD_KEY), self._on_sample)
-        self._queryable = session.declare_queryable(_full(namespace, STATE_KEY), self._on_query) if answer else None
+        self._sub = session.declare_subscriber(full_key(namespace, CMD_KEY), self._on_sample)
+        self._queryable = session.declare_queryable(full_key(namespace, STATE_KEY), self._on_query) if answer else None
         # the launcher (answer) passes each command it applies on to every node, from the hub
-        self._pub = session.declare_publisher(_full(namespace, CMD_KEY)) if answer else None
+        self._pub = session.declare_publisher(full_key(namespace, CMD_KEY)) if answer else None
         self._closed = threading.Event()
         if learn_s > 0:
             self.learn(learn_s)
@@ -226,7 +220,7 @@ class OperatorLatch:
     def _on_query(self, query) -> None:
         with self._lock:
             state = to_state(self.latch, self.holder, self.now_ns())
-        query.reply(_full(self.namespace, STATE_KEY), messages.encode(state),
+        query.reply(full_key(self.namespace, STATE_KEY), messages.encode(state),
                     encoding=messages.encoding_for(OperatorState))
 
     def learn(self, timeout_s: float) -> bool:
@@ -284,7 +278,7 @@ def for_node(node, learn_s: float = 1.0) -> OperatorLatch:
 def query_states(session, namespace: str, timeout_s: float = 1.0) -> list[OperatorState]:
     """Every answer on `<namespace>/operator/state` (the launcher's latch), decoded."""
     out = []
-    for reply in session.get(_full(namespace, STATE_KEY), timeout=timeout_s):
+    for reply in session.get(full_key(namespace, STATE_KEY), timeout=timeout_s):
         ok = getattr(reply, "ok", None)
         if ok is None:
             continue
@@ -320,7 +314,7 @@ def send(session, namespace: str, command: str, operator: str, reason: str = "",
     clears = sorted({h.id for st in before for h in st.holds}) if command == "resume" else []
     cmd = new_command(command, operator, reason, clears, via)
     out = Sent(namespace, cmd, before=before)
-    key = _full(namespace, CMD_KEY)
+    key = full_key(namespace, CMD_KEY)
     payload, enc = messages.encode(cmd), messages.encoding_for(OperatorCmd)
     t0 = time.monotonic()
     deadline = t0 + timeout_s

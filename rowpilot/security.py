@@ -200,7 +200,7 @@ def _rule(rid: str, messages: list[str], flow: str, keys: Iterable[str], permiss
 
 def node_keys(graph, decl) -> tuple[set[str], set[str]]:
     """(keys the node may put, keys it may subscribe to), full keys, from its outputs and inputs."""
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
 
     ns = graph.namespace
     puts = set(decl.outputs.values()) | {full_key(ns, f"node/{decl.name}/**")}
@@ -212,7 +212,7 @@ def node_keys(graph, decl) -> tuple[set[str], set[str]]:
 
 def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
     """The hub's access_control section: default deny, per-node allow rules from inputs/outputs."""
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
 
     ns = graph.namespace
     v = [u for u in (viewers if viewers is not None else graph.bus.secure.get("viewers", DEFAULT_VIEWERS))]
@@ -275,7 +275,7 @@ def acl_for_graph(graph, viewers: Iterable[str] | None = None) -> dict:
 
 def check_acl(graph) -> list[str]:
     """Problems of a secure graph: a protected key with no publisher or two (the ACL is from the graph)."""
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
 
     problems = []
     op = full_key(graph.namespace, OPERATOR_CMD)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import collections
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -19,14 +18,11 @@ from pathlib import Path
 import msgspec
 import yaml
 
-from rowpilot.bus import BusConfig, full_key, open_session
+from rowpilot.bus import BusConfig, free_port, open_session
+from rowpilot.keys import full_key
 from rowpilot.node import Node
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+__all__ = ["free_port", "launch_graph", "LaunchedGraph", "BusProbe", "decode_json"]
 
 
 class LaunchedGraph:

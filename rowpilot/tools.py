@@ -14,11 +14,12 @@ import msgspec
 import zenoh
 
 from rowpilot import messages
-from rowpilot.bus import BusConfig, full_key, open_session
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.keys import full_key
 from rowpilot.errors import ConfigError
 from rowpilot.messages.camera import unpack_frame
 from rowpilot.messages.common import Health, LaunchStatus
-from rowpilot.node import FRAME_ENCODING
+from rowpilot.frames import FRAME_ENCODING
 
 
 def _common(prog: str, doc: str) -> argparse.ArgumentParser:

@@ -14,7 +14,8 @@ from rowpilot.messages.gnss import Fix
 from rowpilot.messages.rows import RowsMsg
 from rowpilot.messages.state import State
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.node import InputSpec, Node, NodeSpec
+from rowpilot.node import Node
+from rowpilot.spec import InputSpec, NodeSpec
 from rowpilot.testing import free_port
 
 KEYS = {"cmd": "steer/cmd", "state": "state", "fix": "gnss/fix", "info": "camera/info"}

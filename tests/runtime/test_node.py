@@ -8,7 +8,8 @@ import pytest
 from rowpilot.bus import BusConfig, open_session
 from rowpilot.errors import ConfigError
 from rowpilot.messages.common import Log
-from rowpilot.node import InputSpec, Node, NodeSpec
+from rowpilot.node import Node
+from rowpilot.spec import InputSpec, NodeSpec
 from rowpilot.testing import free_port
 
 
