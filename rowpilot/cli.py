@@ -19,7 +19,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("topics",): ("rowpilot.tools:topics_main", "keys on the bus with rate and type"),
     ("echo",): ("rowpilot.tools:echo_main", "print the messages on a key"),
     ("hz",): ("rowpilot.tools:hz_main", "measure the rate of a key"),
-    ("run",): ("rowpilot.node:run_main", "run one node module by hand, outside a graph"),
+    ("run",): ("rowpilot.process:run_main", "run one node module by hand, outside a graph"),
     ("secrets",): ("rowpilot.security:secrets_main", "make the credentials (and certificates) of a secure graph"),
     # the operator (a person supervising the rover)
     ("stop",): ("rowpilot.operator:stop_main", "stop the rover (steering off, speed 0), held until resume"),
