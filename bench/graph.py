@@ -160,7 +160,8 @@ def make_session(path: Path, seconds: float, hz: float, port: int, folder: Path)
             if proc.poll() is not None or time.monotonic() - t0 > 60:
                 raise SystemExit(f"the session's launch ended: see {folder / 'launch.log'}")
             time.sleep(0.1)
-        from rowpilot.bus import BusConfig, full_key, open_session
+        from rowpilot.bus import BusConfig, open_session
+        from rowpilot.keys import full_key
 
         session = open_session(BusConfig(hub=f"tcp/127.0.0.1:{port}"))
         sub = session.declare_subscriber(full_key(ns, "camera/info"), lambda s: infos.append(time.monotonic()))
@@ -246,7 +247,8 @@ def hub_up(port: int) -> bool:
 def run_graph(frames, fixes, rate_hz: float, seconds: float, warmup_s: float, port: int, folder: Path) -> dict:
     import msgspec
 
-    from rowpilot.bus import BusConfig, full_key, open_session
+    from rowpilot.bus import BusConfig, open_session
+    from rowpilot.keys import full_key
     from rowpilot.drivers.steer import protocol
     from rowpilot.frames import FramePublisher
     from rowpilot.messages import encode, encoding_for
