@@ -137,7 +137,7 @@ def graph_latency(seconds: float) -> dict:
                 probe.wait(f"node/{name}/health", timeout_s=60,
                            where=lambda h: isinstance(h, Health) and h.state in ("running", "waiting"))
             pub = probe.publisher("gnss/fix")
-            from rowpilot.bus import full_key
+            from rowpilot.keys import full_key
             from rowpilot.node import Node
 
             arrivals: dict = {"edge": [], "state": [], "steer/cmd": []}  # key -> [(arrival wall ns, msg)]
