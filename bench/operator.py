@@ -30,7 +30,8 @@ from pathlib import Path
 
 from rowpilot import messages
 from rowpilot import operator as op
-from rowpilot.bus import BusConfig, full_key, open_session
+from rowpilot.bus import BusConfig, open_session
+from rowpilot.keys import full_key
 from rowpilot.drivers.steer import protocol
 from rowpilot.messages.operator import OperatorCmd
 from rowpilot.messages.steer import SteerCmd
