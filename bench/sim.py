@@ -94,7 +94,7 @@ def graph_rate(seconds: float, graph_file: Path) -> None:
             import threading
             lock = threading.Lock()
             sub_key = "camera/info"
-            from rowpilot.bus import full_key
+            from rowpilot.keys import full_key
             import rowpilot.node as rn
 
             def on(sample):
