@@ -68,7 +68,8 @@ def launch_once(args, extra_sets: list[str]) -> dict:
     """One launch of the graph up to its first motion (or --timeout): the times in seconds after
     the command."""
     from rowpilot import messages
-    from rowpilot.bus import full_key, open_session
+    from rowpilot.bus import open_session
+    from rowpilot.keys import full_key
     from rowpilot.graph import load_graph
     from rowpilot.messages.common import LaunchStatus
     from rowpilot.messages.steer import SteerCmd
