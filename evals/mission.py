@@ -109,7 +109,8 @@ class CmdWatch:
     """The pilot's commands on the bus: the latest, and whether it has said "done"."""
 
     def __init__(self, hub: str, namespace: str):
-        from rowpilot.bus import BusConfig, full_key, open_session
+        from rowpilot.bus import BusConfig, open_session
+        from rowpilot.keys import full_key
 
         self.latest, self.done = None, threading.Event()
         self.session = open_session(BusConfig(hub=hub))
