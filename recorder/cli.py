@@ -70,7 +70,7 @@ def record_main(argv: list[str]) -> int:
                     help="take frames over Zenoh only (default with --namespace: the namespace's camera streams "
                          "through shared memory)")
     a = ap.parse_args(argv)
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
 
     ns = a.namespace.strip("/")
     # relative patterns (camera/**) go under the namespace; absolute ones (rover/1/**, **, /x) stay
