@@ -352,7 +352,7 @@ def parse_rules(items: list[str], yaml_file: str | None = None) -> list[tuple[st
 
 def key_for(topic: str, rules: list[tuple[str, str]], namespace: str) -> str:
     """The key of a topic: an exact rule, else the longest prefix rule, else the topic's own name."""
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
 
     t = topic.rstrip("/")
     best = None
