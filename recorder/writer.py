@@ -76,7 +76,7 @@ def shm_frame_keys(namespace: str, patterns: tuple[str, ...]) -> tuple[str, ...]
     """The graph's frame streams (rowpilot.messages.KEY_TYPES) under `namespace` that `patterns` cover."""
     import zenoh
 
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
     from rowpilot.messages import KEY_TYPES
 
     keys = [full_key(namespace, k) for k, t in KEY_TYPES.items() if t == "Frame"]
@@ -95,7 +95,7 @@ def zenoh_patterns(namespace: str, patterns: tuple[str, ...], frame_keys: tuple[
     """
     import zenoh
 
-    from rowpilot.bus import full_key
+    from rowpilot.keys import full_key
     from rowpilot.messages import KEY_TYPES
 
     if not frame_keys:
