@@ -6,7 +6,7 @@ counted as `refused_undeclared_output`), then goes around the runtime and puts g
 """
 from __future__ import annotations
 
-from rowpilot.bus import full_key
+from rowpilot.keys import full_key
 from rowpilot.errors import ConfigError
 
 
