@@ -22,7 +22,8 @@ PILOT = '''
 import dataclasses, os, sys
 
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.node import SPEC_ENV, NodeSpec, run_spec
+from rowpilot.process import run_spec
+from rowpilot.spec import SPEC_ENV, NodeSpec
 
 
 def main(node):
