@@ -509,13 +509,6 @@ class Recorder:
 
 def params_markdown() -> str:
     """The README's parameter table, made from RecorderParams (its defaults and comments), so the two agree."""
-    import dataclasses
-    import inspect
+    from rowpilot.params import param_table
 
-    src = inspect.getsource(RecorderParams).splitlines()
-    rows = ["| parameter | default | meaning |", "|---|---|---|"]
-    for f in dataclasses.fields(RecorderParams):
-        line = next(ln for ln in src if ln.strip().startswith(f.name + ":"))
-        comment = line.split("#", 1)[1].strip() if "#" in line else ""
-        rows.append(f"| `{f.name}` | `{f.default!r}` | {comment.replace('|', chr(92) + '|')} |")
-    return "\n".join(rows)
+    return param_table(RecorderParams, spaces="trim", bar="\\|")

@@ -204,16 +204,53 @@ def parse_set_value(text: str) -> Any:
         return text
 
 
-def param_table(cls: type) -> str:
-    """Markdown table of a params dataclass (name, default, comment from the source), for READMEs."""
+def _field_comments(cls: type, continued: bool) -> dict[str, str]:
+    """The comment on each field's line of `cls`'s source (the last such line, for a name declared
+    twice); with `continued`, plus the comment-only lines right under it that continue it: their
+    `#` right of the field's indentation, or followed by two spaces or more (text indented under
+    the comment above)."""
     import inspect
     import re
 
-    src = inspect.getsource(cls)
-    comments = dict(re.findall(r"^\s+(\w+)\s*:[^#\n]*#\s*(.*)$", src, flags=re.M))
-    rows = ["| parameter | default | meaning |", "|---|---|---|"]
+    notes: dict[str, str] = {}
+    current = None
+    for line in inspect.getsource(cls).splitlines():
+        m = re.match(r"^(\s+)(\w+)\s*:[^#\n]*#\s*(.*)$", line)
+        if m:
+            current, indent = m.group(2), len(m.group(1))
+            notes[current] = m.group(3)
+            continue
+        c = re.match(r"^(\s*)#(\s*)(.*)$", line)
+        if continued and current and c and (len(c.group(1)) > indent or len(c.group(2)) >= 2):
+            notes[current] += " " + c.group(3).strip()
+        else:
+            current = None
+    return notes
+
+
+def param_table(cls: type, *, columns: tuple[str, str, str] = ("parameter", "default", "meaning"),
+                continued: bool = False, spaces: str = "as-is", bar: str | None = None, missing: str = "") -> str:
+    """THE Markdown table of a params dataclass (name, default, the comment beside the field in the
+    source) that READMEs carry; a test checks each README holds it, so the two cannot disagree.
+
+    continued: a comment goes on in the comment-only lines under the field (_field_comments).
+    spaces: "as-is", "trim" (the comment's ends trimmed) or "one" (trimmed, and each run of spaces
+    inside becomes one: the columns that align a source's comments do not reach the table).
+    bar: what a `|` in a comment becomes (None: left as it is). missing: the text of a field
+    without a comment. A default_factory's value is shown for a field that has one.
+    """
+    import re
+
+    comments = _field_comments(cls, continued)
+    rows = ["| " + " | ".join(columns) + " |", "|---|---|---|"]
     for f in dataclasses.fields(cls):
         default = f.default if f.default is not dataclasses.MISSING else (
             f.default_factory() if f.default_factory is not dataclasses.MISSING else "")
-        rows.append(f"| `{f.name}` | `{default!r}` | {comments.get(f.name, '')} |")
+        note = comments.get(f.name)
+        note = missing if note is None else note
+        if spaces != "as-is":
+            note = (re.sub(r"\s{2,}", " ", note) if spaces == "one" else note).strip()
+        if bar is not None:
+            note = note.replace("|", bar)
+        rows.append(f"| `{f.name}` | `{default!r}` | {note} |")
     return "\n".join(rows)

@@ -150,27 +150,10 @@ def paper_params(**overrides) -> BollsParams:
 
 def markdown_table() -> str:
     """The README's parameter table, from the dataclass and the comments beside its fields."""
-    import dataclasses
-    import inspect
-    import re
+    from rowpilot.params import param_table
 
-    src = inspect.getsource(BollsParams).splitlines()
-    notes: dict[str, str] = {}
-    current = None
-    for line in src:
-        m = re.match(r"\s{4}(\w+): [^=]+= [^#]*(?:#\s?(.*))?$", line)
-        if m and not line.strip().startswith("#"):
-            current = m.group(1)
-            notes[current] = (m.group(2) or "").strip()
-        elif current and re.match(r"\s+#\s", line) and not re.match(r"\s{4}# ---", line):
-            notes[current] += " " + line.strip()[1:].strip()
-        else:
-            current = None if not line.strip() or line.strip().startswith("def ") else current
-    rows = ["| parameter | default | meaning, source |", "|---|---|---|"]
-    for f in dataclasses.fields(BollsParams):
-        note = re.sub(r"\s{2,}", " ", notes.get(f.name, "")).replace("|", "\\|")
-        rows.append(f"| `{f.name}` | `{f.default!r}` | {note} |")
-    return "\n".join(rows)
+    return param_table(BollsParams, columns=("parameter", "default", "meaning, source"), continued=True,
+                       spaces="one", bar="\\|")
 
 
 if __name__ == "__main__":

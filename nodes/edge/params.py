@@ -9,7 +9,6 @@ README's parameter table is generated from this class (`python -m rowpilot.nodes
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
@@ -138,28 +137,9 @@ class EdgeParams:
 
 def parameter_table() -> str:
     """The README's parameter table, from the dataclass and the comments in this file."""
-    import inspect
-    import re
+    from rowpilot.params import param_table
 
-    src = inspect.getsource(EdgeParams).splitlines()
-    notes: dict[str, str] = {}
-    current = None
-    for line in src:
-        m = re.match(r"\s+(\w+): [^=]+ = [^#]*#\s?(.*)$", line)
-        if m:
-            current = m.group(1)
-            notes[current] = m.group(2).strip()
-            continue
-        m = re.match(r"\s+#\s{2,}(.*)$", line)  # a continuation is indented under its field
-        if m and current:
-            notes[current] += " " + m.group(1).strip()
-        elif line.strip() and not line.strip().startswith("#"):
-            current = None
-    rows = ["| name | default | meaning and source |", "|---|---|---|"]
-    for f in dataclasses.fields(EdgeParams):
-        note = " ".join(notes.get(f.name, "").split())
-        rows.append(f"| `{f.name}` | `{f.default!r}` | {note} |")
-    return "\n".join(rows)
+    return param_table(EdgeParams, columns=("name", "default", "meaning and source"), continued=True, spaces="one")
 
 
 if __name__ == "__main__":

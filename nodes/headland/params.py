@@ -8,7 +8,7 @@ row centre lines, §2.5 arc turn path. The end-of-crop confirmation is seed 003 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Literal
 
 from rowpilot.errors import ConfigError
@@ -134,19 +134,9 @@ class HeadlandParams:
 
 def parameter_table() -> str:
     """The README's parameter table, from the dataclass and the comments in this file."""
-    import inspect
-    import re
+    from rowpilot.params import param_table
 
-    notes = {}
-    for line in inspect.getsource(HeadlandParams).splitlines():
-        m = re.match(r"\s+(\w+): [^=]+= [^#]*#\s?(.*)$", line)
-        if m:
-            notes[m.group(1)] = m.group(2).strip()
-    d = HeadlandParams()
-    rows = ["| parameter | default | meaning, source |", "|---|---|---|"]
-    for f in fields(HeadlandParams):
-        rows.append(f"| `{f.name}` | `{getattr(d, f.name)!r}` | {notes.get(f.name, '')} |")
-    return "\n".join(rows)
+    return param_table(HeadlandParams, columns=("parameter", "default", "meaning, source"), spaces="trim")
 
 
 if __name__ == "__main__":

@@ -133,14 +133,7 @@ class RowsParams:
 
 def markdown_table() -> str:
     """The README's parameter table, from this file (names, defaults, the comment on each line)."""
-    import dataclasses
-    import re
-    from pathlib import Path
+    from rowpilot.params import param_table
 
-    src = Path(__file__).read_text().splitlines()
-    out = ["| parameter | default | meaning, source |", "|---|---|---|"]
-    for f in dataclasses.fields(RowsParams):
-        line = next(ln for ln in src if re.match(rf"\s+{f.name}:", ln))
-        comment = line.split("#", 1)[1].strip() if "#" in line else "see the comment block above it in params.py"
-        out.append(f"| `{f.name}` | `{f.default!r}` | {comment.replace('|', '/')} |")
-    return "\n".join(out)
+    return param_table(RowsParams, columns=("parameter", "default", "meaning, source"), spaces="trim", bar="/",
+                       missing="see the comment block above it in params.py")
