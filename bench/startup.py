@@ -23,8 +23,6 @@ import collections
 import os
 import re
 import shutil
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -34,26 +32,10 @@ from pathlib import Path
 
 import msgspec
 
-REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from launched import REPO, cpu_s, hub_up, stop  # noqa: E402  (bench/launched.py)
+
 CAMERAS = ("camera", "front_camera")
-TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
-
-
-def cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of a process (all its threads) so far."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) * TICK_S
-
-
-def hub_up(port: int) -> bool:
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-        return True
-    except OSError:
-        return False
 
 
 def graph_sets(port: int, folder: Path) -> list[str]:
@@ -144,12 +126,7 @@ def launch_once(args, extra_sets: list[str]) -> dict:
     for s in subs:
         s.undeclare()
     session.close()
-    os.killpg(proc.pid, signal.SIGINT)
-    try:
-        proc.wait(15)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    stop(proc, wait_s=15)
     return result
 
 
