@@ -29,11 +29,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from rowpilot.errors import ConfigError, ShapeError
-from rowpilot.geometry import mount_transform  # noqa: F401 (re-exported: sim.camera.mount_transform)
+from rowpilot.geometry import EXACT, grid_rays, mount_transform, project, vehicle_to_camera
 from rowpilot.messages.camera import CameraInfo
 
 
@@ -98,32 +97,19 @@ class CameraRig:
         p = np.asarray(p_vehicle, np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ShapeError(f"project: p_vehicle must be (N, 3), found {p.shape}")
-        T = self.T()
-        pc = (p - T[:3, 3]) @ T[:3, :3]            # R^T (p - t)
+        pc = vehicle_to_camera(p, self.T())          # R^T (p - t)
         z = pc[:, 2]
         if p.shape[0] == 0:
             return np.zeros((0, 2)), z
         zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
-        uv, _ = cv2.projectPoints((pc / np.abs(zs)[:, None] * np.sign(zs)[:, None]).reshape(-1, 1, 3),
-                                  np.zeros(3), np.zeros(3), self.K(), self.dist())
-        return uv.reshape(-1, 2), z
+        return project(pc / np.abs(zs)[:, None] * np.sign(zs)[:, None], self.K(), self.dist()), z
 
     def rays(self) -> np.ndarray:
         """Per-pixel ray directions in the optical frame, (H, W, 3) float32, with z = 1.
 
         A point at depth Z (the depth image's value) on pixel (u, v) is Z * rays[v, u]. Distortion is
         inverted exactly (cv2.undistortPoints, iterated)."""
-        u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
-        pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-        if any(self.D):
-            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
-            n = cv2.undistortPoints(pts, self.K(), self.dist(), criteria=crit).reshape(-1, 2)
-        else:
-            n = np.stack([(u.ravel() - self.cx) / self.fx, (v.ravel() - self.cy) / self.fy], 1)
-        out = np.ones((self.height, self.width, 3), np.float32)
-        out[..., 0] = n[:, 0].reshape(self.height, self.width)
-        out[..., 1] = n[:, 1].reshape(self.height, self.width)
-        return out
+        return grid_rays(self.K(), self.dist(), self.width, self.height, criteria=EXACT).astype(np.float32)
 
 
 def _fx_for_hfov(width: int, hfov_deg: float) -> float:
@@ -134,52 +120,39 @@ PRESETS = ("seed000", "seed002", "seed002-headland", "seed003", "seed004", "boni
 _ALIASES = {"cotton": "seed000", "soybean": "seed002", "harvest": "seed003", "beet": "seed004"}
 
 
+# name: width, height (the paper's camera), fx = fy (square pixels), D, mount (x, y, z, pitch down,
+# yaw left; rowpilot.geometry.mount_transform), baseline, min and max range (m), disparity σ (px)
+_PRESET_TABLE = {
+    # 96° horizontal FOV at 1280x720 (seed 000 §2.4). ZED: baseline 0.12 m.
+    "seed000": (1280, 720, _fx_for_hfov(1280, 96.0), (-0.04, 0.012, 0.0, 0.0, 0.0), (0.9, 0.0, 1.9, 81.9),
+                0.12, 0.3, 20.0, 0.2),
+    "seed002": (1280, 720, _fx_for_hfov(1280, 69.0), (-0.06, 0.03, 0.0, 0.0, 0.0), (0.5, 0.0, 2.0, 60.0),
+                0.075, 0.35, 15.0, 0.2),
+    # seed 002 §2.5 eqs. (16)-(18): the camera frame is the world frame rotated 30° about X_W,
+    # 2 m above the ground; the OAK-D-S2 colour sensor (IMX378) is 4:3, 69° x 54.5°
+    "seed002-headland": (1280, 960, _fx_for_hfov(1280, 69.0), (-0.06, 0.03, 0.0, 0.0, 0.0), (0.5, 0.0, 2.0, 30.0),
+                         0.075, 0.35, 15.0, 0.2),
+    "seed004": (1280, 720, _fx_for_hfov(1280, 75.0), (-0.03, 0.01, 0.0, 0.0, 0.0), (0.8, 0.0, 1.0, 25.0),
+                0.075, 0.3, 12.0, 0.2),
+    # seed 003 §8: two stereo cameras on the sides of the cabin, angled towards the header, 640x512
+    "seed003": (640, 512, _fx_for_hfov(640, 62.0), (-0.02, 0.0, 0.0, 0.0, 0.0), (3.2, 1.2, 3.8, 22.0, 10.0),
+                0.25, 1.0, 30.0, 0.3),
+    "bonirob": (512, 424, 365.0, (0.0, 0.0, 0.0, 0.0, 0.0), (0.6, 0.0, 1.13, 90.0), 0.0, 0.5, 4.5, 0.0),
+}
+
+
 def rig_preset(name: str, width: int | None = None, height: int | None = None) -> CameraRig:
     """A camera rig preset by seed name ("seed000" ...) or field kind ("cotton" ...), any resolution.
 
     width/height default to the preset's own: 1280x720 for seed000/002/004, 1280x960 for
     seed002-headland, 640x512 for seed003 (the paper's cameras), 512x424 for bonirob."""
     key = _ALIASES.get(name, name)
-    if key == "seed000":
-        # 96° horizontal FOV at 1280x720 (seed 000 §2.4); square pixels. ZED: baseline 0.12 m.
-        w0, h0 = 1280, 720
-        fx = _fx_for_hfov(w0, 96.0)
-        rig = CameraRig("seed000", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, (-0.04, 0.012, 0.0, 0.0, 0.0),
-                        tuple(mount_transform(0.9, 0.0, 1.9, 81.9).ravel()), baseline_m=0.12,
-                        min_range_m=0.3, max_range_m=20.0, disparity_sigma_px=0.2)
-    elif key == "seed002":
-        w0, h0 = 1280, 720
-        fx = _fx_for_hfov(w0, 69.0)
-        rig = CameraRig("seed002", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, (-0.06, 0.03, 0.0, 0.0, 0.0),
-                        tuple(mount_transform(0.5, 0.0, 2.0, 60.0).ravel()), baseline_m=0.075,
-                        min_range_m=0.35, max_range_m=15.0, disparity_sigma_px=0.2)
-    elif key == "seed002-headland":
-        # seed 002 §2.5 eqs. (16)-(18): the camera frame is the world frame rotated 30° about X_W,
-        # 2 m above the ground; the OAK-D-S2 colour sensor (IMX378) is 4:3, 69° x 54.5°
-        w0, h0 = 1280, 960
-        fx = _fx_for_hfov(w0, 69.0)
-        rig = CameraRig("seed002-headland", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5,
-                        (-0.06, 0.03, 0.0, 0.0, 0.0), tuple(mount_transform(0.5, 0.0, 2.0, 30.0).ravel()),
-                        baseline_m=0.075, min_range_m=0.35, max_range_m=15.0, disparity_sigma_px=0.2)
-    elif key == "seed004":
-        w0, h0 = 1280, 720
-        fx = _fx_for_hfov(w0, 75.0)
-        rig = CameraRig("seed004", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, (-0.03, 0.01, 0.0, 0.0, 0.0),
-                        tuple(mount_transform(0.8, 0.0, 1.0, 25.0).ravel()), baseline_m=0.075,
-                        min_range_m=0.3, max_range_m=12.0, disparity_sigma_px=0.2)
-    elif key == "seed003":
-        # seed 003 §8: two stereo cameras on the sides of the cabin, angled towards the header, 640x512
-        w0, h0 = 640, 512
-        fx = _fx_for_hfov(w0, 62.0)
-        rig = CameraRig("seed003", w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, (-0.02, 0.0, 0.0, 0.0, 0.0),
-                        tuple(mount_transform(3.2, 1.2, 3.8, 22.0, yaw_deg=10.0).ravel()), baseline_m=0.25,
-                        min_range_m=1.0, max_range_m=30.0, disparity_sigma_px=0.3)
-    elif key == "bonirob":
-        rig = CameraRig("bonirob", 512, 424, 365.0, 365.0, 255.5, 211.5, (0.0, 0.0, 0.0, 0.0, 0.0),
-                        tuple(mount_transform(0.6, 0.0, 1.13, 90.0).ravel()), baseline_m=0.0,
-                        min_range_m=0.5, max_range_m=4.5, disparity_sigma_px=0.0)
-    else:
+    if key not in _PRESET_TABLE:
         raise ConfigError("rig_preset", None, "name", f"expected one of {PRESETS + tuple(_ALIASES)}, found {name!r}")
+    w0, h0, fx, D, mount, baseline_m, min_range_m, max_range_m, sigma_px = _PRESET_TABLE[key]
+    rig = CameraRig(key, w0, h0, fx, fx, w0 / 2 - 0.5, h0 / 2 - 0.5, D, tuple(mount_transform(*mount).ravel()),
+                    baseline_m=baseline_m, min_range_m=min_range_m, max_range_m=max_range_m,
+                    disparity_sigma_px=sigma_px)
     width, height = int(width or rig.width), int(height or rig.height)
     if (width, height) != (rig.width, rig.height):
         rig = rig.resized(width, height)

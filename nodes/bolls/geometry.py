@@ -30,15 +30,16 @@ surface height.
 
 The general form, from the calibrated extrinsics: back-project the pixel with its depth,
 p_camera = Z * K^-1 [u, v, 1]^T (after undistortion), p_vehicle = T_vehicle_camera p_camera, and
-the height above (flat) ground is p_vehicle's z, the vehicle frame having its origin on the ground.
+the height above (flat) ground is p_vehicle's z, the vehicle frame having its origin on the ground
+(the camera model is rowpilot.geometry's, shared with every node and the simulator).
 """
 from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
+from rowpilot import geometry
 from rowpilot.errors import ShapeError
 from rowpilot.messages.camera import CameraInfo
 from rowpilot.nodes.bolls.detect import Detections
@@ -68,30 +69,6 @@ def boll_depth_m(depth_mm: np.ndarray, det: Detections, percentile: float = 50.0
     return out, valid
 
 
-def normalized_rays(uv_px: np.ndarray, info: CameraInfo) -> np.ndarray:
-    """(N, 2) pixels -> (N, 3) rays (x', y', 1) in the camera optical frame, undistorted."""
-    uv = np.asarray(uv_px, np.float64).reshape(-1, 2)
-    D = info.dist()
-    if np.any(D != 0):
-        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), info.K(), D).reshape(-1, 2)
-    else:
-        xy = np.column_stack(((uv[:, 0] - info.cx) / info.fx, (uv[:, 1] - info.cy) / info.fy))
-    return np.column_stack((xy, np.ones(len(xy))))
-
-
-def camera_points(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo) -> np.ndarray:
-    """Back-projection: (N, 2) pixels and (N,) depths along the optical axis (m) -> (N, 3) p_camera, m."""
-    return normalized_rays(uv_px, info) * np.asarray(z_m, np.float64).reshape(-1, 1)
-
-
-def to_vehicle(p_camera: np.ndarray, T_vehicle_camera: np.ndarray) -> np.ndarray:
-    """(N, 3) camera optical-frame points -> (N, 3) vehicle-frame points (x fwd, y left, z up), m."""
-    T = np.asarray(T_vehicle_camera, np.float64)
-    if T.shape != (4, 4):
-        raise ShapeError(f"T_vehicle_camera must be (4, 4), found {T.shape}")
-    return p_camera @ T[:3, :3].T + T[:3, 3]
-
-
 def eq5_theta_rad(v_px: np.ndarray, image_height_px: int, params: BollsParams) -> np.ndarray:
     """Eq. (5): angle of the boll's ray from the vertical, radians, from its image row v (0 = top)."""
     phi, mu = params.fov_v_deg, params.tilt_deg
@@ -113,10 +90,10 @@ def heights_m(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo, params: Boll
     Returns height_m (N,) by params.height_method, and p_vehicle (N, 3), m, of the centre (always
     from the extrinsics: eqs. (5)-(7) give only the height).
     """
-    rays = normalized_rays(uv_px, info)
+    rays = geometry.rays(uv_px, info.K(), info.dist())
     unit = rays / np.linalg.norm(rays, axis=1, keepdims=True)
     p_cam = rays * np.asarray(z_m, np.float64).reshape(-1, 1) + params.centre_offset_m * unit
-    p_vehicle = to_vehicle(p_cam, info.T())
+    p_vehicle = geometry.camera_to_vehicle(p_cam, info.T())
     if params.height_method == "extrinsics":
         return p_vehicle[:, 2].copy(), p_vehicle
     theta = eq5_theta_rad(np.asarray(uv_px, np.float64).reshape(-1, 2)[:, 1], info.height, params)
@@ -131,7 +108,7 @@ def ray_at_height(uv_px: np.ndarray, height_m: np.ndarray, info: CameraInfo) -> 
     frame, placed on its ray at its averaged height). (N, 2), (N,) -> (N, 3), m. Rays parallel to
     the ground give NaN rows."""
     T = info.T()
-    d = normalized_rays(uv_px, info) @ T[:3, :3].T
+    d = geometry.rays(uv_px, info.K(), info.dist()) @ T[:3, :3].T
     o = T[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (np.asarray(height_m, np.float64) - o[2]) / d[:, 2]

@@ -49,10 +49,11 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from rowpilot import geometry
 from rowpilot.errors import ShapeError
 from rowpilot.messages.camera import CameraInfo
 from rowpilot.nodes.bolls.detect import Detections, detect
-from rowpilot.nodes.bolls.geometry import boll_depth_m, camera_points, heights_m, normalized_rays, ray_at_height
+from rowpilot.nodes.bolls.geometry import boll_depth_m, heights_m, ray_at_height
 from rowpilot.nodes.bolls.params import BollsParams
 
 BAD_REASONS = ("blur", "few_features", "jerk")
@@ -168,7 +169,7 @@ def keypoint_points(feat: Features, depth_mm: np.ndarray, info: CameraInfo) -> F
     u = np.clip(np.rint(feat.xy[:, 0]).astype(int), 0, w - 1)
     v = np.clip(np.rint(feat.xy[:, 1]).astype(int), 0, h - 1)
     z = depth_mm[v, u].astype(np.float64) / 1000.0
-    xyz = camera_points(feat.xy, z, info)
+    xyz = geometry.back_project(feat.xy, z, info.K(), info.dist())
     xyz[z <= 0] = np.nan
     return replace(feat, xyz=xyz)
 
@@ -559,8 +560,8 @@ def merge_duplicates(bolls: list[Boll], params: BollsParams) -> list[Boll]:
 
 def _centres_camera(uv_px: np.ndarray, z_m: np.ndarray, info: CameraInfo, params: BollsParams) -> np.ndarray:
     """Camera-frame boll centres: the back-projected surface point moved centre_offset_m along the
-    ray (as geometry.heights_m does). (N, 2), (N,) -> (N, 3), m."""
-    rays = normalized_rays(uv_px, info)
+    ray (as bolls.geometry.heights_m does). (N, 2), (N,) -> (N, 3), m."""
+    rays = geometry.rays(uv_px, info.K(), info.dist())
     unit = rays / np.linalg.norm(rays, axis=1, keepdims=True)
     return rays * np.asarray(z_m, np.float64).reshape(-1, 1) + params.centre_offset_m * unit
 

@@ -1,7 +1,8 @@
 """Point cloud, elevation grid map and its EM segmentation.
 
 Kneip, Fleischmann, Berns: "Crop edge detection based on stereo vision",
-Robotics and Autonomous Systems 123 (2020) 103323. §3 (point cloud in the vehicle frame),
+Robotics and Autonomous Systems 123 (2020) 103323. §3 (point cloud in the vehicle frame, through
+rowpilot.geometry's camera model),
 §5 (elevation grid map, median per cell, circular buffer, hole filling), §5.1 (EM, two Gaussians).
 
 Grid convention: cell (i, j) covers x in [ox + i·ch, ox + (i+1)·ch) and y in [oy + j·cw, oy + (j+1)·cw)
@@ -27,6 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from rowpilot import geometry
 from rowpilot.errors import ShapeError
 from rowpilot.nodes.edge.params import EdgeParams
 
@@ -38,21 +40,11 @@ _Z_OFFSET_Q = 1 << 27  # keys hold heights from -13.4 m to +13.4 m
 def _rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float,
           dist: tuple[float, ...], T: tuple[float, ...], stride: int):
     """Per-pixel ray directions rotated into the vehicle frame: (3, h, w) float32, and t (3,)."""
-    u = np.arange(0, width, stride, dtype=np.float64)
-    v = np.arange(0, height, stride, dtype=np.float64)
-    uu, vv = np.meshgrid(u, v)
-    if any(dist):
-        import cv2
-
-        pts = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
-        n = cv2.undistortPoints(pts, K, np.asarray(dist, dtype=np.float64)).reshape(uu.shape + (2,))
-        xn, yn = n[..., 0], n[..., 1]
-    else:
-        xn, yn = (uu - cx) / fx, (vv - cy) / fy
+    rays = geometry.grid_rays(geometry.intrinsics(fx, fy, cx, cy), np.asarray(dist, dtype=np.float64),
+                              width, height, stride)
     Tm = np.asarray(T, dtype=np.float64).reshape(4, 4)
     R, t = Tm[:3, :3], Tm[:3, 3]
-    ray_cam = np.stack([xn, yn, np.ones_like(xn)])  # optical frame, z = 1
+    ray_cam = np.ascontiguousarray(np.moveaxis(rays, 2, 0))  # (3, h, w), optical frame, z = 1
     ray_vehicle = np.einsum("ab,bhw->ahw", R, ray_cam).astype(np.float32)
     return ray_vehicle, t.astype(np.float32)
 

@@ -32,10 +32,11 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from rowpilot import geometry as camera
 from rowpilot.errors import ShapeError
+from rowpilot.geometry import vehicle_to_camera
 from rowpilot.nodes.edge.states import CropExtent, Machine, advance
 from rowpilot.nodes.headland.params import HeadlandParams
-from rowpilot.nodes.headland.position import vehicle_to_camera
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class Calib:
 
     @staticmethod
     def from_info(info) -> "Calib":
-        K = np.array([[info.fx, 0, info.cx], [0, info.fy, info.cy], [0, 0, 1.0]])
+        K = camera.intrinsics(info.fx, info.fy, info.cx, info.cy)
         return Calib(int(info.width), int(info.height), K, np.asarray(info.D, np.float64),
                      np.asarray(info.T_vehicle_camera, np.float64).reshape(4, 4))
 
@@ -74,18 +75,10 @@ def _geometry(key: tuple) -> Geometry:
     w, h, K, D, T = key
     K = np.asarray(K).reshape(3, 3)
     T = np.asarray(T).reshape(4, 4)
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-    if any(D):
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
-        n = cv2.undistortPoints(pts, K, np.asarray(D), criteria=crit).reshape(-1, 2)
-    else:
-        n = np.stack([(u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1]], 1)
-    rc = np.concatenate([n, np.ones((n.shape[0], 1))], 1)
+    rc = camera.rays(camera.pixel_grid(w, h), K, np.asarray(D), criteria=camera.EXACT)
     rv = rc @ T[:3, :3].T
     t = T[:3, 3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(rv[:, 2] < -1e-6, -t[2] / rv[:, 2], np.nan)
+    s, _ = camera.ground_hits(rv, t, min_descent=1e-6)
     gx = (t[0] + s * rv[:, 0]).reshape(h, w)
     gy = (t[1] + s * rv[:, 1]).reshape(h, w)
     return Geometry(rv.reshape(h, w, 3).astype(np.float32), gx, gy, t)

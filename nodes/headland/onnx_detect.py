@@ -22,9 +22,10 @@ import cv2
 import numpy as np
 
 from rowpilot.errors import ConfigError, ShapeError
+from rowpilot.geometry import camera_to_vehicle
 from rowpilot.nodes.headland.detect import Calib, Detection, green_mask, row_lines
 from rowpilot.nodes.headland.params import HeadlandParams
-from rowpilot.nodes.headland.position import camera_to_vehicle, median_depth_m, point_camera
+from rowpilot.nodes.headland.position import median_depth_m, point_camera
 
 
 @dataclass(frozen=True)

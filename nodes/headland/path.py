@@ -41,8 +41,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from rowpilot.errors import ShapeError
+from rowpilot.geometry import project, vehicle_to_camera
 from rowpilot.nodes.headland.params import HeadlandParams
-from rowpilot.nodes.headland.position import vehicle_to_camera
 
 
 def radius_m(X_W: float, Z_W: float, r_min_m: float) -> float:
@@ -214,9 +214,7 @@ def project_path(points_vehicle: np.ndarray, K: np.ndarray, D: np.ndarray, T_veh
     pc = pc[near]
     if pc.shape[0] == 0:
         return np.zeros((0, 2))
-    uv, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.asarray(K, np.float64),
-                              np.asarray(D, np.float64))
-    uv = uv.reshape(-1, 2)
+    uv = project(pc, np.asarray(K, np.float64), np.asarray(D, np.float64))
     uv[:, 0] = np.clip(uv[:, 0], 0, width - 1)
     uv[:, 1] = np.clip(uv[:, 1], 0, height - 1)
     return uv

@@ -11,17 +11,18 @@ Departure: eqs. (2)-(3) are the undistorted pinhole; with distortion coefficient
 pixel through cv2.undistortPoints (the same normalised coordinates, with the lens removed), so the
 point is right at the image corners too. With D = 0 the two are identical (tested).
 The paper's world frame (eqs. 16-20: a camera 2 m up, rotated 30° about X_W) is the special case of
-`T_vehicle_camera` that `camera_to_vehicle` applies; `paper_world_from_camera` writes eq. (20) out
-for the test that checks the two agree.
+`T_vehicle_camera` that `camera_to_vehicle` applies (rowpilot.geometry: the camera model every node
+shares); `paper_world_from_camera` writes eq. (20) out for the test that checks the two agree.
 """
 from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
+from rowpilot import geometry
 from rowpilot.errors import ShapeError
+from rowpilot.geometry import camera_to_vehicle, vehicle_to_camera  # noqa: F401 (eq. 27; canopy.py imports it from here)
 
 
 def depth_from_disparity(d_px: np.ndarray, f_px: float, baseline_m: float) -> np.ndarray:
@@ -35,13 +36,8 @@ def normalised(u_px: np.ndarray, v_px: np.ndarray, K: np.ndarray, D: np.ndarray 
     """Pixel -> normalised image coordinates (x/z, y/z) in the optical frame, (N,) each.
 
     Without distortion this is eqs. (2)-(3) divided by Z: ((u − cx)/fx, (v − cy)/fy)."""
-    u = np.asarray(u_px, np.float64).ravel()
-    v = np.asarray(v_px, np.float64).ravel()
-    if D is None or not np.any(np.asarray(D, np.float64)):
-        return (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
-    n = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), K, np.asarray(D, np.float64),
-                            criteria=crit).reshape(-1, 2)
+    uv = np.stack([np.asarray(u_px, np.float64).ravel(), np.asarray(v_px, np.float64).ravel()], 1)
+    n = geometry.normalised(uv, K, D, criteria=geometry.EXACT)
     return n[:, 0], n[:, 1]
 
 
@@ -50,28 +46,10 @@ def point_camera(u_px, v_px, Z_m, K: np.ndarray, D: np.ndarray | None = None) ->
 
     x right, y down, z forward, metres. K: (3, 3). D: OpenCV distortion or None (the paper's pinhole)."""
     Z = np.asarray(Z_m, np.float64).ravel()
-    xn, yn = normalised(u_px, v_px, K, D)
-    if xn.shape != Z.shape:
-        raise ShapeError(f"point_camera: {xn.shape[0]} pixels but {Z.shape[0]} depths")
-    return np.stack([xn * Z, yn * Z, Z], axis=1)
-
-
-def camera_to_vehicle(p_camera: np.ndarray, T_vehicle_camera: np.ndarray) -> np.ndarray:
-    """(N, 3) optical-frame points -> (N, 3) vehicle frame (x forward, y left, z up)."""
-    p = np.asarray(p_camera, np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ShapeError(f"camera_to_vehicle: expected (N, 3) points, found {p.shape}")
-    T = np.asarray(T_vehicle_camera, np.float64).reshape(4, 4)
-    return p @ T[:3, :3].T + T[:3, 3]
-
-
-def vehicle_to_camera(p_vehicle: np.ndarray, T_vehicle_camera: np.ndarray) -> np.ndarray:
-    """The inverse of camera_to_vehicle (eq. 27 in general form): R^T (p − t)."""
-    p = np.asarray(p_vehicle, np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ShapeError(f"vehicle_to_camera: expected (N, 3) points, found {p.shape}")
-    T = np.asarray(T_vehicle_camera, np.float64).reshape(4, 4)
-    return (p - T[:3, 3]) @ T[:3, :3]
+    uv = np.stack([np.asarray(u_px, np.float64).ravel(), np.asarray(v_px, np.float64).ravel()], 1)
+    if uv.shape[0] != Z.shape[0]:
+        raise ShapeError(f"point_camera: {uv.shape[0]} pixels but {Z.shape[0]} depths")
+    return geometry.back_project(uv, Z, K, D, criteria=geometry.EXACT)
 
 
 def paper_world_from_camera(p_camera: np.ndarray, gamma_deg: float = 30.0, height_m: float = 2.0) -> np.ndarray:

@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 
 from rowpilot.errors import ShapeError
-from rowpilot.nodes.rows.geometry import Camera, Row, RowsResult, summarise
+from rowpilot.geometry import Camera
+from rowpilot.nodes.rows.geometry import Row, RowsResult, summarise
 from rowpilot.nodes.rows.params import RowsParams
 
 

@@ -5,9 +5,10 @@ import time
 
 import numpy as np
 
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.centreline import detect_centreline
 from rowpilot.nodes.rows.depth_window import detect_depth_window
-from rowpilot.nodes.rows.geometry import Camera, RowsResult
+from rowpilot.nodes.rows.geometry import RowsResult
 from rowpilot.nodes.rows.params import RowsParams
 from rowpilot.nodes.rows.pattern import detect_pattern
 

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from rowpilot.geometry import Camera
 from rowpilot.messages.rows import RowLine, RowsMsg
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.geometry import Camera, RowsResult
+from rowpilot.nodes.rows.geometry import RowsResult
 from rowpilot.nodes.rows.params import RowsParams as Params
 
 

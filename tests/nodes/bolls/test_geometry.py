@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rowpilot.nodes.bolls.detect import detect
-from rowpilot.nodes.bolls.geometry import (boll_depth_m, camera_info_from_params, camera_points, eq5_theta_rad,
-                                           heights_m, ray_at_height, to_vehicle)
+from rowpilot.geometry import back_project, camera_to_vehicle
+from rowpilot.nodes.bolls.geometry import boll_depth_m, camera_info_from_params, eq5_theta_rad, heights_m, ray_at_height
 from rowpilot.nodes.bolls.params import BollsParams
 
 W, H = 1280, 720
@@ -70,7 +70,7 @@ def test_eq7_with_range_depth_is_exact_on_a_level_plane_at_the_rows_eq5_maps_exa
     Z = plane_depth_mm(info, 0.4, 0.0, float_out=True)
     vv = v if v != H - 1 else H  # the bottom edge of the image
     uv = np.array([[info.cx, vv]])
-    z = camera_points(uv, [1.0], info)  # ray with Z = 1
+    z = back_project(uv, [1.0], info.K(), info.dist())  # ray with Z = 1
     T = info.T()
     dz = (z @ T[:3, :3].T)[0, 2]
     depth = (0.4 - 1.1) / dz  # Z where the ray meets z = 0.4
@@ -86,10 +86,10 @@ def test_eq7_between_those_rows_is_within_its_linear_angle_error():
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     v = np.arange(0, H + 1, 8, dtype=np.float64)
     uv = np.column_stack((np.full_like(v, info.cx), v))
-    rays = camera_points(uv, np.ones(len(v)), info) @ info.T()[:3, :3].T
+    rays = back_project(uv, np.ones(len(v)), info.K(), info.dist()) @ info.T()[:3, :3].T
     depth = (0.4 - 1.1) / rays[:, 2]
     h, _ = heights_m(uv, depth, info, p)
-    rng_m = depth * np.linalg.norm(camera_points(uv, np.ones(len(v)), info), axis=1)
+    rng_m = depth * np.linalg.norm(back_project(uv, np.ones(len(v)), info.K(), info.dist()), axis=1)
     theta_true = np.arccos(-rays[:, 2] / np.linalg.norm(rays, axis=1))
     theta_eq5 = eq5_theta_rad(v, H, p)
     bound = rng_m * np.abs(np.cos(theta_eq5) - np.cos(theta_true)) + 1e-9
@@ -116,7 +116,7 @@ def test_ray_at_height_inverts_the_back_projection():
     p = BollsParams()
     info = camera_info_from_params(W, H, p, camera_height_m=1.1)
     uv = np.array([[100.0, 50.0], [640.0, 360.0], [1200.0, 700.0]])
-    pv = to_vehicle(camera_points(uv, [0.7, 0.8, 0.9], info), info.T())
+    pv = camera_to_vehicle(back_project(uv, [0.7, 0.8, 0.9], info.K(), info.dist()), info.T())
     np.testing.assert_allclose(ray_at_height(uv, pv[:, 2], info), pv, atol=1e-12)
 
 

@@ -9,7 +9,7 @@ from rowpilot import sim
 from rowpilot.evals.common import ROWS_AUTO, ROWS_RIGS
 from rowpilot.evals.rows import score_frame
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 
 

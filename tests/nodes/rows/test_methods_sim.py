@@ -5,7 +5,7 @@ import pytest
 from rowpilot import sim
 from rowpilot.evals.rows import score_frame
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 
 pytestmark = pytest.mark.slow  # each renders a simulated field (~10 s on a loaded 2-core machine)

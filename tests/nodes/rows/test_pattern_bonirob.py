@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 from rowpilot.nodes.rows.pattern import detect_pattern
 

@@ -58,7 +58,7 @@ def test_same_maximum_and_ties_on_random_maps(seed, score):
 
 def test_same_maximum_on_simulated_fields():
     from rowpilot import sim
-    from rowpilot.nodes.rows.geometry import Camera
+    from rowpilot.geometry import Camera
 
     for kind, rig, k in (("beet", "seed004", 3), ("cotton", "seed000", 3), ("soybean", "seed002", 2)):
         field = sim.make_field(kind, seed=1)

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from rowpilot import sim
-from rowpilot.nodes.rows.geometry import Camera, Row, summarise
+from rowpilot.geometry import Camera
+from rowpilot.nodes.rows.geometry import Row, summarise
 from rowpilot.nodes.rows.node import seen_x_m, to_message
 from rowpilot.nodes.rows.params import RowsParams
 
