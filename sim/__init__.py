@@ -13,4 +13,4 @@ from rowpilot.sim.truth import truth, visible_bolls  # noqa: F401
 from rowpilot.sim.vehicle import VehicleParams, VehicleState, step, turning_radius_m, antenna_position, antenna_velocity  # noqa: F401
 from rowpilot.sim.gnss import GnssParams, GnssState, Degradation, PtyPort, epoch as gnss_epoch  # noqa: F401
 from rowpilot.sim.clock import SimClock  # noqa: F401
-from rowpilot.sim.geo import enu_to_geodetic, geodetic_to_enu  # noqa: F401
+from rowpilot.geodesy import enu_to_geodetic, geodetic_to_enu  # noqa: F401

@@ -174,7 +174,7 @@ def epoch(state: GnssState, t_ns: int, antenna_enu_m, velocity_enu_mps, yaw_rad:
     antenna_enu_m: true (e, n, u) of the antenna in the field frame; velocity_enu_mps: (ve, vn);
     yaw_rad: vehicle yaw (ENU, from east, CCW) for HDT; datum: (lat0_deg, lon0_deg, alt0_m).
     """
-    from rowpilot.sim.geo import enu_to_geodetic, yaw_to_heading_deg
+    from rowpilot.geodesy import enu_to_geodetic, yaw_to_heading_deg
 
     start = state.start_ns if state.start_ns is not None else int(t_ns)
     t_s = (int(t_ns) - start) * 1e-9

@@ -16,7 +16,7 @@ import numpy as np
 from rowpilot.messages.sim import Truth, TruthBoll, TruthRow
 from rowpilot.sim.camera import CameraRig
 from rowpilot.sim.field import Field
-from rowpilot.sim.geo import enu_to_geodetic, yaw_to_heading_deg
+from rowpilot.geodesy import enu_to_geodetic, yaw_to_heading_deg
 from rowpilot.sim.render import as_pose, renderer_for
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from rowpilot.errors import ConfigError
 from rowpilot.messages.gnss import QUALITIES
 from rowpilot.nodes.fuser import adaptive, ekf, model
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
 from rowpilot.nodes.fuser.params import FuserParams
 

@@ -14,7 +14,7 @@ import numpy as np
 from rowpilot.errors import ConfigError
 from rowpilot.messages.state import State
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams as Params
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rowpilot.nodes.fuser import adaptive, ekf, fuser, model
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 

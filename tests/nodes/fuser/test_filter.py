@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import chi2
 
 from rowpilot.nodes.fuser import ekf, fuser, model
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.params import FuserParams
 
 DATUM = Datum(31.4667, -83.5167, 110.0)

@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.params import FuserParams
 
 DATUM = Datum(49.4447, 7.7517, 240.0)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rowpilot.nodes.fuser import model
-from rowpilot.nodes.fuser.geodesy import A_M, E2, Datum
+from rowpilot.geodesy import A_M, E2, Datum
 
 
 def numeric_jacobian(fun, x, eps=1e-6):
