@@ -28,7 +28,7 @@ import numpy as np
 
 from rowpilot.evals.common import ROWS_AUTO, ROWS_RIGS
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.params import METHODS, PATTERN_ALGORITHMS, RowsParams
 
 KINDS = ("cotton", "soybean", "beet")
