@@ -63,7 +63,7 @@ from rowpilot.drivers.gnss.source import to_message as fix_to_message
 from rowpilot.drivers.steer import protocol
 from rowpilot.evals.common import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, gnss_obs, gnss_params_for
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 from rowpilot.nodes.pilot import pilot
@@ -138,7 +138,7 @@ class RowsDetectorVision:
     """The rows detector on frames rendered at the vehicle's true pose (module docstring)."""
 
     def __init__(self, fld, sc: Scenario):
-        from rowpilot.nodes.rows.geometry import Camera
+        from rowpilot.geometry import Camera
         from rowpilot.sim import Renderer, rig_preset
 
         self.rig = rig_preset("seed000", *sc.image_size)
@@ -184,7 +184,7 @@ def run(sc: Scenario, fuser_params: FuserParams | None = None, pilot_params: Pil
     from rowpilot.sim import gnss as simgnss
     from rowpilot.sim import vehicle as simveh
     from rowpilot.sim.field import make_field
-    from rowpilot.sim.geo import enu_to_geodetic
+    from rowpilot.geodesy import enu_to_geodetic
 
     fld = field or make_field("cotton", sc.seed, difficulty=sc.difficulty, row_length_m=sc.length_m + 20.0)
     spacing = float(fld.row_spacing_m)
