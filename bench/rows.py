@@ -18,7 +18,7 @@ import numpy as np
 
 from rowpilot.evals.common import ROWS_AUTO
 from rowpilot.nodes.rows.detect import detect
-from rowpilot.nodes.rows.geometry import Camera
+from rowpilot.geometry import Camera
 from rowpilot.nodes.rows.params import RowsParams
 from rowpilot.nodes.rows.pattern import feature_map_colour, pattern_hough, pattern_hough_exhaustive, segment_colour
 from rowpilot.sim import make_field, render, rig_preset, truth
