@@ -573,7 +573,7 @@ def per_frame_function(name: str, info):
     """The node's per-frame work as its node.py calls it, on (rgb, depth, stamp_ns)."""
     if name == "rows":
         from rowpilot.nodes.rows.detect import detect
-        from rowpilot.nodes.rows.geometry import Camera
+        from rowpilot.geometry import Camera
         from rowpilot.nodes.rows.params import RowsParams
 
         p, cam = RowsParams(**graph_params("rows")), Camera.from_info(info)
