@@ -42,7 +42,7 @@ from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.common import Health
 from rowpilot.messages.gnss import Fix
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 
