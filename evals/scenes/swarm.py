@@ -30,7 +30,7 @@ def line_y_m(k: int, n: int, field) -> float:
 
 def ab_line_y_m(field) -> float:
     """Field-frame y of the AB line (it runs east at the latitude of A)."""
-    from rowpilot.sim.geo import geodetic_to_enu
+    from rowpilot.geodesy import geodetic_to_enu
 
     p = field.params
     _, y, _ = geodetic_to_enu(AB["ab_a_lat_deg"], AB["ab_a_lon_deg"], 0.0, p.lat0_deg, p.lon0_deg, p.alt0_m)
