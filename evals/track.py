@@ -73,7 +73,7 @@ class Track:
 
 def load(path: str) -> Track:
     from rowpilot.drivers.gnss import pos
-    from rowpilot.nodes.fuser.geodesy import Datum
+    from rowpilot.geodesy import Datum
 
     fixes = [f for batch, _ in pos.file_epochs(path) for f in batch if f.lat_deg is not None and f.time_ns]
     if len(fixes) < 100:
