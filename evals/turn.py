@@ -44,7 +44,7 @@ from rowpilot.drivers.gnss.source import to_message as fix_to_message
 from rowpilot.drivers.steer import protocol
 from rowpilot.evals.common import GNSS_HZ, NS, PHYSICS_HZ, PILOT_HZ, VisionModel, gnss_obs, gnss_params_for
 from rowpilot.nodes.fuser import fuser
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.node import to_message as state_message
 from rowpilot.nodes.fuser.params import FuserParams
@@ -101,7 +101,7 @@ def run_turn(sc: TurnScenario, fuser_params: FuserParams | None = None,
     from rowpilot.sim import render
     from rowpilot.sim import vehicle as simveh
     from rowpilot.sim.field import make_field
-    from rowpilot.sim.geo import enu_to_geodetic
+    from rowpilot.geodesy import enu_to_geodetic
 
     if sc.field not in ("soybean", "cotton"):
         raise ValueError(f"field: expected 'soybean' or 'cotton', found {sc.field!r}")
