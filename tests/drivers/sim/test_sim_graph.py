@@ -9,7 +9,7 @@ import math
 import pytest
 
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.sim.geo import geodetic_to_enu
+from rowpilot.geodesy import geodetic_to_enu
 from rowpilot.sim.world import field_from
 from rowpilot.testing import BusProbe, launch_graph
 
