@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rowpilot.evals import track
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 
 SPACING_M = 1.9
 SPEED = 1.8
