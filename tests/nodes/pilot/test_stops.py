@@ -10,7 +10,7 @@ from rowpilot.errors import ConfigError
 from rowpilot.nodes.pilot import boundary, pilot
 from rowpilot.nodes.pilot.params import PilotParams
 from rowpilot.sim import vehicle
-from rowpilot.sim.geo import enu_to_geodetic, geodetic_to_enu
+from rowpilot.geodesy import enu_to_geodetic, geodetic_to_enu
 
 LAT0, LON0 = 31.4667, -83.5167  # the default graph's field datum
 
@@ -38,7 +38,7 @@ def test_the_boundary_from_params_and_from_geojson_is_the_same_polygon_in_metres
         {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [coords]}}]}))
     b = boundary.load((), str(path))
     assert np.allclose(a.xy, b.xy) and len(b.xy) == 4
-    # metres against rowpilot.sim.geo's own tangent plane (the datum is vertex 0 here)
+    # metres against the simulator's own tangent plane (rowpilot.geodesy.geodetic_to_enu) (the datum is vertex 0 here)
     e, n, _ = geodetic_to_enu(ring[2][0], ring[2][1], 0.0, ring[0][0], ring[0][1], 0.0)
     assert a.xy[2] == pytest.approx([float(e), float(n)], abs=1e-3)
     assert boundary.load((), "") is None
