@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rowpilot.nodes.fuser import fuser, model
-from rowpilot.nodes.fuser.geodesy import Datum
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.guidance import GuidanceLine
 from rowpilot.nodes.fuser.params import FuserParams
 from rowpilot.nodes.pilot import pilot
