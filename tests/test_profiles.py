@@ -61,7 +61,7 @@ def test_the_vehicle_mirror_stops_at_the_row_end_it_cannot_see_to_turn(tmp_path)
 def test_the_vehicle_mirror_stops_before_the_field_boundary(tmp_path):
     """vehicle-sim with a boundary (WGS84, from --set) across the rows 6 m before their end: the rover
     set off 14 m before the end stops (reason boundary) with its front inside, never across."""
-    from rowpilot.sim.geo import enu_to_geodetic
+    from rowpilot.geodesy import enu_to_geodetic
 
     fld = make_field("cotton", seed=0)
     end, p = fld.headland_x_m, fld.params
