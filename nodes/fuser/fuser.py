@@ -22,104 +22,23 @@ Readings of issue #8 and departures:
 * A GNSS fix the gate refuses `gnss_reset_after` times in a row re-initialises the position (the
   filter had diverged, or the receiver jumped to a new fix): a long RTK outage must not lock out
   the return of RTK.
-* Headland turns (issue 9): the pilot counts the turns it has finished in its commands
-  (`SteerCmd.turns`). When that count goes up the fuser follows the row nearest to its estimate
-  (after a turn into the next row: the adjacent row, +-row_spacing_m on the side the path ended
-  on, which the sticky `row_switch_m` would otherwise refuse) in the vehicle's direction of travel:
-  a rover that came back the other way gets the line reversed (`direction` -1), so xte (+ = left of
-  the line as driven) and the heading error are its own again, and the vision offsets, measured to
-  the left of the line, change sign with it (`end_turn`).
+* Which row is followed, and the line published to the pilot: follow.py.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from rowpilot.errors import ConfigError
-from rowpilot.messages.gnss import QUALITIES
-from rowpilot.nodes.fuser import adaptive, ekf, model
 from rowpilot.geodesy import Datum
+from rowpilot.messages.gnss import QUALITIES
+from rowpilot.nodes.fuser import adaptive, ekf, follow, model
 from rowpilot.nodes.fuser.guidance import GuidanceLine, fit_first_pass
 from rowpilot.nodes.fuser.params import FuserParams
-
+from rowpilot.nodes.fuser.state import CommandObs, FuserState, GnssObs, LineObs, counted, used_at  # noqa: F401 (fuser.GnssObs ...: the API)
 AIDS = ("hdt", "cog", "sog")  # the receiver's 1-D measurements with adapted noise (gnss_aid_noise)
-
-
-@dataclass(frozen=True)
-class GnssObs:
-    """One GNSS epoch (rowpilot.messages.gnss.Fix's fields). Angles in the compass convention."""
-
-    stamp_ns: int
-    lat_deg: float
-    lon_deg: float
-    quality: str  # one of QUALITIES
-    alt_m: float | None = None
-    sigma_east_m: float | None = None  # GST
-    sigma_north_m: float | None = None
-    speed_mps: float | None = None  # speed over ground (RMC/VTG)
-    course_rad: float | None = None  # course over ground, clockwise from true north
-    heading_rad: float | None = None  # HDT/THS, clockwise from true north
-
-
-@dataclass(frozen=True)
-class LineObs:
-    """A line (row centre or crop edge) seen by the camera, in the vehicle frame at stamp_ns."""
-
-    stamp_ns: int
-    source: str  # "rows" | "edge"
-    lateral_offset_m: float  # y (left +) where the line crosses the vehicle's x axis
-    heading_rad: float  # the line's direction relative to the vehicle's x axis, counter-clockwise +
-    confidence: float  # in [0, 1]
-    seen_x_m: float = 0.0  # where ahead the camera saw it (RowsMsg.seen_x_m); 0: at the axle
-
-
-@dataclass(frozen=True)
-class CommandObs:
-    stamp_ns: int
-    speed_mps: float
-    curvature_1pm: float  # + = turning left
-    turns: int | None = None  # headland turns the pilot has finished (SteerCmd.turns); None: not counted
-    mode: str = ""  # the pilot's mode (SteerCmd.mode): "headland" holds the rows' states (_predict_params)
-
-
-@dataclass(frozen=True)
-class FuserState:
-    datum: Datum | None = None
-    est: ekf.Estimate | None = None
-    line: GuidanceLine | None = None
-    first_pass: tuple = ()  # RTK-fixed positions (x, y) collected towards a first-pass line
-    command: CommandObs | None = None
-    last_fix_xy: tuple | None = None  # for the yaw initialisation from displacement
-    yaw_known: bool = False
-    gnss_rejects: int = 0
-    yaw_rejects: int = 0  # consecutive refused HDT / COG yaws (a run of them re-initialises the yaw)
-    gnss_refused_from: tuple | None = None  # (x, y, stamp_ns) of the first fix of the current run of refused fixes
-    gnss_quality: str = "none"
-    gnss_error: tuple = (0.0, math.inf)  # (sigma_m, tau_s) of the GNSS error process in force
-    row: int | None = None  # the row being followed (sticky; see _follow_row)
-    direction: int = 1  # +1: along the guidance line's direction; -1: the other way (after a headland turn)
-    turns_seen: int | None = None  # the pilot's turn count last seen (None: no counted command yet)
-    rows_seen: bool = False  # follow "rows" / "edge": a line of the followed source has been fused (until then the guidance line is followed)
-    follow_offset_m: float = 0.0  # follow "rows": the offset of the followed line from the guidance line, as published
-    follow_stamp_ns: int | None = None  # ... and when it was last moved (towards b_rows + w_rows, follow_max_slope)
-    used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
-    noise_windows: dict = field(default_factory=dict)  # adaptive noise: "rows" / "edge" / "hdt" / "cog" / "sog" -> innovation window (adaptive.py)
-    vision_refused: dict = field(default_factory=dict)  # vision source -> (n, 10) its current run of refused lines
-    counters: dict = field(default_factory=dict)
-
-
-def _count(st: FuserState, name: str, n: int = 1) -> dict:
-    c = dict(st.counters)
-    c[name] = c.get(name, 0) + n
-    return c
-
-
-def _used(st: FuserState, source: str, stamp_ns: int) -> tuple:
-    d = dict(st.used)
-    d[source] = max(stamp_ns, d.get(source, 0))
-    return tuple(sorted(d.items()))
 
 
 def empty(params: FuserParams) -> FuserState:
@@ -214,56 +133,25 @@ def _predict_params(st: FuserState, params: FuserParams) -> FuserParams:
 
 def on_command(st: FuserState, cmd: CommandObs, params: FuserParams) -> FuserState:
     """A steering command: predict up to it with the old one, then use it as the model's input.
-    A command whose turn count has gone up since the last one ends a headland turn (`end_turn`)."""
+    A command whose turn count has gone up since the last one ends a headland turn (`follow.end_turn`)."""
     st = at(st, cmd.stamp_ns, params)
     if cmd.turns is not None:
         if st.turns_seen is not None and cmd.turns > st.turns_seen:
-            st = end_turn(st, params)
+            st = follow.end_turn(st, params)
         st = replace(st, turns_seen=cmd.turns)
-    return _advance_follow(replace(st, command=cmd), params)
-
-
-def end_turn(st: FuserState, params: FuserParams) -> FuserState:
-    """A headland turn is done: follow the row nearest to the estimate, in the direction the vehicle
-    now drives. When the direction flips, the vision offsets (left of the line as driven) flip sign
-    with it. Counted as `turns` (and `direction_flips`)."""
-    if st.line is None or st.est is None:
-        return replace(st, counters=_count(st, "turns"))
-    x = st.est.x
-    _, yaw0 = st.line.tangent(x[:2])
-    direction = 1 if math.cos(float(x[model.PSI]) - yaw0) >= 0.0 else -1
-    counters = _count(st, "turns")
-    est = st.est
-    if direction != st.direction:
-        J = np.ones(model.NX)
-        J[[model.B_ROWS, model.B_EDGE, model.W_ROWS]] = -1.0  # the rows' angle to the line: unchanged
-        est = replace(est, x=est.x * J, P=est.P * np.outer(J, J))
-        # the offsets (and so the refused lines' innovations) change sign: a run of refused lines
-        # collected before the turn is no evidence after it
-        # the vision innovation windows likewise (their lateral innovations change sign)
-        windows = {k: v for k, v in st.noise_windows.items() if k not in ("rows", "edge")}
-        st = replace(st, counters=counters, follow_offset_m=-st.follow_offset_m, vision_refused={},
-                     noise_windows=windows)
-        counters = _count(st, "direction_flips")
-    return replace(st, est=est, row=st.line.nearest_row(x[:2]), direction=direction, counters=counters)
-
-
-def _row_line(st: FuserState, k: int, p_xy) -> tuple[np.ndarray, float]:
-    """Row k near p as a straight line (a point on it, its direction as driven)."""
-    origin, yaw = st.line.row_line(k, p_xy)
-    return origin, (float(yaw) if st.direction > 0 else float(model.wrap(yaw + math.pi)))
+    return follow.advance_follow(replace(st, command=cmd), params)
 
 
 def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserState, list]:
     """Apply one GNSS epoch. Returns (state, [(name, UpdateResult), ...])."""
     results: list = []
     if obs.quality not in QUALITIES:  # bad input is counted, never fatal
-        return replace(st, counters=_count(st, "gnss_bad_quality")), results
+        return replace(st, counters=counted(st, "gnss_bad_quality")), results
     em = gnss_error_model(obs, params)
     if em is None or not (math.isfinite(obs.lat_deg) and math.isfinite(obs.lon_deg)):
-        return replace(st, counters=_count(st, "gnss_no_fix")), results
+        return replace(st, counters=counted(st, "gnss_no_fix")), results
     if not (abs(obs.lat_deg) <= 90.0 and abs(obs.lon_deg) <= 180.0):  # never a datum nor a start (issue 20)
-        return replace(st, counters=_count(st, "gnss_implausible")), results
+        return replace(st, counters=counted(st, "gnss_implausible")), results
     sigma, sigma_g, tau_g = em
     datum = st.datum or Datum(obs.lat_deg, obs.lon_deg, obs.alt_m if obs.alt_m is not None else 0.0)
     if st.est is not None:
@@ -279,9 +167,9 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             P[g, g] = sigma_g**2
             windows = {k: v for k, v in st.noise_windows.items() if k not in AIDS}  # a new solution, new noise
             st = replace(st, est=replace(st.est, x=x, P=P), noise_windows=windows,
-                         counters=_count(st, "gnss_quality_changes"))
+                         counters=counted(st, "gnss_quality_changes"))
     st = replace(st, datum=datum, gnss_quality=obs.quality, gnss_error=(sigma_g, tau_g))
-    marks = _follow_marks(st, params)  # follow "rows": the shift this epoch's corrections share is carried
+    marks = follow.follow_marks(st, params)  # follow "rows": the shift this epoch's corrections share is carried
     e, n, _ = datum.to_enu(obs.lat_deg, obs.lon_deg)
     z = np.array([float(e), float(n)])
     lever = (params.antenna_x_m, params.antenna_y_m)
@@ -300,16 +188,16 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
                                    sigma_wr=ekf.wander_sigma_m(params), sigma_ar=params.rows_angle_sigma_rad)
         est = replace(est, x=_lever_corrected(est.x, z, lever))
         st = replace(st, est=est, last_fix_xy=(z[0], z[1]), yaw_known=known,
-                     used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
+                     used=used_at(st, f"gnss:{obs.quality}", obs.stamp_ns))
         return st, results
     est, res = ekf.update_gnss(st.est, z, sigma, lever, params.gnss_gate_prob)
     results.append(("gnss", res))
     if res.accepted:
-        st = replace(st, est=est, gnss_rejects=0, used=_used(st, f"gnss:{obs.quality}", obs.stamp_ns))
+        st = replace(st, est=est, gnss_rejects=0, used=used_at(st, f"gnss:{obs.quality}", obs.stamp_ns))
     else:
         rejects = st.gnss_rejects + 1
         refused_from = st.gnss_refused_from if rejects > 1 and st.gnss_refused_from else (z[0], z[1], obs.stamp_ns)
-        st = replace(st, gnss_rejects=rejects, gnss_refused_from=refused_from, counters=_count(st, "gnss_gated"))
+        st = replace(st, gnss_rejects=rejects, gnss_refused_from=refused_from, counters=counted(st, "gnss_gated"))
         if rejects >= params.gnss_reset_after:
             x = _lever_corrected(st.est.x.copy(), z, lever)
             x[[model.G_E, model.G_N]] = 0.0
@@ -327,25 +215,25 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             P[model.G_E, model.G_E] = P[model.G_N, model.G_N] = sigma_g**2
             P[0, model.G_E] = P[model.G_E, 0] = P[1, model.G_N] = P[model.G_N, 1] = -sigma_g**2
             st = replace(st, est=replace(st.est, x=x, P=P), gnss_rejects=0,
-                         counters=_count(st, "gnss_resets"))
+                         counters=counted(st, "gnss_resets"))
     # yaw: HDT / COG, or from displacement until one of them has been seen
     if yaw_obs is not None:
         name = "hdt" if obs.heading_rad is not None else "cog"
         if not st.yaw_known:
             x, P = _yaw_set(st.est.x.copy(), st.est.P.copy(), *yaw_obs)
-            st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True, used=_used(st, name, obs.stamp_ns))
+            st = replace(st, est=replace(st.est, x=x, P=P), yaw_known=True, used=used_at(st, name, obs.stamp_ns))
         else:
             st, est, res = _aid_update(st, name, ekf.update_yaw, yaw_obs[0], yaw_obs[1], params)
             results.append((name, res))
             if res.accepted:
-                st = replace(st, est=est, yaw_rejects=0, used=_used(st, name, obs.stamp_ns))
+                st = replace(st, est=est, yaw_rejects=0, used=used_at(st, name, obs.stamp_ns))
             elif st.yaw_rejects + 1 >= params.gnss_reset_after:
                 # the receiver has said another heading gnss_reset_after times running: the yaw is
                 # what is wrong (a prediction held too sure through a gap with no command, the
                 # vehicle turned meanwhile), as the position reset above does for the fix
                 x, P = _yaw_set(st.est.x.copy(), st.est.P.copy(), *yaw_obs)
                 st = replace(st, est=replace(st.est, x=x, P=P), yaw_rejects=0,
-                             counters=_count(st, "yaw_resets"), used=_used(st, name, obs.stamp_ns))
+                             counters=counted(st, "yaw_resets"), used=used_at(st, name, obs.stamp_ns))
             else:
                 st = replace(st, yaw_rejects=st.yaw_rejects + 1)
     elif not st.yaw_known and st.last_fix_xy is not None:
@@ -365,7 +253,7 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
         results.append(("sog", res))
         if res.accepted:
             st = replace(st, est=est)
-    st = _follow_row(st, params)
+    st = follow.follow_row(st, params)
     # first-pass guidance line
     if st.line is None and params.guidance == "first-pass" and obs.quality == "rtk-fixed":
         track = st.first_pass + ((float(st.est.x[0]), float(st.est.x[1])),)
@@ -374,12 +262,12 @@ def on_gnss(st: FuserState, obs: GnssObs, params: FuserParams) -> tuple[FuserSta
             line = fit_first_pass(arr, params.row_spacing_m, params.first_pass_max_rms_m)
             if line is None:
                 track = track[len(track) // 2:]  # not straight: keep the newer half and drive on
-                st = replace(st, counters=_count(st, "first_pass_not_straight"))
+                st = replace(st, counters=counted(st, "first_pass_not_straight"))
             else:
                 st = replace(st, line=line)
                 track = ()
         st = replace(st, first_pass=track)
-    return _advance_follow(_carry_follow(st, marks, params), params), results
+    return follow.advance_follow(follow.carry_follow(st, marks, params), params), results
 
 
 def _yaw_set(x: np.ndarray, P: np.ndarray, yaw: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -414,49 +302,6 @@ def _motion_from_refused(x: np.ndarray, P: np.ndarray, first, z: np.ndarray, sta
     if model.PSI in idx:
         P[model.PSI, model.PSI] = (2.0 * sigma_m / dist) ** 2 + 0.01
     return x, P
-
-
-def _follow_marks(st: FuserState, params: FuserParams) -> tuple[float, float] | None:
-    """follow "rows" (follow_carry "common"), before an update: (the rows' offset from the guidance
-    line, the vehicle's), both as driven; None when nothing is carried."""
-    if params.follow_carry != "common" or params.follow == "line" or not st.rows_seen or st.est is None \
-            or st.line is None:
-        return None
-    return _follow_target(st, params)[0], st.direction * st.line.offset_of(st.est.x[:2])
-
-
-def _carry_follow(st: FuserState, marks: tuple[float, float] | None, params: FuserParams) -> FuserState:
-    """follow "rows", after an update: the part of the rows' offset change that the vehicle's
-    position shares (same sign, the smaller of the two) moves the published offset at once. A fix
-    or a line that moves the position and, through the correlation vision built, the rows with it
-    re-expresses the same row in corrected coordinates: the distance to it is unchanged, and
-    rate-limiting that shift (follow_max_slope, meant for vision locking on, when the rows move and
-    the vehicle does not) made the published xte step by the position's correction, 2.4 cm when
-    RTK came back after an outage. Only what changes the distance to the row is rate-limited."""
-    if marks is None or st.est is None:
-        return st
-    now = _follow_marks(st, params)
-    if now is None:
-        return st
-    d_rows, d_vehicle = now[0] - marks[0], now[1] - marks[1]
-    if d_rows * d_vehicle <= 0.0:
-        return st
-    common = math.copysign(min(abs(d_rows), abs(d_vehicle)), d_rows)
-    m = params.follow_max_offset_m
-    return replace(st, follow_offset_m=float(np.clip(st.follow_offset_m + common, -m, m)))
-
-
-def _follow_row(st: FuserState, params: FuserParams) -> FuserState:
-    """Keep following the same row while the estimate stays within `row_switch_m` of it: a position
-    that wanders in an RTK outage must not hand the pilot the neighbouring row."""
-    if st.line is None or st.est is None:
-        return st
-    k_near = st.line.nearest_row(st.est.x[:2])
-    if st.row is None:
-        return replace(st, row=k_near)
-    if abs(st.line.offset_of(st.est.x[:2]) - st.row * st.line.spacing_m) > params.row_switch_m:
-        return replace(st, row=k_near, counters=_count(st, "row_switches"))
-    return st
 
 
 def _aid_update(st: FuserState, name: str, update, value: float, sigma: float, params: FuserParams):
@@ -506,36 +351,36 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     if (obs.source == "rows" and not params.use_rows) or (obs.source == "edge" and not params.use_edge):
         return st, None
     if st.est is None or st.line is None:
-        return replace(st, counters=_count(st, f"{obs.source}_no_line")), None
+        return replace(st, counters=counted(st, f"{obs.source}_no_line")), None
     if not (abs(obs.lateral_offset_m) <= params.vision_max_offset_m and math.isfinite(obs.heading_rad)
             and math.isfinite(obs.seen_x_m)):
         # not a line a camera saw: never fused, nor in the noise windows or a refused run
-        return replace(st, counters=_count(st, f"{obs.source}_implausible")), None
+        return replace(st, counters=counted(st, f"{obs.source}_implausible")), None
     if not (obs.confidence >= params.vision_min_confidence):
-        return replace(st, counters=_count(st, f"{obs.source}_low_confidence")), None
+        return replace(st, counters=counted(st, f"{obs.source}_low_confidence")), None
     st = at(st, obs.stamp_ns, params)
     obs = _shift_to(obs, st.est)
-    _, yaw_k = _row_line(st, 0, st.est.x[:2])
+    _, yaw_k = follow.row_line(st, 0, st.est.x[:2])
     if abs(float(model.wrap(st.est.x[model.PSI] - yaw_k))) > params.vision_max_angle_rad:
         # across or against the followed line (in a headland turn, or back in the rows before the
         # pilot has counted the turn): a line's angle is known only modulo pi, and fused here it
         # would turn the rows' angle a_rows by up to pi (it did: 2.85 rad, and the pass after the
         # turn was followed 39 cm off). Not fused, not in the noise windows nor a refused run.
-        return replace(st, counters=_count(st, f"{obs.source}_off_heading")), None
-    marks = _follow_marks(st, params) if obs.source == params.follow else None
+        return replace(st, counters=counted(st, f"{obs.source}_off_heading")), None
+    marks = follow.follow_marks(st, params) if obs.source == params.follow else None
     line = st.line
     bias_index = model.B_ROWS if obs.source == "rows" else model.B_EDGE
-    follow_rows = _followed(params)
+    follow_rows = follow.followed_index(params)
     x = st.est.x
     k = 0
     if line.spacing_m > 0.0:
         # the row (rows) or pass (edge) whose predicted line is nearest to the one observed; offsets
         # as driven (direction -1: the line's left is the vehicle's right), rows counted as mapped
-        _, yaw0 = _row_line(st, 0, x[:2])
+        _, yaw0 = follow.row_line(st, 0, x[:2])
         phi = model.wrap(yaw0 - x[model.PSI])
         d0 = st.direction * line.offset_of(x[:2]) - model._row_offset(x, bias_index, follow_rows)[0]
         k = st.direction * int(np.round((d0 + obs.lateral_offset_m * math.cos(phi)) / line.spacing_m))
-    origin, yaw = _row_line(st, k, x[:2])
+    origin, yaw = follow.row_line(st, k, x[:2])
     scale = 1.0 / math.sqrt(max(obs.confidence, 1e-6))
     sy, sphi = params.sigma_vision_lateral_m * scale, params.sigma_vision_heading_rad * scale
     seen_x = _seen_x(obs, params)
@@ -549,35 +394,11 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
                           f"expected 'adaptive' or 'fixed', found {params.vision_noise!r}")
     if res.accepted:
         if obs.source == "rows":
-            est = _wrap_rows_offset(est, line.spacing_m, follow_rows)
-        st = replace(st, est=est, used=_used(st, obs.source, obs.stamp_ns),
+            est = follow.wrap_rows_offset(est, line.spacing_m, follow_rows)
+        st = replace(st, est=est, used=used_at(st, obs.source, obs.stamp_ns),
                      rows_seen=st.rows_seen or obs.source == params.follow)
-        return _advance_follow(_carry_follow(st, marks, params), params), res
-    return replace(st, counters=_count(st, f"{obs.source}_gated")), res
-
-
-def _followed(params: FuserParams):
-    """The bias index of the followed source (its line carries the wander and angle states, model.py):
-    B_ROWS with follow "rows", B_EDGE with "edge", False with "line"."""
-    return {"rows": model.B_ROWS, "edge": model.B_EDGE}.get(params.follow, False)
-
-
-def _wrap_rows_offset(est: ekf.Estimate, spacing_m: float, follow_rows) -> ekf.Estimate:
-    """The rows' offset state (b_rows, + w_rows with follow "rows") brought within half a row
-    spacing of the guidance row by whole spacings taken off b_rows. The rows repeat every spacing
-    and a line is associated with the nearest of them, so the filter is the same either way; but
-    the published offset is limited to follow_max_offset_m, and an offset that had slid by whole
-    rows (8.2 m = 9 rows, after a wrongly fused line turned a_rows by 2.6 rad before a headland
-    turn's flip) was published as the limit: the next pass followed 0.25 m off its row centre."""
-    if spacing_m <= 0.0:
-        return est
-    off = float(model._row_offset(est.x, model.B_ROWS, follow_rows)[0])
-    n = round(off / spacing_m)
-    if n == 0:
-        return est
-    x = est.x.copy()
-    x[model.B_ROWS] -= n * spacing_m
-    return replace(est, x=x)
+        return follow.advance_follow(follow.carry_follow(st, marks, params), params), res
+    return replace(st, counters=counted(st, f"{obs.source}_gated")), res
 
 
 def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, origin, yaw, bias_index,
@@ -588,7 +409,7 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
     each other inflates the covariance of the states the line sees, and the line is tried again.
     Returns (state with the windows, estimate, UpdateResult)."""
     src = obs.source
-    follow_rows = _followed(params)
+    follow_rows = follow.followed_index(params)
     ly, lphi = adaptive.noise_factors(st.noise_windows.get(src), params.vision_noise_max_scale,
                                       params.noise_min_samples)
     sy2, sphi2 = sy * sy * ly, sphi * sphi * lphi
@@ -617,7 +438,7 @@ def _adaptive_line_update(st: FuserState, obs: LineObs, sy: float, sphi: float, 
         idx += [model.W_ROWS, model.A_ROWS]
     opened = replace(st.est, P=adaptive.inflate(st.est.P, idx, alpha))
     refused.pop(src, None)
-    st = replace(st, est=opened, vision_refused=refused, counters=_count(st, f"{src}_reacquired"))
+    st = replace(st, est=opened, vision_refused=refused, counters=counted(st, f"{src}_reacquired"))
     est, res = ekf.update_line(opened, *args)
     return st, est, res
 
@@ -651,51 +472,6 @@ def _shift_to(obs: LineObs, est: ekf.Estimate) -> LineObs:
     seen_x = c * (obs.seen_x_m - tx) + s * (obs.lateral_offset_m + math.tan(obs.heading_rad) * obs.seen_x_m - ty)
     return replace(obs, stamp_ns=est.stamp_ns, lateral_offset_m=y0, heading_rad=phi,
                    seen_x_m=seen_x if obs.seen_x_m else 0.0)
-
-
-def _follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
-    """(offset m, angle rad) of the crop row centre from the guidance line, as driven, by the
-    filter: (b_rows + w_rows, a_rows) with follow "rows" once a rows line has been fused, else (0, 0);
-    the offset within +-follow_max_offset_m of the line, widened (follow_carry "common") by twice the
-    position's 1-sigma across it: in an outage the line itself is only known that well, and a
-    limit narrower than that would hold the rover off the rows it sees by the position's error
-    (and hand the pilot a step when RTK came back)."""
-    if params.follow == "line" or not st.rows_seen or st.est is None:
-        return 0.0, 0.0
-    x = st.est.x
-    m = params.follow_max_offset_m
-    if params.follow_carry == "common" and st.line is not None:
-        _, yaw = st.line.tangent(x[:2])
-        n = np.array([-math.sin(yaw), math.cos(yaw)])
-        m += 2.0 * math.sqrt(max(float(n @ st.est.P[:2, :2] @ n), 0.0))
-    b = _followed(params)
-    # follow "edge": the line edge_offset_m beside the edge (the working width), as driven
-    off = x[b] + x[model.W_ROWS] - (st.direction * params.edge_offset_m if b == model.B_EDGE else 0.0)
-    return float(np.clip(off, -m, m)), float(x[model.A_ROWS])
-
-
-def _follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:
-    """The followed line's offset at stamp_ns: the published one moved towards the filter's row
-    offset by at most follow_max_slope x the distance driven since (at least 0.2 m/s), so the
-    xte the pilot steers by never jumps when vision comes back or first locks on."""
-    target, _ = _follow_target(st, params)
-    if st.follow_stamp_ns is None or st.est is None:
-        return st.follow_offset_m
-    dt = max(0.0, (stamp_ns - st.follow_stamp_ns) * 1e-9)
-    step = params.follow_max_slope * max(abs(float(st.est.x[model.V])), 0.2) * dt
-    return float(st.follow_offset_m + np.clip(target - st.follow_offset_m, -step, step))
-
-
-def _advance_follow(st: FuserState, params: FuserParams) -> FuserState:
-    """Move the published offset towards the filter's (see _follow_offset) up to the estimate's time."""
-    if params.follow == "line" or st.est is None:
-        return st
-    t = st.est.stamp_ns
-    if st.follow_stamp_ns is None:
-        return replace(st, follow_stamp_ns=t)
-    if t <= st.follow_stamp_ns:
-        return st
-    return replace(st, follow_offset_m=_follow_offset(st, t, params), follow_stamp_ns=t)
 
 
 @dataclass(frozen=True)
@@ -742,7 +518,7 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
     k = 0
     if st.line is not None:
         k = st.row if st.row is not None else st.line.nearest_row(x[:2])
-        origin, yaw = _row_line(st, k, x[:2])
+        origin, yaw = follow.row_line(st, k, x[:2])
         line_xy, line_yaw = (float(origin[0]), float(origin[1])), float(yaw)
         xte = line_xte = float(model.cross_track(x, origin, line_yaw))
         n = np.array([-math.sin(line_yaw), math.cos(line_yaw)])
@@ -752,17 +528,17 @@ def output(st: FuserState, stamp_ns: int, params: FuserParams) -> Output | None:
         if params.follow != "line":
             # the crop row centre (or the line edge_offset_m beside the crop edge): the guidance
             # row shifted by the (rate-limited) offset and turned by the angle, where the vehicle is
-            off = _follow_offset(st, stamp_ns, params) if st.rows_seen else 0.0
-            ang = _follow_target(st, params)[1]
+            off = follow.follow_offset(st, stamp_ns, params) if st.rows_seen else 0.0
+            ang = follow.follow_target(st, params)[1]
             ca = math.cos(ang)
             xte = (line_xte - off) * ca
             if st.rows_seen:
                 g = np.zeros(model.NX)
                 g[:2] = n * ca
-                g[_followed(params)] = g[model.W_ROWS] = -ca
+                g[follow.followed_index(params)] = g[model.W_ROWS] = -ca
                 g[model.A_ROWS] = -(line_xte - off) * math.sin(ang)
                 sxte = float(math.sqrt(max(g @ P @ g, 0.0)))
-                iw = [_followed(params), model.W_ROWS]
+                iw = [follow.followed_index(params), model.W_ROWS]
                 row_sig = float(math.sqrt(max(P[np.ix_(iw, iw)].sum(), 0.0)))
             p_foot = x[:2] - line_xte * n  # the vehicle's foot on the guidance row
             foot = p_foot + off * n
