@@ -69,8 +69,6 @@ import math
 import os
 import select
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -81,8 +79,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-REPO = Path(__file__).resolve().parents[1]
-TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from launched import REPO, cpu_s, hub_up, stop  # noqa: E402  (bench/launched.py)
+
 FRAME_NODES = ("rows", "bolls", "edge", "headland", "recorder")   # nodes that take camera frames
 OUTPUT_OF = {"rows": "rows", "bolls": "bolls", "edge": "edge", "headland": "headland", "fuser": "state",
              "pilot": "steer/cmd"}
@@ -119,16 +118,6 @@ def launch(graph_file: Path, duration_s: float, log: Path) -> subprocess.Popen:
                              "--duration", str(duration_s)], cwd=REPO, stdout=open(log, "wb"),
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"}, start_new_session=True)
-
-
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        proc.wait(20)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
 
 
 def make_session(path: Path, seconds: float, hz: float, port: int, folder: Path) -> None:
@@ -221,27 +210,11 @@ def load_session(path: Path, max_frames: int):
 
 
 # -- the run -----------------------------------------------------------------------------------------
-def cpu_s(pid: int) -> float | None:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) * TICK_S
-
-
 def machine_busy() -> tuple[float, float]:
     """(busy, total) jiffies of the whole machine, /proc/stat."""
     f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
     idle = f[3] + f[4]
     return float(sum(f) - idle), float(sum(f))
-
-
-def hub_up(port: int) -> bool:
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-        return True
-    except OSError:
-        return False
 
 
 def run_graph(frames, fixes, rate_hz: float, seconds: float, warmup_s: float, port: int, folder: Path) -> dict:
@@ -583,7 +556,8 @@ def per_frame_function(name: str, info):
         import cv2
 
         from rowpilot.nodes.bolls.params import BollsParams
-        from rowpilot.nodes.bolls.track import TrackState, make_orb, step
+        from rowpilot.nodes.bolls.motion import make_orb
+        from rowpilot.nodes.bolls.track import TrackState, step
 
         p = BollsParams(**graph_params("bolls"))
         cv2.setRNGSeed(p.seed)
