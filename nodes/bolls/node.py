@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 
 from rowpilot.nodes.bolls.params import BollsParams as Params
-from rowpilot.nodes.bolls.track import TrackState, make_orb, step, to_message
+from rowpilot.nodes.bolls.motion import make_orb
+from rowpilot.nodes.bolls.track import TrackState, step, to_message
 
 __all__ = ["Params", "main"]
 
