@@ -41,7 +41,8 @@ import cv2
 import numpy as np
 
 from rowpilot.nodes.bolls.params import BollsParams
-from rowpilot.nodes.bolls.track import TrackState, make_orb, step
+from rowpilot.nodes.bolls.motion import make_orb
+from rowpilot.nodes.bolls.track import TrackState, step
 
 SPEEDS_KMH = (0.0, 0.64, 0.80, 1.04)      # §2.6
 MS = (5, 15)                              # §2.3, §3.2
