@@ -23,7 +23,8 @@ import numpy as np
 from rowpilot.evals.scenes import bolls as synthetic
 from rowpilot.nodes.bolls.geometry import camera_info_from_params
 from rowpilot.nodes.bolls.params import BollsParams, paper_params
-from rowpilot.nodes.bolls.track import TrackState, make_orb, step
+from rowpilot.nodes.bolls.motion import make_orb
+from rowpilot.nodes.bolls.track import TrackState, step
 
 W, H = 1280, 720
 
