@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import zenoh
 
+from rowpilot.credentials import session_entries
+
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
 
 
@@ -28,7 +30,7 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = True
     zenoh: dict = field(default_factory=dict)  # raw zenoh config entries, "path/to/key": value
-    secure: dict = field(default_factory=dict)  # credentials, TLS, access control: see rowpilot.security
+    secure: dict = field(default_factory=dict)  # credentials, TLS, access control: see rowpilot.acl
     # A node refuses (and counts, `refused_oversized`) a message bigger than this instead of putting
     # it: Zenoh drops a big put without a word where the publisher does not block (a 50 MB put
     # vanished, issue 20), and blocks a publisher that does for as long as it takes. 1 MiB is 20x
@@ -63,7 +65,7 @@ def zenoh_config(bus: BusConfig, *, hub: bool = False, user: str | None = None) 
     """A zenoh.Config for one process of the graph; `hub=True` for the launcher.
 
     With `bus.secure` the process logs in as `user` (a node: its name) and the hub is a router that
-    checks credentials: see rowpilot.security."""
+    checks credentials: see rowpilot.credentials."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(bus.mode))
     if hub:
@@ -82,8 +84,6 @@ def zenoh_config(bus: BusConfig, *, hub: bool = False, user: str | None = None) 
     conf.insert_json5("scouting/gossip/enabled", "true")
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(bus.shared_memory))
     if bus.secure:
-        from rowpilot.security import session_entries
-
         for path, value in session_entries(bus, user, hub).items():
             conf.insert_json5(path, json.dumps(value))
     for path, value in bus.zenoh.items():

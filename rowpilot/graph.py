@@ -14,7 +14,7 @@ graph may publish it.
         # cmd: [./my_rows, --fast] # any executable that speaks the same keys (spec in $ROWPILOT_NODE)
         params: {method: pattern}
         inputs: {depth: camera/depth, info: {key: camera/info, queue: latest}}
-        outputs: [rows]           # or {rows: some/other/key}
+        outputs: [rows]           # or {rows: some/other/key}, or {rows: {key: some/key, type: RowsMsg}}
         restart: on-failure       # never | on-failure | always, or {policy, max_restarts, window_s, backoff_s}
     profiles:
       vehicle:                    # --profile vehicle: per-node overrides by name (null removes a node)
@@ -33,10 +33,11 @@ import yaml
 
 from rowpilot import messages
 from rowpilot.bus import BusConfig
-from rowpilot.keys import full_key
+from rowpilot.credentials import resolve_paths
 from rowpilot.errors import ConfigError
-from rowpilot.spec import InputSpec, NodeSpec, resolve_module
+from rowpilot.keys import CLOCK, full_key
 from rowpilot.params import check_params, parse_set_value
+from rowpilot.spec import FRAME, InputSpec, NodeSpec, resolve_module, standard_type
 
 GRAPH_FIELDS = {"namespace", "clock", "bus", "nodes", "profiles", "description"}
 NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "env", "hang_timeout_s", "nice",
@@ -44,11 +45,12 @@ NODE_FIELDS = {"name", "run", "cmd", "params", "inputs", "outputs", "restart", "
 BUS_FIELDS = {"mode", "hub", "connect", "listen", "multicast_scouting", "shared_memory", "zenoh", "secure",
               "max_message_bytes"}
 INPUT_FIELDS = {"key", "queue", "depth", "type"}
+OUTPUT_FIELDS = {"key", "type"}
 RESTART_FIELDS = {"policy", "max_restarts", "window_s", "backoff_s", "backoff_max_s"}
 RESTART_POLICIES = ("never", "on-failure", "always")
 PROFILE_FIELDS = {"namespace", "clock", "bus", "nodes", "description"}
 NAME_RE = re.compile(r"^[a-z][a-z0-9_-]*$")
-RUNTIME_KEYS = ("clock",)  # published by the runtime side of sims/replays, never an unresolved input
+RUNTIME_KEYS = (CLOCK,)  # published by the runtime side of sims/replays, never an unresolved input
 
 
 class ConfigErrors(ConfigError):
@@ -166,6 +168,9 @@ class NodeDecl:
     inputs: dict[str, InputSpec]
     outputs: dict[str, str]
     restart: RestartPolicy
+    # what each output carries: its `type:`, else its key's standard type (KEY_TYPES), else None.
+    # The single source of whether a key carries frames: every input the graph wires to it follows.
+    output_types: dict[str, str | None] = field(default_factory=dict)
     env: dict[str, str] = field(default_factory=dict)
     hang_timeout_s: float = 1.5
     nice: int = 0  # process priority the launcher gives it (-20 highest .. 19; below 0 needs root / CAP_SYS_NICE)
@@ -184,6 +189,15 @@ class Graph:
 
     def node(self, name: str) -> NodeDecl:
         return next(n for n in self.nodes if n.name == name)
+
+    def key_type(self, key: str) -> str | None:
+        """What a full key carries, as the output that produces it declares (None: no node of the
+        graph produces it, or its output declares nothing)."""
+        return next((d.output_types.get(o) for d in self.nodes for o, k in d.outputs.items() if k == key), None)
+
+    def frame_keys(self) -> list[str]:
+        """The full keys that carry frames, as the outputs producing them declare, in graph order."""
+        return [k for d in self.nodes for o, k in d.outputs.items() if d.output_types.get(o) == FRAME]
 
     def spec(self, decl: NodeDecl, parent_pid: int | None = None) -> NodeSpec:
         return NodeSpec(name=decl.name, namespace=self.namespace, module=decl.run, params=decl.params,
@@ -376,8 +390,6 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
     if bus.secure:  # credentials and certificates: paths relative to the graph file's folder
         from dataclasses import replace
 
-        from rowpilot.security import resolve_paths
-
         if not isinstance(bus.secure, dict):
             err_at(top_src["bus"], f"expected a mapping (users, tls, viewers), found {bus.secure!r}", "bus.secure")
         else:
@@ -395,6 +407,7 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
         raise ConfigErrors(errors) if len(errors) > 1 else errors[0]
 
     graph = Graph(file=file, namespace=namespace, bus=bus, clock=clock, nodes=decls, profile=profile)
+    _type_inputs(graph)
     published = {k for d in decls for k in d.outputs.values()} | {full_key(namespace, k) for k in RUNTIME_KEYS}
     for d in decls:
         for iname, inp in d.inputs.items():
@@ -402,6 +415,19 @@ def load_graph(path: str | Path, profile: str | None = None, sets: list[str] | t
                 graph.warnings.append(f"{d.where}: nodes.{d.name}.inputs.{iname}: no node of this graph publishes "
                                       f"{inp.key} (fine if a program outside the graph does)")
     return graph
+
+
+def _type_inputs(graph: Graph) -> None:
+    """Each input takes the type of the output that produces its key (or its own `type:`; with
+    neither, its key's standard type, at the node), and an input of frames is latest-only unless it
+    says otherwise."""
+    for d in graph.nodes:
+        for iname, inp in d.inputs.items():
+            if inp.type is None:
+                inp.type = graph.key_type(inp.key)
+            if inp.queue is None:  # not given
+                kind = inp.type or standard_type(graph.namespace, inp.key)
+                inp.queue = "latest" if kind == FRAME else "fifo"
 
 
 def _matches(published: str, pattern: str) -> bool:
@@ -484,24 +510,37 @@ def _node_decl(nd: dict, src: dict, namespace: str, err_at, set_src: dict, check
         for k in v:
             if k not in INPUT_FIELDS:
                 bad("inputs", f"unknown field; an input has: {', '.join(sorted(INPUT_FIELDS))}", (iname, k))
-        type_name = v.get("type") or messages.KEY_TYPES.get(v["key"])
-        queue = v.get("queue", "latest" if type_name == "Frame" else "fifo")
-        if queue not in ("latest", "fifo"):
+        queue = v.get("queue")  # None: by the type (_type_inputs)
+        if queue is not None and queue not in ("latest", "fifo"):
             bad("inputs", f"expected latest or fifo, found {queue!r}", (iname, "queue"))
         depth = v.get("depth", 100)
         if not isinstance(depth, int) or isinstance(depth, bool) or depth < 1:
             bad("inputs", f"expected a positive integer, found {depth!r}", (iname, "depth"))
             depth = 100
-        if v.get("type") is not None and v["type"] != "Frame" and v["type"] not in messages.REGISTRY:
-            bad("inputs", f"unknown message type {v['type']!r}; known: Frame, {', '.join(sorted(messages.REGISTRY))}", (iname, "type"))
+        if v.get("type") is not None and not _known_type(v["type"]):
+            bad("inputs", f"unknown message type {v['type']!r}; known: {FRAME}, {', '.join(sorted(messages.REGISTRY))}", (iname, "type"))
         inputs[iname] = InputSpec(key=full_key(namespace, v["key"]), queue=queue, depth=depth, type=v.get("type"))
 
     raw_out = nd.get("outputs") or []
     outputs: dict[str, str] = {}
+    output_types: dict[str, str | None] = {}
     if isinstance(raw_out, list) and all(isinstance(o, str) for o in raw_out):
-        outputs = {o: full_key(namespace, o) for o in raw_out}
-    elif isinstance(raw_out, dict) and all(isinstance(v, str) for v in raw_out.values()):
-        outputs = {k: full_key(namespace, v) for k, v in raw_out.items()}
+        raw_out = {o: o for o in raw_out}
+    if isinstance(raw_out, dict) and all(isinstance(v, (str, dict)) for v in raw_out.values()):
+        for oname, v in raw_out.items():
+            if isinstance(v, str):
+                v = {"key": v}
+            if not isinstance(v.get("key"), str):
+                bad("outputs", f"expected a key or {{key, type}}, found {v!r}", (oname,))
+                continue
+            for k in v:
+                if k not in OUTPUT_FIELDS:
+                    bad("outputs", f"unknown field; an output has: {', '.join(sorted(OUTPUT_FIELDS))}", (oname, k))
+            if v.get("type") is not None and not _known_type(v["type"]):
+                bad("outputs", f"unknown message type {v['type']!r}; known: {FRAME}, {', '.join(sorted(messages.REGISTRY))}",
+                    (oname, "type"))
+            outputs[oname] = full_key(namespace, v["key"])
+            output_types[oname] = v.get("type") or standard_type(namespace, outputs[oname])
     else:
         bad("outputs", f"expected a list of output names or a mapping name -> key, found {raw_out!r}")
 
@@ -520,9 +559,14 @@ def _node_decl(nd: dict, src: dict, namespace: str, err_at, set_src: dict, check
         nice = 0
     if not ok:
         return None
-    return NodeDecl(name=name, run=run, cmd=cmd, params=params, inputs=inputs, outputs=outputs, restart=restart,
+    return NodeDecl(name=name, run=run, cmd=cmd, params=params, inputs=inputs, outputs=outputs,
+                    output_types=output_types, restart=restart,
                     env={str(k): str(v) for k, v in env.items()}, hang_timeout_s=float(hang),
                     nice=nice, where=where)
+
+
+def _known_type(name: Any) -> bool:
+    return name == FRAME or name in messages.REGISTRY
 
 
 def _restart(raw: Any, bad) -> RestartPolicy:

@@ -27,10 +27,13 @@ from dataclasses import dataclass, field
 import msgspec
 
 from rowpilot import messages
+from rowpilot.acl import acl_for_graph, check_acl
 from rowpilot.bus import open_session
-from rowpilot.keys import full_key
 from rowpilot.graph import Graph, NodeDecl, add_graph_arguments, graph_from_arguments
+from rowpilot.keys import LAUNCH_STATUS, full_key, node_key
 from rowpilot.messages.common import Health, LaunchStatus, ProcessStatus
+from rowpilot.operator import OperatorLatch
+from rowpilot.refusals import RefusalCounter, refusal_health
 from rowpilot.spec import SPEC_ENV
 
 SHUTDOWN_STEPS = ((signal.SIGINT, 2.0), (signal.SIGTERM, 1.5), (signal.SIGKILL, 1.0))  # 4.5 s in all
@@ -226,24 +229,20 @@ class Launcher:
     def run(self, duration_s: float | None = None) -> int:
         g = self.graph
         hub_bus, refusals = g.bus, None
-        if g.bus.secure:  # the hub is a router that checks credentials and the graph's ACL (rowpilot.security)
+        if g.bus.secure:  # the hub is a router that checks credentials and the graph's ACL (rowpilot.acl)
             from dataclasses import replace
 
-            from rowpilot import security
-
-            for problem in security.check_acl(g):
+            for problem in check_acl(g):
                 self.say("launch", f"warning: {problem}")
-            refusals = security.RefusalCounter()
+            refusals = RefusalCounter()
             refusals.start()
-            hub_bus = replace(g.bus, zenoh={"access_control": security.acl_for_graph(g), **g.bus.zenoh})
+            hub_bus = replace(g.bus, zenoh={"access_control": acl_for_graph(g), **g.bus.zenoh})
         self.session = open_session(hub_bus, hub=True)
-        from rowpilot.operator import OperatorLatch
-
         # the operator's latch lives as long as the graph: a node restarted after a stop asks it
         self.operator = OperatorLatch(self.session, g.namespace, "launch", answer=True, on_change=self._on_operator)
-        health_sub = self.session.declare_subscriber(full_key(g.namespace, "node/*/health"), self._on_health)
-        status_pub = self.session.declare_publisher(full_key(g.namespace, "launch/status"))
-        bus_health_pub = self.session.declare_publisher(full_key(g.namespace, "node/bus/health")) if refusals else None
+        health_sub = self.session.declare_subscriber(full_key(g.namespace, node_key("*", "health")), self._on_health)
+        status_pub = self.session.declare_publisher(full_key(g.namespace, LAUNCH_STATUS))
+        bus_health_pub = self.session.declare_publisher(full_key(g.namespace, node_key("bus", "health"))) if refusals else None
         # a base station discovers the rover by this token (rowpilot base); it goes when the launcher goes
         alive = self.session.liveliness().declare_token(full_key(g.namespace, "alive"))
         bus_seq = 0
@@ -266,8 +265,6 @@ class Launcher:
                     last_status = now
                     status_pub.put(messages.encode(self.status()), encoding=messages.encoding_for(LaunchStatus))
                     if bus_health_pub is not None:
-                        from rowpilot.security import refusal_health
-
                         bus_seq += 1
                         h = refusal_health(refusals, g.namespace, os.getpid(), time.time_ns(), bus_seq)
                         bus_health_pub.put(messages.encode(h), encoding=messages.encoding_for(Health))

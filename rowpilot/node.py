@@ -41,7 +41,7 @@ from rowpilot.messages.camera import Frame, unpack_frame
 from rowpilot.messages.common import Clock as ClockMsg
 from rowpilot.messages.common import Health, Log
 from rowpilot.params import build_params
-from rowpilot.spec import InputSpec, NodeSpec
+from rowpilot.spec import FRAME, InputSpec, NodeSpec, standard_type
 
 
 class Stopped(BaseException):
@@ -179,8 +179,8 @@ class Node:
     # -- inputs --------------------------------------------------------------------------------
 
     def _subscribe(self, inp: _Input) -> None:
-        type_name = inp.spec.type or messages.KEY_TYPES.get(self._relative(inp.spec.key))
-        if type_name == "Frame":
+        type_name = inp.spec.type or standard_type(self.namespace, inp.spec.key)
+        if type_name == FRAME:
             sub = FrameSubscriber(self.session, inp.spec.key, lambda f, i=inp: self._arrived(i, f),
                                   on_error=lambda e, i=inp: self._decode_failed(i, e),
                                   domain=self.spec.bus.frames_domain)
@@ -227,7 +227,7 @@ class Node:
         encoding = str(sample.encoding)
         payload = sample.payload.to_bytes()
         if cls is not None:
-            label = "Frame" if encoding.startswith(FRAME_ENCODING) else encoding.partition(";")[2]
+            label = FRAME if encoding.startswith(FRAME_ENCODING) else encoding.partition(";")[2]
             if label.isidentifier() and label != cls.__name__:  # a type name, not `charset=utf-8`
                 raise RefusedInput(key, "wrong_type", f"labelled {label}, but this input takes {cls.__name__}")
         elif encoding.startswith(FRAME_ENCODING):

@@ -47,6 +47,7 @@ from typing import Callable
 import msgspec
 
 from rowpilot import messages
+from rowpilot.credentials import OPERATOR_USER
 from rowpilot.keys import OPERATOR_CMD as CMD_KEY
 from rowpilot.keys import OPERATOR_STATE as STATE_KEY
 from rowpilot.keys import full_key
@@ -399,8 +400,6 @@ def _main(command: str, argv: list[str]) -> int:
     if a.users:
         bus = BusConfig(**{**bus.__dict__, "secure": {**bus.secure, "users": a.users}})
     try:
-        from rowpilot.security import OPERATOR_USER
-
         session = open_session(bus, user=(a.user or OPERATOR_USER) if bus.secure else None)
     except ConfigError as e:
         print(e, file=sys.stderr)

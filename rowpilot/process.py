@@ -14,14 +14,13 @@ import sys
 import threading
 import time
 
-from rowpilot import messages
 from rowpilot.bus import BusConfig
 from rowpilot.errors import RowpilotError
 from rowpilot.keys import full_key
 from rowpilot.lockstep import LOCKSTEP_ENV
 from rowpilot.node import Node, Stopped
 from rowpilot.params import parse_set_value
-from rowpilot.spec import SPEC_ENV, InputSpec, NodeSpec, resolve_module
+from rowpilot.spec import FRAME, SPEC_ENV, InputSpec, NodeSpec, resolve_module, standard_type
 
 
 def _set_parent_death_signal() -> None:
@@ -100,8 +99,10 @@ def run_main(argv: list[str]) -> int:
     def pairs(items):
         return dict(item.partition("=")[::2] for item in items)
 
-    inputs = {k: InputSpec(key=full_key(a.namespace, v), queue="latest" if messages.KEY_TYPES.get(v) == "Frame" else "fifo")
-              for k, v in pairs(a.input).items()}
+    # no graph, so no producer in view: a key's standard type says whether it carries frames
+    keys = {k: full_key(a.namespace, v) for k, v in pairs(a.input).items()}
+    inputs = {k: InputSpec(key=key, queue="latest" if standard_type(a.namespace, key) == FRAME else "fifo")
+              for k, key in keys.items()}
     outputs = {k: full_key(a.namespace, v) for k, v in pairs(a.output).items()}
     spec = NodeSpec(name=name, namespace=a.namespace, module=a.module, params=params, inputs=inputs,
                     outputs=outputs, bus=BusConfig(hub=a.hub), clock=a.clock)

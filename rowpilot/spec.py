@@ -12,9 +12,19 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any, Callable
 
+from rowpilot import messages
 from rowpilot.bus import BusConfig
+from rowpilot.keys import relative_key
 
 SPEC_ENV = "ROWPILOT_NODE"
+FRAME = "Frame"  # the type of a frame stream (rowpilot.frames): in `type:`, KEY_TYPES and InputSpec.type
+
+
+def standard_type(namespace: str, key: str) -> str | None:
+    """The type a standard key carries (rowpilot.messages.KEY_TYPES), for a key whose producer is not
+    in view: a graph types each input by the output that produces it (rowpilot.graph), and falls
+    back to this only for a key no node of the graph publishes (a program outside it)."""
+    return messages.KEY_TYPES.get(relative_key(namespace, key))
 
 
 @dataclass
@@ -22,7 +32,7 @@ class InputSpec:
     key: str  # full key, namespace applied
     queue: str = "fifo"  # "latest" | "fifo"
     depth: int = 100  # fifo length before the oldest is dropped (and counted)
-    type: str | None = None  # message type name; None: from the sample's encoding / the key
+    type: str | None = None  # message type name (the graph's: declared, or its producer's); None: the key's standard type
 
 
 @dataclass

@@ -1,6 +1,8 @@
-"""Commands against a running graph, from another terminal: nodes, topics, echo, hz.
+"""Commands against a running graph, from another terminal: nodes, topics, echo, hz; and
+`rowpilot secrets`, the credentials a secure graph needs before it is launched.
 
-Each opens a peer session that connects to the graph's hub (from `--graph graph.yaml`, or `--hub`).
+Each of the first four opens a peer session that connects to the graph's hub (from
+`--graph graph.yaml`, or `--hub`).
 """
 from __future__ import annotations
 
@@ -9,17 +11,20 @@ import collections
 import sys
 import threading
 import time
+from pathlib import Path
 
 import msgspec
 import zenoh
 
 from rowpilot import messages
 from rowpilot.bus import BusConfig, open_session
-from rowpilot.keys import full_key
+from rowpilot.credentials import TOOLS_USER
 from rowpilot.errors import ConfigError
+from rowpilot.frames import FRAME_ENCODING
+from rowpilot.keys import LAUNCH_STATUS, full_key, node_key
 from rowpilot.messages.camera import unpack_frame
 from rowpilot.messages.common import Health, LaunchStatus
-from rowpilot.frames import FRAME_ENCODING
+from rowpilot.spec import FRAME, standard_type
 
 
 def _common(prog: str, doc: str) -> argparse.ArgumentParser:
@@ -49,7 +54,7 @@ def _session(a):
         print(e, file=sys.stderr)
         raise SystemExit(1)
     # on a secure graph (bus.secure) the tools log in as the read-only `tools` user
-    return open_session(bus, user="tools" if bus.secure else None), ns
+    return open_session(bus, user=TOOLS_USER if bus.secure else None), ns
 
 
 def describe(sample: zenoh.Sample) -> tuple[str, str]:
@@ -76,8 +81,7 @@ def subscribe(s: zenoh.Session, ns: str, key: str, on_text, domain: str = ""):
     function that ends the subscription. A camera key
     (KEY_TYPES says Frame) is read through shared memory like a node reads it, so that watching it
     does not make its publisher put a Zenoh copy of every frame."""
-    relative = key[len(ns) + 1:] if ns and key.startswith(ns + "/") else key
-    if messages.KEY_TYPES.get(relative) == "Frame":
+    if standard_type(ns, key) == FRAME:
         from rowpilot.frames import FrameSubscriber
 
         return FrameSubscriber(s, key, lambda f: on_text(key, frame_text(f)),
@@ -107,8 +111,8 @@ def nodes_main(argv: list[str]) -> int:
         except (msgspec.DecodeError, msgspec.ValidationError):
             pass
 
-    subs = [s.declare_subscriber(full_key(ns, "node/*/health"), on_health),
-            s.declare_subscriber(full_key(ns, "launch/status"), on_status)]
+    subs = [s.declare_subscriber(full_key(ns, node_key("*", "health")), on_health),
+            s.declare_subscriber(full_key(ns, LAUNCH_STATUS), on_status)]
     time.sleep(a.wait)
     for sub in subs:
         sub.undeclare()
@@ -247,3 +251,45 @@ def hz_main(argv: list[str]) -> int:
         unsubscribe()
         s.close()
     return 0 if printed else 1
+
+
+def secrets_main(argv: list[str]) -> int:
+    """`rowpilot secrets [graph.yaml] [--profile secure]`: the credentials (and certificates) a secure graph needs."""
+    from rowpilot.credentials import (LIVE_TOKEN_FILE, graph_users, make_certificates, read_users,
+                                      require_cryptography, write_token, write_users)
+    from rowpilot.graph import load_graph
+
+    ap = argparse.ArgumentParser(prog="rowpilot secrets", description=secrets_main.__doc__)
+    ap.add_argument("graph", nargs="?", default="graph.yaml")
+    ap.add_argument("--profile", default="secure")
+    ap.add_argument("--user", action="append", default=[], help="another user to add (a base station, a router)")
+    ap.add_argument("--certs", metavar="DIR", help="also make a CA and certificates in DIR (needs the secure extra)")
+    ap.add_argument("--cert", action="append", default=[], metavar="NAME=HOST[,HOST]",
+                    help="a certificate for NAME valid for the hosts (with --certs), e.g. router=10.0.0.2,base.farm")
+    a = ap.parse_args(argv)
+    if a.certs:
+        require_cryptography()  # before anything is written
+    try:
+        g = load_graph(a.graph, a.profile, check_modules=False)
+    except ConfigError as e:
+        print(e, file=sys.stderr)
+        return 1
+    if not g.bus.secure.get("users"):
+        print(f"{a.graph}: profile {a.profile} has no bus.secure.users", file=sys.stderr)
+        return 1
+    path = Path(g.bus.secure["users"])
+    existing = read_users(path) if path.exists() else {}
+    users = write_users(path, graph_users(g) + a.user, existing)
+    print(f"{path}: {len(users)} users ({len(users) - len(existing)} new), mode 0600")
+    token = write_token(path.parent / LIVE_TOKEN_FILE)
+    print(f"{path.parent / LIVE_TOKEN_FILE}: the live view's token, mode 0600 (Foxglove: ws://ROVER:8765/?token=...; "
+          f"{'kept' if token[1] else 'new'})")
+    if a.certs:
+        names = {}
+        for item in a.cert:
+            n, _, hosts = item.partition("=")
+            names[n] = [h for h in hosts.split(",") if h]
+        made = make_certificates(a.certs, names)
+        for n, p in made.items():
+            print(f"{n}: {p['cert']}")
+    return 0
