@@ -20,7 +20,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("echo",): ("rowpilot.tools:echo_main", "print the messages on a key"),
     ("hz",): ("rowpilot.tools:hz_main", "measure the rate of a key"),
     ("run",): ("rowpilot.process:run_main", "run one node module by hand, outside a graph"),
-    ("secrets",): ("rowpilot.security:secrets_main", "make the credentials (and certificates) of a secure graph"),
+    ("secrets",): ("rowpilot.tools:secrets_main", "make the credentials (and certificates) of a secure graph"),
     # the operator (a person supervising the rover)
     ("stop",): ("rowpilot.operator:stop_main", "stop the rover (steering off, speed 0), held until resume"),
     ("pause",): ("rowpilot.operator:pause_main", "pause the rover: slow to a halt, keep the plan, until resume"),
