@@ -35,7 +35,8 @@ import numpy as np
 import zenoh
 
 from rowpilot import operator as op
-from rowpilot import security
+from rowpilot import credentials
+from rowpilot.errors import ConfigError
 from rowpilot.messages.common import LaunchStatus
 from rowpilot.messages.operator import OperatorState
 from rowpilot.messages.state import State
@@ -232,8 +233,8 @@ def client_config(connect: list[str], users_file: str | None = None, user: str =
     c.insert_json5("connect/exit_on_failure", "false")
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("transport/shared_memory/enabled", "false")
-    entries = security.login_entries(users_file, user, checks_others=False, field="--user") if users_file else {}
-    entries.update(security.tls_entries(tls, listen=False) if tls else {})
+    entries = credentials.login_entries(users_file, user, checks_others=False, field="--user") if users_file else {}
+    entries.update(credentials.tls_entries(tls, listen=False) if tls else {})
     for path, value in entries.items():
         c.insert_json5(path, json.dumps(value))
     return c
@@ -341,7 +342,7 @@ def main(argv: list[str]) -> int:
             return 2
     try:
         session = zenoh.open(client_config(a.connect or ["tcp/127.0.0.1:7447"], a.users, a.user, tls or None))
-    except (zenoh.ZError, security.ConfigError) as e:
+    except (zenoh.ZError, ConfigError) as e:
         print(f"rowpilot base: {e}", file=sys.stderr)
         return 1
     on_state = None
