@@ -29,7 +29,9 @@ import time
 
 import zenoh
 
-from rowpilot import security
+from rowpilot import credentials
+from rowpilot.errors import ConfigError
+from rowpilot.refusals import RefusalCounter
 
 PORT = 7447
 
@@ -92,9 +94,9 @@ def router_config(listen: list[str], users_file: str | None = None, user: str = 
     c.insert_json5("transport/shared_memory/enabled", "false")
     entries = {}
     if users_file:
-        entries.update(security.login_entries(users_file, user, checks_others=True, field="--user"))
+        entries.update(credentials.login_entries(users_file, user, checks_others=True, field="--user"))
         entries["access_control"] = router_acl(list(rovers), list(base_users))
-    entries.update(security.tls_entries(tls, listen=True) if tls else {})
+    entries.update(credentials.tls_entries(tls, listen=True) if tls else {})
     for path, value in entries.items():
         c.insert_json5(path, json.dumps(value))
     return c
@@ -121,13 +123,13 @@ def main(argv: list[str]) -> int:
         tls["mtls"] = True
     refusals = None
     if a.users:
-        refusals = security.RefusalCounter()
+        refusals = RefusalCounter()
         refusals.start()
     rovers = [r.strip() for r in a.rovers.split(",") if r.strip()]
     try:
         conf = router_config(listen, a.users, a.user, rovers, [b for b in a.base.split(",") if b], tls or None, a.connect)
         session = zenoh.open(conf)
-    except (zenoh.ZError, security.ConfigError) as e:
+    except (zenoh.ZError, ConfigError) as e:
         print(f"rowpilot router: {e}", file=sys.stderr)
         return 1
     stop = threading.Event()
