@@ -39,7 +39,7 @@ import msgspec
 import yaml
 import zenoh
 
-from rowpilot import security
+from rowpilot import credentials
 from rowpilot.messages.sim import SimPose
 from rowpilot.swarm.base import BaseStation, client_config, draw
 from rowpilot.evals.scenes.swarm import ROW_SPACING_M, START_X_M, line_y_m, rover_graph
@@ -134,9 +134,9 @@ def run_swarm(folder: str | Path, n: int = 3, seed: int = 0, secure: bool = True
     if secure:
         node_names = [nd["name"] for nd in rover_graph(1, n, folder, "tcp/127.0.0.1:1")["nodes"]]
         users_file = folder / "secrets" / "users.txt"
-        security.write_users(users_file, ["launch", "tools", "base", "router", *node_names,
+        credentials.write_users(users_file, ["launch", "tools", "base", "router", *node_names,
                                           *[f"rover-{k}" for k in range(1, n + 1)]])
-        certs = security.make_certificates(folder / "secrets", {"router": [router_host], "rover": ["rover"], "base": ["base"]})
+        certs = credentials.make_certificates(folder / "secrets", {"router": [router_host], "rover": ["rover"], "base": ["base"]})
         router_args += ["--users", str(users_file), "--rovers", ",".join(str(k) for k in range(1, n + 1)),
                         "--tls-cert", certs["router"]["cert"], "--tls-key", certs["router"]["key"],
                         "--tls-ca", certs["ca"]["cert"]]
