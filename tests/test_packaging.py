@@ -56,11 +56,11 @@ def test_every_profile_of_the_default_graph_loads_and_checks_its_nodes_params():
 def test_the_secure_profile_records_everything_but_the_steering_commands():
     # the recorder subscribes by its `keys`, not by declared inputs: unless it is a viewer the hub's
     # access control let it record only the clock and the shared-memory frames
-    from rowpilot import security
+    from rowpilot.acl import acl_for_graph
     from rowpilot.graph import load_graph
 
     g = load_graph(Path(__file__).resolve().parents[1] / "graph.yaml", profile="secure")
-    acl = security.acl_for_graph(g)
+    acl = acl_for_graph(g)
     viewers = next(p for p in acl["policies"] if p["subjects"] == ["viewers"])
     assert "recorder" in next(s for s in acl["subjects"] if s["id"] == "viewers")["usernames"]
     rules = {r["id"]: r for r in acl["rules"]}
