@@ -17,7 +17,8 @@ import pytest
 import yaml
 import zenoh
 
-from rowpilot import security
+from rowpilot import credentials, refusals
+from rowpilot.acl import acl_for_graph
 from rowpilot.evals.scenes.swarm import rover_graph
 from rowpilot.messages.common import Health
 from rowpilot.testing import free_port, launch_graph
@@ -71,7 +72,7 @@ def secure_rover(tmp_path_factory):
     g = rover_graph(1, 1, tmp, "tcp/127.0.0.1:7447")
     g["nodes"].append({"name": "meddler", "run": "meddler", "env": {"PYTHONPATH": str(HERE)},
                        "outputs": {"status": "meddler/status"}, "restart": "never"})
-    users = security.write_users(tmp / "secrets" / "users.txt",
+    users = credentials.write_users(tmp / "secrets" / "users.txt",
                                  ["launch", *[n["name"] for n in g["nodes"]], "tools", "base", "operator"])
     g["bus"]["secure"] = {"users": "secrets/users.txt"}  # relative to the graph file
     old = os.environ.get("PYTHONPATH")
@@ -206,12 +207,12 @@ def test_acl_is_generated_from_the_graph(tmp_path, fuser_reads_cmd, readers):
     from rowpilot.graph import load_graph
 
     g = rover_graph(1, 1, tmp_path, "tcp/127.0.0.1:7447", fuser_reads_cmd=fuser_reads_cmd)
-    security.write_users(tmp_path / "u.txt", ["launch", *[n["name"] for n in g["nodes"]], "tools", "base"])
+    credentials.write_users(tmp_path / "u.txt", ["launch", *[n["name"] for n in g["nodes"]], "tools", "base"])
     g["bus"]["secure"] = {"users": "u.txt"}
     (tmp_path / "g.yaml").write_text(yaml.safe_dump(g))
     graph = load_graph(tmp_path / "g.yaml")
     assert graph.bus.secure["users"] == str(tmp_path / "u.txt")
-    acl = security.acl_for_graph(graph)
+    acl = acl_for_graph(graph)
     rules = {r["id"]: r for r in acl["rules"]}
     puts = {name: set(rules[f"n-{name}-put"]["key_exprs"]) for name in [d.name for d in graph.nodes]}
     publishers = [n for n, keys in puts.items() if "rover/1/steer/cmd" in keys]
@@ -224,7 +225,7 @@ def test_acl_is_generated_from_the_graph(tmp_path, fuser_reads_cmd, readers):
 
 
 def test_refusal_counter_reads_zenoh_decisions_not_its_permission_listing():
-    c = security.RefusalCounter()
+    c = refusals.RefusalCounter()
     cache = ("2026 TRACE  rx-1 ThreadId(09) zenoh::net::routing::interceptor::access_control: "
              "ACL (ingress): caching permissions for `rover/1/steer/cmd` ...")
     listing = ("2026 TRACE  rx-1 ThreadId(09) zenoh::net::routing::interceptor::access_control: ab on "
@@ -248,7 +249,7 @@ def test_refusal_counter_reads_zenoh_decisions_not_its_permission_listing():
 def test_certificates_verify_against_their_ca(tmp_path):
     from cryptography import x509
 
-    paths = security.make_certificates(tmp_path, {"router": ["127.0.0.1", "router.farm"]})
+    paths = credentials.make_certificates(tmp_path, {"router": ["127.0.0.1", "router.farm"]})
     ca = x509.load_pem_x509_certificate(Path(paths["ca"]["cert"]).read_bytes())
     leaf = x509.load_pem_x509_certificate(Path(paths["router"]["cert"]).read_bytes())
     leaf.verify_directly_issued_by(ca)
