@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from rowpilot import security
+from rowpilot import credentials
 from rowpilot.evals.swarm import run_swarm
 from rowpilot.messages.state import State
 from rowpilot.swarm.base import BaseStation, Rover, client_config, draw
@@ -45,7 +45,7 @@ def _state(lat: float, lon: float, xte: float = 0.01) -> bytes:
 
 @pytest.fixture
 def router(tmp_path):
-    users = security.write_users(tmp_path / "users.txt", ["router", "base", "rover-1", "rover-2"])
+    users = credentials.write_users(tmp_path / "users.txt", ["router", "base", "rover-1", "rover-2"])
     ep = f"tcp/127.0.0.1:{free_port()}"
     r = zenoh.open(router_config([ep], str(tmp_path / "users.txt"), "router", ["1", "2"], ["base"]))
     sessions = []
@@ -178,9 +178,9 @@ def test_base_station_serves_every_rover_to_foxglove(router):
 
 
 def test_tls_router_refuses_a_client_that_does_not_trust_its_certificate(tmp_path):
-    certs = security.make_certificates(tmp_path / "farm", {"router": ["127.0.0.1"], "base": ["base"]})
-    other = security.make_certificates(tmp_path / "other", {"router": ["127.0.0.1"]})  # another CA
-    security.write_users(tmp_path / "users.txt", ["router", "base"])
+    certs = credentials.make_certificates(tmp_path / "farm", {"router": ["127.0.0.1"], "base": ["base"]})
+    other = credentials.make_certificates(tmp_path / "other", {"router": ["127.0.0.1"]})  # another CA
+    credentials.write_users(tmp_path / "users.txt", ["router", "base"])
     ep = f"tls/127.0.0.1:{free_port()}"
     tls = {"ca": certs["ca"]["cert"], "cert": certs["router"]["cert"], "key": certs["router"]["key"]}
     r = zenoh.open(router_config([ep], str(tmp_path / "users.txt"), "router", [], ["base"], tls=tls))
