@@ -12,7 +12,7 @@ import yaml
 import zenoh
 
 from rowpilot import operator as op
-from rowpilot import security
+from rowpilot import credentials
 from rowpilot.swarm.base import BaseStation, client_config
 from rowpilot.swarm.router import router_config
 from rowpilot.testing import free_port
@@ -21,8 +21,8 @@ from rowpilot.testing import free_port
 def test_a_base_station_stops_a_secure_rover_through_a_tls_router(tmp_path):
     pytest.importorskip("cryptography")
     users_file = tmp_path / "secrets" / "users.txt"
-    users = security.write_users(users_file, ["launch", "tools", "base", "router", "source", "operator", "rover-1"])
-    certs = security.make_certificates(tmp_path / "secrets", {"router": ["127.0.0.1"], "rover": ["rover"],
+    users = credentials.write_users(users_file, ["launch", "tools", "base", "router", "source", "operator", "rover-1"])
+    certs = credentials.make_certificates(tmp_path / "secrets", {"router": ["127.0.0.1"], "rover": ["rover"],
                                                                "base": ["base"]})
     router_ep = f"tls/127.0.0.1:{free_port()}"
     router = zenoh.open(router_config([router_ep], str(users_file), "router", ["1"], ["base"],
