@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rowpilot import messages, security
+from rowpilot import credentials, messages
 from rowpilot.bus import BusConfig, open_session
 from rowpilot.messages.common import Health
 from rowpilot.messages.state import State
@@ -67,8 +67,8 @@ class States:
 
 
 def test_a_client_without_the_token_gets_nothing_and_with_it_everything(tmp_path, connect):
-    security.write_users(tmp_path / "secrets" / "users.txt", ["launch"])
-    token, kept = security.write_token(tmp_path / "secrets" / "live-token.txt")
+    credentials.write_users(tmp_path / "secrets" / "users.txt", ["launch"])
+    token, kept = credentials.write_token(tmp_path / "secrets" / "live-token.txt")
     assert not kept and oct(os.stat(tmp_path / "secrets" / "live-token.txt").st_mode & 0o777) == "0o600"
     port = free_port()
     with launch_graph(_graph(port, token_file=str(tmp_path / "secrets" / "live-token.txt")), tmp_path) as g:
@@ -95,8 +95,8 @@ def test_a_client_without_the_token_gets_nothing_and_with_it_everything(tmp_path
 
 def test_over_tls_the_token_travels_encrypted_and_a_plain_client_gets_nothing(tmp_path, connect):
     pytest.importorskip("cryptography")
-    certs = security.make_certificates(tmp_path / "certs", {"live": ["127.0.0.1"]})
-    token, _ = security.write_token(tmp_path / "token.txt")
+    certs = credentials.make_certificates(tmp_path / "certs", {"live": ["127.0.0.1"]})
+    token, _ = credentials.write_token(tmp_path / "token.txt")
     port = free_port()
     graph = _graph(port, token_file=str(tmp_path / "token.txt"), tls_cert=certs["live"]["cert"],
                    tls_key=certs["live"]["key"])
@@ -126,7 +126,7 @@ def test_without_a_token_the_live_view_starts_only_when_told_it_is_insecure(tmp_
 
 
 def test_a_foxglove_client_behind_the_login_stops_the_rover_it_shows(tmp_path, connect):
-    token, _ = security.write_token(tmp_path / "token.txt")
+    token, _ = credentials.write_token(tmp_path / "token.txt")
     port = free_port()
     with launch_graph(_graph(port, token_file=str(tmp_path / "token.txt")), tmp_path) as g, \
             BusProbe(g.hub, "rover/1", ["launch/status"]) as probe:
@@ -151,7 +151,7 @@ def test_the_base_stations_foxglove_server_has_the_same_login(tmp_path, connect)
 
     from rowpilot.swarm.router import router_config
 
-    token, _ = security.write_token(tmp_path / "token.txt")
+    token, _ = credentials.write_token(tmp_path / "token.txt")
     port, hub = free_port(), f"tcp/127.0.0.1:{free_port()}"
     router = zenoh.open(router_config([hub]))  # what the base station connects to
 
