@@ -211,3 +211,34 @@ def test_bus_max_message_bytes_must_be_a_positive_size(tmp_path):
     assert g.bus.max_message_bytes == 4096 and g.spec(g.node("source")).bus.max_message_bytes == 4096
     with pytest.raises(ConfigError, match=r"graph\.yaml:2: bus\.max_message_bytes: expected a positive number of bytes, found 0"):
         load_graph(write(tmp_path, GOOD.replace("hub: tcp/127.0.0.1:17999", "hub: tcp/127.0.0.1:17999, max_message_bytes: 0")))
+
+
+FRAMES_ON_ANY_KEY = """\
+namespace: rover/7
+nodes:
+  - name: camera2
+    cmd: [./my_camera]
+    outputs: {rgb: {key: cam2/rgb, type: Frame}, info: cam2/info, depth: camera/depth}
+  - name: viewer
+    cmd: [./my_viewer]
+    inputs: {rgb: cam2/rgb, info: cam2/info, depth: camera/depth, lagging: {key: cam2/rgb, queue: fifo}}
+"""
+
+
+def test_the_output_that_produces_a_key_says_whether_it_carries_frames(tmp_path):
+    g = load_graph(write(tmp_path, FRAMES_ON_ANY_KEY))
+    assert g.node("camera2").output_types == {"rgb": "Frame", "info": None, "depth": "Frame"}  # depth: its key's
+    assert g.frame_keys() == ["rover/7/cam2/rgb", "rover/7/camera/depth"]
+    viewer = g.node("viewer").inputs
+    # an input of the frames output is a latest-only frame input, wherever its key; the producer's
+    # declaration travels in the spec, so the node subscribes through shared memory
+    assert (viewer["rgb"].type, viewer["rgb"].queue) == ("Frame", "latest")
+    assert (viewer["depth"].type, viewer["depth"].queue) == ("Frame", "latest")
+    assert (viewer["info"].type, viewer["info"].queue) == (None, "fifo")
+    assert viewer["lagging"].queue == "fifo"  # a queue the input names stays
+    assert g.spec(g.node("viewer")).inputs["rgb"].type == "Frame"
+
+
+def test_an_output_of_an_unknown_type_is_refused_at_its_line(tmp_path):
+    with pytest.raises(ConfigError, match=r"graph.yaml:5: nodes\[0\].outputs.rgb.type: unknown message type 'Frames'"):
+        load_graph(write(tmp_path, FRAMES_ON_ANY_KEY.replace("type: Frame}", "type: Frames}")))
