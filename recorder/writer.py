@@ -25,11 +25,12 @@ from typing import Literal
 import numpy as np
 
 from rowpilot.errors import DecodeError
+from rowpilot.frames import FRAME_ENCODING
 from rowpilot.messages.camera import pack_frame_header
 from rowpilot.params import param
 from rowpilot.recorder.mcapfile import McapWriter
-from rowpilot.recorder.schemas import (COMPRESSED_IMAGE_SCHEMA, FRAME_ENCODING, Plan, depth_preview, frame_message_parts,
-                                       json_stamp_seq, plan_for)
+from rowpilot.recorder.schemas import (COMPRESSED_IMAGE_SCHEMA, Plan, depth_preview, frame_message_parts, json_stamp_seq,
+                                       plan_for)
 from rowpilot.recorder.depthcodec import FORMATS as ZDEPTH_FORMATS
 
 
