@@ -598,7 +598,7 @@ class Mapper:
     def convert(self, m: BagMessage) -> tuple[str, str, bytes]:
         """Raises ValueError (or rosbags' errors) when the message does not convert."""
         from rowpilot.messages import encode, encoding_for
-        from rowpilot.recorder.schemas import FRAME_ENCODING
+        from rowpilot.frames import FRAME_ENCODING
 
         tr = self.topics.get(m.topic)
         if tr is None:
