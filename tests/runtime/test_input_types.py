@@ -7,7 +7,7 @@ import time
 import pytest
 
 from rowpilot import messages
-from rowpilot.bus import BusConfig, open_session
+from rowpilot.bus import open_session
 from rowpilot.messages.camera import CameraInfo
 from rowpilot.messages.common import Health
 from rowpilot.messages.gnss import Fix
@@ -16,7 +16,6 @@ from rowpilot.messages.state import State
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.node import Node
 from rowpilot.spec import InputSpec, NodeSpec
-from rowpilot.testing import free_port
 
 KEYS = {"cmd": "steer/cmd", "state": "state", "fix": "gnss/fix", "info": "camera/info"}
 HEALTH = Health(stamp_ns=1, node="x", state="running", pid=1, rate_hz=0.0, received=0, processed=0,
@@ -30,14 +29,6 @@ VALID = {
     "fix": Fix(stamp_ns=1, quality="rtk-fixed", lat_deg=52.0, lon_deg=5.0),
     "info": INFO,
 }
-
-
-@pytest.fixture
-def hub():
-    bus = BusConfig(hub=f"tcp/127.0.0.1:{free_port()}")
-    s = open_session(bus, hub=True)
-    yield bus
-    s.close()
 
 
 def reader(bus, keys=KEYS, name="reader") -> Node:

@@ -7,8 +7,6 @@ module may import a layer above the core: rowpilot.nodes, .drivers, .recorder, .
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[2] / "rowpilot"
 HIGHER = ("rowpilot.nodes", "rowpilot.drivers", "rowpilot.recorder", "rowpilot.sim", "rowpilot.evals",
           "rowpilot.swarm")

@@ -5,20 +5,11 @@ import time
 
 import pytest
 
-from rowpilot.bus import BusConfig, open_session
+from rowpilot.bus import BusConfig, free_port, open_session
 from rowpilot.errors import ConfigError
 from rowpilot.messages.common import Log
 from rowpilot.node import Node
 from rowpilot.spec import InputSpec, NodeSpec
-from rowpilot.testing import free_port
-
-
-@pytest.fixture
-def hub():
-    bus = BusConfig(hub=f"tcp/127.0.0.1:{free_port()}")
-    s = open_session(bus, hub=True)
-    yield bus
-    s.close()
 
 
 def make(bus, name, inputs=None, outputs=None, **kw):
