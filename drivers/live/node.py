@@ -7,7 +7,7 @@ see. What each becomes:
 |-------------------------|-------------------------|--------------------------------------|----------------|
 | rgb (camera/rgb)        | /camera/image           | foxglove.CompressedImage (JPEG)      | Image          |
 | bolls, rows, headland   | /camera/annotations     | foxglove.ImageAnnotations            | Image (overlay)|
-| fix (gnss/fix)          | /gnss/fix               | foxglove.LocationFix                 | Map            |
+| fix (gnss/fix)          | /gnss/fix               | foxglove.LocationFix (as recorded)   | Map            |
 | state (state)           | /state                  | State (JSON Schema of the message)   | Plot, Raw      |
 | cmd (steer/cmd)         | /steer/cmd              | SteerCmd                             | Plot           |
 | status (steer/status)   | /steer/status           | SteerStatus                          | Plot           |
@@ -158,27 +158,12 @@ def annotations(stamp_ns: int, scale: float, bolls=None, rows=None):
     return ImageAnnotations(circles=circles, points=points, texts=texts)
 
 
-def location_fix(fix):
-    """foxglove LocationFix of a gnss Fix (None without a position)."""
-    from foxglove.messages import LocationFix, LocationFixPositionCovarianceType
-
-    if fix.lat_deg is None or fix.lon_deg is None:
-        return None
-    sx, sy, sz = fix.lon_sigma_m, fix.lat_sigma_m, fix.alt_sigma_m
-    if sx is not None and sy is not None:
-        sz = sz if sz is not None else 2 * max(sx, sy)
-        cov, kind = [sx * sx, 0, 0, 0, sy * sy, 0, 0, 0, sz * sz], LocationFixPositionCovarianceType.DiagonalKnown
-    else:
-        cov, kind = [0.0] * 9, LocationFixPositionCovarianceType.Unknown
-    return LocationFix(timestamp=_ts(fix.stamp_ns), frame_id="gnss", latitude=fix.lat_deg, longitude=fix.lon_deg,
-                       altitude=(fix.alt_m or 0.0) + (fix.geoid_sep_m or 0.0), position_covariance=cov,
-                       position_covariance_type=kind)
-
-
 def main(node) -> None:
     import foxglove
-    from foxglove.channels import CompressedImageChannel, ImageAnnotationsChannel, LocationFixChannel
+    from foxglove.channels import CompressedImageChannel, ImageAnnotationsChannel
     from foxglove.messages import CompressedImage
+
+    from rowpilot.messages.foxglove import LOCATION_FIX_SCHEMA, location_fix
 
     p = node.params(Params)
     wired = list(node.spec.inputs)
@@ -211,7 +196,9 @@ def main(node) -> None:
         if any(n in wired for n in OPTIONAL_ANNOTATIONS):
             channels["annotations"] = ImageAnnotationsChannel("/camera/annotations")
     if "fix" in wired:
-        channels["fix"] = LocationFixChannel("/gnss/fix")
+        name, encoding, data = LOCATION_FIX_SCHEMA  # the recorder's conversion (rowpilot.messages.foxglove)
+        channels["fix"] = foxglove.Channel("/gnss/fix", message_encoding="protobuf",
+                                           schema=foxglove.Schema(name=name, encoding=encoding, data=data))
     topics = {"state": "/state", "cmd": "/steer/cmd", "status": "/steer/status"}
     for name in wired:
         if name in ("rgb", "fix", "info", *OPTIONAL_ANNOTATIONS):

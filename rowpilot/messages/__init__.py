@@ -5,7 +5,9 @@ Foxglove with their schema, and a program in another language can speak the same
 message carries `stamp_ns` (when its source observed it, ns since the Unix epoch) and `seq` (per key;
 the publishing runtime fills it in).
 
-Each domain has its own module (camera, gnss, rows, ...); `REGISTRY` maps a type name to its class.
+Each domain has its own module (camera, gnss, rows, ...); `REGISTRY` maps a type name to its class,
+`KEY_TYPES` a standard key to the type it carries; both are filled where each type is declared
+(`@register(keys=(...))`). Its Foxglove picture, if it has one, is in `rowpilot.messages.foxglove`.
 The type name travels in the Zenoh sample's encoding (`application/json;<TypeName>`), so any
 subscriber (the recorder, `rowpilot echo`) knows the schema of what it receives.
 """
@@ -42,39 +44,30 @@ class Message(msgspec.Struct, kw_only=True, frozen=True, omit_defaults=False):
 
 # The type each standard key carries (DESIGN.md's keys, relative to the namespace), for payloads that
 # arrive without a type in their encoding (a program in another language sending plain JSON) and
-# for inputs that must be frames. A graph input may name another type with `type:`.
-KEY_TYPES: dict[str, str] = {
-    "camera/rgb": "Frame",
-    "camera/depth": "Frame",
-    "camera/left": "Frame",
-    "camera/right": "Frame",
-    "camera/info": "CameraInfo",
-    "front/rgb": "Frame",  # a second, forward-looking camera (the headland node's)
-    "front/depth": "Frame",
-    "front/info": "CameraInfo",
-    "gnss/fix": "Fix",
-    "rows": "RowsMsg",
-    "bolls": "BollsMsg",
-    "edge": "EdgeMsg",
-    "headland": "HeadlandMsg",
-    "state": "State",
-    "steer/cmd": "SteerCmd",
-    "steer/status": "SteerStatus",
-    "operator/cmd": "OperatorCmd",  # stop / pause / resume from a person (rowpilot.operator)
-    "operator/state": "OperatorState",  # the launcher's answer to a query: the holds in force
-    "sim/truth": "Truth",
-    "sim/pose": "SimPose",  # the simulated vehicle's true state (sim_steer): recorded for rowpilot eval session
-    "clock": "Clock",
-}
+# for inputs that must be frames. A graph input may name another type with `type:`. Each message
+# module declares its keys next to its type: `@register(keys=("gnss/fix",))`, or `declare_keys`.
+KEY_TYPES: dict[str, str] = {}
 
 
-def register(cls):
-    """Class decorator: put a message type in REGISTRY under its class name."""
-    name = cls.__name__
-    if name in REGISTRY and REGISTRY[name] is not cls:
-        raise TypeError(f"two message types named {name}: {REGISTRY[name]!r} and {cls!r}")
-    REGISTRY[name] = cls
-    return cls
+def declare_keys(type_name: str, *keys: str) -> None:
+    """Say that the standard keys `keys` (relative to the namespace) carry `type_name`."""
+    for key in keys:
+        if KEY_TYPES.get(key, type_name) != type_name:
+            raise TypeError(f"key {key!r} declared twice: {KEY_TYPES[key]} and {type_name}")
+        KEY_TYPES[key] = type_name
+
+
+def register(cls=None, *, keys: tuple[str, ...] = ()):
+    """Class decorator: put a message type in REGISTRY under its class name, and its standard keys
+    (if any) in KEY_TYPES. `@register` or `@register(keys=("state",))`."""
+    def put(cls):
+        name = cls.__name__
+        if name in REGISTRY and REGISTRY[name] is not cls:
+            raise TypeError(f"two message types named {name}: {REGISTRY[name]!r} and {cls!r}")
+        REGISTRY[name] = cls
+        declare_keys(name, *keys)
+        return cls
+    return put if cls is None else put(cls)
 
 
 def json_schema(cls: type[msgspec.Struct]) -> dict:
@@ -110,8 +103,8 @@ def type_from_encoding(encoding: str) -> type[msgspec.Struct] | None:
     return REGISTRY.get(name)
 
 
-# Import the domain modules so that REGISTRY is complete whoever imports this package.
-from rowpilot.messages import common as _common  # noqa: E402,F401
+# Import the domain modules so that REGISTRY and KEY_TYPES are complete whoever imports this
+# package (in this order: it is KEY_TYPES' order). A new module of messages adds its line here.
 from rowpilot.messages import camera as _camera  # noqa: E402,F401
 from rowpilot.messages import gnss as _gnss  # noqa: E402,F401
 from rowpilot.messages import rows as _rows  # noqa: E402,F401
@@ -122,3 +115,4 @@ from rowpilot.messages import state as _state  # noqa: E402,F401
 from rowpilot.messages import steer as _steer  # noqa: E402,F401
 from rowpilot.messages import operator as _operator  # noqa: E402,F401
 from rowpilot.messages import sim as _sim  # noqa: E402,F401
+from rowpilot.messages import common as _common  # noqa: E402,F401

@@ -31,7 +31,7 @@ class TrackedBoll(msgspec.Struct, frozen=True, kw_only=True):
     last_seen_ns: int
 
 
-@register
+@register(keys=("bolls",))
 class BollsMsg(Message, frozen=True):
     """The boll tracker's output for one colour+depth frame.
 

@@ -14,7 +14,7 @@ import msgspec
 import numpy as np
 
 from rowpilot.errors import DecodeError, ShapeError
-from rowpilot.messages import Message, Positive, PositiveInt, register
+from rowpilot.messages import Message, Positive, PositiveInt, declare_keys, register
 
 # encoding -> (dtype, channels). Names follow ROS/Foxglove image encodings.
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {
@@ -29,6 +29,10 @@ ENCODINGS: dict[str, tuple[np.dtype, int]] = {
 FRAME_HEADER = struct.Struct("<4sHqQ16sIII")
 FRAME_MAGIC = b"RPFR"
 FRAME_VERSION = 1
+
+
+# a second, forward-looking camera (front/*) is the headland node's
+declare_keys("Frame", "camera/rgb", "camera/depth", "camera/left", "camera/right", "front/rgb", "front/depth")
 
 
 @dataclass(frozen=True)
@@ -108,7 +112,7 @@ def pack_frame(frame: Frame) -> bytes:
                              data.strides[0]) + data.tobytes()
 
 
-@register
+@register(keys=("camera/info", "front/info"))
 class CameraInfo(Message, frozen=True):
     """Calibration of one camera, on `camera/info` (Foxglove CameraCalibration carries the same).
 

@@ -35,7 +35,7 @@ class Log(Message, frozen=True):
     text: str
 
 
-@register
+@register(keys=("clock",))
 class Clock(Message, frozen=True):
     """The graph's time when a simulator or a replay drives it, on key `clock`.
 

@@ -6,7 +6,7 @@ import msgspec
 from rowpilot.messages import Fraction, Message, NonNegative, Offset, register
 
 
-@register
+@register(keys=("edge",))
 class EdgeMsg(Message, frozen=True):
     """The crop edge ahead, on key `edge` (nodes/edge, seed 003).
 

@@ -8,7 +8,7 @@ from rowpilot.messages import Count, Latitude, Longitude, Message, NonNegative, 
 QUALITIES = ("none", "single", "dgps", "rtk-float", "rtk-fixed", "dead-reckoning")
 
 
-@register
+@register(keys=("gnss/fix",))
 class Fix(Message, frozen=True):
     """One receiver epoch, on `gnss/fix` (drivers gnss and sim_gnss).
 

@@ -6,7 +6,7 @@ import msgspec
 from rowpilot.messages import Fraction, Message, Offset, register
 
 
-@register
+@register(keys=("headland",))
 class HeadlandMsg(Message, frozen=True):
     """The end of the rows ahead and seed 002's turn path, on key `headland` (nodes/headland).
 

@@ -19,7 +19,7 @@ from rowpilot.messages import Message, register
 COMMANDS = ("stop", "pause", "resume")
 
 
-@register
+@register(keys=("operator/cmd",))  # stop / pause / resume from a person (rowpilot.operator)
 class OperatorCmd(Message, frozen=True):
     """One command of a person supervising the rover, on `operator/cmd`.
 
@@ -45,7 +45,7 @@ class Hold(msgspec.Struct, frozen=True, kw_only=True):
     via: str = ""
 
 
-@register
+@register(keys=("operator/state",))  # the launcher's answer to a query: the holds in force
 class OperatorState(Message, frozen=True):
     """A holder's latch (the launcher's; a node's in its health), the answer on `operator/state`.
 

@@ -15,7 +15,7 @@ class RowLine(msgspec.Struct, frozen=True, kw_only=True):
     polyline_px: list[list[float]] = msgspec.field(default_factory=list)  # [[u, v], ...] image pixels
 
 
-@register
+@register(keys=("rows",))
 class RowsMsg(Message, frozen=True):
     """The rows node's estimate for one camera frame, on key `rows` (stamp_ns = the frame's)."""
 

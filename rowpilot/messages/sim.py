@@ -36,7 +36,7 @@ class TruthBoll(msgspec.Struct, frozen=True, kw_only=True):
     depth_m: float             # optical-frame z of its centre
 
 
-@register
+@register(keys=("sim/truth",))
 class Truth(Message, frozen=True):
     """Ground truth of the simulated world at `stamp_ns` (the camera frame or GNSS epoch it matches)."""
 
@@ -75,7 +75,7 @@ class Truth(Message, frozen=True):
     field_overrides: dict[str, float | int | str | bool] = msgspec.field(default_factory=dict)
 
 
-@register
+@register(keys=("sim/pose",))  # the simulated vehicle's true state (sim_steer): recorded for rowpilot eval session
 class SimPose(Message, frozen=True):
     """The simulated vehicle's true state, on `sim/pose` at the physics rate's fraction (sim_steer).
 

@@ -17,7 +17,7 @@ from rowpilot.messages import Latitude, Longitude, Message, NonNegative, Offset,
 STATE_FIELDS = ("x_east_m", "y_north_m", "yaw_rad", "speed_mps", "yaw_rate_radps")
 
 
-@register
+@register(keys=("state",))
 class State(Message, frozen=True):
     """The fused vehicle state and its error to the guidance line, published by the fuser."""
 

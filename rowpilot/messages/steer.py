@@ -9,7 +9,7 @@ from __future__ import annotations
 from rowpilot.messages import Message, NonNegative, Offset, register
 
 
-@register
+@register(keys=("steer/cmd",))
 class SteerCmd(Message, frozen=True):
     """A steering command, on `steer/cmd` (published by pilot, written out by steer / sim_steer)."""
 
@@ -23,7 +23,7 @@ class SteerCmd(Message, frozen=True):
     turns: int = 0  # headland turns the pilot has finished since it started; the fuser moves its line when it goes up
 
 
-@register
+@register(keys=("steer/status",))
 class SteerStatus(Message, frozen=True):
     """What the steering controller reports back, on `steer/status` (AgOpenGPS PGN 253 "From AutoSteer").
 

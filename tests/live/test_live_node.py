@@ -23,7 +23,7 @@ from rowpilot.messages.bolls import BollsMsg, TrackedBoll
 from rowpilot.messages.gnss import Fix
 from rowpilot.messages.state import State
 from rowpilot.messages.steer import SteerCmd
-from rowpilot.testing import free_port, launch_graph
+from rowpilot.testing import BusProbe, free_port, launch_graph
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from wsclient import FoxgloveClient  # noqa: E402
@@ -109,3 +109,61 @@ def test_foxglove_client_gets_channels_and_messages(tmp_path):
     ann = client.received("/camera/annotations")[-1][1]
     # the boll at (40, 60) px, downscaled to 80 px wide (x 0.5): a circle at (20, 30) with its id "7"
     assert struct.pack("<d", 20.0) in ann and struct.pack("<d", 30.0) in ann and b"7" in ann
+
+
+def test_the_live_view_and_the_recorder_send_the_same_location_fix_at_the_ellipsoidal_height(tmp_path):
+    """One Fix, published once, reaches a Foxglove client of the live view and the recorder's MCAP:
+    both carry the same foxglove.LocationFix bytes, whose altitude is above the WGS 84 ellipsoid
+    (alt_m above mean sea level + geoid_sep_m), as LocationFix means it (after ROS NavSatFix). Before
+    issue 22 the recorder wrote alt_m, the live view alt_m + geoid_sep_m."""
+    from rowpilot.recorder.reader import McapReader
+    from rowpilot.recorder.schemas import parse_protobuf
+
+    port, out = free_port(), tmp_path / "fix.mcap"
+    graph = yaml.safe_dump({
+        "namespace": "rover/1",
+        "nodes": [{"name": "live", "run": "rowpilot.drivers.live", "params": {"port": port, "insecure": True},
+                   "inputs": {"fix": "gnss/fix", "state": "state"}},  # two: with one input node.inputs yields bare messages, which main() does not take yet
+                  {"name": "recorder", "run": "rowpilot.recorder",
+                   "params": {"output": str(out), "keys": ["rover/1/gnss/**"]}}],
+    })
+    alt_m, geoid_sep_m = 110.25, -29.75
+    with launch_graph(graph, tmp_path) as g:
+        g.wait_output("Foxglove WebSocket on", timeout_s=30)
+        session = open_session(BusConfig(hub=g.hub))
+        stop = threading.Event()
+
+        def publish():
+            i = 0
+            while not stop.is_set():
+                i += 1  # without the vertical sigma: the covariance's up term is where they also differed
+                _put(session, "rover/1/gnss/fix", Fix(stamp_ns=time.time_ns(), seq=i, quality="rtk-fixed", lat_deg=LAT,
+                                                      lon_deg=LON, alt_m=alt_m, geoid_sep_m=geoid_sep_m,
+                                                      lat_sigma_m=0.01, lon_sigma_m=0.02))
+                time.sleep(0.1)
+
+        t = threading.Thread(target=publish, daemon=True)
+        client = None
+        try:
+            with BusProbe(g.hub, g.namespace, ["node/recorder/health"]) as probe:  # subscribed before the first fix
+                probe.wait("node/recorder/health", timeout_s=30, where=lambda h: h.state == "running")
+            client = FoxgloveClient("127.0.0.1", port)
+            assert client.pump(lambda c: c.topic("/gnss/fix"), timeout_s=10), client.channels
+            client.subscribe_all()
+            t.start()
+            assert client.pump(lambda c: len(c.received("/gnss/fix")) >= 3, timeout_s=20), g.output()[-3000:]
+        finally:
+            stop.set()
+            t.join(timeout=2)
+            if client:
+                client.close()
+            session.close()
+        time.sleep(0.5)  # the recorder's flush of the last fixes
+        assert g.stop() == 0, g.output()[-3000:]
+    live = [bytes(p) for _, p in client.received("/gnss/fix")]
+    with McapReader(out) as rd:
+        recorded = {bytes(m.data) for m in rd.messages(topics={"rover/1/gnss/fix/foxglove"})}
+    assert live and all(p in recorded for p in live), (len(live), len(recorded))
+    as_double = lambda u: struct.unpack("<d", struct.pack("<Q", u))[0]  # noqa: E731
+    fields = parse_protobuf(memoryview(live[0]))  # foxglove LocationFix.proto: latitude 1, longitude 2, altitude 3
+    assert as_double(fields[1]) == LAT and as_double(fields[3]) == alt_m + geoid_sep_m

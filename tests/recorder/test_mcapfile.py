@@ -159,7 +159,10 @@ def test_gnss_fixes_become_foxglove_location_fixes_with_the_same_position(tmp_pa
     as_double = lambda u: struct.unpack("<d", struct.pack("<Q", u))[0]  # noqa: E731
     assert [as_double(d[1]) for d in loc] == [f.lat_deg for f in fixes]
     assert [as_double(d[2]) for d in loc] == [f.lon_deg for f in fixes]
-    assert [as_double(d[3]) for d in loc] == [f.alt_m for f in fixes]
+    # altitude above the WGS 84 ellipsoid (LocationFix, like NavSatFix): GGA's height above mean sea
+    # level plus its geoid separation, which this log gives in every epoch
+    assert all(f.geoid_sep_m is not None and f.geoid_sep_m != 0.0 for f in fixes)
+    assert [as_double(d[3]) for d in loc] == [f.alt_m + f.geoid_sep_m for f in fixes]
 
 
 def test_readme_parameter_table_is_the_dataclass():
