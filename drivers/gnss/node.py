@@ -26,7 +26,7 @@ class Params:
     poll_s: float = param(0.005, gt=0)  # how often the port is read
     backoff_min_s: float = param(0.1, gt=0)  # first reopen delay after the port disappears, doubling each try
     backoff_max_s: float = param(5.0, gt=0)  # longest reopen delay
-    position: str = nmea.NmeaParams.position  # "precise" or "last" (gpsd's); see nmea.py
+    position: str = nmea.NmeaParams.position  # "precise" or "last" (gpsd's); see nmea/__init__.py
     require_checksum: bool = nmea.NmeaParams.require_checksum  # drop sentences without *hh (the issue)
     max_sentence_bytes: int = param(nmea.NmeaParams.max_sentence_bytes, ge=82)  # longer ones are counted and dropped
     rollover_weeks_back: int = param(512, ge=0)  # dates this many weeks before the clock's are 1024-week rollovers

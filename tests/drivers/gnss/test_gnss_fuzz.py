@@ -23,6 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rowpilot.drivers.gnss import nmea
+from rowpilot.drivers.gnss.nmea import sentences
 from rowpilot.drivers.gnss.nmea import NmeaParams, decode_bytes
 from rowpilot.messages.gnss import QUALITIES
 
@@ -84,11 +85,11 @@ def _positions(data: bytes) -> set[tuple[float, float]]:
     """Every (lat, lon) a well-formed sentence of the original log carries."""
     out = set()
     for raw in re.findall(rb"\$[A-Z]{5},[\x20-\x23\x25-\x29\x2b-\x7e]*\*[0-9A-Fa-f]{2}", data):
-        sen = nmea.parse_sentence(raw, NmeaParams(), nmea.new_counts())
+        sen = sentences.parse_sentence(raw, NmeaParams(), nmea.new_counts())
         if sen is None:
             continue
         try:
-            rep = nmea.decode(sen)
+            rep = sentences.decode(sen)
         except (ValueError, IndexError):
             continue
         if rep is not None and rep.lat is not None:
@@ -98,9 +99,9 @@ def _positions(data: bytes) -> set[tuple[float, float]]:
 
 field_text = st.text(alphabet="0123456789.-+NSEWAVTMKDRFP", max_size=12)
 valid_sentence = st.builds(
-    lambda talker, kind, fields: (lambda body: b"$" + body + b"*%02X\r\n" % nmea.checksum(body))(
+    lambda talker, kind, fields: (lambda body: b"$" + body + b"*%02X\r\n" % sentences.checksum(body))(
         (talker + kind + "," + ",".join(fields)).encode()),
-    st.sampled_from(["GP", "GN", "BD", "GA"]), st.sampled_from(sorted(nmea.KNOWN)),
+    st.sampled_from(["GP", "GN", "BD", "GA"]), st.sampled_from(sorted(sentences.KNOWN)),
     st.lists(field_text, max_size=16))
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from rowpilot.drivers.gnss import nmea
+from rowpilot.drivers.gnss.nmea import framing, sentences
 from rowpilot.drivers.gnss.nmea import NmeaParams, decode_bytes
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
@@ -16,7 +17,7 @@ F9P = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
 
 def s(body: str) -> bytes:
     """'GPGGA,...' -> b'$GPGGA,...*hh\\r\\n' with its checksum."""
-    return f"${body}*{nmea.checksum(body.encode()):02X}\r\n".encode()
+    return f"${body}*{sentences.checksum(body.encode()):02X}\r\n".encode()
 
 
 GGA = "GPGGA,123519.00,4807.038123,N,01131.000456,E,{q},08,0.9,545.4,M,46.9,M,,"
@@ -94,7 +95,7 @@ def test_binary_frames_interleaved_are_skipped_even_with_a_dollar_inside():
     ubx += bytes((ck_a, ck_b))
     rtcm_payload = b"\x3e\xd0$GPRMC,x*11" + bytes(10)
     rtcm = b"\xd3" + struct.pack(">H", len(rtcm_payload)) + rtcm_payload
-    rtcm += nmea._crc24q(rtcm).to_bytes(3, "big")
+    rtcm += framing._crc24q(rtcm).to_bytes(3, "big")
     fixes, counts = decode_bytes(s(GGA.format(q=4)) + ubx + rtcm + s(RMC))
     assert counts["binary_frames"] == 2
     assert counts["bad_checksum"] == 0 and counts["truncated"] == 0
@@ -105,7 +106,7 @@ def test_crc24q_known_vector():
     # RTCM 3 message 1005 from the RTCM 10403 example: D3 00 13 3E D7 D3 02 02 98 0E DE EF 34 B4 BD
     # 62 AC 09 41 98 6F 33 36 0B 98 (CRC 36 0B 98)
     frame = bytes.fromhex("D300133ED7D30202980EDEEF34B4BD62AC0941986F33360B98")
-    assert nmea._crc24q(frame[:-3]) == int.from_bytes(frame[-3:], "big")
+    assert framing._crc24q(frame[:-3]) == int.from_bytes(frame[-3:], "big")
 
 
 def test_long_high_precision_sentence_is_accepted_and_oversize_is_counted():
