@@ -48,6 +48,16 @@ class LinkedPty:
                 out.append((time.monotonic(), os.read(self.master, 4096)))
         return out
 
+    def steer_frames(self, seconds: float) -> list:
+        """(arrival time, frame) of each AgOpenGPS frame the steer driver wrote in `seconds`."""
+        from rowpilot.drivers.steer import protocol
+
+        state, out = protocol.ParserState(), []
+        for t, data in self.read_for(seconds):
+            state, frames, _ = protocol.parse(state, data)
+            out += [(t, f) for f in frames]
+        return out
+
     def close(self):
         if self.master is not None:
             self.unplug()
@@ -72,3 +82,39 @@ def wait_until(cond, timeout_s: float, what: str):
 @pytest.fixture
 def wait():
     return wait_until
+
+
+class Graphs:
+    """graph.yaml texts for the drivers' launched tests, from one stanza per driver they launch:
+    `graphs.yaml("test/steer", graphs.steer(port), clock="driven")`."""
+
+    @staticmethod
+    def yaml(namespace: str, *nodes: dict, **top) -> str:
+        import yaml
+
+        return yaml.safe_dump({"namespace": namespace, **top, "nodes": list(nodes)}, sort_keys=False)
+
+    @staticmethod
+    def steer(port, **params) -> dict:
+        """The steer driver on the serial port (a pty's link) `port`: steer/cmd in, steer/status out."""
+        return {"name": "steer", "run": "rowpilot.drivers.steer", "params": {"port": str(port), **params},
+                "inputs": {"cmd": "steer/cmd"}, "outputs": {"status": "steer/status"}}
+
+    @staticmethod
+    def sim_steer(link, kind: str = "beet", seed: int = 2, rate: float = 1.0) -> dict:
+        """The simulated vehicle behind the steer link `link`, driving the graph's clock."""
+        return {"name": "sim_steer", "run": "rowpilot.drivers.sim_steer",
+                "params": {"kind": kind, "seed": seed, "link": str(link), "rate": rate},
+                "outputs": {"clock": "clock", "pose": "sim/pose"}}
+
+    @staticmethod
+    def gnss(**params) -> dict:
+        """The gnss driver (`port=` a serial port, or `file=` a log): gnss/fix out."""
+        return {"name": "gnss", "run": "rowpilot.drivers.gnss", "params": {k: str(v) if k in ("port", "file") else v
+                                                                          for k, v in params.items()},
+                "outputs": {"fix": "gnss/fix"}}
+
+
+@pytest.fixture
+def graphs():
+    return Graphs

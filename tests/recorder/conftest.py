@@ -2,6 +2,7 @@
 --import-mode=importlib, so test modules do not import each other)."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,50 @@ def hub():
     session = open_session(BusConfig(hub=endpoint), hub=True)
     yield endpoint, session
     session.close()
+
+
+@pytest.fixture
+def record_live(hub):
+    """record_live(out, *args): `rowpilot record -o out *args` of the hub while the test sources
+    publish 60 camera frames at 30 Hz (2 s); checks it exits 0 and returns the Sources (what they sent)."""
+    from rowpilot.recorder.testkit import Sources, rowpilot, stop, wait_recorder_ready
+
+    endpoint, session = hub
+
+    def record(out, *args: str):
+        rec = rowpilot("record", "-o", str(out), "--connect", endpoint, *args)
+        try:
+            wait_recorder_ready(session)
+            src = Sources(session)
+            src.run(60, rate_hz=30.0)
+            time.sleep(0.3)
+        finally:
+            rc, _, err = stop(rec)
+        assert rc == 0, err
+        return src
+    return record
+
+
+@pytest.fixture
+def replay_fast(hub):
+    """replay_fast(path, n): `rowpilot replay --rate 0` of a file onto the hub; the (key, encoding,
+    payload) samples of rover/1/** a subscriber got, once n have arrived and the replay exited 0."""
+    from rowpilot.recorder.testkit import Collector, rowpilot
+
+    endpoint, session = hub
+
+    def replay(path, n: int) -> list[tuple[str, str, bytes]]:
+        got = Collector(session, "rover/1/**")
+        try:
+            rp = rowpilot("replay", str(path), "--rate", "0", "--connect", endpoint, "--wait-subscribers", "10",
+                          "--no-progress")
+            assert got.wait(n, 30.0), f"replay delivered {len(got.samples)} of {n}"
+            _, err = rp.communicate(timeout=30)
+            assert rp.returncode == 0, err
+        finally:
+            got.close()
+        return got.samples
+    return replay
 
 
 @pytest.fixture(scope="session")

@@ -12,21 +12,12 @@ from mcap.reader import make_reader
 from rowpilot.recorder.testkit import Collector, Sources, rowpilot, run_rowpilot, stop, wait_recorder_ready
 from rowpilot.recorder.reader import McapReader
 
-N = 60  # frames at 30 Hz: 2 s
+N = 60  # frames at 30 Hz: 2 s (the record_live fixture's)
 
 
-def test_record_info_replay_gives_back_every_payload(hub, tmp_path):
-    endpoint, session = hub
+def test_record_info_replay_gives_back_every_payload(record_live, replay_fast, tmp_path):
     out = tmp_path / "live.mcap"
-    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "rover/1/camera/**")
-    try:
-        wait_recorder_ready(session)
-        src = Sources(session)
-        src.run(N, rate_hz=30.0)
-        time.sleep(0.3)
-    finally:
-        rc, _, err = stop(rec)
-    assert rc == 0, err
+    src = record_live(out, "rover/1/camera/**")
 
     # info: every key with its schema, count, rate and no drops
     r = run_rowpilot("info", "--json", str(out))
@@ -53,20 +44,12 @@ def test_record_info_replay_gives_back_every_payload(hub, tmp_path):
     assert all(0 <= d < 2_000_000_000 for d in lag)
 
     # replay as fast as possible into a subscriber: the same bytes per key, in order
-    got = Collector(session, "rover/1/**")
-    try:
-        rp = rowpilot("replay", str(out), "--rate", "0", "--connect", endpoint, "--wait-subscribers", "10",
-                      "--no-progress")
-        assert got.wait(3 * N, 30.0), f"replay delivered {len(got.samples)} of {3 * N}"
-        _, err = rp.communicate(timeout=30)
-        assert rp.returncode == 0, err
-    finally:
-        got.close()
+    samples = replay_fast(out, 3 * N)
     for k in ("camera/rgb", "camera/depth", "camera/info"):
-        mine = [hashlib.sha256(p).hexdigest() for key, _, p in got.samples if key == f"rover/1/{k}"]
+        mine = [hashlib.sha256(p).hexdigest() for key, _, p in samples if key == f"rover/1/{k}"]
         assert mine == src.sent[k], k
-    assert not [key for key, _, _ in got.samples if key.endswith("/foxglove")]
-    enc = {key: e for key, e, _ in got.samples}
+    assert not [key for key, _, _ in samples if key.endswith("/foxglove")]
+    enc = {key: e for key, e, _ in samples}
     assert enc["rover/1/camera/info"] == "application/json;CameraInfo"
 
 
@@ -200,31 +183,14 @@ def test_space_pauses_and_right_arrow_steps_on_a_terminal(hub, tmp_path):
     assert "paused" in err  # the progress bar said so
 
 
-def test_zdepth_recorded_live_replays_the_same_depth_bytes_and_no_preview(hub, tmp_path):
-    endpoint, session = hub
+def test_zdepth_recorded_live_replays_the_same_depth_bytes_and_no_preview(record_live, replay_fast, tmp_path):
     out = tmp_path / "zdepth.mcap"
-    rec = rowpilot("record", "-o", str(out), "--connect", endpoint, "--depth-format", "zdepth", "rover/1/camera/**")
-    try:
-        wait_recorder_ready(session)
-        src = Sources(session)
-        src.run(N, rate_hz=30.0)
-        time.sleep(0.3)
-    finally:
-        rc, _, err = stop(rec)
-    assert rc == 0, err
+    src = record_live(out, "--depth-format", "zdepth", "rover/1/camera/**")
     info = {k["topic"]: k for k in json.loads(run_rowpilot("info", "--json", str(out)).stdout)["keys"]}
     assert info["rover/1/camera/depth"]["schema"] == "foxglove.CompressedImage"
     assert info["rover/1/camera/rgb"]["schema"] == "foxglove.RawImage"  # colour stays as --image-format says
     assert 3 <= info["rover/1/camera/depth/preview"]["count"] <= 5  # 2 Hz over the 2 s of frames
-    got = Collector(session, "rover/1/**")
-    try:
-        rp = rowpilot("replay", str(out), "--rate", "0", "--connect", endpoint, "--wait-subscribers", "10",
-                      "--no-progress")
-        assert got.wait(3 * N, 30.0), f"replay delivered {len(got.samples)} of {3 * N}"
-        _, err = rp.communicate(timeout=30)
-        assert rp.returncode == 0, err
-    finally:
-        got.close()
-    depth = [hashlib.sha256(p).hexdigest() for key, _, p in got.samples if key == "rover/1/camera/depth"]
+    samples = replay_fast(out, 3 * N)
+    depth = [hashlib.sha256(p).hexdigest() for key, _, p in samples if key == "rover/1/camera/depth"]
     assert depth == src.sent["camera/depth"]  # lossless: header, stamp, seq and every pixel
-    assert not [key for key, _, _ in got.samples if key.endswith("/preview")]
+    assert not [key for key, _, _ in samples if key.endswith("/preview")]

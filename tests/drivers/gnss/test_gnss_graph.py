@@ -14,20 +14,12 @@ DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
 F9P = DATA / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log"
 pytestmark = pytest.mark.skipif(not F9P.is_file(), reason=f"no {F9P} (../shared/data/nmea/nmea_navsat_driver)")
 
-GRAPH = """
-namespace: test/gnss
-nodes:
-  - name: gnss
-    run: rowpilot.drivers.gnss
-    params: {{port: "{port}", baud: 115200}}
-    outputs: {{fix: gnss/fix}}
-"""
 
 
-def test_gnss_node_publishes_fixes_counts_bad_lines_and_reconnects(tmp_path, linked_pty):
+def test_gnss_node_publishes_fixes_counts_bad_lines_and_reconnects(tmp_path, linked_pty, graphs):
     lines = F9P.read_bytes().splitlines(keepends=True)
     epochs = [lines[i] + lines[i + 1] for i in range(0, len(lines), 2)]
-    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+    with launch_graph(graphs.yaml("test/gnss", graphs.gnss(port=linked_pty.path, baud=115200)), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["gnss/fix", "node/gnss/health"]) as probe:
         # "starting" until its first fix (a source is not running before its first output)
         probe.wait("node/gnss/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "starting")
@@ -71,18 +63,8 @@ def test_gnss_node_publishes_fixes_counts_bad_lines_and_reconnects(tmp_path, lin
         assert h.state == "running"
 
 
-FILE_GRAPH = """
-namespace: test/gnssfile
-nodes:
-  - name: gnss
-    run: rowpilot.drivers.gnss
-    params: {{file: "{file}"}}
-    outputs: {{fix: gnss/fix}}
-"""
-
-
-def test_gnss_node_replays_a_log_file_at_the_receivers_pace(tmp_path):
-    with launch_graph(FILE_GRAPH.format(file=F9P), tmp_path) as g, \
+def test_gnss_node_replays_a_log_file_at_the_receivers_pace(tmp_path, graphs):
+    with launch_graph(graphs.yaml("test/gnssfile", graphs.gnss(file=F9P)), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["gnss/fix"]) as probe:
         probe.wait("gnss/fix", timeout_s=30, count=4)
         got = list(probe.received["gnss/fix"])

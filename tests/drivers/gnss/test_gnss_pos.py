@@ -77,18 +77,10 @@ def test_the_real_dev_track_parses_whole(shared_data):
     assert all(f["lat_sigma_m"] > 0 and f["lon_sigma_m"] > 0 for f in fixes)
 
 
-def test_the_gnss_node_plays_a_pos_log_at_the_receivers_pace(tmp_path, shared_data):
+def test_the_gnss_node_plays_a_pos_log_at_the_receivers_pace(tmp_path, shared_data, graphs):
     track = tmp_path / "t.pos"
     track.write_text("".join((shared_data / "uga" / "track-dev.pos").read_text().splitlines(True)[:200]))
-    graph = f"""
-namespace: test/gnsspos
-nodes:
-  - name: gnss
-    run: rowpilot.drivers.gnss
-    params: {{file: "{track}"}}
-    outputs: {{fix: gnss/fix}}
-"""
-    with launch_graph(graph, tmp_path) as g, BusProbe(g.hub, g.namespace, ["gnss/fix"]) as probe:
+    with launch_graph(graphs.yaml("test/gnsspos", graphs.gnss(file=track)), tmp_path) as g, BusProbe(g.hub, g.namespace, ["gnss/fix"]) as probe:
         probe.wait("gnss/fix", timeout_s=30, count=8)
         got = list(probe.received["gnss/fix"])
     assert all(isinstance(f, Fix) and f.quality in ("rtk-fixed", "rtk-float") for f in got)

@@ -11,30 +11,12 @@ from rowpilot.messages.steer import SteerCmd, SteerStatus
 from rowpilot.drivers.steer import protocol
 from rowpilot.testing import BusProbe, launch_graph
 
-GRAPH = """
-namespace: test/steer
-nodes:
-  - name: steer
-    run: rowpilot.drivers.steer
-    params: {{port: "{port}"}}
-    inputs: {{cmd: steer/cmd}}
-    outputs: {{status: steer/status}}
-"""
-
-
-def frames_from(pty, seconds):
-    state, out = protocol.ParserState(), []
-    for t, data in pty.read_for(seconds):
-        state, frames, _ = protocol.parse(state, data)
-        out += [(t, f) for f in frames]
-    return out
-
-
-def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp_path, linked_pty):
-    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp_path, linked_pty, graphs):
+    frames_from = linked_pty.steer_frames
+    with launch_graph(graphs.yaml("test/steer", graphs.steer(linked_pty.path)), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["steer/status", "node/steer/health"]) as probe:
         probe.wait("node/steer/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
-        first = frames_from(linked_pty, 0.35)
+        first = frames_from(0.35)
         assert first and all(not f.steer_on and f.speed_kmh == 0 for _, f in first)  # stops before any command
         pub = probe.publisher("steer/cmd")
         sent = []
@@ -44,7 +26,7 @@ def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp
             pub.put(encode(cmd), encoding=encoding_for(SteerCmd))
             sent.append(time.monotonic())
             time.sleep(0.05)
-        got = frames_from(linked_pty, 0.6)
+        got = frames_from(0.6)
         on = [(t, f) for t, f in got if f.steer_on]
         assert len(on) >= 6
         f = on[0][1]
@@ -66,7 +48,7 @@ def test_steer_node_writes_commands_stops_when_they_go_stale_and_on_shutdown(tmp
         assert h.state == "watchdog-tripped"  # `rowpilot nodes` shows the vehicle held stopped
 
         # shutdown: a stop is the last thing on the line
-        frames_from(linked_pty, 0.05)
+        frames_from(0.05)
         g.stop()
-        tail = frames_from(linked_pty, 0.5)
+        tail = frames_from(0.5)
         assert tail and not tail[-1][1].steer_on and tail[-1][1].speed_kmh == 0.0

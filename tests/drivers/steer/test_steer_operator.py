@@ -10,25 +10,15 @@ import sys
 import threading
 import time
 
-from rowpilot.drivers.steer import protocol
 from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.common import Health, LaunchStatus
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.testing import BusProbe, launch_graph
 
-GRAPH = """
-namespace: test/op
-nodes:
-  - name: steer
-    run: rowpilot.drivers.steer
-    params: {{port: "{port}"}}
-    inputs: {{cmd: steer/cmd}}
-    outputs: {{status: steer/status}}
-    restart: {{policy: on-failure, backoff_s: 0.2}}
-  - name: monitor
-    run: rowpilot.drivers.monitor
-    params: {{picture: "", period_s: 0.2}}
-"""
+
+def graph(graphs, port) -> str:
+    return graphs.yaml("test/op", {**graphs.steer(port), "restart": {"policy": "on-failure", "backoff_s": 0.2}},
+                       {"name": "monitor", "run": "rowpilot.drivers.monitor", "params": {"picture": "", "period_s": 0.2}})
 
 
 class Pilot:
@@ -47,33 +37,25 @@ class Pilot:
             self.pub.put(encode(cmd), encoding=encoding_for(SteerCmd))
 
 
-def frames_for(pty, seconds):
-    state, out = protocol.ParserState(), []
-    for t, data in pty.read_for(seconds):
-        state, frames, _ = protocol.parse(state, data)
-        out += [(t, f) for f in frames]
-    return out
-
-
 def operator(command, hub, *args, pty=None, after_s=0.6):
     """Run `rowpilot COMMAND`; with pty, read the frames meanwhile and for after_s once it returned.
     Returns (the process, the frames read after it returned)."""
     p = subprocess.Popen([sys.executable, "-m", "rowpilot", command, "--hub", hub, "--rover", "test/op",
                           "--operator", "ann@test", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     while pty is not None and p.poll() is None:
-        frames_for(pty, 0.02)  # the frames written before it returned (the stop may come first)
+        pty.steer_frames(0.02)  # the frames written before it returned (the stop may come first)
     out, _ = p.communicate(timeout=30)
     p.stdout_text = out
-    return p, (frames_for(pty, after_s) if pty is not None else [])
+    return p, (pty.steer_frames(after_s) if pty is not None else [])
 
 
-def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_resume(tmp_path, linked_pty):
-    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_resume(tmp_path, linked_pty, graphs):
+    with launch_graph(graph(graphs, linked_pty.path), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["node/steer/health", "launch/status"]) as probe:
         probe.wait("node/steer/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
         pilot = Pilot(probe)
         try:
-            assert any(f.steer_on for _, f in frames_for(linked_pty, 0.5))  # driving
+            assert any(f.steer_on for _, f in linked_pty.steer_frames(0.5))  # driving
             r, held = operator("stop", g.hub, "--reason", "fence down", pty=linked_pty)
             sent_by = time.monotonic()
             assert r.returncode == 0, r.stdout_text
@@ -97,8 +79,8 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline and not any(
                     isinstance(x, Health) and x.pid != h.pid for x in probe.received["node/steer/health"]):
-                after += frames_for(linked_pty, 0.1)
-            after += frames_for(linked_pty, 0.6)
+                after += linked_pty.steer_frames(0.1)
+            after += linked_pty.steer_frames(0.6)
             assert "steer: restarting" in g.output()
             assert len(after) >= 5 and all(not f.steer_on for _, f in after), [f.steer_on for _, f in after]
             probe.wait("node/steer/health", timeout_s=5, where=lambda x: isinstance(x, Health) and x.pid != h.pid
@@ -120,11 +102,11 @@ def test_a_stop_is_written_at_once_held_through_a_driver_restart_and_undone_by_r
             pilot.stop.set()
 
 
-def test_the_stop_bytes_are_on_the_wire_within_200_ms_of_the_commands_publication(tmp_path, linked_pty):
+def test_the_stop_bytes_are_on_the_wire_within_200_ms_of_the_commands_publication(tmp_path, linked_pty, graphs):
     from rowpilot import operator as op
     from rowpilot.messages.operator import OperatorCmd
 
-    with launch_graph(GRAPH.format(port=linked_pty.path), tmp_path) as g, \
+    with launch_graph(graph(graphs, linked_pty.path), tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["node/steer/health"]) as probe:
         probe.wait("node/steer/health", timeout_s=30, where=lambda h: isinstance(h, Health) and h.state == "running")
         pilot = Pilot(probe)
@@ -132,12 +114,12 @@ def test_the_stop_bytes_are_on_the_wire_within_200_ms_of_the_commands_publicatio
         delays = []
         try:
             for k in range(5):
-                driving = frames_for(linked_pty, 0.25)  # driving again (and the pty drained)
+                driving = linked_pty.steer_frames(0.25)  # driving again (and the pty drained)
                 assert driving[-1][1].steer_on, driving[-3:]
                 stop = op.new_command("stop", "ann@test", via="test")
                 t0 = time.monotonic()
                 pub.put(encode(stop), encoding=encoding_for(OperatorCmd))
-                got = frames_for(linked_pty, 0.3)
+                got = linked_pty.steer_frames(0.3)
                 first = next(t for t, f in got if not f.steer_on)
                 assert all(not f.steer_on for t, f in got if t >= first)  # and nothing but stops after it
                 delays.append(first - t0)

@@ -35,24 +35,13 @@ if __name__ == "__main__":
     sys.exit(run_spec(dataclasses.replace(NodeSpec.from_json(os.environ[SPEC_ENV]), module="__main__")))
 '''
 
-GRAPH = """
-namespace: stopkill/1
-clock: driven
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
-    params: {{kind: beet, seed: 2, link: {tmp}/steer, rate: 1.0}}
-    outputs: {{clock: clock, pose: sim/pose}}
-  - name: steer
-    run: rowpilot.drivers.steer
-    params: {{port: {tmp}/steer, watchdog_s: 0.15}}
-    inputs: {{cmd: steer/cmd}}
-    outputs: {{status: steer/status}}
-  - name: pilot
-    cmd: ["{python}", "{tmp}/standin_pilot.py"]
-    restart: {{policy: always, max_restarts: 10, backoff_s: 0.2, backoff_max_s: 0.2}}
-    outputs: {{cmd: steer/cmd}}
-"""
+
+
+def graph(graphs, tmp) -> str:
+    return graphs.yaml("stopkill/1", graphs.sim_steer(f"{tmp}/steer"), graphs.steer(f"{tmp}/steer", watchdog_s=0.15),
+                       {"name": "pilot", "cmd": [sys.executable, f"{tmp}/standin_pilot.py"],
+                        "restart": {"policy": "always", "max_restarts": 10, "backoff_s": 0.2, "backoff_max_s": 0.2},
+                        "outputs": {"cmd": "steer/cmd"}}, clock="driven")
 
 
 class Watch:
@@ -97,12 +86,12 @@ def wait(pred, timeout_s):
     return False
 
 
-def test_stop_reaches_the_link_within_200ms_of_the_last_command_after_a_pilot_kill(tmp_path):
+def test_stop_reaches_the_link_within_200ms_of_the_last_command_after_a_pilot_kill(tmp_path, graphs):
     import zenoh  # noqa: F401 -- the session comes from the runtime's config
     from rowpilot.bus import BusConfig, open_session
 
     (tmp_path / "standin_pilot.py").write_text(PILOT)
-    with launch_graph(GRAPH.format(tmp=tmp_path, python=sys.executable), tmp_path) as g:
+    with launch_graph(graph(graphs, tmp_path), tmp_path) as g:
         session = open_session(BusConfig(hub=g.hub))
         w = Watch(session, g.namespace)
         try:
