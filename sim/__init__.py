@@ -8,7 +8,8 @@
 """
 from rowpilot.sim.field import Field, FieldParams, Patch, make_field, KINDS, DIFFICULTIES  # noqa: F401
 from rowpilot.sim.camera import CameraRig, rig_preset, mount_transform, PRESETS  # noqa: F401
-from rowpilot.sim.render import Pose, Renderer, render, render_pair, renderer_for, T_field_vehicle  # noqa: F401
+from rowpilot.sim.pose import Pose, T_field_vehicle  # noqa: F401
+from rowpilot.sim.render import Renderer, render, render_pair, renderer_for  # noqa: F401
 from rowpilot.sim.truth import truth, visible_bolls  # noqa: F401
 from rowpilot.sim.vehicle import VehicleParams, VehicleState, step, turning_radius_m, antenna_position, antenna_velocity  # noqa: F401
 from rowpilot.sim.gnss import GnssParams, GnssState, Degradation, PtyPort, epoch as gnss_epoch  # noqa: F401

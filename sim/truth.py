@@ -17,7 +17,8 @@ from rowpilot.messages.sim import Truth, TruthBoll, TruthRow
 from rowpilot.sim.camera import CameraRig
 from rowpilot.sim.field import Field
 from rowpilot.geodesy import enu_to_geodetic, yaw_to_heading_deg
-from rowpilot.sim.render import as_pose, renderer_for
+from rowpilot.sim.pose import as_pose
+from rowpilot.sim.render import renderer_for
 
 
 def _wrap(a):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rowpilot.sim import Renderer, truth
-from rowpilot.sim.render import as_pose
+from rowpilot.sim.pose import as_pose
 
 
 def _blobs(rgb, m_px=5, low=240):

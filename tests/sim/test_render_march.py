@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from rowpilot.sim import Renderer
-from rowpilot.sim.render import march_misses, reference_hits
+from rowpilot.sim.march import march_misses, reference_hits
 
 
 def _check(m):
