@@ -5,7 +5,7 @@
     python bench/sim.py --misses [--one-texel]
 
 `--misses`: the ray march's first hits against a dense 2 mm reference march on the same height field
-(`rowpilot.sim.render.march_misses`), cotton seed 0 at its start pose, for seed 000's rig at
+(`rowpilot.sim.march.march_misses`), cotton seed 0 at its start pose, for seed 000's rig at
 1280x720 and 640x480 and the forward rig seed002-headland: the fractions of the (1/4-resolution)
 rays landing more than 1 cm / 10 cm below the reference's first hit, split into sub-texel grazing
 (the ray's chord through the surface is under one texel) and errors; one `misses:` line per rig.
@@ -151,7 +151,7 @@ def main() -> None:
         Renderer.STEP_TEXELS, Renderer.STEP_GROWTH, Renderer.STEP_MIN_M = 1.0, 1.0, 0.002
     if a.misses:
         cv2.setNumThreads(1)
-        from rowpilot.sim.render import march_misses
+        from rowpilot.sim.march import march_misses
         field = make_field("cotton", seed=0)
         for name, w, h in (("seed000", 1280, 720), ("seed000", 640, 480), ("seed002-headland", None, None)):
             rig = rig_preset(name, w, h)
