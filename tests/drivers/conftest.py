@@ -84,6 +84,21 @@ def wait():
     return wait_until
 
 
+def poll_until(cond, timeout_s: float, every_s: float = 0.02) -> bool:
+    """Whether cond() came true within timeout_s (asked every every_s)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(every_s)
+    return False
+
+
+@pytest.fixture
+def poll():
+    return poll_until
+
+
 class Graphs:
     """graph.yaml texts for the drivers' launched tests, from one stanza per driver they launch:
     `graphs.yaml("test/steer", graphs.steer(port), clock="driven")`."""
@@ -101,11 +116,29 @@ class Graphs:
                 "inputs": {"cmd": "steer/cmd"}, "outputs": {"status": "steer/status"}}
 
     @staticmethod
-    def sim_steer(link, kind: str = "beet", seed: int = 2, rate: float = 1.0) -> dict:
-        """The simulated vehicle behind the steer link `link`, driving the graph's clock."""
+    def sim_steer(link, kind: str = "beet", seed: int = 2, lockstep: bool = False, **params) -> dict:
+        """The simulated vehicle behind the steer link `link`, driving the graph's clock; with
+        `lockstep` it holds its clock for the camera's truth (sim/truth)."""
         return {"name": "sim_steer", "run": "rowpilot.drivers.sim_steer",
-                "params": {"kind": kind, "seed": seed, "link": str(link), "rate": rate},
+                "params": {"kind": kind, "seed": seed, "link": str(link), **params},
+                **({"inputs": {"camera_truth": "sim/truth"}} if lockstep else {}),
                 "outputs": {"clock": "clock", "pose": "sim/pose"}}
+
+    @staticmethod
+    def sim_camera(width: int, height: int, rate_hz: float, kind: str = "beet", seed: int = 2,
+                   name: str = "sim_camera") -> dict:
+        """The simulated camera at the vehicle's pose: RGB-D, its CameraInfo and the truth."""
+        return {"name": name, "run": "rowpilot.drivers.sim_camera",
+                "params": {"kind": kind, "seed": seed, "width": width, "height": height, "rate_hz": rate_hz},
+                "inputs": {"pose": "sim/pose"},
+                "outputs": {"rgb": "camera/rgb", "depth": "camera/depth", "info": "camera/info", "truth": "sim/truth"}}
+
+    @staticmethod
+    def sim_gnss(link, rate_hz: float, kind: str = "beet", seed: int = 2) -> dict:
+        """The simulated receiver at the vehicle's pose, NMEA into the pty `link`."""
+        return {"name": "sim_gnss", "run": "rowpilot.drivers.sim_gnss",
+                "params": {"kind": kind, "seed": seed, "link": str(link), "rate_hz": rate_hz},
+                "inputs": {"pose": "sim/pose"}}
 
     @staticmethod
     def gnss(**params) -> dict:

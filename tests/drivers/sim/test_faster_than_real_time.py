@@ -16,29 +16,14 @@ from rowpilot.testing import BusProbe, launch_graph
 
 PERIOD_S = 0.5
 
-GRAPH = """
-namespace: simfast/1
-clock: driven
-bus: {{multicast_scouting: false, shared_memory: true}}
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
-    params: {{kind: beet, seed: 3, link: {tmp}/steer, rate: .inf, idle_speed_mps: 1.0,
-             lockstep_period_s: {hold}, lockstep_timeout_s: 30.0}}
-    inputs: {{camera_truth: sim/truth}}
-    outputs: {{clock: clock, pose: sim/pose}}
-  - name: sim_camera
-    run: rowpilot.drivers.sim_camera
-    params: {{kind: beet, seed: 3, width: 96, height: 54, rate_hz: {rate}}}
-    inputs: {{pose: sim/pose}}
-    outputs: {{rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}}
-    hang_timeout_s: 30
-"""
-
 
 @pytest.mark.slow
-def test_unpaced_sim_runs_faster_than_the_wall_and_the_camera_keeps_every_frame(tmp_path):
-    yaml_text = GRAPH.format(tmp=tmp_path, hold=PERIOD_S, rate=1.0 / PERIOD_S)
+def test_unpaced_sim_runs_faster_than_the_wall_and_the_camera_keeps_every_frame(tmp_path, graphs):
+    yaml_text = graphs.yaml("simfast/1",
+                            graphs.sim_steer(f"{tmp_path}/steer", seed=3, lockstep=True, rate=float("inf"),
+                                             idle_speed_mps=1.0, lockstep_period_s=PERIOD_S, lockstep_timeout_s=30.0),
+                            {**graphs.sim_camera(96, 54, 1.0 / PERIOD_S, seed=3), "hang_timeout_s": 30},
+                            clock="driven", bus={"multicast_scouting": False, "shared_memory": True})
     with launch_graph(yaml_text, tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["camera/info", "sim/truth"]) as probe:
         # until the camera's first truth arrives sim_steer runs unpaced: measure from the 4th frame

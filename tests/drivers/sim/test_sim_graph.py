@@ -13,40 +13,14 @@ from rowpilot.geodesy import geodetic_to_enu
 from rowpilot.sim.world import field_from
 from rowpilot.testing import BusProbe, launch_graph
 
-GRAPH = """
-namespace: simtest/1
-clock: driven
-bus: {{multicast_scouting: false, shared_memory: true}}
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
-    params: {{kind: beet, seed: 2, link: {tmp}/steer, rate: 1.0}}
-    outputs: {{clock: clock, pose: sim/pose}}
-  - name: sim_gnss
-    run: rowpilot.drivers.sim_gnss
-    params: {{kind: beet, seed: 2, link: {tmp}/gnss, rate_hz: 10}}
-    inputs: {{pose: sim/pose}}
-  - name: sim_camera
-    run: rowpilot.drivers.sim_camera
-    params: {{kind: beet, seed: 2, width: 320, height: 240, rate_hz: 2}}
-    inputs: {{pose: sim/pose}}
-    hang_timeout_s: 15
-    outputs: {{rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}}
-  - name: gnss
-    run: rowpilot.drivers.gnss
-    params: {{port: {tmp}/gnss, baud: 115200}}
-    outputs: {{fix: gnss/fix}}
-  - name: steer
-    run: rowpilot.drivers.steer
-    params: {{port: {tmp}/steer, baud: 38400}}
-    inputs: {{cmd: steer/cmd}}
-    outputs: {{status: steer/status}}
-"""
-
 
 @pytest.mark.slow
-def test_sim_drivers_close_the_loop_through_the_real_serial_drivers(tmp_path):
-    yaml_text = GRAPH.format(tmp=tmp_path)
+def test_sim_drivers_close_the_loop_through_the_real_serial_drivers(tmp_path, graphs):
+    tmp = tmp_path
+    yaml_text = graphs.yaml("simtest/1", graphs.sim_steer(f"{tmp}/steer", rate=1.0), graphs.sim_gnss(f"{tmp}/gnss", 10),
+                            {**graphs.sim_camera(320, 240, 2), "hang_timeout_s": 15},
+                            graphs.gnss(port=f"{tmp}/gnss", baud=115200), graphs.steer(f"{tmp}/steer", baud=38400),
+                            clock="driven", bus={"multicast_scouting": False, "shared_memory": True})
     with launch_graph(yaml_text, tmp_path) as g:
         with BusProbe(g.hub, g.namespace, ["gnss/fix", "sim/pose", "sim/truth", "camera/info", "steer/status"]) as probe:
             fix = probe.wait("gnss/fix", timeout_s=60, where=lambda m: getattr(m, "quality", None) == "rtk-fixed")

@@ -15,32 +15,19 @@ import time
 
 from rowpilot.testing import launch_graph
 
-GRAPH = """
-namespace: simkill/1
-clock: driven
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
+
+
+def graph(graphs, tmp) -> str:
+    restart = {"restart": {"policy": "always", "backoff_s": 0.2}}
     # no steer driver: the vehicle drives straight on at its idle speed, so a jump back shows
-    params: {{kind: beet, seed: 3, link: {tmp}/steer, idle_speed_mps: 1.0, lockstep_period_s: 0.5}}
-    inputs: {{camera_truth: sim/truth}}
-    outputs: {{clock: clock, pose: sim/pose}}
-    restart: {{policy: always, backoff_s: 0.2}}
-  - name: sim_gnss
-    run: rowpilot.drivers.sim_gnss
-    params: {{kind: beet, seed: 3, link: {tmp}/gnss, rate_hz: 5}}
-    inputs: {{pose: sim/pose}}
-    restart: {{policy: always, backoff_s: 0.2}}
-  - name: camera
-    run: rowpilot.drivers.sim_camera
-    params: {{kind: beet, seed: 3, width: 96, height: 54, rate_hz: 2}}
-    inputs: {{pose: sim/pose}}
-    outputs: {{rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}}
-    restart: {{policy: always, backoff_s: 0.2}}
-"""
+    return graphs.yaml("simkill/1",
+                       {**graphs.sim_steer(f"{tmp}/steer", seed=3, lockstep=True, idle_speed_mps=1.0,
+                                           lockstep_period_s=0.5), **restart},
+                       {**graphs.sim_gnss(f"{tmp}/gnss", 5, seed=3), **restart},
+                       {**graphs.sim_camera(96, 54, 2, seed=3, name="camera"), **restart}, clock="driven")
 
 
-def test_a_killed_sim_driver_stops_the_world_no_longer_than_its_restart(tmp_path):
+def test_a_killed_sim_driver_stops_the_world_no_longer_than_its_restart(tmp_path, graphs, poll):
     from rowpilot.bus import BusConfig, open_session
 
     ticks, poses, status = [], [], {}
@@ -59,18 +46,13 @@ def test_a_killed_sim_driver_stops_the_world_no_longer_than_its_restart(tmp_path
         status.update({n["name"]: n for n in json.loads(s.payload.to_bytes())["nodes"]})
 
     def wait(pred, timeout_s):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if pred():
-                return True
-            time.sleep(0.05)
-        return False
+        return poll(pred, timeout_s, every_s=0.05)
 
     def running(name, not_pid=None):
         n = status.get(name)
         return n is not None and n["state"] == "running" and n["pid"] not in (None, not_pid)
 
-    with launch_graph(GRAPH.format(tmp=tmp_path), tmp_path) as g:
+    with launch_graph(graph(graphs, tmp_path), tmp_path) as g:
         session = open_session(BusConfig(hub=g.hub))
         subs = [session.declare_subscriber(f"{g.namespace}/{k}", f)
                 for k, f in (("clock", on_clock), ("sim/pose", on_pose), ("launch/status", on_status))]

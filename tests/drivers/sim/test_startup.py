@@ -11,28 +11,15 @@ from rowpilot.testing import BusProbe, launch_graph
 
 FIRST_TIMEOUT_S = 60.0
 
-GRAPH = """
-namespace: simstart/1
-clock: driven
-bus: {{multicast_scouting: false, shared_memory: true}}
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
-    params: {{kind: beet, seed: 3, link: {tmp}/steer, lockstep_period_s: 0.5,
-             lockstep_first_timeout_s: {first}}}
-    inputs: {{camera_truth: sim/truth}}
-    outputs: {{clock: clock, pose: sim/pose}}
-  - name: sim_camera
-    run: rowpilot.drivers.sim_camera
-    params: {{kind: beet, seed: 3, width: 96, height: 54, rate_hz: 2}}
-    inputs: {{pose: sim/pose}}
-    outputs: {{rgb: camera/rgb, depth: camera/depth, info: camera/info, truth: sim/truth}}
-"""
+BUS = {"multicast_scouting": False, "shared_memory": True}
 
 
-def test_the_world_in_lockstep_lets_the_camera_render_its_first_frame_at_once(tmp_path):
+def test_the_world_in_lockstep_lets_the_camera_render_its_first_frame_at_once(tmp_path, graphs):
+    graph = graphs.yaml("simstart/1", graphs.sim_steer(f"{tmp_path}/steer", seed=3, lockstep=True, lockstep_period_s=0.5,
+                                                       lockstep_first_timeout_s=FIRST_TIMEOUT_S),
+                        graphs.sim_camera(96, 54, 2, seed=3), clock="driven", bus=BUS)
     t0 = time.monotonic()
-    with launch_graph(GRAPH.format(tmp=tmp_path, first=FIRST_TIMEOUT_S), tmp_path) as g, \
+    with launch_graph(graph, tmp_path) as g, \
             BusProbe(g.hub, g.namespace, ["camera/info", "node/sim_steer/health"]) as probe:
         probe.wait("camera/info", timeout_s=FIRST_TIMEOUT_S + 30)
         first_frame_s = time.monotonic() - t0
@@ -44,23 +31,13 @@ def test_the_world_in_lockstep_lets_the_camera_render_its_first_frame_at_once(tm
         assert "lockstep_timeouts" not in health.counters, health.counters
 
 
-WORLD_ONLY = """
-namespace: simlate/1
-clock: driven
-bus: {{multicast_scouting: false, shared_memory: true}}
-nodes:
-  - name: sim_steer
-    run: rowpilot.drivers.sim_steer
-    params: {{kind: beet, seed: 3, link: {tmp}/steer, lockstep_first_timeout_s: {first}}}
-    inputs: {{camera_truth: sim/truth}}
-    outputs: {{clock: clock, pose: sim/pose}}
-"""
-
-
-def test_a_camera_that_subscribes_late_still_gets_the_held_pose_and_clock(tmp_path):
+def test_a_camera_that_subscribes_late_still_gets_the_held_pose_and_clock(tmp_path, graphs):
     """The world holds its first pose until the camera's first frame; a camera that subscribes after
     that pose went out (it started later than the world) gets it again within a second."""
-    with launch_graph(WORLD_ONLY.format(tmp=tmp_path, first=FIRST_TIMEOUT_S), tmp_path) as g:
+    world_only = graphs.yaml("simlate/1", graphs.sim_steer(f"{tmp_path}/steer", seed=3, lockstep=True,
+                                                           lockstep_first_timeout_s=FIRST_TIMEOUT_S),
+                             clock="driven", bus=BUS)
+    with launch_graph(world_only, tmp_path) as g:
         with BusProbe(g.hub, g.namespace, ["sim/pose"]) as early:
             early.wait("sim/pose", timeout_s=60)
         # the world now holds its clock for a camera that has not subscribed yet

@@ -38,7 +38,7 @@ if __name__ == "__main__":
 
 
 def graph(graphs, tmp) -> str:
-    return graphs.yaml("stopkill/1", graphs.sim_steer(f"{tmp}/steer"), graphs.steer(f"{tmp}/steer", watchdog_s=0.15),
+    return graphs.yaml("stopkill/1", graphs.sim_steer(f"{tmp}/steer", rate=1.0), graphs.steer(f"{tmp}/steer", watchdog_s=0.15),
                        {"name": "pilot", "cmd": [sys.executable, f"{tmp}/standin_pilot.py"],
                         "restart": {"policy": "always", "max_restarts": 10, "backoff_s": 0.2, "backoff_max_s": 0.2},
                         "outputs": {"cmd": "steer/cmd"}}, clock="driven")
@@ -77,16 +77,7 @@ class Watch:
             return any(w > t and on for w, _, on in self.poses)
 
 
-def wait(pred, timeout_s):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
-
-
-def test_stop_reaches_the_link_within_200ms_of_the_last_command_after_a_pilot_kill(tmp_path, graphs):
+def test_stop_reaches_the_link_within_200ms_of_the_last_command_after_a_pilot_kill(tmp_path, graphs, poll):
     import zenoh  # noqa: F401 -- the session comes from the runtime's config
     from rowpilot.bus import BusConfig, open_session
 
@@ -98,12 +89,12 @@ def test_stop_reaches_the_link_within_200ms_of_the_last_command_after_a_pilot_ki
             stops = []
             for _ in range(4):
                 t_on = time.monotonic()
-                assert wait(lambda: w.pilot_pid() and w.steering_since(t_on + 0.5), 40), g.output()[-3000:]
+                assert poll(lambda: w.pilot_pid() and w.steering_since(t_on + 0.5), 40), g.output()[-3000:]
                 time.sleep(0.5)  # commands flowing for a while
                 pid = w.pilot_pid()
                 t_kill = time.monotonic()
                 os.kill(pid, signal.SIGKILL)
-                assert wait(lambda: any(not on for wall, _, on in w.poses if wall > t_kill), 5), "no stop"
+                assert poll(lambda: any(not on for wall, _, on in w.poses if wall > t_kill), 5), "no stop"
                 with w.lock:
                     last = [c for c in w.cmds if c[0] <= t_kill + 0.05][-1]
                     off = next(p for p in w.poses if p[0] > last[0] and not p[2])
