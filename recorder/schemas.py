@@ -31,12 +31,11 @@ import msgspec
 import numpy as np
 
 from rowpilot.errors import DecodeError, RecordingError
+from rowpilot.frames import FRAME_ENCODING  # the Zenoh encoding replay puts on frames (re-exported)
 from rowpilot.messages import REGISTRY, json_schema, type_from_encoding
 from rowpilot.messages.camera import FRAME_HEADER, FRAME_MAGIC, Frame, pack_frame_header, unpack_frame
 from rowpilot.messages.foxglove import DERIVED_SUFFIX, VIEWS, fg_time, schema_of
 from rowpilot.recorder import depthcodec
-
-FRAME_ENCODING = "application/x-rowpilot-frame"  # the Zenoh encoding replay puts on frames
 
 RAW_IMAGE_SCHEMA = schema_of(fg.RawImage)
 COMPRESSED_IMAGE_SCHEMA = schema_of(fg.CompressedImage)
