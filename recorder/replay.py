@@ -26,7 +26,7 @@ from rowpilot.messages.camera import pack_frame
 from rowpilot.messages.common import Clock
 from rowpilot.recorder.publishers import Publishers
 from rowpilot.recorder.reader import McapReader, Msg
-from rowpilot.recorder.schemas import frame_from_compressed, raw_image_to_frame_bytes
+from rowpilot.recorder.images import frame_from_compressed, raw_image_to_frame_bytes
 
 # keys that a sensor driver publishes: what --replace replays (the rest the live graph recomputes)
 SOURCE_PATTERNS = ("camera/**", "gnss/**")  # relative: matched under any namespace

@@ -787,7 +787,7 @@ def export_ros2(path: str, output: str, *, progress: bool = False) -> ExportRepo
 
     from rowpilot.messages import REGISTRY
     from rowpilot.recorder.reader import McapReader
-    from rowpilot.recorder.schemas import frame_from_compressed, frame_from_raw_image
+    from rowpilot.recorder.images import frame_from_compressed, frame_from_raw_image
 
     dec = Decoder()
     ts = dec.stores["cdr"]

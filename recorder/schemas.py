@@ -5,14 +5,15 @@
   those same bytes.
 - Frames (rowpilot.messages.camera: FRAME_HEADER + pixels) are stored as foxglove.RawImage
   (protobuf), lossless, so Foxglove shows them and replay rebuilds the identical frame
-  (stamp = publish_time, seq = the MCAP sequence). The RawImage bytes are packed here around the
-  pixel buffer, without copying it; tests check them against foxglove-sdk's own encoder.
+  (stamp = publish_time, seq = the MCAP sequence). The RawImage bytes are packed around the
+  pixel buffer, without copying it (recorder/images.py); tests check them against foxglove-sdk's
+  own encoder.
   `image_format="jpeg"` (colour) or `"png"` (colour or 16-bit depth) stores foxglove.CompressedImage
   instead: far smaller, but JPEG is lossy, so a replay of it is not bit-exact. 16-bit depth under
   "jpeg" (or `depth_format="zdepth"`) is stored lossless as CompressedImage format "zdepth" (zstd
   over row differences, `depthcodec.py`), or on a 1 % ln-depth grid as "zdepth-lossy"; Foxglove
   cannot draw those, so a derived `<key>/preview` channel carries a colour-mapped JPEG of the depth
-  at a lower rate (`depth_preview`).
+  at a lower rate (`images.depth_preview`).
 - Where a Foxglove well-known schema fits a small message, derived channels `<key><suffix>` carry
   it, as rowpilot.messages.foxglove.VIEWS converts it (the live view uses the same conversions):
   CameraInfo as `/foxglove` CameraCalibration and `/transform`, a GNSS fix as `/foxglove`
@@ -23,137 +24,22 @@
 from __future__ import annotations
 
 import json
-import struct
 from dataclasses import dataclass, field
 
 import foxglove.messages as fg
 import msgspec
 import numpy as np
 
-from rowpilot.errors import DecodeError, RecordingError
+from rowpilot.errors import DecodeError
 from rowpilot.frames import FRAME_ENCODING  # the Zenoh encoding replay puts on frames (re-exported)
 from rowpilot.messages import REGISTRY, json_schema, type_from_encoding
-from rowpilot.messages.camera import FRAME_HEADER, FRAME_MAGIC, Frame, pack_frame_header, unpack_frame
+from rowpilot.messages.camera import FRAME_HEADER, FRAME_MAGIC, unpack_frame
 from rowpilot.messages.foxglove import DERIVED_SUFFIX, VIEWS, fg_time, schema_of
 from rowpilot.recorder import depthcodec
+from rowpilot.recorder.images import raw_image_parts
 
 RAW_IMAGE_SCHEMA = schema_of(fg.RawImage)
 COMPRESSED_IMAGE_SCHEMA = schema_of(fg.CompressedImage)
-
-
-# -- protobuf, just what RawImage needs ------------------------------------------------------------
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
-
-
-def _timestamp(stamp_ns: int) -> bytes:
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    inner = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
-    return b"\x0a" + _varint(len(inner)) + inner
-
-
-def _string(tag: int, s: str) -> bytes:
-    b = s.encode()
-    return (bytes([tag]) + _varint(len(b)) + b) if b else b""
-
-
-def raw_image_parts(stamp_ns: int, frame_id: str, width: int, height: int, encoding: str, step: int,
-                    pixels) -> tuple[bytes, object, bytes]:
-    """foxglove.RawImage protobuf as (prefix, pixels, suffix); b"".join of them is the message.
-
-    Field order is foxglove-sdk's (timestamp, width, height, encoding, step, data, frame_id).
-    """
-    n = len(pixels) if not isinstance(pixels, memoryview) else pixels.nbytes
-    prefix = (_timestamp(stamp_ns) + b"\x15" + struct.pack("<I", width) + b"\x1d" + struct.pack("<I", height)
-              + _string(0x22, encoding) + b"\x2d" + struct.pack("<I", step) + (b"\x32" + _varint(n) if n else b""))
-    return prefix, pixels, _string(0x3a, frame_id)
-
-
-def _read_varint(buf: memoryview, p: int) -> tuple[int, int]:
-    shift = n = 0
-    while True:
-        if p >= len(buf):
-            raise ValueError("varint runs past the end")
-        b = buf[p]
-        p += 1
-        n |= (b & 0x7F) << shift
-        if not b & 0x80:
-            return n, p
-        shift += 7
-
-
-def parse_protobuf(buf: memoryview) -> dict[int, object]:
-    """Top-level fields of a protobuf message: number -> int (varint/fixed) or memoryview (bytes)."""
-    out: dict[int, object] = {}
-    p = 0
-    while p < len(buf):
-        key, p = _read_varint(buf, p)
-        num, wt = key >> 3, key & 7
-        if wt == 0:
-            out[num], p = _read_varint(buf, p)
-        elif wt == 1:
-            out[num] = struct.unpack_from("<Q", buf, p)[0]
-            p += 8
-        elif wt == 5:
-            out[num] = struct.unpack_from("<I", buf, p)[0]
-            p += 4
-        elif wt == 2:
-            n, p = _read_varint(buf, p)
-            if p + n > len(buf):
-                raise ValueError(f"field {num} of {n} bytes runs past the end")
-            out[num] = buf[p:p + n]
-            p += n
-        else:
-            raise ValueError(f"unsupported protobuf wire type {wt}")
-    return out
-
-
-def raw_image_to_frame_bytes(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> bytes:
-    """A foxglove.RawImage message back to the FRAME_HEADER + pixels it was recorded from (one copy)."""
-    try:
-        f = parse_protobuf(memoryview(data))
-        width, height, step = int(f.get(2, 0)), int(f.get(3, 0)), int(f.get(5, 0))
-        encoding = bytes(f.get(4, b"")).decode()
-        pixels = f.get(6, memoryview(b""))
-        out = b"".join((pack_frame_header(publish_time, seq, encoding, width, height, step), pixels))
-        unpack_frame(out, topic)  # validates sizes and encoding; a view, no copy
-        return out
-    except (ValueError, struct.error, UnicodeDecodeError, DecodeError) as e:
-        raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.RawImage ({e})") from None
-
-
-def frame_from_raw_image(data: memoryview, seq: int, publish_time: int, topic: str = "?") -> Frame:
-    """A foxglove.RawImage message back to the rowpilot Frame it was recorded from."""
-    return unpack_frame(raw_image_to_frame_bytes(data, seq, publish_time, topic), topic)
-
-
-def frame_from_compressed(data: memoryview, seq: int, publish_time: int, topic: str, encoding: str) -> Frame:
-    try:
-        f = parse_protobuf(memoryview(data))
-    except (ValueError, struct.error) as e:
-        raise RecordingError(f"{topic} (seq {seq}): not a decodable foxglove.CompressedImage ({e})") from None
-    fmt = bytes(f.get(3, b"")).decode(errors="replace")
-    if fmt in depthcodec.FORMATS:
-        try:
-            return Frame(publish_time, seq, encoding, depthcodec.decode(f.get(2, b"")))
-        except ValueError as e:
-            raise RecordingError(f"{topic} (seq {seq}): {fmt} depth does not decode ({e})") from None
-    import cv2  # only for CompressedImage channels: keeps `rowpilot replay` quick to start
-
-    img = cv2.imdecode(np.frombuffer(bytes(f.get(2, b"")), np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise RecordingError(f"{topic} (seq {seq}): compressed image does not decode")
-    if encoding == "rgb8":  # OpenCV encoded (and decodes) BGR
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return Frame(publish_time, seq, encoding, np.ascontiguousarray(img))
 
 
 # -- channel plans ---------------------------------------------------------------------------------
@@ -275,23 +161,6 @@ def frame_message_parts(plan: Plan, payload) -> tuple[int, int, list]:
     return frame.stamp_ns, frame.seq, [msg]
 
 
-def depth_preview(payload, key: str, max_depth_m: float) -> bytes:
-    """A foxglove.CompressedImage JPEG of a depth frame for viewing: half size, 0..max_depth_m on
-    OpenCV's TURBO colour map (near blue, far red), holes black."""
-    import cv2
-
-    frame = unpack_frame(payload, key)
-    d = frame.data[::2, ::2]
-    scaled = np.clip(d.astype(np.float32) * (255.0 / (max_depth_m * 1000.0)), 0, 255).astype(np.uint8)
-    img = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
-    img[d == 0] = 0
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
-    if not ok:
-        raise DecodeError(key, frame.seq, "depth preview does not encode as JPEG")
-    return fg.CompressedImage(timestamp=fg_time(frame.stamp_ns), frame_id=key, data=buf.tobytes(),
-                              format="jpeg").encode()
-
-
 def json_stamp_seq(plan: Plan, payload) -> tuple[int, int, object | None]:
     """(stamp_ns, seq, decoded message or None) of a JSON payload; (0, 0, None) when it does not decode."""
     if plan.msg_cls is not None:
@@ -303,6 +172,5 @@ def json_stamp_seq(plan: Plan, payload) -> tuple[int, int, object | None]:
     return 0, 0, None
 
 
-__all__ = ["Plan", "plan_for", "frame_message_parts", "json_stamp_seq", "frame_from_raw_image", "REGISTRY",
-           "FRAME_ENCODING", "DERIVED_SUFFIX", "is_frame", "raw_image_parts", "namespace_of", "depth_preview",
-           "DEPTH_FORMATS"]
+__all__ = ["Plan", "plan_for", "frame_message_parts", "json_stamp_seq", "REGISTRY", "FRAME_ENCODING", "DERIVED_SUFFIX",
+           "is_frame", "namespace_of", "DEPTH_FORMATS"]

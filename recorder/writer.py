@@ -29,8 +29,8 @@ from rowpilot.frames import FRAME_ENCODING
 from rowpilot.messages.camera import pack_frame_header
 from rowpilot.params import param
 from rowpilot.recorder.mcapfile import McapWriter
-from rowpilot.recorder.schemas import (COMPRESSED_IMAGE_SCHEMA, Plan, depth_preview, frame_message_parts, json_stamp_seq,
-                                       plan_for)
+from rowpilot.recorder.images import depth_preview
+from rowpilot.recorder.schemas import COMPRESSED_IMAGE_SCHEMA, Plan, frame_message_parts, json_stamp_seq, plan_for
 from rowpilot.recorder.depthcodec import FORMATS as ZDEPTH_FORMATS
 
 

@@ -117,7 +117,7 @@ def test_the_live_view_and_the_recorder_send_the_same_location_fix_at_the_ellips
     (alt_m above mean sea level + geoid_sep_m), as LocationFix means it (after ROS NavSatFix). Before
     issue 22 the recorder wrote alt_m, the live view alt_m + geoid_sep_m."""
     from rowpilot.recorder.reader import McapReader
-    from rowpilot.recorder.schemas import parse_protobuf
+    from rowpilot.recorder.images import parse_protobuf
 
     port, out = free_port(), tmp_path / "fix.mcap"
     graph = yaml.safe_dump({

@@ -15,7 +15,7 @@ from rowpilot.recorder import depthcodec
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.recover import recover
 from rowpilot.recorder.replay import outgoing
-from rowpilot.recorder.schemas import parse_protobuf
+from rowpilot.recorder.images import parse_protobuf
 from rowpilot.recorder.testkit import write_sample_recording
 
 KINECT = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "bonirob" / "kinect" / "depth"

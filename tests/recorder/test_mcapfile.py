@@ -14,7 +14,8 @@ from rowpilot.messages.camera import Frame, pack_frame
 from rowpilot.recorder.mcapfile import choose_codec
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.replay import key_matches, outgoing, remap_key
-from rowpilot.recorder.schemas import FRAME_ENCODING, frame_from_raw_image, raw_image_parts
+from rowpilot.recorder.images import frame_from_raw_image, raw_image_parts
+from rowpilot.recorder.schemas import FRAME_ENCODING
 from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, write_sample_recording
 from rowpilot.recorder.writer import Recorder, RecorderParams
 
@@ -143,7 +144,7 @@ def test_key_patterns_and_remaps():
 def test_gnss_fixes_become_foxglove_location_fixes_with_the_same_position(tmp_path):
     import struct
 
-    from rowpilot.recorder.schemas import parse_protobuf
+    from rowpilot.recorder.images import parse_protobuf
 
     if not F9P.exists():
         pytest.skip(f"real NMEA log missing: {F9P.parent}")
@@ -196,7 +197,7 @@ def test_compressed_image_formats_replay_as_frames(tmp_path, fmt):
 def test_rows_and_bolls_get_image_annotations_and_scene_updates(tmp_path):
     import struct
 
-    from rowpilot.recorder.schemas import parse_protobuf
+    from rowpilot.recorder.images import parse_protobuf
     from rowpilot.recorder.testkit import write_detections_recording
 
     path = write_detections_recording(tmp_path / "det.mcap", n=4)
@@ -228,7 +229,7 @@ def test_rows_and_bolls_get_image_annotations_and_scene_updates(tmp_path):
 
 def _repeated(buf, field_no):
     """Every occurrence of a length-delimited field of a protobuf message (parse_protobuf keeps the last)."""
-    from rowpilot.recorder.schemas import _read_varint
+    from rowpilot.recorder.images import _read_varint
 
     buf = memoryview(buf)
     p = 0

@@ -22,7 +22,7 @@ from rowpilot.messages.camera import CameraInfo  # noqa: E402
 from rowpilot.messages.gnss import Fix  # noqa: E402
 from rowpilot.recorder.reader import McapReader  # noqa: E402
 from rowpilot.recorder.ros import export_ros2, import_bag  # noqa: E402
-from rowpilot.recorder.schemas import frame_from_raw_image  # noqa: E402
+from rowpilot.recorder.images import frame_from_raw_image  # noqa: E402
 
 T0 = 1_700_000_000 * 10**9
 THING = "uint32 count\nstring label\n"  # a type no store knows: kept raw, with this definition
