@@ -66,6 +66,20 @@ def replay_fast(hub):
     return replay
 
 
+@pytest.fixture
+def demo_graph():
+    """demo_graph(recorder_params, rate_hz=20.0, **top): graph.yaml text of the demo source counting on
+    rover/1/count at rate_hz and the recorder node with recorder_params; top: more top-level keys (bus)."""
+    def graph(recorder_params: dict, rate_hz: float = 20.0, **top) -> str:
+        import yaml
+
+        return yaml.safe_dump({"namespace": "rover/1", **top, "nodes": [
+            {"name": "source", "run": "rowpilot.drivers.demo.source", "params": {"rate_hz": rate_hz},
+             "outputs": ["count"]},
+            {"name": "recorder", "run": "rowpilot.recorder", "params": recorder_params}]}, sort_keys=False)
+    return graph
+
+
 @pytest.fixture(scope="session")
 def js_check(npm_packages):
     """The command line of the independent reader check, or a skip saying why it cannot run."""

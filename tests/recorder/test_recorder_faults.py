@@ -5,7 +5,6 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 import time
 
 import pytest
@@ -36,19 +35,9 @@ def test_each_start_takes_the_next_free_name_and_leaves_earlier_files_untouched(
         assert rd.require_summary().statistics.message_count == 5
 
 
-def test_a_recorder_that_cannot_write_says_so_in_health_and_the_launchers_exit_code(tmp_path):
+def test_a_recorder_that_cannot_write_says_so_in_health_and_the_launchers_exit_code(tmp_path, demo_graph):
     """/dev/full: the kernel answers every write with ENOSPC (a real full disk, no mock)."""
-    graph = textwrap.dedent("""
-        namespace: rover/1
-        nodes:
-          - name: source
-            run: rowpilot.drivers.demo.source
-            params: {rate_hz: 20.0}
-            outputs: [count]
-          - name: recorder
-            run: rowpilot.recorder
-            params: {output: /dev/full, keys: ["rover/1/**"]}
-    """)
+    graph = demo_graph({"output": "/dev/full", "keys": ["rover/1/**"]})
     with launch_graph(graph, tmp_path) as g:
         with BusProbe(g.hub, g.namespace, ["count", "node/recorder/health"]) as probe:
             h = probe.wait("node/recorder/health", timeout_s=30, where=lambda h: h.state == "error")
@@ -73,7 +62,7 @@ def _can_mount_tmpfs(tmp_path) -> bool:
 
 
 @pytest.mark.slow
-def test_a_full_disk_in_a_running_graph_is_an_error_in_health_and_the_exit_code(tmp_path):
+def test_a_full_disk_in_a_running_graph_is_an_error_in_health_and_the_exit_code(tmp_path, demo_graph):
     """A real full file system (an 8 kB tmpfs in a private mount namespace), the real launcher."""
     if not _can_mount_tmpfs(tmp_path):
         pytest.skip("needs `unshare -rm` and a tmpfs mount (user namespaces) for a real full disk")
@@ -81,18 +70,8 @@ def test_a_full_disk_in_a_running_graph_is_an_error_in_health_and_the_exit_code(
     disk.mkdir()
     hub = f"tcp/127.0.0.1:{free_port()}"
     graph = tmp_path / "graph.yaml"
-    graph.write_text(textwrap.dedent(f"""
-        namespace: rover/1
-        bus: {{hub: "{hub}"}}
-        nodes:
-          - name: source
-            run: rowpilot.drivers.demo.source
-            params: {{rate_hz: 200.0}}
-            outputs: [count]
-          - name: recorder
-            run: rowpilot.recorder
-            params: {{output: "{disk}/session.mcap", keys: ["rover/1/**"], json_codec: none, flush_s: 0.1}}
-    """))
+    graph.write_text(demo_graph({"output": f"{disk}/session.mcap", "keys": ["rover/1/**"], "json_codec": "none",
+                                 "flush_s": 0.1}, rate_hz=200.0, bus={"hub": hub}))
     log = tmp_path / "launch.log"
     cmd = (f"mount -t tmpfs -o size=8k tmpfs {disk} && exec {sys.executable} -m rowpilot.cli launch {graph} "
            f"--duration 25")

@@ -1,25 +1,13 @@
 """The recorder as a node of a real launched graph (rowpilot launch, demo source, real Zenoh)."""
 from __future__ import annotations
 
-import textwrap
-
 from rowpilot.recorder.reader import McapReader
 from rowpilot.testing import BusProbe, launch_graph
 
 
-def test_recorder_node_records_a_running_graph_and_closes_the_file_on_shutdown(tmp_path):
+def test_recorder_node_records_a_running_graph_and_closes_the_file_on_shutdown(tmp_path, demo_graph):
     out = tmp_path / "graph.mcap"
-    graph = textwrap.dedent(f"""
-        namespace: rover/1
-        nodes:
-          - name: source
-            run: rowpilot.drivers.demo.source
-            params: {{rate_hz: 20.0}}
-            outputs: [count]
-          - name: recorder
-            run: rowpilot.recorder
-            params: {{output: "{out}", keys: ["rover/1/**"]}}
-    """)
+    graph = demo_graph({"output": str(out), "keys": ["rover/1/**"]})
     with launch_graph(graph, tmp_path) as g:
         probe = BusProbe(g.hub, g.namespace, ["count", "node/recorder/health"])
         # its health counts what it wrote (and what it dropped: nothing)
