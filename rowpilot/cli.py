@@ -40,7 +40,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("gnss", "parse"): ("rowpilot.drivers.gnss.cli:parse_main", "decode an NMEA log, one JSON fix per epoch"),
     ("devices",): ("rowpilot.drivers.oakd.cli:devices_main", "list attached OAK-D cameras"),
     # evaluations
-    ("eval", "crbd"): ("rowpilot.nodes.rows.crbd:main", "score a row detector on CRBD images (CRDA)"),
+    ("eval", "crbd"): ("rowpilot.evals.crbd:main", "score a row detector on CRBD images (CRDA)"),
     ("eval", "rows"): ("rowpilot.evals.rows:main", "score the rows node on simulated fields"),
     ("eval", "bolls"): ("rowpilot.evals.bolls:main", "score the boll tracker on simulated cotton"),
     ("eval", "edge"): ("rowpilot.evals.edge:main", "score the crop-edge node on simulated harvests"),

@@ -3,7 +3,7 @@
 Runs `vanishing.detect_image_pattern` over every image in DIR/Images (or those of one split of
 DIR/split.tsv), writes RESULTS/<stem>.tmg in the dataset's result format (240 lines of the three
 adjacent rows around the centre) and, where DIR/GT data/<stem>.crp exists, prints the image's CRDA
-(our port of CRDA.m, `crda.py`). Last line: `summary: images=<n> mean_crda=<x>`.
+(our port of CRDA.m, evals/crda.py). Last line: `summary: images=<n> mean_crda=<x>`.
 `--baseline` scores the shipped TMGEM results instead of running the detector; `--variant session1`
 runs the first session's detector (test 0.7598, train 0.7965), `--variant session3` the third's
 (test 0.8074, train 0.8234).
@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rowpilot.nodes.rows.crda import crda, load_matrix, write_tmg
+from rowpilot.evals.crda import crda, load_matrix, write_tmg
 from rowpilot.nodes.rows.vanishing import VanishingParams, _coarse, _profiles, _refined, detect_image_pattern
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
