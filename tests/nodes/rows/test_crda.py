@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from rowpilot.errors import ShapeError
-from rowpilot.nodes.rows.crbd import read_split
-from rowpilot.nodes.rows.crda import crda, load_matrix, write_tmg
+from rowpilot.evals.crbd import read_split
+from rowpilot.evals.crda import crda, load_matrix, write_tmg
 
 
 def _mean_tmgem(crbd_dir, split):
