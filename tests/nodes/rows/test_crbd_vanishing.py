@@ -3,8 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from rowpilot.nodes.rows.crbd import CRBD_PIXEL_ORIGIN_PX, VARIANTS
-from rowpilot.nodes.rows.crda import crda, load_matrix
+from rowpilot.evals.crbd import CRBD_PIXEL_ORIGIN_PX, VARIANTS
+from rowpilot.evals.crda import crda, load_matrix
 from rowpilot.nodes.rows.vanishing import VanishingParams, _whittaker, detect_image_pattern
 
 
@@ -61,7 +61,7 @@ def test_default_detector_on_train_images(crbd_dir, stem, at_least):
 
 
 def test_cross_validation_scores_each_fold_with_the_choice_made_without_it():
-    from rowpilot.nodes.rows.crbd import cross_validate
+    from rowpilot.evals.crbd import cross_validate
 
     # "lucky" is best on train overall only thanks to one image; chosen without that image, "steady" wins
     table = {f"img{i}": {"steady": 0.8, "lucky": 0.7} for i in range(4)}
@@ -78,7 +78,7 @@ def test_cross_validation_scores_each_fold_with_the_choice_made_without_it():
 
 
 def test_cv_refuses_the_test_split(crbd_dir, capsys):
-    from rowpilot.nodes.rows.crbd import main
+    from rowpilot.evals.crbd import main
 
     assert main([str(crbd_dir), "--cv", "--split", "test"]) == 2
     assert "train images only" in capsys.readouterr().err
