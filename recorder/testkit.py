@@ -8,7 +8,7 @@ import hashlib
 import signal
 import subprocess
 import sys
-import threading
+import textwrap
 import time
 from pathlib import Path
 
@@ -21,6 +21,7 @@ from rowpilot.messages import encode, encoding_for
 from rowpilot.messages.camera import CameraInfo, Frame, pack_frame
 from rowpilot.messages.common import Health
 from rowpilot.recorder.writer import Recorder, RecorderParams
+from rowpilot.testing import Inbox
 
 EYE = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
 
@@ -35,25 +36,16 @@ def run_rowpilot(*args: str, timeout: float = 60) -> subprocess.CompletedProcess
                           timeout=timeout)
 
 
-class Collector:
+class Collector(Inbox):
     """Subscribe to a key expression and keep (key, encoding, payload) of every sample."""
 
     def __init__(self, session, key: str):
-        self.samples: list[tuple[str, str, bytes]] = []
-        self._cv = threading.Condition()
-        self._sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, s) -> None:
-        with self._cv:
-            self.samples.append((str(s.key_expr), str(s.encoding), s.payload.to_bytes()))
-            self._cv.notify_all()
+        super().__init__(lambda s: (str(s.key_expr), str(s.encoding), s.payload.to_bytes()))
+        self.samples: list[tuple[str, str, bytes]] = self.got
+        self._sub = session.declare_subscriber(key, self)
 
     def wait(self, n: int = 1, timeout_s: float = 20.0) -> bool:
-        deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while len(self.samples) < n and time.monotonic() < deadline:
-                self._cv.wait(0.05)
-            return len(self.samples) >= n
+        return super().wait(n, timeout_s)
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -118,6 +110,21 @@ def stop(proc: subprocess.Popen, timeout: float = 30) -> tuple[int, str, str]:
 
 
 T0 = 1_700_000_000_123_456_789
+
+# What a record_fixes recording replays through: the real Kalman fuser, in lockstep through
+# rowpilot.node, on the fixes the recording holds in place of the gnss driver
+FUSER_GRAPH = textwrap.dedent("""
+    namespace: rover/1
+    nodes:
+      - name: gnss                        # a source: the recording stands in for it
+        run: rowpilot.drivers.gnss
+        outputs: {fix: gnss/fix}
+      - name: fuser
+        run: rowpilot.nodes.fuser
+        params: {guidance: first-pass}
+        inputs: {fix: gnss/fix}
+        outputs: [state]
+""")
 
 
 def write_sample_recording(path, n=30, **params):

@@ -7,12 +7,14 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import msgspec
@@ -22,7 +24,7 @@ from rowpilot.bus import BusConfig, free_port, open_session
 from rowpilot.keys import full_key
 from rowpilot.node import Node
 
-__all__ = ["free_port", "launch_graph", "LaunchedGraph", "BusProbe", "decode_json"]
+__all__ = ["free_port", "launch_graph", "LaunchedGraph", "BusProbe", "Inbox", "decode_json"]
 
 
 class LaunchedGraph:
@@ -43,6 +45,14 @@ class LaunchedGraph:
             time.sleep(0.05)
         raise TimeoutError(f"{text!r} not in the launcher's output within {timeout_s} s:\n{self.output()[-3000:]}")
 
+    @contextlib.contextmanager
+    def explained(self):
+        """A TimeoutError inside (a probe's wait) fails the test with the launcher's last output."""
+        try:
+            yield
+        except TimeoutError as e:
+            raise AssertionError(f"{e}; launcher output:\n{self.output()[-3000:]}") from None
+
     def stop(self, sig=signal.SIGINT, timeout_s: float = 10.0) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
@@ -50,11 +60,15 @@ class LaunchedGraph:
 
 
 class launch_graph:
-    """Context manager: write `yaml_text` to tmp_path/graph.yaml with a free hub port and launch it."""
+    """Context manager: write `yaml_text` to tmp_path/graph.yaml with a free hub port and launch it.
+    pythonpath: folders put before PYTHONPATH for the launcher and its nodes (a test's own node
+    modules, such as a scene source beside the test)."""
 
-    def __init__(self, yaml_text: str, tmp_path: Path, *args: str, name: str = "graph.yaml"):
+    def __init__(self, yaml_text: str, tmp_path: Path, *args: str, name: str = "graph.yaml",
+                 pythonpath: Sequence[Path | str] = ()):
         self.data = yaml.safe_load(yaml_text)
         self.tmp_path, self.args, self.name = Path(tmp_path), args, name
+        self.pythonpath = [str(p) for p in pythonpath]
 
     def __enter__(self) -> LaunchedGraph:
         hub = f"tcp/127.0.0.1:{free_port()}"
@@ -63,9 +77,11 @@ class launch_graph:
         path.write_text(yaml.safe_dump(self.data, sort_keys=False))
         log = self.tmp_path / (self.name + ".log")
         out = open(log, "wb")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        if self.pythonpath:
+            env["PYTHONPATH"] = os.pathsep.join([*self.pythonpath, os.environ.get("PYTHONPATH", "")])
         proc = subprocess.Popen([sys.executable, "-m", "rowpilot.cli", "launch", str(path), *self.args],
-                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         out.close()
         self.graph = LaunchedGraph(proc, hub, self.data.get("namespace", "rover/1"), path, log)
         return self.graph
@@ -133,6 +149,29 @@ class BusProbe:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class Inbox:
+    """A Zenoh subscriber callback that keeps what each sample carries (by default its key and
+    payload) and waits for a count of them: `session.declare_subscriber(key, inbox)`."""
+
+    def __init__(self, keep=lambda s: (str(s.key_expr), s.payload.to_bytes())):
+        self.got: list = []
+        self.keep = keep
+        self.cond = threading.Condition()
+
+    def __call__(self, sample) -> None:
+        with self.cond:
+            self.got.append(self.keep(sample))
+            self.cond.notify_all()
+
+    def wait(self, n: int = 1, timeout_s: float = 5.0) -> bool:
+        """True once n samples are in, False at the deadline."""
+        end = time.monotonic() + timeout_s
+        with self.cond:
+            while len(self.got) < n and time.monotonic() < end:
+                self.cond.wait(0.05)
+            return len(self.got) >= n
 
 
 def decode_json(data: bytes, cls):

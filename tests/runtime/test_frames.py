@@ -499,12 +499,11 @@ nodes:
 """
 
 
-def test_a_launched_graph_moves_frames_from_frame_output_to_inputs_through_shared_memory(tmp_path, monkeypatch):
+def test_a_launched_graph_moves_frames_from_frame_output_to_inputs_through_shared_memory(tmp_path):
     from rowpilot import testing
 
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
     ns = f"test/{uuid.uuid4().hex[:8]}"
-    with testing.launch_graph(GRAPH.format(ns=ns), tmp_path) as g:
+    with testing.launch_graph(GRAPH.format(ns=ns), tmp_path, pythonpath=[Path(__file__).parent]) as g:
         with testing.BusProbe(g.hub, g.namespace, ["report"]) as probe:
             msg = probe.wait("report", timeout_s=60, where=lambda m: json.loads(m.text)["shm"])
             got = json.loads(msg.text)

@@ -2,29 +2,18 @@
 from __future__ import annotations
 
 import hashlib
-import textwrap
 
 from rowpilot.messages import decode
 from rowpilot.messages.steer import SteerCmd
 from rowpilot.recorder.reader import McapReader
-from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, replay_through_twice
+from rowpilot.recorder.testkit import FUSER_GRAPH, T0, real_fixes, record_fixes, replay_through_twice
 
-GRAPH = textwrap.dedent("""
-    namespace: rover/1
-    nodes:
-      - name: gnss                        # replaced by the recording
-        run: rowpilot.drivers.gnss
-        outputs: {fix: gnss/fix}
-      - name: fuser
-        run: rowpilot.nodes.fuser
-        params: {guidance: first-pass}
-        inputs: {fix: gnss/fix}
-        outputs: [state]
-      - name: pilot                       # a timer loop (every 1/poll_hz) that reads latest("state")
-        run: rowpilot.nodes.pilot
-        inputs: {state: state}
-        outputs: {cmd: steer/cmd}
-""")
+GRAPH = FUSER_GRAPH + """\
+  - name: pilot                       # a timer loop (every 1/poll_hz) that reads latest("state")
+    run: rowpilot.nodes.pilot
+    inputs: {state: state}
+    outputs: {cmd: steer/cmd}
+"""
 
 
 def test_two_replays_through_fuser_and_timer_driven_pilot_are_identical(tmp_path, shared_data):

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 
 import msgspec
@@ -15,25 +14,7 @@ from rowpilot.evals.swarm import run_swarm
 from rowpilot.messages.state import State
 from rowpilot.swarm.base import BaseStation, Rover, client_config, draw
 from rowpilot.swarm.router import router_config
-from rowpilot.testing import free_port
-
-
-class Inbox:
-    def __init__(self):
-        self.got: list[tuple[str, bytes]] = []
-        self.cond = threading.Condition()
-
-    def __call__(self, sample):
-        with self.cond:
-            self.got.append((str(sample.key_expr), sample.payload.to_bytes()))
-            self.cond.notify_all()
-
-    def wait(self, n: int = 1, timeout_s: float = 5.0) -> bool:
-        end = time.monotonic() + timeout_s
-        with self.cond:
-            while len(self.got) < n and time.monotonic() < end:
-                self.cond.wait(0.05)
-            return len(self.got) >= n
+from rowpilot.testing import Inbox, free_port
 
 
 def _state(lat: float, lon: float, xte: float = 0.01) -> bytes:

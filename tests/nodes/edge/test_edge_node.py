@@ -13,8 +13,7 @@ from rowpilot.testing import BusProbe, launch_graph
 HERE = Path(__file__).resolve().parent
 
 
-def test_edge_node_publishes_the_edge_of_a_depth_stream(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", f"{HERE}")
+def test_edge_node_publishes_the_edge_of_a_depth_stream(tmp_path):
     graph = textwrap.dedent("""
         namespace: rover/1
         nodes:
@@ -28,13 +27,11 @@ def test_edge_node_publishes_the_edge_of_a_depth_stream(tmp_path, monkeypatch):
             inputs: {depth: camera/depth, info: camera/info}
             outputs: [edge]
     """)
-    with launch_graph(graph, tmp_path) as g:
+    with launch_graph(graph, tmp_path, pythonpath=[HERE]) as g:
         probe = BusProbe(g.hub, g.namespace, ["edge", "node/edge/health"])
-        try:
+        with g.explained():
             msg = probe.wait("edge", timeout_s=60, where=lambda m: isinstance(m, EdgeMsg)
                              and m.state == "guidance" and m.quality == "ok")
-        except TimeoutError as e:
-            raise AssertionError(f"{e}; launcher output:\n{g.output()[-3000:]}") from None
         health = probe.wait("node/edge/health", timeout_s=30, where=lambda h: h.processed >= 5)
         probe.close()
         assert g.stop() == 0, g.output()[-3000:]

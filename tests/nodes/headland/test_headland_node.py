@@ -13,11 +13,10 @@ from rowpilot.testing import BusProbe, launch_graph
 HERE = Path(__file__).resolve().parent
 
 
-def test_headland_node_publishes_the_row_end_and_holds_its_turn_path_through_state(tmp_path, monkeypatch):
+def test_headland_node_publishes_the_row_end_and_holds_its_turn_path_through_state(tmp_path):
     """The default-graph wiring (state: state): the row end 5 m ahead is detected and a turn planned;
     once the rover is past the line (no rows in view) the node re-publishes the same path, moved
     into the new vehicle frame through `state`, marked held, with the next row moved with it."""
-    monkeypatch.setenv("PYTHONPATH", f"{HERE}")
     graph = textwrap.dedent("""
         namespace: rover/1
         nodes:
@@ -31,13 +30,11 @@ def test_headland_node_publishes_the_row_end_and_holds_its_turn_path_through_sta
             inputs: {rgb: camera/rgb, depth: camera/depth, info: camera/info, state: state}
             outputs: [headland]
     """)
-    with launch_graph(graph, tmp_path) as g:
+    with launch_graph(graph, tmp_path, pythonpath=[HERE]) as g:
         probe = BusProbe(g.hub, g.namespace, ["headland", "node/headland/health"])
-        try:
+        with g.explained():
             msg = probe.wait("headland", timeout_s=120, where=lambda m: isinstance(m, HeadlandMsg) and m.detected)
             held = probe.wait("headland", timeout_s=60, where=lambda m: isinstance(m, HeadlandMsg) and m.held)
-        except TimeoutError as e:
-            raise AssertionError(f"{e}; launcher output:\n{g.output()[-3000:]}") from None
         health = probe.wait("node/headland/health", timeout_s=30, where=lambda h: h.counters.get("held", 0) >= 1)
         probe.close()
         assert g.stop() == 0, g.output()[-3000:]
