@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import textwrap
 from pathlib import Path
 
 import msgspec
@@ -23,7 +22,7 @@ from rowpilot.messages.steer import SteerCmd
 from rowpilot.recorder.diff import diff_files
 from rowpilot.recorder.reader import McapReader
 from rowpilot.recorder.schemas import FRAME_ENCODING
-from rowpilot.recorder.testkit import T0, real_fixes, record_fixes, run_rowpilot
+from rowpilot.recorder.testkit import FUSER_GRAPH, T0, real_fixes, record_fixes, run_rowpilot
 from rowpilot.recorder.writer import Recorder, RecorderParams
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -168,20 +167,6 @@ def test_the_default_graph_re_runs_its_processing_nodes_not_its_sources():
     own = dataclasses.replace(graph.node("rows"), run="my_robot.lidar_driver", inputs={})
     assert (node_role(own), node_role(dataclasses.replace(own, inputs=graph.node("rows").inputs))) == \
         ("source", "processing")
-
-
-FUSER_GRAPH = textwrap.dedent("""
-    namespace: rover/1
-    nodes:
-      - name: gnss                        # a source: the recording stands in for it
-        run: rowpilot.drivers.gnss
-        outputs: {fix: gnss/fix}
-      - name: fuser
-        run: rowpilot.nodes.fuser
-        params: {guidance: first-pass}
-        inputs: {fix: gnss/fix}
-        outputs: [state]
-""")
 
 
 @pytest.mark.slow  # three replays through the real fuser: ~45 s on the loaded 2-core machine
