@@ -52,28 +52,14 @@ def test_two_deterministic_replays_through_a_three_node_graph_give_identical_fil
     # and the seeded generator's numbers are in the fused texts, the same in both runs by the hash above
 
 
-REAL_GRAPH = textwrap.dedent("""
-    namespace: rover/1
-    nodes:
-      - name: gnss                        # replaced by the recording
-        run: rowpilot.drivers.gnss
-        outputs: {fix: gnss/fix}
-      - name: fuser                       # the real Kalman fuser, in lockstep through rowpilot.node
-        run: rowpilot.nodes.fuser
-        params: {guidance: first-pass}
-        inputs: {fix: gnss/fix}
-        outputs: [state]
-""")
-
-
 def test_deterministic_replay_drives_a_real_node_through_the_runtime(tmp_path, shared_data):
     """Real F9P fixes recorded, replayed twice through the fuser node: one state per fix, same bytes."""
-    from rowpilot.recorder.testkit import real_fixes, record_fixes
+    from rowpilot.recorder.testkit import FUSER_GRAPH, real_fixes, record_fixes
 
     fixes = real_fixes(shared_data / "nmea" / "nmea_navsat_driver" / "f9p-rtk-fixed.log")[:40]
     recording = record_fixes(tmp_path / "in.mcap", fixes, period_ns=500_000_000, latency_ns=2_000_000)  # 2 Hz
     digests, counts = [], []
-    for out in replay_through_twice(recording, REAL_GRAPH, tmp_path):
+    for out in replay_through_twice(recording, FUSER_GRAPH, tmp_path):
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
         with McapReader(out) as rd:
             counts.append(sum(1 for m in rd.messages() if m.channel.topic == "rover/1/state"))
