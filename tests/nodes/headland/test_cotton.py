@@ -88,26 +88,25 @@ def cells(s: str) -> np.ndarray:
     return np.array([{".": UNSEEN, "-": EMPTY, "#": FILLED}[c] for c in s], np.int8)
 
 
+def end_of(s: str, p: HeadlandParams) -> int | None:
+    """row_end of a strip of cells that the depth reaches to its last cell."""
+    return row_end(cells(s), len(s) - 1, p)
+
+
 def test_row_end_needs_gap_max_m_without_crop_after_it():
     p = HeadlandParams(crop_feature="height", cell_m=0.25, gap_max_m=1.0, before_m=0.5)
     # crop, a 0.75 m gap, crop again, then 2 m of ground: the end is the last crop cell, not the gap
-    s = "######---####--------"
-    assert row_end(cells(s), len(s) - 1, p) == 12
+    assert end_of("######---####--------", p) == 12
     # a 0.75 m gap with the crop running on to the reach: the cell before the gap is no end
-    s = "######---####"
-    assert row_end(cells(s), len(s) - 1, p) is None
+    assert end_of("######---####", p) is None
     # the row runs on to the reach: no end
-    s = "########---#########"
-    assert row_end(cells(s), len(s) - 1, p) is None
+    assert end_of("########---#########", p) is None
     # right behind the last plants the row is hidden: unseen is fine, ground seen beyond it
-    s = "########....----"
-    assert row_end(cells(s), len(s) - 1, p) == 7
+    assert end_of("########....----", p) == 7
     # ... but all of it unseen is no evidence of an end
-    s = "########........"
-    assert row_end(cells(s), len(s) - 1, p) is None
+    assert end_of("########........", p) is None
     # the bare stretch must fit inside the depth's reach
-    s = "########---"
-    assert row_end(cells(s), len(s) - 1, p) is None
+    assert end_of("########---", p) is None
 
 
 def test_a_row_whose_last_plants_are_missing_does_not_hide_the_headland():
