@@ -28,10 +28,10 @@ nodes:
 """
 
 
-def test_a_preparing_node_says_what_and_how_far_every_second_and_is_never_hung(tmp_path, monkeypatch):
+def test_a_preparing_node_says_what_and_how_far_every_second_and_is_never_hung(tmp_path):
     (tmp_path / "shepherd.py").write_text(NODE)
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))   # the launcher imports it to check the graph, then the node
-    with launch_graph(GRAPH, tmp_path, "--duration", "30") as g:
+    # on the path of the launcher, which imports it to check the graph, and of the node
+    with launch_graph(GRAPH, tmp_path, "--duration", "30", pythonpath=[tmp_path]) as g:
         out = g.wait_output("every node is up", timeout_s=60)
         g.stop()
     out = g.output()
