@@ -9,12 +9,15 @@ optical axis) on that pixel is Z · ray.
 
 Undistortion (cv2.undistortPoints) iterates: `criteria=None` is OpenCV's default (5 iterations),
 `EXACT` iterates to 1e-9 (at most 20): which one a caller uses is part of its figures, so each keeps
-its own. numpy and OpenCV only: no bus, no clock.
+its own. Depth -> cloud comes in two precisions, kept as the nodes had them: `cloud_from_depth`
+(float32, cached rays: the edge node and new nodes) and `Camera.points_from_depth` (float64, with
+the pixels: the rows node). numpy and OpenCV only: no bus, no clock.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -132,6 +135,43 @@ def project_vehicle_points(info, p_vehicle: np.ndarray) -> tuple[np.ndarray, np.
         uv[in_front] = project(p_cam[in_front], info.K(), info.dist())
     in_view = in_front & (uv[:, 0] >= 0) & (uv[:, 0] < info.width) & (uv[:, 1] >= 0) & (uv[:, 1] < info.height)
     return uv, in_view
+
+
+# ---------------------------------------------------------------- depth -> cloud
+@lru_cache(maxsize=8)
+def _cloud_rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float,
+          dist: tuple[float, ...], T: tuple[float, ...], stride: int):
+    """Per-pixel ray directions rotated into the vehicle frame: (3, h, w) float32, and t (3,)."""
+    rays = grid_rays(intrinsics(fx, fy, cx, cy), np.asarray(dist, dtype=np.float64),
+                              width, height, stride)
+    Tm = np.asarray(T, dtype=np.float64).reshape(4, 4)
+    R, t = Tm[:3, :3], Tm[:3, 3]
+    ray_cam = np.ascontiguousarray(np.moveaxis(rays, 2, 0))  # (3, h, w), optical frame, z = 1
+    ray_vehicle = np.einsum("ab,bhw->ahw", R, ray_cam).astype(np.float32)
+    return ray_vehicle, t.astype(np.float32)
+
+
+def cloud_from_depth(depth_mm: np.ndarray, info, stride: int = 1) -> np.ndarray:
+    """Point cloud in the vehicle frame from a depth image and its calibration (seed 003 §3), float32.
+
+    depth_mm: (H, W) uint16, millimetres along the optical axis, 0 = no return.
+    info: rowpilot.messages.camera.CameraInfo of that image (fx, fy, cx, cy, D, T_vehicle_camera).
+    stride: use every stride-th pixel in u and v.
+    Returns (N, 3) float32, metres, vehicle frame (x forward, y left, z up), one row per return.
+    """
+    if depth_mm.ndim != 2 or depth_mm.dtype != np.uint16:
+        raise ShapeError(f"depth_mm must be (H, W) uint16, found {depth_mm.shape} {depth_mm.dtype}")
+    if (depth_mm.shape[1], depth_mm.shape[0]) != (info.width, info.height):
+        raise ShapeError(f"depth image is {depth_mm.shape[1]}x{depth_mm.shape[0]} but its CameraInfo "
+                         f"is for {info.width}x{info.height}")
+    rays, t = _cloud_rays(info.width, info.height, float(info.fx), float(info.fy), float(info.cx),
+                    float(info.cy), tuple(float(d) for d in info.D),
+                    tuple(float(v) for v in info.T_vehicle_camera), int(stride))
+    d = depth_mm[::stride, ::stride]
+    valid = d > 0
+    z = d[valid].astype(np.float32) * np.float32(1e-3)
+    return np.stack([rays[0][valid] * z + t[0], rays[1][valid] * z + t[1], rays[2][valid] * z + t[2]],
+                    axis=1)
 
 
 # ---------------------------------------------------------------- one calibrated camera

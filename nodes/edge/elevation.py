@@ -1,8 +1,8 @@
 """Point cloud, elevation grid map and its EM segmentation.
 
 Kneip, Fleischmann, Berns: "Crop edge detection based on stereo vision",
-Robotics and Autonomous Systems 123 (2020) 103323. §3 (point cloud in the vehicle frame, through
-rowpilot.geometry's camera model),
+Robotics and Autonomous Systems 123 (2020) 103323. §3 (point cloud in the vehicle frame:
+rowpilot.geometry.cloud_from_depth, the camera model every node shares),
 §5 (elevation grid map, median per cell, circular buffer, hole filling), §5.1 (EM, two Gaussians).
 
 Grid convention: cell (i, j) covers x in [ox + i·ch, ox + (i+1)·ch) and y in [oy + j·cw, oy + (j+1)·cw)
@@ -24,52 +24,14 @@ is one Gaussian over the cells; otherwise EM would split bare ground into two "c
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
-from rowpilot import geometry
 from rowpilot.errors import ShapeError
 from rowpilot.nodes.edge.params import EdgeParams
 
 _Z_QUANTUM_M = 1e-4  # height quantum of the median sort key
 _Z_OFFSET_Q = 1 << 27  # keys hold heights from -13.4 m to +13.4 m
-
-
-@lru_cache(maxsize=8)
-def _rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float,
-          dist: tuple[float, ...], T: tuple[float, ...], stride: int):
-    """Per-pixel ray directions rotated into the vehicle frame: (3, h, w) float32, and t (3,)."""
-    rays = geometry.grid_rays(geometry.intrinsics(fx, fy, cx, cy), np.asarray(dist, dtype=np.float64),
-                              width, height, stride)
-    Tm = np.asarray(T, dtype=np.float64).reshape(4, 4)
-    R, t = Tm[:3, :3], Tm[:3, 3]
-    ray_cam = np.ascontiguousarray(np.moveaxis(rays, 2, 0))  # (3, h, w), optical frame, z = 1
-    ray_vehicle = np.einsum("ab,bhw->ahw", R, ray_cam).astype(np.float32)
-    return ray_vehicle, t.astype(np.float32)
-
-
-def cloud_from_depth(depth_mm: np.ndarray, info, stride: int = 1) -> np.ndarray:
-    """Point cloud in the vehicle frame from a depth image and its calibration (§3).
-
-    depth_mm: (H, W) uint16, millimetres along the optical axis, 0 = no return.
-    info: rowpilot.messages.camera.CameraInfo of that image (fx, fy, cx, cy, D, T_vehicle_camera).
-    stride: use every stride-th pixel in u and v.
-    Returns (N, 3) float32, metres, vehicle frame (x forward, y left, z up), one row per return.
-    """
-    if depth_mm.ndim != 2 or depth_mm.dtype != np.uint16:
-        raise ShapeError(f"depth_mm must be (H, W) uint16, found {depth_mm.shape} {depth_mm.dtype}")
-    if (depth_mm.shape[1], depth_mm.shape[0]) != (info.width, info.height):
-        raise ShapeError(f"depth image is {depth_mm.shape[1]}x{depth_mm.shape[0]} but its CameraInfo "
-                         f"is for {info.width}x{info.height}")
-    rays, t = _rays(info.width, info.height, float(info.fx), float(info.fy), float(info.cx),
-                    float(info.cy), tuple(float(d) for d in info.D),
-                    tuple(float(v) for v in info.T_vehicle_camera), int(stride))
-    d = depth_mm[::stride, ::stride]
-    valid = d > 0
-    z = d[valid].astype(np.float32) * np.float32(1e-3)
-    return np.stack([rays[0][valid] * z + t[0], rays[1][valid] * z + t[1], rays[2][valid] * z + t[2]],
-                    axis=1)
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ Subscribes, decodes, calls `track.step`, publishes. Nothing else: see README.md.
 """
 from __future__ import annotations
 
-from rowpilot.nodes.edge.elevation import cloud_from_depth
+from rowpilot.geometry import cloud_from_depth
 from rowpilot.nodes.edge.params import EdgeParams as Params
 from rowpilot.nodes.edge.track import EdgeTrack, step
 

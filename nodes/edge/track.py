@@ -90,7 +90,7 @@ class Edge:
 
 
 def step(track: EdgeTrack, cloud: np.ndarray, p: EdgeParams) -> tuple[EdgeTrack, Edge]:
-    """One frame. cloud: (N, 3) float, metres, vehicle frame (see elevation.cloud_from_depth)."""
+    """One frame. cloud: (N, 3) float, metres, vehicle frame (see rowpilot.geometry.cloud_from_depth)."""
     if track.buffer.shape != (p.buffer_size, p.gh, p.gw):
         raise ShapeError(f"track was made for a ({track.buffer.shape}) buffer, params want "
                          f"({p.buffer_size}, {p.gh}, {p.gw}): build it with EdgeTrack.empty(params)")

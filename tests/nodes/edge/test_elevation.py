@@ -4,7 +4,8 @@ import pytest
 
 from rowpilot.errors import ShapeError
 from rowpilot.evals.scenes.edge import StepScene, camera_info, render_depth
-from rowpilot.nodes.edge.elevation import Mixture, cell_medians, cloud_from_depth, em_gmm, update_buffers
+from rowpilot.geometry import cloud_from_depth
+from rowpilot.nodes.edge.elevation import Mixture, cell_medians, em_gmm, update_buffers
 from rowpilot.nodes.edge.params import EdgeParams
 
 P = EdgeParams()
@@ -104,7 +105,7 @@ def test_cloud_from_depth_rejects_a_mismatched_image():
 
 
 def test_rays_with_distortion_match_the_simulators_independent_inversion():
-    from rowpilot.nodes.edge.elevation import _rays
+    from rowpilot.geometry import _cloud_rays as _rays
     from rowpilot.sim import camera as sim_camera
 
     rig = sim_camera.rig_preset("seed003")  # k1 = -0.02

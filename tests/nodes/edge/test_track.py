@@ -6,7 +6,8 @@ from rowpilot.errors import ShapeError
 from rowpilot.evals.scenes.edge import StepScene, camera_info, render_depth, step_cloud
 from rowpilot.nodes.edge.belief import bayes_update
 from rowpilot.nodes.edge.candidates import scanline_candidates, step_correlation
-from rowpilot.nodes.edge.elevation import Mixture, cloud_from_depth
+from rowpilot.geometry import cloud_from_depth
+from rowpilot.nodes.edge.elevation import Mixture
 from rowpilot.nodes.edge.params import EdgeParams
 from rowpilot.nodes.edge.track import EdgeTrack, step
 
