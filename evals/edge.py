@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rowpilot.errors import ConfigError
-from rowpilot.nodes.edge.elevation import cloud_from_depth
+from rowpilot.geometry import cloud_from_depth
 from rowpilot.nodes.edge.params import EdgeParams
 from rowpilot.nodes.edge.states import GUIDANCE
 from rowpilot.nodes.edge.track import EdgeTrack, step
