@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from rowpilot.evals.scenes import edge as synthetic  # noqa: E402
 from rowpilot.messages import encode  # noqa: E402
-from rowpilot.nodes.edge.elevation import cloud_from_depth  # noqa: E402
+from rowpilot.geometry import cloud_from_depth  # noqa: E402
 from rowpilot.nodes.edge.params import EdgeParams  # noqa: E402
 from rowpilot.nodes.edge.track import EdgeTrack, step  # noqa: E402
 
