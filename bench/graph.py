@@ -567,7 +567,7 @@ def per_frame_function(name: str, info):
             st[0], _ = step(st[0], rgb, depth, info, t, p, "bgr8", orb)
         return run
     if name == "edge":
-        from rowpilot.nodes.edge.elevation import cloud_from_depth
+        from rowpilot.geometry import cloud_from_depth
         from rowpilot.nodes.edge.params import EdgeParams
         from rowpilot.nodes.edge.track import EdgeTrack, step
 
