@@ -9,13 +9,11 @@ out and comes back.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from rowpilot.nodes.fuser import fuser
 from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.params import FuserParams
 
@@ -32,34 +30,16 @@ def row_slope(x):
     return 0.05 * 2 * np.pi / 40.0 * np.cos(2 * np.pi * x / 40.0)
 
 
-def drive(params, seconds=40.0, vision=lambda t: True, seed=0):
+def drive(drive_ab, params, seconds=40.0, vision=lambda t: True, seed=0):
     """10 Hz GNSS and vision, a command every step; returns [(t, Output, true row offset m)]."""
-    rng = np.random.default_rng(seed)
-    p = replace(params, guidance="ab", datum_lat_deg=DATUM.lat_deg, datum_lon_deg=DATUM.lon_deg,
-                datum_alt_m=DATUM.alt_m, ab_a_lat_deg=DATUM.lat_deg, ab_a_lon_deg=DATUM.lon_deg,
-                ab_b_lat_deg=DATUM.lat_deg, ab_b_lon_deg=DATUM.lon_deg + 0.01, row_spacing_m=0.9)
-    st = fuser.empty(p)
-    out = []
-    for k in range(int(seconds * 10)):
-        t = k * 0.1
-        ns = int(round(t * NS))
-        x = 1.0 + V * t
-        y = float(row_y(x))
-        yaw = math.atan(float(row_slope(x)))
-        st = fuser.on_command(st, fuser.CommandObs(ns, V, 0.0), p)
-        lat, lon, _ = DATUM.to_geodetic(x + rng.normal(0, 0.01), y + rng.normal(0, 0.01), 0.0)
-        st, _ = fuser.on_gnss(st, fuser.GnssObs(ns, float(lat), float(lon), "rtk-fixed", sigma_east_m=0.01,
-                                                sigma_north_m=0.01, speed_mps=V,
-                                                course_rad=0.5 * math.pi - yaw, heading_rad=0.5 * math.pi - yaw), p)
-        if vision(t):
-            st, _ = fuser.on_line(st, fuser.LineObs(ns, "rows", rng.normal(0, 0.01), rng.normal(0, 0.005), 0.9), p)
-        out.append((t, fuser.output(st, ns, p), y))
-    return out
+    def lines(t, rng):
+        return [("rows", rng.normal(0, 0.01), rng.normal(0, 0.005))] if vision(t) else []
+    return drive_ab(params, DATUM, row_y, row_slope, lines, seconds, seed, V, row_spacing_m=0.9)
 
 
-def test_follow_rows_publishes_the_distance_to_the_row_and_line_the_distance_to_the_ab_line():
-    rows = drive(FuserParams(follow="rows"))
-    line = drive(FuserParams(follow="line"))
+def test_follow_rows_publishes_the_distance_to_the_row_and_line_the_distance_to_the_ab_line(drive_ab):
+    rows = drive(drive_ab, FuserParams(follow="rows"))
+    line = drive(drive_ab, FuserParams(follow="line"))
     late = [i for i, (t, _, _) in enumerate(rows) if t > 15.0]
     xte_rows = np.array([rows[i][1].xte_m for i in late])
     xte_line = np.array([line[i][1].xte_m for i in late])
@@ -74,12 +54,12 @@ def test_follow_rows_publishes_the_distance_to_the_row_and_line_the_distance_to_
     assert line[late[-1]][1].row_offset_m is None and line[late[-1]][1].line_xte_m == line[late[-1]][1].xte_m
 
 
-def test_follow_rows_has_no_jump_when_vision_goes_and_comes_back_and_holds_the_offset():
+def test_follow_rows_has_no_jump_when_vision_goes_and_comes_back_and_holds_the_offset(drive_ab):
     """Vision on until 15 s, off until 25 s, on again: the published xte moves by no more than
     follow_max_slope x the distance driven (+ noise) between outputs, and through the dropout the
     followed line keeps the learned offset (the vehicle, on the row, stays within a few cm)."""
     p = FuserParams(follow="rows")
-    res = drive(p, vision=lambda t: t < 15.0 or t > 25.0)
+    res = drive(drive_ab, p, vision=lambda t: t < 15.0 or t > 25.0)
     xte = np.array([o.xte_m for _, o, _ in res])
     steps = np.abs(np.diff(xte))[20:]
     assert steps.max() < p.follow_max_slope * V * 0.1 + 0.01
@@ -89,15 +69,15 @@ def test_follow_rows_has_no_jump_when_vision_goes_and_comes_back_and_holds_the_o
     assert back.max() < 0.03
 
 
-def test_follow_rows_without_vision_is_the_guidance_line():
-    res = drive(FuserParams(follow="rows"), vision=lambda t: False, seconds=10.0)
-    ref = drive(FuserParams(follow="line"), vision=lambda t: False, seconds=10.0)
+def test_follow_rows_without_vision_is_the_guidance_line(drive_ab):
+    res = drive(drive_ab, FuserParams(follow="rows"), vision=lambda t: False, seconds=10.0)
+    ref = drive(drive_ab, FuserParams(follow="line"), vision=lambda t: False, seconds=10.0)
     for (_, o, _), (_, r, _) in zip(res, ref):
         if r is not None and r.xte_m is not None:
             assert o.xte_m == r.xte_m and o.xte_sigma_m == r.xte_sigma_m
 
 
-def test_a_long_vision_gap_slows_the_pilot_with_follow_rows_but_never_stops_it():
+def test_a_long_vision_gap_slows_the_pilot_with_follow_rows_but_never_stops_it(drive_ab):
     """Intended (README "follow"): without vision the row centre is known only to the rows' wander
     model, whose stationary 1-sigma sigma_a L_w sqrt(L_a / (L_a + L_w)) (ekf.wander_sigma_m: 0.141 m
     at the defaults) is above the pilot's slow_sigma_m 0.10 and below its stop_sigma_m 0.30. After
@@ -113,7 +93,7 @@ def test_a_long_vision_gap_slows_the_pilot_with_follow_rows_but_never_stops_it()
     bound = ekf.wander_sigma_m(params)
     assert pp.slow_sigma_m < bound < pp.stop_sigma_m
     for follow in ("rows", "line"):
-        t, out, _ = drive(replace(params, follow=follow), seconds=100.0, vision=lambda t: t < 10.0)[-1]
+        t, out, _ = drive(drive_ab, replace(params, follow=follow), seconds=100.0, vision=lambda t: t < 10.0)[-1]
         view = pilot.StateView(int(t * NS), float(out.x[0]), float(out.x[1]), float(out.x[2]), float(out.x[3]),
                                out.valid, out.xte_m, out.heading_error_rad, out.xte_sigma_m, 0.0)
         cmd = pilot.command(view, int(t * NS), None, pp)

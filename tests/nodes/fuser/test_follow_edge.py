@@ -7,17 +7,12 @@ publish xte ~ 0 (on the line beside the edge), follow "line" the distance to the
 """
 from __future__ import annotations
 
-import math
-from dataclasses import replace
-
 import numpy as np
 
-from rowpilot.nodes.fuser import fuser
 from rowpilot.geodesy import Datum
 from rowpilot.nodes.fuser.params import FuserParams
 
 DATUM = Datum(49.4447, 7.7517, 240.0)
-NS = 1_000_000_000
 V = 0.83
 OFFSET = 2.0
 
@@ -30,36 +25,18 @@ def edge_slope(x):
     return 0.30 * 2 * np.pi / 60.0 * np.cos(2 * np.pi * x / 60.0)
 
 
-def drive(params, seconds=60.0, seed=0, rows_y0=None):
+def drive(drive_ab, params, seconds=60.0, seed=0, rows_y0=None):
     """10 Hz GNSS and edge lines; returns [(t, Output, the vehicle's distance to the AB line)]."""
-    rng = np.random.default_rng(seed)
-    p = replace(params, guidance="ab", datum_lat_deg=DATUM.lat_deg, datum_lon_deg=DATUM.lon_deg,
-                datum_alt_m=DATUM.alt_m, ab_a_lat_deg=DATUM.lat_deg, ab_a_lon_deg=DATUM.lon_deg,
-                ab_b_lat_deg=DATUM.lat_deg, ab_b_lon_deg=DATUM.lon_deg + 0.01, row_spacing_m=6.0,
-                edge_offset_m=OFFSET, follow_max_offset_m=1.0)
-    st = fuser.empty(p)
-    out = []
-    for k in range(int(seconds * 10)):
-        t = k * 0.1
-        ns = int(round(t * NS))
-        x = 1.0 + V * t
-        y = float(edge_y(x)) - OFFSET
-        yaw = math.atan(float(edge_slope(x)))
-        st = fuser.on_command(st, fuser.CommandObs(ns, V, 0.0), p)
-        lat, lon, _ = DATUM.to_geodetic(x + rng.normal(0, 0.01), y + rng.normal(0, 0.01), 0.0)
-        st, _ = fuser.on_gnss(st, fuser.GnssObs(ns, float(lat), float(lon), "rtk-fixed", sigma_east_m=0.01,
-                                                sigma_north_m=0.01, speed_mps=V,
-                                                course_rad=0.5 * math.pi - yaw, heading_rad=0.5 * math.pi - yaw), p)
-        st, _ = fuser.on_line(st, fuser.LineObs(ns, "edge", OFFSET + rng.normal(0, 0.01), rng.normal(0, 0.005), 0.9), p)
-        if rows_y0 is not None:
-            st, _ = fuser.on_line(st, fuser.LineObs(ns, "rows", rows_y0 + rng.normal(0, 0.01), 0.0, 0.9), p)
-        out.append((t, fuser.output(st, ns, p), y))
-    return out
+    def lines(t, rng):
+        seen = [("edge", OFFSET + rng.normal(0, 0.01), rng.normal(0, 0.005))]
+        return seen + ([("rows", rows_y0 + rng.normal(0, 0.01), 0.0)] if rows_y0 is not None else [])
+    return drive_ab(params, DATUM, lambda x: edge_y(x) - OFFSET, edge_slope, lines, seconds, seed, V,
+                    row_spacing_m=6.0, edge_offset_m=OFFSET, follow_max_offset_m=1.0)
 
 
-def test_follow_edge_publishes_the_distance_to_the_line_beside_the_edge():
-    edge = drive(FuserParams(follow="edge"))
-    line = drive(FuserParams(follow="line"))
+def test_follow_edge_publishes_the_distance_to_the_line_beside_the_edge(drive_ab):
+    edge = drive(drive_ab, FuserParams(follow="edge"))
+    line = drive(drive_ab, FuserParams(follow="line"))
     late = [i for i, (t, _, _) in enumerate(edge) if t > 15.0]
     xte_edge = np.array([edge[i][1].xte_m for i in late])
     xte_line = np.array([line[i][1].xte_m for i in late])
@@ -73,9 +50,9 @@ def test_follow_edge_publishes_the_distance_to_the_line_beside_the_edge():
     assert np.sqrt(np.mean(herr_edge**2)) < 0.5 * np.sqrt(np.mean(herr_line**2))  # along the edge, not the AB line
 
 
-def test_follow_edge_is_not_moved_by_rows_lines():
+def test_follow_edge_is_not_moved_by_rows_lines(drive_ab):
     """Rows lines (another source, a row 0.3 m to the left of the vehicle) go into their own offset
     state: the followed line stays the one beside the edge."""
-    out = drive(FuserParams(follow="edge"), seconds=30.0, rows_y0=0.3)
+    out = drive(drive_ab, FuserParams(follow="edge"), seconds=30.0, rows_y0=0.3)
     late = np.array([o.xte_m for t, o, _ in out if t > 15.0])
     assert np.sqrt(np.mean(late**2)) < 0.03
