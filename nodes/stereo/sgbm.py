@@ -18,6 +18,7 @@ import cv2
 import msgspec
 import numpy as np
 
+from rowpilot import geometry
 from rowpilot.errors import ShapeError
 from rowpilot.messages.camera import CameraInfo
 from rowpilot.nodes.stereo.params import StereoParams
@@ -78,12 +79,7 @@ def disparity_range(info: CameraInfo, f_px: float, baseline_m: float, crop_heigh
         return None
     u, v = np.meshgrid(np.r_[np.arange(0, info.width, 8), info.width - 1].astype(np.float64),
                        np.r_[np.arange(0, info.height, 8), info.height - 1].astype(np.float64))
-    pts = np.stack([u.ravel(), v.ravel()], 1)
-    if any(info.D):
-        n = cv2.undistortPoints(pts.reshape(-1, 1, 2), info.K(), info.dist()).reshape(-1, 2)
-    else:
-        n = np.stack([(pts[:, 0] - info.cx) / info.fx, (pts[:, 1] - info.cy) / info.fy], 1)
-    rays = np.column_stack([n, np.ones(len(n))])
+    rays = geometry.rays(np.stack([u.ravel(), v.ravel()], 1), info.K(), info.dist())
     fall = -(rays @ T[:3, :3].T)[:, 2]  # metres down per metre of optical depth
     if not np.any(fall > 0):
         return None
