@@ -39,10 +39,12 @@ def image(title: str, topic: str, annotations: list[str], calibration: str | Non
         annotations={t: fl.ImageAnnotationSettings(visible=True) for t in annotations})))
 
 
-def track_map(title: str, *fixes: str):
+def track_map(title: str, *fixes: str, latest: tuple[str, ...] = ()):
+    """The map: each fix topic's whole track, and of each `latest` topic (a planned path) the newest."""
     return fl.MapPanel(title=title, config=fl.MapConfig(
         layer="map", follow_topic=fixes[0] if len(fixes) == 1 else None, disabled_topics=[],
-        topic_config={t: fl.MapTopicSettings(history_mode="all") for t in fixes}))
+        topic_config={**{t: fl.MapTopicSettings(history_mode="all") for t in fixes},
+                      **{t: fl.MapTopicSettings(history_mode="none") for t in latest}}))
 
 
 def health(title: str, paths: list[tuple[str, str]]):
@@ -93,7 +95,7 @@ def recorded(ns: str = "rover/1"):
                         (image("Front camera: headland", k("front/rgb"), [k("headland/annotations")],
                                k("front/info/foxglove")), 2)), 4),
                  (split("column",
-                        (track_map("GNSS track", k("gnss/fix/foxglove")), 3),
+                        (track_map("GNSS track, planned turn", k("gnss/fix/foxglove"), latest=(k("headland/path"),)), 3),
                         (health("Node health", [(k(f"node/{n}/health.state"), n) for n in HEALTH_NODES]), 2)), 3),
                  (split("column",
                         (plot("Cross-track error (m)", (k("state.xte_m"), "xte_m"), (k("steer/cmd.xte_m"), "pilot xte_m")), 1),

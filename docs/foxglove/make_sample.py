@@ -4,7 +4,7 @@
         --set sim_steer.link=/tmp/s/steer --set steer.port=/tmp/s/steer \
         --set sim_gnss.link=/tmp/s/gnss --set gnss.port=/tmp/s/gnss \
         --set recorder.output=/tmp/s/session.mcap --set monitor.picture=/tmp/s/view.png
-    python docs/foxglove/make_sample.py /tmp/s/session_000.mcap --start 4 --end 6.5
+    python docs/foxglove/make_sample.py /tmp/s/session_000.mcap --start 4 --end 5.1
 
 The window is replayed onto a private hub (the real Replayer) and recorded again (the real Recorder,
 the graph's settings: JPEG colour), without the depth and simulator-truth keys that no layout

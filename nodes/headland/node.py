@@ -10,8 +10,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import msgspec
 import numpy as np
 
+from rowpilot.geodesy import Datum
 from rowpilot.nodes.headland.detect import Calib, HeadlandTrack, RowLines, detect, track_step
 from rowpilot.nodes.headland.params import HeadlandParams as Params
 from rowpilot.nodes.headland.report import plan, to_message, turn_start_m
@@ -28,6 +30,17 @@ def _to_vehicle(xy, s):
     c, n = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
     d = xy - np.array([s.x_east_m, s.y_north_m])
     return np.stack([c * d[:, 0] + n * d[:, 1], -n * d[:, 0] + c * d[:, 1]], 1)
+
+
+def with_wgs84_path(msg, state):
+    """The message with its path also in WGS84 (path_lat_deg / path_lon_deg, for the map), through
+    the fuser's pose and datum; unchanged without a path or a state."""
+    if state is None or len(msg.path_x_m) < 2:
+        return msg
+    enu = _to_enu(np.column_stack([msg.path_x_m, msg.path_y_m]), state)
+    datum = Datum(state.datum_lat_deg, state.datum_lon_deg, state.datum_alt_m)
+    lat, lon, _ = datum.to_geodetic(enu[:, 0], enu[:, 1], np.zeros(len(enu)))
+    return msgspec.structs.replace(msg, path_lat_deg=[float(v) for v in lat], path_lon_deg=[float(v) for v in lon])
 
 
 def rows_from_state(det, state, p: Params):
@@ -104,5 +117,5 @@ def main(node) -> None:
         node.count("detected" if det.detected else "not_detected")
         if path_xy is not None:
             node.count("held")
-        node.publish("headland", to_message(rgb.stamp_ns, det, confirmed, track.machine.state, calib, p,
-                                            turn, path_xy, next_row, start_m))
+        msg = to_message(rgb.stamp_ns, det, confirmed, track.machine.state, calib, p, turn, path_xy, next_row, start_m)
+        node.publish("headland", with_wgs84_path(msg, state))

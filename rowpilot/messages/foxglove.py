@@ -11,11 +11,13 @@ without one needs nothing here (it is recorded and shown as JSON with its JSON S
 - Fix: `/foxglove` foxglove.LocationFix, altitude above the WGS 84 ellipsoid.
 - RowsMsg, BollsMsg, EdgeMsg, HeadlandMsg: `/annotations` foxglove.ImageAnnotations on the camera
   image (edge and headland projected through the latest CameraInfo) and `/scene`
-  foxglove.SceneUpdate (3-D, frame `vehicle`).
+  foxglove.SceneUpdate (3-D, frame `vehicle`); HeadlandMsg also `/path` foxglove.GeoJSON, the
+  planned turn on the map (its path_lat_deg / path_lon_deg).
 - State: `/transform` foxglove.FrameTransform field -> vehicle.
 """
 from __future__ import annotations
 
+import json
 from typing import Callable
 
 import foxglove.messages as fg
@@ -32,6 +34,7 @@ def schema_of(cls) -> tuple[str, str, bytes]:
 
 CAMERA_CALIBRATION_SCHEMA = schema_of(fg.CameraCalibration)
 LOCATION_FIX_SCHEMA = schema_of(fg.LocationFix)
+GEOJSON_SCHEMA = schema_of(fg.GeoJson)
 
 
 def fg_time(stamp_ns: int):
@@ -298,6 +301,19 @@ def headland_scene(msg, camera=None) -> bytes | None:
     return fg.SceneUpdate(entities=[entity]).encode()
 
 
+def headland_path_geojson(msg, camera=None) -> bytes | None:
+    """HeadlandMsg -> foxglove.GeoJSON: the turn path (path_lat_deg, path_lon_deg) as a LineString
+    for the map; None without a path in WGS84."""
+    n = min(len(msg.path_lat_deg), len(msg.path_lon_deg))
+    if n < 2:
+        return None
+    line = {"type": "Feature", "properties": {"name": "planned turn", "held": msg.held},
+            "geometry": {"type": "LineString",
+                         "coordinates": [[round(lon, 9), round(lat, 9)] for lat, lon in
+                                         zip(msg.path_lat_deg[:n], msg.path_lon_deg[:n])]}}
+    return fg.GeoJson(geojson=json.dumps(line)).encode()
+
+
 # -- transforms ------------------------------------------------------------------------------------
 def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method; w >= 0)."""
@@ -364,6 +380,7 @@ VIEWS: dict[str, list[tuple[str, tuple[str, str, bytes], Callable]]] = {
     "EdgeMsg": [("/annotations", IMAGE_ANNOTATIONS_SCHEMA, edge_image_annotations),
                 ("/scene", SCENE_UPDATE_SCHEMA, edge_scene)],
     "HeadlandMsg": [("/annotations", IMAGE_ANNOTATIONS_SCHEMA, headland_image_annotations),
-                    ("/scene", SCENE_UPDATE_SCHEMA, headland_scene)],
+                    ("/scene", SCENE_UPDATE_SCHEMA, headland_scene),
+                    ("/path", GEOJSON_SCHEMA, headland_path_geojson)],
     "State": [("/transform", FRAME_TRANSFORM_SCHEMA, state_transform)],
 }

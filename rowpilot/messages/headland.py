@@ -63,3 +63,7 @@ class HeadlandMsg(Message, frozen=True):
     next_row_y_m: float | None = None
     next_row_heading_rad: float | None = None
     next_row_offset_m: Offset | None = None
+    # The turn path in WGS84 (the same points as path_x_m/path_y_m, through the fuser's `state` at
+    # this stamp; empty without one): for the map (a recording's `headland/path`, foxglove.GeoJSON).
+    path_lat_deg: list[float] = msgspec.field(default_factory=list)
+    path_lon_deg: list[float] = msgspec.field(default_factory=list)

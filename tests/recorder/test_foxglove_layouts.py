@@ -76,7 +76,7 @@ def _load(name):
 def _check(refs: dict, schemas: dict[str, str], fields: dict[str, set]):
     """schemas: topic -> schema name; fields: topic -> the top-level fields of its messages."""
     want = {"image": IMAGE_SCHEMAS, "calibration": {"foxglove.CameraCalibration"},
-            "annotations": {"foxglove.ImageAnnotations"}, "map": {"foxglove.LocationFix"}}
+            "annotations": {"foxglove.ImageAnnotations"}, "map": {"foxglove.LocationFix", "foxglove.GeoJSON"}}
     for topic, uses in refs.items():
         assert topic in schemas, f"{topic}: named by the layout, not published (published: {sorted(schemas)})"
         for kind, field in uses:
@@ -110,7 +110,8 @@ def test_recorded_layout_names_only_topics_and_fields_of_a_real_session():
     schemas, fields = _sample()
     refs = references(_load("recorded.json"))
     assert {"rover/1/camera/rgb", "rover/1/rows/annotations", "rover/1/bolls/annotations", "rover/1/edge/annotations",
-            "rover/1/headland/annotations", "rover/1/gnss/fix/foxglove", "rover/1/state", "rover/1/steer/cmd",
+            "rover/1/headland/annotations", "rover/1/gnss/fix/foxglove", "rover/1/headland/path", "rover/1/state",
+            "rover/1/steer/cmd",
             "rover/1/node/rows/health"} <= set(refs)
     _check(refs, schemas, fields)
 
