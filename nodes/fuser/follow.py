@@ -148,10 +148,14 @@ def follow_target(st: FuserState, params: FuserParams) -> tuple[float, float]:
 def follow_offset(st: FuserState, stamp_ns: int, params: FuserParams) -> float:
     """The followed line's offset at stamp_ns: the published one moved towards the filter's row
     offset by at most follow_max_slope x the distance driven since (at least 0.2 m/s), so the
-    xte the pilot steers by never jumps when vision comes back or first locks on."""
+    xte the pilot steers by never jumps when vision comes back. Except for follow_lock_s after the
+    first lock-on: until then the rover followed nothing but the guidance line, and limiting the
+    move onto rows 35 cm beside it steered the rover towards the plants for 4 m (hard cotton)."""
     target, _ = follow_target(st, params)
     if st.follow_stamp_ns is None or st.est is None:
         return st.follow_offset_m
+    if st.follow_locked_ns is not None and stamp_ns - st.follow_locked_ns <= params.follow_lock_s * 1e9:
+        return target
     dt = max(0.0, (stamp_ns - st.follow_stamp_ns) * 1e-9)
     step = params.follow_max_slope * max(abs(float(st.est.x[model.V])), 0.2) * dt
     return float(st.follow_offset_m + np.clip(target - st.follow_offset_m, -step, step))

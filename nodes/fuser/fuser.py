@@ -395,8 +395,10 @@ def on_line(st: FuserState, obs: LineObs, params: FuserParams):
     if res.accepted:
         if obs.source == "rows":
             est = follow.wrap_rows_offset(est, line.spacing_m, follow_rows)
+        first = not st.rows_seen and obs.source == params.follow
         st = replace(st, est=est, used=used_at(st, obs.source, obs.stamp_ns),
-                     rows_seen=st.rows_seen or obs.source == params.follow)
+                     rows_seen=st.rows_seen or first,
+                     follow_locked_ns=obs.stamp_ns if first else st.follow_locked_ns)
         return follow.advance_follow(follow.carry_follow(st, marks, params), params), res
     return replace(st, counters=counted(st, f"{obs.source}_gated")), res
 

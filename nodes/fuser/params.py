@@ -115,6 +115,7 @@ class FuserParams:
     rows_angle_length_m: float = param(10.0, gt=0)  # its correlation length along the row; a 60 m sine's slope: ~lambda / 2 pi, ours
     rows_wander_length_m: float = param(10.0, gt=0)  # the wander fades into the constant offset over this distance without vision, ours
     follow_max_slope: float = param(0.1, gt=0)  # the followed line moves sideways at most this many m per m driven (no jumps), ours
+    follow_lock_s: float = param(1.0, ge=0)  # ... except for this long after the followed source's first line: it goes straight to the rows (0: rate-limited from the start, as before), ours
     # follow_carry "common": the shift an update gives vehicle and rows alike is published at once
     # (no xte step when RTK returns; the offset limit widened by the position's sigma); "none":
     # every change of the row offset rate-limited (the second session's).

@@ -71,6 +71,7 @@ class FuserState:
     rows_seen: bool = False  # follow "rows" / "edge": a line of the followed source has been fused (until then the guidance line is followed)
     follow_offset_m: float = 0.0  # follow "rows": the offset of the followed line from the guidance line, as published
     follow_stamp_ns: int | None = None  # ... and when it was last moved (towards b_rows + w_rows, follow_max_slope)
+    follow_locked_ns: int | None = None  # ... when a line of the followed source was first fused (follow_lock_s)
     used: tuple = ()  # ((source, stamp_ns), ...): the latest update from each source
     noise_windows: dict = field(default_factory=dict)  # adaptive noise: "rows" / "edge" / "hdt" / "cog" / "sog" -> innovation window (adaptive.py)
     vision_refused: dict = field(default_factory=dict)  # vision source -> (n, 10) its current run of refused lines

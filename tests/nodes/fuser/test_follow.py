@@ -30,7 +30,7 @@ def row_slope(x):
     return 0.05 * 2 * np.pi / 40.0 * np.cos(2 * np.pi * x / 40.0)
 
 
-def drive(drive_ab, params, seconds=40.0, vision=lambda t: True, seed=0):
+def drive(drive_ab, params, seconds=40.0, vision=lambda t: True, seed=0, row_y=row_y, row_slope=row_slope):
     """10 Hz GNSS and vision, a command every step; returns [(t, Output, true row offset m)]."""
     def lines(t, rng):
         return [("rows", rng.normal(0, 0.01), rng.normal(0, 0.005))] if vision(t) else []
@@ -52,6 +52,20 @@ def test_follow_rows_publishes_the_distance_to_the_row_and_line_the_distance_to_
     assert abs(o.line_xte_m - y_true[-1]) < 0.02
     assert abs(o.heading_error_rad) < 0.01  # the vehicle runs along the row, not the AB line
     assert line[late[-1]][1].row_offset_m is None and line[late[-1]][1].line_xte_m == line[late[-1]][1].xte_m
+
+
+def test_follow_rows_goes_straight_to_rows_far_off_the_ab_line_when_they_are_first_seen(drive_ab):
+    """Rows 35 cm beside the AB line (hard cotton), the rover placed on one: within follow_lock_s
+    of the first line the followed xte is the distance to the row (about 0), not the rate-limited
+    move from the AB line (follow_lock_s 0: still more than 20 cm off after 1.5 s, which steered
+    the rover towards the plants)."""
+    on_row = dict(row_y=lambda x: 0.35 + 0.0 * x, row_slope=lambda x: 0.0 * x)
+    locked = drive(drive_ab, FuserParams(follow="rows", follow_max_offset_m=0.45), seconds=3.0, **on_row)
+    limited = drive(drive_ab, FuserParams(follow="rows", follow_max_offset_m=0.45, follow_lock_s=0.0),
+                    seconds=3.0, **on_row)
+    at = lambda out, t: next(o for tt, o, _ in out if tt >= t)  # noqa: E731
+    assert abs(at(locked, 1.0).xte_m) < 0.03 and abs(at(locked, 2.9).xte_m) < 0.03
+    assert abs(at(limited, 1.5).xte_m) > 0.20
 
 
 def test_follow_rows_has_no_jump_when_vision_goes_and_comes_back_and_holds_the_offset(drive_ab):
