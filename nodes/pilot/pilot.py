@@ -177,6 +177,7 @@ def _on_line(view: StateView, now_ns: int, speed: float, reason: str, params: Pi
 
 
 JOIN_OFF_M = 0.5  # departure_m: a path's start this near its line is the join onto it, not a turn (hard seed 6: 15-25 cm)
+TURN_OFF_M = 0.3  # departure_m: a turn takes the path this far off the line; less is its run-up (hard seed 10: 12 cm)
 
 
 def arc_lengths(xy: np.ndarray) -> np.ndarray:
@@ -185,11 +186,14 @@ def arc_lengths(xy: np.ndarray) -> np.ndarray:
 
 
 def departure_m(xy: np.ndarray, view: StateView, depart_m: float) -> float:
-    """Arc length along the path (N, 2, ENU) where it first lies more than depart_m from the line
-    the state is followed along (rebuilt from its pose, xte and heading error), after it has come
-    onto the line: a path starts at the vehicle, which may be off its line by up to JOIN_OFF_M, and
-    joining the line is no turn (a path that starts further off, the old row of a turn already
-    driven, leaves at 0); 0 without a line, the path's length when it never leaves it."""
+    """Arc length along the path (N, 2, ENU) where the turn leaves the line the state is followed
+    along (rebuilt from its pose, xte and heading error): the last point within depart_m of the
+    line before the path goes more than TURN_OFF_M off it. Before that the path is the run-up: it
+    starts at the vehicle, which may be off its line by up to JOIN_OFF_M (joining the line is no
+    turn), and runs along the vehicle's heading, a few degrees off the line's (hard seed 10: 12 cm
+    off 2.5 m on, which started the last pass's stop 5 m before the row end). A path that starts
+    further off (the old row of a turn already driven) leaves at 0; 0 without a line, the path's
+    length when it never leaves it."""
     s = arc_lengths(xy)
     if not _has_line(view):
         return 0.0
@@ -198,10 +202,14 @@ def departure_m(xy: np.ndarray, view: StateView, depart_m: float) -> float:
     p0 = np.array([view.x_m, view.y_m]) - view.xte_m * n
     off = np.abs((xy - p0) @ n)
     on = np.nonzero(off <= depart_m)[0]
-    if on.size and np.max(off[:on[0]], initial=0.0) < JOIN_OFF_M:
-        off[:on[0]] = 0.0
-    out = np.nonzero(off > depart_m)[0]
-    return float(s[out[0]]) if len(out) else float(s[-1])
+    if not on.size or np.max(off[:on[0]], initial=0.0) >= JOIN_OFF_M:
+        return 0.0
+    away = np.nonzero(off > TURN_OFF_M)[0]
+    away = away[away > on[0]]
+    if not away.size:
+        return float(s[-1])
+    last_on = int(on[on < away[0]][-1])
+    return float(s[min(last_on + 1, s.size - 1)])
 
 
 def _progress_m(xy: np.ndarray, view: StateView) -> float:

@@ -153,8 +153,8 @@ def test_realign_moves_a_path_rigidly_from_one_line_to_another():
 
 def test_a_pending_turn_follows_the_line_as_it_turns_with_curving_rows():
     """Offered on a line heading east; 6 m on the fuser's line heads 3° left (the rows curve): the
-    held path turns with it, so it still leaves the line 1 m past its straight part (not early,
-    where the old, straight path would part from the new line) and its end keeps its place across."""
+    held path turns with it, so it still leaves the line 1 m past its straight part, on the line
+    (the old, straight path would start its turn 20 cm beside it), and its end keeps its place across."""
     import dataclasses
     from rowpilot.nodes.pilot import pilot
     from rowpilot.nodes.pilot.params import PilotParams
@@ -174,4 +174,25 @@ def test_a_pending_turn_follows_the_line_as_it_turns_with_curving_rows():
     off = np.abs((turn.path.xy - line[:2]) @ n)
     assert pilot.departure_m(turn.path.xy, v1, p.headland_depart_m) == pytest.approx(turn.start_m, abs=0.15)
     assert np.max(off[turn.path.xy @ [np.cos(th), np.sin(th)] < 9.5]) < 0.02       # the straight part on the new line
-    assert pilot.departure_m(xy, v1, p.headland_depart_m) < turn.start_m - 1.5       # the old path would part early
+    off_old = np.abs((xy - line[:2]) @ n)
+    assert off_old[np.argmin(np.abs(xy[:, 0] - 10.0))] > 0.2     # the old path would turn 20 cm off the line
+
+
+def test_the_turn_starts_where_the_path_leaves_the_line_not_where_its_run_up_strays_from_it():
+    """Hard seed 10's last pass: the path starts at the vehicle, 6 cm off its line and 3° off its
+    heading, runs on for 10 m (12 cm off the line 2.5 m on) and then turns: the turn starts
+    near 10 m, not 1.1 m on (which stopped the last pass 5 m before the row end)."""
+    from rowpilot.nodes.pilot import pilot
+
+    th = np.radians(-3.0)
+    s = np.arange(0.0, 10.0, 0.1)
+    # the recorded path's offsets from the line, every 2.5 m
+    run_up = np.stack([s, np.interp(s, [0, 2.5, 5, 7.5, 10], [-0.061, -0.120, -0.088, -0.027, 0.009])], 1)
+    a = np.linspace(0, np.pi, 30)
+    end = run_up[-1]
+    turn = np.stack([end[0] + 3 * np.sin(a), end[1] + 3 - 3 * np.cos(a)], 1)
+    xy = np.vstack([run_up, turn])
+    view = pilot.StateView(0, 0.0, -0.06, th, 0.8, True, -0.06, th, 0.01, 0.0)   # the line: y = 0, heading east
+    start = pilot.departure_m(xy, view, 0.10)
+    assert 9.5 < start < 11.5   # the arc parts 10 cm from the line 0.8 m into it
+    assert pilot.departure_m(xy[:60], view, 0.10) == pytest.approx(pilot.arc_lengths(xy[:60])[-1])  # no turn: never leaves
