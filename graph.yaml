@@ -81,8 +81,13 @@ nodes:
     outputs: [edge]
   - name: headland             # the end of the rows ahead, and the turn into the next pass two rows over
     run: rowpilot.nodes.headland
-    # row ends from canopy height (plant gaps are no end); left into the next pass, right on the way back
-    params: {row_spacing_m: 1.828, crop_feature: height, turn: alternate-left}
+    # row ends from canopy height (plant gaps are no end); left into the next pass, right on the way back.
+    # Two rows ending within 0.75 m make a headland where they are 60 % of the rows seen: on the
+    # field's outer passes only three rows are in view, and on hard fields (the last plants missing)
+    # the third often ends metres early; with the defaults (3 rows, 0.5 m) 4 of 35 approaches on
+    # hard seeds 5-9 saw no row end and the rover stopped there; with these 0 of 35, no false end
+    # along 60 m rows (`rowpilot eval approach`; nodes/headland/README.md, "Ragged row ends")
+    params: {row_spacing_m: 1.828, crop_feature: height, turn: alternate-left, agree_m: 0.75, min_rows: 2}
     inputs: {rgb: front/rgb, depth: front/depth, info: front/info, state: state}
     outputs: [headland]
 

@@ -45,6 +45,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("eval", "bolls"): ("rowpilot.evals.bolls:main", "score the boll tracker on simulated cotton"),
     ("eval", "edge"): ("rowpilot.evals.edge:main", "score the crop-edge node on simulated harvests"),
     ("eval", "headland"): ("rowpilot.evals.headland:main", "score headland detection and the turn"),
+    ("eval", "approach"): ("rowpilot.evals.approach:main", "the headland node driving up to the row end on every lane: missed ends, plan error, false ends"),
     ("eval", "guidance"): ("rowpilot.evals.guidance:main", "closed-loop guidance in the simulator"),
     ("eval", "swarm"): ("rowpilot.evals.swarm:main", "rovers through a router, one killed for 10 s"),
     ("eval", "track"): ("rowpilot.evals.track:main", "a real RTK track (.pos) through the fuser: fix gaps vs constant velocity"),
