@@ -40,7 +40,7 @@ import numpy as np
 
 from rowpilot.nodes.headland.detect import Calib, Detection, RowLines, geometry, row_lines
 from rowpilot.nodes.headland.params import HeadlandParams
-from rowpilot.nodes.headland.position import vehicle_to_camera
+from rowpilot.geometry import vehicle_to_camera
 
 UNSEEN, EMPTY, FILLED = 0, 1, 2
 
