@@ -22,7 +22,6 @@ import numpy as np
 
 from rowpilot import geometry
 from rowpilot.errors import ShapeError
-from rowpilot.geometry import camera_to_vehicle  # noqa: F401 (tests/nodes/headland/test_position.py takes it from here)
 
 
 def depth_from_disparity(d_px: np.ndarray, f_px: float, baseline_m: float) -> np.ndarray:

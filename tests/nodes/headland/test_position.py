@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from rowpilot.errors import ShapeError
-from rowpilot.nodes.headland.position import (camera_to_vehicle, depth_from_disparity, paper_camera_from_world,
-                                              paper_world_from_camera, point_camera, vehicle_to_camera)
+from rowpilot.geometry import camera_to_vehicle, vehicle_to_camera
+from rowpilot.nodes.headland.position import (depth_from_disparity, paper_camera_from_world, paper_world_from_camera,
+                                              point_camera)
 from rowpilot.sim.camera import mount_transform
 
 K = np.array([[465.9, 0, 319.5], [0, 465.9, 239.5], [0, 0, 1.0]])
