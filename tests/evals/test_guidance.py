@@ -94,7 +94,7 @@ def test_detector_runs_use_the_default_graphs_rows_params():
 
     from rowpilot.sim.field import make_field
 
-    graph = yaml.safe_load((Path(__file__).resolve().parents[3] / "graph.yaml").read_text())
+    graph = yaml.safe_load((Path(__file__).resolve().parents[2] / "graph.yaml").read_text())
     rows = next(n for n in graph["nodes"] if n["name"] == "rows")["params"]
     p = guidance.rows_params_for(make_field("cotton", 0, row_length_m=40.0), guidance.Scenario())
     for key, value in rows.items():
