@@ -36,9 +36,9 @@ def test_beet_preset_finds_hard_beet_rows_and_nothing_on_hard_bare_soil():
     # --difficulty hard: colour noise ×2 passes TGI > 0.06 in ~3 % of the soil's pixels, four times the
     # weeds. On this frame the papers' segmentation (TGI > 0.06 raw, best 25 %) takes a spacing of
     # 0.33 m and misses the row by 0.2 m; the preset's smoothed, noise-thresholded index does not.
-    chosen, spacing_from = AUTO["beet"]
+    chosen, spacing_from = ROWS_AUTO["beet"]
     field = sim.make_field("beet", seed=2, difficulty="hard")
-    rig = sim.rig_preset(RIGS["beet"], 320, 240)
+    rig = sim.rig_preset(ROWS_RIGS["beet"], 320, 240)
     cam = Camera.from_info(rig.info(0))
     params = dataclasses.replace(RowsParams(**chosen), expected_spacing_m=float(getattr(field.params, spacing_from)))
     x = 22.0
