@@ -393,7 +393,10 @@ def navsat_to_fix(msg, stamp: int, seq: int):
     if int(msg.position_covariance_type) > 0:  # ENU: [0] east, [4] north, [8] up
         cov = np.asarray(msg.position_covariance, dtype=float)
         sig = [math.sqrt(c) if math.isfinite(c) and c >= 0 else None for c in (cov[0], cov[4], cov[8])]
+    # NavSatFix.altitude is above the WGS 84 ellipsoid and carries no geoid: the Fix keeps that
+    # height, with a separation of 0 (alt_m + geoid_sep_m is the ellipsoidal height either way)
     return Fix(stamp_ns=stamp, seq=seq, quality=quality, lat_deg=lat, lon_deg=lon, alt_m=alt,
+               geoid_sep_m=0.0 if alt is not None else None,
                lon_sigma_m=sig[0], lat_sigma_m=sig[1], alt_sigma_m=sig[2])
 
 
@@ -745,6 +748,8 @@ def _header(ts, ns: int, frame_id: str):
 
 
 def fix_to_navsat(ts, fix):
+    from rowpilot.messages.foxglove import ellipsoidal_height_m
+
     T = ts.types
     status = {v: k for k, v in NAVSAT_QUALITY.items()}.get(fix.quality, 2 if fix.quality == "rtk-float" else 0)
     sig = (fix.lon_sigma_m, fix.lat_sigma_m, fix.alt_sigma_m)
@@ -757,7 +762,7 @@ def fix_to_navsat(ts, fix):
         header=_header(ts, fix.stamp_ns, "gnss"), status=T["sensor_msgs/msg/NavSatStatus"](status=status, service=1),
         latitude=fix.lat_deg if fix.lat_deg is not None else nan,
         longitude=fix.lon_deg if fix.lon_deg is not None else nan,
-        altitude=fix.alt_m if fix.alt_m is not None else nan, position_covariance=cov,
+        altitude=h if (h := ellipsoidal_height_m(fix)) is not None else nan, position_covariance=cov,  # above the ellipsoid
         position_covariance_type=2 if known else 0)
 
 

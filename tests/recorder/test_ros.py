@@ -232,6 +232,7 @@ def test_export_ros2_is_read_by_rosbags_and_round_trips(tmp_path):
     assert types["/rover/1/gnss/fix"] == "sensor_msgs/msg/NavSatFix"
     assert [m.latitude for _, m in got["/rover/1/gnss/fix"]] == [31.5, 31.5 + 1e-6, 31.5 + 2e-6]
     assert got["/rover/1/gnss/fix"][0][1].header.stamp.nanosec == 250
+    assert got["/rover/1/gnss/fix"][0][1].altitude == 85.0   # the bag's ellipsoidal height, back as it came
     assert got["/rover/1/gnss/fix"][0][1].position_covariance[4] == pytest.approx(9e-4)
     img = got["/rover/1/camera/bgr"][0][1]
     assert img.encoding == "bgr8" and np.array_equal(np.asarray(img.data).reshape(6, 8, 3), rgb())
@@ -255,3 +256,19 @@ def test_replay_takes_a_ros2_mcap_bag_directly(hub, tmp_path):
     finally:
         got.close()
     assert [msgspec.json.decode(pl, type=Fix).lat_deg for _, _, pl in got.samples] == [31.5, 31.5 + 1e-6, 31.5 + 2e-6]
+
+
+def test_navsatfix_altitude_is_the_height_above_the_ellipsoid_both_ways():
+    """A receiver's Fix is above mean sea level with the geoid's separation beside it; NavSatFix (like
+    Foxglove's LocationFix, rowpilot.messages.foxglove) is above the WGS 84 ellipsoid: exported as
+    alt_m + geoid_sep_m, and imported as that height with a separation of 0."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from rowpilot.messages.gnss import Fix
+    from rowpilot.recorder.ros import fix_to_navsat, navsat_to_fix
+
+    fix = Fix(stamp_ns=1, quality="rtk-fixed", lat_deg=31.5, lon_deg=-83.5, alt_m=85.0, geoid_sep_m=-30.0)
+    nav = fix_to_navsat(get_typestore(Stores.ROS2_HUMBLE), fix)
+    assert nav.altitude == 55.0
+    back = navsat_to_fix(nav, 1, 1)
+    assert back.alt_m + back.geoid_sep_m == 55.0
