@@ -211,7 +211,10 @@ def main(node) -> None:
     latest: dict[str, object] = {}
     frames = 0
     try:
-        for name, msg in node.inputs(*wired, timeout_s=0.5):
+        stream = node.inputs(*wired, timeout_s=0.5)
+        if len(wired) == 1:  # one input yields bare messages (None at a timeout): pair them with its name
+            stream = ((wired[0] if m is not None else None, m) for m in stream)
+        for name, msg in stream:
             if gate is not None and gate.refused != node.counters.get("refused_clients", 0):
                 node.count("refused_clients", gate.refused - node.counters.get("refused_clients", 0))
             if name is None:

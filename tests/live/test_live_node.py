@@ -123,7 +123,7 @@ def test_the_live_view_and_the_recorder_send_the_same_location_fix_at_the_ellips
     graph = yaml.safe_dump({
         "namespace": "rover/1",
         "nodes": [{"name": "live", "run": "rowpilot.drivers.live", "params": {"port": port, "insecure": True},
-                   "inputs": {"fix": "gnss/fix", "state": "state"}},  # two: with one input node.inputs yields bare messages, which main() does not take yet
+                   "inputs": {"fix": "gnss/fix"}},  # one input: node.inputs yields bare messages (the live view crashed on them)
                   {"name": "recorder", "run": "rowpilot.recorder",
                    "params": {"output": str(out), "keys": ["rover/1/gnss/**"]}}],
     })
