@@ -380,7 +380,3 @@ def main(argv: list[str] | None = None) -> int:
           f"detected={_fmt(s['detected_fraction'], 3)} id_switches={s['id_switches']} "
           f"detected_of_detectable={_fmt(s['detected_of_detectable'], 3)} detectable={s['detectable']}/{s['bolls']}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -334,7 +334,3 @@ def main(argv: list[str]) -> int:
     print(f"ours with smoothing=ewma: heading_rmse_deg={hd1:.3f} lateral_rmse_m={lat1:.3f} end_error_m={end1:.2f}")
     print(f"summary: heading_rmse_deg={hd:.3f} lateral_rmse_m={lat:.3f} end_error_m={end:.2f}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))

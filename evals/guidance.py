@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -492,7 +491,3 @@ def _main_rows_off_line(args, pp: PilotParams) -> int:
           f"xte_max_cm_line={res['line'].xte_max_cm:.2f} xte_max_cm_rows={res['rows'].xte_max_cm:.2f} "
           f"xte_rms_cm_novision={res['novision'].xte_rms_cm:.2f} xte_step_max_cm_rows={res['rows'].xte_step_max_cm:.2f}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
 import numpy as np
 
@@ -287,7 +286,3 @@ def main(argv: list[str]) -> int:
     print(f"summary: err_pct_0_3={by_bin[0][0]:.2f} err_pct_3_7={by_bin[1][0]:.2f} err_pct_7_10={by_bin[2][0]:.2f} "
           f"precision={precision:.3f} recall={recall:.3f} turn_landing_cm={landing:.1f}" + extra)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

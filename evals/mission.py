@@ -231,7 +231,3 @@ def main(argv: list[str]) -> int:
     # a kill (SIGTERM) stops the graph as Ctrl-C does: it runs in a session of its own and would live on
     signal.signal(signal.SIGTERM, _interrupt)
     return run(a)
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

@@ -283,7 +283,3 @@ def main(argv: list[str]) -> int:
     side = None if a.side is None else (1 if a.side == "left" else -1)
     score(load(a.recordings, a.namespace), a.passes, side, a.pass_step_m, a.model)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

@@ -333,7 +333,3 @@ def main(argv: list[str] | None = None) -> int:
           f"err_m_20s={med[20.0][0]:.3f} baseline_m_10s={med[10.0][1]:.3f} heading_noise_deg={noise:.2f} "
           f"passes={len(passes)} turns={turns}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
