@@ -110,7 +110,9 @@ nodes:
     # commands at a steady 20 Hz on the clock, whatever the states' timing (react_to_state: a command
     # on each state made the gaps irregular), so that the steer watchdog below has 3 periods of slack
     nice: -5                   # the control chain first on a loaded machine (needs root; else said once)
-    params: {passes: 4, rate_hz: 20, react_to_state: false}   # 4 passes, 3 turns; at the last row end it stops (reason done)
+    params: {passes: 4, rate_hz: 20, react_to_state: false,   # 4 passes, 3 turns; at the last row end it stops (reason done)
+             turn_end_m: 2.5}   # the turn handed back 2.5 m before its path's end (1.0: the rover followed the path's
+                                # last straight, 2-3 deg off curving rows, 1.5 m more: seeds 9-11 max 13-19 cm, with 2.5: 9-11)
     # at the row end it turns into the next pass; where no turn was planned (the row end not seen)
     # it stops 0.5 m after the rows are lost (reason row-end), on the last pass reason done
     inputs: {state: state, headland: headland, rows: rows}
