@@ -30,16 +30,6 @@ SPEED_MPS = 0.83
 FRAME_HZ = 2.0
 
 
-def _value(params_cls, name: str, text: str):
-    fields = {f.name: f for f in dataclasses.fields(params_cls)}
-    if name not in fields:
-        raise SystemExit(f"--set/--variant: HeadlandParams has no field {name!r}")
-    kind = type(getattr(params_cls(), name))
-    if kind is bool:
-        return text.lower() in ("1", "true", "yes")
-    return kind(text)
-
-
 def _lanes(field) -> np.ndarray:
     rows = np.sort(field.row_y0_m)
     return (rows[1:] + rows[:-1]) / 2
@@ -110,21 +100,34 @@ def main(argv: list[str] | None = None) -> int:
                     help="another parameter set scored on the same frames (repeatable)")
     a = ap.parse_args(argv)
 
-    def parse(items):
+    from rowpilot.graph import load_graph
+    from rowpilot.params import ParamTypeError, build_params, parse_set_value
+
+    def parse(items, what):
         out = {}
         for item in items:
-            k, _, v = item.partition("=")
-            out[k] = _value(HeadlandParams, k, v)
+            k, eq, v = item.partition("=")
+            if not eq or not k:
+                ap.error(f"{what} {item!r}: expected PARAM=VALUE")
+            out[k.strip()] = parse_set_value(v)
         return out
 
-    from rowpilot.graph import load_graph
+    def params(name, values):
+        try:
+            return name, build_params(HeadlandParams, values)
+        except ParamTypeError as e:
+            ap.error(f"{name}: {e}")
 
-    graph = {k: v for k, v in load_graph(a.graph, check_modules=False).node("headland").params.items()
-             if k in {f.name for f in dataclasses.fields(HeadlandParams)}}
-    sets = [("graph", HeadlandParams(**{**graph, **parse(a.set)}))]
+    g = load_graph(a.graph, check_modules=False)
+    node = next((n for n in g.nodes if n.name == "headland"), None)
+    if node is None:
+        ap.error(f"{a.graph}: no node named headland")
+    sets = [params("graph", {**node.params, **parse(a.set, "--set")})]
     for v in a.variant:
-        name, _, kv = v.partition(":")
-        sets.append((name, HeadlandParams(**{**graph, **parse(a.set), **parse(kv.split(","))})))
+        name, colon, kv = v.partition(":")
+        if not colon or not name:
+            ap.error(f"--variant {v!r}: expected NAME:PARAM=VALUE,PARAM=VALUE")
+        sets.append(params(name, {**node.params, **parse(a.set, "--set"), **parse(kv.split(","), "--variant")}))
     rig = rig_preset("seed002-headland").resized(320, 240)
     calib = Calib.from_info(rig.info(0))
     short = make_field("cotton", a.seed, difficulty=a.difficulty, row_length_m=20.0)

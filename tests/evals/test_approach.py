@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
@@ -27,3 +28,16 @@ def test_an_outer_lane_of_a_hard_field_is_confirmed_with_the_graphs_agreement_an
     assert s["missed"] == 0
     s = approach.score(dataclasses.replace(graph, agree_m=0.5, min_rows=3), [(end, frames)], [], calib)
     assert s["missed"] == 1
+
+
+def test_garbage_arguments_are_refused_with_what_was_wrong_before_anything_is_rendered(capsys):
+    import pytest
+
+    for argv, said in ((["--set", "agree_m=abc"], "agree_m: expected a number"),
+                       (["--set", "nosuch=1"], "nosuch: unknown parameter"),
+                       (["--set", "agree_m"], "expected PARAM=VALUE"),
+                       (["--variant", "foo"], "expected NAME:PARAM=VALUE"),
+                       (["--variant", "x:min_rows=zero"], "x: min_rows: expected an integer")):
+        with pytest.raises(SystemExit) as e:
+            approach.main(["--graph", str(Path(__file__).resolve().parents[2] / "graph.yaml"), *argv])
+        assert e.value.code == 2 and said in capsys.readouterr().err, argv
