@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import msgspec
 
-from rowpilot.messages import Fraction, Message, Offset, register
+from rowpilot.messages import Fraction, Latitude, Longitude, Message, Offset, register
 
 
 @register(keys=("headland",))
@@ -65,5 +65,5 @@ class HeadlandMsg(Message, frozen=True):
     next_row_offset_m: Offset | None = None
     # The turn path in WGS84 (the same points as path_x_m/path_y_m, through the fuser's `state` at
     # this stamp; empty without one): for the map (a recording's `headland/path`, foxglove.GeoJSON).
-    path_lat_deg: list[float] = msgspec.field(default_factory=list)
-    path_lon_deg: list[float] = msgspec.field(default_factory=list)
+    path_lat_deg: list[Latitude] = msgspec.field(default_factory=list)
+    path_lon_deg: list[Longitude] = msgspec.field(default_factory=list)

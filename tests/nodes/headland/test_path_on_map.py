@@ -45,3 +45,12 @@ def test_the_recorders_path_channel_is_a_geojson_line_of_lon_lat_pairs():
     lon, lat = np.array(geo["geometry"]["coordinates"]).T
     assert np.allclose(lat, msg.path_lat_deg, atol=1e-9) and np.allclose(lon, msg.path_lon_deg, atol=1e-9)
     assert headland_path_geojson(HeadlandMsg(stamp_ns=1, detected=False)) is None   # nothing planned, nothing drawn
+
+
+def test_a_path_off_the_globe_is_refused_as_it_decodes():
+    import msgspec
+    import pytest
+
+    with pytest.raises(msgspec.ValidationError, match="path_lat_deg"):
+        msgspec.json.decode(b'{"stamp_ns":1,"detected":true,"path_lat_deg":[95.0,1.0],"path_lon_deg":[0,0]}',
+                            type=HeadlandMsg)
